@@ -1,0 +1,319 @@
+"""The dataset folder: ``samples.csv`` (one sample a row) and ``meta.json``, with crash-safe appends.
+
+``samples.csv`` has a header row. Core columns: ``sample_id``, ``rp_id``, ``t_s`` (sample time on
+the collecting clock), the 21 features by name, the target ``x_m``, ``y_m``, ``z_m`` (metres, in
+the frame named by ``meta.json``: the humanoid's root frame for collected data), and ``reachable``
+(1/0, empty when unknown). Any further columns are diagnostics (stereo skew, encoder age, ...)
+and are kept as floats.
+
+Appends are crash-safe: each row is written whole and flushed; on reopen a torn last line (the
+sample in flight when the process died) is cut off, so a resumed collection loses at most it.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from calibrationless.features import FEATURE_NAMES, TARGET_NAMES
+
+SCHEMA_VERSION = 1
+CORE_COLUMNS: tuple[str, ...] = ("sample_id", "rp_id", "t_s", *FEATURE_NAMES, *TARGET_NAMES, "reachable")
+
+
+class DatasetError(ValueError):
+    """A dataset file is missing, malformed or of another schema; the message names file and line."""
+
+
+@dataclass
+class Dataset:
+    features: np.ndarray  # (N, 21)
+    targets_m: np.ndarray  # (N, 3)
+    rp_id: np.ndarray  # (N,) int
+    sample_id: np.ndarray  # (N,) int
+    t_s: np.ndarray  # (N,) float, NaN when unknown
+    reachable: np.ndarray  # (N,) float: 1, 0 or NaN
+    diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+    source: str = ""
+
+    def __len__(self) -> int:
+        return int(self.features.shape[0])
+
+    @property
+    def n_reference_points(self) -> int:
+        return int(np.unique(self.rp_id).size)
+
+    def subset(self, idx: np.ndarray) -> Dataset:
+        return Dataset(
+            features=self.features[idx],
+            targets_m=self.targets_m[idx],
+            rp_id=self.rp_id[idx],
+            sample_id=self.sample_id[idx],
+            t_s=self.t_s[idx],
+            reachable=self.reachable[idx],
+            diagnostics={k: v[idx] for k, v in self.diagnostics.items()},
+            meta=self.meta,
+            source=self.source,
+        )
+
+    def fingerprint(self) -> str:
+        """SHA-256 of the features and targets (what a model was trained on)."""
+        h = hashlib.sha256()
+        h.update(np.ascontiguousarray(self.features, dtype="<f8").tobytes())
+        h.update(np.ascontiguousarray(self.targets_m, dtype="<f8").tobytes())
+        return h.hexdigest()
+
+
+def _check_finite(path: Path, line: int, name: str, value: float) -> float:
+    if not math.isfinite(value):
+        raise DatasetError(f"{path}:{line}: field '{name}' is not finite ({value})")
+    return value
+
+
+def _parse_float(path: Path, line: int, name: str, text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise DatasetError(f"{path}:{line}: field '{name}' is not a number ({text!r})") from None
+    return _check_finite(path, line, name, value)
+
+
+def load_folder(folder: str | os.PathLike) -> Dataset:
+    """Read a dataset folder, validating every row."""
+    folder = Path(folder)
+    csv_path = folder / "samples.csv"
+    meta_path = folder / "meta.json"
+    if not csv_path.is_file():
+        raise DatasetError(f"{csv_path}: missing file")
+    meta: dict = {}
+    if meta_path.is_file():
+        try:
+            meta = json.loads(meta_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise DatasetError(f"{meta_path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+        version = meta.get("schema_version")
+        if version != SCHEMA_VERSION:
+            raise DatasetError(f"{meta_path}: schema_version {version!r}, this toolkit reads {SCHEMA_VERSION}")
+    with csv_path.open(newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = next(reader)
+        except StopIteration:
+            raise DatasetError(f"{csv_path}:1: empty file, expected a header row") from None
+        missing = [c for c in CORE_COLUMNS if c not in header]
+        if missing:
+            raise DatasetError(f"{csv_path}:1: header lacks columns {missing}")
+        col = {name: i for i, name in enumerate(header)}
+        extra = [c for c in header if c not in CORE_COLUMNS]
+        feats, targets, rp, sid, ts, reach = [], [], [], [], [], []
+        diag: dict[str, list[float]] = {c: [] for c in extra}
+        for lineno, row in enumerate(reader, start=2):
+            if not row:
+                continue
+            if len(row) != len(header):
+                raise DatasetError(f"{csv_path}:{lineno}: {len(row)} fields, header has {len(header)}")
+            try:
+                sid.append(int(row[col["sample_id"]]))
+                rp.append(int(row[col["rp_id"]]))
+            except ValueError:
+                raise DatasetError(f"{csv_path}:{lineno}: sample_id and rp_id must be integers") from None
+            t_text = row[col["t_s"]]
+            ts.append(_parse_float(csv_path, lineno, "t_s", t_text) if t_text else math.nan)
+            feats.append([_parse_float(csv_path, lineno, n, row[col[n]]) for n in FEATURE_NAMES])
+            targets.append([_parse_float(csv_path, lineno, n, row[col[n]]) for n in TARGET_NAMES])
+            r_text = row[col["reachable"]]
+            if r_text not in ("", "0", "1"):
+                raise DatasetError(f"{csv_path}:{lineno}: field 'reachable' must be 0, 1 or empty ({r_text!r})")
+            reach.append(float(r_text) if r_text else math.nan)
+            for c in extra:
+                text = row[col[c]]
+                try:
+                    diag[c].append(float(text) if text else math.nan)
+                except ValueError:
+                    raise DatasetError(f"{csv_path}:{lineno}: field '{c}' is not a number ({text!r})") from None
+    if not feats:
+        raise DatasetError(f"{csv_path}: no samples")
+    sample_id = np.asarray(sid, dtype=np.int64)
+    if np.unique(sample_id).size != sample_id.size:
+        raise DatasetError(f"{csv_path}: duplicate sample_id values")
+    return Dataset(
+        features=np.asarray(feats, dtype=np.float64),
+        targets_m=np.asarray(targets, dtype=np.float64),
+        rp_id=np.asarray(rp, dtype=np.int64),
+        sample_id=sample_id,
+        t_s=np.asarray(ts, dtype=np.float64),
+        reachable=np.asarray(reach, dtype=np.float64),
+        diagnostics={k: np.asarray(v, dtype=np.float64) for k, v in diag.items()},
+        meta=meta,
+        source=str(folder),
+    )
+
+
+def load_dataset(path: str | os.PathLike, fmt: str = "auto") -> Dataset:
+    """A dataset folder, or a CSV in the authors' original layout (``fmt`` 'auto', 'folder', 'original')."""
+    from calibrationless.dataset.original import load_original_csv
+
+    p = Path(path)
+    if fmt not in ("auto", "folder", "original"):
+        raise DatasetError(f"{p}: unknown format '{fmt}' (auto, folder, original)")
+    if not p.exists():
+        raise DatasetError(f"{p}: missing file or folder")
+    if fmt == "folder" or (fmt == "auto" and p.is_dir()):
+        return load_folder(p)
+    if fmt == "auto" and p.name == "samples.csv":
+        return load_folder(p.parent)
+    return load_original_csv(p)
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _format_value(v: float | int | None) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, (bool, np.bool_)):
+        return "1" if v else "0"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    fv = float(v)
+    if math.isnan(fv):
+        return ""
+    return repr(fv)
+
+
+class DatasetWriter:
+    """Appends samples to a dataset folder, crash-safely.
+
+    ``DatasetWriter.create(folder, meta, extra_columns)`` refuses a folder that already holds
+    samples; ``DatasetWriter.resume(folder)`` reopens one, cutting a torn last line.
+    """
+
+    def __init__(self, folder: Path, header: list[str], meta: dict, next_sample_id: int, rows: int) -> None:
+        self.folder = folder
+        self.header = header
+        self.meta = meta
+        self.next_sample_id = next_sample_id
+        self.rows = rows
+        self._fh = (folder / "samples.csv").open("a", newline="")
+
+    @classmethod
+    def create(cls, folder: str | os.PathLike, meta: dict, extra_columns: tuple[str, ...] = ()) -> DatasetWriter:
+        folder = Path(folder)
+        csv_path = folder / "samples.csv"
+        if csv_path.exists() and csv_path.stat().st_size > 0:
+            raise DatasetError(f"{csv_path}: already holds samples (use --resume, or another folder)")
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            probe = folder / ".write_probe"
+            probe.write_text("")
+            probe.unlink()
+        except OSError as exc:
+            raise DatasetError(f"{folder}: output folder is not writable ({exc.strerror})") from None
+        header = list(CORE_COLUMNS) + [c for c in extra_columns if c not in CORE_COLUMNS]
+        meta = {**meta, "schema_version": SCHEMA_VERSION, "columns": header}
+        _atomic_write_text(folder / "meta.json", json.dumps(meta, indent=2, sort_keys=True))
+        with csv_path.open("w", newline="") as fh:
+            fh.write(",".join(header) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        return cls(folder, header, meta, next_sample_id=0, rows=0)
+
+    @classmethod
+    def resume(cls, folder: str | os.PathLike) -> DatasetWriter:
+        folder = Path(folder)
+        csv_path = folder / "samples.csv"
+        meta_path = folder / "meta.json"
+        if not csv_path.is_file() or not meta_path.is_file():
+            raise DatasetError(f"{folder}: nothing to resume (samples.csv and meta.json needed)")
+        try:
+            meta = json.loads(meta_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise DatasetError(f"{meta_path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+        if meta.get("schema_version") != SCHEMA_VERSION:
+            raise DatasetError(
+                f"{meta_path}: schema_version {meta.get('schema_version')!r}, this toolkit writes {SCHEMA_VERSION}"
+            )
+        data = csv_path.read_bytes()
+        if data and not data.endswith(b"\n"):
+            # The row in flight when the writer died: cut it, keep every whole row.
+            cut = data.rfind(b"\n") + 1
+            with csv_path.open("r+b") as fh:
+                fh.truncate(cut)
+                fh.flush()
+                os.fsync(fh.fileno())
+            data = data[:cut]
+        lines = data.decode().splitlines()
+        if not lines:
+            raise DatasetError(f"{csv_path}:1: empty file, expected a header row")
+        header = next(csv.reader([lines[0]]))
+        if header != meta.get("columns", header):
+            raise DatasetError(f"{csv_path}:1: header does not match meta.json columns")
+        next_id = 0
+        rows = 0
+        for row in csv.reader(lines[1:]):
+            if row:
+                rows += 1
+                next_id = max(next_id, int(row[0]) + 1)
+        return cls(folder, header, meta, next_sample_id=next_id, rows=rows)
+
+    def append(self, row: dict) -> int:
+        """Write one sample; ``sample_id`` is assigned here. Returns it."""
+        sid = self.next_sample_id
+        values = {**row, "sample_id": sid}
+        unknown = set(values) - set(self.header)
+        if unknown:
+            raise DatasetError(f"{self.folder / 'samples.csv'}: unknown columns {sorted(unknown)}")
+        buf = io.StringIO()
+        buf.write(",".join(_format_value(values.get(c)) for c in self.header))
+        buf.write("\n")
+        self._fh.write(buf.getvalue())
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self.next_sample_id += 1
+        self.rows += 1
+        return sid
+
+    def update_meta(self, **fields) -> None:
+        self.meta.update(fields)
+        _atomic_write_text(self.folder / "meta.json", json.dumps(self.meta, indent=2, sort_keys=True))
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+
+    def __enter__(self) -> DatasetWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def write_dataset(folder: str | os.PathLike, ds: Dataset, meta: dict) -> None:
+    """Write a whole in-memory dataset as a folder (used by converters and the direct sampler)."""
+    extra = tuple(ds.diagnostics)
+    with DatasetWriter.create(folder, meta, extra) as w:
+        for i in range(len(ds)):
+            row = {
+                "rp_id": int(ds.rp_id[i]),
+                "t_s": float(ds.t_s[i]),
+                "reachable": None if math.isnan(ds.reachable[i]) else int(ds.reachable[i]),
+            }
+            row.update(zip(FEATURE_NAMES, ds.features[i].tolist(), strict=True))
+            row.update(zip(TARGET_NAMES, ds.targets_m[i].tolist(), strict=True))
+            row.update({k: float(v[i]) for k, v in ds.diagnostics.items()})
+            w.append(row)

@@ -1,0 +1,20 @@
+"""Shared fixtures: the authors' original dataset (skipped cleanly when absent)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ORIGINAL_CSV = Path(
+    os.environ.get("ICUB_KATANA_CSV", ROOT.parent / "shared" / "datasets" / "icub-katana-2012" / "thingtolearn.csv")
+)
+
+
+@pytest.fixture
+def original_csv() -> Path:
+    if not ORIGINAL_CSV.is_file():
+        pytest.skip(f"original dataset not present at {ORIGINAL_CSV}")
+    return ORIGINAL_CSV

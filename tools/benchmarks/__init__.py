@@ -1,0 +1,1 @@
+"""Benchmark programs behind ``bench``: one module per subcommand."""
