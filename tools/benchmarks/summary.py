@@ -23,9 +23,13 @@ def run_all(args: argparse.Namespace, mods: dict) -> int:
         rows.extend(getattr(mod, "summary_rows", lambda r: [])(results[name]))
     print(f"{'figure':48s} {'ours':>12s} {'baseline':>12s} {'ratio':>8s}  goal")
     for fig, ours, base, goal in rows:
-        ratio = f"{ours / base:8.2f}" if isinstance(ours, (int, float)) and isinstance(base, (int, float)) and base else "       -"
-        fmt = lambda v: f"{v:12.3f}" if isinstance(v, (int, float)) else f"{str(v):>12s}"  # noqa: E731
-        print(f"{fig:48s} {fmt(ours)} {fmt(base)} {ratio}  {goal}")
+        numeric = isinstance(ours, (int, float)) and isinstance(base, (int, float)) and base
+        ratio = f"{ours / base:8.2f}" if numeric else "       -"
+        print(f"{fig:48s} {_fmt(ours)} {_fmt(base)} {ratio}  {goal}")
     write_json(args.out, "bench", {"results": results, "table": rows})
     print(json.dumps({"written": str(args.out / "bench.json")}))
     return 0
+
+
+def _fmt(v) -> str:
+    return f"{v:12.3f}" if isinstance(v, (int, float)) else f"{str(v):>12s}"
