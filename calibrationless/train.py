@@ -1,0 +1,661 @@
+"""Training the localiser: the paper's recipe exactly, and better recipes.
+
+Recipes (``RECIPES``; ``resolve_recipe('best')`` names the best one, see ``BEST``):
+
+- ``paper``: the authors' networks. One 21-10-1 network per axis, sigmoid hidden layer, **linear**
+  output (as the networks the authors saved), biases on hidden and output units, inputs and
+  targets scaled to [-1, 1] with fixed limits, trained by plain online (per-sample) error
+  back-propagation with learning rate 0.35 and momentum 0.1 for 2,000 epochs; every epoch visits
+  the training samples in a fresh random order.
+- ``paper-sigmoid-out``: the same with the sigmoid output unit that the paper's text describes. A
+  sigmoid cannot reach the negative half of [-1, 1], so targets are mapped to [0, 1] for training
+  and the head gets a final fixed linear layer (y -> 2y - 1) back to [-1, 1].
+- better recipes: batched torch models trained full-batch (see each recipe's ``description``).
+
+Weight initialisation of the paper recipes (``init='pybrain'``): the authors built their nets with
+PyBrain's ``buildNetwork(21, 10, 1, bias=True, hiddenclass=SigmoidLayer)``, whose connections call
+``ParameterContainer.randomize()``: every weight *and bias* is drawn from N(0, 1)
+(``randn(paramdim) * stdParams``, ``stdParams = 1``). ``BackpropTrainer`` then, per sample in a
+shuffled epoch, back-propagates ``target - output`` and lets ``GradientDescent`` do
+``v = momentum * v + learningrate * dE/dw``; ``w += v`` (the gradient of 0.5 * err^2, no weight
+decay, no learning-rate decay). We do the same.
+
+The exact engine (``train_online_backprop``) is written in numpy, not torch: an online step of 30
+tiny networks is a dozen operations on a few thousand numbers, where a torch eager op costs several
+microseconds of dispatch and its batched small matmuls are slower still (measured: ~10 us for one
+``bmm`` of 30 (1x22)@(22x10) against ~1.5 us for the equivalent numpy ``dot``). All networks of one
+call are laid side by side as one wide network: their hidden units share the input, so the forward
+pass is one ``x @ W1`` for all of them and the first-layer update is one BLAS rank-1 update
+(``dger``) on a preallocated momentum buffer. That requires the networks trained together to see
+the training samples in the same per-epoch order (drawn from the seed); each network on its own is
+still trained exactly by the rule above. The torch ``BatchedMLP`` runs the better recipes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import logging
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from calibrationless.features import AXES, ScalingLimits
+from calibrationless.model import LocaliserModel, MLPHead
+from calibrationless.transforms import apply_transform
+
+log = logging.getLogger(__name__)
+
+
+# --------------------------------------------------------------------------------------------------
+# recipes
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """A training recipe: model shape, inputs, optimiser and its hyperparameters."""
+
+    name: str
+    description: str
+    engine: str  # "online": the paper's exact per-sample back-propagation (numpy); "torch": full batch
+    per_axis: bool  # one network per target axis (the paper), or one network for all three
+    hidden: tuple[int, ...]
+    activation: str = "sigmoid"
+    output_activation: str = "linear"
+    input_transform: str = "scaled21"
+    init: str = "pybrain"
+    epochs: int = 2000
+    lr: float = 0.35
+    momentum: float = 0.1
+    optimizer: str = "sgd-online"  # torch engine: "adam" or "lbfgs"
+    weight_decay: float = 0.0  # L2 penalty on weights (biases free), per sample, torch engine
+    ensemble: int = 1  # members per model; >1 gives an uncertainty per estimate
+    loss: str = "mse"  # torch engine: "mse" or "huber"
+    huber_delta: float = 0.02  # in scaled target units ([-1, 1] over the target limits)
+    lr_final: float = 1e-4  # torch engine: cosine decay from lr to lr_final
+    notes: str = ""
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+
+PAPER = Recipe(
+    name="paper",
+    description="the paper exactly: per axis 21-10-1, sigmoid hidden, linear output, online backprop "
+    "lr 0.35 momentum 0.1, 2000 epochs, PyBrain N(0,1) init",
+    engine="online",
+    per_axis=True,
+    hidden=(10,),
+)
+
+PAPER_SIGMOID_OUT = dataclasses.replace(
+    PAPER,
+    name="paper-sigmoid-out",
+    description="the paper with the sigmoid output unit of its text (targets mapped to [0, 1] for training)",
+    output_activation="sigmoid",
+)
+
+RECIPES: dict[str, Recipe] = {
+    r.name: r
+    for r in (
+        PAPER,
+        PAPER_SIGMOID_OUT,
+        Recipe(
+            name="mlp-adam",
+            description="one 3-output net per member, 2 tanh layers of 64, Adam full batch, L2, 5-member ensemble",
+            engine="torch",
+            per_axis=False,
+            hidden=(64, 64),
+            activation="tanh",
+            init="xavier",
+            epochs=3000,
+            lr=1e-2,
+            optimizer="adam",
+            weight_decay=1e-5,
+            ensemble=5,
+        ),
+    )
+}
+
+BEST = "mlp-adam"
+
+
+def resolve_recipe(name: str | Recipe) -> Recipe:
+    """A recipe by name; ``best`` is an alias for ``BEST``."""
+    if isinstance(name, Recipe):
+        return name
+    key = BEST if name == "best" else name
+    try:
+        return RECIPES[key]
+    except KeyError:
+        raise ValueError(f"unknown recipe '{name}' (known: best, {', '.join(RECIPES)})") from None
+
+
+# --------------------------------------------------------------------------------------------------
+# the paper's engine: exact online back-propagation with momentum, many nets side by side (numpy)
+
+
+def _net_rng(seed: int, run: int, column: int) -> np.random.Generator:
+    # one stream per network, independent of how many runs/columns are trained together
+    return np.random.default_rng([int(seed), int(run), int(column), 0x5EED])
+
+
+def _order_rng(seed: int) -> np.random.Generator:
+    return np.random.default_rng([int(seed), 0x0DE5])
+
+
+def _online_core(
+    X: np.ndarray,
+    T: np.ndarray,
+    hidden_sizes: Sequence[int],
+    init_params: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+    output_sigmoid: bool,
+    order_rng: np.random.Generator,
+    epochs: int,
+    lr: float,
+    momentum: float,
+    progress: bool = False,
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Online backprop of ``len(hidden_sizes)`` 1-output sigmoid-hidden nets on shared inputs.
+
+    ``X`` (N, d); ``T`` (N, n_nets): net j learns column j. ``init_params[j]`` = (W1 (d, H_j),
+    b1 (H_j,), W2 (H_j, 1), b2 (1,)). Returns the trained parameters in the same layout.
+    """
+    from scipy.linalg.blas import dger
+    from scipy.special import expit
+
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    T = np.ascontiguousarray(T, dtype=np.float64)
+    n_samples, d = X.shape
+    n_nets = len(hidden_sizes)
+    if T.shape != (n_samples, n_nets):
+        raise ValueError(f"online backprop: targets shape {T.shape}, expected {(n_samples, n_nets)}")
+    d1 = d + 1
+    hs = np.asarray(hidden_sizes, dtype=np.int64)
+    if np.any(hs < 1):
+        raise ValueError("online backprop: hidden sizes must be >= 1")
+    starts = np.concatenate([[0], np.cumsum(hs)[:-1]])
+    h_tot = int(hs.sum())
+    unit_net = np.repeat(np.arange(n_nets), hs)
+
+    # one flat parameter vector with views: W1 (d+1, H_tot) incl. the hidden biases as the last
+    # row (the input gets a constant 1), W2 (H_tot,), b2 (n_nets,); momentum buffer alike.
+    n_w1 = d1 * h_tot
+    params = np.empty(n_w1 + h_tot + n_nets)
+    W1 = params[:n_w1].reshape(d1, h_tot)
+    W2 = params[n_w1 : n_w1 + h_tot]
+    b2 = params[n_w1 + h_tot :]
+    for j, (w1, b1, w2, bo) in enumerate(init_params):
+        sl = slice(starts[j], starts[j] + hs[j])
+        W1[:d, sl] = w1
+        W1[d, sl] = b1
+        W2[sl] = np.asarray(w2).reshape(-1)
+        b2[j] = np.asarray(bo).reshape(-1)[0]
+    mv = np.zeros_like(params)
+    mv_w1_t = mv[:n_w1].reshape(d1, h_tot).T  # Fortran-ordered (H_tot, d+1) view for BLAS dger
+    mv_w2 = mv[n_w1 : n_w1 + h_tot]
+    mv_b2 = mv[n_w1 + h_tot :]
+
+    xa = np.ones((n_samples, d1))
+    xa[:, :d] = X
+    h = np.empty(h_tot)
+    hw = np.empty(h_tot)
+    s = np.empty(h_tot)
+    eu = np.empty(h_tot)
+    tmp = np.empty(h_tot)
+    y = np.empty(n_nets)
+    e = np.empty(n_nets)
+    dy = np.empty(n_nets)
+    xe = np.empty_like(xa)
+    uniform = bool(np.all(hs == hs[0]))
+    if uniform:
+        s_nh = s.reshape(n_nets, hs[0])
+        h_nh = h.reshape(n_nets, hs[0])
+        tmp_nh = tmp.reshape(n_nets, hs[0])
+        e_col = e[:, None]
+    te = np.empty_like(T)
+
+    # dger must update the momentum buffer in place (it does for a Fortran-ordered float64 array)
+    probe = dger(0.0, s, xa[0], a=mv_w1_t, overwrite_a=1)
+    if not np.shares_memory(probe, mv):
+        raise RuntimeError("online backprop: BLAS dger did not update in place")
+
+    epoch_iter = range(epochs)
+    if progress:
+        from tqdm import tqdm
+
+        epoch_iter = tqdm(epoch_iter, desc=f"online backprop ({n_nets} nets)", unit="epoch")
+    for _ in epoch_iter:
+        perm = order_rng.permutation(n_samples)
+        np.take(xa, perm, axis=0, out=xe)
+        np.take(T, perm, axis=0, out=te)
+        for t in range(n_samples):
+            x = xe[t]
+            np.dot(x, W1, out=h)
+            expit(h, out=h)
+            np.multiply(h, W2, out=hw)
+            np.add.reduceat(hw, starts, out=y)
+            np.add(y, b2, out=y)
+            if output_sigmoid:
+                expit(y, out=y)
+            np.subtract(te[t], y, out=e)
+            np.multiply(e, lr, out=e)
+            if output_sigmoid:
+                np.subtract(1.0, y, out=dy)
+                np.multiply(dy, y, out=dy)
+                np.multiply(e, dy, out=e)
+            # hidden deltas (before any weight changes): (1 - h) h W2 e
+            np.subtract(1.0, h, out=s)
+            np.multiply(s, hw, out=s)
+            if uniform:
+                # every net has H units: broadcast its error over a (n_nets, H) view
+                np.multiply(s_nh, e_col, out=s_nh)
+                np.multiply(h_nh, e_col, out=tmp_nh)
+            else:
+                np.take(e, unit_net, out=eu)
+                np.multiply(s, eu, out=s)
+                np.multiply(h, eu, out=tmp)
+            # v = momentum v + lr * gradient; w += v
+            np.multiply(mv, momentum, out=mv)
+            dger(1.0, s, x, a=mv_w1_t, overwrite_a=1)
+            np.add(mv_w2, tmp, out=mv_w2)
+            np.add(mv_b2, e, out=mv_b2)
+            np.add(params, mv, out=params)
+        if not np.all(np.isfinite(params[:: max(1, params.size // 64)])):
+            raise FloatingPointError("online backprop diverged (non-finite weights)")
+
+    out = []
+    for j in range(n_nets):
+        sl = slice(starts[j], starts[j] + hs[j])
+        out.append((W1[:d, sl].copy(), W1[d, sl].copy(), W2[sl].copy()[:, None], b2[j : j + 1].copy()))
+    return out
+
+
+def _pybrain_init(gen: np.random.Generator, d: int, hidden: int, init: str):
+    from calibrationless.nets import init_layer
+
+    w1, b1 = init_layer(gen, init, d, hidden)
+    w2, b2 = init_layer(gen, init, hidden, 1)
+    return w1, b1, w2, b2
+
+
+def train_online_backprop(
+    X_scaled: np.ndarray,
+    Y_scaled: np.ndarray,
+    hidden: int,
+    output_activation: str = "linear",
+    runs: int = 1,
+    seed: int = 0,
+    epochs: int = 2000,
+    lr: float = 0.35,
+    momentum: float = 0.1,
+    init: str = "pybrain",
+    progress: bool = False,
+) -> list[MLPHead]:
+    """The paper's engine: per output column a d-``hidden``-1 net, sigmoid hidden layer.
+
+    ``X_scaled`` (N, d), ``Y_scaled`` (N, k) (a (N,) vector is one column). Trains ``runs * k`` nets
+    at once and returns them run-major: ``[run0 col0, run0 col1, ..., run1 col0, ...]``; each head's
+    ``axes`` is ``(col,)``. ``output_activation`` 'linear' (the authors' nets) or 'sigmoid' (targets
+    must then lie in (0, 1), e.g. 0/1 labels).
+    """
+    X = np.asarray(X_scaled, dtype=np.float64)
+    Y = np.asarray(Y_scaled, dtype=np.float64)
+    if Y.ndim == 1:
+        Y = Y[:, None]
+    if X.ndim != 2 or Y.ndim != 2 or X.shape[0] != Y.shape[0]:
+        raise ValueError(f"online backprop: X {X.shape} and Y {Y.shape} must be (N, d) and (N, k)")
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Y))):
+        raise ValueError("online backprop: inputs or targets contain NaN or infinite values")
+    if output_activation not in ("linear", "sigmoid"):
+        raise ValueError(f"online backprop: output_activation must be 'linear' or 'sigmoid', not {output_activation!r}")
+    if runs < 1 or epochs < 0 or hidden < 1:
+        raise ValueError("online backprop: runs >= 1, hidden >= 1 and epochs >= 0 required")
+    k = Y.shape[1]
+    d = X.shape[1]
+    inits, cols = [], []
+    for r in range(runs):
+        for c in range(k):
+            inits.append(_pybrain_init(_net_rng(seed, r, c), d, hidden, init))
+            cols.append(c)
+    trained = _online_core(
+        X,
+        Y[:, cols],
+        [hidden] * len(cols),
+        inits,
+        output_sigmoid=output_activation == "sigmoid",
+        order_rng=_order_rng(seed),
+        epochs=epochs,
+        lr=lr,
+        momentum=momentum,
+        progress=progress,
+    )
+    return [
+        MLPHead(axes=(c,), weights=[w1, w2], biases=[b1, b2], activations=["sigmoid", output_activation])
+        for (w1, b1, w2, b2), c in zip(trained, cols, strict=True)
+    ]
+
+
+# --------------------------------------------------------------------------------------------------
+# torch engine for the better recipes
+
+
+def _torch_threads() -> None:
+    import torch
+
+    # the machine budget is 2 cores; more threads only add contention for these small problems
+    want = max(1, min(2, os.cpu_count() or 1))
+    if torch.get_num_threads() != want:
+        torch.set_num_threads(want)
+
+
+def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, seed: int, epochs: int, progress: bool):
+    """Train ``n_models * ensemble`` members (x3 nets when per axis) at once; returns heads per model."""
+    import torch
+
+    from calibrationless.nets import BatchedMLP
+
+    _torch_threads()
+    n, d = X.shape
+    k = T.shape[1]
+    members = n_models * recipe.ensemble
+    n_out = 1 if recipe.per_axis else k
+    n_nets = members * (k if recipe.per_axis else 1)
+    torch.manual_seed(seed)
+    sizes = [d, *recipe.hidden, n_out]
+    acts = [recipe.activation] * len(recipe.hidden) + [recipe.output_activation]
+    net = BatchedMLP(n_nets, sizes, acts, init=recipe.init, seed=seed)
+    xt = torch.as_tensor(X, dtype=torch.float64)
+    tt = torch.as_tensor(T, dtype=torch.float64)
+    if recipe.per_axis:
+        target = tt.T.repeat(members, 1).unsqueeze(-1)  # (n_nets, N, 1), net i learns axis i % k
+    else:
+        target = tt.unsqueeze(0).expand(n_nets, -1, -1)
+
+    def loss_fn() -> torch.Tensor:
+        pred = net(xt)
+        r = pred - target
+        if recipe.loss == "huber":
+            per = torch.nn.functional.huber_loss(pred, target, delta=recipe.huber_delta, reduction="none")
+        else:
+            per = r.pow(2)
+        data = per.mean(dim=(1, 2))
+        return (data + recipe.weight_decay * net.l2_penalty()).sum()
+
+    it = range(epochs)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"{recipe.name} ({n_nets} nets)", unit="step")
+    if recipe.optimizer == "adam":
+        opt = torch.optim.Adam(net.parameters(), lr=recipe.lr)
+        for step in it:
+            frac = step / max(1, epochs - 1)
+            for g in opt.param_groups:
+                g["lr"] = recipe.lr_final + 0.5 * (recipe.lr - recipe.lr_final) * (1 + math.cos(math.pi * frac))
+            opt.zero_grad(set_to_none=True)
+            loss = loss_fn()
+            loss.backward()
+            opt.step()
+    elif recipe.optimizer == "lbfgs":
+        opt = torch.optim.LBFGS(net.parameters(), lr=recipe.lr, max_iter=20, history_size=50, line_search_fn="strong_wolfe")
+
+        def closure():
+            opt.zero_grad(set_to_none=True)
+            loss = loss_fn()
+            loss.backward()
+            return loss
+
+        for _ in it:
+            opt.step(closure)
+    else:
+        raise ValueError(f"recipe {recipe.name}: unknown optimizer '{recipe.optimizer}'")
+    if not all(torch.isfinite(p).all() for p in net.parameters()):
+        raise FloatingPointError(f"recipe {recipe.name}: training diverged")
+
+    models = []
+    heads = net.to_heads(axes=(0,) if recipe.per_axis else tuple(range(k)))
+    for m in range(n_models):
+        mem = []
+        for e in range(recipe.ensemble):
+            i = m * recipe.ensemble + e
+            if recipe.per_axis:
+                grp = heads[i * k : (i + 1) * k]
+                mem.append([dataclasses.replace(h, axes=(a,)) for a, h in enumerate(grp)])
+            else:
+                mem.append([heads[i]])
+        models.append(mem)
+    return models
+
+
+# --------------------------------------------------------------------------------------------------
+# fit / predict
+
+
+def data_fingerprint(features_raw: np.ndarray, targets_m: np.ndarray) -> str:
+    """SHA-256 of the training arrays, as ``Dataset.fingerprint()``."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(features_raw, dtype="<f8").tobytes())
+    h.update(np.ascontiguousarray(targets_m, dtype="<f8").tobytes())
+    return h.hexdigest()
+
+
+def _check_xy(features_raw: np.ndarray, targets_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    f = np.asarray(features_raw, dtype=np.float64)
+    t = np.asarray(targets_m, dtype=np.float64)
+    if f.ndim != 2 or f.shape[1] != 21:
+        raise ValueError(f"fit: features must have shape (N, 21), got {f.shape}")
+    if t.shape != (f.shape[0], 3):
+        raise ValueError(f"fit: targets must have shape ({f.shape[0]}, 3), got {t.shape}")
+    if not (np.all(np.isfinite(f)) and np.all(np.isfinite(t))):
+        raise ValueError("fit: features or targets contain NaN or infinite values")
+    if f.shape[0] < 2:
+        raise ValueError("fit: need at least 2 training samples")
+    return f, t
+
+
+def fit(
+    recipe: Recipe | str,
+    features_raw: np.ndarray,
+    targets_m: np.ndarray,
+    scaling: ScalingLimits,
+    seed: int,
+    runs: int = 1,
+    progress: bool = False,
+    epochs: int | None = None,
+) -> list[LocaliserModel]:
+    """Train ``runs`` models (run r uses seed stream (seed, r)); one ``LocaliserModel`` per run."""
+    rec = resolve_recipe(recipe)
+    f, t = _check_xy(features_raw, targets_m)
+    if runs < 1:
+        raise ValueError("fit: runs must be >= 1")
+    n_epochs = rec.epochs if epochs is None else int(epochs)
+    X = apply_transform(rec.input_transform, f, scaling)
+    T = scaling.scale_targets(t)
+    fp = data_fingerprint(f, t)
+    t0 = time.perf_counter()
+    if rec.engine == "online":
+        sig = rec.output_activation == "sigmoid"
+        heads = train_online_backprop(
+            X,
+            (T + 1.0) / 2.0 if sig else T,
+            hidden=rec.hidden[0],
+            output_activation=rec.output_activation,
+            runs=runs,
+            seed=seed,
+            epochs=n_epochs,
+            lr=rec.lr,
+            momentum=rec.momentum,
+            init=rec.init,
+            progress=progress,
+        )
+        if sig:
+            # back from [0, 1] to the [-1, 1] target scaling: y -> 2 y - 1, exactly, as a last layer
+            heads = [
+                MLPHead(
+                    axes=h.axes,
+                    weights=[*h.weights, np.array([[2.0]])],
+                    biases=[*h.biases, np.array([-1.0])],
+                    activations=[*h.activations, "linear"],
+                )
+                for h in heads
+            ]
+        per_model = [[heads[r * 3 : (r + 1) * 3]] for r in range(runs)]
+    elif rec.engine == "torch":
+        per_model = _train_torch(rec, X, T, runs, seed, n_epochs, progress)
+    else:
+        raise ValueError(f"recipe {rec.name}: unknown engine '{rec.engine}'")
+    train_s = time.perf_counter() - t0
+    recipe_dict = {**rec.to_dict(), "epochs": n_epochs}
+    models = []
+    for r, members in enumerate(per_model):
+        models.append(
+            LocaliserModel(
+                members=members,
+                scaling=scaling,
+                input_transform=rec.input_transform,
+                recipe={**recipe_dict, "seed": int(seed), "run": r},
+                data_fingerprint=fp,
+                meta={"n_train": int(f.shape[0]), "train_seconds_all_runs": train_s, "runs_trained_together": runs},
+            )
+        )
+    log.info("recipe %s: %d run(s) trained in %.1f s", rec.name, runs, train_s)
+    return models
+
+
+def predict_members(model: LocaliserModel, features_raw: np.ndarray) -> np.ndarray:
+    """Per-member predictions in metres, shape (n_members, N, 3) (numpy, from the heads)."""
+    X = apply_transform(model.input_transform, features_raw, model.scaling)
+    out = np.empty((len(model.members), X.shape[0], 3))
+    for m, heads in enumerate(model.members):
+        scaled = np.empty((X.shape[0], 3))
+        for h in heads:
+            scaled[:, list(h.axes)] = h.forward(X)
+        out[m] = model.scaling.unscale_targets(scaled)
+    return out
+
+
+def predict(model: LocaliserModel, features_raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ensemble mean and standard deviation across members, metres, each (N, 3)."""
+    p = predict_members(model, features_raw)
+    return p.mean(axis=0), (p.std(axis=0, ddof=1) if p.shape[0] > 1 else np.zeros(p.shape[1:]))
+
+
+def predict_torch(model: LocaliserModel, features_raw: np.ndarray) -> np.ndarray:
+    """The model's estimate (N, 3) in metres computed by torch (``BatchedMLP``), member mean."""
+    import torch
+
+    from calibrationless.nets import BatchedMLP
+
+    X = apply_transform(model.input_transform, features_raw, model.scaling)
+    xt = torch.as_tensor(X, dtype=torch.float64)
+    acc = np.zeros((X.shape[0], 3))
+    with torch.no_grad():
+        for heads in model.members:
+            scaled = np.empty((X.shape[0], 3))
+            for h in heads:
+                net = BatchedMLP.from_heads([h])
+                scaled[:, list(h.axes)] = net(xt)[0].numpy()
+            acc += scaled
+    return model.scaling.unscale_targets(acc / len(model.members))
+
+
+# --------------------------------------------------------------------------------------------------
+# evaluation helpers
+
+
+def mae_mm(pred_m: np.ndarray, truth_m: np.ndarray) -> dict[str, float]:
+    err = np.abs(np.asarray(pred_m) - np.asarray(truth_m)) * 1000.0
+    return {a: float(err[:, i].mean()) for i, a in enumerate(AXES)}
+
+
+def coverage(pred_mean: np.ndarray, pred_std: np.ndarray, truth: np.ndarray) -> dict[str, dict[str, float]]:
+    """Fraction of estimates whose error lies inside 1 and 2 standard deviations, per axis.
+
+    A calibrated Gaussian uncertainty gives about 0.683 and 0.954.
+    """
+    err = np.abs(np.asarray(pred_mean, dtype=np.float64) - np.asarray(truth, dtype=np.float64))
+    std = np.asarray(pred_std, dtype=np.float64)
+    if err.shape != std.shape or err.ndim != 2 or err.shape[1] != 3:
+        raise ValueError(f"coverage: mean, std and truth must all be (N, 3); got {err.shape} and {std.shape}")
+    out: dict[str, dict[str, float]] = {}
+    for k, key in ((1.0, "1sigma"), (2.0, "2sigma")):
+        inside = err <= k * std
+        out[key] = {a: float(inside[:, i].mean()) for i, a in enumerate(AXES)}
+    return out
+
+
+def hidden_sweep(
+    features_raw: np.ndarray,
+    targets_m: np.ndarray,
+    scaling: ScalingLimits,
+    split,
+    sizes: Sequence[int] = range(1, 31),
+    runs: int = 10,
+    axis: int = 0,
+    epochs: int = 500,
+    seed: int = 0,
+    input_transform: str = "scaled21",
+    progress: bool = False,
+) -> dict:
+    """The paper's Fig. 4: test MAE (mm) on one axis against the hidden-layer size.
+
+    All ``len(sizes) * runs`` networks train together in one online-backprop call (paper's rule,
+    lr 0.35, momentum 0.1, PyBrain init). ``split`` is a ``calibrationless.dataset.Split``.
+    """
+    f, t = _check_xy(features_raw, targets_m)
+    sizes = [int(s) for s in sizes]
+    if not sizes or min(sizes) < 1:
+        raise ValueError("hidden_sweep: sizes must be positive integers")
+    if axis not in (0, 1, 2):
+        raise ValueError("hidden_sweep: axis must be 0, 1 or 2")
+    X = apply_transform(input_transform, f, scaling)
+    T = scaling.scale_targets(t)
+    tr, te = np.asarray(split.train), np.asarray(split.test)
+    d = X.shape[1]
+    hs, inits = [], []
+    for s in sizes:
+        for r in range(runs):
+            hs.append(s)
+            inits.append(_pybrain_init(_net_rng(seed, r, 1000 + s), d, s, "pybrain"))
+    t0 = time.perf_counter()
+    trained = _online_core(
+        X[tr],
+        np.repeat(T[tr, axis : axis + 1], len(hs), axis=1),
+        hs,
+        inits,
+        output_sigmoid=False,
+        order_rng=_order_rng(seed),
+        epochs=epochs,
+        lr=PAPER.lr,
+        momentum=PAPER.momentum,
+        progress=progress,
+    )
+    lo, hi = scaling.target_min_m[axis], scaling.target_max_m[axis]
+    per_size: dict[int, list[float]] = {s: [] for s in sizes}
+    for s, (w1, b1, w2, b2) in zip(hs, trained, strict=True):
+        head = MLPHead(axes=(axis,), weights=[w1, w2], biases=[b1, b2], activations=["sigmoid", "linear"])
+        pred_m = (head.forward(X[te])[:, 0] + 1.0) * 0.5 * (hi - lo) + lo
+        per_size[s].append(float(np.mean(np.abs(pred_m - t[te, axis])) * 1000.0))
+    res = {
+        "axis": AXES[axis],
+        "sizes": sizes,
+        "runs": runs,
+        "epochs": epochs,
+        "split": getattr(split, "kind", "?"),
+        "split_seed": int(getattr(split, "seed", -1)),
+        "n_train": int(tr.size),
+        "n_test": int(te.size),
+        "mean_mm": [float(np.mean(per_size[s])) for s in sizes],
+        "min_mm": [float(np.min(per_size[s])) for s in sizes],
+        "max_mm": [float(np.max(per_size[s])) for s in sizes],
+        "per_run_mm": [per_size[s] for s in sizes],
+        "train_seconds": time.perf_counter() - t0,
+    }
+    return res

@@ -1,0 +1,135 @@
+"""Input transforms: from the 21 raw features to what a localiser network sees.
+
+A transform is ``fn(features_raw (N, 21), scaling: ScalingLimits) -> (N, d) float64`` and is named
+in the model file (``LocaliserModel.input_transform``), so the numpy runtime applies the same one.
+This module is numpy-only on purpose (the runtime imports it and must not pull in torch).
+
+Every derived value is computed from the 21 numbers alone: no camera intrinsics, no kinematic
+model. The derived transforms only regroup what the network would otherwise have to discover
+itself from few reference points:
+
+- ``scaled21``: the paper's input, the 21 values scaled to [-1, 1] with the fixed limits.
+- ``gaze``: per eye, the horizontal and vertical image offsets of the object from the image centre
+  (x and y, [-1, 1] over the half image) next to the angles that turn the eyes (version, tilt, neck
+  pitch, torso yaw/roll/pitch, scaled by their limits); the stereo disparity (left minus right centre
+  x and y) and the apparent size (mean box width and height). Constant features (for the authors'
+  data: neck roll/yaw, vergence) are kept, they cost nothing.
+- ``gaze_sum``: ``gaze`` plus direction proxies that add a pixel offset to the angle that turns the
+  same axis (horizontal offset + version + torso yaw; vertical offset + tilt + neck pitch + torso
+  pitch), each with a fixed gain of one half-image per 30 degrees. A network could form these sums
+  itself; handing them over lets a small, strongly regularised model extrapolate to unseen places.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from calibrationless.features import FEATURE_NAMES, IMAGE_HEIGHT_PX, IMAGE_WIDTH_PX, ScalingLimits
+
+_IDX = {name: i for i, name in enumerate(FEATURE_NAMES)}
+# a nominal 640 px wide, ~50 degree camera sees about 30 degrees per half image; the gain only sets
+# the relative weight of the two summands, the network rescales freely.
+_DEG_PER_HALF_IMAGE = 30.0
+
+
+def _check(features_raw: np.ndarray) -> np.ndarray:
+    f = np.asarray(features_raw, dtype=np.float64)
+    if f.ndim == 1:
+        f = f[None, :]
+    if f.ndim != 2 or f.shape[1] != len(FEATURE_NAMES):
+        raise ValueError(f"input transform: features must have shape (N, {len(FEATURE_NAMES)}), got {f.shape}")
+    return f
+
+
+def scaled21(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
+    return scaling.scale_features(_check(features_raw))
+
+
+def _column(f: np.ndarray, name: str) -> np.ndarray:
+    return f[:, _IDX[name]]
+
+
+def _joint_scaled(f: np.ndarray, scaling: ScalingLimits, joint: str) -> np.ndarray:
+    i = _IDX[f"{joint}_deg"]
+    lo, hi = scaling.feature_min[i], scaling.feature_max[i]
+    return 2.0 * (f[:, i] - lo) / (hi - lo) - 1.0
+
+
+def _image_offsets(f: np.ndarray) -> dict[str, np.ndarray]:
+    half_w, half_h = IMAGE_WIDTH_PX / 2.0, IMAGE_HEIGHT_PX / 2.0
+    out = {}
+    for eye in ("left", "right"):
+        out[f"{eye}_u"] = (_column(f, f"{eye}_cx_px") - half_w) / half_w
+        out[f"{eye}_v"] = (_column(f, f"{eye}_cy_px") - half_h) / half_h
+    return out
+
+
+_JOINTS = (
+    "neck_pitch",
+    "neck_roll",
+    "neck_yaw",
+    "eyes_tilt",
+    "eyes_version",
+    "eyes_vergence",
+    "torso_yaw",
+    "torso_roll",
+    "torso_pitch",
+)
+
+
+def _gaze_columns(f: np.ndarray, scaling: ScalingLimits) -> list[np.ndarray]:
+    off = _image_offsets(f)
+    half_w, half_h = IMAGE_WIDTH_PX / 2.0, IMAGE_HEIGHT_PX / 2.0
+    cols = [off["left_u"], off["left_v"], off["right_u"], off["right_v"]]
+    # disparity in half-image units (small numbers carry the depth, so keep them at full scale)
+    cols.append((_column(f, "left_cx_px") - _column(f, "right_cx_px")) / half_w * 4.0)
+    cols.append((_column(f, "left_cy_px") - _column(f, "right_cy_px")) / half_h * 4.0)
+    size_w = 0.5 * (_column(f, "left_w_px") + _column(f, "right_w_px"))
+    size_h = 0.5 * (_column(f, "left_h_px") + _column(f, "right_h_px"))
+    cols.append(size_w / half_w * 4.0 - 1.0)
+    cols.append(size_h / half_h * 4.0 - 1.0)
+    cols.extend(_joint_scaled(f, scaling, j) for j in _JOINTS)
+    return cols
+
+
+def gaze(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
+    f = _check(features_raw)
+    return np.stack(_gaze_columns(f, scaling), axis=1)
+
+
+def gaze_sum(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
+    f = _check(features_raw)
+    cols = _gaze_columns(f, scaling)
+    off = _image_offsets(f)
+    g = 1.0 / _DEG_PER_HALF_IMAGE  # half images per degree
+    deg = {j: _column(f, f"{j}_deg") for j in _JOINTS}
+    u_mean = 0.5 * (off["left_u"] + off["right_u"])
+    v_mean = 0.5 * (off["left_v"] + off["right_v"])
+    # azimuth and elevation proxies in half-image units (about 30 degrees), not scaled by limits
+    azim_eye = u_mean + g * deg["eyes_version"]
+    elev_eye = v_mean - g * deg["eyes_tilt"]
+    cols.append(azim_eye)
+    cols.append(elev_eye)
+    cols.append(azim_eye + g * deg["torso_yaw"] + g * deg["neck_yaw"])
+    cols.append(elev_eye - g * deg["neck_pitch"] - g * deg["torso_pitch"])
+    return np.stack(cols, axis=1)
+
+
+INPUT_TRANSFORMS: dict[str, Callable[[np.ndarray, ScalingLimits], np.ndarray]] = {
+    "scaled21": scaled21,
+    "gaze": gaze,
+    "gaze_sum": gaze_sum,
+}
+
+
+def get_transform(name: str) -> Callable[[np.ndarray, ScalingLimits], np.ndarray]:
+    try:
+        return INPUT_TRANSFORMS[name]
+    except KeyError:
+        raise ValueError(f"unknown input transform '{name}' (known: {', '.join(sorted(INPUT_TRANSFORMS))})") from None
+
+
+def apply_transform(name: str, features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
+    return get_transform(name)(features_raw, scaling)

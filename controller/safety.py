@@ -1,0 +1,605 @@
+"""The collision guard: minimum distances between both robots and the table, with a margin.
+
+In the spirit of MoBeE (the geometric collision avoidance the original iCub + Katana setup used),
+the guard works on a geometric model built from the NOMINAL kinematics and the MEASURED (or
+planned) joint positions — all a real robot has — and keeps every pair of bodies at least a margin
+apart:
+
+* :meth:`CollisionGuard.check_plan` checks a planned move of both robots along its whole trajectory
+  before it starts (sampled, with an allowance for the motion between samples);
+* :meth:`CollisionGuard.watch` checks measured positions at run time; ``stop`` means brake both
+  robots;
+* :meth:`CollisionGuard.retreat_plan` plans both robots to their safe poses, checks that plan (it may
+  start inside the margin, but must not get closer) and returns it.
+
+A collection or reach loop does: plan -> ``check_plan`` -> run with ``watch`` -> on ``stop``: brake
+(``plan_stops``), ``retreat_plan``, run it, re-plan.
+
+Bodies are capsules (see :mod:`controller.kinematics`) and the table is a box; distances are
+computed in numpy for all pairs (and all samples of a trajectory) at once. Pairs: every humanoid
+body against every placer body and the block; every body against the table except the placer's
+base, which stands on it; the humanoid's arm and hand against its own torso and head. A pair may be
+given its own margin, or be exempted (margin ``None``) — e.g. the hand and the block while reaching.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controller.kinematics import CollisionModel, humanoid_vector, placer_vector
+from controller.trajectory import JointLimits, PlannedMove, TrajectoryError, plan, plan_synchronised
+from drivers.kinematics import HUMANOID_JOINT_NAMES, KATANA_GRIPPER_NAME, KATANA_MOTOR_NAMES
+
+log = logging.getLogger(__name__)
+
+_EPS = 1e-12
+
+Pair = tuple[str, str]
+
+
+# --------------------------------------------------------------------------------------------------
+# distance primitives (vectorised)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a * b).sum(axis=-1)
+
+
+def point_segment_distance(x: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Distance from points ``x`` to segments ``p0``-``p1`` (arrays (..., 3) that broadcast)."""
+    d = p1 - p0
+    dd = _dot(d, d)
+    t = np.clip(_dot(x - p0, d) / np.maximum(dd, _EPS), 0.0, 1.0)
+    return np.linalg.norm(x - (p0 + t[..., None] * d), axis=-1)
+
+
+def segment_segment_closest(
+    p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest points of segments ``p0``-``p1`` and ``q0``-``q1``: (distance, s, t), s and t in [0, 1].
+
+    The clamped-parameter method for segments (degenerate segments, i.e. points, included), written
+    branch-free with ``np.where`` so that it runs on whole arrays of segment pairs.
+    """
+    p0, p1, q0, q1 = (np.asarray(v, dtype=float) for v in (p0, p1, q0, q1))
+    d1 = p1 - p0
+    d2 = q1 - q0
+    r = p0 - q0
+    a = _dot(d1, d1)
+    e = _dot(d2, d2)
+    f = _dot(d2, r)
+    c = _dot(d1, r)
+    b = _dot(d1, d2)
+    a_ok = a > _EPS
+    e_ok = e > _EPS
+    a_safe = np.where(a_ok, a, 1.0)
+    e_safe = np.where(e_ok, e, 1.0)
+    denom = a * e - b * b
+    # Not parallel: the closest point of the infinite lines, clamped to the first segment.
+    general = denom > _EPS * np.maximum(a * e, _EPS)
+    s = np.where(general, np.clip((b * f - c * e) / np.where(general, denom, 1.0), 0.0, 1.0), 0.0)
+    t = (b * s + f) / e_safe
+    # When t leaves [0, 1], clamp it and recompute s for that end of the second segment.
+    s = np.where(t < 0.0, np.clip(-c / a_safe, 0.0, 1.0), np.where(t > 1.0, np.clip((b - c) / a_safe, 0.0, 1.0), s))
+    t = np.clip(t, 0.0, 1.0)
+    # Degenerate segments (points).
+    s = np.where(a_ok, np.where(e_ok, s, np.clip(-c / a_safe, 0.0, 1.0)), 0.0)
+    t = np.where(e_ok, np.where(a_ok, t, np.clip(f / e_safe, 0.0, 1.0)), 0.0)
+    gap = (p0 + s[..., None] * d1) - (q0 + t[..., None] * d2)
+    return np.sqrt(_dot(gap, gap)), s, t
+
+
+def segment_segment_distance(p0, p1, q0, q1) -> np.ndarray:
+    return segment_segment_closest(p0, p1, q0, q1)[0]
+
+
+def capsule_capsule_distance(p0, p1, ra, q0, q1, rb) -> np.ndarray:
+    """Surface distance between capsules (negative when they overlap)."""
+    return segment_segment_distance(p0, p1, q0, q1) - np.asarray(ra) - np.asarray(rb)
+
+
+def segment_aabb_distance(p0: np.ndarray, p1: np.ndarray, half_extents: np.ndarray) -> np.ndarray:
+    """Distance from segments to origin-centred axis-aligned boxes (0 when a segment enters its box).
+
+    The squared distance of ``p0 + t (p1 - p0)`` to a box is convex and piecewise quadratic in ``t``,
+    with breaks where a coordinate crosses a face plane (at most six). Between breaks the set of
+    violated faces is fixed, so the minimum of a piece is at its ends or at the stationary point of
+    that piece's quadratic; the exact minimum is the least of these candidates.
+    """
+    p0 = np.asarray(p0, dtype=float)
+    p1 = np.asarray(p1, dtype=float)
+    h = np.broadcast_to(np.asarray(half_extents, dtype=float), np.broadcast_shapes(p0.shape, p1.shape))
+    p0, p1 = np.broadcast_arrays(p0, p1)
+    d = p1 - p0
+    moving = np.abs(d) > _EPS
+    d_safe = np.where(moving, d, 1.0)
+    breaks = np.concatenate(
+        [np.where(moving, (h - p0) / d_safe, 0.0), np.where(moving, (-h - p0) / d_safe, 0.0)], axis=-1
+    )
+    breaks = np.clip(breaks, 0.0, 1.0)  # (..., 6)
+    shape = p0.shape[:-1]
+    knots = np.sort(np.concatenate([np.zeros(shape + (1,)), np.ones(shape + (1,)), breaks], axis=-1), axis=-1)
+    lo_k, hi_k = knots[..., :-1], knots[..., 1:]  # (..., 7) pieces
+    mid = 0.5 * (lo_k + hi_k)
+    p0e = p0[..., None, :]
+    de = d[..., None, :]
+    he = h[..., None, :]
+    x_mid = p0e + mid[..., None] * de  # (..., 7, 3)
+    upper = x_mid > he
+    active = upper | (x_mid < -he)
+    bound = np.where(upper, he, -he)
+    num = np.where(active, de * (p0e - bound), 0.0).sum(axis=-1)
+    den = np.where(active, de * de, 0.0).sum(axis=-1)
+    t_star = np.clip(np.where(den > _EPS, -num / np.where(den > _EPS, den, 1.0), mid), lo_k, hi_k)
+    cand = np.concatenate([knots, t_star], axis=-1)  # (..., 15)
+    x = p0e + cand[..., None] * de
+    excess = np.maximum(np.abs(x) - he, 0.0)
+    return np.sqrt(np.min((excess * excess).sum(axis=-1), axis=-1))
+
+
+def capsule_box_distance(p0, p1, radius, box_T: np.ndarray, half_extents) -> np.ndarray:
+    """Surface distance between capsules and oriented boxes (negative when they overlap).
+
+    ``box_T`` is the (..., 4, 4) pose of each box in the frame of the points (the box is centred on
+    its frame's origin with edges along its axes); ``half_extents`` the (..., 3) half sizes.
+    """
+    box_T = np.asarray(box_T, dtype=float)
+    rot = box_T[..., :3, :3]
+    c = box_T[..., :3, 3]
+    a = np.einsum("...ji,...j->...i", rot, np.asarray(p0, dtype=float) - c)  # R^T (p - c)
+    b = np.einsum("...ji,...j->...i", rot, np.asarray(p1, dtype=float) - c)
+    return segment_aabb_distance(a, b, half_extents) - np.asarray(radius)
+
+
+# --------------------------------------------------------------------------------------------------
+# results
+
+
+@dataclass(frozen=True)
+class PlanCheck:
+    """The verdict on a planned move: ``ok``, or where it first comes closer than its margin.
+
+    ``distance_m`` is the (lower bound of the) distance of ``pair`` at ``first_violation_t_s``;
+    ``min_distance_m`` / ``min_pair`` the smallest distance over the whole move (for logs).
+    """
+
+    ok: bool
+    first_violation_t_s: float | None
+    pair: Pair | None
+    distance_m: float | None
+    min_distance_m: float
+    min_pair: Pair | None
+    samples: int
+
+
+@dataclass(frozen=True)
+class GuardStatus:
+    """The runtime watchdog's verdict: ``status`` is "ok" or "stop" (brake both robots)."""
+
+    status: str
+    pair: Pair | None
+    distance_m: float
+    min_pair: Pair | None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def stop(self) -> bool:
+        return self.status == "stop"
+
+    def __str__(self) -> str:
+        if self.ok:
+            return f"ok (closest {self.min_pair} at {self.distance_m * 1000:.1f} mm)"
+        return f"stop: {self.pair[0]}-{self.pair[1]} at {self.distance_m * 1000:.1f} mm"
+
+
+@dataclass
+class GuardStats:
+    plans_checked: int = 0
+    plans_rejected: int = 0
+    watch_calls: int = 0
+    stops: int = 0
+    retreats_planned: int = 0
+
+
+@dataclass(frozen=True)
+class SafePoses:
+    """Where each robot goes when the guard stops a move: out of the shared workspace.
+
+    The humanoid's left arm hangs down beside the body (elbow bent, the hand behind the table's
+    edge), head and torso upright; the placer stands upright over its base (the "candle") with the
+    gripper turned away from the humanoid. Joints not named keep their current position.
+    """
+
+    humanoid_deg: Mapping[str, float] = field(
+        default_factory=lambda: {
+            "torso_pitch": 0.0,
+            "torso_roll": 0.0,
+            "torso_yaw": 0.0,
+            "neck_pitch": 0.0,
+            "neck_roll": 0.0,
+            "neck_yaw": 0.0,
+            "l_shoulder_pitch": 0.0,
+            "l_shoulder_roll": 20.0,
+            "l_shoulder_yaw": 0.0,
+            "l_elbow": 30.0,
+            "l_wrist_prosup": 0.0,
+            "l_wrist_pitch": 0.0,
+            "l_wrist_yaw": 0.0,
+        }
+    )
+    placer_deg: Mapping[str, float] = field(
+        default_factory=lambda: {
+            "katana_m1": 0.0,
+            "katana_m2": 90.0,
+            "katana_m3": 0.0,
+            "katana_m4": 0.0,
+            "katana_m5": 0.0,
+        }
+    )
+
+
+DEFAULT_SAFE_POSES = SafePoses()
+
+
+@dataclass(frozen=True)
+class RetreatPlan:
+    """Moves to the safe poses, checked: ``stages`` run one after the other, each a (humanoid,
+    placer) pair of synchronised moves (a robot that waits has a move of zero length)."""
+
+    stages: list[tuple[PlannedMove, PlannedMove]]
+    strategy: str
+    checks: list[PlanCheck]
+
+    @property
+    def duration_s(self) -> float:
+        return sum(max(h.duration_s, p.duration_s) for h, p in self.stages)
+
+
+class GuardError(RuntimeError):
+    """The guard cannot find a safe way (e.g. no retreat to the safe poses passes the check)."""
+
+
+# --------------------------------------------------------------------------------------------------
+# the guard
+
+
+def _norm_pair(a: str, b: str) -> frozenset[str]:
+    return frozenset((a, b))
+
+
+class CollisionGuard:
+    """Minimum distances on a :class:`CollisionModel`, with margins per pair.
+
+    ``margin_m`` applies to every pair between the robots and against the table; self pairs (the
+    humanoid's forearm and hand against its torso and head, the upper arm against the head) use
+    ``self_margin_m`` and are left out with ``check_self=False``. ``pair_margins`` overrides single
+    pairs: keys are pairs of body names or body groups (``"hand"``, ``"block"``, ``"placer_link"``,
+    ...), values a margin in metres or ``None`` to exempt the pair; a key naming bodies wins over
+    one naming groups.
+
+    ``plan_clearance_m`` is added to the margin when checking plans, so that a move that passed its
+    check does not trip the watchdog because the measured motion lags the plan a little.
+    ``sweep_factor`` scales the allowance for motion between the samples of a checked plan.
+    """
+
+    def __init__(
+        self,
+        model: CollisionModel,
+        margin_m: float = 0.03,
+        pair_margins: Mapping[tuple[str, str], float | None] | None = None,
+        check_self: bool = True,
+        self_margin_m: float = 0.005,
+        plan_clearance_m: float = 0.01,
+        sweep_factor: float = 1.25,
+    ) -> None:
+        for name, v in (("margin_m", margin_m), ("self_margin_m", self_margin_m),
+                        ("plan_clearance_m", plan_clearance_m), ("sweep_factor", sweep_factor)):
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"CollisionGuard: {name} is {v} (must be finite and >= 0)")
+        self.model = model
+        self.margin_m = float(margin_m)
+        self.self_margin_m = float(self_margin_m)
+        self.plan_clearance_m = float(plan_clearance_m)
+        self.sweep_factor = float(sweep_factor)
+        self.stats = GuardStats()
+        self._build_pairs(pair_margins or {}, check_self)
+
+    # pair table ---------------------------------------------------------------------------------
+
+    def _build_pairs(self, overrides: Mapping[tuple[str, str], float | None], check_self: bool) -> None:
+        m = self.model
+        specs = m.capsules_specs
+        names = [c.name for c in specs]
+        groups = [c.group for c in specs]
+        known = set(names) | set(groups) | {b.name for b in m.boxes}
+        rules: dict[frozenset[str], tuple[int, float | None]] = {}
+        for key, value in overrides.items():
+            if len(key) != 2 or any(k not in known for k in key):
+                raise ValueError(f"CollisionGuard: pair_margins key {key!r} names an unknown body or group "
+                                 f"(known: {', '.join(sorted(known))})")
+            if value is not None and (not math.isfinite(value)):
+                raise ValueError(f"CollisionGuard: pair_margins[{key!r}] is {value} (must be finite or None)")
+            rules[_norm_pair(*key)] = (0, value)
+
+        def margin_for(i_name: str, i_group: str, j_name: str, j_group: str, default: float) -> float | None:
+            best: tuple[int, float | None] | None = None
+            for a, b, specificity in (
+                (i_name, j_name, 2), (i_name, j_group, 1), (i_group, j_name, 1), (i_group, j_group, 0)
+            ):
+                rule = rules.get(_norm_pair(a, b))
+                if rule is not None and (best is None or specificity > best[0]):
+                    best = (specificity, rule[1])
+            return default if best is None else best[1]
+
+        cap_pairs: list[tuple[int, int, float]] = []
+        box_pairs: list[tuple[int, int, float]] = []
+        hum = [i for i, c in enumerate(specs) if c.robot == "humanoid"]
+        pla = [i for i, c in enumerate(specs) if c.robot == "placer"]
+        for i in hum:
+            for j in pla:
+                mg = margin_for(names[i], groups[i], names[j], groups[j], self.margin_m)
+                if mg is not None:
+                    cap_pairs.append((i, j, mg))
+        if check_self:
+            # The lower arm and hand against the torso and head; the upper arm only against the head
+            # (it meets the torso at the shoulder by construction).
+            for i in hum:
+                lower_limb = groups[i] == "hand" or names[i] == "forearm"
+                for j in hum:
+                    if (lower_limb and groups[j] in ("torso", "head")) or (
+                        names[i] == "upper_arm" and names[j] == "head"
+                    ):
+                        mg = margin_for(names[i], groups[i], names[j], groups[j], self.self_margin_m)
+                        if mg is not None:
+                            cap_pairs.append((i, j, mg))
+        for k, box in enumerate(m.boxes):
+            for i, c in enumerate(specs):
+                if c.group == "placer_base":  # it stands on the table
+                    continue
+                mg = margin_for(c.name, c.group, box.name, box.name, self.margin_m)
+                if mg is not None:
+                    box_pairs.append((i, k, mg))
+        self.pairs: list[Pair] = [(names[i], names[j]) for i, j, _ in cap_pairs] + [
+            (names[i], m.boxes[k].name) for i, k, _ in box_pairs
+        ]
+        self.margins_m = np.array([mg for *_, mg in cap_pairs] + [mg for *_, mg in box_pairs], dtype=float)
+        self._ci = np.array([i for i, _, _ in cap_pairs], dtype=int)
+        self._cj = np.array([j for _, j, _ in cap_pairs], dtype=int)
+        self._bi = np.array([i for i, _, _ in box_pairs], dtype=int)
+        self._bk = np.array([k for _, k, _ in box_pairs], dtype=int)
+        radii = m.radii_m
+        self._rsum = radii[self._ci] + radii[self._cj]
+        self._rbox = radii[self._bi]
+        if box_pairs:
+            poses = np.array([m.boxes[k].root_T_box for k in self._bk])
+            self._box_R = poses[:, :3, :3]
+            self._box_c = poses[:, :3, 3]
+            self._box_h = np.array([m.boxes[k].half_extents_m for k in self._bk], dtype=float)
+        # which robot each pair's bodies belong to (for the motion allowance of plan checks)
+        self._pair_bodies = np.concatenate([np.stack([self._ci, self._cj], 1),
+                                            np.stack([self._bi, np.full_like(self._bi, -1)], 1)])
+
+    # distances ----------------------------------------------------------------------------------
+
+    def _distances_from_capsules(self, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+        out = np.empty((p0.shape[0], len(self.pairs)))
+        nc = self._ci.size
+        if nc:
+            out[:, :nc] = segment_segment_distance(
+                p0[:, self._ci], p1[:, self._ci], p0[:, self._cj], p1[:, self._cj]
+            ) - self._rsum
+        if self._bi.size:
+            # into each box's frame: R^T (p - c)
+            a = np.einsum("pji,npj->npi", self._box_R, p0[:, self._bi] - self._box_c)
+            b = np.einsum("pji,npj->npi", self._box_R, p1[:, self._bi] - self._box_c)
+            out[:, nc:] = segment_aabb_distance(a, b, self._box_h) - self._rbox
+        return out
+
+    def distances(self, humanoid_deg, placer_deg) -> np.ndarray:
+        """Surface distances (N, P) of every pair (``self.pairs`` order) for N configurations.
+
+        ``humanoid_deg``: (16,) / (N,16) in ``HUMANOID_JOINT_NAMES`` order, or a mapping by name;
+        ``placer_deg``: (5,) / (N,5) motor angles, or a mapping (the gripper is ignored).
+        """
+        p0, p1 = self.model.capsules(humanoid_deg, placer_deg)
+        return self._distances_from_capsules(p0, p1)
+
+    def min_distances(self, humanoid_joints_deg, placer_motors_deg) -> dict[Pair, float]:
+        """The distance of every checked pair, in metres (negative: the bodies overlap)."""
+        d = self.distances(humanoid_joints_deg, placer_motors_deg)[0]
+        return {pair: float(v) for pair, v in zip(self.pairs, d, strict=True)}
+
+    # runtime watchdog ---------------------------------------------------------------------------
+
+    def watch(self, measured_humanoid, measured_placer) -> GuardStatus:
+        """``stop`` when any pair is closer than its margin at the measured positions."""
+        self.stats.watch_calls += 1
+        clearance = self.distances(measured_humanoid, measured_placer)[0] - self.margins_m
+        k = int(np.argmin(clearance))
+        dist = float(clearance[k] + self.margins_m[k])
+        if clearance[k] < 0.0:
+            self.stats.stops += 1
+            log.warning("guard stop: %s-%s at %.1f mm (margin %.1f mm)", *self.pairs[k], dist * 1e3,
+                        self.margins_m[k] * 1e3)
+            return GuardStatus("stop", self.pairs[k], dist, self.pairs[k])
+        d = clearance + self.margins_m
+        j = int(np.argmin(d))
+        return GuardStatus("ok", None, float(d[j]), self.pairs[j])
+
+    # plans --------------------------------------------------------------------------------------
+
+    def _configs(self, move_or_pose, t: np.ndarray, base, robot: str) -> np.ndarray:
+        """(K, n) joint angles of one robot at the times ``t`` from a planned move or a fixed pose."""
+        if robot == "humanoid":
+            all_names, to_vec = HUMANOID_JOINT_NAMES, humanoid_vector
+        else:
+            all_names, to_vec = KATANA_MOTOR_NAMES, placer_vector
+        if not isinstance(move_or_pose, PlannedMove):
+            return np.broadcast_to(to_vec(move_or_pose), (t.size, len(all_names)))
+        move = move_or_pose
+        idx = []
+        cols = []
+        for j, name in enumerate(move.names):
+            if name == KATANA_GRIPPER_NAME:
+                continue
+            if name not in all_names:
+                raise ValueError(f"check_plan: {robot} move has unknown joint '{name}'")
+            idx.append(all_names.index(name))
+            cols.append(j)
+        missing = [n for n in all_names if n not in move.names and not n.startswith("eyes_")]
+        if missing and base is None:
+            raise ValueError(f"check_plan: the {robot} move does not cover {', '.join(missing)}; "
+                             f"give the {robot} pose the other joints hold")
+        out = np.empty((t.size, len(all_names)))
+        out[:] = 0.0 if base is None else to_vec(base)
+        samples = move.sample_at(t).position_deg
+        out[:, idx] = samples[:, cols]
+        return out
+
+    def check_plan(
+        self,
+        humanoid_move: PlannedMove | Mapping[str, float] | np.ndarray,
+        placer_move: PlannedMove | Mapping[str, float] | np.ndarray,
+        dt_s: float = 0.02,
+        humanoid_pose: Mapping[str, float] | np.ndarray | None = None,
+        placer_pose: Mapping[str, float] | np.ndarray | None = None,
+        allow_start_violation: bool = False,
+    ) -> PlanCheck:
+        """Check a move of both robots (or of one while the other holds a pose) along its whole time.
+
+        Each robot is given by a :class:`PlannedMove` (its joints; others from ``*_pose``) or a fixed
+        pose. The trajectory is sampled every ``dt_s``; between two samples a pair's distance is
+        bounded below by ``(d_k + d_k+1 - sweep) / 2``, where sweep is how far the two bodies' end
+        points moved (times ``sweep_factor``), and that bound must stay at least margin +
+        ``plan_clearance_m``. With ``allow_start_violation`` (retreats), a pair already closer than
+        that at the start passes as long as it gets no closer than it started.
+        """
+        dt = float(dt_s)
+        if not math.isfinite(dt) or dt <= 0:
+            raise ValueError(f"check_plan: dt_s is {dt_s} (must be finite and > 0)")
+        duration = max(
+            (m.duration_s for m in (humanoid_move, placer_move) if isinstance(m, PlannedMove)), default=0.0
+        )
+        k = int(math.floor(duration / dt + 1e-9)) + 1
+        t = np.arange(k) * dt
+        if t[-1] < duration - 1e-12:
+            t = np.append(t, duration)
+        qh = self._configs(humanoid_move, t, humanoid_pose, "humanoid")
+        qp = self._configs(placer_move, t, placer_pose, "placer")
+        p0, p1 = self.model.capsules(qh, qp)
+        d = self._distances_from_capsules(p0, p1)  # (K, P)
+        threshold = self.margins_m + self.plan_clearance_m
+        if allow_start_violation:
+            threshold = np.minimum(threshold, d[0] - 1e-4)
+        # lower bound of each pair's distance over each interval between samples
+        if t.size > 1:
+            step = np.maximum(np.linalg.norm(np.diff(p0, axis=0), axis=-1),
+                              np.linalg.norm(np.diff(p1, axis=0), axis=-1))  # (K-1, C)
+            step = np.concatenate([step, np.zeros((step.shape[0], 1))], axis=1)  # index -1: a box
+            sweep = self.sweep_factor * (step[:, self._pair_bodies[:, 0]] + step[:, self._pair_bodies[:, 1]])
+            lower = np.minimum(np.minimum(d[:-1], d[1:]), 0.5 * (d[:-1] + d[1:] - sweep))
+            bound = np.concatenate([lower, d[-1:]], axis=0)
+        else:
+            bound = d
+        self.stats.plans_checked += 1
+        flat_min = int(np.argmin(d))
+        kmin, pmin = divmod(flat_min, d.shape[1])
+        bad = bound < threshold
+        if not bad.any():
+            return PlanCheck(True, None, None, None, float(d[kmin, pmin]), self.pairs[pmin], t.size)
+        self.stats.plans_rejected += 1
+        kv = int(np.argmax(bad.any(axis=1)))
+        pv = int(np.argmax(np.where(bad[kv], threshold - bound[kv], -np.inf)))
+        log.info("plan rejected: %s-%s at t=%.3f s (%.1f mm < %.1f mm)", *self.pairs[pv], t[kv],
+                 bound[kv, pv] * 1e3, threshold[pv] * 1e3)
+        return PlanCheck(False, float(t[kv]), self.pairs[pv], float(bound[kv, pv]), float(d[kmin, pmin]),
+                         self.pairs[pmin], t.size)
+
+    # retreat ------------------------------------------------------------------------------------
+
+    def retreat_plan(
+        self,
+        humanoid_deg: Mapping[str, float],
+        placer_deg: Mapping[str, float],
+        humanoid_limits: JointLimits,
+        placer_limits: JointLimits,
+        safe: SafePoses = DEFAULT_SAFE_POSES,
+        dt_s: float = 0.02,
+    ) -> RetreatPlan:
+        """Plan both robots (at rest, at the given positions) to their safe poses, checked.
+
+        Tried in order: both together; the placer first, then the humanoid; the humanoid first,
+        then the placer. The first that passes :meth:`check_plan` (allowing the start to lie inside
+        the margin, never closer) is returned; :class:`GuardError` when none does.
+        """
+        h_now = {n: float(v) for n, v in humanoid_deg.items()}
+        p_now = {n: float(v) for n, v in placer_deg.items() if n != KATANA_GRIPPER_NAME}
+        h_goal = _goal(humanoid_limits, h_now, safe.humanoid_deg, "humanoid")
+        p_goal = _goal(placer_limits, p_now, safe.placer_deg, "placer")
+        h_start = _goal(humanoid_limits, h_now, {}, "humanoid")
+        p_start = _goal(placer_limits, p_now, {}, "placer")
+        self.stats.retreats_planned += 1
+
+        def move(lim, a, b, label):
+            return plan(lim, a, b, label=label)
+
+        candidates: list[tuple[str, list[tuple[PlannedMove, PlannedMove]]]] = []
+        try:
+            both = plan_synchronised([
+                move(humanoid_limits, h_start, h_goal, "humanoid retreat"),
+                move(placer_limits, p_start, p_goal, "placer retreat"),
+            ])
+            candidates.append(("together", [(both[0], both[1])]))
+            hold_h0 = move(humanoid_limits, h_start, h_start, "humanoid hold")
+            hold_p1 = move(placer_limits, p_goal, p_goal, "placer hold")
+            hold_p0 = move(placer_limits, p_start, p_start, "placer hold")
+            hold_h1 = move(humanoid_limits, h_goal, h_goal, "humanoid hold")
+            pm = move(placer_limits, p_start, p_goal, "placer retreat")
+            hm = move(humanoid_limits, h_start, h_goal, "humanoid retreat")
+            candidates.append(("placer first", [(hold_h0, pm), (hm, hold_p1)]))
+            candidates.append(("humanoid first", [(hm, hold_p0), (hold_h1, pm)]))
+        except TrajectoryError as exc:
+            raise GuardError(f"retreat: cannot plan to the safe poses: {exc}") from None
+
+        failures = []
+        for strategy, stages in candidates:
+            checks = []
+            h_pose, p_pose = dict(h_now), dict(p_now)
+            for hm_, pm_ in stages:
+                chk = self.check_plan(hm_, pm_, dt_s, humanoid_pose=_complete(h_pose, HUMANOID_JOINT_NAMES),
+                                      placer_pose=_complete(p_pose, KATANA_MOTOR_NAMES), allow_start_violation=True)
+                checks.append(chk)
+                if not chk.ok:
+                    break
+                h_pose = {**h_pose, **dict(zip(hm_.names, hm_.end_deg, strict=True))}
+                p_pose = {**p_pose, **dict(zip(pm_.names, pm_.end_deg, strict=True))}
+            if all(c.ok for c in checks) and len(checks) == len(stages):
+                log.info("retreat planned (%s)", strategy)
+                return RetreatPlan(stages, strategy, checks)
+            bad = checks[-1]
+            failures.append(f"{strategy}: {bad.pair} at t={bad.first_violation_t_s:.2f} s")
+        raise GuardError("retreat: no way to the safe poses passes the guard (" + "; ".join(failures) + ")")
+
+
+def _complete(pose: Mapping[str, float], names: Sequence[str]) -> dict[str, float]:
+    return {n: float(pose.get(n, 0.0)) for n in names}
+
+
+def _goal(limits: JointLimits, now: Mapping[str, float], safe: Mapping[str, float], robot: str) -> np.ndarray:
+    out = []
+    for name in limits.names:
+        if name in safe:
+            out.append(float(safe[name]))
+        elif name in now:
+            out.append(now[name])
+        else:
+            raise GuardError(f"retreat: no current position of {robot} joint '{name}'")
+    return np.array(out)

@@ -1,0 +1,567 @@
+"""Jerk-limited joint trajectories (ruckig): planning, synchronised moves, braking, and stepping.
+
+All quantities are in the toolkit's joint units: positions in degrees, velocities in deg/s,
+accelerations in deg/s^2 and jerks in deg/s^3 (ruckig is unit-agnostic, so degrees go straight
+through). A move is planned offline with ``Ruckig.calculate`` into a :class:`PlannedMove` that can
+be evaluated at any time, sampled on a grid (for the collision guard) and stepped at the control
+rate by a :class:`TrajectoryRunner` that waits only through a ``Clock``.
+
+Moves of several robots are made to finish together by planning each alone, then replanning all of
+them with ``minimum_duration`` set to the longest duration (:func:`plan_synchronised`). A stop
+brakes from the current state to zero velocity within the same limits, using ruckig's velocity
+interface (:func:`plan_stop`). Bad input (non-finite numbers, negative limits, mismatched lengths,
+targets outside the joint limits, errors raised by ruckig) becomes a :class:`TrajectoryError` whose
+message names the joint and the field.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from ruckig import (
+    ControlInterface,
+    InputParameter,
+    Result,
+    Ruckig,
+    RuckigError,
+    Synchronization,
+    Trajectory,
+)
+
+from drivers.base import Clock
+
+log = logging.getLogger(__name__)
+
+# Slack on limit checks, in the units of each field; ruckig itself meets its limits to ~1e-12.
+_POSITION_TOL_DEG = 1e-6
+# Durations of robots in one synchronised move must agree to this (s).
+_SYNC_TOL_S = 1e-6
+
+
+class TrajectoryError(ValueError):
+    """A trajectory could not be planned from the given input; the message names joint and field."""
+
+
+# --------------------------------------------------------------------------------------------------
+# Limits
+# --------------------------------------------------------------------------------------------------
+
+
+def _as_vector(values, n: int, field_name: str, names: Sequence[str]) -> np.ndarray:
+    try:
+        arr = np.asarray(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise TrajectoryError(f"{field_name}: not a vector of numbers ({exc})") from None
+    if arr.shape[0] != n:
+        raise TrajectoryError(f"{field_name}: {arr.shape[0]} values for {n} joints ({', '.join(names)})")
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        i = int(bad[0])
+        raise TrajectoryError(f"{field_name}[{names[i]}] is {arr[i]} (must be finite)")
+    return arr
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Per-joint position range and velocity / acceleration / jerk limits of one robot.
+
+    Arrays are in the order of ``names``. Velocity, acceleration and jerk limits must be > 0
+    (a zero limit would make every move impossible, so it is refused at construction).
+    """
+
+    names: tuple[str, ...]
+    min_deg: np.ndarray
+    max_deg: np.ndarray
+    max_velocity_deg_s: np.ndarray
+    max_acceleration_deg_s2: np.ndarray
+    max_jerk_deg_s3: np.ndarray
+
+    def __post_init__(self) -> None:
+        names = tuple(str(n) for n in self.names)
+        if not names:
+            raise TrajectoryError("joint limits: no joints")
+        if len(set(names)) != len(names):
+            raise TrajectoryError(f"joint limits: duplicate joint names in {names}")
+        object.__setattr__(self, "names", names)
+        n = len(names)
+        for fname in ("min_deg", "max_deg", "max_velocity_deg_s", "max_acceleration_deg_s2", "max_jerk_deg_s3"):
+            arr = _as_vector(getattr(self, fname), n, fname, names)
+            arr.setflags(write=False)
+            object.__setattr__(self, fname, arr)
+        for fname in ("max_velocity_deg_s", "max_acceleration_deg_s2", "max_jerk_deg_s3"):
+            arr = getattr(self, fname)
+            bad = np.flatnonzero(arr <= 0)
+            if bad.size:
+                i = int(bad[0])
+                raise TrajectoryError(f"{fname}[{names[i]}] is {arr[i]} (must be > 0)")
+        bad = np.flatnonzero(self.min_deg > self.max_deg)
+        if bad.size:
+            i = int(bad[0])
+            raise TrajectoryError(
+                f"position range of {names[i]}: min_deg {self.min_deg[i]} > max_deg {self.max_deg[i]}"
+            )
+
+    @property
+    def n(self) -> int:
+        return len(self.names)
+
+    @classmethod
+    def from_tables(
+        cls,
+        names: Sequence[str],
+        position_deg: Mapping[str, tuple[float, float]],
+        velocity_deg_s: Mapping[str, float] | float,
+        acceleration_deg_s2: Mapping[str, float] | float,
+        jerk_deg_s3: Mapping[str, float] | float,
+    ) -> JointLimits:
+        """Build limits for ``names`` from per-joint tables (a scalar applies to every joint)."""
+
+        def pick(table, name: str, what: str):
+            if isinstance(table, Mapping):
+                if name not in table:
+                    raise TrajectoryError(f"{what}: no entry for joint {name}")
+                return table[name]
+            return table
+
+        lo, hi = [], []
+        for name in names:
+            rng = pick(position_deg, name, "position_deg")
+            try:
+                a, b = rng
+            except (TypeError, ValueError):
+                raise TrajectoryError(f"position_deg[{name}] is {rng!r} (expected (min, max))") from None
+            lo.append(a)
+            hi.append(b)
+        return cls(
+            names=tuple(names),
+            min_deg=np.array(lo, dtype=float),
+            max_deg=np.array(hi, dtype=float),
+            max_velocity_deg_s=np.array([pick(velocity_deg_s, n, "velocity_deg_s") for n in names], float),
+            max_acceleration_deg_s2=np.array(
+                [pick(acceleration_deg_s2, n, "acceleration_deg_s2") for n in names], float
+            ),
+            max_jerk_deg_s3=np.array([pick(jerk_deg_s3, n, "jerk_deg_s3") for n in names], float),
+        )
+
+    def subset(self, names: Sequence[str]) -> JointLimits:
+        """The limits of some of the joints, in the order given."""
+        idx = []
+        for name in names:
+            if name not in self.names:
+                raise TrajectoryError(f"joint {name} is not one of {', '.join(self.names)}")
+            idx.append(self.names.index(name))
+        ix = np.array(idx, dtype=int)
+        return JointLimits(
+            tuple(names),
+            self.min_deg[ix],
+            self.max_deg[ix],
+            self.max_velocity_deg_s[ix],
+            self.max_acceleration_deg_s2[ix],
+            self.max_jerk_deg_s3[ix],
+        )
+
+    def scaled(self, speed_factor: float) -> JointLimits:
+        """Limits for a slower (or faster) motion: velocity x f, acceleration x f^2, jerk x f^3."""
+        f = float(speed_factor)
+        if not math.isfinite(f) or f <= 0:
+            raise TrajectoryError(f"speed_factor is {speed_factor} (must be finite and > 0)")
+        return JointLimits(
+            self.names,
+            self.min_deg,
+            self.max_deg,
+            self.max_velocity_deg_s * f,
+            self.max_acceleration_deg_s2 * f * f,
+            self.max_jerk_deg_s3 * f**3,
+        )
+
+    def vector(self, positions_deg: Mapping[str, float] | Sequence[float], field_name: str) -> np.ndarray:
+        """A position vector in the order of ``names`` from a mapping (by name) or a sequence."""
+        if isinstance(positions_deg, Mapping):
+            missing = [n for n in self.names if n not in positions_deg]
+            if missing:
+                raise TrajectoryError(f"{field_name}: no value for joint {missing[0]}")
+            positions_deg = [positions_deg[n] for n in self.names]
+        return _as_vector(positions_deg, self.n, field_name, self.names)
+
+    def check_positions(self, positions_deg: np.ndarray, field_name: str, tol_deg: float = _POSITION_TOL_DEG):
+        """Raise :class:`TrajectoryError` when a position lies outside its joint range."""
+        low = np.flatnonzero(positions_deg < self.min_deg - tol_deg)
+        high = np.flatnonzero(positions_deg > self.max_deg + tol_deg)
+        if low.size or high.size:
+            i = int(low[0]) if low.size else int(high[0])
+            raise TrajectoryError(
+                f"{field_name}[{self.names[i]}] = {positions_deg[i]:.4f} deg is outside the joint range "
+                f"[{self.min_deg[i]:.4f}, {self.max_deg[i]:.4f}]"
+            )
+
+
+# --------------------------------------------------------------------------------------------------
+# Planned moves
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MoveRequest:
+    """What to plan: from a current state (velocity/acceleration default to rest) to a target at rest."""
+
+    limits: JointLimits
+    start_deg: np.ndarray
+    target_deg: np.ndarray
+    start_velocity_deg_s: np.ndarray | None = None
+    start_acceleration_deg_s2: np.ndarray | None = None
+    minimum_duration_s: float | None = None
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class TrajectorySamples:
+    """A move sampled on a time grid: ``t_s`` (K,), and (K, n) arrays per quantity."""
+
+    t_s: np.ndarray
+    position_deg: np.ndarray
+    velocity_deg_s: np.ndarray
+    acceleration_deg_s2: np.ndarray
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """One tick's command for one robot: time since the start of the move, and the joint state."""
+
+    t_s: float
+    position_deg: np.ndarray
+    velocity_deg_s: np.ndarray
+    acceleration_deg_s2: np.ndarray
+    names: tuple[str, ...]
+
+    def as_dict(self) -> dict[str, float]:
+        return {n: float(v) for n, v in zip(self.names, self.position_deg, strict=True)}
+
+
+@dataclass
+class PlannedMove:
+    """A planned jerk-limited move. ``at_time`` holds the end state after ``duration_s``."""
+
+    limits: JointLimits
+    start_deg: np.ndarray
+    target_deg: np.ndarray
+    duration_s: float
+    kind: str  # "position" (to a target at rest) or "stop" (brake to zero velocity)
+    label: str = ""
+    _trajectory: Trajectory | None = field(default=None, repr=False)
+    _request: MoveRequest | None = field(default=None, repr=False)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.limits.names
+
+    @property
+    def end_deg(self) -> np.ndarray:
+        """Where the move comes to rest (the target, or where a stop ends)."""
+        return self.at_time(self.duration_s)[0]
+
+    def at_time(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position_deg, velocity_deg_s, acceleration_deg_s2) at ``t_s`` seconds after the start."""
+        n = self.limits.n
+        if self._trajectory is None:  # a move of zero length: at rest at the start
+            return self.start_deg.copy(), np.zeros(n), np.zeros(n)
+        t = min(max(float(t_s), 0.0), self.duration_s)
+        p, v, a = self._trajectory.at_time(t)
+        return np.asarray(p, float), np.asarray(v, float), np.asarray(a, float)
+
+    def sample(self, dt_s: float, include_end: bool = True) -> TrajectorySamples:
+        """The move on the grid 0, dt, 2 dt, ... (and the end time when ``include_end``)."""
+        dt = float(dt_s)
+        if not math.isfinite(dt) or dt <= 0:
+            raise TrajectoryError(f"sample: dt_s is {dt_s} (must be finite and > 0)")
+        k = int(math.floor(self.duration_s / dt + 1e-9)) + 1
+        t = np.arange(k, dtype=float) * dt
+        if include_end and (t[-1] < self.duration_s - 1e-12):
+            t = np.append(t, self.duration_s)
+        return self.sample_at(t)
+
+    def sample_at(self, t_s: np.ndarray) -> TrajectorySamples:
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        n = self.limits.n
+        pos = np.empty((t.size, n))
+        vel = np.empty((t.size, n))
+        acc = np.empty((t.size, n))
+        for i, ti in enumerate(t):
+            pos[i], vel[i], acc[i] = self.at_time(ti)
+        return TrajectorySamples(t, pos, vel, acc)
+
+    def setpoint(self, t_s: float) -> Setpoint:
+        p, v, a = self.at_time(t_s)
+        return Setpoint(min(max(float(t_s), 0.0), self.duration_s), p, v, a, self.limits.names)
+
+    def position_extrema_deg(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-joint (min, max) position reached over the whole move."""
+        if self._trajectory is None:
+            return self.start_deg.copy(), self.start_deg.copy()
+        ext = self._trajectory.position_extrema
+        return np.array([e.min for e in ext]), np.array([e.max for e in ext])
+
+
+def _run_ruckig(inp: InputParameter, n: int, what: str, names: Sequence[str]) -> Trajectory:
+    traj = Trajectory(n)
+    try:
+        result = Ruckig(n).calculate(inp, traj)
+    except RuckigError as exc:
+        # ruckig names the DoF by index; translate it to the joint name.
+        msg = " ".join(str(exc).split())
+        for i in reversed(range(n)):
+            msg = msg.replace(f"DoF {i}", f"joint {names[i]}")
+        raise TrajectoryError(f"{what}: ruckig refused the input: {msg}") from None
+    if result not in (Result.Working, Result.Finished):
+        raise TrajectoryError(f"{what}: ruckig could not compute a trajectory ({result.name})")
+    return traj
+
+
+def _state(values, n: int, field_name: str, names) -> np.ndarray:
+    return np.zeros(n) if values is None else _as_vector(values, n, field_name, names)
+
+
+def plan_move(request: MoveRequest) -> PlannedMove:
+    """Plan a jerk-limited move to ``target_deg`` (at rest) within the limits of ``request.limits``.
+
+    The target must lie inside the joint ranges; so must the whole trajectory, except where the start
+    itself lies outside its range (then the joint may not move further out than its start).
+    """
+    lim = request.limits
+    n = lim.n
+    what = f"move{' ' + request.label if request.label else ''}"
+    start = _as_vector(request.start_deg, n, "start_deg", lim.names)
+    target = _as_vector(request.target_deg, n, "target_deg", lim.names)
+    v0 = _state(request.start_velocity_deg_s, n, "start_velocity_deg_s", lim.names)
+    a0 = _state(request.start_acceleration_deg_s2, n, "start_acceleration_deg_s2", lim.names)
+    lim.check_positions(target, "target_deg")
+    min_dur = request.minimum_duration_s
+    if min_dur is not None and (not math.isfinite(min_dur) or min_dur < 0):
+        raise TrajectoryError(f"{what}: minimum_duration_s is {min_dur} (must be finite and >= 0)")
+
+    if not np.any(v0) and not np.any(a0) and np.allclose(start, target, rtol=0, atol=1e-12) and not min_dur:
+        return PlannedMove(lim, start, target.copy(), 0.0, "position", request.label, None, request)
+
+    inp = InputParameter(n)
+    inp.current_position = start.tolist()
+    inp.current_velocity = v0.tolist()
+    inp.current_acceleration = a0.tolist()
+    inp.target_position = target.tolist()
+    inp.target_velocity = [0.0] * n
+    inp.target_acceleration = [0.0] * n
+    inp.max_velocity = lim.max_velocity_deg_s.tolist()
+    inp.max_acceleration = lim.max_acceleration_deg_s2.tolist()
+    inp.max_jerk = lim.max_jerk_deg_s3.tolist()
+    inp.synchronization = Synchronization.Time
+    if min_dur:
+        inp.minimum_duration = float(min_dur)
+    traj = _run_ruckig(inp, n, what, lim.names)
+    move = PlannedMove(lim, start, target.copy(), float(traj.duration), "position", request.label, traj, request)
+
+    lo, hi = move.position_extrema_deg()
+    allowed_lo = np.minimum(lim.min_deg, start) - _POSITION_TOL_DEG
+    allowed_hi = np.maximum(lim.max_deg, start) + _POSITION_TOL_DEG
+    out = np.flatnonzero((lo < allowed_lo) | (hi > allowed_hi))
+    if out.size:
+        i = int(out[0])
+        raise TrajectoryError(
+            f"{what}: joint {lim.names[i]} would overshoot its range [{lim.min_deg[i]:.4f}, "
+            f"{lim.max_deg[i]:.4f}] (reaches [{lo[i]:.4f}, {hi[i]:.4f}] deg) from its start velocity"
+        )
+    return move
+
+
+def plan(
+    limits: JointLimits,
+    start_deg,
+    target_deg,
+    start_velocity_deg_s=None,
+    start_acceleration_deg_s2=None,
+    minimum_duration_s: float | None = None,
+    label: str = "",
+) -> PlannedMove:
+    """Shorthand for :func:`plan_move`; positions may be sequences or mappings by joint name."""
+    return plan_move(
+        MoveRequest(
+            limits,
+            limits.vector(start_deg, "start_deg"),
+            limits.vector(target_deg, "target_deg"),
+            start_velocity_deg_s,
+            start_acceleration_deg_s2,
+            minimum_duration_s,
+            label,
+        )
+    )
+
+
+def plan_synchronised(moves: Sequence[MoveRequest | PlannedMove]) -> list[PlannedMove]:
+    """Plan several robots' moves so that all of them finish at the same time.
+
+    Each move is planned alone; then every move is replanned with ``minimum_duration`` set to the
+    longest of the durations. A start with velocity can make a move unable to take exactly that long,
+    so the replanning repeats (a few times at most) until the durations agree.
+    """
+    requests: list[MoveRequest] = []
+    for i, m in enumerate(moves):
+        if isinstance(m, PlannedMove):
+            if m._request is None:
+                raise TrajectoryError(f"plan_synchronised: move {i} ({m.kind}) cannot be replanned")
+            requests.append(m._request)
+        elif isinstance(m, MoveRequest):
+            requests.append(m)
+        else:
+            raise TrajectoryError(f"plan_synchronised: move {i} is a {type(m).__name__}, not a MoveRequest")
+    if not requests:
+        return []
+    planned = [plan_move(r) for r in requests]
+    for _ in range(4):
+        longest = max(p.duration_s for p in planned)
+        if longest == 0.0 or all(abs(p.duration_s - longest) <= _SYNC_TOL_S for p in planned):
+            return planned
+        planned = [
+            p if abs(p.duration_s - longest) <= _SYNC_TOL_S else plan_move(_with_min_duration(r, longest))
+            for p, r in zip(planned, requests, strict=True)
+        ]
+    durations = ", ".join(f"{p.label or i}: {p.duration_s:.6f} s" for i, p in enumerate(planned))
+    raise TrajectoryError(f"plan_synchronised: the moves cannot be made to finish together ({durations})")
+
+
+def _with_min_duration(r: MoveRequest, duration_s: float) -> MoveRequest:
+    own = r.minimum_duration_s or 0.0
+    return MoveRequest(
+        r.limits,
+        r.start_deg,
+        r.target_deg,
+        r.start_velocity_deg_s,
+        r.start_acceleration_deg_s2,
+        max(own, duration_s),
+        r.label,
+    )
+
+
+def plan_stop(
+    current_deg,
+    current_velocity_deg_s,
+    current_acceleration_deg_s2,
+    limits: JointLimits,
+    label: str = "stop",
+) -> PlannedMove:
+    """Brake from the current state to rest (velocity and acceleration zero) within the limits.
+
+    The stop uses ruckig's velocity interface (all joints time-synchronised to come to rest
+    together); its ``end_deg`` is where the robot will stand. A stop is never refused for leaving the
+    joint ranges: braking is always better than not braking, so an overshoot is only logged.
+    """
+    n = limits.n
+    pos = _as_vector(current_deg, n, "current_deg", limits.names)
+    vel = _as_vector(current_velocity_deg_s, n, "current_velocity_deg_s", limits.names)
+    acc = _as_vector(current_acceleration_deg_s2, n, "current_acceleration_deg_s2", limits.names)
+    if not np.any(vel) and not np.any(acc):
+        return PlannedMove(limits, pos, pos.copy(), 0.0, "stop", label, None, None)
+    inp = InputParameter(n)
+    inp.control_interface = ControlInterface.Velocity
+    inp.synchronization = Synchronization.Time
+    inp.current_position = pos.tolist()
+    inp.current_velocity = vel.tolist()
+    inp.current_acceleration = acc.tolist()
+    inp.target_velocity = [0.0] * n
+    inp.target_acceleration = [0.0] * n
+    inp.max_velocity = limits.max_velocity_deg_s.tolist()
+    inp.max_acceleration = limits.max_acceleration_deg_s2.tolist()
+    inp.max_jerk = limits.max_jerk_deg_s3.tolist()
+    traj = _run_ruckig(inp, n, label, limits.names)
+    move = PlannedMove(limits, pos, pos.copy(), float(traj.duration), "stop", label, traj, None)
+    end = move.end_deg
+    move.target_deg = end
+    lo, hi = move.position_extrema_deg()
+    out = np.flatnonzero((lo < np.minimum(limits.min_deg, pos)) | (hi > np.maximum(limits.max_deg, pos)))
+    if out.size:
+        i = int(out[0])
+        log.warning("%s: joint %s brakes past its range to %.3f deg", label, limits.names[i], end[i])
+    return move
+
+
+def plan_stops(setpoints: Sequence[Setpoint], limits: Sequence[JointLimits]) -> list[PlannedMove]:
+    """Brakes for several robots from their last commanded setpoints (as a runner returns them)."""
+    if len(setpoints) != len(limits):
+        raise TrajectoryError(f"plan_stops: {len(setpoints)} setpoints for {len(limits)} robots")
+    return [
+        plan_stop(sp.position_deg, sp.velocity_deg_s, sp.acceleration_deg_s2, lim, label=f"stop {i}")
+        for i, (sp, lim) in enumerate(zip(setpoints, limits, strict=True))
+    ]
+
+
+# --------------------------------------------------------------------------------------------------
+# Stepping at the control rate
+# --------------------------------------------------------------------------------------------------
+
+
+Sink = Callable[[Setpoint], None]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """How a run ended: ``completed`` (all moves reached their end) or stopped by the monitor."""
+
+    completed: bool
+    ticks: int
+    t_s: float  # trajectory time of the last setpoint sent
+    last_setpoints: list[Setpoint]
+    stopped_by: object | None = None  # what the monitor returned when it stopped the run
+
+
+class TrajectoryRunner:
+    """Steps planned moves at a fixed control rate on a ``Clock``.
+
+    On each tick it evaluates every move at the tick's trajectory time, hands each setpoint to its
+    sink, asks the optional monitor whether to go on, and sleeps until the next tick. Ticks are
+    scheduled on the grid ``t0 + k / rate_hz`` so that a slow tick does not make the move drift.
+    The last tick is exactly at the longest move's end.
+    """
+
+    def __init__(self, clock: Clock, rate_hz: float) -> None:
+        rate = float(rate_hz)
+        if not math.isfinite(rate) or rate <= 0:
+            raise TrajectoryError(f"TrajectoryRunner: rate_hz is {rate_hz} (must be finite and > 0)")
+        self.clock = clock
+        self.rate_hz = rate
+        self.dt_s = 1.0 / rate
+
+    def run(
+        self,
+        moves: Sequence[PlannedMove],
+        sinks: Sequence[Sink],
+        monitor: Callable[[float], object | None] | None = None,
+    ) -> RunResult:
+        """Run ``moves[i]`` into ``sinks[i]``; ``monitor(t_s)`` returning not-None stops the run.
+
+        The monitor is called after the setpoints of a tick are sent (it typically reads the
+        measured positions and asks the collision guard). On a stop the run returns at once with the
+        last setpoints sent, from which :func:`plan_stops` brakes.
+        """
+        if len(moves) != len(sinks):
+            raise TrajectoryError(f"TrajectoryRunner.run: {len(moves)} moves for {len(sinks)} sinks")
+        if not moves:
+            return RunResult(True, 0, 0.0, [])
+        duration = max(m.duration_s for m in moves)
+        t0 = self.clock.now()
+        k = 0
+        last: list[Setpoint] = []
+        while True:
+            t = min(k * self.dt_s, duration)
+            last = [m.setpoint(t) for m in moves]
+            for sink, sp in zip(sinks, last, strict=True):
+                sink(sp)
+            k += 1
+            if monitor is not None:
+                verdict = monitor(t)
+                if verdict is not None:
+                    log.info("run stopped at t=%.3f s of %.3f s: %s", t, duration, verdict)
+                    return RunResult(False, k, t, last, verdict)
+            if t >= duration:
+                return RunResult(True, k, t, last)
+            wait = t0 + k * self.dt_s - self.clock.now()
+            self.clock.sleep(max(0.0, wait))

@@ -1,0 +1,81 @@
+"""Camera settings as a device profile states them, and how each camera type is opened.
+
+``[cameras.<name>]`` tables in a profile become one of these dataclasses (chosen by ``type``):
+``v4l2`` is a real ``/dev/video*`` through OpenCV, ``virtual`` a camera registered in this process
+under a node name (see ``virtual.py``). ``[stereo]`` names the two cameras and the pairing skew.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from drivers.base import Clock
+from drivers.camera.base import BYTES_PER_PIXEL, Camera, StreamSettings
+
+
+@dataclass
+class CameraConfig(StreamSettings):
+    """The format, frame rate and buffer count asked for; the device may grant something else."""
+
+    def validate(self) -> None:
+        if self.width_px <= 0 or self.height_px <= 0:
+            raise ValueError(f"width_px, height_px: expected positive sizes, got {self.width_px}x{self.height_px}")
+        if len(self.pixelformat) != 4 or not self.pixelformat.isascii():
+            raise ValueError(f"pixelformat: expected a 4-character FourCC such as 'YUYV', got {self.pixelformat!r}")
+        if self.pixelformat not in BYTES_PER_PIXEL:
+            raise ValueError(f"pixelformat: expected one of {', '.join(BYTES_PER_PIXEL)}, got {self.pixelformat!r}")
+        if not self.fps > 0:
+            raise ValueError(f"fps: expected > 0, got {self.fps}")
+        if not 1 <= self.buffers <= 32:
+            raise ValueError(f"buffers: expected 1..32, got {self.buffers}")
+
+
+@dataclass
+class V4L2CameraConfig(CameraConfig):
+    """A V4L2 device: ``device`` is a path (``/dev/video0``) or an index."""
+
+    device: str | int = "/dev/video0"
+    timestamps: Literal["driver", "clock"] = "driver"
+
+
+@dataclass
+class VirtualCameraConfig(CameraConfig):
+    """A camera published in this process under ``node``."""
+
+    node: str = ""
+
+    def validate(self) -> None:
+        super().validate()
+        if not self.node:
+            raise ValueError("node: expected the name of a video node, got an empty string")
+
+
+@dataclass
+class StereoConfig:
+    """Which cameras form the stereo pair and how far apart (s) their timestamps may be."""
+
+    left: str = "left"
+    right: str = "right"
+    max_skew_s: float = 0.005
+    max_pending: int = 2
+
+    def validate(self) -> None:
+        if self.left == self.right:
+            raise ValueError(f"left, right: the two eyes must be different cameras, both are {self.left!r}")
+        if not 0 <= self.max_skew_s < 1.0:
+            raise ValueError(f"max_skew_s: expected a skew in [0, 1) s, got {self.max_skew_s}")
+        if self.max_pending < 1:
+            raise ValueError(f"max_pending: expected >= 1, got {self.max_pending}")
+
+
+def open_v4l2_camera(config: V4L2CameraConfig, *, name: str, clock: Clock) -> Camera:
+    from drivers.camera.opencv import OpenCVCamera
+
+    return OpenCVCamera(config.device, name=name, clock=clock, timestamps=config.timestamps)
+
+
+def open_virtual_camera(config: VirtualCameraConfig, *, name: str, clock: Clock) -> Camera:
+    from drivers.camera.virtual import open_node
+
+    return open_node(config.node)

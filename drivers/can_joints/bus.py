@@ -1,0 +1,1003 @@
+"""``JointBus``: the humanoid's joints on a CAN bus (iCub MC4-style boards) through python-can.
+
+The bus is opened from configuration (``can.Bus(interface=..., channel=..., bitrate=...)``), so the
+same driver runs on ``virtual`` (simulation), ``socketcan``, ``slcan``, ``pcan`` and the others.
+
+Receive path. Boards broadcast each address's two joint positions every 5 ms. The driver keeps the
+latest position of every joint as a :class:`~drivers.base.Reading` stamped with ``clock.now()`` at
+receipt, and a per-joint sequence number. Two receive modes, chosen by ``CanJointsConfig.receive``:
+
+* ``"thread"``: a python-can ``Notifier`` thread decodes frames as they arrive (hardware, or any
+  real-time run on ``MonotonicClock``).
+* ``"poll"``: no thread; the driver drains the bus with ``bus.recv(0)`` at the start of every public
+  call, while it waits for a reply, and on every tick of the clock (it registers a listener on
+  clocks that have ``add_listener``, such as ``ManualClock``). In a lockstep simulation, where time
+  only moves through ``Clock.sleep``, everything then happens in the caller's thread in a fixed
+  order, so a seeded run is reproducible.
+
+``"auto"`` (the default) picks ``"poll"`` for clocks with ``add_listener`` and ``"thread"`` otherwise.
+
+Staleness. A joint whose latest position is older than ``stale_after_s`` (or that has none) is
+stale: :meth:`JointBus.position` raises :class:`StaleReadingError` instead of handing back an old
+value, and moves of stale joints are refused.
+
+Commands. :meth:`JointBus.move_to` checks every target and speed against the profile's limits before
+any frame is sent, and refuses (``LimitError``) or clamps, per ``limit_policy``. Moves are
+non-blocking POSITION_MOVE commands; with ``verify_commands`` the driver reads each target back
+(GET_DESIRED_POSITION) and resends it when a frame was lost. Polling requests wait for their reply
+with a timeout and retries, through ``Clock.sleep``. A bus-off error frame or a failed send puts the
+device in ``FAULT``; :meth:`~drivers.base.Device.recover` waits for fresh data from every joint.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections import Counter
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from drivers.base import (
+    Clock,
+    Device,
+    DeviceError,
+    DeviceFault,
+    DeviceTimeout,
+    LimitError,
+    MonotonicClock,
+    NotConnectedError,
+    ProtocolError,
+    Reading,
+)
+from drivers.can_joints import codec
+from drivers.can_joints.codec import Command, ControlMode, PollingReply, PollingRequest, PositionBroadcast
+from drivers.can_joints.units import DEFAULT_TICKS_PER_DEG, JointScale
+
+log = logging.getLogger(__name__)
+
+LIMIT_POLICIES = ("refuse", "clamp")
+RECEIVE_MODES = ("auto", "thread", "poll")
+SEND_TIMEOUT_S = 0.1
+RESEND_BCAST_EVERY_S = 0.1
+DIRECT_MIN_PERIOD_S = 0.01  # the shortest interval a position-direct step is judged over
+DIRECT_SPEED_TOLERANCE = 1.05
+
+# SocketCAN error classes (the arbitration id of an error frame)
+CAN_ERR_BUSOFF = 0x040
+CAN_ERR_RESTARTED = 0x100
+
+
+class StaleReadingError(DeviceTimeout):
+    """A joint's latest position is missing or older than the allowed age."""
+
+
+class ConfigError(ValueError):
+    """A ``can_joints`` configuration field is invalid; the message names the field."""
+
+
+# ---------------------------------------------------------------------------------------------
+# configuration
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """Where a joint lives on the bus and what it may do."""
+
+    address: int
+    axis: int
+    min_deg: float
+    max_deg: float
+    max_speed_deg_s: float
+    encoder_ticks_per_deg: float = DEFAULT_TICKS_PER_DEG
+    zero_deg: float = 0.0
+
+    @property
+    def scale(self) -> JointScale:
+        return JointScale(self.encoder_ticks_per_deg, self.zero_deg)
+
+
+JOINT_SPEC_FIELDS = ("address", "axis", "min_deg", "max_deg", "max_speed_deg_s", "encoder_ticks_per_deg", "zero_deg")
+
+
+@dataclass(frozen=True)
+class CanJointsConfig:
+    """Everything the driver needs: the python-can bus, the joint map and the behaviour knobs."""
+
+    joints: Mapping[str, JointSpec]
+    interface: str = "virtual"
+    channel: str = "can0"
+    bitrate: int = 1_000_000
+    bus_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    host_address: int = codec.HOST_ADDRESS
+    stale_after_s: float = 0.05
+    limit_policy: str = "refuse"
+    broadcast_mask: int = codec.BCAST_POSITION
+    reply_timeout_s: float = 0.02
+    retries: int = 3
+    poll_step_s: float = 0.001
+    connect_timeout_s: float = 1.0
+    receive: str = "auto"
+    verify_commands: bool = True
+    send_limits_on_connect: bool = True
+    stop_repeats: int = 3
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(self.joints)
+
+    @property
+    def addresses(self) -> tuple[int, ...]:
+        return tuple(sorted({s.address for s in self.joints.values()}))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str = "can_joints") -> CanJointsConfig:
+        """Build from a parsed TOML table; every error names ``where`` and the field."""
+        return _from_dict(cls, data, where)
+
+
+def _err(where: str, fld: str, problem: str) -> ConfigError:
+    return ConfigError(f"{where}.{fld}: {problem}")
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_num(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+_DEFAULT_WHERE = "can_joints"
+
+
+def _validate(cfg: CanJointsConfig, where: str = _DEFAULT_WHERE) -> None:
+    if not isinstance(cfg.joints, Mapping) or not cfg.joints:
+        raise _err(where, "joints", "must map at least one joint name to its spec")
+    if not isinstance(cfg.interface, str) or not cfg.interface:
+        raise _err(where, "interface", f"must be a python-can interface name, got {cfg.interface!r}")
+    if not _is_int(cfg.bitrate) or cfg.bitrate <= 0:
+        raise _err(where, "bitrate", f"must be a positive integer, got {cfg.bitrate!r}")
+    if not isinstance(cfg.bus_kwargs, Mapping):
+        raise _err(where, "bus_kwargs", "must be a table of python-can keyword arguments")
+    if not _is_int(cfg.host_address) or not 0 <= cfg.host_address <= codec.MAX_ADDRESS:
+        raise _err(where, "host_address", f"must be 0..15, got {cfg.host_address!r}")
+    for fld in ("stale_after_s", "reply_timeout_s", "poll_step_s", "connect_timeout_s"):
+        v = getattr(cfg, fld)
+        if not _is_num(v) or v <= 0:
+            raise _err(where, fld, f"must be a positive number of seconds, got {v!r}")
+    if cfg.limit_policy not in LIMIT_POLICIES:
+        raise _err(where, "limit_policy", f"must be one of {', '.join(LIMIT_POLICIES)}, got {cfg.limit_policy!r}")
+    if cfg.receive not in RECEIVE_MODES:
+        raise _err(where, "receive", f"must be one of {', '.join(RECEIVE_MODES)}, got {cfg.receive!r}")
+    if not _is_int(cfg.broadcast_mask) or not 0 <= cfg.broadcast_mask <= 0x7FFFFFFF:
+        raise _err(where, "broadcast_mask", f"must be a non-negative int32, got {cfg.broadcast_mask!r}")
+    if not cfg.broadcast_mask & codec.BCAST_POSITION:
+        raise _err(where, "broadcast_mask", "must enable the POSITION broadcast (bit 0)")
+    for fld in ("retries", "stop_repeats"):
+        v = getattr(cfg, fld)
+        if not _is_int(v) or v < (0 if fld == "retries" else 1):
+            raise _err(where, fld, f"must be an integer >= {0 if fld == 'retries' else 1}, got {v!r}")
+    for fld in ("verify_commands", "send_limits_on_connect"):
+        if not isinstance(getattr(cfg, fld), bool):
+            raise _err(where, fld, f"must be true or false, got {getattr(cfg, fld)!r}")
+    slots: dict[tuple[int, int], str] = {}
+    for name, spec in cfg.joints.items():
+        jw = f"joints.{name}"
+        if not isinstance(name, str) or not name:
+            raise _err(where, "joints", f"joint names must be non-empty strings, got {name!r}")
+        if not isinstance(spec, JointSpec):
+            raise _err(where, jw, f"must be a JointSpec, got {type(spec).__name__}")
+        if not _is_int(spec.address) or not 1 <= spec.address <= codec.MAX_ADDRESS:
+            raise _err(where, f"{jw}.address", f"must be a board address 1..15, got {spec.address!r}")
+        if spec.address == cfg.host_address:
+            raise _err(where, f"{jw}.address", f"{spec.address} is the host's own address")
+        if spec.axis not in (0, 1) or not _is_int(spec.axis):
+            raise _err(where, f"{jw}.axis", f"must be 0 or 1, got {spec.axis!r}")
+        other = slots.get((spec.address, spec.axis))
+        if other is not None:
+            raise _err(where, f"{jw}", f"address {spec.address} axis {spec.axis} is already joint '{other}'")
+        slots[(spec.address, spec.axis)] = name
+        for fld in ("min_deg", "max_deg", "max_speed_deg_s", "encoder_ticks_per_deg", "zero_deg"):
+            if not _is_num(getattr(spec, fld)):
+                raise _err(where, f"{jw}.{fld}", f"must be a finite number, got {getattr(spec, fld)!r}")
+        if spec.min_deg >= spec.max_deg:
+            raise _err(where, f"{jw}.max_deg", f"must exceed min_deg ({spec.max_deg} <= {spec.min_deg})")
+        if spec.max_speed_deg_s <= 0:
+            raise _err(where, f"{jw}.max_speed_deg_s", f"must be positive, got {spec.max_speed_deg_s}")
+        if spec.encoder_ticks_per_deg == 0:
+            raise _err(where, f"{jw}.encoder_ticks_per_deg", "must not be zero")
+        scale = spec.scale
+        try:
+            scale.deg_to_ticks(spec.min_deg)
+            scale.deg_to_ticks(spec.max_deg)
+            scale.speed_to_wire(spec.max_speed_deg_s)
+        except LimitError as exc:
+            raise _err(where, jw, f"limits do not fit the wire format ({exc})") from None
+
+
+_TOP_FIELDS = {
+    "interface": str,
+    "channel": str,
+    "bitrate": int,
+    "bus_kwargs": dict,
+    "host_address": int,
+    "stale_after_s": float,
+    "limit_policy": str,
+    "broadcast_mask": int,
+    "reply_timeout_s": float,
+    "retries": int,
+    "poll_step_s": float,
+    "connect_timeout_s": float,
+    "receive": str,
+    "verify_commands": bool,
+    "send_limits_on_connect": bool,
+    "stop_repeats": int,
+}
+_JOINT_FIELD_TYPES = {
+    "address": int,
+    "axis": int,
+    "min_deg": float,
+    "max_deg": float,
+    "max_speed_deg_s": float,
+    "encoder_ticks_per_deg": float,
+    "zero_deg": float,
+}
+
+
+def _typed(value: object, kind: type, where: str, fld: str) -> Any:
+    if kind is float:
+        if not _is_num(value):
+            raise _err(where, fld, f"must be a finite number, got {value!r}")
+        return float(value)
+    if kind is int:
+        if not _is_int(value):
+            raise _err(where, fld, f"must be an integer, got {value!r}")
+        return value
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise _err(where, fld, f"must be true or false, got {value!r}")
+        return value
+    if kind is dict:
+        if not isinstance(value, Mapping):
+            raise _err(where, fld, f"must be a table, got {value!r}")
+        return dict(value)
+    if not isinstance(value, str):
+        raise _err(where, fld, f"must be a string, got {value!r}")
+    return value
+
+
+def _from_dict(cls, data: Mapping[str, Any], where: str) -> CanJointsConfig:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: must be a table, got {type(data).__name__}")
+    known = set(_TOP_FIELDS) | {"joints", "type", "encoder_ticks_per_deg", "zero_deg"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise _err(where, unknown[0], f"unknown field (known: {', '.join(sorted(known))})")
+    if "type" in data and data["type"] != "can_joints":
+        raise _err(where, "type", f"must be 'can_joints', got {data['type']!r}")
+    kwargs: dict[str, Any] = {}
+    for fld, kind in _TOP_FIELDS.items():
+        if fld in data:
+            kwargs[fld] = _typed(data[fld], kind, where, fld)
+    default_enc = _typed(
+        data.get("encoder_ticks_per_deg", DEFAULT_TICKS_PER_DEG), float, where, "encoder_ticks_per_deg"
+    )
+    default_zero = _typed(data.get("zero_deg", 0.0), float, where, "zero_deg")
+    joints_raw = data.get("joints")
+    if not isinstance(joints_raw, Mapping) or not joints_raw:
+        raise _err(where, "joints", "must be a table of joints (name -> {address, axis, min_deg, ...})")
+    joints: dict[str, JointSpec] = {}
+    for name, jd in joints_raw.items():
+        jw = f"joints.{name}"
+        if not isinstance(jd, Mapping):
+            raise _err(where, jw, f"must be a table, got {jd!r}")
+        bad = sorted(set(jd) - set(_JOINT_FIELD_TYPES))
+        if bad:
+            raise _err(where, f"{jw}.{bad[0]}", f"unknown field (known: {', '.join(JOINT_SPEC_FIELDS)})")
+        values: dict[str, Any] = {"encoder_ticks_per_deg": default_enc, "zero_deg": default_zero}
+        for fld, kind in _JOINT_FIELD_TYPES.items():
+            if fld in jd:
+                values[fld] = _typed(jd[fld], kind, where, f"{jw}.{fld}")
+            elif fld not in values:
+                raise _err(where, f"{jw}.{fld}", "is required")
+        joints[str(name)] = JointSpec(**values)
+    try:
+        return cls(joints=joints, **kwargs)
+    except ConfigError as exc:
+        # re-point the message at the caller's table (file, section)
+        msg = str(exc)
+        if msg.startswith(_DEFAULT_WHERE + "."):
+            msg = where + msg[len(_DEFAULT_WHERE) :]
+        raise ConfigError(msg) from None
+
+
+# Joint placement used by the built-in profiles: the head as in icub_head.ini (CanAddresses 1 2 3),
+# the torso (yaw, roll, pitch, YARP order) on 4-5 and the left arm on 6-9.
+HUMANOID_ADDRESS_MAP: dict[str, tuple[int, int]] = {
+    "neck_pitch": (1, 0),
+    "neck_roll": (1, 1),
+    "neck_yaw": (2, 0),
+    "eyes_tilt": (2, 1),
+    "eyes_version": (3, 0),
+    "eyes_vergence": (3, 1),
+    "torso_yaw": (4, 0),
+    "torso_roll": (4, 1),
+    "torso_pitch": (5, 0),
+    "l_shoulder_pitch": (6, 0),
+    "l_shoulder_roll": (6, 1),
+    "l_shoulder_yaw": (7, 0),
+    "l_elbow": (7, 1),
+    "l_wrist_prosup": (8, 0),
+    "l_wrist_pitch": (8, 1),
+    "l_wrist_yaw": (9, 0),
+}
+
+
+def humanoid_can_config(
+    names: Iterable[str],
+    limits_deg: Mapping[str, tuple[float, float]],
+    max_speed_deg_s: Mapping[str, float],
+    *,
+    encoder_ticks_per_deg: float = DEFAULT_TICKS_PER_DEG,
+    zero_deg: Mapping[str, float] | None = None,
+    **config_kwargs: Any,
+) -> CanJointsConfig:
+    """A config for some of the humanoid's joints on the :data:`HUMANOID_ADDRESS_MAP` placement."""
+    joints = {}
+    for n in names:
+        if n not in HUMANOID_ADDRESS_MAP:
+            raise ConfigError(f"can_joints.joints.{n}: no CAN address for this joint")
+        addr, axis = HUMANOID_ADDRESS_MAP[n]
+        lo, hi = limits_deg[n]
+        joints[n] = JointSpec(addr, axis, float(lo), float(hi), float(max_speed_deg_s[n]),
+                              encoder_ticks_per_deg, float((zero_deg or {}).get(n, 0.0)))
+    return CanJointsConfig(joints=joints, **config_kwargs)
+
+
+def head_torso_config(
+    limits_deg: Mapping[str, tuple[float, float]], max_speed_deg_s: Mapping[str, float], **kwargs: Any
+) -> CanJointsConfig:
+    names = [n for n in HUMANOID_ADDRESS_MAP if not n.startswith("l_")]
+    return humanoid_can_config(names, limits_deg, max_speed_deg_s, **kwargs)
+
+
+# ---------------------------------------------------------------------------------------------
+# the driver
+
+
+class _NotifierListener(can.Listener):
+    def __init__(self, owner: JointBus) -> None:
+        self._owner = owner
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._owner._handle(msg, self._owner.clock.now())
+
+    def on_error(self, exc: Exception) -> None:
+        self._owner._on_receive_error(exc)
+
+    def stop(self) -> None:
+        pass
+
+
+Listener = Callable[[str, Reading], None]
+
+
+class JointBus(Device):
+    """Joints on iCub-style CAN boards: latest timestamped positions, limit-checked moves, polling."""
+
+    def __init__(self, config: CanJointsConfig, clock: Clock | None = None, *, name: str = "can_joints") -> None:
+        super().__init__()
+        if not isinstance(config, CanJointsConfig):
+            raise TypeError(f"JointBus needs a CanJointsConfig, got {type(config).__name__}")
+        self.config = config
+        self.clock: Clock = clock if clock is not None else MonotonicClock()
+        self.name = name
+        self._specs: dict[str, JointSpec] = dict(config.joints)
+        self._scales = {n: s.scale for n, s in self._specs.items()}
+        self._slot_to_name = {(s.address, s.axis): n for n, s in self._specs.items()}
+        self._host = config.host_address
+        if config.receive == "auto":
+            self._mode = "poll" if callable(getattr(self.clock, "add_listener", None)) else "thread"
+        else:
+            self._mode = config.receive
+        self._lock = threading.RLock()
+        self._latest: dict[str, Reading[float]] = {}
+        self._seq: dict[str, int] = dict.fromkeys(self._specs, 0)
+        self._replies: dict[tuple[int, int], tuple[int, PollingReply]] = {}
+        self._reply_counter = 0
+        self._encoder_seq = 0
+        self._bus: can.BusABC | None = None
+        self._notifier: can.Notifier | None = None
+        self._tick_registered = False
+        self._listeners: list[Listener] = []
+        self._inhibit: str | None = None
+        self._modes: dict[str, ControlMode] = {}
+        self._direct_last: dict[str, tuple[float, float]] = {}
+        self.stats: Counter[str] = Counter()
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(self._specs)
+
+    @property
+    def receive_mode(self) -> str:
+        return self._mode
+
+    @property
+    def motion_inhibited(self) -> str | None:
+        return self._inhibit
+
+    def spec(self, name: str) -> JointSpec:
+        try:
+            return self._specs[name]
+        except KeyError:
+            raise KeyError(f"{self.name}: no joint named '{name}' (known: {', '.join(self._specs)})") from None
+
+    def limits_deg(self, name: str) -> tuple[float, float]:
+        s = self.spec(name)
+        return (s.min_deg, s.max_deg)
+
+    def max_speed_deg_s(self, name: str) -> float:
+        return self.spec(name).max_speed_deg_s
+
+    def add_listener(self, fn: Listener) -> None:
+        """``fn(name, reading)`` runs for every decoded joint position (in the receiving thread)."""
+        self._listeners.append(fn)
+
+    # ------------------------------------------------------------------ lifecycle hooks
+    def _open(self) -> None:
+        cfg = self.config
+        try:
+            bus = can.Bus(interface=cfg.interface, channel=cfg.channel, bitrate=cfg.bitrate, **dict(cfg.bus_kwargs))
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            raise DeviceError(
+                f"{self.name}: cannot open CAN interface {cfg.interface!r} channel {cfg.channel!r}: {exc}"
+            ) from exc
+        with self._lock:
+            self._latest.clear()
+            self._replies.clear()
+            self._seq = dict.fromkeys(self._specs, 0)
+            self._modes.clear()
+            self._direct_last.clear()
+        self._bus = bus
+        try:
+            if self._mode == "thread":
+                self._notifier = can.Notifier(bus, [_NotifierListener(self)], timeout=0.05)
+            elif not self._tick_registered:
+                self.clock.add_listener(self._on_tick)  # type: ignore[attr-defined]
+                self._tick_registered = True
+            self._send_bcast_policy()
+            if cfg.send_limits_on_connect:
+                self._send_limits()
+            missing = self._wait_fresh(dict.fromkeys(self._specs, 0), cfg.connect_timeout_s)
+            if missing:
+                raise DeviceTimeout(
+                    f"{self.name}: no position broadcast within {cfg.connect_timeout_s} s from joint(s) "
+                    + ", ".join(f"{n} (address {self._specs[n].address})" for n in missing)
+                )
+        except BaseException:
+            self._shutdown_bus()
+            raise
+
+    def _close(self) -> None:
+        self._shutdown_bus()
+
+    def _shutdown_bus(self) -> None:
+        notifier, bus = self._notifier, self._bus
+        self._notifier = None
+        self._bus = None
+        if notifier is not None:
+            notifier.stop(timeout=1.0)
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except can.CanError as exc:
+                log.warning("%s: error while shutting the CAN bus down: %s", self.name, exc)
+
+    def _activate(self) -> None:
+        self.set_control_mode(ControlMode.POSITION)
+
+    def _deactivate(self) -> None:
+        # Boards keep their position loop (an idle head would fall); commands are refused by the driver.
+        try:
+            self.stop()
+        except DeviceError as exc:
+            log.warning("%s: stop on deactivate failed: %s", self.name, exc)
+
+    def _recover(self) -> None:
+        if self._bus is None:
+            raise NotConnectedError(f"{self.name}: not connected")
+        with self._lock:
+            since = dict(self._seq)
+        self._send_bcast_policy()
+        missing = self._wait_fresh(since, self.config.connect_timeout_s)
+        if missing:
+            raise DeviceFault(f"{self.name}: still no position data from joint(s) {', '.join(missing)}")
+        log.info("%s: recovered, every joint is broadcasting again", self.name)
+
+    # ------------------------------------------------------------------ receive path
+    def _on_tick(self, t_s: float) -> None:
+        if self._bus is not None and self._mode == "poll":
+            self._drain()
+
+    def poll(self) -> int:
+        """Drain every frame waiting on the bus (poll mode); returns how many were handled."""
+        if self._mode != "poll" or self._bus is None:
+            return 0
+        return self._drain()
+
+    def _service(self) -> None:
+        if self._mode == "poll" and self._bus is not None:
+            self._drain()
+
+    def _drain(self, max_frames: int = 1_000_000) -> int:
+        bus = self._bus
+        if bus is None:
+            return 0
+        now = self.clock.now()
+        n = 0
+        while n < max_frames:
+            try:
+                msg = bus.recv(0)
+            except can.CanError as exc:
+                self._on_receive_error(exc)
+                break
+            if msg is None:
+                break
+            self._handle(msg, now)
+            n += 1
+        return n
+
+    def _on_receive_error(self, exc: Exception) -> None:
+        self.stats["receive_errors"] += 1
+        if self._bus is not None:
+            self.fault(f"CAN receive failed: {exc}")
+
+    def _handle(self, msg: can.Message, now: float) -> None:
+        stats = self.stats
+        stats["frames_received"] += 1
+        if msg.is_error_frame:
+            self._on_error_frame(msg)
+            return
+        if msg.is_extended_id or msg.is_remote_frame:
+            stats["frames_ignored"] += 1
+            return
+        try:
+            m = codec.decode_frame(msg.arbitration_id, msg.data, host_address=self._host)
+        except ProtocolError as exc:
+            stats["malformed"] += 1
+            log.debug("%s: ignoring malformed frame 0x%03X %s: %s", self.name, msg.arbitration_id, msg.data, exc)
+            return
+        if isinstance(m, PositionBroadcast):
+            updates = []
+            with self._lock:
+                for axis in (0, 1):
+                    name = self._slot_to_name.get((m.address, axis))
+                    if name is None:
+                        continue
+                    seq = self._seq[name] + 1
+                    self._seq[name] = seq
+                    r = Reading(self._scales[name].ticks_to_deg(m.ticks[axis]), now, seq)
+                    self._latest[name] = r
+                    updates.append((name, r))
+            if not updates:
+                stats["frames_ignored"] += 1
+                return
+            stats["broadcasts"] += 1
+            for fn in self._listeners:
+                for name, r in updates:
+                    fn(name, r)
+        elif isinstance(m, PollingReply):
+            stats["replies"] += 1
+            key = (m.address, int(m.command) | (codec.ODD_AXIS_BIT if m.axis else 0))
+            with self._lock:
+                self._reply_counter += 1
+                self._replies[key] = (self._reply_counter, m)
+        else:
+            stats["frames_ignored"] += 1
+
+    def _on_error_frame(self, msg: can.Message) -> None:
+        self.stats["error_frames"] += 1
+        if msg.arbitration_id & CAN_ERR_BUSOFF:
+            self.stats["bus_off"] += 1
+            self.fault("CAN bus-off reported by the interface")
+        elif msg.arbitration_id & CAN_ERR_RESTARTED:
+            log.info("%s: CAN controller restarted after bus-off", self.name)
+
+    # ------------------------------------------------------------------ sending and polling
+    def _send(self, frame: codec.Frame) -> None:
+        bus = self._bus
+        if bus is None:
+            raise NotConnectedError(f"{self.name}: not connected")
+        msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False)
+        try:
+            bus.send(msg, timeout=SEND_TIMEOUT_S)
+        except can.CanError as exc:
+            self.stats["send_errors"] += 1
+            self.fault(f"CAN send failed: {exc}")
+            raise DeviceFault(f"{self.name}: CAN send failed: {exc}") from exc
+        self.stats["frames_sent"] += 1
+
+    def _request(self, name: str, command: Command, *args: int) -> PollingRequest:
+        s = self.spec(name)
+        return PollingRequest(s.address, s.axis, command, tuple(args), sender=self._host)
+
+    def _send_request(self, req: PollingRequest) -> None:
+        self._send(codec.encode_request(req))
+
+    def _poll_many(self, requests: list[PollingRequest]) -> list[PollingReply]:
+        """Send every request, wait for all replies (through the clock), resend the missing ones."""
+        cfg = self.config
+        results: dict[int, PollingReply] = {}
+        pending = dict(enumerate(requests))
+        for attempt in range(cfg.retries + 1):
+            with self._lock:
+                marker = self._reply_counter
+            for req in pending.values():
+                self._send_request(req)
+            deadline = self.clock.now() + cfg.reply_timeout_s
+            while True:
+                self._service()
+                with self._lock:
+                    for i, req in list(pending.items()):
+                        key = (req.address, int(req.command) | (codec.ODD_AXIS_BIT if req.axis else 0))
+                        entry = self._replies.get(key)
+                        if entry is not None and entry[0] > marker:
+                            results[i] = entry[1]
+                            del pending[i]
+                if not pending or self.clock.now() >= deadline:
+                    break
+                self.clock.sleep(cfg.poll_step_s)
+            if not pending:
+                return [results[i] for i in range(len(requests))]
+            if attempt < cfg.retries:
+                self.stats["poll_retries"] += len(pending)
+        self.stats["poll_timeouts"] += 1
+        what = ", ".join(
+            f"{req.command.name} to {self._slot_to_name.get((req.address, req.axis), '?')}" for req in pending.values()
+        )
+        raise DeviceTimeout(
+            f"{self.name}: no reply after {cfg.retries + 1} attempts of {cfg.reply_timeout_s} s: {what}"
+        )
+
+    def _send_bcast_policy(self) -> None:
+        for addr in self.config.addresses:
+            axis = min(s.axis for s in self._specs.values() if s.address == addr)
+            req = PollingRequest(addr, axis, Command.SET_BCAST_POLICY, (self.config.broadcast_mask,), self._host)
+            self._send_request(req)
+
+    def _send_limits(self) -> None:
+        for name, s in self._specs.items():
+            sc = self._scales[name]
+            lo, hi = sorted((sc.deg_to_ticks(s.min_deg), sc.deg_to_ticks(s.max_deg)))
+            self._send_request(self._request(name, Command.SET_MIN_POSITION, lo))
+            self._send_request(self._request(name, Command.SET_MAX_POSITION, hi))
+            self._send_request(self._request(name, Command.SET_MAX_VELOCITY, sc.speed_to_wire(s.max_speed_deg_s)))
+
+    def _wait_fresh(self, since_seq: Mapping[str, int], timeout_s: float) -> list[str]:
+        """Wait until every joint has a position newer than ``since_seq``; return those that don't."""
+        deadline = self.clock.now() + timeout_s
+        next_resend = self.clock.now() + RESEND_BCAST_EVERY_S
+        while True:
+            self._service()
+            with self._lock:
+                missing = [n for n in self._specs if self._seq[n] <= since_seq.get(n, 0)]
+            now = self.clock.now()
+            if not missing or now >= deadline:
+                return missing
+            if now >= next_resend:
+                self._send_bcast_policy()
+                next_resend = now + RESEND_BCAST_EVERY_S
+            self.clock.sleep(self.config.poll_step_s)
+
+    # ------------------------------------------------------------------ positions
+    def _check_names(self, names: Iterable[str] | None) -> list[str]:
+        if names is None:
+            return list(self._specs)
+        if isinstance(names, str):
+            names = [names]
+        out = list(names)
+        for n in out:
+            self.spec(n)
+        return out
+
+    def _age_ok(self, name: str, now: float) -> bool:
+        r = self._latest.get(name)
+        return r is not None and now - r.timestamp <= self.config.stale_after_s
+
+    def latest(self, name: str) -> Reading[float] | None:
+        """The latest position received for ``name``, however old (diagnostics)."""
+        self.spec(name)
+        self._service()
+        with self._lock:
+            return self._latest.get(name)
+
+    def is_stale(self, name: str) -> bool:
+        self.require_connected()
+        self.spec(name)
+        self._service()
+        with self._lock:
+            return not self._age_ok(name, self.clock.now())
+
+    def position(self, name: str) -> Reading[float]:
+        """The latest position of ``name`` in degrees; :class:`StaleReadingError` if it is too old."""
+        return self.positions([name])[name]
+
+    def positions(self, names: Iterable[str] | None = None) -> dict[str, Reading[float]]:
+        self.require_connected()
+        wanted = self._check_names(names)
+        self._service()
+        now = self.clock.now()
+        out: dict[str, Reading[float]] = {}
+        with self._lock:
+            for n in wanted:
+                r = self._latest.get(n)
+                if r is None:
+                    self.stats["stale_reads"] += 1
+                    raise StaleReadingError(f"{self.name}: no position received yet for joint '{n}'")
+                age = now - r.timestamp
+                if age > self.config.stale_after_s:
+                    self.stats["stale_reads"] += 1
+                    raise StaleReadingError(
+                        f"{self.name}: joint '{n}' position is {age * 1e3:.1f} ms old "
+                        f"(limit {self.config.stale_after_s * 1e3:.0f} ms)"
+                    )
+                out[n] = r
+        return out
+
+    def read_encoder(self, name: str) -> Reading[float]:
+        """Ask the board for the joint's encoder (GET_ENCODER_POSITION), with timeout and retries."""
+        self.require_connected()
+        self._service()
+        (rep,) = self._poll_many([self._request(name, Command.GET_ENCODER_POSITION)])
+        with self._lock:
+            self._encoder_seq += 1
+            seq = self._encoder_seq
+        return Reading(self._scales[name].ticks_to_deg(rep.args[0]), self.clock.now(), seq)
+
+    # ------------------------------------------------------------------ commands
+    def _resolve_speed(self, name: str, speeds: Mapping[str, float] | float | None) -> float:
+        spec = self._specs[name]
+        if speeds is None:
+            v = spec.max_speed_deg_s
+        elif isinstance(speeds, Mapping):
+            v = speeds.get(name, spec.max_speed_deg_s)
+        else:
+            v = speeds
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise LimitError(f"{self.name}: speed for '{name}' is not a number: {v!r}") from None
+        if not math.isfinite(v) or v <= 0:
+            raise LimitError(f"{self.name}: speed for '{name}' must be a positive finite number, got {v}")
+        if v > spec.max_speed_deg_s:
+            if self.config.limit_policy == "refuse":
+                raise LimitError(
+                    f"{self.name}: speed {v:g} deg/s for '{name}' exceeds its limit {spec.max_speed_deg_s:g} deg/s"
+                )
+            self.stats["clamped"] += 1
+            log.warning("%s: speed for '%s' clamped %g -> %g deg/s", self.name, name, v, spec.max_speed_deg_s)
+            v = spec.max_speed_deg_s
+        return v
+
+    def _resolve_target(self, name: str, target: object) -> float:
+        spec = self.spec(name)
+        try:
+            t = float(target)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            raise LimitError(f"{self.name}: target for '{name}' is not a number: {target!r}") from None
+        if not math.isfinite(t):
+            raise LimitError(f"{self.name}: target for '{name}' is {t} (must be finite)")
+        if t < spec.min_deg or t > spec.max_deg:
+            if self.config.limit_policy == "refuse":
+                raise LimitError(
+                    f"{self.name}: target {t:g} deg for '{name}' is outside [{spec.min_deg:g}, {spec.max_deg:g}] deg"
+                )
+            clamped = min(max(t, spec.min_deg), spec.max_deg)
+            self.stats["clamped"] += 1
+            log.warning("%s: target for '%s' clamped %g -> %g deg", self.name, name, t, clamped)
+            t = clamped
+        return t
+
+    def _check_can_move(self, names: Iterable[str]) -> None:
+        self.require_active()
+        if self._inhibit is not None:
+            self.stats["inhibited_refusals"] += 1
+            raise LimitError(f"{self.name}: motion is inhibited ({self._inhibit})")
+        self._service()
+        now = self.clock.now()
+        with self._lock:
+            stale = [n for n in names if not self._age_ok(n, now)]
+        if stale:
+            self.stats["stale_refusals"] += 1
+            raise StaleReadingError(f"{self.name}: refusing to move joint(s) with stale positions: {', '.join(stale)}")
+
+    def move_to(
+        self,
+        targets_deg: Mapping[str, float],
+        speeds_deg_s: Mapping[str, float] | float | None = None,
+        *,
+        verify: bool | None = None,
+    ) -> None:
+        """Start a position move of each named joint (non-blocking); every target is checked first."""
+        if not isinstance(targets_deg, Mapping):
+            raise TypeError(f"{self.name}: move_to takes a mapping of joint name -> degrees")
+        try:
+            plan = []
+            for name, target in targets_deg.items():
+                t = self._resolve_target(name, target)
+                v = self._resolve_speed(name, speeds_deg_s)
+                sc = self._scales[name]
+                plan.append((name, sc.deg_to_ticks(t), sc.speed_to_wire(v)))
+            if isinstance(speeds_deg_s, Mapping):
+                for n in speeds_deg_s:
+                    self.spec(n)
+        except LimitError:
+            self.stats["limit_refusals"] += 1
+            raise
+        if not plan:
+            return
+        self._check_can_move([p[0] for p in plan])
+        for name, ticks, wire in plan:
+            self._send_request(self._request(name, Command.POSITION_MOVE, ticks, wire))
+        self.stats["moves"] += 1
+        if self.config.verify_commands if verify is None else verify:
+            self._verify_targets(plan)
+
+    def _verify_targets(self, plan: list[tuple[str, int, int]]) -> None:
+        todo = list(plan)
+        for attempt in range(self.config.retries + 1):
+            replies = self._poll_many([self._request(n, Command.GET_DESIRED_POSITION) for n, _, _ in todo])
+            wrong = [p for p, rep in zip(todo, replies, strict=True) if rep.args[0] != p[1]]
+            if not wrong:
+                return
+            if attempt == self.config.retries:
+                break
+            self.stats["resent_commands"] += len(wrong)
+            for name, ticks, wire in wrong:
+                self._send_request(self._request(name, Command.POSITION_MOVE, ticks, wire))
+            todo = wrong
+        raise DeviceFault(
+            f"{self.name}: board did not take the move of joint(s) {', '.join(p[0] for p in wrong)} "
+            f"after {self.config.retries + 1} attempts"
+        )
+
+    def move_direct(self, targets_deg: Mapping[str, float]) -> None:
+        """Stream position-direct set points (SET_COMMAND_POSITION) to joints in DIRECT mode.
+
+        Each step is refused (or clamped) when it lies outside the joint limits or implies a speed
+        over the joint's limit, judged from the previous set point (or the measured position) over
+        the time elapsed since it, but never less than 10 ms.
+        """
+        if not isinstance(targets_deg, Mapping):
+            raise TypeError(f"{self.name}: move_direct takes a mapping of joint name -> degrees")
+        names = list(targets_deg)
+        for n in names:
+            self.spec(n)
+            if self._modes.get(n) is not ControlMode.DIRECT:
+                raise DeviceError(f"{self.name}: joint '{n}' is not in DIRECT mode; set_control_mode(DIRECT) first")
+        self._check_can_move(names)
+        now = self.clock.now()
+        plan = []
+        try:
+            for n in names:
+                t = self._resolve_target(n, targets_deg[n])
+                spec = self._specs[n]
+                prev = self._direct_last.get(n)
+                if prev is None or now - prev[1] > 0.5:
+                    ref, dt = self._latest[n].value, DIRECT_MIN_PERIOD_S
+                else:
+                    ref, dt = prev[0], max(now - prev[1], DIRECT_MIN_PERIOD_S)
+                max_step = spec.max_speed_deg_s * dt * DIRECT_SPEED_TOLERANCE + self._scales[n].resolution_deg
+                if abs(t - ref) > max_step:
+                    if self.config.limit_policy == "refuse":
+                        raise LimitError(
+                            f"{self.name}: step of {t - ref:+.3f} deg for '{n}' in {dt * 1e3:.0f} ms exceeds "
+                            f"{spec.max_speed_deg_s:g} deg/s"
+                        )
+                    self.stats["clamped"] += 1
+                    t = ref + math.copysign(max_step, t - ref)
+                plan.append((n, t))
+        except LimitError:
+            self.stats["limit_refusals"] += 1
+            raise
+        for n, t in plan:
+            self._send_request(self._request(n, Command.SET_COMMAND_POSITION, self._scales[n].deg_to_ticks(t)))
+            self._direct_last[n] = (t, now)
+
+    def motion_done(self, names: Iterable[str] | None = None) -> bool:
+        """True when every named joint (all by default) reports MOTION_DONE."""
+        self.require_connected()
+        wanted = self._check_names(names)
+        self._service()
+        replies = self._poll_many([self._request(n, Command.MOTION_DONE) for n in wanted])
+        return all(rep.args[0] != 0 for rep in replies)
+
+    def wait_until_done(
+        self, names: Iterable[str] | None = None, timeout_s: float = 10.0, poll_s: float = 0.01
+    ) -> bool:
+        """Poll :meth:`motion_done` through the clock; False if ``timeout_s`` passes first."""
+        wanted = self._check_names(names)
+        deadline = self.clock.now() + timeout_s
+        while True:
+            if self.motion_done(wanted):
+                return True
+            if self.clock.now() >= deadline:
+                return False
+            self.clock.sleep(poll_s)
+
+    def stop(self, names: Iterable[str] | None = None) -> None:
+        """STOP_TRAJECTORY to each named joint, repeated ``stop_repeats`` times (a stop must get through)."""
+        self.require_connected()
+        wanted = self._check_names(names)
+        self._service()
+        error: DeviceError | None = None
+        for _ in range(self.config.stop_repeats):
+            for n in wanted:
+                try:
+                    self._send_request(self._request(n, Command.STOP_TRAJECTORY))
+                except DeviceError as exc:
+                    error = exc
+        with self._lock:
+            for n in wanted:
+                self._direct_last.pop(n, None)
+        self.stats["stops"] += 1
+        if error is not None:
+            raise error
+
+    def set_control_mode(self, mode: ControlMode | int, names: Iterable[str] | None = None) -> None:
+        """SET_CONTROL_MODE on each named joint; with ``verify_commands`` read back and resend."""
+        self.require_connected()
+        try:
+            mode = ControlMode(mode)
+        except ValueError:
+            raise ValueError(f"{self.name}: unknown control mode {mode!r}") from None
+        wanted = self._check_names(names)
+        self._service()
+        todo = list(wanted)
+        for attempt in range(self.config.retries + 1):
+            for n in todo:
+                self._send_request(self._request(n, Command.SET_CONTROL_MODE, int(mode)))
+            if not self.config.verify_commands:
+                break
+            replies = self._poll_many([self._request(n, Command.GET_CONTROL_MODE) for n in todo])
+            todo = [n for n, rep in zip(todo, replies, strict=True) if rep.args[0] != mode]
+            if not todo:
+                break
+            if attempt == self.config.retries:
+                raise DeviceFault(f"{self.name}: joint(s) {', '.join(todo)} did not enter {mode.name} mode")
+            self.stats["resent_commands"] += len(todo)
+        for n in wanted:
+            self._modes[n] = mode
+            self._direct_last.pop(n, None)
+
+    def control_mode(self, name: str) -> ControlMode:
+        self.require_connected()
+        self._service()
+        (rep,) = self._poll_many([self._request(name, Command.GET_CONTROL_MODE)])
+        try:
+            return ControlMode(rep.args[0])
+        except ValueError:
+            raise ProtocolError(
+                f"{self.name}: joint '{name}' reports unknown control mode 0x{rep.args[0]:02X}"
+            ) from None
+
+    def inhibit_motion(self, reason: str, stop: bool = True) -> None:
+        """Refuse every move until :meth:`release_motion` (the collision guard's interlock)."""
+        self._inhibit = str(reason) or "inhibited"
+        log.warning("%s: motion inhibited: %s", self.name, self._inhibit)
+        if stop and self.is_connected:
+            self.stop()
+
+    def release_motion(self) -> None:
+        if self._inhibit is not None:
+            log.info("%s: motion released (was: %s)", self.name, self._inhibit)
+        self._inhibit = None

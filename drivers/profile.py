@@ -1,0 +1,661 @@
+"""Device profiles: one TOML file says which devices a workcell has, on which wires, with which limits.
+
+Porting the toolkit to a real robot means writing a profile, not code. A profile names, for the
+humanoid, its joint buses (``[joints.<part>]``), its cameras (``[cameras.<name>]``) and their
+stereo pairing (``[stereo]``); the placer arm (``[placer]``); the joint limits shared by drivers and
+trajectories (``[limits.<joint>]``); the nominal placer base pose (``[placer_base]``); and, for a
+simulated workcell only, a ``[sim]`` table naming the entry point that starts the simulated host
+(the drivers never import it; they resolve the name at run time).
+
+Each device table has a ``type``; a registry maps the type to its config dataclass and device class
+(``register_device_type``; imported lazily, so a profile for CAN only never imports the Dynamixel
+SDK). Every error is one line naming the file, the section and the field, e.g.
+``profile sim.toml: [joints.head] bitrate: expected an integer, got "fast"``.
+"""
+
+from __future__ import annotations
+
+import collections.abc
+import dataclasses
+import enum
+import importlib
+import json
+import logging
+import math
+import re
+import tomllib
+import types
+import typing
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
+
+_PLACEHOLDER = re.compile(r"\$\{sim\.([A-Za-z_][A-Za-z0-9_]*)\}")
+
+
+class ProfileError(ValueError):
+    """A profile that cannot be used; the message is one line naming file, section and field."""
+
+
+# --------------------------------------------------------------------------------------------------
+# joint limits
+
+
+@dataclass(frozen=True, slots=True)
+class JointLimits:
+    """Position, velocity, acceleration and jerk limits of one joint (degrees, seconds)."""
+
+    min_deg: float
+    max_deg: float
+    max_speed_deg_s: float
+    max_accel_deg_s2: float
+    max_jerk_deg_s3: float
+
+    def validate(self) -> None:
+        for name in ("min_deg", "max_deg", "max_speed_deg_s", "max_accel_deg_s2", "max_jerk_deg_s3"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name}: expected a finite number, got {getattr(self, name)}")
+        if not self.min_deg < self.max_deg:
+            raise ValueError(f"min_deg, max_deg: expected min_deg < max_deg, got [{self.min_deg}, {self.max_deg}]")
+        for name in ("max_speed_deg_s", "max_accel_deg_s2", "max_jerk_deg_s3"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: expected > 0, got {getattr(self, name)}")
+
+    def contains(self, deg: float) -> bool:
+        return self.min_deg <= deg <= self.max_deg
+
+
+# --------------------------------------------------------------------------------------------------
+# tables -> dataclasses
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list):
+        return "an array"
+    return repr(value)
+
+
+def _type_name(tp: Any) -> str:
+    names = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
+    if tp in names:
+        return names[tp]
+    origin = typing.get_origin(tp)
+    if origin in (list, tuple):
+        return "an array"
+    if origin in (dict, Mapping) or (isinstance(tp, type) and dataclasses.is_dataclass(tp)):
+        return "a table"
+    if origin is Literal:
+        return "one of " + ", ".join(json.dumps(a) if isinstance(a, str) else repr(a) for a in typing.get_args(tp))
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp) if a is not type(None))
+    return getattr(tp, "__name__", str(tp))
+
+
+def convert_value(value: Any, tp: Any, path: str) -> Any:
+    """Check ``value`` (from TOML) against the type hint ``tp``; returns the converted value.
+
+    ``path`` names the field in errors (``ValueError("<path>: expected ..., got ...")``).
+    """
+    if tp is Any or tp is object:
+        return value
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arm in args:
+            if arm is type(None):
+                continue
+            try:
+                return convert_value(value, arm, path)
+            except ValueError as exc:
+                errors.append(exc)
+        if len(errors) == 1:
+            raise errors[0]
+        raise ValueError(f"{path}: expected {_type_name(tp)}, got {_show(value)}")
+    if origin is Literal:
+        if value in args and not (isinstance(value, bool) and not any(isinstance(a, bool) for a in args)):
+            return value
+        raise ValueError(f"{path}: expected {_type_name(tp)}, got {_show(value)}")
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise ValueError(f"{path}: expected true or false, got {_show(value)}")
+    if tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise ValueError(f"{path}: expected an integer, got {_show(value)}")
+    if tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        raise ValueError(f"{path}: expected a number, got {_show(value)}")
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        raise ValueError(f"{path}: expected a string, got {_show(value)}")
+    if tp is Path:
+        if isinstance(value, str):
+            return Path(value)
+        raise ValueError(f"{path}: expected a path string, got {_show(value)}")
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        for member in tp:
+            if value == member.value or (isinstance(value, str) and value.lower() == member.name.lower()):
+                return member
+        raise ValueError(f"{path}: expected one of {', '.join(m.name.lower() for m in tp)}, got {_show(value)}")
+    if origin in (list, tuple, collections.abc.Sequence):
+        if not isinstance(value, list):
+            raise ValueError(f"{path}: expected an array, got {_show(value)}")
+        if origin is tuple and args and not (len(args) == 2 and args[1] is Ellipsis):
+            if len(value) != len(args):
+                raise ValueError(f"{path}: expected an array of {len(args)} values, got {len(value)}")
+            return tuple(convert_value(v, a, f"{path}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
+        item = args[0] if args else Any
+        out = [convert_value(v, item, f"{path}[{i}]") for i, v in enumerate(value)]
+        return tuple(out) if origin is tuple else out
+    if origin in (dict, Mapping) or tp is dict:
+        if not isinstance(value, dict):
+            raise ValueError(f"{path}: expected a table, got {_show(value)}")
+        vt = args[1] if len(args) == 2 else Any
+        return {str(k): convert_value(v, vt, f"{path}.{k}") for k, v in value.items()}
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ValueError(f"{path}: expected a table, got {_show(value)}")
+        return from_table(tp, value, path)
+    if isinstance(tp, type):
+        if isinstance(value, tp):
+            return value
+        raise ValueError(f"{path}: expected {_type_name(tp)}, got {_show(value)}")
+    return value
+
+
+def from_table(cls: type, table: Mapping[str, Any], where: str = "") -> Any:
+    """Build the dataclass ``cls`` from a TOML table: fields by name, checked against their type hints.
+
+    Unknown keys and missing required fields are refused; ``validate()`` runs afterwards if the class
+    has one. Errors are ``ValueError("<where> <field>: ...")``.
+    """
+    prefix = f"{where} " if where and not where.endswith((".", " ")) else where
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    for key in table:
+        if key not in fields:
+            raise ValueError(f"{prefix}{key}: unknown field (expected one of: {', '.join(fields)})")
+    kwargs = {}
+    for name, f in fields.items():
+        if name in table:
+            kwargs[name] = convert_value(table[name], hints.get(name, Any), f"{prefix}{name}")
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ValueError(f"{prefix}{name}: missing (required)")
+    obj = cls(**kwargs)
+    validate = getattr(obj, "validate", None)
+    if callable(validate):
+        try:
+            validate()
+        except ValueError as exc:
+            raise ValueError(f"{prefix}{exc}") from None
+    return obj
+
+
+# --------------------------------------------------------------------------------------------------
+# the device type registry
+
+
+def resolve_dotted(spec: str | Any) -> Any:
+    """``"package.module:attr"`` -> the object (anything else is returned as is)."""
+    if not isinstance(spec, str):
+        return spec
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise ValueError(f"expected 'module:attribute', got {spec!r}")
+    module = importlib.import_module(module_name)
+    try:
+        obj = module
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except AttributeError:
+        raise ValueError(f"{module_name} has no attribute {attr!r}") from None
+    return obj
+
+
+Kind = Literal["joints", "placer", "camera"]
+
+
+@dataclass(frozen=True)
+class DeviceType:
+    """A device type of the registry: how a profile table becomes a config, and a config a device."""
+
+    name: str
+    kind: Kind
+    config: str | type
+    device: str | Callable | None = None
+    #: ``build(config, *, name, clock) -> Device``; default ``device(config, clock)``
+    build: str | Callable | None = None
+    #: ``fill_limits(table, limits, where) -> joint names``: copies ``[limits]`` into the raw table
+    fill_limits: Callable[[dict, Mapping[str, JointLimits], str], list[str]] | None = None
+
+    def config_class(self) -> type:
+        return resolve_dotted(self.config)
+
+    def parse(self, table: Mapping[str, Any], where: str) -> Any:
+        cls = self.config_class()
+        from_dict = getattr(cls, "from_dict", None)
+        if callable(from_dict):
+            try:
+                return from_dict(dict(table), where=where)
+            except TypeError as exc:
+                if "where" not in str(exc):
+                    raise
+                return from_dict(dict(table))
+        return from_table(cls, table, where)
+
+    def create(self, config: Any, *, name: str, clock: Any) -> Any:
+        if self.build is not None:
+            return resolve_dotted(self.build)(config, name=name, clock=clock)
+        if self.device is None:
+            raise ValueError(f"device type {self.name!r} has neither a device class nor a builder")
+        return resolve_dotted(self.device)(config, clock)
+
+
+_REGISTRY: dict[str, DeviceType] = {}
+
+
+def register_device_type(
+    name: str,
+    config: str | type,
+    device: str | Callable | None = None,
+    *,
+    kind: Kind,
+    build: str | Callable | None = None,
+    fill_limits: Callable | None = None,
+    replace: bool = False,
+) -> DeviceType:
+    """Register a device ``type`` for profiles. ``config``/``device``/``build`` may be ``"module:attr"``."""
+    if kind not in ("joints", "placer", "camera"):
+        raise ValueError(f"kind must be joints, placer or camera, got {kind!r}")
+    if name in _REGISTRY and not replace:
+        raise ValueError(f"device type {name!r} is already registered")
+    dt = DeviceType(name, kind, config, device, build, fill_limits)
+    _REGISTRY[name] = dt
+    return dt
+
+
+def device_types() -> dict[str, DeviceType]:
+    return dict(_REGISTRY)
+
+
+def _check_same(table: dict, key: str, value: Any, where: str, limit_where: str) -> None:
+    if key not in table:
+        table[key] = value
+    elif not isinstance(table[key], (int, float)) or isinstance(table[key], bool):
+        return  # the device's own parser reports the type error
+    elif not math.isclose(float(table[key]), float(value), rel_tol=1e-9, abs_tol=1e-9):
+        raise ValueError(f"{where} {key}: {table[key]} differs from {limit_where} {value}; give each limit once")
+
+
+def _fill_joint_tables(table: dict, limits: Mapping[str, JointLimits], where: str) -> list[str]:
+    """CAN and Dynamixel buses: ``joints.<name>`` tables get min_deg, max_deg and max_speed_deg_s."""
+    joints = table.get("joints")
+    if not isinstance(joints, dict):
+        return []
+    for jname, jt in joints.items():
+        if jname in limits and isinstance(jt, dict):
+            lim = limits[jname]
+            w = f"{where} joints.{jname}"
+            lw = f"[limits.{jname}]"
+            _check_same(jt, "min_deg", lim.min_deg, w, lw + " min_deg")
+            _check_same(jt, "max_deg", lim.max_deg, w, lw + " max_deg")
+            _check_same(jt, "max_speed_deg_s", lim.max_speed_deg_s, w, lw + " max_speed_deg_s")
+    return [str(k) for k in joints]
+
+
+def _fill_katana(table: dict, limits: Mapping[str, JointLimits], where: str) -> list[str]:
+    motors = [m for m in limits if m.startswith("katana_")]
+    given = table.get("limits_deg")
+    if given is None:
+        table["limits_deg"] = {m: [limits[m].min_deg, limits[m].max_deg] for m in motors}
+    elif isinstance(given, dict):
+        for m in motors:
+            if m not in given:
+                given[m] = [limits[m].min_deg, limits[m].max_deg]
+            elif given[m] != [limits[m].min_deg, limits[m].max_deg]:
+                raise ValueError(f"{where} limits_deg.{m}: {given[m]} differs from [limits.{m}] "
+                                 f"[{limits[m].min_deg}, {limits[m].max_deg}]; give each limit once")
+    return [m for m in motors if m != "katana_gripper"]
+
+
+register_device_type("can_joints", "drivers.can_joints:CanJointsConfig", "drivers.can_joints:JointBus",
+                     kind="joints", fill_limits=_fill_joint_tables)
+register_device_type("dynamixel", "drivers.dynamixel:DynamixelConfig", "drivers.dynamixel:DynamixelJoints",
+                     kind="joints", fill_limits=_fill_joint_tables)
+register_device_type("katana", "drivers.katana:KatanaConfig", "drivers.katana:KatanaArm", kind="placer",
+                     fill_limits=_fill_katana)
+register_device_type("v4l2", "drivers.camera.config:V4L2CameraConfig", kind="camera",
+                     build="drivers.camera.config:open_v4l2_camera")
+register_device_type("virtual", "drivers.camera.config:VirtualCameraConfig", kind="camera",
+                     build="drivers.camera.config:open_virtual_camera")
+
+
+# --------------------------------------------------------------------------------------------------
+# the profile
+
+
+@dataclass
+class DeviceSection:
+    """One device table of a profile: ``section`` is its TOML name (``"joints.head"``)."""
+
+    section: str
+    name: str
+    type: str
+    table: dict
+    label: str  # "profile sim.toml" for messages
+
+    @property
+    def where(self) -> str:
+        return f"{self.label}: [{self.section}]"
+
+    @property
+    def device_type(self) -> DeviceType:
+        return _REGISTRY[self.type]
+
+    def placeholders(self) -> list[tuple[str, str]]:
+        """(field path, endpoint key) of every ``${sim.<key>}`` in the table."""
+        out: list[tuple[str, str]] = []
+
+        def walk(v: Any, path: str) -> None:
+            if isinstance(v, str):
+                out.extend((path, m.group(1)) for m in _PLACEHOLDER.finditer(v))
+            elif isinstance(v, dict):
+                for k, x in v.items():
+                    walk(x, f"{path}.{k}" if path else str(k))
+            elif isinstance(v, list):
+                for i, x in enumerate(v):
+                    walk(x, f"{path}[{i}]")
+
+        walk(self.table, "")
+        return out
+
+    def resolved_table(self, endpoints: Mapping[str, Any] | None) -> dict:
+        def sub(v: Any, path: str) -> Any:
+            if isinstance(v, str) and "${" in v:
+                if endpoints is None:
+                    return v
+                whole = _PLACEHOLDER.fullmatch(v)
+                for m in _PLACEHOLDER.finditer(v):
+                    if m.group(1) not in endpoints:
+                        known = ", ".join(sorted(endpoints)) or "none"
+                        raise ProfileError(f"{self.where} {path}: the simulated host gives no endpoint "
+                                           f"{m.group(1)!r} (it gives: {known})")
+                if whole:
+                    return endpoints[whole.group(1)]
+                return _PLACEHOLDER.sub(lambda m: str(endpoints[m.group(1)]), v)
+            if isinstance(v, dict):
+                return {k: sub(x, f"{path}.{k}" if path else str(k)) for k, x in v.items()}
+            if isinstance(v, list):
+                return [sub(x, f"{path}[{i}]") for i, x in enumerate(v)]
+            return v
+
+        return sub(self.table, "")
+
+    def config(self, endpoints: Mapping[str, Any] | None = None) -> Any:
+        """The device's config object, with the simulated host's endpoints substituted."""
+        table = self.resolved_table(endpoints)
+        dt = self.device_type
+        try:
+            return dt.parse(table, self.where)
+        except ProfileError:
+            raise
+        except ImportError as exc:
+            raise ProfileError(f"{self.where} type: device type {self.type!r} cannot be loaded ({exc})") from None
+        except (ValueError, TypeError, KeyError) as exc:
+            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            if msg.startswith(self.where):
+                raise ProfileError(msg) from None
+            raise ProfileError(f"{self.where} {msg}") from None
+
+
+@dataclass
+class Profile:
+    """A parsed, validated device profile (see the module docstring for the layout)."""
+
+    name: str
+    path: Path | None
+    label: str
+    model: str
+    placer_model: str
+    description: str
+    sim: dict | None
+    joints: dict[str, DeviceSection]
+    placer: DeviceSection | None
+    cameras: dict[str, DeviceSection]
+    stereo: Any  # drivers.camera.config.StereoConfig | None
+    limits: dict[str, JointLimits]
+    root_T_placer_base: np.ndarray
+    joint_names: dict[str, list[str]] = field(default_factory=dict)  # section -> joints it drives
+    raw: dict = field(default_factory=dict)
+
+    def sections(self) -> list[DeviceSection]:
+        out = list(self.joints.values())
+        if self.placer is not None:
+            out.append(self.placer)
+        out.extend(self.cameras.values())
+        return out
+
+    def section(self, name: str) -> DeviceSection:
+        for s in self.sections():
+            if s.section == name:
+                return s
+        raise KeyError(f"{self.label}: no section [{name}]")
+
+    def device_config(self, section: str, endpoints: Mapping[str, Any] | None = None) -> Any:
+        return self.section(section).config(endpoints)
+
+    @property
+    def simulated(self) -> bool:
+        return self.sim is not None
+
+
+_TOP_LEVEL = ("profile", "sim", "joints", "placer", "cameras", "stereo", "limits", "placer_base")
+
+
+def builtin_profiles() -> dict[str, Path]:
+    """Built-in profile names -> files (``drivers/profiles/*.toml``)."""
+    return {p.stem: p for p in sorted(PROFILES_DIR.glob("*.toml"))}
+
+
+def _find(name_or_path: str | Path) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.parent != Path(".") or p.is_file():
+        if p.is_file():
+            return p
+        raise ProfileError(f"profile {name_or_path}: no such file")
+    builtins = builtin_profiles()
+    if str(name_or_path) in builtins:
+        return builtins[str(name_or_path)]
+    raise ProfileError(f"unknown profile {str(name_or_path)!r}: not a file, and not one of: {', '.join(builtins)}")
+
+
+def load_profile(name_or_path: str | Path | Profile) -> Profile:
+    """Load and validate a profile by built-in name (``"sim"``) or path; ``ProfileError`` otherwise."""
+    if isinstance(name_or_path, Profile):
+        return name_or_path
+    path = _find(name_or_path)
+    label = f"profile {path.name}"
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ProfileError(f"{label}: cannot read ({exc.strerror})") from None
+    return parse_profile(text, path=path)
+
+
+def parse_profile(text: str, *, path: Path | None = None, label: str | None = None) -> Profile:
+    """Parse profile TOML text (``path`` only names it in messages)."""
+    label = label or (f"profile {path.name}" if path is not None else "profile <text>")
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProfileError(f"{label}: {exc}") from None
+    return _build(raw, path, label)
+
+
+def _table(raw: Mapping, key: str, label: str, where: str | None = None) -> dict:
+    v = raw.get(key, {})
+    if not isinstance(v, dict):
+        raise ProfileError(f"{label}: [{where or key}] expected a table, got {_show(v)}")
+    return v
+
+
+def _build(raw: dict, path: Path | None, label: str) -> Profile:
+    for key in raw:
+        if key not in _TOP_LEVEL:
+            raise ProfileError(f"{label}: [{key}] unknown section (expected one of: {', '.join(_TOP_LEVEL)})")
+
+    head = _table(raw, "profile", label)
+    meta = _meta(head, label, path)
+
+    sim = raw.get("sim")
+    if sim is not None:
+        if not isinstance(sim, dict):
+            raise ProfileError(f"{label}: [sim] expected a table, got {_show(sim)}")
+        host = sim.get("host")
+        if not isinstance(host, str) or ":" not in host:
+            raise ProfileError(f"{label}: [sim] host: expected an entry point 'module:function', got {_show(host)}")
+
+    limits = _limits(_table(raw, "limits", label), label)
+
+    def sections(kind_key: str) -> dict[str, DeviceSection]:
+        out = {}
+        for name, t in _table(raw, kind_key, label).items():
+            out[name] = _section(f"{kind_key}.{name}", name, t, label)
+        return out
+
+    joints = sections("joints")
+    cameras = sections("cameras")
+    placer = None
+    if "placer" in raw:
+        placer = _section("placer", "placer", _table(raw, "placer", label), label)
+
+    expected_kind = {**{s.section: "joints" for s in joints.values()}, **{s.section: "camera" for s in cameras.values()}}
+    if placer is not None:
+        expected_kind["placer"] = "placer"
+    joint_names: dict[str, list[str]] = {}
+    seen: dict[str, str] = {}
+    for s in [*joints.values(), *([placer] if placer else []), *cameras.values()]:
+        dt = s.device_type
+        if dt.kind != expected_kind[s.section]:
+            raise ProfileError(f"{s.where} type: {s.type!r} is a {dt.kind} device, not a {expected_kind[s.section]} one")
+        if sim is None:
+            for fpath, key in s.placeholders():
+                raise ProfileError(f"{s.where} {fpath}: '${{sim.{key}}}' needs a simulated host, "
+                                   f"but the profile has no [sim] section")
+        if dt.fill_limits is not None:
+            try:
+                names = dt.fill_limits(s.table, limits, s.where)
+            except ValueError as exc:
+                raise ProfileError(str(exc)) from None
+            joint_names[s.section] = names
+            for j in names:
+                if j in seen:
+                    raise ProfileError(f"{s.where} joints.{j}: already driven by [{seen[j]}]")
+                seen[j] = s.section
+                if j not in limits:
+                    raise ProfileError(f"{label}: [limits.{j}] missing: every joint of [{s.section}] needs "
+                                       f"min_deg, max_deg, max_speed_deg_s, max_accel_deg_s2, max_jerk_deg_s3")
+        s.config(None)  # validate now (endpoints are still placeholders)
+
+    stereo = None
+    if "stereo" in raw or cameras:
+        from drivers.camera.config import StereoConfig
+
+        try:
+            stereo = from_table(StereoConfig, _table(raw, "stereo", label), f"{label}: [stereo]")
+        except ValueError as exc:
+            raise ProfileError(str(exc)) from None
+        for side in ("left", "right"):
+            cam = getattr(stereo, side)
+            if cam not in cameras:
+                raise ProfileError(f"{label}: [stereo] {side}: no camera [cameras.{cam}] "
+                                   f"(have: {', '.join(cameras) or 'none'})")
+
+    root_T_placer_base = _placer_base(_table(raw, "placer_base", label), label)
+    return Profile(
+        name=meta["name"], path=path, label=label, model=meta["model"], placer_model=meta["placer_model"],
+        description=meta["description"], sim=sim, joints=joints, placer=placer, cameras=cameras, stereo=stereo,
+        limits=limits, root_T_placer_base=root_T_placer_base, joint_names=joint_names, raw=raw,
+    )
+
+
+def _meta(head: dict, label: str, path: Path | None) -> dict:
+    out = {"name": path.stem if path else "profile", "model": "icub-v2", "placer_model": "katana-450-6m90a",
+           "description": ""}
+    for key, value in head.items():
+        if key not in out:
+            raise ProfileError(f"{label}: [profile] {key}: unknown field (expected one of: {', '.join(out)})")
+        if not isinstance(value, str) or (key != "description" and not value):
+            raise ProfileError(f"{label}: [profile] {key}: expected a non-empty string, got {_show(value)}")
+        out[key] = value
+    return out
+
+
+def _limits(table: dict, label: str) -> dict[str, JointLimits]:
+    out = {}
+    for joint, t in table.items():
+        where = f"{label}: [limits.{joint}]"
+        if not isinstance(t, dict):
+            raise ProfileError(f"{label}: [limits] {joint}: expected a table, got {_show(t)}")
+        try:
+            out[joint] = from_table(JointLimits, t, where)
+        except ValueError as exc:
+            raise ProfileError(str(exc)) from None
+    return out
+
+
+def _section(section: str, name: str, table: Any, label: str) -> DeviceSection:
+    where = f"{label}: [{section}]"
+    if not isinstance(table, dict):
+        raise ProfileError(f"{where} expected a table, got {_show(table)}")
+    t = dict(table)
+    dtype = t.pop("type", None)
+    if dtype is None:
+        raise ProfileError(f"{where} type: missing (one of: {', '.join(sorted(_REGISTRY))})")
+    if dtype not in _REGISTRY:
+        raise ProfileError(f"{where} type: unknown device type {_show(dtype)} (known: {', '.join(sorted(_REGISTRY))})")
+    return DeviceSection(section, name, str(dtype), t, label)
+
+
+def _placer_base(table: dict, label: str) -> np.ndarray:
+    where = f"{label}: [placer_base]"
+    for key in table:
+        if key not in ("xyz_m", "rpy_deg"):
+            raise ProfileError(f"{where} {key}: unknown field (expected one of: xyz_m, rpy_deg)")
+    try:
+        xyz = convert_value(table.get("xyz_m", [0.0, 0.0, 0.0]), tuple[float, float, float], f"{where} xyz_m")
+        rpy = convert_value(table.get("rpy_deg", [0.0, 0.0, 0.0]), tuple[float, float, float], f"{where} rpy_deg")
+    except ValueError as exc:
+        raise ProfileError(str(exc)) from None
+    return pose_from_xyz_rpy(xyz, rpy)
+
+
+def pose_from_xyz_rpy(xyz_m: tuple[float, float, float], rpy_deg: tuple[float, float, float]) -> np.ndarray:
+    """A 4x4 pose: translation ``xyz_m`` and URDF roll-pitch-yaw ``Rz(yaw) Ry(pitch) Rx(roll)`` in degrees."""
+    r, p, y = (math.radians(a) for a in rpy_deg)
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    t = np.eye(4)
+    t[:3, :3] = [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+    t[:3, 3] = xyz_m
+    return t

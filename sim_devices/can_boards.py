@@ -1,0 +1,528 @@
+"""Emulated MC4-style motor-control boards on the far side of a python-can bus.
+
+Each board address drives two joints of a :class:`~sim_devices.plant.JointPlant` (axis 0 and 1). Like
+the DSP firmware, a board
+
+* broadcasts a POSITION frame (two little-endian int32 ticks) every 5 ms once SET_BCAST_POLICY has
+  enabled it, converting the plant's joint angle with the joint's encoder factor and zero;
+* answers the polling commands of :mod:`drivers.can_joints.codec`: position move (only in POSITION
+  mode), position-direct set points (only in DIRECT mode), encoder / desired position / control mode
+  / motion-done queries, stop, min/max position and max velocity limits (moves are clamped to them);
+* starts in IDLE control mode, so nothing moves until the host selects position control.
+
+Time comes from the :class:`~drivers.base.Clock`: on a clock with ``add_listener`` (``ManualClock``,
+the simulation's ``SimClock``) the emulator runs one firmware cycle on every advance, in the
+advancing thread, which keeps a lockstep run deterministic; on other clocks :meth:`start` runs a
+1 ms cycle in a thread. The emulator does not step the plant unless ``step_plant`` is set (the world
+steps itself; a bare ``ServoBank`` in a test needs it).
+
+Faults (:class:`CanFaultConfig`, seeded): frame loss in both directions, extra latency of the
+boards' frames, bus-off periods (nothing gets through; an error frame marks the start and the
+restart, as a SocketCAN interface reports them), and boards that stop broadcasting for a while.
+``fault_counts`` tells what was injected.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import random
+import threading
+from collections import Counter, deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from drivers.base import Clock, LimitError, ProtocolError
+from drivers.can_joints import codec
+from drivers.can_joints.bus import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, CanJointsConfig
+from drivers.can_joints.codec import Command, ControlMode, PollingReply, PollingRequest, PositionBroadcast
+from drivers.can_joints.units import INT16_MAX, INT32_MAX, INT32_MIN, JointScale
+from sim_devices.plant import JointPlant
+
+log = logging.getLogger(__name__)
+
+BROADCAST_PERIOD_S = 0.005
+FIRMWARE_VERSION = (1, 3, 0)  # board type (MC4), major, minor
+
+
+class FaultConfigError(ValueError):
+    """A fault-injection field is invalid; the message names it."""
+
+
+@dataclass(frozen=True)
+class CanFaultConfig:
+    """What goes wrong on the emulated bus, reproducibly for a seed.
+
+    ``bus_off`` and ``silent`` are explicit schedules (clock seconds); the ``*_mean_interval_s``
+    fields add random events at exponentially distributed intervals (None = none).
+    """
+
+    seed: int = 0
+    frame_loss: float = 0.0
+    delay_s: float = 0.0
+    delay_jitter_s: float = 0.0
+    bus_off: tuple[tuple[float, float], ...] = ()
+    bus_off_mean_interval_s: float | None = None
+    bus_off_duration_s: float = 0.2
+    silent: tuple[tuple[int, float, float], ...] = ()
+    silent_mean_interval_s: float | None = None
+    silent_duration_s: float = 0.2
+
+    def __post_init__(self) -> None:
+        _check_faults(self, "can_faults")
+
+    @property
+    def any(self) -> bool:
+        return bool(
+            self.frame_loss
+            or self.delay_s
+            or self.delay_jitter_s
+            or self.bus_off
+            or self.silent
+            or self.bus_off_mean_interval_s
+            or self.silent_mean_interval_s
+        )
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str = "can_faults") -> CanFaultConfig:
+        if not isinstance(data, Mapping):
+            raise FaultConfigError(f"{where}: must be a table")
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise FaultConfigError(f"{where}.{unknown[0]}: unknown field (known: {', '.join(sorted(known))})")
+        kw = dict(data)
+        try:
+            if "bus_off" in kw:
+                kw["bus_off"] = tuple((float(a), float(b)) for a, b in kw["bus_off"])
+            if "silent" in kw:
+                kw["silent"] = tuple((int(a), float(b), float(c)) for a, b, c in kw["silent"])
+        except (TypeError, ValueError) as exc:
+            raise FaultConfigError(f"{where}: bad schedule ({exc})") from None
+        try:
+            return cls(**kw)
+        except FaultConfigError as exc:
+            msg = str(exc)
+            if msg.startswith("can_faults."):
+                msg = where + msg[len("can_faults") :]
+            raise FaultConfigError(msg) from None
+
+
+def _check_faults(f: CanFaultConfig, where: str) -> None:
+    def num(name: str, lo: float, hi: float = math.inf, optional: bool = False) -> None:
+        v = getattr(f, name)
+        if optional and v is None:
+            return
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi) or not math.isfinite(v):
+            raise FaultConfigError(f"{where}.{name}: must be a number in [{lo}, {hi}], got {v!r}")
+
+    if isinstance(f.seed, bool) or not isinstance(f.seed, int):
+        raise FaultConfigError(f"{where}.seed: must be an integer, got {f.seed!r}")
+    num("frame_loss", 0.0, 1.0)
+    num("delay_s", 0.0, 10.0)
+    num("delay_jitter_s", 0.0, 10.0)
+    num("bus_off_duration_s", 0.0, 3600.0)
+    num("silent_duration_s", 0.0, 3600.0)
+    num("bus_off_mean_interval_s", 1e-3, optional=True)
+    num("silent_mean_interval_s", 1e-3, optional=True)
+    for i, item in enumerate(f.bus_off):
+        if len(item) != 2 or item[1] < 0:
+            raise FaultConfigError(f"{where}.bus_off[{i}]: must be (start_s, duration_s >= 0), got {item!r}")
+    for i, item in enumerate(f.silent):
+        if len(item) != 3 or not 1 <= item[0] <= 15 or item[2] < 0:
+            raise FaultConfigError(f"{where}.silent[{i}]: must be (address 1..15, start_s, duration_s), got {item!r}")
+
+
+@dataclass
+class _Axis:
+    name: str
+    plant_name: str
+    scale: JointScale
+    mode: ControlMode = ControlMode.IDLE
+    desired_ticks: int | None = None
+    min_ticks: int = INT32_MIN
+    max_ticks: int = INT32_MAX
+    max_speed_wire: int = INT16_MAX
+
+
+@dataclass
+class _Board:
+    address: int
+    axes: dict[int, _Axis] = field(default_factory=dict)
+    bcast_mask: int = 0
+    next_bcast_t: float = 0.0
+    silenced: bool = False
+    silent_until: float = -math.inf
+
+
+class CanBoardsEmulator:
+    """The boards of a :class:`CanJointsConfig` joint map, emulated behind a python-can bus."""
+
+    def __init__(
+        self,
+        plant: JointPlant,
+        config: CanJointsConfig,
+        clock: Clock,
+        *,
+        channel: str | None = None,
+        bus: can.BusABC | None = None,
+        faults: CanFaultConfig | None = None,
+        broadcast_period_s: float = BROADCAST_PERIOD_S,
+        step_plant: bool = False,
+        plant_joint_names: Mapping[str, str] | None = None,
+        tick_s: float = 0.001,
+    ) -> None:
+        if broadcast_period_s <= 0 or tick_s <= 0:
+            raise ValueError("broadcast_period_s and tick_s must be positive")
+        self.plant = plant
+        self.config = config
+        self.clock = clock
+        self.faults = faults or CanFaultConfig()
+        self.broadcast_period_s = float(broadcast_period_s)
+        self.step_plant = step_plant
+        self.tick_s = float(tick_s)
+        self._host = config.host_address
+        names_in_plant = set(plant.joint_names())
+        mapping = dict(plant_joint_names or {})
+        self._boards: dict[int, _Board] = {}
+        for name, spec in config.joints.items():
+            pname = mapping.get(name, name)
+            if pname not in names_in_plant:
+                raise KeyError(f"CAN joint '{name}' has no plant joint '{pname}'")
+            board = self._boards.setdefault(spec.address, _Board(spec.address))
+            board.axes[spec.axis] = _Axis(name, pname, spec.scale)
+        self._own_bus = bus is None
+        self._bus = bus if bus is not None else can.Bus(interface="virtual", channel=channel or config.channel)
+        self._rng = random.Random(self.faults.seed)
+        self._lock = threading.RLock()
+        self._out: deque[tuple[float, can.Message]] = deque()
+        self._last_due = -math.inf
+        self._last_t: float | None = None
+        self._bus_off_until = -math.inf
+        self._restart_pending = False
+        self._bus_off_windows = sorted(self.faults.bus_off)
+        self._next_random_bus_off = self._draw_interval(self.faults.bus_off_mean_interval_s)
+        self._next_random_silence = self._draw_interval(self.faults.silent_mean_interval_s)
+        self._scheduled_silences = sorted(self.faults.silent, key=lambda s: s[1])
+        self._closed = False
+        self._started = False
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.fault_counts: Counter[str] = Counter()
+        self.counts: Counter[str] = Counter()
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def addresses(self) -> tuple[int, ...]:
+        return tuple(sorted(self._boards))
+
+    def start(self) -> CanBoardsEmulator:
+        """Run on the clock: a listener on lockstep clocks, otherwise a realtime thread."""
+        if self._started:
+            return self
+        self._started = True
+        add = getattr(self.clock, "add_listener", None)
+        if callable(add):
+            add(self._on_clock)
+        else:
+            self._thread = threading.Thread(target=self._run, name="can-boards", daemon=True)
+            self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        with self._lock:
+            self._closed = True
+            if self._own_bus:
+                self._bus.shutdown()
+
+    def __enter__(self) -> CanBoardsEmulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _on_clock(self, t_s: float) -> None:
+        self.tick(t_s)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.tick(self.clock.now())
+            except Exception:  # keep the firmware alive; a test sees the log
+                log.exception("CAN board emulator cycle failed")
+            self.clock.sleep(self.tick_s)
+
+    # ------------------------------------------------------------------ fault controls
+    def set_silent(self, address: int, silent: bool) -> None:
+        """Make board ``address`` stop (or resume) broadcasting; it still answers polls."""
+        with self._lock:
+            self._boards[address].silenced = bool(silent)
+            if silent:
+                self.fault_counts["silent_periods"] += 1
+
+    def trigger_bus_off(self, duration_s: float) -> None:
+        with self._lock:
+            self._enter_bus_off(self.clock.now(), duration_s)
+
+    @property
+    def bus_off(self) -> bool:
+        return self.clock.now() < self._bus_off_until
+
+    def _draw_interval(self, mean_s: float | None) -> float:
+        return math.inf if not mean_s else self._rng.expovariate(1.0 / mean_s)
+
+    def _enter_bus_off(self, t: float, duration_s: float) -> None:
+        if t < self._bus_off_until:
+            self._bus_off_until = max(self._bus_off_until, t + duration_s)
+            return
+        self._bus_off_until = t + duration_s
+        self.fault_counts["bus_off_periods"] += 1
+        self._out.clear()
+        self._bus_send(can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, dlc=8, data=bytes(8)))
+        self._restart_pending = True
+
+    def _update_faults(self, t: float) -> None:
+        f = self.faults
+        while self._bus_off_windows and self._bus_off_windows[0][0] <= t:
+            start, dur = self._bus_off_windows.pop(0)
+            if start + dur > t:
+                self._enter_bus_off(t, start + dur - t)
+        if t >= self._next_random_bus_off:
+            self._enter_bus_off(t, f.bus_off_duration_s)
+            self._next_random_bus_off = t + f.bus_off_duration_s + self._draw_interval(f.bus_off_mean_interval_s)
+        while self._scheduled_silences and self._scheduled_silences[0][1] <= t:
+            addr, start, dur = self._scheduled_silences.pop(0)
+            if addr in self._boards and start + dur > t:
+                b = self._boards[addr]
+                b.silent_until = max(b.silent_until, start + dur)
+                self.fault_counts["silent_periods"] += 1
+        if t >= self._next_random_silence:
+            addrs = self.addresses
+            b = self._boards[addrs[self._rng.randrange(len(addrs))]]
+            b.silent_until = max(b.silent_until, t + f.silent_duration_s)
+            self.fault_counts["silent_periods"] += 1
+            self._next_random_silence = t + f.silent_duration_s + self._draw_interval(f.silent_mean_interval_s)
+        if self._restart_pending and t >= self._bus_off_until:
+            self._restart_pending = False
+            self._bus_send(can.Message(arbitration_id=CAN_ERR_RESTARTED, is_error_frame=True, dlc=8, data=bytes(8)))
+
+    # ------------------------------------------------------------------ the firmware cycle
+    def tick(self, t_s: float) -> None:
+        """One firmware cycle at clock time ``t_s``: commands in, broadcasts and replies out."""
+        with self._lock:
+            if self._closed:
+                return
+            if self.step_plant and self._last_t is not None and t_s > self._last_t:
+                self.plant.step(t_s - self._last_t)  # type: ignore[attr-defined]
+            self._last_t = t_s
+            self._update_faults(t_s)
+            in_bus_off = t_s < self._bus_off_until
+            while True:
+                msg = self._bus.recv(0)
+                if msg is None:
+                    break
+                if in_bus_off:
+                    self.fault_counts["frames_dropped_bus_off"] += 1
+                    continue
+                if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+                    continue
+                if self.faults.frame_loss and self._rng.random() < self.faults.frame_loss:
+                    self.fault_counts["commands_lost"] += 1
+                    continue
+                self._on_frame(msg, t_s)
+            if not in_bus_off:
+                self._broadcast(t_s)
+            self._flush(t_s, in_bus_off)
+
+    def _broadcast(self, t: float) -> None:
+        period = self.broadcast_period_s
+        for board in self._boards.values():
+            if not board.bcast_mask & codec.BCAST_POSITION or t < board.next_bcast_t:
+                continue
+            # keep the 5 ms grid; a long clock step yields one frame with the newest positions
+            missed = math.floor((t - board.next_bcast_t) / period + 1e-9)
+            board.next_bcast_t += (missed + 1) * period
+            if board.silenced or t < board.silent_until:
+                continue
+            ticks = (self._ticks(board.axes.get(0)), self._ticks(board.axes.get(1)))
+            self._queue(codec.encode_position_broadcast(PositionBroadcast(board.address, ticks)), t)
+            self.counts["broadcasts_sent"] += 1
+
+    def _ticks(self, ax: _Axis | None) -> int:
+        if ax is None:
+            return 0
+        try:
+            return ax.scale.deg_to_ticks(self.plant.joint_position_deg(ax.plant_name))
+        except LimitError:
+            return INT32_MAX
+
+    def _queue(self, frame: codec.Frame, t: float) -> None:
+        msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False)
+        f = self.faults
+        if f.frame_loss and self._rng.random() < f.frame_loss:
+            self.fault_counts["frames_lost"] += 1
+            return
+        if f.delay_s or f.delay_jitter_s:
+            due = t + f.delay_s + (f.delay_jitter_s * self._rng.random() if f.delay_jitter_s else 0.0)
+            due = max(due, self._last_due)  # CAN keeps the order of a sender's frames
+            self._last_due = due
+            self._out.append((due, msg))
+            self.fault_counts["frames_delayed"] += 1
+        else:
+            self._bus_send(msg)
+
+    def _flush(self, t: float, in_bus_off: bool) -> None:
+        if in_bus_off:
+            self.fault_counts["frames_dropped_bus_off"] += len(self._out)
+            self._out.clear()
+            return
+        while self._out and self._out[0][0] <= t:
+            self._bus_send(self._out.popleft()[1])
+
+    def _bus_send(self, msg: can.Message) -> None:
+        try:
+            self._bus.send(msg)
+        except can.CanError as exc:
+            self.counts["send_errors"] += 1
+            log.debug("CAN board emulator could not send: %s", exc)
+
+    # ------------------------------------------------------------------ commands
+    def _on_frame(self, msg: can.Message, t: float) -> None:
+        try:
+            m = codec.decode_frame(msg.arbitration_id, msg.data, host_address=self._host)
+        except ProtocolError:
+            self.counts["malformed_received"] += 1
+            return
+        if not isinstance(m, PollingRequest) or m.sender != self._host:
+            return
+        board = self._boards.get(m.address)
+        if board is None:
+            return
+        self.counts["requests"] += 1
+        cmd = m.command
+        if cmd == Command.SET_BCAST_POLICY:
+            if not board.bcast_mask & codec.BCAST_POSITION:
+                board.next_bcast_t = t
+            board.bcast_mask = m.args[0]
+            return
+        if cmd == Command.GET_FIRMWARE_VERSION:
+            self._reply(board, m, FIRMWARE_VERSION, t)
+            return
+        ax = board.axes.get(m.axis)
+        if ax is None:
+            self.counts["requests_unknown_axis"] += 1
+            return
+        handler = _HANDLERS.get(cmd)
+        if handler is None:
+            self.counts["requests_unsupported"] += 1
+            return
+        reply = handler(self, ax, m.args)
+        if reply is not None:
+            self._reply(board, m, reply, t)
+
+    def _reply(self, board: _Board, req: PollingRequest, args: tuple[int, ...], t: float) -> None:
+        rep = PollingReply(board.address, req.axis, req.command, tuple(args), recipient=self._host)
+        self._queue(codec.encode_reply(rep), t)
+        self.counts["replies_sent"] += 1
+
+    def _current_ticks(self, ax: _Axis) -> int:
+        return self._ticks(ax)
+
+    def _h_set_mode(self, ax: _Axis, args: tuple[int, ...]) -> None:
+        try:
+            mode = ControlMode(args[0])
+        except ValueError:
+            self.counts["bad_control_mode"] += 1
+            return None
+        if mode != ax.mode:
+            if mode in (ControlMode.IDLE, ControlMode.FORCE_IDLE):
+                self.plant.stop_joint(ax.plant_name)
+            ax.desired_ticks = self._current_ticks(ax)
+        ax.mode = mode
+        return None
+
+    def _h_get_mode(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        return (int(ax.mode),)
+
+    def _clamp(self, ax: _Axis, ticks: int) -> int:
+        return min(max(ticks, ax.min_ticks), ax.max_ticks)
+
+    def _h_position_move(self, ax: _Axis, args: tuple[int, ...]) -> None:
+        if ax.mode != ControlMode.POSITION:
+            self.counts["moves_ignored_mode"] += 1
+            return None
+        ticks, speed = self._clamp(ax, args[0]), min(abs(args[1]), ax.max_speed_wire)
+        if speed == 0:
+            self.counts["moves_ignored_speed"] += 1
+            return None
+        ax.desired_ticks = ticks
+        self.plant.set_joint_target_deg(ax.plant_name, ax.scale.ticks_to_deg(ticks), ax.scale.speed_from_wire(speed))
+        return None
+
+    def _h_command_position(self, ax: _Axis, args: tuple[int, ...]) -> None:
+        if ax.mode != ControlMode.DIRECT:
+            self.counts["moves_ignored_mode"] += 1
+            return None
+        ticks = self._clamp(ax, args[0])
+        ax.desired_ticks = ticks
+        speed = None if ax.max_speed_wire >= INT16_MAX else ax.scale.speed_from_wire(ax.max_speed_wire)
+        self.plant.set_joint_target_deg(ax.plant_name, ax.scale.ticks_to_deg(ticks), speed)
+        return None
+
+    def _h_stop(self, ax: _Axis, args: tuple[int, ...]) -> None:
+        self.plant.stop_joint(ax.plant_name)
+        ax.desired_ticks = self._current_ticks(ax)
+        return None
+
+    def _h_get_encoder(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        rate = ax.scale.deg_s_to_tick_rate(self.plant.joint_velocity_deg_s(ax.plant_name))
+        return (self._current_ticks(ax), rate)
+
+    def _h_get_desired(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        return (self._current_ticks(ax) if ax.desired_ticks is None else ax.desired_ticks,)
+
+    def _h_motion_done(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        return (0 if self.plant.joint_moving(ax.plant_name) else 1,)
+
+    def _h_set_min(self, ax: _Axis, args: tuple[int, ...]) -> None:
+        ax.min_ticks = args[0]
+
+    def _h_set_max(self, ax: _Axis, args: tuple[int, ...]) -> None:
+        ax.max_ticks = args[0]
+
+    def _h_set_max_vel(self, ax: _Axis, args: tuple[int, ...]) -> None:
+        ax.max_speed_wire = max(1, min(abs(args[0]), INT16_MAX))
+
+    def _h_get_min(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        return (ax.min_ticks,)
+
+    def _h_get_max(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        return (ax.max_ticks,)
+
+    def _h_get_max_vel(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        return (ax.max_speed_wire,)
+
+
+_HANDLERS = {
+    Command.SET_CONTROL_MODE: CanBoardsEmulator._h_set_mode,
+    Command.GET_CONTROL_MODE: CanBoardsEmulator._h_get_mode,
+    Command.POSITION_MOVE: CanBoardsEmulator._h_position_move,
+    Command.SET_COMMAND_POSITION: CanBoardsEmulator._h_command_position,
+    Command.STOP_TRAJECTORY: CanBoardsEmulator._h_stop,
+    Command.GET_ENCODER_POSITION: CanBoardsEmulator._h_get_encoder,
+    Command.GET_DESIRED_POSITION: CanBoardsEmulator._h_get_desired,
+    Command.MOTION_DONE: CanBoardsEmulator._h_motion_done,
+    Command.SET_MIN_POSITION: CanBoardsEmulator._h_set_min,
+    Command.SET_MAX_POSITION: CanBoardsEmulator._h_set_max,
+    Command.SET_MAX_VELOCITY: CanBoardsEmulator._h_set_max_vel,
+    Command.GET_MIN_POSITION: CanBoardsEmulator._h_get_min,
+    Command.GET_MAX_POSITION: CanBoardsEmulator._h_get_max,
+    Command.GET_MAX_VELOCITY: CanBoardsEmulator._h_get_max_vel,
+}

@@ -1,0 +1,599 @@
+"""Emulated Katana motor controller on a pseudo-terminal, moving its motors through a ``JointPlant``.
+
+The driver opens the pty's slave path exactly like ``/dev/ttyUSB0`` and speaks the real byte-level
+protocol (``drivers.katana.codec``). The emulated controller:
+
+* parses requests ``01 18 N payload CRC`` from a byte stream (resynchronising after garbage, dropping a
+  partial frame after an inter-byte gap), ignores frames with a bad CRC or another address (the host
+  then times out and retries) and answers repeated commands idempotently;
+* answers from the plant's state at ``clock.now()``; replies are paced at the baud rate on the wall
+  clock when ``config.pace`` is set (a pty has no baud rate of its own): the request is treated as
+  received one wire time after its first byte, and each reply byte is written at its due time;
+* starts with incremental encoders reading 0 and motors off (status 0), and refuses target moves
+  (``'C' sid,24`` -> reply byte 1 = 0) until the K4xx self calibration (``'C' 0,4,32000``) has run:
+  motors 2, 3, 4, 5, 6, 1 in turn drive to their stop (where the encoder is set to ``encoderOffset``)
+  and then to their post-calibration position; motors waiting or moving in the sequence report 4;
+* reports 24 while a motor moves, 8 once it holds its target, 40 after a crash: a rising edge of the
+  world's ``collided()`` (with crash limits enabled, ``'A'``), a scheduled crash of the fault plan or
+  :meth:`KatanaFirmware.inject_crash`. Crashed motors brake, refuse moves, and are cleared with
+  ``'C' sid,8,pos``;
+* sets speed limits (``'S' sid,3,+,-``, at most 180 encoder counts / 10 ms) used as the cruise speed of
+  every move, and acceleration limits (``'S' sid,4,a``, 1..2 counts / (10 ms)^2) handed to the plant when
+  it offers ``set_joint_max_accel_deg_s2`` (the plant's own limit applies otherwise).
+
+Time: motion happens only when the ``Clock`` advances. The plant is stepped by its owner (the world),
+or by the emulator itself with ``step_plant=True`` (a ``ServoBank`` alone, in tests). On clocks with
+``add_listener`` (``ManualClock``, lockstep) the firmware cycle runs on every advance; otherwise it runs
+every 10 ms in the service thread and before each reply. A serial exchange takes no simulated time.
+
+Unsupported commands ('G', 'G'+128, 'H', 'E', 'I', 'M', 'T', 'X', 'S' parameter reads, 'C' sid+128) get a
+reply of the right size with byte 1 = 0 (not OK); unknown 'N' subcommands get no reply.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import random
+import select
+import threading
+import time
+import tty
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from drivers.base import Clock, ProtocolError
+from drivers.katana import codec
+from drivers.katana.units import (
+    CALIBRATION_ORDER,
+    DEFAULT_ACCEL_ENC_PER_10MS2,
+    KATANA_450_MOTORS,
+    MAX_SPEED_ENC_PER_10MS,
+    MOTOR_NAMES,
+    MotorCalibration,
+)
+from sim_devices.plant import JointPlant, ServoBank
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SerialFaults:
+    """Seeded faults of the serial link and the arm."""
+
+    seed: int = 0
+    corrupt_byte_rate: float = 0.0  # probability that a byte (either direction) gets a bit flipped
+    drop_reply_rate: float = 0.0  # probability that a reply is not sent at all
+    crash_at_s: tuple[float, ...] = ()  # clock times at which the arm crashes
+    crash_motor: int | None = None  # 1..6 for a single crashed motor, None = all motors
+
+    def __post_init__(self) -> None:
+        for name in ("corrupt_byte_rate", "drop_reply_rate"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"SerialFaults.{name} must be within [0, 1], got {v}")
+        if self.crash_motor is not None and not 1 <= self.crash_motor <= codec.N_MOTORS:
+            raise ValueError(f"SerialFaults.crash_motor must be 1..6 or None, got {self.crash_motor}")
+
+
+@dataclass(frozen=True)
+class KatanaFirmwareConfig:
+    address: int = codec.DEFAULT_ADDRESS
+    baudrate: int = 57600
+    pace: bool = True  # pace bytes at the baud rate on the wall clock
+    firmware_version: int = 3
+    revision: int = 29
+    identification: str = "Katana 6M90A_F (K-450) controller"
+    motors: tuple[MotorCalibration, ...] = KATANA_450_MOTORS
+    # plant joint of each motor; None (or a name the plant lacks) = the motor is modelled internally
+    motor_joints: tuple[str | None, ...] = MOTOR_NAMES
+    calibrated: bool = False  # start already calibrated (encoders absolute, motors holding)
+    crash_limits_enabled: bool = True
+    inter_byte_timeout_s: float = 0.05  # a partial request older than this is dropped
+
+    def __post_init__(self) -> None:
+        if len(self.motors) != codec.N_MOTORS or len(self.motor_joints) != codec.N_MOTORS:
+            raise ValueError("KatanaFirmwareConfig needs 6 motors and 6 motor_joints entries")
+        if self.baudrate <= 0:
+            raise ValueError(f"KatanaFirmwareConfig.baudrate must be positive, got {self.baudrate}")
+
+
+def katana_joint_dynamics(
+    motors: tuple[MotorCalibration, ...] = KATANA_450_MOTORS,
+) -> dict[str, dict[str, float]]:
+    """Per-motor plant limits from the facts: max speed, acceleration (deg/s, deg/s^2) and range (deg)."""
+    out = {}
+    for m in motors:
+        lo, hi = m.limits_deg
+        out[m.name] = {
+            "max_speed_deg_s": m.speed_deg_s(MAX_SPEED_ENC_PER_10MS),
+            "max_accel_deg_s2": m.accel_deg_s2(DEFAULT_ACCEL_ENC_PER_10MS2),
+            "lower_deg": lo,
+            "upper_deg": hi,
+        }
+    return out
+
+
+def katana_servo_bank(
+    initial_deg: dict[str, float] | None = None, motors: tuple[MotorCalibration, ...] = KATANA_450_MOTORS
+) -> ServoBank:
+    """A ``ServoBank`` with the six Katana motors; they start at the post-calibration (parking) pose."""
+    bank = ServoBank()
+    for m, (name, d) in zip(motors, katana_joint_dynamics(motors).items(), strict=True):
+        start = m.enc_to_deg(m.enc_after_calibration)
+        if initial_deg and name in initial_deg:
+            start = initial_deg[name]
+        bank.add_joint(name, start, d["max_speed_deg_s"], d["max_accel_deg_s2"], d["lower_deg"], d["upper_deg"])
+    return bank
+
+
+def _wrap_i16(v: int) -> int:
+    return (v + 32768) % 65536 - 32768
+
+
+@dataclass
+class _Motor:
+    cal: MotorCalibration
+    plant: JointPlant
+    joint: str
+    offset_enc: float = 0.0  # true encoder (calibrated frame) minus the counter value
+    calibrated: bool = False
+    on: bool = False
+    crashed: bool = False
+    target_enc: float = 0.0  # calibrated frame
+    speed_pos: int = MAX_SPEED_ENC_PER_10MS
+    speed_neg: int = MAX_SPEED_ENC_PER_10MS
+    accel: int = DEFAULT_ACCEL_ENC_PER_10MS2
+    params: dict[int, tuple[int, int, int]] = field(default_factory=dict)
+
+    def true_enc(self) -> float:
+        return self.cal.deg_to_enc_float(self.plant.joint_position_deg(self.joint))
+
+    def counter(self) -> int:
+        return _wrap_i16(round(self.true_enc() - self.offset_enc))
+
+    def velocity_enc_per_10ms(self) -> int:
+        # d enc / d deg = -epc * rotDir / 360
+        v = -self.plant.joint_velocity_deg_s(self.joint) * self.cal.ticks_per_deg * self.cal.rot_dir * 0.01
+        return max(-32768, min(32767, round(v)))
+
+    def moving(self) -> bool:
+        return self.plant.joint_moving(self.joint)
+
+    def command(self, target_true_enc: float) -> None:
+        self.target_enc = target_true_enc
+        speed = self.speed_pos if target_true_enc >= self.true_enc() else self.speed_neg
+        self.plant.set_joint_target_deg(self.joint, self.cal.enc_to_deg(target_true_enc), self.cal.speed_deg_s(speed))
+
+    def brake(self) -> None:
+        self.plant.stop_joint(self.joint)
+
+
+class KatanaFirmware:
+    """The emulated controller. ``start()`` opens the pty; ``port`` is the path a driver opens."""
+
+    def __init__(
+        self,
+        plant: JointPlant,
+        clock: Clock,
+        *,
+        config: KatanaFirmwareConfig | None = None,
+        collided: Callable[[], bool] | None = None,
+        faults: SerialFaults | None = None,
+        step_plant: bool = False,
+    ) -> None:
+        self.config = config or KatanaFirmwareConfig()
+        self.faults = faults or SerialFaults()
+        self._plant = plant
+        self._clock = clock
+        self._collided = collided
+        self._step_plant = step_plant
+        self._rng = random.Random(self.faults.seed)
+        self._lock = threading.RLock()
+        self._byte_time_s = 10.0 / self.config.baudrate
+        self._internal = ServoBank()  # motors the plant does not have
+        names = set(plant.joint_names())
+        dyn = katana_joint_dynamics(self.config.motors)
+        self._motors: list[_Motor] = []
+        for cal, joint in zip(self.config.motors, self.config.motor_joints, strict=True):
+            if joint is None or joint not in names:
+                d = dyn[cal.name]
+                self._internal.add_joint(
+                    cal.name, cal.enc_to_deg(cal.enc_after_calibration), d["max_speed_deg_s"], d["max_accel_deg_s2"],
+                    d["lower_deg"], d["upper_deg"],
+                )
+                self._motors.append(_Motor(cal, self._internal, cal.name))
+            else:
+                self._motors.append(_Motor(cal, plant, joint))
+        for m in self._motors:
+            if self.config.calibrated:
+                m.calibrated = m.on = True
+                m.target_enc = m.true_enc()
+            else:
+                m.offset_enc = round(m.true_enc())  # incremental counter reads 0 at power-up
+        self._crash_limits = self.config.crash_limits_enabled
+        self._cal_queue: list[int] = []
+        self._cal_phase = ""
+        self._was_colliding = False
+        self._crash_times = sorted(self.faults.crash_at_s)
+        self._last_t = clock.now()
+        self.counters: dict[str, int] = {
+            "requests": 0, "replies": 0, "bad_frames": 0, "corrupted_bytes": 0, "dropped_replies": 0,
+            "refused": 0, "crashes": 0, "calibrations": 0,
+        }
+        self._master: int | None = None
+        self._slave: int | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._closed = False
+        self._has_listener = hasattr(clock, "add_listener")
+        if self._has_listener:
+            clock.add_listener(self._on_tick)
+
+    # ------------------------------------------------------------ lifecycle
+
+    @property
+    def port(self) -> str:
+        if self._slave is None:
+            raise RuntimeError("KatanaFirmware not started")
+        return os.ttyname(self._slave)
+
+    def start(self) -> KatanaFirmware:
+        if self._thread is not None:
+            return self
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        self._thread = threading.Thread(target=self._serve, name="katana-fw", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._closed = True
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._master = self._slave = None
+
+    def __enter__(self) -> KatanaFirmware:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------ state seen by tests and the world
+
+    @property
+    def calibrated(self) -> bool:
+        with self._lock:
+            return all(m.calibrated for m in self._motors) and not self._cal_queue
+
+    def status_flags(self) -> tuple[int, ...]:
+        with self._lock:
+            self._update(self._clock.now())
+            return tuple(self._status(i) for i in range(codec.N_MOTORS))
+
+    def inject_crash(self, motor: int | None = None) -> None:
+        """Crash one motor (1..6) or, with ``None``, every motor that is on."""
+        with self._lock:
+            self._crash(motor)
+
+    # ------------------------------------------------------------ firmware cycle
+
+    def _on_tick(self, t: float) -> None:
+        if self._closed:
+            return
+        with self._lock:
+            self._update(t)
+
+    def _update(self, t: float) -> None:
+        dt = t - self._last_t
+        if dt > 0:
+            self._last_t = t
+            if self._step_plant and hasattr(self._plant, "step"):
+                self._plant.step(dt)
+            self._internal.step(dt)
+        while self._crash_times and t >= self._crash_times[0]:
+            self._crash_times.pop(0)
+            self._crash(self.faults.crash_motor)
+        if self._collided is not None:
+            colliding = bool(self._collided())
+            if colliding and not self._was_colliding and self._crash_limits:
+                self._crash(None)
+            self._was_colliding = colliding
+        self._advance_calibration()
+
+    def _crash(self, motor: int | None) -> None:
+        targets = range(codec.N_MOTORS) if motor is None else [motor - 1]
+        hit = False
+        for i in targets:
+            m = self._motors[i]
+            if motor is None and not m.on and not self._cal_queue:
+                continue
+            m.crashed, m.on = True, False
+            m.brake()
+            hit = True
+        if hit:
+            self.counters["crashes"] += 1
+            if self._cal_queue:  # a crash aborts a running calibration
+                self._cal_queue.clear()
+                self._cal_phase = ""
+            log.info("katana emulator: crash (motor %s)", motor if motor is not None else "all")
+
+    def _start_calibration(self) -> None:
+        if self._cal_queue:
+            return  # repeated command while calibrating: keep going
+        self.counters["calibrations"] += 1
+        for m in self._motors:
+            m.crashed = False
+            m.calibrated = False
+        self._cal_queue = list(CALIBRATION_ORDER)
+        self._begin_stop_search()
+
+    def _begin_stop_search(self) -> None:
+        m = self._motors[self._cal_queue[0]]
+        m.on = True
+        self._cal_phase = "stop"
+        m.command(m.cal.encoder_offset)  # the stop is where the calibrated encoder reads encoderOffset
+
+    def _advance_calibration(self) -> None:
+        while self._cal_queue:
+            m = self._motors[self._cal_queue[0]]
+            if m.moving():
+                return
+            if self._cal_phase == "stop":
+                m.offset_enc = 0.0  # counter set to encoderOffset at the stop
+                m.calibrated = True
+                self._cal_phase = "after"
+                m.command(m.cal.enc_after_calibration)
+                return
+            self._cal_queue.pop(0)
+            if self._cal_queue:
+                self._begin_stop_search()
+            else:
+                self._cal_phase = ""
+
+    def _status(self, i: int) -> int:
+        m = self._motors[i]
+        if m.crashed:
+            return codec.STATUS_CRASHED
+        if i in self._cal_queue:
+            return codec.STATUS_CALIBRATING
+        if not m.on:
+            return codec.STATUS_OFF
+        return codec.STATUS_MOVING if m.moving() else codec.STATUS_HOLDING
+
+    # ------------------------------------------------------------ command handling
+
+    def handle(self, payload: bytes) -> bytes | None:
+        """Reply payload for one request payload (``None`` = no reply). Runs the firmware cycle first."""
+        with self._lock:
+            self._update(self._clock.now())
+            return self._dispatch(payload)
+
+    def _dispatch(self, p: bytes) -> bytes | None:
+        c = p[0]
+        if c == ord("B"):
+            return codec.FirmwareVersion(self.config.firmware_version, self.config.revision).encode()
+        if c == ord("Y"):
+            return codec.Identification(self.config.identification).encode()
+        if c == ord("Z"):
+            return b"z"
+        if c == ord("C"):
+            return self._cmd_set_motor(p[1], p[2], int.from_bytes(p[3:5], "big", signed=True)).encode()
+        if c == ord("D"):
+            return self._cmd_read_motor(p[1]).encode()
+        if c == ord("V"):
+            ok = 1 <= p[1] <= codec.N_MOTORS
+            return codec.MotorVersion(ok, 1 if ok else 0, 0, 2 if ok else 0, 0, 0).encode()
+        if c == ord("N"):
+            if p[1] == codec.N_STATUS:
+                return codec.AllStatus(tuple(self._status(i) for i in range(codec.N_MOTORS))).encode()
+            if p[1] == codec.N_POSITIONS:
+                return codec.AllPositions(tuple(m.counter() for m in self._motors)).encode()
+            return None
+        if c == ord("S"):
+            return self._cmd_param(p[1], p[2], p[3], p[4], p[5]).encode()
+        if c == ord("A"):
+            self._crash_limits = p[2] != 0
+            return codec.SimpleAck(c, True).encode()
+        self.counters["refused"] += 1
+        return codec.SimpleAck(c, False).encode()
+
+    def _refuse(self, sid: int) -> codec.CommandAck:
+        self.counters["refused"] += 1
+        return codec.CommandAck(False, sid)
+
+    def _cmd_set_motor(self, sid: int, flag: int, pos: int) -> codec.CommandAck:
+        if sid == 0:
+            if flag == codec.FLAG_CALIBRATE and pos == codec.CALIBRATION_TARGET:
+                self._start_calibration()
+                return codec.CommandAck(True, sid)
+            if flag == codec.FLAG_CLEAR_BUFFER:
+                return codec.CommandAck(True, sid)
+            if flag == codec.FLAG_OFF:
+                for m in self._motors:
+                    m.on = False
+                    m.brake()
+                return codec.CommandAck(True, sid)
+            if flag == codec.FLAG_FREEZE:
+                for m in self._motors:
+                    self._freeze(m, m.true_enc())
+                return codec.CommandAck(True, sid)
+            return self._refuse(sid)
+        if not 1 <= sid <= codec.N_MOTORS:
+            return self._refuse(sid)  # includes sid+128 (set actual encoder value, K300 calibration)
+        i = sid - 1
+        m = self._motors[i]
+        true_target = pos + m.offset_enc
+        if flag == codec.FLAG_ON:
+            if not m.calibrated or m.crashed or i in self._cal_queue:
+                return self._refuse(sid)
+            if not m.cal.enc_min <= pos <= m.cal.enc_max:
+                return self._refuse(sid)
+            m.on = True
+            m.command(true_target)
+            return codec.CommandAck(True, sid)
+        if flag == codec.FLAG_FREEZE:
+            if i in self._cal_queue:
+                return self._refuse(sid)
+            self._freeze(m, true_target)
+            return codec.CommandAck(True, sid)
+        if flag == codec.FLAG_OFF:
+            m.on = False
+            m.brake()
+            return codec.CommandAck(True, sid)
+        if flag == codec.FLAG_CLEAR_BUFFER:
+            return codec.CommandAck(True, sid)
+        return self._refuse(sid)
+
+    def _freeze(self, m: _Motor, true_target: float) -> None:
+        m.crashed = False
+        m.on = True
+        m.command(true_target)
+
+    def _cmd_read_motor(self, sid: int) -> codec.MotorState:
+        if not 1 <= sid <= codec.N_MOTORS:
+            return codec.MotorState(False, 0, 0, 0, 0)
+        m = self._motors[sid - 1]
+        v = m.velocity_enc_per_10ms()
+        pwm = max(-127, min(127, round(127 * v / MAX_SPEED_ENC_PER_10MS)))
+        return codec.MotorState(True, self._status(sid - 1), m.counter(), v, pwm)
+
+    def _cmd_param(self, sid: int, sub: int, b1: int, b2: int, b3: int) -> codec.ParamReply:
+        if not 1 <= sid <= codec.N_MOTORS or sub >= 240:
+            self.counters["refused"] += 1
+            return codec.ParamReply(False, sub, 0, 0, 0)
+        m = self._motors[sid - 1]
+        if sub == codec.S_SPEED_LIMITS:
+            if not (1 <= b1 <= MAX_SPEED_ENC_PER_10MS and 1 <= b2 <= MAX_SPEED_ENC_PER_10MS):
+                self.counters["refused"] += 1
+                return codec.ParamReply(False, sub, 0, 0, 0)
+            m.speed_pos, m.speed_neg = b1, b2
+        elif sub == codec.S_ACCEL_LIMIT:
+            if not 1 <= b1 <= DEFAULT_ACCEL_ENC_PER_10MS2:
+                self.counters["refused"] += 1
+                return codec.ParamReply(False, sub, 0, 0, 0)
+            m.accel = b1
+            setter = getattr(m.plant, "set_joint_max_accel_deg_s2", None)
+            if setter is not None:
+                setter(m.joint, m.cal.accel_deg_s2(b1))
+        m.params[sub] = (b1, b2, b3)
+        return codec.ParamReply(True, sub, b1, b2, b3)
+
+    # ------------------------------------------------------------ the wire
+
+    def _corrupt(self, data: bytes) -> bytes:
+        rate = self.faults.corrupt_byte_rate
+        if rate <= 0:
+            return data
+        out = bytearray(data)
+        for k in range(len(out)):
+            if self._rng.random() < rate:
+                out[k] ^= 1 << self._rng.randrange(8)
+                self.counters["corrupted_bytes"] += 1
+        return bytes(out)
+
+    def _serve(self) -> None:
+        buf = bytearray()
+        first_t = last_t = 0.0
+        master = self._master
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([master], [], [], 0.01)
+            except (OSError, ValueError):
+                return
+            now = time.monotonic()
+            if ready:
+                try:
+                    data = os.read(master, 4096)
+                except OSError:
+                    time.sleep(0.01)  # no slave open at the moment
+                    continue
+                if not buf:
+                    first_t = now
+                buf += self._corrupt(data)
+                last_t = now
+            elif buf and now - last_t > self.config.inter_byte_timeout_s:
+                self.counters["bad_frames"] += 1
+                buf.clear()
+            if not ready and not self._has_listener:
+                with self._lock:
+                    self._update(self._clock.now())
+            while buf:
+                frame = self._take_frame(buf)
+                if frame is None:
+                    break
+                self._answer(frame, first_t)
+                first_t = time.monotonic()
+
+    def _take_frame(self, buf: bytearray) -> bytes | None:
+        """Remove and return the next valid request frame from ``buf``; ``None`` = need more bytes."""
+        while buf:
+            if buf[0] != codec.START_BYTE:
+                del buf[0]
+                continue
+            if len(buf) < 3:
+                return None
+            n = buf[2]
+            if n == 0 or n > 75:
+                self.counters["bad_frames"] += 1
+                del buf[0]
+                continue
+            if len(buf) < n + 5:
+                return None
+            frame = bytes(buf[: n + 5])
+            try:
+                address, _ = codec.decode_request(frame)
+            except ProtocolError:
+                self.counters["bad_frames"] += 1
+                del buf[0]
+                continue
+            del buf[: n + 5]
+            if address != self.config.address:
+                continue
+            return frame
+        return None
+
+    def _answer(self, frame: bytes, first_byte_t: float) -> None:
+        self.counters["requests"] += 1
+        if self.config.pace:
+            _sleep_until(first_byte_t + len(frame) * self._byte_time_s)
+        _, payload = codec.decode_request(frame)
+        reply = self.handle(payload)
+        if reply is None:
+            return
+        if self.faults.drop_reply_rate > 0 and self._rng.random() < self.faults.drop_reply_rate:
+            self.counters["dropped_replies"] += 1
+            return
+        wire = self._corrupt(codec.encode_reply(reply))
+        self._write(wire)
+        self.counters["replies"] += 1
+
+    def _write(self, data: bytes) -> None:
+        master = self._master
+        if master is None:
+            return
+        try:
+            if not self.config.pace:
+                os.write(master, data)
+                return
+            t0 = time.monotonic()
+            for k in range(len(data)):
+                _sleep_until(t0 + (k + 1) * self._byte_time_s)
+                os.write(master, data[k : k + 1])
+        except OSError:
+            pass
+
+
+def _sleep_until(t_wall: float) -> None:
+    # the device's own physics: bytes take wire time (wall clock, emulator thread only)
+    d = t_wall - time.monotonic()
+    if d > 0:
+        time.sleep(d)

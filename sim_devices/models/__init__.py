@@ -1,0 +1,1 @@
+"""URDF models of the simulated workcell and the script that generates them."""
