@@ -308,6 +308,7 @@ class BoxSpec:
     name: str
     root_T_box: np.ndarray
     half_extents_m: tuple[float, float, float]
+    group: str = "table"
 
 
 _O = (0.0, 0.0, 0.0)
@@ -322,65 +323,147 @@ def table_box(layout: WorkcellLayout = NOMINAL_LAYOUT, name: str = "table") -> B
     return BoxSpec(name, pose, (0.5 * abs(x1 - x0), 0.5 * abs(y1 - y0), 0.5 * t))
 
 
-def humanoid_capsules(geom: HumanoidGeometry = NOMINAL_HUMANOID) -> list[CapsuleSpec]:
+def _attach(frames_zero: np.ndarray, frame: int, point_root) -> tuple[float, float, float]:
+    """A root-frame point of the zero pose, expressed in one of the frames of that pose."""
+    local = np.linalg.solve(frames_zero[frame], np.append(np.asarray(point_root, dtype=float), 1.0))
+    return (float(local[0]), float(local[1]), float(local[2]))
+
+
+def _capsule(name, robot, group, frames_zero, frame_a, pa_root, frame_b, pb_root, radius_m) -> CapsuleSpec:
+    return CapsuleSpec(name, robot, group, frame_a, _attach(frames_zero, frame_a, pa_root), frame_b,
+                       _attach(frames_zero, frame_b, pb_root), radius_m)
+
+
+# Extra radius over the outline of each body, so that the capsules enclose it with some tolerance.
+BODY_PADDING_M = 0.004
+
+# The humanoid's outline (m): an iCub-like upper body, the sizes a model of the robot gives.
+HUMANOID_OUTLINE = {
+    "pelvis_half_m": (0.045, 0.075, 0.035),  # box on the root frame, centre at root z = -0.02
+    "pole_radius_m": 0.03,  # the support column below the pelvis, 3 cm behind the root
+    "waist_radius_m": 0.045,
+    "chest_half_m": (0.05, 0.07, 0.08),  # box on the chest, its top 3 cm above the shoulder base
+    "neck_radius_m": 0.02,
+    "head_half_m": (0.055, 0.065, 0.065),  # box behind the eyes, centre 2 cm above them
+    "eye_radius_m": 0.012,
+    "shoulder_radius_m": 0.032,
+    "upper_arm_radius_m": 0.028,
+    "elbow_radius_m": 0.027,
+    "forearm_radius_m": 0.024,
+    "hand_half_m": (0.0375, 0.015, 0.03),  # box from the wrist to past the palm frame
+}
+
+
+def humanoid_capsules(
+    geom: HumanoidGeometry = NOMINAL_HUMANOID, padding_m: float = BODY_PADDING_M
+) -> list[CapsuleSpec]:
     """Capsules enclosing an iCub-like upper body, attached to :class:`HumanoidKinematics` frames.
 
-    Sizes follow the iCub's published outline (chest about 0.25 m wide and 0.15 m deep, head about
-    0.2 m across, upper arm and forearm about 0.08 m and 0.07 m thick, hand about 0.07 m wide), each
-    rounded up, since the guard must enclose the real body.
+    Each part of :data:`HUMANOID_OUTLINE` is laid out in the root frame at the zero pose and fixed to
+    the frame of the link that carries it: pelvis and support column (root), waist (after torso
+    pitch), chest (two capsules, after torso yaw), neck (from the chest to after the neck roll),
+    head with the eyes (after the neck yaw), shoulder, upper arm with the elbow, forearm and hand.
+    A box is enclosed by a capsule along one of its axes whose radius is the half diagonal of the
+    other two.
     """
+    o = HUMANOID_OUTLINE
     hk = HumanoidKinematics
     f = HumanoidKinematics(geom.with_joint_offsets({})).frames(np.zeros(len(HUMANOID_JOINT_NAMES)))[0]
-    # Both shoulders sit on the chest, whose frame after the torso yaw (14, neck base) moves with the
-    # torso as the shoulder base (3) does; the right shoulder is the left one mirrored across the
-    # sagittal plane (root y = 0). Points are expressed in frame 14 at the zero pose.
-    neck_T_root = np.linalg.inv(f[hk.FRAME_NECK_BASE])
-    l_root = f[hk.FRAME_SHOULDER][:3, 3]
-    l_sh = (neck_T_root @ np.append(l_root, 1.0))[:3]
-    r_sh = (neck_T_root @ np.append(l_root * np.array([1.0, -1.0, 1.0]), 1.0))[:3]
-    waist = (neck_T_root @ np.array([0.0, 0.0, -0.05, 1.0]))[:3]  # root z = -0.05: the hips
-    # The head's centre is about 3 cm behind and 2 cm above the eyes' midpoint (frame 17 origin).
-    head_T_root = np.linalg.inv(f[hk.FRAME_HEAD])
-    head_centre = head_T_root[:3, :3] @ np.array([0.03, 0.0, 0.02])
+    arm = f[hk.ARM_FRAMES]
+    pad = padding_m
+    out = []
 
-    def t3(v) -> tuple[float, float, float]:
-        return (float(v[0]), float(v[1]), float(v[2]))
+    def cap(name, group, fa, pa, fb, pb, r):
+        out.append(_capsule(name, "humanoid", group, f, fa, pa, fb, pb, r + pad))
 
-    palm_x = 0.07  # fingers reach about 7 cm past the palm frame, along its x axis
-    wrist_in_palm = (-geom.left_arm_links[-1].a_m, 0.0, -geom.left_arm_links[-1].d_m)
-    return [
-        CapsuleSpec("torso", "humanoid", "torso", hk.FRAME_NECK_BASE, t3(waist), hk.FRAME_NECK_BASE,
-                    t3(0.5 * (l_sh + r_sh)), 0.11),
-        CapsuleSpec("shoulders", "humanoid", "torso", hk.FRAME_NECK_BASE, t3(l_sh), hk.FRAME_NECK_BASE,
-                    t3(r_sh), 0.06),
-        CapsuleSpec("neck", "humanoid", "head", hk.FRAME_NECK_BASE, _O, hk.FRAME_HEAD, _O, 0.04),
-        CapsuleSpec("head", "humanoid", "head", hk.FRAME_HEAD, t3(head_centre), hk.FRAME_HEAD,
-                    t3(head_centre), 0.11),
-        CapsuleSpec("upper_arm", "humanoid", "arm", hk.FRAME_SHOULDER, _O, hk.FRAME_ELBOW, _O, 0.05),
-        CapsuleSpec("forearm", "humanoid", "arm", hk.FRAME_ELBOW, _O, hk.FRAME_WRIST, _O, 0.045),
-        CapsuleSpec("hand", "humanoid", "hand", hk.FRAME_PALM, wrist_in_palm, hk.FRAME_PALM,
-                    (palm_x, 0.0, 0.0), 0.045),
-    ]
+    px, py, pz = o["pelvis_half_m"]
+    cap("pelvis", "torso", 0, (0.0, -py, -0.02), 0, (0.0, py, -0.02), math.hypot(px, pz))
+    cap("pole", "torso", 0, (0.03, 0.0, -0.08), 0, (0.03, 0.0, -0.56), o["pole_radius_m"])
+    cap("waist", "torso", 1, (0.0, 0.0, 0.0), 1, (0.0, 0.0, 0.04), o["waist_radius_m"])
+    cx, cy, cz = o["chest_half_m"]
+    top = arm[hk.FRAME_SHOULDER_BASE][2, 3] + 0.03
+    for side, y in (("l", -0.5 * cy), ("r", 0.5 * cy)):
+        # two vertical capsules, each enclosing one half (in y) of the chest box
+        cap(f"chest_{side}", "torso", hk.FRAME_NECK_BASE, (0.0, y, top - 2 * cz), hk.FRAME_NECK_BASE,
+            (0.0, y, top), math.hypot(cx, 0.5 * cy))
+    neck_base = f[hk.FRAME_NECK_BASE][:3, 3]
+    cap("neck", "head", hk.FRAME_NECK_BASE, neck_base - (0, 0, 0.03), hk.HEAD_FRAMES.start + 5,
+        neck_base + (0, 0, 0.03), o["neck_radius_m"] + 0.005)
+    hx, hy, hz = o["head_half_m"]
+    eye_x = f[hk.FRAME_HEAD][0, 3]
+    head_c = f[hk.FRAME_HEAD][:3, 3]
+    centre = np.array([eye_x + o["eye_radius_m"] + 0.004 + hx, head_c[1], head_c[2] + 0.02])
+    # along y; the radius also takes in the eyes in front of the box
+    eye_reach = math.hypot(centre[0] - eye_x + o["eye_radius_m"], centre[2] - head_c[2])
+    cap("head", "head", hk.FRAME_HEAD, centre - (0, hy, 0), hk.FRAME_HEAD, centre + (0, hy, 0),
+        max(math.hypot(hx, hz), eye_reach))
+    shoulder, elbow, wrist = arm[4][:3, 3], arm[6][:3, 3], arm[8][:3, 3]
+    cap("shoulder", "arm", 4, shoulder, 4, shoulder, o["shoulder_radius_m"])
+    # the elbow ball sits on the upper arm's end point (fixed in both the upper arm and elbow frames)
+    cap("upper_arm", "arm", 6, shoulder, 6, elbow, max(o["upper_arm_radius_m"], o["elbow_radius_m"]))
+    cap("forearm", "arm", 8, elbow, 8, wrist, o["forearm_radius_m"])
+    palm = arm[hk.FRAME_PALM]
+    ax = palm[:3, 3] - wrist
+    ax /= np.linalg.norm(ax)
+    mid = 0.5 * (wrist + palm[:3, 3])
+    bx, by, bz = o["hand_half_m"]
+    cap("hand", "hand", hk.FRAME_PALM, mid - bx * ax, hk.FRAME_PALM, mid + bx * ax, math.hypot(by, bz))
+    return out
 
 
-def placer_capsules(geom: KatanaGeometry = NOMINAL_KATANA) -> list[CapsuleSpec]:
-    """Capsules enclosing the Katana 450 (base column, links 2-4, wrist and gripper) and its block.
+# The Katana's outline (m).
+KATANA_OUTLINE = {
+    "column_radius_m": 0.05,  # the static column, from 5 cm above the plate to under the turret
+    "turret_radius_m": 0.048,  # the pan link, the top 7 cm of the base height
+    "plate_half_m": (0.08, 0.08, 0.025),  # the foot plate on the table
+    "link2_radius_m": 0.033,
+    "link3_radius_m": 0.03,
+    "link4_radius_m": 0.027,
+    "gripper_body_half_m": (0.015, 0.028, 0.006),  # across the gripper's end, before the block
+    "finger_reach_m": 0.0394,  # from the block centre to the farthest finger corner
+}
 
-    The Katana's links are about 0.07-0.09 m thick and its base about 0.14 m across; the block is
-    enclosed by the sphere through its corners.
+
+def placer_capsules(
+    geom: KatanaGeometry = NOMINAL_KATANA, padding_m: float = BODY_PADDING_M
+) -> list[CapsuleSpec]:
+    """Capsules enclosing the Katana 450 (column, links 2-4, gripper) and the block with the fingers.
+
+    Attached to :class:`PlacerKinematics` frames (the URDF link frames). The block's sphere also
+    takes in the finger tips around it, so that a pair rule for the block covers what the hand can
+    touch there; the gripper capsule ends just before the block.
     """
-    pk = PlacerKinematics
-    block_r = 0.5 * math.sqrt(3.0) * geom.block_size_m
-    return [
-        CapsuleSpec("placer_base", "placer", "placer_base", pk.FRAME_BASE, _O, pk.FRAME_BASE,
-                    (0.0, 0.0, geom.base_height_m), 0.075),
-        CapsuleSpec("placer_link2", "placer", "placer_link", 2, _O, 3, _O, 0.05),
-        CapsuleSpec("placer_link3", "placer", "placer_link", 3, _O, 4, _O, 0.045),
-        CapsuleSpec("placer_link4", "placer", "placer_link", 4, _O, 5, _O, 0.045),
-        CapsuleSpec("placer_gripper", "placer", "gripper", 5, _O, pk.FRAME_TOOL,
-                    (0.0, 0.0, geom.block_offset_m - 0.5 * geom.block_size_m), 0.045),
-        CapsuleSpec("block", "placer", "block", pk.FRAME_BLOCK, _O, pk.FRAME_BLOCK, _O, block_r),
+    o = KATANA_OUTLINE
+    f = PlacerKinematics(geom).frames(np.zeros(len(KATANA_MOTOR_NAMES)))[0]
+    p = [fr[:3, 3] for fr in f]
+    bh = geom.base_height_m
+    pad = padding_m
+    tool = f[PlacerKinematics.FRAME_TOOL]
+    z = tool[:3, 2]
+    block_c = p[PlacerKinematics.FRAME_BLOCK]
+    gx, gy, gz = o["gripper_body_half_m"]
+    body_end = block_c - z * (0.5 * geom.block_size_m + 0.012)
+    block_r = max(0.5 * math.sqrt(3.0) * geom.block_size_m, o["finger_reach_m"])
+    out = [
+        _capsule("placer_base", "placer", "placer_base", f, 0, (0.0, 0.0, 0.05), 0, (0.0, 0.0, bh),
+                 max(o["column_radius_m"], o["turret_radius_m"]) + pad),
+        _capsule("placer_link2", "placer", "placer_link", f, 2, p[2], 2, p[3], o["link2_radius_m"] + pad),
+        _capsule("placer_link3", "placer", "placer_link", f, 3, p[3], 3, p[4], o["link3_radius_m"] + pad),
+        _capsule("placer_link4", "placer", "placer_link", f, 4, p[4], 4, p[5], o["link4_radius_m"] + pad),
+        _capsule("placer_gripper", "placer", "gripper", f, 5, p[5], 5, body_end - z * gz,
+                 max(math.hypot(gx, gy), 0.024) + pad),
+        _capsule("block", "placer", "block", f, 5, block_c, 5, block_c, block_r + pad),
     ]
+    return out
+
+
+def placer_plate_box(root_T_base: np.ndarray, name: str = "placer_plate") -> BoxSpec:
+    """The Katana's foot plate (static, on the table) as a box in the root frame."""
+    hx, hy, hz = KATANA_OUTLINE["plate_half_m"]
+    pose = np.asarray(root_T_base, dtype=float) @ np.array(
+        [[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, hz], [0, 0, 0, 1.0]]
+    )
+    return BoxSpec(name, pose, (hx + BODY_PADDING_M, hy + BODY_PADDING_M, hz + BODY_PADDING_M), group="placer_base")
 
 
 @dataclass
@@ -430,7 +513,7 @@ class CollisionModel:
             PlacerKinematics(placer_geom, root_T_placer_base),
             humanoid_capsules(humanoid_geom),
             placer_capsules(placer_geom),
-            [] if table is None else [table],
+            ([] if table is None else [table]) + [placer_plate_box(root_T_placer_base)],
         )
 
     @classmethod
@@ -481,7 +564,12 @@ class CollisionModel:
 
     def capsules(self, humanoid_deg, placer_deg) -> tuple[np.ndarray, np.ndarray]:
         """Capsule end points in the root frame: (p0, p1), each (N, C, 3), in ``capsule_names`` order."""
+        p0, p1 = self.capsules_soa(humanoid_deg, placer_deg)
+        return np.moveaxis(p0, 0, -1), np.moveaxis(p1, 0, -1)
+
+    def capsules_soa(self, humanoid_deg, placer_deg) -> tuple[np.ndarray, np.ndarray]:
+        """As :meth:`capsules`, coordinates first: (p0, p1), each (3, N, C)."""
         f = self.frames(humanoid_deg, placer_deg)
-        p0 = np.einsum("ncij,cj->nci", f[:, self._fa, :3, :], self._pa)
-        p1 = np.einsum("ncij,cj->nci", f[:, self._fb, :3, :], self._pb)
+        p0 = np.einsum("ncij,cj->inc", f[:, self._fa, :3, :], self._pa)
+        p1 = np.einsum("ncij,cj->inc", f[:, self._fb, :3, :], self._pb)
         return p0, p1

@@ -33,7 +33,7 @@ import numpy as np
 
 from controller.kinematics import CollisionModel, humanoid_vector, placer_vector
 from controller.trajectory import JointLimits, PlannedMove, TrajectoryError, plan, plan_synchronised
-from drivers.kinematics import HUMANOID_JOINT_NAMES, KATANA_GRIPPER_NAME, KATANA_MOTOR_NAMES
+from drivers.kinematics import HUMANOID_JOINT_NAMES, KATANA_GRIPPER_NAME, KATANA_MOTOR_NAMES, KATANA_PARK_DEG
 
 log = logging.getLogger(__name__)
 
@@ -41,40 +41,33 @@ _EPS = 1e-12
 
 Pair = tuple[str, str]
 
+# How much closer a pair that starts inside its margin may come during a retreat (m).
+START_VIOLATION_TOLERANCE_M = 0.002
+
 
 # --------------------------------------------------------------------------------------------------
 # distance primitives (vectorised)
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return (a * b).sum(axis=-1)
+def _dot3(a, b):
+    # Coordinates first (structure of arrays): numpy reduces short trailing axes slowly.
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def point_segment_distance(x: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
-    """Distance from points ``x`` to segments ``p0``-``p1`` (arrays (..., 3) that broadcast)."""
-    d = p1 - p0
-    dd = _dot(d, d)
-    t = np.clip(_dot(x - p0, d) / np.maximum(dd, _EPS), 0.0, 1.0)
-    return np.linalg.norm(x - (p0 + t[..., None] * d), axis=-1)
+def _soa(x) -> np.ndarray:
+    return np.moveaxis(np.asarray(x, dtype=float), -1, 0)
 
 
-def segment_segment_closest(
-    p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closest points of segments ``p0``-``p1`` and ``q0``-``q1``: (distance, s, t), s and t in [0, 1].
-
-    The clamped-parameter method for segments (degenerate segments, i.e. points, included), written
-    branch-free with ``np.where`` so that it runs on whole arrays of segment pairs.
-    """
-    p0, p1, q0, q1 = (np.asarray(v, dtype=float) for v in (p0, p1, q0, q1))
+def _segseg_soa(p0, p1, q0, q1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Segment-segment closest points on (3, ...) coordinate arrays: (distance, s, t)."""
     d1 = p1 - p0
     d2 = q1 - q0
     r = p0 - q0
-    a = _dot(d1, d1)
-    e = _dot(d2, d2)
-    f = _dot(d2, r)
-    c = _dot(d1, r)
-    b = _dot(d1, d2)
+    a = _dot3(d1, d1)
+    e = _dot3(d2, d2)
+    f = _dot3(d2, r)
+    c = _dot3(d1, r)
+    b = _dot3(d1, d2)
     a_ok = a > _EPS
     e_ok = e > _EPS
     a_safe = np.where(a_ok, a, 1.0)
@@ -90,8 +83,63 @@ def segment_segment_closest(
     # Degenerate segments (points).
     s = np.where(a_ok, np.where(e_ok, s, np.clip(-c / a_safe, 0.0, 1.0)), 0.0)
     t = np.where(e_ok, np.where(a_ok, t, np.clip(f / e_safe, 0.0, 1.0)), 0.0)
-    gap = (p0 + s[..., None] * d1) - (q0 + t[..., None] * d2)
-    return np.sqrt(_dot(gap, gap)), s, t
+    gap = r + s * d1 - t * d2
+    return np.sqrt(_dot3(gap, gap)), s, t
+
+
+def _seg_aabb_soa(p0, p1, h) -> np.ndarray:
+    """Segment to origin-centred box distance on (3, ...) coordinate arrays (``h``: half sizes)."""
+    d = p1 - p0
+    moving = np.abs(d) > _EPS
+    inv = np.where(moving, 1.0 / np.where(moving, d, 1.0), 0.0)
+    knots = np.empty((8,) + np.broadcast_shapes(p0.shape, p1.shape, np.shape(h))[1:])
+    knots[0] = 0.0
+    knots[1] = 1.0
+    knots[2:5] = (h - p0) * inv
+    knots[5:8] = (-h - p0) * inv
+    np.clip(knots, 0.0, 1.0, out=knots)
+    # half the derivative of the squared distance at every knot; it never decreases along t
+    slope = np.zeros_like(knots)
+    for i in range(3):
+        x = p0[i] + knots * d[i]
+        slope += np.copysign(np.maximum(np.abs(x) - h[i], 0.0), x) * d[i]
+    neg = slope < 0.0
+    t_lo = np.where(neg, knots, 0.0).max(axis=0)
+    t_hi = np.where(neg, 1.0, knots).min(axis=0)
+    s_lo = np.where(neg, slope, -np.inf).max(axis=0)
+    s_hi = np.where(neg, np.inf, slope).min(axis=0)
+    some_neg = np.isfinite(s_lo)
+    all_neg = ~np.isfinite(s_hi)
+    inside = some_neg & ~all_neg
+    frac = np.where(inside, -np.where(some_neg, s_lo, 0.0) / np.where(inside, s_hi - s_lo, 1.0), 0.0)
+    t = np.where(all_neg, 1.0, np.where(some_neg, t_lo + (t_hi - t_lo) * frac, 0.0))
+    acc = np.zeros_like(t)
+    for i in range(3):
+        e = np.maximum(np.abs(p0[i] + t * d[i]) - h[i], 0.0)
+        acc += e * e
+    return np.sqrt(acc)
+
+
+def point_segment_distance(x: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Distance from points ``x`` to segments ``p0``-``p1`` (arrays (..., 3) that broadcast)."""
+    shape = np.broadcast_shapes(np.shape(x), np.shape(p0), np.shape(p1))
+    x, p0, p1 = (_soa(np.broadcast_to(np.asarray(v, dtype=float), shape)) for v in (x, p0, p1))
+    d = p1 - p0
+    t = np.clip(_dot3(x - p0, d) / np.maximum(_dot3(d, d), _EPS), 0.0, 1.0)
+    g = x - (p0 + t * d)
+    return np.sqrt(_dot3(g, g))
+
+
+def segment_segment_closest(p0, p1, q0, q1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest points of segments ``p0``-``p1`` and ``q0``-``q1``: (distance, s, t), s and t in [0, 1].
+
+    Points are (..., 3) arrays that broadcast. This is the clamped-parameter method for segments
+    (degenerate segments, i.e. points, included), written branch-free with ``np.where`` so that it
+    runs on whole arrays of segment pairs.
+    """
+    shape = np.broadcast_shapes(*(np.shape(v) for v in (p0, p1, q0, q1)))
+    p0, p1, q0, q1 = (_soa(np.broadcast_to(np.asarray(v, dtype=float), shape)) for v in (p0, p1, q0, q1))
+    return _segseg_soa(p0, p1, q0, q1)
 
 
 def segment_segment_distance(p0, p1, q0, q1) -> np.ndarray:
@@ -103,43 +151,18 @@ def capsule_capsule_distance(p0, p1, ra, q0, q1, rb) -> np.ndarray:
     return segment_segment_distance(p0, p1, q0, q1) - np.asarray(ra) - np.asarray(rb)
 
 
-def segment_aabb_distance(p0: np.ndarray, p1: np.ndarray, half_extents: np.ndarray) -> np.ndarray:
+def segment_aabb_distance(p0, p1, half_extents) -> np.ndarray:
     """Distance from segments to origin-centred axis-aligned boxes (0 when a segment enters its box).
 
-    The squared distance of ``p0 + t (p1 - p0)`` to a box is convex and piecewise quadratic in ``t``,
-    with breaks where a coordinate crosses a face plane (at most six). Between breaks the set of
-    violated faces is fixed, so the minimum of a piece is at its ends or at the stationary point of
-    that piece's quadratic; the exact minimum is the least of these candidates.
+    The squared distance of ``p0 + t (p1 - p0)`` to a box is convex and piecewise quadratic in
+    ``t``, with knots at the ends and where a coordinate crosses a face plane (at most six); its
+    derivative is piecewise linear and never decreasing. The minimum is where the derivative
+    crosses zero: between the last knot where it is negative and the first where it is not, found
+    by linear interpolation — exact, with no search.
     """
-    p0 = np.asarray(p0, dtype=float)
-    p1 = np.asarray(p1, dtype=float)
-    h = np.broadcast_to(np.asarray(half_extents, dtype=float), np.broadcast_shapes(p0.shape, p1.shape))
-    p0, p1 = np.broadcast_arrays(p0, p1)
-    d = p1 - p0
-    moving = np.abs(d) > _EPS
-    d_safe = np.where(moving, d, 1.0)
-    breaks = np.concatenate(
-        [np.where(moving, (h - p0) / d_safe, 0.0), np.where(moving, (-h - p0) / d_safe, 0.0)], axis=-1
-    )
-    breaks = np.clip(breaks, 0.0, 1.0)  # (..., 6)
-    shape = p0.shape[:-1]
-    knots = np.sort(np.concatenate([np.zeros(shape + (1,)), np.ones(shape + (1,)), breaks], axis=-1), axis=-1)
-    lo_k, hi_k = knots[..., :-1], knots[..., 1:]  # (..., 7) pieces
-    mid = 0.5 * (lo_k + hi_k)
-    p0e = p0[..., None, :]
-    de = d[..., None, :]
-    he = h[..., None, :]
-    x_mid = p0e + mid[..., None] * de  # (..., 7, 3)
-    upper = x_mid > he
-    active = upper | (x_mid < -he)
-    bound = np.where(upper, he, -he)
-    num = np.where(active, de * (p0e - bound), 0.0).sum(axis=-1)
-    den = np.where(active, de * de, 0.0).sum(axis=-1)
-    t_star = np.clip(np.where(den > _EPS, -num / np.where(den > _EPS, den, 1.0), mid), lo_k, hi_k)
-    cand = np.concatenate([knots, t_star], axis=-1)  # (..., 15)
-    x = p0e + cand[..., None] * de
-    excess = np.maximum(np.abs(x) - he, 0.0)
-    return np.sqrt(np.min((excess * excess).sum(axis=-1), axis=-1))
+    shape = np.broadcast_shapes(np.shape(p0), np.shape(p1), np.shape(half_extents))
+    p0, p1, h = (_soa(np.broadcast_to(np.asarray(v, dtype=float), shape)) for v in (p0, p1, half_extents))
+    return _seg_aabb_soa(p0, p1, h)
 
 
 def capsule_box_distance(p0, p1, radius, box_T: np.ndarray, half_extents) -> np.ndarray:
@@ -213,9 +236,10 @@ class GuardStats:
 class SafePoses:
     """Where each robot goes when the guard stops a move: out of the shared workspace.
 
-    The humanoid's left arm hangs down beside the body (elbow bent, the hand behind the table's
-    edge), head and torso upright; the placer stands upright over its base (the "candle") with the
-    gripper turned away from the humanoid. Joints not named keep their current position.
+    The humanoid stands upright, looking ahead, its left arm hanging slightly back and out beside the
+    body with the elbow a little bent (the hand about 5 cm clear of the table's edge and 18 cm from
+    the block workspace); the placer parks upright over its base with the gripper turned away from
+    the humanoid (``KATANA_PARK_DEG``). Joints not named keep their current position.
     """
 
     humanoid_deg: Mapping[str, float] = field(
@@ -226,24 +250,16 @@ class SafePoses:
             "neck_pitch": 0.0,
             "neck_roll": 0.0,
             "neck_yaw": 0.0,
-            "l_shoulder_pitch": 0.0,
-            "l_shoulder_roll": 20.0,
+            "l_shoulder_pitch": 5.0,
+            "l_shoulder_roll": 35.0,
             "l_shoulder_yaw": 0.0,
-            "l_elbow": 30.0,
+            "l_elbow": 20.0,
             "l_wrist_prosup": 0.0,
             "l_wrist_pitch": 0.0,
             "l_wrist_yaw": 0.0,
         }
     )
-    placer_deg: Mapping[str, float] = field(
-        default_factory=lambda: {
-            "katana_m1": 0.0,
-            "katana_m2": 90.0,
-            "katana_m3": 0.0,
-            "katana_m4": 0.0,
-            "katana_m5": 0.0,
-        }
-    )
+    placer_deg: Mapping[str, float] = field(default_factory=lambda: dict(KATANA_PARK_DEG))
 
 
 DEFAULT_SAFE_POSES = SafePoses()
@@ -275,15 +291,44 @@ def _norm_pair(a: str, b: str) -> frozenset[str]:
     return frozenset((a, b))
 
 
+def default_capsule_pairs(specs, check_self: bool, margin_m: float, self_margin_m: float):
+    """(i, j, default margin) of the capsule pairs the guard checks.
+
+    Every humanoid body against every placer body; the placer's moving parts beyond link 2 against
+    its own column (link 2 turns on top of it); with ``check_self``, the humanoid's forearm and hand
+    against its torso and head, and the upper arm against the head (it meets the torso at the
+    shoulder by construction).
+    """
+    out = []
+    hum = [i for i, c in enumerate(specs) if c.robot == "humanoid"]
+    pla = [i for i, c in enumerate(specs) if c.robot == "placer"]
+    for i in hum:
+        for j in pla:
+            out.append((i, j, margin_m))
+    base = [j for j in pla if specs[j].group == "placer_base"]
+    for i in pla:
+        if specs[i].group != "placer_base" and specs[i].name != "placer_link2":
+            out.extend((i, j, margin_m) for j in base)
+    if check_self:
+        for i in hum:
+            lower_limb = specs[i].group == "hand" or specs[i].name == "forearm"
+            for j in hum:
+                if (lower_limb and specs[j].group in ("torso", "head")) or (
+                    specs[i].name == "upper_arm" and specs[j].name == "head"
+                ):
+                    out.append((i, j, self_margin_m))
+    return out
+
+
 class CollisionGuard:
     """Minimum distances on a :class:`CollisionModel`, with margins per pair.
 
     ``margin_m`` applies to every pair between the robots and against the table; self pairs (the
     humanoid's forearm and hand against its torso and head, the upper arm against the head) use
     ``self_margin_m`` and are left out with ``check_self=False``. ``pair_margins`` overrides single
-    pairs: keys are pairs of body names or body groups (``"hand"``, ``"block"``, ``"placer_link"``,
-    ...), values a margin in metres or ``None`` to exempt the pair; a key naming bodies wins over
-    one naming groups.
+    pairs: keys are pairs of body names, body groups (``"hand"``, ``"block"``, ``"placer_link"``, ...)
+    or robots (``"humanoid"``, ``"placer"``), values a margin in metres or ``None`` to exempt the
+    pair; a more specific key (body over group over robot) wins.
 
     ``plan_clearance_m`` is added to the margin when checking plans, so that a move that passed its
     check does not trip the watchdog because the measured motion lags the plan a little.
@@ -318,8 +363,8 @@ class CollisionGuard:
         m = self.model
         specs = m.capsules_specs
         names = [c.name for c in specs]
-        groups = [c.group for c in specs]
-        known = set(names) | set(groups) | {b.name for b in m.boxes}
+        known = {k for key in [(c.name, c.group, c.robot) for c in specs] for k in key}
+        known |= {b.name for b in m.boxes} | {b.group for b in m.boxes}
         rules: dict[frozenset[str], tuple[int, float | None]] = {}
         for key, value in overrides.items():
             if len(key) != 2 or any(k not in known for k in key):
@@ -329,42 +374,31 @@ class CollisionGuard:
                 raise ValueError(f"CollisionGuard: pair_margins[{key!r}] is {value} (must be finite or None)")
             rules[_norm_pair(*key)] = (0, value)
 
-        def margin_for(i_name: str, i_group: str, j_name: str, j_group: str, default: float) -> float | None:
+        def margin_for(a: tuple[str, ...], b: tuple[str, ...], default: float) -> float | None:
+            # a and b list a body's names from the most to the least specific (name, group, robot);
+            # the rule whose key is the most specific in total wins
             best: tuple[int, float | None] | None = None
-            for a, b, specificity in (
-                (i_name, j_name, 2), (i_name, j_group, 1), (i_group, j_name, 1), (i_group, j_group, 0)
-            ):
-                rule = rules.get(_norm_pair(a, b))
-                if rule is not None and (best is None or specificity > best[0]):
-                    best = (specificity, rule[1])
+            for ia, ka in enumerate(a):
+                for ib, kb in enumerate(b):
+                    rule = rules.get(_norm_pair(ka, kb))
+                    score = -(ia + ib)
+                    if rule is not None and (best is None or score > best[0]):
+                        best = (score, rule[1])
             return default if best is None else best[1]
 
+        keys = [(c.name, c.group, c.robot) for c in specs]
+        box_keys = [(b.name, b.group) for b in m.boxes]
         cap_pairs: list[tuple[int, int, float]] = []
         box_pairs: list[tuple[int, int, float]] = []
-        hum = [i for i, c in enumerate(specs) if c.robot == "humanoid"]
-        pla = [i for i, c in enumerate(specs) if c.robot == "placer"]
-        for i in hum:
-            for j in pla:
-                mg = margin_for(names[i], groups[i], names[j], groups[j], self.margin_m)
-                if mg is not None:
-                    cap_pairs.append((i, j, mg))
-        if check_self:
-            # The lower arm and hand against the torso and head; the upper arm only against the head
-            # (it meets the torso at the shoulder by construction).
-            for i in hum:
-                lower_limb = groups[i] == "hand" or names[i] == "forearm"
-                for j in hum:
-                    if (lower_limb and groups[j] in ("torso", "head")) or (
-                        names[i] == "upper_arm" and names[j] == "head"
-                    ):
-                        mg = margin_for(names[i], groups[i], names[j], groups[j], self.self_margin_m)
-                        if mg is not None:
-                            cap_pairs.append((i, j, mg))
+        for i, j, default in default_capsule_pairs(specs, check_self, self.margin_m, self.self_margin_m):
+            mg = margin_for(keys[i], keys[j], default)
+            if mg is not None:
+                cap_pairs.append((i, j, mg))
         for k, box in enumerate(m.boxes):
             for i, c in enumerate(specs):
-                if c.group == "placer_base":  # it stands on the table
-                    continue
-                mg = margin_for(c.name, c.group, box.name, box.name, self.margin_m)
+                if c.group == "placer_base" or (box.group == "placer_base" and c.name == "placer_link2"):
+                    continue  # the column stands on the table; link 2 turns on top of the column
+                mg = margin_for(keys[i], box_keys[k], self.margin_m)
                 if mg is not None:
                     box_pairs.append((i, k, mg))
         self.pairs: list[Pair] = [(names[i], names[j]) for i, j, _ in cap_pairs] + [
@@ -381,8 +415,8 @@ class CollisionGuard:
         if box_pairs:
             poses = np.array([m.boxes[k].root_T_box for k in self._bk])
             self._box_R = poses[:, :3, :3]
-            self._box_c = poses[:, :3, 3]
-            self._box_h = np.array([m.boxes[k].half_extents_m for k in self._bk], dtype=float)
+            self._box_c = poses[:, :3, 3].T[:, None, :]  # (3, 1, B)
+            self._box_h = np.array([m.boxes[k].half_extents_m for k in self._bk], dtype=float).T[:, None, :]
         # which robot each pair's bodies belong to (for the motion allowance of plan checks)
         self._pair_bodies = np.concatenate([np.stack([self._ci, self._cj], 1),
                                             np.stack([self._bi, np.full_like(self._bi, -1)], 1)])
@@ -390,17 +424,17 @@ class CollisionGuard:
     # distances ----------------------------------------------------------------------------------
 
     def _distances_from_capsules(self, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
-        out = np.empty((p0.shape[0], len(self.pairs)))
+        """Pair distances (N, P) from capsule end points given as (3, N, C) coordinate arrays."""
+        out = np.empty((p0.shape[1], len(self.pairs)))
         nc = self._ci.size
         if nc:
-            out[:, :nc] = segment_segment_distance(
-                p0[:, self._ci], p1[:, self._ci], p0[:, self._cj], p1[:, self._cj]
-            ) - self._rsum
+            ci, cj = self._ci, self._cj
+            out[:, :nc] = _segseg_soa(p0[:, :, ci], p1[:, :, ci], p0[:, :, cj], p1[:, :, cj])[0] - self._rsum
         if self._bi.size:
             # into each box's frame: R^T (p - c)
-            a = np.einsum("pji,npj->npi", self._box_R, p0[:, self._bi] - self._box_c)
-            b = np.einsum("pji,npj->npi", self._box_R, p1[:, self._bi] - self._box_c)
-            out[:, nc:] = segment_aabb_distance(a, b, self._box_h) - self._rbox
+            a = np.einsum("pji,jnp->inp", self._box_R, p0[:, :, self._bi] - self._box_c)
+            b = np.einsum("pji,jnp->inp", self._box_R, p1[:, :, self._bi] - self._box_c)
+            out[:, nc:] = _seg_aabb_soa(a, b, self._box_h) - self._rbox
         return out
 
     def distances(self, humanoid_deg, placer_deg) -> np.ndarray:
@@ -409,7 +443,7 @@ class CollisionGuard:
         ``humanoid_deg``: (16,) / (N,16) in ``HUMANOID_JOINT_NAMES`` order, or a mapping by name;
         ``placer_deg``: (5,) / (N,5) motor angles, or a mapping (the gripper is ignored).
         """
-        p0, p1 = self.model.capsules(humanoid_deg, placer_deg)
+        p0, p1 = self.model.capsules_soa(humanoid_deg, placer_deg)
         return self._distances_from_capsules(p0, p1)
 
     def min_distances(self, humanoid_joints_deg, placer_motors_deg) -> dict[Pair, float]:
@@ -494,21 +528,27 @@ class CollisionGuard:
             t = np.append(t, duration)
         qh = self._configs(humanoid_move, t, humanoid_pose, "humanoid")
         qp = self._configs(placer_move, t, placer_pose, "placer")
-        p0, p1 = self.model.capsules(qh, qp)
+        p0, p1 = self.model.capsules_soa(qh, qp)
         d = self._distances_from_capsules(p0, p1)  # (K, P)
         threshold = self.margins_m + self.plan_clearance_m
-        if allow_start_violation:
-            threshold = np.minimum(threshold, d[0] - 1e-4)
         # lower bound of each pair's distance over each interval between samples
         if t.size > 1:
-            step = np.maximum(np.linalg.norm(np.diff(p0, axis=0), axis=-1),
-                              np.linalg.norm(np.diff(p1, axis=0), axis=-1))  # (K-1, C)
+            dp0 = np.diff(p0, axis=1)
+            dp1 = np.diff(p1, axis=1)
+            step = np.sqrt(np.maximum(_dot3(dp0, dp0), _dot3(dp1, dp1)))  # (K-1, C)
             step = np.concatenate([step, np.zeros((step.shape[0], 1))], axis=1)  # index -1: a box
             sweep = self.sweep_factor * (step[:, self._pair_bodies[:, 0]] + step[:, self._pair_bodies[:, 1]])
             lower = np.minimum(np.minimum(d[:-1], d[1:]), 0.5 * (d[:-1] + d[1:] - sweep))
             bound = np.concatenate([lower, d[-1:]], axis=0)
         else:
             bound = d
+        if allow_start_violation:
+            # A pair that starts too close must not come closer (checked at the samples, with a
+            # 2 mm tolerance): the move may only take it away.
+            start_bad = d[0] < threshold
+            if start_bad.any():
+                threshold = np.where(start_bad, d[0] - START_VIOLATION_TOLERANCE_M, threshold)
+                bound = np.where(start_bad[None, :], d, bound)
         self.stats.plans_checked += 1
         flat_min = int(np.argmin(d))
         kmin, pmin = divmod(flat_min, d.shape[1])
@@ -590,6 +630,9 @@ class CollisionGuard:
 
 
 def _complete(pose: Mapping[str, float], names: Sequence[str]) -> dict[str, float]:
+    missing = [n for n in names if n not in pose and not n.startswith("eyes_")]
+    if missing:
+        raise GuardError(f"retreat: no current position of joint(s) {', '.join(missing)}")
     return {n: float(pose.get(n, 0.0)) for n in names}
 
 

@@ -77,6 +77,9 @@ class JointLimits:
 
 
 def _show(value: Any) -> str:
+    """A value as the TOML file spells it (for messages)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
     if isinstance(value, str):
         return json.dumps(value)
     if isinstance(value, dict):
@@ -172,7 +175,7 @@ def convert_value(value: Any, tp: Any, path: str) -> Any:
     if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ValueError(f"{path}: expected a table, got {_show(value)}")
-        return from_table(tp, value, path)
+        return from_table(tp, value, path + ".")
     if isinstance(tp, type):
         if isinstance(value, tp):
             return value
@@ -198,7 +201,10 @@ def from_table(cls: type, table: Mapping[str, Any], where: str = "") -> Any:
             kwargs[name] = convert_value(table[name], hints.get(name, Any), f"{prefix}{name}")
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise ValueError(f"{prefix}{name}: missing (required)")
-    obj = cls(**kwargs)
+    try:
+        obj = cls(**kwargs)
+    except ValueError as exc:  # checks in __post_init__
+        raise ValueError(f"{prefix}{exc}") from None
     validate = getattr(obj, "validate", None)
     if callable(validate):
         try:
@@ -420,6 +426,8 @@ class DeviceSection:
             raise ProfileError(f"{self.where} type: device type {self.type!r} cannot be loaded ({exc})") from None
         except (ValueError, TypeError, KeyError) as exc:
             msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            if msg.startswith(self.where + "."):  # "<where>.<field>: ..." from a device's own parser
+                msg = f"{self.where} {msg[len(self.where) + 1:]}"
             if msg.startswith(self.where):
                 raise ProfileError(msg) from None
             raise ProfileError(f"{self.where} {msg}") from None
@@ -546,7 +554,8 @@ def _build(raw: dict, path: Path | None, label: str) -> Profile:
     if "placer" in raw:
         placer = _section("placer", "placer", _table(raw, "placer", label), label)
 
-    expected_kind = {**{s.section: "joints" for s in joints.values()}, **{s.section: "camera" for s in cameras.values()}}
+    expected_kind = {s.section: "joints" for s in joints.values()}
+    expected_kind.update({s.section: "camera" for s in cameras.values()})
     if placer is not None:
         expected_kind["placer"] = "placer"
     joint_names: dict[str, list[str]] = {}
@@ -554,7 +563,8 @@ def _build(raw: dict, path: Path | None, label: str) -> Profile:
     for s in [*joints.values(), *([placer] if placer else []), *cameras.values()]:
         dt = s.device_type
         if dt.kind != expected_kind[s.section]:
-            raise ProfileError(f"{s.where} type: {s.type!r} is a {dt.kind} device, not a {expected_kind[s.section]} one")
+            want = expected_kind[s.section]
+            raise ProfileError(f"{s.where} type: {s.type!r} is a {dt.kind} device, not a {want} one")
         if sim is None:
             for fpath, key in s.placeholders():
                 raise ProfileError(f"{s.where} {fpath}: '${{sim.{key}}}' needs a simulated host, "
@@ -629,7 +639,7 @@ def _section(section: str, name: str, table: Any, label: str) -> DeviceSection:
     dtype = t.pop("type", None)
     if dtype is None:
         raise ProfileError(f"{where} type: missing (one of: {', '.join(sorted(_REGISTRY))})")
-    if dtype not in _REGISTRY:
+    if not isinstance(dtype, str) or dtype not in _REGISTRY:
         raise ProfileError(f"{where} type: unknown device type {_show(dtype)} (known: {', '.join(sorted(_REGISTRY))})")
     return DeviceSection(section, name, str(dtype), t, label)
 

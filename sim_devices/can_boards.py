@@ -37,8 +37,8 @@ import can
 
 from drivers.base import Clock, LimitError, ProtocolError
 from drivers.can_joints import codec
-from drivers.can_joints.bus import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, CanJointsConfig
-from drivers.can_joints.codec import Command, ControlMode, PollingReply, PollingRequest, PositionBroadcast
+from drivers.can_joints.bus import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, CanJointsConfig, nothing_waiting
+from drivers.can_joints.codec import Command, ControlMode, PollingReply, PollingRequest
 from drivers.can_joints.units import INT16_MAX, INT32_MAX, INT32_MIN, JointScale
 from sim_devices.plant import JointPlant
 
@@ -156,6 +156,10 @@ class _Board:
     next_bcast_t: float = 0.0
     silenced: bool = False
     silent_until: float = -math.inf
+    position_id: int = 0
+
+    def __post_init__(self) -> None:
+        self.position_id = codec.encode_id(codec.CLASS_PERIODIC_MC, self.address, codec.PeriodicType.POSITION)
 
 
 class CanBoardsEmulator:
@@ -315,16 +319,19 @@ class CanBoardsEmulator:
 
     # ------------------------------------------------------------------ the firmware cycle
     def tick(self, t_s: float) -> None:
-        """One firmware cycle at clock time ``t_s``: commands in, broadcasts and replies out."""
+        """One firmware cycle at clock time ``t_s``: commands in, plant stepped, broadcasts and replies out.
+
+        Commands that arrived since the previous cycle act from the start of the interval (a board
+        handles a frame within its 1 ms loop), then the plant is stepped (with ``step_plant``) up to
+        ``t_s`` and the broadcasts carry the positions at ``t_s``.
+        """
         with self._lock:
             if self._closed:
                 return
-            if self.step_plant and self._last_t is not None and t_s > self._last_t:
-                self.plant.step(t_s - self._last_t)  # type: ignore[attr-defined]
-            self._last_t = t_s
+            t_prev = t_s if self._last_t is None else min(self._last_t, t_s)
             self._update_faults(t_s)
             in_bus_off = t_s < self._bus_off_until
-            while True:
+            while not nothing_waiting(self._bus):
                 msg = self._bus.recv(0)
                 if msg is None:
                     break
@@ -337,6 +344,14 @@ class CanBoardsEmulator:
                     self.fault_counts["commands_lost"] += 1
                     continue
                 self._on_frame(msg, t_s)
+            if self.step_plant:
+                # sub-steps: a long clock advance must not become one coarse integration step
+                remaining = t_s - t_prev
+                while remaining > 1e-12:
+                    dt = min(self.tick_s, remaining)
+                    self.plant.step(dt)  # type: ignore[attr-defined]
+                    remaining -= dt
+            self._last_t = t_s
             if not in_bus_off:
                 self._broadcast(t_s)
             self._flush(t_s, in_bus_off)
@@ -351,8 +366,8 @@ class CanBoardsEmulator:
             board.next_bcast_t += (missed + 1) * period
             if board.silenced or t < board.silent_until:
                 continue
-            ticks = (self._ticks(board.axes.get(0)), self._ticks(board.axes.get(1)))
-            self._queue(codec.encode_position_broadcast(PositionBroadcast(board.address, ticks)), t)
+            data = codec.position_payload(self._ticks(board.axes.get(0)), self._ticks(board.axes.get(1)))
+            self._queue(board.position_id, data, t)
             self.counts["broadcasts_sent"] += 1
 
     def _ticks(self, ax: _Axis | None) -> int:
@@ -363,8 +378,8 @@ class CanBoardsEmulator:
         except LimitError:
             return INT32_MAX
 
-    def _queue(self, frame: codec.Frame, t: float) -> None:
-        msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False)
+    def _queue(self, arbitration_id: int, data: bytes, t: float) -> None:
+        msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=False)
         f = self.faults
         if f.frame_loss and self._rng.random() < f.frame_loss:
             self.fault_counts["frames_lost"] += 1
@@ -429,7 +444,8 @@ class CanBoardsEmulator:
 
     def _reply(self, board: _Board, req: PollingRequest, args: tuple[int, ...], t: float) -> None:
         rep = PollingReply(board.address, req.axis, req.command, tuple(args), recipient=self._host)
-        self._queue(codec.encode_reply(rep), t)
+        frame = codec.encode_reply(rep)
+        self._queue(frame.arbitration_id, frame.data, t)
         self.counts["replies_sent"] += 1
 
     def _current_ticks(self, ax: _Axis) -> int:

@@ -16,7 +16,8 @@ protocol (``drivers.katana.codec``). The emulated controller:
 * reports 24 while a motor moves, 8 once it holds its target, 40 after a crash: a rising edge of the
   world's ``collided()`` (with crash limits enabled, ``'A'``), a scheduled crash of the fault plan or
   :meth:`KatanaFirmware.inject_crash`. Crashed motors brake, refuse moves, and are cleared with
-  ``'C' sid,8,pos``;
+  ``'C' sid,8,pos``; when the last crashed motor is cleared, ``clear_collided()`` (if given) resets a
+  sticky collision flag of the world, so the next contact is a new rising edge;
 * sets speed limits (``'S' sid,3,+,-``, at most 180 encoder counts / 10 ms) used as the cruise speed of
   every move, and acceleration limits (``'S' sid,4,a``, 1..2 counts / (10 ms)^2) handed to the plant when
   it offers ``set_joint_max_accel_deg_s2`` (the plant's own limit applies otherwise).
@@ -89,7 +90,7 @@ class KatanaFirmwareConfig:
     motor_joints: tuple[str | None, ...] = MOTOR_NAMES
     calibrated: bool = False  # start already calibrated (encoders absolute, motors holding)
     crash_limits_enabled: bool = True
-    inter_byte_timeout_s: float = 0.05  # a partial request older than this is dropped
+    inter_byte_timeout_s: float = 0.01  # a partial request followed by this much silence is dropped
 
     def __post_init__(self) -> None:
         if len(self.motors) != codec.N_MOTORS or len(self.motor_joints) != codec.N_MOTORS:
@@ -179,10 +180,12 @@ class KatanaFirmware:
         *,
         config: KatanaFirmwareConfig | None = None,
         collided: Callable[[], bool] | None = None,
+        clear_collided: Callable[[], None] | None = None,
         faults: SerialFaults | None = None,
         step_plant: bool = False,
     ) -> None:
         self.config = config or KatanaFirmwareConfig()
+        self._clear_collided = clear_collided
         self.faults = faults or SerialFaults()
         self._plant = plant
         self._clock = clock
@@ -454,7 +457,12 @@ class KatanaFirmware:
         return self._refuse(sid)
 
     def _freeze(self, m: _Motor, true_target: float) -> None:
-        m.crashed = False
+        if m.crashed:
+            m.crashed = False
+            if self._clear_collided is not None and not any(x.crashed for x in self._motors):
+                # a sticky collision flag of the world is consumed by the crash it caused
+                self._clear_collided()
+                self._was_colliding = False
         m.on = True
         m.command(true_target)
 
@@ -547,7 +555,13 @@ class KatanaFirmware:
                 del buf[0]
                 continue
             if len(buf) < n + 5:
-                return None
+                # a corrupted length byte must not swallow the host's next (retried) request
+                k = self._later_frame(buf)
+                if k is None:
+                    return None
+                self.counters["bad_frames"] += 1
+                del buf[:k]
+                continue
             frame = bytes(buf[: n + 5])
             try:
                 address, _ = codec.decode_request(frame)
@@ -559,6 +573,22 @@ class KatanaFirmware:
             if address != self.config.address:
                 continue
             return frame
+        return None
+
+    @staticmethod
+    def _later_frame(buf: bytearray) -> int | None:
+        """Offset of a complete valid request after position 0, if the buffer holds one."""
+        k = buf.find(codec.START_BYTE, 1)
+        while k != -1:
+            if k + 3 <= len(buf):
+                n = buf[k + 2]
+                if 0 < n <= 75 and k + n + 5 <= len(buf):
+                    try:
+                        codec.decode_request(bytes(buf[k : k + n + 5]))
+                        return k
+                    except ProtocolError:
+                        pass
+            k = buf.find(codec.START_BYTE, k + 1)
         return None
 
     def _answer(self, frame: bytes, first_byte_t: float) -> None:

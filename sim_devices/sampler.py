@@ -58,6 +58,7 @@ ARM_REST_DEG: dict[str, float] = {
     "l_wrist_yaw": 0.0,
 }
 
+INSTANCE_FILE = "robot_instance.json"  # the true robot, saved beside samples.csv (for oracles)
 _TARGET_MARGIN_M = 0.05  # target scaling limits: the workspace box plus this on every side
 
 
@@ -392,7 +393,7 @@ def run_sampler(
 ) -> SamplerReport:
     """Render ``config.samples`` samples on ``instance`` and write them as a dataset folder."""
     from sim_devices.render import StereoRenderer
-    from sim_devices.world import World, WorkspaceError
+    from sim_devices.world import WorkspaceError, World
 
     layout = instance.layout
     config.validate(layout)
@@ -441,6 +442,7 @@ def run_sampler(
             "reference_points_root_m": rps.tolist(),
         }
         writer = DatasetWriter.create(out_dir, meta, extra_columns=("left_area_px", "right_area_px", "attempts"))
+        instance.save(out_dir / INSTANCE_FILE)
         rejections = {"not_found": 0, "truncated": 0}
         by_eye = {f"{e}_{s}": 0 for e in ("left", "right") for s in ("not_found", "truncated")}
         attempts_total = 0

@@ -110,6 +110,7 @@ class World:
         stop_placer_on_collision: bool = True,
         humanoid_pose_deg: Mapping[str, float] | None = None,
         placer_motors_deg: Mapping[str, float] | None = None,
+        renderer: str = "tiny",
     ) -> None:
         self.instance = RobotInstance.nominal() if instance is None else instance
         self.layout = self.instance.layout
@@ -141,14 +142,19 @@ class World:
         )
 
         self.client = BulletClient(connection_mode=p.DIRECT)
-        self._load_bodies()
+        self.renderer = "tiny"
+        self._egl_plugin: int | None = None
+        self._bodies_loaded = False
+        self._synced: tuple[float, ...] | None = None
+        self.use_renderer(renderer)
+        if not self._bodies_loaded:
+            self._load_bodies()
         self.clock = SimClock(self, substep_s)
         self.placer_collided = False
         self.contact_events: list[Contact] = []
         self._touching: set[tuple[str, str]] = set()
         self._since_check_s = 0.0
         self._moved_since_check = True
-        self._synced: tuple[float, ...] | None = None
         if humanoid_pose_deg:
             self.set_humanoid_pose_deg(humanoid_pose_deg)
         if placer_motors_deg:
@@ -159,6 +165,39 @@ class World:
         )
 
     # construction ---------------------------------------------------------------------------------
+
+    def use_renderer(self, renderer: str) -> str:
+        """Select the renderer ('tiny', 'egl', or 'auto' = EGL where it loads); returns the one in use.
+
+        The EGL plugin only draws bodies loaded after it, so switching to it reloads the bodies.
+        'egl' raises ``RenderError`` when the plugin cannot load; 'auto' then falls back to 'tiny'.
+        """
+        if renderer not in ("tiny", "egl", "auto"):
+            raise WorldError(f"renderer must be 'tiny', 'egl' or 'auto', not {renderer!r}")
+        if renderer == "tiny":
+            self.renderer = "tiny"
+        elif self._egl_plugin is not None:
+            self.renderer = "egl"
+        else:
+            from sim_devices.render import RenderError, load_egl_plugin
+
+            with self.lock:
+                try:
+                    self._egl_plugin = load_egl_plugin(self.client)
+                except RenderError as e:
+                    if renderer == "egl":
+                        raise
+                    log.warning("EGL renderer unavailable (%s); using TinyRenderer", e)
+                else:
+                    self.renderer = "egl"
+                    self.client.configureDebugVisualizer(p.COV_ENABLE_SHADOWS, 0)
+                    if self._bodies_loaded:
+                        for body in list(self.body_names):
+                            self.client.removeBody(body)
+                        self._load_bodies()
+                        self._synced = None
+        log.info("world renderer: %s", self.renderer)
+        return self.renderer
 
     def _load_bodies(self) -> None:
         c = self.client
@@ -176,19 +215,18 @@ class World:
             self.body_placer = load("katana", build.katana_urdf(self.true_katana), world_T_base)
             self.body_mount = load("katana_mount", build.katana_mount_urdf(self.true_katana), world_T_base)
             self.body_table = load("table", build.table_urdf(self.layout), self.world_T_root)
-            self.body_floor = load("floor", build.floor_urdf(self.layout), self.world_T_root)
+        self._bodies_loaded = True
         self.body_names = {
             self.body_humanoid: "humanoid",
             self.body_placer: "placer",
             self.body_mount: "placer_mount",
             self.body_table: "table",
-            self.body_floor: "floor",
         }
         self._joint_index: dict[int, dict[str, int]] = {}
         self._link_index: dict[int, dict[str, int]] = {}
         self._link_name: dict[int, dict[int, str]] = {}
         base_names = {self.body_humanoid: "root", self.body_placer: "katana_base", self.body_mount: "katana_mount",
-                      self.body_table: "table", self.body_floor: "floor"}
+                      self.body_table: "table"}
         for body in self.body_names:
             joints, links, names = {}, {}, {-1: base_names[body]}
             for j in range(c.getNumJoints(body)):
@@ -306,11 +344,11 @@ class World:
         with self.lock:
             if state == self._synced:
                 return
-            c = self.client
+            cid = self.client._client  # direct calls: BulletClient's wrapper costs more than the call
             for idx, v in zip(self._humanoid_urdf_joints, urdf_values, strict=True):
-                c.resetJointState(self.body_humanoid, idx, math.radians(v))
+                p.resetJointState(self.body_humanoid, idx, math.radians(v), physicsClientId=cid)
             for idx, v in zip(self._placer_urdf_joints, m, strict=True):
-                c.resetJointState(self.body_placer, idx, math.radians(v))
+                p.resetJointState(self.body_placer, idx, math.radians(v), physicsClientId=cid)
             self._synced = state
 
     def link_pose_root(self, body: str, link: str) -> np.ndarray:
@@ -338,8 +376,10 @@ class World:
 
     def _closest(self, a: int, b: int, max_distance_m: float) -> list[Contact]:
         with self.lock:
-            pts = self.client.getClosestPoints(a, b, max_distance_m)
+            pts = p.getClosestPoints(a, b, max_distance_m, physicsClientId=self.client._client)
         out = []
+        if not pts:
+            return out
         root_T_world = kin.invert_transform(self.world_T_root)
         for pt in pts:
             if a == self.body_placer and b == self.body_mount and pt[3] == self._link_index[a]["katana_pan_link"]:
@@ -433,6 +473,9 @@ class World:
         with self.lock:
             if getattr(self, "client", None) is not None:
                 try:
+                    if self._egl_plugin is not None:
+                        self.client.unloadPlugin(self._egl_plugin)
+                        self._egl_plugin = None
                     self.client.disconnect()
                 except p.error:
                     pass

@@ -414,6 +414,9 @@ class Camera(Device, abc.ABC):
                 index = frame_or_index.index
             else:
                 index = int(frame_or_index)
+            if self._streaming:
+                # frames that arrived before this buffer came back must not land in it
+                self._poll()
             self._buffers.queue(index, self.name)
 
     def queue_all(self) -> None:

@@ -205,13 +205,14 @@ class OpenCVCamera(Camera):
                 self._cond.notify_all()
 
     def _poll(self) -> None:
-        if self._thread_error is not None and not self._buffers.outgoing:
-            raise DeviceError(f"{self.name}: {self._thread_error}")
+        pass  # the capture thread fills the buffers as frames come
 
     def _wait(self, timeout_s: float) -> None:
         with self._cond:
             if not self._buffers.outgoing and self._thread_error is None:
                 self._cond.wait(timeout=timeout_s)
+            if self._thread_error is not None and not self._buffers.outgoing:
+                raise DeviceError(f"{self.name}: {self._thread_error}")
 
 
 def list_video_devices() -> list[str]:

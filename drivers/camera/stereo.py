@@ -57,7 +57,14 @@ class StereoPair:
 
 @dataclass(slots=True)
 class StereoStats:
-    """Counts of everything the pairing did (``as_dict`` for reports)."""
+    """Counts of everything the pairing did (``as_dict`` for reports).
+
+    ``too_skewed_*``: frames that could not pair with any frame of the other side within the skew;
+    ``stale_*`` / ``error_*``: frames skipped as repeats or flagged by the device; ``superseded``:
+    pairs given up for a newer one (``latest``); ``overflow_*``: lone frames given back because
+    newer ones of the same side were already waiting; ``discarded_old``: frames taken before
+    ``not_before_s``.
+    """
 
     pairs: int = 0
     too_skewed_left: int = 0
@@ -67,6 +74,8 @@ class StereoStats:
     error_left: int = 0
     error_right: int = 0
     superseded: int = 0
+    overflow_left: int = 0
+    overflow_right: int = 0
     discarded_old: int = 0
     timeouts: int = 0
     max_abs_skew_s: float = 0.0
@@ -172,11 +181,7 @@ class StereoCamera(Device):
             self.stats.discarded_old += 1
             cam.queue(frame)
             return
-        pending = self._pending[side]
-        pending.append(frame)
-        if len(pending) > self.max_pending:
-            # the oldest waits too long for a partner while holding a buffer: give it back
-            self._reject(side, pending.popleft())
+        self._pending[side].append(frame)
 
     def _reject(self, side: str, frame: Frame) -> None:
         setattr(self.stats, f"too_skewed_{side}", getattr(self.stats, f"too_skewed_{side}") + 1)
@@ -218,6 +223,10 @@ class StereoCamera(Device):
             q = self._pending[side]
             while q and q[0].timestamp + self.max_skew_s < self._last_ts[other]:
                 self._reject(side, q.popleft())
+            # frames waiting for a partner hold buffers: keep only the newest few
+            while len(q) > self.max_pending:
+                setattr(self.stats, f"overflow_{side}", getattr(self.stats, f"overflow_{side}") + 1)
+                self.cameras[side].queue(q.popleft())
         return best
 
     def grab_pair(

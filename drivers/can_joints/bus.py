@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import logging
 import math
+import queue
 import threading
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping
@@ -69,6 +70,16 @@ DIRECT_SPEED_TOLERANCE = 1.05
 # SocketCAN error classes (the arbitration id of an error frame)
 CAN_ERR_BUSOFF = 0x040
 CAN_ERR_RESTARTED = 0x100
+
+
+def nothing_waiting(bus: can.BusABC) -> bool:
+    """True when ``bus`` is a virtual bus with an empty receive queue.
+
+    A shortcut only: in lockstep the bus is drained on every clock tick, and most ticks find
+    nothing; skipping python-can's ``recv`` round trip then saves most of the per-tick cost.
+    """
+    q = getattr(bus, "queue", None)
+    return isinstance(q, queue.Queue) and q.empty()
 
 
 class StaleReadingError(DeviceTimeout):
@@ -117,7 +128,7 @@ class CanJointsConfig:
     limit_policy: str = "refuse"
     broadcast_mask: int = codec.BCAST_POSITION
     reply_timeout_s: float = 0.02
-    retries: int = 3
+    retries: int = 5
     poll_step_s: float = 0.001
     connect_timeout_s: float = 1.0
     receive: str = "auto"
@@ -545,6 +556,8 @@ class JointBus(Device):
         now = self.clock.now()
         n = 0
         while n < max_frames:
+            if nothing_waiting(bus):
+                break
             try:
                 msg = bus.recv(0)
             except can.CanError as exc:
@@ -928,9 +941,17 @@ class JointBus(Device):
         wanted = self._check_names(names)
         deadline = self.clock.now() + timeout_s
         while True:
-            if self.motion_done(wanted):
-                return True
+            try:
+                if self.motion_done(wanted):
+                    return True
+                last_error: DeviceTimeout | None = None
+            except DeviceTimeout as exc:
+                # one unanswered poll is not the end of the wait: ask again until the deadline
+                last_error = exc
+                self.stats["done_poll_timeouts"] += 1
             if self.clock.now() >= deadline:
+                if last_error is not None:
+                    raise last_error
                 return False
             self.clock.sleep(poll_s)
 

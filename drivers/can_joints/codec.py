@@ -321,6 +321,14 @@ def encode(msg: Message) -> Frame:
 # decoding
 
 
+def position_payload(ticks_axis0: int, ticks_axis1: int) -> bytes:
+    """The 8 data bytes of a POSITION broadcast (the emulator's per-cycle fast path)."""
+    try:
+        return _POSITION.pack(ticks_axis0, ticks_axis1)
+    except struct.error as exc:
+        raise ProtocolError(f"POSITION broadcast: position out of int32 range ({exc})") from None
+
+
 def decode_position_payload(data: bytes) -> tuple[int, int]:
     if len(data) != 8:
         raise ProtocolError(f"POSITION broadcast needs 8 data bytes, got {len(data)}")

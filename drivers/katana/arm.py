@@ -20,8 +20,8 @@ import logging
 import math
 import threading
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from dataclasses import dataclass, field, fields
+from typing import Any, Protocol, runtime_checkable
 
 import serial
 
@@ -115,6 +115,8 @@ class KatanaConfig:
     motors: tuple[MotorCalibration, ...] = KATANA_450_MOTORS
     # host-side motor limits (deg); missing motors use the hardware range of their encoders
     limits_deg: dict[str, tuple[float, float]] = field(default_factory=dict)
+    # host-side speed limits (deg/s); missing motors use max_speed_enc_per_10ms
+    max_speed_deg_s: dict[str, float] = field(default_factory=dict)
     max_speed_enc_per_10ms: int = MAX_SPEED_ENC_PER_10MS
     accel_enc_per_10ms2: int = DEFAULT_ACCEL_ENC_PER_10MS2
     arrival_tolerance_enc: int = 30
@@ -125,9 +127,9 @@ class KatanaConfig:
     assume_calibrated: bool = False  # the controller was calibrated by an earlier session
     name: str = "katana"
 
-    def validate(self) -> KatanaConfig:
+    def validate(self, where: str = "katana") -> KatanaConfig:
         def bad(fld: str, why: str) -> ValueError:
-            return ValueError(f"katana config: field '{fld}' {why}")
+            return ValueError(f"{where}.{fld}: {why}")
 
         if not isinstance(self.port, str) or not self.port:
             raise bad("port", "must be a non-empty device path or pyserial URL")
@@ -152,19 +154,89 @@ class KatanaConfig:
                 raise bad(fld, f"must be > 0, got {getattr(self, fld)}")
         if self.arrival_tolerance_enc < 0:
             raise bad("arrival_tolerance_enc", "must be >= 0")
-        hw = {m.name: m.limits_deg for m in self.motors}
+        hw = {m.name: m for m in self.motors}
         for name, lim in self.limits_deg.items():
             if name not in hw:
                 raise bad("limits_deg", f"names unknown motor '{name}' (expected one of {', '.join(hw)})")
-            lo, hi = lim
+            try:
+                lo, hi = (float(v) for v in lim)
+            except (TypeError, ValueError):
+                raise bad(f"limits_deg.{name}", f"must be [min_deg, max_deg], got {lim!r}") from None
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-                raise bad(f"limits_deg.{name}", f"must be finite with lo < hi, got {lim}")
-            if lo < hw[name][0] - 1e-6 or hi > hw[name][1] + 1e-6:
-                raise bad(
-                    f"limits_deg.{name}",
-                    f"{lim} lies outside the hardware range [{hw[name][0]:.2f}, {hw[name][1]:.2f}] deg",
-                )
+                raise bad(f"limits_deg.{name}", f"must be finite with min < max, got {lim}")
+            hlo, hhi = hw[name].limits_deg
+            if lo < hlo - 1e-6 or hi > hhi + 1e-6:
+                raise bad(f"limits_deg.{name}",
+                          f"{list(lim)} lies outside the hardware range [{hlo:.2f}, {hhi:.2f}] deg")
+        for name, v in self.max_speed_deg_s.items():
+            if name not in hw:
+                raise bad("max_speed_deg_s", f"names unknown motor '{name}' (expected one of {', '.join(hw)})")
+            top = hw[name].speed_deg_s(self.max_speed_enc_per_10ms)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= top + 1e-6):
+                raise bad(f"max_speed_deg_s.{name}", f"must be in (0, {top:.2f}] deg/s, got {v!r}")
         return self
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str = "katana") -> KatanaConfig:
+        """Build from a TOML table; every error names the field (``<where>.<field>: ...``)."""
+        if not isinstance(data, Mapping):
+            raise ValueError(f"{where}: must be a table, got {type(data).__name__}")
+        types = {f.name: str(f.type) for f in fields(cls) if f.name != "motors"}
+        known = set(types) | {"type"}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"{where}.{unknown[0]}: unknown field (known: {', '.join(sorted(known))})")
+        if "type" in data and data["type"] != "katana":
+            raise ValueError(f"{where}.type: must be 'katana', got {data['type']!r}")
+        if "port" not in data:
+            raise ValueError(f"{where}.port: is required")
+        kw: dict[str, Any] = {}
+        for key, value in data.items():
+            if key == "type":
+                continue
+            w = f"{where}.{key}"
+            if key == "limits_deg":
+                if not isinstance(value, Mapping):
+                    raise ValueError(f"{w}: must be a table motor -> [min_deg, max_deg]")
+                lims = {}
+                for m, v in value.items():
+                    if isinstance(v, Mapping) and set(v) == {"min_deg", "max_deg"}:
+                        v = [v["min_deg"], v["max_deg"]]
+                    if not (isinstance(v, (list, tuple)) and len(v) == 2 and all(_is_num(x) for x in v)):
+                        raise ValueError(f"{w}.{m}: must be [min_deg, max_deg], got {v!r}")
+                    lims[str(m)] = (float(v[0]), float(v[1]))
+                kw[key] = lims
+            elif key == "max_speed_deg_s":
+                if not isinstance(value, Mapping) or not all(_is_num(x) for x in value.values()):
+                    raise ValueError(f"{w}: must be a table motor -> deg/s")
+                kw[key] = {str(m): float(x) for m, x in value.items()}
+            else:
+                kw[key] = _typed(value, types[key], w)
+        return cls(**kw).validate(where)
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _typed(value: Any, kind: str, where: str) -> Any:
+    if "None" in kind and value is None:
+        return None
+    if "bool" in kind:
+        if not isinstance(value, bool):
+            raise ValueError(f"{where}: must be true or false, got {value!r}")
+        return value
+    if "float" in kind:
+        if not _is_num(value):
+            raise ValueError(f"{where}: must be a finite number, got {value!r}")
+        return float(value)
+    if "int" in kind:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{where}: must be an integer, got {value!r}")
+        return value
+    if not isinstance(value, str):
+        raise ValueError(f"{where}: must be a string, got {value!r}")
+    return value
 
 
 class KatanaArm(Device):
@@ -230,7 +302,7 @@ class KatanaArm(Device):
             raise DeviceError(f"{self.name}: calibrate() before activate() (the encoders are incremental)")
         self._check_crash(self.read_status().value)
         for i in range(codec.N_MOTORS):
-            self._set_speed(i, self.config.max_speed_enc_per_10ms)
+            self._set_speed(i, self._speed_enc(self.motor_names[i], None))
             self._expect_ok(
                 codec.ParamReply.decode(
                     self._transact(codec.req_set_param(i + 1, codec.S_ACCEL_LIMIT, self.config.accel_enc_per_10ms2))
@@ -396,18 +468,26 @@ class KatanaArm(Device):
                 f"{self.name}: no motor named '{name}' (expected one of {', '.join(self.motor_names)})"
             ) from None
 
-    def _speed_enc(self, name: str, speed_deg_s: float) -> int:
+    def max_speed_deg_s(self, name: str) -> float:
+        """The fastest a motor may be commanded (profile limit, or the firmware maximum)."""
+        i = self._index(name)
+        top = self.config.motors[i].speed_deg_s(self.config.max_speed_enc_per_10ms)
+        return min(top, self.config.max_speed_deg_s.get(name, top))
+
+    def _speed_enc(self, name: str, speed_deg_s: float | None) -> int:
         m = self.config.motors[self._index(name)]
+        limit = self.max_speed_deg_s(name)
+        if speed_deg_s is None:
+            speed_deg_s = limit
         if not (math.isfinite(speed_deg_s) and speed_deg_s > 0):
             raise LimitError(f"{self.name}: speed of {name} must be a positive number, got {speed_deg_s}")
-        enc = m.speed_enc_per_10ms(speed_deg_s)
-        limit = self.config.max_speed_enc_per_10ms
-        if enc > limit + 1e-9:
+        if speed_deg_s > limit + 1e-9:
             raise LimitError(
-                f"{self.name}: speed {speed_deg_s:.1f} deg/s of {name} exceeds its limit "
-                f"{m.speed_deg_s(limit):.1f} deg/s ({limit} enc/10 ms)"
+                f"{self.name}: speed {speed_deg_s:.2f} deg/s of {name} exceeds its limit {limit:.2f} deg/s"
             )
-        return max(1, min(limit, round(enc)))
+        # never round above the limit: the firmware unit is 1 encoder count / 10 ms
+        enc = min(m.speed_enc_per_10ms(speed_deg_s), m.speed_enc_per_10ms(limit))
+        return max(1, min(self.config.max_speed_enc_per_10ms, math.floor(enc + 1e-9)))
 
     # ------------------------------------------------------------ motion
 
@@ -429,16 +509,14 @@ class KatanaArm(Device):
             enc = m.deg_to_enc(deg)
             if not m.enc_min <= enc <= m.enc_max:
                 raise LimitError(f"{self.name}: target encoder {enc} of {name} is outside [{m.enc_min}, {m.enc_max}]")
-            if speeds_deg_s is None:
-                speed = self.config.max_speed_enc_per_10ms
-            elif isinstance(speeds_deg_s, Mapping):
-                speed = (
-                    self._speed_enc(name, float(speeds_deg_s[name]))
-                    if name in speeds_deg_s
-                    else self.config.max_speed_enc_per_10ms
-                )
+            if isinstance(speeds_deg_s, Mapping):
+                v = speeds_deg_s.get(name)
             else:
-                speed = self._speed_enc(name, float(speeds_deg_s))
+                v = speeds_deg_s
+            try:
+                speed = self._speed_enc(name, None if v is None else float(v))
+            except (TypeError, ValueError):
+                raise LimitError(f"{self.name}: speed of {name} is not a number: {v!r}") from None
             plan.append((i, enc, speed))
         for i, _, speed in plan:
             self._set_speed(i, speed)

@@ -36,7 +36,6 @@ EYE_WHITE = (0.95, 0.95, 0.95, 1.0)
 KATANA_GREY = (0.36, 0.41, 0.50, 1.0)
 KATANA_DARK = (0.18, 0.20, 0.24, 1.0)
 TABLE_RGBA = (0.62, 0.66, 0.62, 1.0)
-FLOOR_RGBA = (0.42, 0.44, 0.50, 1.0)
 
 # Shape sizes of the humanoid (m), also the basis of a collision model.
 HUMANOID_SHAPES = {
@@ -341,9 +340,10 @@ def katana_tree(geom: KatanaGeometry = kin.NOMINAL_KATANA) -> _Tree:
     block_c = frames[7][:3, 3]
     body_end = block_c - z * (half + 0.012)
     fingers = []
+    # the fingers grip only the back third of the block, so that it stays visible from the front
     for side in (-1.0, 1.0):
-        c = block_c - z * 0.006 + tool[:3, 1] * side * (half + 0.004)
-        fingers.append(_box(c, (0.018, 0.008, 0.04), KATANA_DARK, rot=tool.copy()))
+        c = block_c - z * (half + 0.002) + tool[:3, 1] * side * (half + 0.003)
+        fingers.append(_box(c, (0.014, 0.006, 0.03), KATANA_DARK, rot=tool.copy()))
     tree.shapes["katana_gripper"] = [
         _capsule(p[5] + z * 0.03, body_end, 0.024, KATANA_DARK),
         _box(body_end, (0.03, 0.056, 0.012), KATANA_DARK, rot=tool.copy()),
@@ -363,14 +363,15 @@ def katana_mount_urdf(geom: KatanaGeometry = kin.NOMINAL_KATANA) -> str:
     tree = _Tree("katana_mount", "katana_mount")
     bh = geom.base_height_m
     tree.shapes["katana_mount"] = [
-        _capsule((0, 0, 0.05), (0, 0, bh - 0.075), 0.05, KATANA_DARK),
+        _capsule((0, 0, 0.05), (0, 0, bh - 0.125), 0.05, KATANA_DARK),
         _box((0, 0, 0.025), (0.16, 0.16, 0.05), KATANA_DARK),
     ]
     return tree.to_urdf()
 
 
 # --------------------------------------------------------------------------------------------------
-# table and floor (authored in the root frame)
+# table (authored in the root frame). There is no floor body: the background is the renderer's
+# clear colour, which saves the per-pixel cost of shading a floor on the CPU renderer.
 
 
 def table_urdf(layout: WorkcellLayout = kin.NOMINAL_LAYOUT) -> str:
@@ -387,19 +388,12 @@ def table_urdf(layout: WorkcellLayout = kin.NOMINAL_LAYOUT) -> str:
     return tree.to_urdf()
 
 
-def floor_urdf(layout: WorkcellLayout = kin.NOMINAL_LAYOUT) -> str:
-    tree = _Tree("floor", "floor")
-    tree.shapes["floor"] = [_box((0.0, 0.0, -layout.root_height_m - 0.01), (6.0, 6.0, 0.02), FLOOR_RGBA)]
-    return tree.to_urdf()
-
-
 def write_nominal(folder: Path = MODELS_DIR) -> list[Path]:
     files = {
         "humanoid.urdf": humanoid_urdf(),
         "katana.urdf": katana_urdf(),
         "katana_mount.urdf": katana_mount_urdf(),
         "table.urdf": table_urdf(),
-        "floor.urdf": floor_urdf(),
     }
     out = []
     for name, text in files.items():

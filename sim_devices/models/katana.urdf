@@ -2,10 +2,6 @@
 <robot name="katana_like_arm">
   <link name="katana_base">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.1"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>
-    <visual><origin xyz="0.0 0.0 0.09075" rpy="0.0 -0.0 -1.5707963267948966"/><geometry><capsule radius="0.05" length="0.0815"/></geometry><material name="katana_base_0"><color rgba="0.18 0.2 0.24 1.0"/></material></visual>
-    <collision><origin xyz="0.0 0.0 0.09075" rpy="0.0 -0.0 -1.5707963267948966"/><geometry><capsule radius="0.05" length="0.0815"/></geometry></collision>
-    <visual><origin xyz="0.0 0.0 0.025" rpy="0.0 -0.0 0.0"/><geometry><box size="0.16 0.16 0.05"/></geometry><material name="katana_base_1"><color rgba="0.18 0.2 0.24 1.0"/></material></visual>
-    <collision><origin xyz="0.0 0.0 0.025" rpy="0.0 -0.0 0.0"/><geometry><box size="0.16 0.16 0.05"/></geometry></collision>
   </link>
   <link name="katana_pan_link">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.1"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>
@@ -33,10 +29,10 @@
     <collision><origin xyz="0.06925 6.162975822039155e-33 0.0" rpy="-1.5707963267948966 6.123233995736766e-17 -1.5707963267948966"/><geometry><capsule radius="0.024" length="0.07849999999999993"/></geometry></collision>
     <visual><origin xyz="0.10849999999999996 1.0785207688568521e-32 0.0" rpy="0.0 1.5707963267948966 -0.0"/><geometry><box size="0.03 0.056 0.012"/></geometry><material name="katana_gripper_1"><color rgba="0.18 0.2 0.24 1.0"/></material></visual>
     <collision><origin xyz="0.10849999999999996 1.0785207688568521e-32 0.0" rpy="0.0 1.5707963267948966 -0.0"/><geometry><box size="0.03 0.056 0.012"/></geometry></collision>
-    <visual><origin xyz="0.13449999999999993 -0.024000000000000004 0.0" rpy="0.0 1.5707963267948966 -0.0"/><geometry><box size="0.018 0.008 0.04"/></geometry><material name="katana_gripper_2"><color rgba="0.18 0.2 0.24 1.0"/></material></visual>
-    <collision><origin xyz="0.13449999999999993 -0.024000000000000004 0.0" rpy="0.0 1.5707963267948966 -0.0"/><geometry><box size="0.018 0.008 0.04"/></geometry></collision>
-    <visual><origin xyz="0.13449999999999998 0.023999999999999997 0.0" rpy="0.0 1.5707963267948966 -0.0"/><geometry><box size="0.018 0.008 0.04"/></geometry><material name="katana_gripper_3"><color rgba="0.18 0.2 0.24 1.0"/></material></visual>
-    <collision><origin xyz="0.13449999999999998 0.023999999999999997 0.0" rpy="0.0 1.5707963267948966 -0.0"/><geometry><box size="0.018 0.008 0.04"/></geometry></collision>
+    <visual><origin xyz="0.11849999999999991 -0.023000000000000003 0.0" rpy="0.0 1.5707963267948966 -0.0"/><geometry><box size="0.014 0.006 0.03"/></geometry><material name="katana_gripper_2"><color rgba="0.18 0.2 0.24 1.0"/></material></visual>
+    <collision><origin xyz="0.11849999999999991 -0.023000000000000003 0.0" rpy="0.0 1.5707963267948966 -0.0"/><geometry><box size="0.014 0.006 0.03"/></geometry></collision>
+    <visual><origin xyz="0.11849999999999997 0.022999999999999996 0.0" rpy="0.0 1.5707963267948966 -0.0"/><geometry><box size="0.014 0.006 0.03"/></geometry><material name="katana_gripper_3"><color rgba="0.18 0.2 0.24 1.0"/></material></visual>
+    <collision><origin xyz="0.11849999999999997 0.022999999999999996 0.0" rpy="0.0 1.5707963267948966 -0.0"/><geometry><box size="0.014 0.006 0.03"/></geometry></collision>
   </link>
   <link name="katana_tool">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.1"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>

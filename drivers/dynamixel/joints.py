@@ -1,0 +1,821 @@
+"""``DynamixelJoints``: a chain of XM430-like servos through dynamixel-sdk, behind the joints interface.
+
+The chain presents the same face as the CAN ``JointBus`` (``position``, ``positions``, ``latest``,
+``is_stale``, ``move_to``, ``motion_done``, ``wait_until_done``, ``stop``, ``read_encoder``,
+``set_control_mode``, ``inhibit_motion`` ...), so it can drive the humanoid's head instead of CAN.
+
+Transport: dynamixel-sdk's ``PortHandler`` (pyserial) and ``PacketHandler(2.0)``; moves and torque go
+out as ``GroupSyncWrite``; reads are sync reads issued with the SDK's ``syncReadTx`` / ``readRx`` (the
+calls ``GroupSyncRead`` makes) so that every servo's status error byte is seen (alert bit = hardware
+error). The SDK times its packets on the wall clock, which is the transport's business; everything
+the driver itself waits for goes through the ``Clock``.
+
+Readings. Servos do not broadcast: positions are read on demand with one sync read of Present
+Position when the cached readings are older than ``poll_period_s`` (Clock time), and stamped with
+``clock.now()`` when the reply arrives. A servo whose status is lost or corrupted keeps its previous
+reading, which turns stale after ``stale_after_s``; ``position`` then raises
+:class:`~drivers.can_joints.StaleReadingError` rather than hand back an old value as fresh.
+
+Commands. Every target and speed is checked against the profile's limits before anything is sent
+(refused with ``LimitError`` or clamped, per ``limit_policy``); the servos' own Min/Max Position Limit
+are also set from the same limits at connect. Profile Velocity and Goal Position go out in one sync
+write; with ``verify_commands`` they are read back and resent when a packet was lost (a sync write
+has no status packet). A servo reporting a hardware error puts the device in ``FAULT``;
+``recover()`` reboots the servos in error and waits for fresh data.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import struct
+import threading
+from collections import Counter
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from dynamixel_sdk import COMM_RX_CORRUPT, COMM_RX_TIMEOUT, COMM_SUCCESS, GroupSyncWrite, PacketHandler, PortHandler
+
+from drivers.base import (
+    Clock,
+    Device,
+    DeviceError,
+    DeviceFault,
+    DeviceTimeout,
+    LimitError,
+    MonotonicClock,
+    NotConnectedError,
+    ProtocolError,
+    Reading,
+)
+from drivers.can_joints import ControlMode, StaleReadingError
+from drivers.dynamixel import control_table as ct
+from drivers.dynamixel import protocol as p2
+
+log = logging.getLogger(__name__)
+
+LIMIT_POLICIES = ("refuse", "clamp")
+STANDARD_BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600, 1000000,
+                       1152000, 2000000, 2500000, 3000000, 3500000, 4000000)
+Listener = Callable[[str, Reading], None]
+
+
+@dataclass(frozen=True)
+class DxlJointSpec:
+    """One joint on one servo: id, limits (deg, deg/s) and how the servo horn maps to the joint."""
+
+    id: int
+    min_deg: float
+    max_deg: float
+    max_speed_deg_s: float
+    zero_pulse: int = ct.CENTRE_PULSE  # pulse at joint angle 0
+    direction: int = 1  # +1: pulses grow with the joint angle
+
+    def pulse_to_deg(self, pulse: float) -> float:
+        return self.direction * (pulse - self.zero_pulse) * ct.DEG_PER_PULSE
+
+    def deg_to_pulse(self, deg: float) -> int:
+        return round(self.zero_pulse + self.direction * deg / ct.DEG_PER_PULSE)
+
+
+_JOINT_FIELD_TYPES = {"id": int, "min_deg": float, "max_deg": float, "max_speed_deg_s": float,
+                      "zero_pulse": int, "direction": int}
+_JOINT_REQUIRED = ("id", "min_deg", "max_deg", "max_speed_deg_s")
+
+
+@dataclass
+class DynamixelConfig:
+    """A Dynamixel chain: port, baud rate, joints (name -> spec; insertion order = joint order)."""
+
+    port: str
+    joints: dict[str, DxlJointSpec]
+    baudrate: int = 1_000_000
+    model_number: int | None = None  # expected Model Number (None: any)
+    return_delay_time_us: int = 0  # written to every servo at connect (XM430 default is 500 us)
+    stale_after_s: float = 0.1
+    poll_period_s: float = 0.005  # cached readings younger than this are not re-read
+    retries: int = 2
+    limit_policy: str = "refuse"
+    verify_commands: bool = True
+    set_position_limits: bool = True  # write the joint limits into Min/Max Position Limit (EEPROM)
+    torque_off_on_close: bool = False  # a head without torque falls: keep holding by default
+    name: str = "dynamixel"
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(self.joints)
+
+    def validate(self, where: str = "dynamixel") -> DynamixelConfig:
+        def bad(fld: str, why: str) -> ValueError:
+            return ValueError(f"{where}.{fld}: {why}")
+
+        if not isinstance(self.port, str) or not self.port:
+            raise bad("port", "must be a non-empty device path")
+        if self.baudrate not in STANDARD_BAUD_RATES:
+            raise bad("baudrate", f"must be a standard rate the SDK accepts, got {self.baudrate}")
+        if not 0 <= self.return_delay_time_us <= 508 or self.return_delay_time_us % 2:
+            raise bad("return_delay_time_us", f"must be an even number 0..508, got {self.return_delay_time_us}")
+        for fld in ("stale_after_s", "poll_period_s"):
+            v = getattr(self, fld)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise bad(fld, f"must be a number >= 0, got {v!r}")
+        if not 0 <= self.retries <= 10:
+            raise bad("retries", f"must be 0..10, got {self.retries}")
+        if self.limit_policy not in LIMIT_POLICIES:
+            raise bad("limit_policy", f"must be one of {', '.join(LIMIT_POLICIES)}, got {self.limit_policy!r}")
+        if not self.joints:
+            raise bad("joints", "must name at least one joint")
+        seen: dict[int, str] = {}
+        for name, s in self.joints.items():
+            jw = f"joints.{name}"
+            if not 0 <= s.id <= p2.MAX_ID:
+                raise bad(f"{jw}.id", f"must be 0..252, got {s.id}")
+            if s.id in seen:
+                raise bad(f"{jw}.id", f"{s.id} is already used by joint '{seen[s.id]}'")
+            seen[s.id] = name
+            if s.direction not in (1, -1):
+                raise bad(f"{jw}.direction", f"must be 1 or -1, got {s.direction}")
+            if not 0 <= s.zero_pulse < ct.PULSES_PER_REV:
+                raise bad(f"{jw}.zero_pulse", f"must be 0..4095, got {s.zero_pulse}")
+            if not (math.isfinite(s.min_deg) and math.isfinite(s.max_deg) and s.min_deg < s.max_deg):
+                raise bad(f"{jw}.min_deg", f"must be finite and below max_deg, got [{s.min_deg}, {s.max_deg}]")
+            for deg in (s.min_deg, s.max_deg):
+                if not 0 <= s.deg_to_pulse(deg) < ct.PULSES_PER_REV:
+                    raise bad(f"{jw}", f"limit {deg} deg maps to pulse {s.deg_to_pulse(deg)}, outside 0..4095")
+            if not (math.isfinite(s.max_speed_deg_s) and s.max_speed_deg_s > 0):
+                raise bad(f"{jw}.max_speed_deg_s", f"must be > 0, got {s.max_speed_deg_s}")
+        return self
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str = "dynamixel") -> DynamixelConfig:
+        """Build from a TOML table (``joints.<name> = {id, min_deg, max_deg, max_speed_deg_s, ...}``)."""
+        if not isinstance(data, Mapping):
+            raise ValueError(f"{where}: must be a table, got {type(data).__name__}")
+        types = {f.name: f.type for f in fields(cls) if f.name != "joints"}
+        known = set(types) | {"joints", "type"}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"{where}.{unknown[0]}: unknown field (known: {', '.join(sorted(known))})")
+        if "type" in data and data["type"] != "dynamixel":
+            raise ValueError(f"{where}.type: must be 'dynamixel', got {data['type']!r}")
+        kwargs: dict[str, Any] = {}
+        for key, value in data.items():
+            if key in ("joints", "type"):
+                continue
+            kwargs[key] = _typed(value, str(types[key]), f"{where}.{key}")
+        raw = data.get("joints")
+        if not isinstance(raw, Mapping) or not raw:
+            raise ValueError(f"{where}.joints: must be a table of joints (name -> {{id, min_deg, max_deg, ...}})")
+        joints = {}
+        for name, jd in raw.items():
+            jw = f"{where}.joints.{name}"
+            if not isinstance(jd, Mapping):
+                raise ValueError(f"{jw}: must be a table, got {jd!r}")
+            bad = sorted(set(jd) - set(_JOINT_FIELD_TYPES))
+            if bad:
+                raise ValueError(f"{jw}.{bad[0]}: unknown field (known: {', '.join(_JOINT_FIELD_TYPES)})")
+            for req in _JOINT_REQUIRED:
+                if req not in jd:
+                    raise ValueError(f"{jw}.{req}: is required")
+            vals = {k: _typed(v, _JOINT_FIELD_TYPES[k].__name__, f"{jw}.{k}") for k, v in jd.items()}
+            joints[str(name)] = DxlJointSpec(**vals)
+        return cls(joints=joints, **kwargs).validate(where)
+
+
+def _typed(value: Any, kind: str, where: str) -> Any:
+    if "bool" in kind:
+        if not isinstance(value, bool):
+            raise ValueError(f"{where}: must be true or false, got {value!r}")
+        return value
+    if "None" in kind and value is None:
+        return None
+    if "float" in kind:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"{where}: must be a finite number, got {value!r}")
+        return float(value)
+    if "int" in kind:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{where}: must be an integer, got {value!r}")
+        return value
+    if not isinstance(value, str):
+        raise ValueError(f"{where}: must be a string, got {value!r}")
+    return value
+
+
+@dataclass
+class _SyncResult:
+    data: dict[int, bytes] = field(default_factory=dict)
+    errors: dict[int, int] = field(default_factory=dict)  # status error byte per id (non-zero only)
+    failed: set[int] = field(default_factory=set)  # ids without a valid status packet
+
+
+class DynamixelJoints(Device):
+    """Joints on a Dynamixel Protocol 2.0 chain. See the module docstring."""
+
+    def __init__(
+        self,
+        config: DynamixelConfig,
+        clock: Clock | None = None,
+        *,
+        name: str | None = None,
+        port_handler_factory: Callable[[str], PortHandler] = PortHandler,
+    ) -> None:
+        super().__init__()
+        if not isinstance(config, DynamixelConfig):
+            raise TypeError(f"DynamixelJoints needs a DynamixelConfig, got {type(config).__name__}")
+        self.config = config.validate()
+        self.clock: Clock = clock if clock is not None else MonotonicClock()
+        self.name = name or config.name
+        self._specs: dict[str, DxlJointSpec] = dict(config.joints)
+        self._by_id = {s.id: n for n, s in self._specs.items()}
+        self._ids = [s.id for s in self._specs.values()]
+        self._port_factory = port_handler_factory
+        self._port: PortHandler | None = None
+        self._ph = PacketHandler(2.0)
+        self._io = threading.RLock()
+        self._latest: dict[str, Reading[float]] = {}
+        self._seq: dict[str, int] = dict.fromkeys(self._specs, 0)
+        self._last_poll_t: float | None = None
+        self._listeners: list[Listener] = []
+        self._inhibit: str | None = None
+        self._mode: dict[str, ControlMode] = {}
+        self._hw_error: dict[str, int] = {}
+        self._suspects: set[int] = set()
+        self._direct_last: dict[str, tuple[float, float]] = {}
+        self.stats: Counter[str] = Counter()
+
+    # ------------------------------------------------------------ properties
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(self._specs)
+
+    @property
+    def motion_inhibited(self) -> str | None:
+        return self._inhibit
+
+    def spec(self, name: str) -> DxlJointSpec:
+        try:
+            return self._specs[name]
+        except KeyError:
+            raise KeyError(f"{self.name}: no joint named '{name}' (known: {', '.join(self._specs)})") from None
+
+    def limits_deg(self, name: str) -> tuple[float, float]:
+        s = self.spec(name)
+        return (s.min_deg, s.max_deg)
+
+    def max_speed_deg_s(self, name: str) -> float:
+        return self.spec(name).max_speed_deg_s
+
+    def add_listener(self, fn: Listener) -> None:
+        """``fn(name, reading)`` runs for every position read from the chain (in the reading thread)."""
+        self._listeners.append(fn)
+
+    def hardware_errors(self) -> dict[str, int]:
+        """Hardware Error Status of the joints whose servo raised the alert bit."""
+        return dict(self._hw_error)
+
+    # ------------------------------------------------------------ transport helpers
+
+    def _require_port(self) -> PortHandler:
+        if self._port is None:
+            raise NotConnectedError(f"{self.name}: not connected")
+        return self._port
+
+    def _comm_error(self, result: int, what: str) -> DeviceError:
+        if result == COMM_RX_TIMEOUT:
+            self.stats["timeouts"] += 1
+            return DeviceTimeout(f"{self.name}: no status packet for {what}")
+        if result == COMM_RX_CORRUPT:
+            self.stats["corrupt"] += 1
+            return ProtocolError(f"{self.name}: corrupt status packet for {what}")
+        self.stats["comm_errors"] += 1
+        return DeviceError(f"{self.name}: {what}: {self._ph.getTxRxResult(result)}")
+
+    def _status_error(self, dxl_id: int, error: int, what: str) -> None:
+        if error & p2.ERRBIT_ALERT:
+            self._note_alert(dxl_id)
+        if error & 0x7F:
+            self.stats["status_errors"] += 1
+            raise DeviceError(f"{self.name}: servo {dxl_id} refused {what}: {p2.describe_error(error)}")
+
+    def _note_alert(self, dxl_id: int) -> None:
+        name = self._by_id.get(dxl_id)
+        if name is not None and name not in self._hw_error:
+            self._hw_error[name] = -1  # the status byte says "alert"; the code is read on recover()
+            self.stats["hardware_alerts"] += 1
+            self.fault(f"hardware error on servo {dxl_id} ({name})")
+
+    def _txrx(self, what: str, dxl_id: int, fn: Callable, *args) -> tuple:
+        """A unicast SDK call with retries on lost/corrupt status; returns its result tuple."""
+        port = self._require_port()
+        last = 0
+        for attempt in range(self.config.retries + 1):
+            if attempt:
+                self.stats["retries"] += 1
+            with self._io:
+                res = fn(port, dxl_id, *args)
+            result, error = res[-2], res[-1]
+            if result == COMM_SUCCESS:
+                self._status_error(dxl_id, error, what)
+                return res
+            last = result
+        raise self._comm_error(last, f"{what} (servo {dxl_id})")
+
+    def _write(self, dxl_id: int, addr: int, size: int, value: int, what: str) -> None:
+        fn = {1: self._ph.write1ByteTxRx, 2: self._ph.write2ByteTxRx, 4: self._ph.write4ByteTxRx}[size]
+        self._txrx(what, dxl_id, fn, addr, value & ((1 << (8 * size)) - 1))
+
+    def _read(self, dxl_id: int, addr: int, size: int, what: str) -> int:
+        fn = {1: self._ph.read1ByteTxRx, 2: self._ph.read2ByteTxRx, 4: self._ph.read4ByteTxRx}[size]
+        return self._txrx(what, dxl_id, fn, addr)[0]
+
+    def _sync_read(self, addr: int, length: int, ids: list[int]) -> _SyncResult:
+        """SYNC_READ of ``ids``: the data of every servo that answered, resent for the missing ones.
+
+        The SDK reads the status packets in list order and drops packets of other ids while it waits,
+        so one silent servo would hide every servo listed after it: servos that failed recently are
+        listed last, and a retry lists the ones after the first failure before it.
+        """
+        port = self._require_port()
+        out = _SyncResult()
+        suspects = self._suspects & set(ids)
+        todo = sorted(ids, key=lambda i: i in suspects)
+        given_up: list[int] = []
+        for attempt in range(self.config.retries + 1):
+            if attempt:
+                self.stats["retries"] += 1
+            failed: list[int] = []
+            with self._io:
+                result = self._ph.syncReadTx(port, addr, length, todo, len(todo), False)
+                if result != COMM_SUCCESS:
+                    failed = list(todo)
+                else:
+                    for dxl_id in todo:
+                        data, res, error = self._ph.readRx(port, dxl_id, length)
+                        if res != COMM_SUCCESS or len(data) != length:
+                            self._comm_error(res, "sync read")  # counts it
+                            failed.append(dxl_id)
+                            continue
+                        if error & p2.ERRBIT_ALERT:
+                            self._note_alert(dxl_id)
+                        if error & 0x7F:
+                            out.errors[dxl_id] = error
+                            self.stats["status_errors"] += 1
+                            continue
+                        out.data[dxl_id] = bytes(data)
+            # a servo that was already silent last time gets one try per call, not a retry each
+            given_up += [i for i in failed if i in suspects]
+            failed = [i for i in failed if i not in suspects]
+            todo = failed[1:] + failed[:1]
+            if not todo:
+                break
+        out.failed = set(todo) | set(given_up)
+        self._suspects = (self._suspects - set(ids)) | out.failed
+        self.stats["sync_reads"] += 1
+        return out
+
+    def _sync_write(self, addr: int, length: int, values: dict[int, bytes]) -> None:
+        port = self._require_port()
+        group = GroupSyncWrite(port, self._ph, addr, length)
+        for dxl_id, data in values.items():
+            group.addParam(dxl_id, list(data))
+        with self._io:
+            result = group.txPacket()
+        if result != COMM_SUCCESS:
+            raise self._comm_error(result, "sync write")
+        self.stats["sync_writes"] += 1
+
+    # ------------------------------------------------------------ lifecycle hooks
+
+    def _open(self) -> None:
+        cfg = self.config
+        port = self._port_factory(cfg.port)
+        try:
+            ok = port.openPort()
+        except Exception as exc:  # the SDK lets pyserial's exceptions through
+            raise DeviceError(f"{self.name}: cannot open serial port {cfg.port}: {exc}") from exc
+        if not ok or not port.setBaudRate(cfg.baudrate):
+            raise DeviceError(f"{self.name}: cannot open {cfg.port} at {cfg.baudrate} baud")
+        self._port = port
+        self._latest.clear()
+        self._seq = dict.fromkeys(self._specs, 0)
+        self._hw_error.clear()
+        self._mode.clear()
+        self._last_poll_t = None
+        try:
+            self._configure()
+            self._poll_now()
+            missing = [n for n in self._specs if n not in self._latest]
+            if missing:
+                raise DeviceTimeout(f"{self.name}: no position from joint(s) {', '.join(missing)}")
+        except BaseException:
+            self._close_port()
+            raise
+
+    def _configure(self) -> None:
+        cfg = self.config
+        missing = []
+        for name, s in self._specs.items():
+            try:
+                model = self._txrx("ping", s.id, self._ph.ping)[0]
+            except DeviceTimeout:
+                missing.append(f"{name} (id {s.id})")
+                continue
+            if cfg.model_number is not None and model != cfg.model_number:
+                raise DeviceError(f"{self.name}: servo {s.id} ({name}) is model {model}, expected {cfg.model_number}")
+        if missing:
+            raise DeviceTimeout(f"{self.name}: no answer to ping from {', '.join(missing)}")
+        rdt = cfg.return_delay_time_us // 2
+        for name, s in self._specs.items():
+            if self._read(s.id, ct.ADDR_HARDWARE_ERROR_STATUS, 1, "read hardware error status"):
+                self._hw_error[name] = self._read(s.id, ct.ADDR_HARDWARE_ERROR_STATUS, 1, "read hardware error")
+                self.fault(f"hardware error on servo {s.id} ({name})")
+            wanted = {ct.ADDR_RETURN_DELAY_TIME: (1, rdt), ct.ADDR_OPERATING_MODE: (1, ct.POSITION_MODE)}
+            if cfg.set_position_limits:
+                lo, hi = sorted((s.deg_to_pulse(s.min_deg), s.deg_to_pulse(s.max_deg)))
+                wanted[ct.ADDR_MIN_POSITION_LIMIT] = (4, lo)
+                wanted[ct.ADDR_MAX_POSITION_LIMIT] = (4, hi)
+            changes = {a: v for a, v in wanted.items() if self._read(s.id, a, v[0], f"read {a}") != v[1]}
+            if changes:
+                # EEPROM: writable only with the torque off
+                self._write(s.id, ct.ADDR_TORQUE_ENABLE, 1, 0, "torque off")
+                for addr, (size, value) in changes.items():
+                    self._write(s.id, addr, size, value, f"EEPROM address {addr}")
+            torque = self._read(s.id, ct.ADDR_TORQUE_ENABLE, 1, "read torque enable")
+            self._mode[name] = ControlMode.POSITION if torque else ControlMode.IDLE
+
+    def _close(self) -> None:
+        if self._port is not None and self.config.torque_off_on_close:
+            try:
+                self._set_torque(self.joint_names, False)
+            except DeviceError as exc:
+                log.warning("%s: torque off on close failed: %s", self.name, exc)
+        self._close_port()
+
+    def _close_port(self) -> None:
+        port, self._port = self._port, None
+        if port is not None and port.is_open:
+            port.closePort()
+
+    def _activate(self) -> None:
+        if self._hw_error:
+            raise DeviceFault(f"{self.name}: hardware error on {', '.join(self._hw_error)}; recover() first")
+        self.set_control_mode(ControlMode.POSITION)
+
+    def _deactivate(self) -> None:
+        # the servos keep holding (a head without torque falls); the driver refuses commands
+        try:
+            self.stop()
+        except DeviceError as exc:
+            log.warning("%s: stop on deactivate failed: %s", self.name, exc)
+
+    def _recover(self) -> None:
+        self._require_port()
+        for name in list(self._hw_error):
+            s = self._specs[name]
+            with self._io:
+                result, error = self._ph.reboot(self._require_port(), s.id)
+            if result != COMM_SUCCESS:
+                raise DeviceFault(f"{self.name}: reboot of servo {s.id} ({name}) failed: "
+                                  f"{self._ph.getTxRxResult(result)}")
+            self.stats["reboots"] += 1
+            self._mode[name] = ControlMode.IDLE
+        self._hw_error.clear()
+        still = [n for n, s in self._specs.items()
+                 if self._read(s.id, ct.ADDR_HARDWARE_ERROR_STATUS, 1, "read hardware error status")]
+        if still:
+            for n in still:
+                self._hw_error[n] = -1
+            raise DeviceFault(f"{self.name}: hardware error persists on {', '.join(still)}")
+        self._last_poll_t = None
+        self._poll_now()
+        stale = [n for n in self._specs if not self._age_ok(n, self.clock.now())]
+        if stale:
+            raise DeviceFault(f"{self.name}: still no position data from joint(s) {', '.join(stale)}")
+
+    # ------------------------------------------------------------ readings
+
+    def _poll_now(self) -> int:
+        res = self._sync_read(ct.ADDR_PRESENT_POSITION, 4, self._ids)
+        now = self.clock.now()
+        self._last_poll_t = now
+        updates = []
+        for dxl_id, data in res.data.items():
+            name = self._by_id[dxl_id]
+            pulse = struct.unpack("<i", data)[0]
+            self._seq[name] += 1
+            r = Reading(self._specs[name].pulse_to_deg(pulse), now, self._seq[name])
+            self._latest[name] = r
+            updates.append((name, r))
+        if res.failed:
+            self.stats["lost_readings"] += len(res.failed)
+        for fn in self._listeners:
+            for name, r in updates:
+                fn(name, r)
+        return len(updates)
+
+    def poll(self) -> int:
+        """Read every joint's position now; returns how many fresh readings came back."""
+        self._require_port()
+        return self._poll_now()
+
+    def _service(self) -> None:
+        if self._port is None:
+            return
+        now = self.clock.now()
+        if self._last_poll_t is None or now - self._last_poll_t >= self.config.poll_period_s:
+            self._poll_now()
+
+    def _check_names(self, names: Iterable[str] | None) -> list[str]:
+        if names is None:
+            return list(self._specs)
+        if isinstance(names, str):
+            names = [names]
+        out = list(names)
+        for n in out:
+            self.spec(n)
+        return out
+
+    def _age_ok(self, name: str, now: float) -> bool:
+        r = self._latest.get(name)
+        return r is not None and now - r.timestamp <= self.config.stale_after_s
+
+    def latest(self, name: str) -> Reading[float] | None:
+        """The latest position read for ``name``, however old (diagnostics)."""
+        self.spec(name)
+        self._service()
+        return self._latest.get(name)
+
+    def is_stale(self, name: str) -> bool:
+        self.require_connected()
+        self.spec(name)
+        self._service()
+        return not self._age_ok(name, self.clock.now())
+
+    def position(self, name: str) -> Reading[float]:
+        """The latest position of ``name`` in degrees; ``StaleReadingError`` if it is too old."""
+        return self.positions([name])[name]
+
+    def positions(self, names: Iterable[str] | None = None) -> dict[str, Reading[float]]:
+        self.require_connected()
+        wanted = self._check_names(names)
+        self._service()
+        now = self.clock.now()
+        out: dict[str, Reading[float]] = {}
+        for n in wanted:
+            r = self._latest.get(n)
+            if r is None:
+                self.stats["stale_reads"] += 1
+                raise StaleReadingError(f"{self.name}: no position read yet for joint '{n}'")
+            age = now - r.timestamp
+            if age > self.config.stale_after_s:
+                self.stats["stale_reads"] += 1
+                raise StaleReadingError(
+                    f"{self.name}: joint '{n}' position is {age * 1e3:.1f} ms old "
+                    f"(limit {self.config.stale_after_s * 1e3:.0f} ms)"
+                )
+            out[n] = r
+        return out
+
+    def read_encoder(self, name: str) -> Reading[float]:
+        """A direct READ of one servo's Present Position (with retries)."""
+        self.require_connected()
+        s = self.spec(name)
+        pulse = self._read(s.id, ct.ADDR_PRESENT_POSITION, 4, "read present position")
+        pulse = pulse - (1 << 32) if pulse & 0x80000000 else pulse
+        self._seq[name] += 1
+        r = Reading(s.pulse_to_deg(pulse), self.clock.now(), self._seq[name])
+        self._latest[name] = r
+        return r
+
+    # ------------------------------------------------------------ commands
+
+    def _resolve_speed(self, name: str, speeds: Mapping[str, float] | float | None) -> float:
+        spec = self._specs[name]
+        if speeds is None:
+            v = spec.max_speed_deg_s
+        elif isinstance(speeds, Mapping):
+            v = speeds.get(name, spec.max_speed_deg_s)
+        else:
+            v = speeds
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise LimitError(f"{self.name}: speed for '{name}' is not a number: {v!r}") from None
+        if not math.isfinite(v) or v <= 0:
+            raise LimitError(f"{self.name}: speed for '{name}' must be a positive finite number, got {v}")
+        if v > spec.max_speed_deg_s:
+            if self.config.limit_policy == "refuse":
+                raise LimitError(
+                    f"{self.name}: speed {v:g} deg/s for '{name}' exceeds its limit {spec.max_speed_deg_s:g} deg/s"
+                )
+            self.stats["clamped"] += 1
+            v = spec.max_speed_deg_s
+        return v
+
+    def _resolve_target(self, name: str, target: object) -> float:
+        spec = self.spec(name)
+        try:
+            t = float(target)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            raise LimitError(f"{self.name}: target for '{name}' is not a number: {target!r}") from None
+        if not math.isfinite(t):
+            raise LimitError(f"{self.name}: target for '{name}' is {t} (must be finite)")
+        if t < spec.min_deg or t > spec.max_deg:
+            if self.config.limit_policy == "refuse":
+                raise LimitError(
+                    f"{self.name}: target {t:g} deg for '{name}' is outside [{spec.min_deg:g}, {spec.max_deg:g}] deg"
+                )
+            self.stats["clamped"] += 1
+            t = min(max(t, spec.min_deg), spec.max_deg)
+        return t
+
+    def _check_can_move(self, names: Iterable[str]) -> None:
+        self.require_active()
+        if self._inhibit is not None:
+            self.stats["inhibited_refusals"] += 1
+            raise LimitError(f"{self.name}: motion is inhibited ({self._inhibit})")
+        self._service()
+        now = self.clock.now()
+        stale = [n for n in names if not self._age_ok(n, now)]
+        if stale:
+            self.stats["stale_refusals"] += 1
+            raise StaleReadingError(f"{self.name}: refusing to move joint(s) with stale positions: {', '.join(stale)}")
+
+    def move_to(
+        self,
+        targets_deg: Mapping[str, float],
+        speeds_deg_s: Mapping[str, float] | float | None = None,
+        *,
+        verify: bool | None = None,
+    ) -> None:
+        """Start a move of each named joint (non-blocking); every target and speed is checked first."""
+        if not isinstance(targets_deg, Mapping):
+            raise TypeError(f"{self.name}: move_to takes a mapping of joint name -> degrees")
+        try:
+            plan: dict[int, bytes] = {}
+            for name, target in targets_deg.items():
+                t = self._resolve_target(name, target)
+                v = self._resolve_speed(name, speeds_deg_s)
+                s = self._specs[name]
+                units = max(1, ct.deg_s_to_velocity_units(v))
+                plan[s.id] = struct.pack("<Ii", units, s.deg_to_pulse(t))
+            if isinstance(speeds_deg_s, Mapping):
+                for n in speeds_deg_s:
+                    self.spec(n)
+        except LimitError:
+            self.stats["limit_refusals"] += 1
+            raise
+        if not plan:
+            return
+        self._check_can_move(list(targets_deg))
+        verify = self.config.verify_commands if verify is None else verify
+        self._send_verified(ct.ADDR_PROFILE_VELOCITY, 8, plan, verify)
+        self.stats["moves"] += 1
+
+    def move_direct(self, targets_deg: Mapping[str, float]) -> None:
+        """Stream set points to joints in DIRECT mode (goal positions at the servo's full speed).
+
+        A step is refused (or clamped) when it lies outside the limits or implies a speed over the
+        joint's limit, judged over the time since the previous set point (never less than 10 ms).
+        """
+        names = list(targets_deg)
+        for n in names:
+            self.spec(n)
+            if self._mode.get(n) is not ControlMode.DIRECT:
+                raise DeviceError(f"{self.name}: joint '{n}' is not in DIRECT mode; set_control_mode(DIRECT) first")
+        self._check_can_move(names)
+        now = self.clock.now()
+        plan: dict[int, bytes] = {}
+        try:
+            for n in names:
+                t = self._resolve_target(n, targets_deg[n])
+                s = self._specs[n]
+                prev = self._direct_last.get(n)
+                if prev is None or now - prev[1] > 0.5:
+                    ref, dt = self._latest[n].value, 0.01
+                else:
+                    ref, dt = prev[0], max(now - prev[1], 0.01)
+                max_step = s.max_speed_deg_s * dt * 1.05 + ct.DEG_PER_PULSE
+                if abs(t - ref) > max_step:
+                    if self.config.limit_policy == "refuse":
+                        raise LimitError(f"{self.name}: step of {t - ref:+.3f} deg for '{n}' in {dt * 1e3:.0f} ms "
+                                         f"exceeds {s.max_speed_deg_s:g} deg/s")
+                    self.stats["clamped"] += 1
+                    t = ref + math.copysign(max_step, t - ref)
+                plan[s.id] = struct.pack("<Ii", 0, s.deg_to_pulse(t))
+                self._direct_last[n] = (t, now)
+        except LimitError:
+            self.stats["limit_refusals"] += 1
+            raise
+        self._send_verified(ct.ADDR_PROFILE_VELOCITY, 8, plan, False)
+
+    def _send_verified(self, addr: int, length: int, values: dict[int, bytes], verify: bool) -> None:
+        todo = dict(values)
+        for attempt in range(self.config.retries + 1):
+            self._sync_write(addr, length, todo)
+            if not verify:
+                return
+            back = self._sync_read(addr, length, list(todo))
+            wrong = {i: d for i, d in todo.items() if back.data.get(i) != d}
+            if not wrong:
+                return
+            refused = [i for i in wrong if i in back.errors]
+            if refused:
+                raise DeviceError(f"{self.name}: servo(s) {refused} refused the write: "
+                                  f"{p2.describe_error(back.errors[refused[0]])}")
+            if attempt < self.config.retries:
+                self.stats["resent_commands"] += len(wrong)
+            todo = wrong
+        names = ", ".join(self._by_id[i] for i in todo)
+        raise DeviceFault(f"{self.name}: servo(s) of {names} did not take the write after {self.config.retries + 1} "
+                          "attempts")
+
+    def motion_done(self, names: Iterable[str] | None = None) -> bool:
+        """True when no named servo reports Moving (122)."""
+        self.require_connected()
+        wanted = self._check_names(names)
+        ids = [self._specs[n].id for n in wanted]
+        res = self._sync_read(ct.ADDR_MOVING, 1, ids)
+        if res.failed or res.errors:
+            missing = sorted(res.failed | set(res.errors))
+            raise DeviceTimeout(f"{self.name}: no Moving status from servo(s) {missing}")
+        return all(res.data[i][0] == 0 for i in ids)
+
+    def wait_until_done(
+        self, names: Iterable[str] | None = None, timeout_s: float = 10.0, poll_s: float = 0.01
+    ) -> bool:
+        """Poll :meth:`motion_done` through the clock; False if ``timeout_s`` passes first."""
+        wanted = self._check_names(names)
+        deadline = self.clock.now() + timeout_s
+        while True:
+            if self.motion_done(wanted):
+                return True
+            if self.clock.now() >= deadline:
+                return False
+            self.clock.sleep(poll_s)
+
+    def stop(self, names: Iterable[str] | None = None) -> None:
+        """Hold each named joint where it is: Goal Position = Present Position (any connected state)."""
+        self.require_connected()
+        wanted = [n for n in self._check_names(names) if n not in self._hw_error]
+        if not wanted:
+            return
+        ids = [self._specs[n].id for n in wanted]
+        res = self._sync_read(ct.ADDR_PRESENT_POSITION, 4, ids)
+        plan = {}
+        for i in ids:
+            if i in res.data:
+                pulse = struct.unpack("<i", res.data[i])[0]
+                s = self._specs[self._by_id[i]]
+                lo, hi = sorted((s.deg_to_pulse(s.min_deg), s.deg_to_pulse(s.max_deg)))
+                plan[i] = struct.pack("<i", min(max(pulse, lo), hi))
+        if plan:
+            self._send_verified(ct.ADDR_GOAL_POSITION, 4, plan, self.config.verify_commands)
+        for n in wanted:
+            self._direct_last.pop(n, None)
+        self.stats["stops"] += 1
+        if res.failed:
+            raise DeviceTimeout(f"{self.name}: could not read servo(s) {sorted(res.failed)} to stop them")
+
+    def _set_torque(self, names: Iterable[str], on: bool) -> None:
+        values = {self._specs[n].id: bytes((1 if on else 0,)) for n in names}
+        self._send_verified(ct.ADDR_TORQUE_ENABLE, 1, values, True)
+
+    def set_control_mode(self, mode: ControlMode | int, names: Iterable[str] | None = None) -> None:
+        """IDLE = torque off; POSITION = torque on, profiled moves; DIRECT = torque on, streamed set points."""
+        self.require_connected()
+        try:
+            mode = ControlMode(mode)
+        except ValueError:
+            raise ValueError(f"{self.name}: unknown control mode {mode!r}") from None
+        if mode not in (ControlMode.IDLE, ControlMode.POSITION, ControlMode.DIRECT):
+            raise DeviceError(f"{self.name}: control mode {mode.name} is not supported by a position servo chain")
+        wanted = self._check_names(names)
+        if mode is not ControlMode.IDLE and any(n in self._hw_error for n in wanted):
+            raise DeviceFault(f"{self.name}: hardware error on {', '.join(self._hw_error)}; recover() first")
+        self._set_torque(wanted, mode is not ControlMode.IDLE)
+        for n in wanted:
+            self._mode[n] = mode
+            self._direct_last.pop(n, None)
+
+    def control_mode(self, name: str) -> ControlMode:
+        self.require_connected()
+        s = self.spec(name)
+        torque = self._read(s.id, ct.ADDR_TORQUE_ENABLE, 1, "read torque enable")
+        if not torque:
+            return ControlMode.IDLE
+        mode = self._mode.get(name, ControlMode.POSITION)
+        return ControlMode.POSITION if mode is ControlMode.IDLE else mode
+
+    def inhibit_motion(self, reason: str, stop: bool = True) -> None:
+        """Refuse every move until :meth:`release_motion` (the collision guard's interlock)."""
+        self._inhibit = str(reason) or "inhibited"
+        log.warning("%s: motion inhibited: %s", self.name, self._inhibit)
+        if stop and self.is_connected:
+            self.stop()
+
+    def release_motion(self) -> None:
+        self._inhibit = None

@@ -1,0 +1,307 @@
+"""The simulated host: one world and the emulators that sit behind a simulated profile's wires.
+
+A profile with ``[sim] host = "sim_devices.host:start"`` makes ``drivers.workcell.open_workcell``
+call ``start(profile, options)``. It builds the world (a robot instance from ``[sim] instance`` or
+sampled from ``[sim] seed``), then, for every device table of the profile, the emulator on the far
+side of its transport:
+
+* ``can_joints`` -> iCub-style motor boards (``CanBoardsEmulator``) on a python-can ``virtual`` bus
+  with a channel name of its own,
+* ``dynamixel`` -> a chain of emulated servos (``DxlServoChain``) on a pseudo-terminal,
+* ``katana`` -> the Katana controller firmware (``KatanaFirmware``) on a pseudo-terminal,
+* ``virtual`` cameras -> ``SimCamera`` devices rendered from the world, published as video nodes,
+
+and returns the endpoints (channel names, pty paths, node names) under the keys the profile's
+``"${sim.<key>}"`` strings use. The devices' own tables configure both sides (encoder factors,
+addresses and servo ids are read from them), so driver and emulator always agree.
+
+``SimHost.ground_truth`` is the sim-only view of the truth (block position, true eye poses,
+contacts) used to score demos and tests; it is never used to control anything.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import os
+import zlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+
+from drivers.base import Clock
+from drivers.camera import virtual as video_nodes
+from drivers.profile import DeviceSection, Profile, ProfileError, from_table
+from sim_devices.cameras import CameraFaults, SimCamera
+
+log = logging.getLogger(__name__)
+
+_host_ids = itertools.count(1)
+
+
+@dataclass
+class HostOptions:
+    """The ``[sim]`` table of a profile (plus overrides), validated."""
+
+    host: str = "sim_devices.host:start"
+    seed: int = 0
+    instance: str = ""  # a RobotInstance JSON file; "" = sampled from the seed ("nominal" = no perturbation)
+    renderer: Literal["tiny", "egl", "auto"] = "auto"
+    render: Literal["lazy", "eager"] = "lazy"
+    camera_phase_s: tuple[float, float] = (0.0, 0.001)
+    noise_std: float = 2.0
+    distortion: bool = True
+    katana_calibrated: bool = False  # start the placer controller already calibrated
+    pace_serial: bool = False  # pace serial replies at the baud rate on the wall clock
+    humanoid_pose_deg: dict[str, float] = field(default_factory=dict)
+    placer_motors_deg: dict[str, float] = field(default_factory=dict)
+    faults: dict[str, dict] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        unknown = set(self.faults) - {"can", "katana", "dxl", "cameras"}
+        if unknown:
+            raise ValueError(f"faults.{sorted(unknown)[0]}: unknown emulator (expected can, katana, dxl, cameras)")
+        if self.noise_std < 0:
+            raise ValueError(f"noise_std: expected >= 0, got {self.noise_std}")
+
+
+class GroundTruth:
+    """Sim-only truth for scoring (never for control): a read-only view of the world."""
+
+    def __init__(self, world: Any) -> None:
+        self._world = world
+
+    @property
+    def instance(self) -> Any:
+        return self._world.instance
+
+    def block_position_root(self) -> np.ndarray:
+        return self._world.true_block_position_root()
+
+    def block_pose_root(self) -> np.ndarray:
+        return self._world.true_block_pose_root()
+
+    def eye_pose_root(self, eye: str) -> np.ndarray:
+        return self._world.true_eye_pose_root(eye)
+
+    def cameras(self) -> dict:
+        return self._world.true_cameras()
+
+    def placer_base_root(self) -> np.ndarray:
+        return self._world.root_T_placer_base.copy()
+
+    def humanoid_joints_deg(self) -> dict[str, float]:
+        return self._world.humanoid_joints_deg()
+
+    def placer_motors_deg(self) -> dict[str, float]:
+        return self._world.placer_motors_deg()
+
+    def min_distances(self) -> dict[str, float]:
+        return self._world.true_min_distances()
+
+    def contacts(self, margin_m: float = 0.0) -> list:
+        return self._world.true_contacts(margin_m)
+
+    @property
+    def contact_events(self) -> list:
+        return list(self._world.contact_events)
+
+    @property
+    def placer_collided(self) -> bool:
+        return bool(self._world.placer_collided)
+
+
+class SimHost:
+    """A running world and its emulators; ``endpoints`` is what the profile's devices connect to."""
+
+    def __init__(self, world: Any, renderer: Any, options: HostOptions) -> None:
+        self.world = world
+        self.renderer = renderer
+        self.options = options
+        self.clock: Clock = world.clock
+        self.endpoints: dict[str, Any] = {}
+        self.emulators: dict[str, Any] = {}
+        self.ground_truth = GroundTruth(world)
+        self._nodes: list[str] = []
+        self._closed = False
+
+    def fault_counts(self) -> dict[str, dict]:
+        """What every emulator injected, by emulator and kind."""
+        out: dict[str, dict] = {}
+        for name, emu in self.emulators.items():
+            if isinstance(emu, SimCamera):
+                out[name] = emu.counters.as_dict()
+            elif hasattr(emu, "fault_counts"):
+                out[name] = dict(emu.fault_counts)
+            elif hasattr(emu, "counters"):
+                out[name] = dict(emu.counters)
+        return out
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for node in self._nodes:
+            video_nodes.unregister_node(node)
+        for name, emu in reversed(list(self.emulators.items())):
+            try:
+                emu.close()
+            except Exception as exc:  # closing must go on whatever one emulator does
+                log.warning("closing emulator %s: %s", name, exc)
+        self.world.close()
+
+    def __enter__(self) -> SimHost:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _derived_seed(seed: int, what: str) -> int:
+    return (int(seed) * 1_000_003 + zlib.crc32(what.encode())) & 0x7FFFFFFF
+
+
+def _fault_table(opts: HostOptions, kind: str, what: str) -> dict:
+    table = dict(opts.faults.get(kind, {}))
+    table.setdefault("seed", _derived_seed(opts.seed, what))
+    return table
+
+
+def _options(profile: Profile, options: Mapping[str, Any]) -> HostOptions:
+    try:
+        return from_table(HostOptions, dict(options), f"{profile.label}: [sim]")
+    except ValueError as exc:
+        raise ProfileError(str(exc)) from None
+
+
+def _keys(section: DeviceSection) -> list[str]:
+    return sorted({key for _, key in section.placeholders()})
+
+
+def _provisional(section: DeviceSection, value: str) -> dict[str, str]:
+    return {k: value for k in _keys(section)}
+
+
+def _make_world(profile: Profile, opts: HostOptions) -> Any:
+    from sim_devices.instance import RobotInstance
+    from sim_devices.world import World
+
+    if opts.instance == "nominal":
+        instance = RobotInstance.nominal()
+    elif opts.instance:
+        instance = RobotInstance.load(opts.instance)
+    else:
+        instance = RobotInstance.sample(opts.seed)
+    return World(instance, renderer=opts.renderer, humanoid_pose_deg=opts.humanoid_pose_deg or None,
+                 placer_motors_deg=opts.placer_motors_deg or None)
+
+
+def _frame_source(renderer: Any, eye: str, native: tuple[int, int]):
+    def source(timestamp_s: float, width_px: int, height_px: int) -> np.ndarray:
+        img = renderer.render_eye(eye)
+        if (width_px, height_px) != native:
+            img = cv2.resize(img, (width_px, height_px), interpolation=cv2.INTER_AREA)
+        return img
+
+    return source
+
+
+def start(profile: Profile, options: Mapping[str, Any] | None = None) -> SimHost:
+    """Start the world and an emulator for every device of ``profile``; see the module docstring."""
+    from sim_devices.render import StereoRenderer
+
+    opts = _options(profile, options if options is not None else (profile.sim or {}))
+    world = _make_world(profile, opts)
+    try:
+        renderer = StereoRenderer(world, noise_std=opts.noise_std, seed=_derived_seed(opts.seed, "render"),
+                                  distortion=opts.distortion)
+        host = SimHost(world, renderer, opts)
+    except BaseException:
+        world.close()
+        raise
+    try:
+        _start_emulators(host, profile, opts)
+    except BaseException:
+        host.close()
+        raise
+    log.info("simulated host up: %s", ", ".join(f"{k}={v}" for k, v in host.endpoints.items()))
+    return host
+
+
+def _start_emulators(host: SimHost, profile: Profile, opts: HostOptions) -> None:
+    world, clock = host.world, host.clock
+    prefix = f"sim{os.getpid()}-{next(_host_ids)}"
+
+    for part, s in profile.joints.items():
+        what = f"joints.{part}"
+        if s.type == "can_joints":
+            from sim_devices.can_boards import CanBoardsEmulator, CanFaultConfig
+
+            channel = f"{prefix}-can-{part}"
+            cfg = s.config(_provisional(s, channel))
+            faults = CanFaultConfig.from_dict(_fault_table(opts, "can", what),
+                                              where=f"{profile.label}: [sim.faults.can]")
+            emu = CanBoardsEmulator(world.humanoid, cfg, clock, channel=channel, faults=faults).start()
+            host.emulators[what] = emu
+            host.endpoints.update(_provisional(s, channel))
+        elif s.type == "dynamixel":
+            from sim_devices.dxl_servos import DxlFaults, DxlServoChain, DxlServoSpec
+
+            cfg = s.config(_provisional(s, "pending"))
+            servos = [DxlServoSpec(id=j.id, joint=name, zero_pulse=j.zero_pulse, direction=j.direction)
+                      for name, j in cfg.joints.items()]
+            faults = _parse(DxlFaults, _fault_table(opts, "dxl", what), f"{profile.label}: [sim.faults.dxl]")
+            emu = DxlServoChain(world.humanoid, clock, servos, baudrate=cfg.baudrate, pace=opts.pace_serial,
+                                faults=faults).start()
+            host.emulators[what] = emu
+            host.endpoints.update(_provisional(s, emu.port))
+        else:
+            raise ProfileError(f"{s.where} type: the simulated host has no emulator for {s.type!r}")
+
+    if profile.placer is not None:
+        s = profile.placer
+        if s.type != "katana":
+            raise ProfileError(f"{s.where} type: the simulated host has no emulator for {s.type!r}")
+        from sim_devices.katana_fw import KatanaFirmware, KatanaFirmwareConfig, SerialFaults
+
+        cfg = s.config(_provisional(s, "pending"))
+        fw_cfg = KatanaFirmwareConfig(address=cfg.address, baudrate=cfg.baudrate, pace=opts.pace_serial,
+                                      motors=cfg.motors, calibrated=opts.katana_calibrated)
+        faults = _parse(SerialFaults, _fault_table(opts, "katana", "placer"), f"{profile.label}: [sim.faults.katana]")
+        fw = KatanaFirmware(world.placer, clock, config=fw_cfg, collided=lambda: bool(world.placer_collided),
+                            clear_collided=world.clear_placer_collision, faults=faults).start()
+        host.emulators["placer"] = fw
+        host.endpoints.update(_provisional(s, fw.port))
+
+    eyes = {}
+    if profile.stereo is not None:
+        eyes = {profile.stereo.left: "left", profile.stereo.right: "right"}
+    for name, s in profile.cameras.items():
+        if s.type != "virtual":
+            raise ProfileError(f"{s.where} type: the simulated host has no emulator for {s.type!r}")
+        eye = eyes.get(name)
+        if eye is None:
+            raise ProfileError(f"{s.where}: the simulated host renders the two eyes only; [stereo] does not name "
+                               f"camera {name!r}")
+        intr = host.renderer.cameras[eye]
+        native = (int(intr.width_px), int(intr.height_px))
+        faults = _parse(CameraFaults, _fault_table(opts, "cameras", f"cameras.{name}"),
+                        f"{profile.label}: [sim.faults.cameras]")
+        cam = SimCamera(name, _frame_source(host.renderer, eye, native), clock,
+                        sizes=((native[0] // 2, native[1] // 2), native),
+                        phase_s=opts.camera_phase_s[0 if eye == "left" else 1], faults=faults, render=opts.render)
+        node = f"{prefix}-video-{name}"
+        video_nodes.register_node(node, cam)
+        host._nodes.append(node)
+        host.emulators[f"cameras.{name}"] = cam
+        host.endpoints.update(_provisional(s, node))
+
+
+def _parse(cls: type, table: Mapping[str, Any], where: str) -> Any:
+    try:
+        return from_table(cls, table, where)
+    except ValueError as exc:
+        raise ProfileError(str(exc)) from None

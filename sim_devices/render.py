@@ -1,0 +1,398 @@
+"""Stereo images of the true workcell, as the robot's two cameras would take them.
+
+Each eye is rendered by pybullet from the TRUE eye pose with the TRUE intrinsics: first an ideal
+pinhole image on a canvas wide enough to hold everything the distorted lens sees (the barrel
+distortion of the iCub lenses pulls the periphery in, so the undistorted view of the image corners
+lies outside a 640x480 pinhole image), then ``cv2.remap`` bends it through the lens model
+(``CameraIntrinsics``: OpenCV's k1, k2, p1, p2, k3) into the 640x480 output, and light sensor
+noise is added. The remap tables are computed once per camera.
+
+Canvas: the canvas pinhole has the camera's focal lengths times ``scale`` (1 = full resolution at
+the image centre) and covers the undistorted extent of every output pixel; ``scale`` is the largest
+value <= 1 that keeps the canvas within ``max_canvas_px``. Without distortion the canvas is the
+camera itself and no remap happens.
+
+Renderer: pybullet's TinyRenderer (CPU) by default, or the EGL plugin (OpenGL through Mesa or a
+GPU) where it loads; the renderer is fixed when the ``World`` is built (the plugin must see the
+bodies being loaded) and recorded in ``World.renderer`` / ``StereoRenderer.renderer``. Colours
+differ slightly between the two, so pin one per experiment.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import math
+import statistics
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import pybullet as p
+
+from drivers import kinematics as kin
+from drivers.kinematics import CameraIntrinsics
+
+log = logging.getLogger(__name__)
+
+NEAR_M = 0.02
+FAR_M = 6.0
+EYES = ("left", "right")
+# Where each renderer really puts a point, relative to the OpenCV pixel convention used by the
+# projection matrix (measured on fronto-parallel squares): TinyRenderer samples pixel corners
+# instead of centres, which shifts its images by half a pixel; the EGL plugin is exact. The
+# projection is pre-shifted by the opposite amount so both renderers agree with the camera model.
+RENDERER_PIXEL_SHIFT_PX: dict[str, tuple[float, float]] = {"tiny": (0.5, -0.5), "egl": (0.0, 0.0)}
+
+
+class RenderError(RuntimeError):
+    """The requested renderer cannot be used."""
+
+
+@dataclass(frozen=True)
+class StereoPair:
+    """Two BGR images (uint8, (H, W, 3)) taken at the same simulated time."""
+
+    left: np.ndarray
+    right: np.ndarray
+    t_s: float
+    renderer: str
+
+    def __getitem__(self, eye: str) -> np.ndarray:
+        return {"left": self.left, "right": self.right}[eye]
+
+
+@dataclass(frozen=True)
+class Canvas:
+    """The ideal pinhole image that is rendered before the lens distortion is applied."""
+
+    width_px: int
+    height_px: int
+    fx_px: float
+    fy_px: float
+    cx_px: float
+    cy_px: float
+    scale: float
+
+
+def opengl_projection(
+    fx_px: float, fy_px: float, cx_px: float, cy_px: float, width_px: int, height_px: int,
+    near_m: float = NEAR_M, far_m: float = FAR_M,
+) -> list[float]:
+    """Column-major OpenGL projection matrix of a pinhole camera (OpenCV pixel convention:
+    pixel (0, 0) is the centre of the top-left pixel, v grows downward)."""
+    w, h, n, f = float(width_px), float(height_px), near_m, far_m
+    m = np.array(
+        [
+            [2 * fx_px / w, 0.0, 1.0 - 2.0 * (cx_px + 0.5) / w, 0.0],
+            [0.0, 2 * fy_px / h, 2.0 * (cy_px + 0.5) / h - 1.0, 0.0],
+            [0.0, 0.0, -(f + n) / (f - n), -2.0 * f * n / (f - n)],
+            [0.0, 0.0, -1.0, 0.0],
+        ]
+    )
+    return [float(v) for v in m.T.reshape(-1)]
+
+
+def opengl_view(world_T_eye: np.ndarray) -> list[float]:
+    """Column-major view matrix of an optical frame (z forward, x right, y down)."""
+    gl_T_eye = np.diag([1.0, -1.0, -1.0, 1.0])  # OpenGL camera: x right, y up, looking down -z
+    view = gl_T_eye @ kin.invert_transform(world_T_eye)
+    return [float(v) for v in view.T.reshape(-1)]
+
+
+def plan_canvas(cam: CameraIntrinsics, max_canvas_px: tuple[int, int] = (800, 600), pad_px: int = 2) -> Canvas:
+    """The canvas that holds the undistorted view of every output pixel of ``cam``."""
+    if not cam.has_distortion:
+        return Canvas(cam.width_px, cam.height_px, cam.fx_px, cam.fy_px, cam.cx_px, cam.cy_px, 1.0)
+    border = _border_pixels(cam.width_px, cam.height_px)
+    xy = cam.pixels_to_normalized(border)
+    xmin, ymin = xy.min(axis=0)
+    xmax, ymax = xy.max(axis=0)
+    ext_x, ext_y = cam.fx_px * (xmax - xmin), cam.fy_px * (ymax - ymin)
+    scale = min(1.0, (max_canvas_px[0] - 2 * pad_px - 1) / ext_x, (max_canvas_px[1] - 2 * pad_px - 1) / ext_y)
+    fx, fy = cam.fx_px * scale, cam.fy_px * scale
+    width = int(math.ceil(fx * (xmax - xmin))) + 2 * pad_px + 1
+    height = int(math.ceil(fy * (ymax - ymin))) + 2 * pad_px + 1
+    return Canvas(width, height, float(fx), float(fy), float(-fx * xmin + pad_px), float(-fy * ymin + pad_px),
+                  float(scale))
+
+
+def _border_pixels(width: int, height: int) -> np.ndarray:
+    u = np.arange(width, dtype=float)
+    v = np.arange(height, dtype=float)
+    return np.concatenate(
+        [
+            np.column_stack([u, np.zeros_like(u)]),
+            np.column_stack([u, np.full_like(u, height - 1)]),
+            np.column_stack([np.zeros_like(v), v]),
+            np.column_stack([np.full_like(v, width - 1), v]),
+        ]
+    )
+
+
+@functools.lru_cache(maxsize=16)
+def distortion_maps(cam: CameraIntrinsics, canvas: Canvas) -> tuple[np.ndarray, np.ndarray]:
+    """``cv2.remap`` tables: for every output (distorted) pixel, where it lies on the canvas.
+
+    Cached per (camera, canvas): the tables are read-only and shared by every renderer."""
+    u, v = np.meshgrid(np.arange(cam.width_px, dtype=float), np.arange(cam.height_px, dtype=float))
+    uv = np.column_stack([u.ravel(), v.ravel()])
+    xy = cam.pixels_to_normalized(uv)
+    map_x = (canvas.fx_px * xy[:, 0] + canvas.cx_px).reshape(cam.height_px, cam.width_px).astype(np.float32)
+    map_y = (canvas.fy_px * xy[:, 1] + canvas.cy_px).reshape(cam.height_px, cam.width_px).astype(np.float32)
+    map_x.flags.writeable = False
+    map_y.flags.writeable = False
+    return map_x, map_y
+
+
+class StereoRenderer:
+    """Renders the world's two cameras. Build one per world; it precomputes the lens tables.
+
+    ``noise_std`` is the standard deviation of additive Gaussian sensor noise in 8-bit grey levels
+    (0 turns it off); the noise is drawn from a generator seeded with ``seed``. ``distortion=False``
+    renders ideal pinhole images with the true intrinsics (useful to test detectors).
+    """
+
+    def __init__(
+        self,
+        world,
+        *,
+        renderer: str | None = None,
+        noise_std: float = 2.0,
+        seed: int = 0,
+        distortion: bool = True,
+        max_canvas_px: tuple[int, int] = (800, 600),
+        cameras: dict[str, CameraIntrinsics] | None = None,
+        parallel: bool = False,
+    ) -> None:
+        self.world = world
+        if renderer is not None:
+            world.use_renderer(renderer)
+        self.renderer = world.renderer
+        self._renderer_flag = p.ER_BULLET_HARDWARE_OPENGL if self.renderer == "egl" else p.ER_TINY_RENDERER
+        cams = world.true_cameras() if cameras is None else dict(cameras)
+        self.cameras = {eye: (cam if distortion else cam.without_distortion()) for eye, cam in cams.items()}
+        self.noise_std = float(noise_std)
+        self._rng = np.random.default_rng(seed)
+        self.canvases: dict[str, Canvas] = {}
+        self._maps: dict[str, tuple[np.ndarray, np.ndarray] | None] = {}
+        self._proj: dict[str, list[float]] = {}
+        for eye in EYES:
+            cam = self.cameras[eye]
+            canvas = plan_canvas(cam, max_canvas_px)
+            self.canvases[eye] = canvas
+            self._maps[eye] = distortion_maps(cam, canvas) if cam.has_distortion else None
+            du, dv = RENDERER_PIXEL_SHIFT_PX[self.renderer]
+            self._proj[eye] = opengl_projection(
+                canvas.fx_px, canvas.fy_px, canvas.cx_px - du, canvas.cy_px - dv, canvas.width_px, canvas.height_px
+            )
+        self._noise_bank = self._make_noise_bank()
+        self._worker: _RenderWorker | None = _RenderWorker(world) if parallel else None
+        self.parallel = parallel
+        log.info(
+            "renderer %s, canvases %s", self.renderer,
+            {e: (c.width_px, c.height_px, round(c.scale, 3)) for e, c in self.canvases.items()},
+        )
+
+    def _make_noise_bank(self, frames: int = 4, pad: int = 16) -> np.ndarray | None:
+        if self.noise_std <= 0:
+            return None
+        h = max(c.height_px for c in self.cameras.values()) + pad
+        w = max(c.width_px for c in self.cameras.values()) + pad
+        bank = self._rng.normal(0.0, self.noise_std, size=(frames, h, w, 3))
+        return np.clip(np.round(bank), -127, 127).astype(np.int16)
+
+    def _request(self, eye: str) -> tuple:
+        canvas = self.canvases[eye]
+        world_T_eye = self.world.world_T_root @ self.world.true_eye_pose_root(eye)
+        return canvas.width_px, canvas.height_px, opengl_view(world_T_eye), self._proj[eye]
+
+    def render_ideal(self, eye: str) -> np.ndarray:
+        """The undistorted canvas image (BGR) of one eye, before lens and noise."""
+        world = self.world
+        world.sync()
+        w, h, view, proj = self._request(eye)
+        with world.lock:
+            rgba = _camera_image(world.client, w, h, view, proj, self._renderer_flag)
+        return cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR)
+
+    def render_eye(self, eye: str) -> np.ndarray:
+        """One camera image: BGR uint8 of the camera's size, distorted and noisy."""
+        if eye not in EYES:
+            raise ValueError(f"eye must be 'left' or 'right', not {eye!r}")
+        return self._finish(eye, self.render_ideal(eye))
+
+    def _finish(self, eye: str, img: np.ndarray) -> np.ndarray:
+        maps = self._maps[eye]
+        if maps is not None:
+            img = cv2.remap(img, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        if self._noise_bank is not None:
+            k = int(self._rng.integers(len(self._noise_bank)))
+            h, w = img.shape[:2]
+            oy = int(self._rng.integers(self._noise_bank.shape[1] - h + 1))
+            ox = int(self._rng.integers(self._noise_bank.shape[2] - w + 1))
+            noise = self._noise_bank[k, oy : oy + h, ox : ox + w]
+            img = np.clip(img.astype(np.int16) + noise, 0, 255).astype(np.uint8)
+        return img
+
+    def render_pair(self) -> StereoPair:
+        """Both eyes at the current simulated time (with ``parallel``, the right eye is drawn by a
+        worker process while this one draws the left)."""
+        if self._worker is None:
+            left = self.render_eye("left")
+            right = self.render_eye("right")
+        else:
+            world = self.world
+            world.sync()
+            self._worker.submit(world, self._request("right"), self._renderer_flag)
+            left_ideal = self.render_ideal("left")
+            right_ideal = cv2.cvtColor(self._worker.result(), cv2.COLOR_RGBA2BGR)
+            left = self._finish("left", left_ideal)
+            right = self._finish("right", right_ideal)
+        return StereoPair(left, right, self.world.clock.now(), self.renderer)
+
+    def close(self) -> None:
+        """Stop the worker process (if any)."""
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
+
+    def __enter__(self) -> StereoRenderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _camera_image(client, width: int, height: int, view, proj, renderer_flag: int) -> np.ndarray:
+    _, _, rgba, _, _ = client.getCameraImage(
+        width, height, view, proj, shadow=0, renderer=renderer_flag, flags=p.ER_NO_SEGMENTATION_MASK
+    )
+    return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
+
+
+class _RenderWorker:
+    """A process with its own copy of the world's bodies that renders one view on request.
+
+    Only joint states are mirrored (the scene is rebuilt from the same robot instance), so it
+    shows what the world shows as long as nobody edits the pybullet bodies directly.
+    """
+
+    def __init__(self, world) -> None:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")  # a fresh interpreter: forking a live pybullet client is unsafe
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(
+            target=_worker_main, args=(child, world.instance.to_json(), world.renderer), daemon=True,
+            name="stereo-render-worker",
+        )
+        self._proc.start()
+        child.close()
+        status = self._conn.recv()
+        if status != "ready":
+            self.close()
+            raise RenderError(f"render worker failed to start: {status}")
+        self._shape: tuple[int, int] = (0, 0)
+
+    def submit(self, world, request: tuple, renderer_flag: int) -> None:
+        w, h, view, proj = request
+        self._shape = (h, w)
+        self._conn.send((world.humanoid_joints_deg(), world.placer_motors_deg(), w, h, view, proj, renderer_flag))
+
+    def result(self) -> np.ndarray:
+        data = self._conn.recv_bytes()
+        if data[:6] == b"error:":
+            raise RenderError(f"render worker: {data[6:].decode()}")
+        return np.frombuffer(data, dtype=np.uint8).reshape(*self._shape, 4)
+
+    def close(self) -> None:
+        try:
+            self._conn.send(None)
+        except (OSError, BrokenPipeError):
+            pass
+        self._proc.join(timeout=5.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+        self._conn.close()
+
+
+def _worker_main(conn, instance_json: str, renderer: str) -> None:
+    from sim_devices.instance import RobotInstance
+    from sim_devices.world import World
+
+    try:
+        world = World(RobotInstance.from_json(instance_json), renderer=renderer)
+    except Exception as e:  # reported to the parent, which raises
+        conn.send(f"{type(e).__name__}: {e}")
+        return
+    conn.send("ready")
+    try:
+        while True:
+            msg = conn.recv()
+            if msg is None:
+                break
+            joints, motors, w, h, view, proj, flag = msg
+            try:
+                for name, value in joints.items():
+                    world.humanoid.set_joint_position_deg(name, value)
+                for name, value in motors.items():
+                    world.placer.set_joint_position_deg(name, value)
+                world.sync()
+                conn.send_bytes(_camera_image(world.client, w, h, view, proj, flag).tobytes())
+            except Exception as e:
+                conn.send_bytes(b"error:" + f"{type(e).__name__}: {e}".encode())
+    except EOFError:
+        pass
+    finally:
+        world.close()
+
+
+def load_egl_plugin(client) -> int:
+    """Load pybullet's EGL renderer plugin into ``client``; returns the plugin id (raises if it can't)."""
+    import pkgutil
+
+    loader = pkgutil.get_loader("eglRenderer")
+    if loader is None:
+        raise RenderError("the pybullet EGL renderer plugin (eglRenderer) is not installed")
+    plugin = client.loadPlugin(loader.get_filename(), "_eglRendererPlugin")
+    if plugin < 0:
+        raise RenderError("the pybullet EGL renderer plugin did not load (no EGL device?)")
+    return plugin
+
+
+def measure_render_pair_ms(
+    renderer: str = "tiny", n: int = 10, seed: int = 0, warmup: int = 2, parallel: bool = False
+) -> dict:
+    """Median and spread of the time per stereo pair (render + distort + noise) on a typical view.
+
+    Builds a world for ``RobotInstance.sample(seed)`` with the given renderer, looks at a block in
+    the workspace and renders ``warmup + n`` pairs (``parallel``: the right eye in a worker
+    process). Returns ``{"renderer", "parallel", "median_ms", "p90_ms", "min_ms", "n",
+    "canvas"}``; raises ``RenderError`` if the renderer cannot be used.
+    """
+    from sim_devices.instance import RobotInstance
+    from sim_devices.world import World
+
+    with World(RobotInstance.sample(seed), renderer=renderer) as world:
+        world.place_block_root((-0.36, -0.08, 0.04))
+        world.set_humanoid_pose_deg({"neck_pitch": -25.0, "eyes_tilt": -18.0, "eyes_vergence": 12.0})
+        with StereoRenderer(world, seed=seed, parallel=parallel) as r:
+            times = []
+            for i in range(warmup + n):
+                t0 = time.perf_counter()
+                r.render_pair()
+                if i >= warmup:
+                    times.append((time.perf_counter() - t0) * 1000.0)
+        times.sort()
+        c = r.canvases["left"]
+        return {
+            "renderer": world.renderer,
+            "parallel": parallel,
+            "median_ms": statistics.median(times),
+            "p90_ms": times[min(len(times) - 1, int(round(0.9 * (len(times) - 1))))],
+            "min_ms": times[0],
+            "n": n,
+            "canvas": [c.width_px, c.height_px, round(c.scale, 4)],
+        }

@@ -1,0 +1,46 @@
+"""A separate process driving the simulated boards through a serial CAN adapter (SLCAN on a pty).
+
+Usage: ``python slcan_hil_client.py PORT JOB_JSON``. The job names the joint map, the targets and
+the speed; the production ``JointBus`` opens python-can's ``slcan`` interface on ``PORT`` exactly as
+it would a USB adapter, connects, moves, and prints one JSON line with what it measured.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from drivers.base import MonotonicClock
+from drivers.can_joints import CanJointsConfig, ControlMode, JointBus, JointSpec
+
+
+def main(port: str, job_json: str) -> int:
+    job = json.loads(job_json)
+    joints = {name: JointSpec(**spec) for name, spec in job["joints"].items()}
+    cfg = CanJointsConfig(
+        joints=joints,
+        interface="slcan",
+        channel=port,
+        bitrate=1_000_000,
+        bus_kwargs={"sleep_after_open": 0},
+        stale_after_s=0.1,
+        reply_timeout_s=0.05,
+    )
+    bus = JointBus(cfg, MonotonicClock())
+    with bus:
+        before = {n: r.value for n, r in bus.positions().items()}
+        bus.activate()
+        modes = {n: bus.control_mode(n).name for n in bus.joint_names}
+        bus.move_to(job["targets"], job["speed_deg_s"])
+        done = bus.wait_until_done(timeout_s=10.0)
+        after = {n: r.value for n, r in bus.positions().items()}
+        encoders = {n: bus.read_encoder(n).value for n in bus.joint_names}
+        bus.set_control_mode(ControlMode.IDLE)
+        stats = dict(bus.stats)
+    print(json.dumps({"before": before, "after": after, "encoders": encoders, "done": done, "modes": modes,
+                      "stats": stats, "receive_mode": bus.receive_mode}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1], sys.argv[2]))
