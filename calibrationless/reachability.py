@@ -38,7 +38,7 @@ from calibrationless.modelfile import (
     require,
     write_document,
 )
-from calibrationless.runtime import _affine_fit, _resolve_transform, compile_heads
+from calibrationless.runtime import _CHUNK_MAC, _affine_fit, _resolve_transform, compile_heads
 
 DEFAULT_RADIUS_M = 0.60
 
@@ -261,6 +261,8 @@ class Reachability:
         members = [[h] for h in model.members]
         self._groups, self._perm = compile_heads(members, affine, np.ones(1), np.zeros(1))
         self.n_members = len(members)
+        widest = max(g.macs_per_row() for g in self._groups)
+        self._chunk_rows = int(np.clip(_CHUNK_MAC // widest, 16, 4096))
 
     @classmethod
     def from_model(cls, model: ReachabilityModel) -> Reachability:
@@ -288,14 +290,19 @@ class Reachability:
     def predict_proba(self, features) -> np.ndarray:
         """Probability of "reachable" per row, (N,)."""
         x = self._as_rows(features)
-        if self._transform is not None:
-            x = np.asarray(self._transform(x, self.model.scaling), dtype=np.float64)
+        out = np.empty(x.shape[0])
+        rows = self._chunk_rows  # chunks: see calibrationless.runtime._CHUNK_MAC
         with np.errstate(over="ignore", invalid="ignore"):
-            parts = [g.forward(x) for g in self._groups]
-        cols = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
-        if self._perm is not None:
-            cols = cols[:, self._perm]
-        return cols.mean(axis=1)
+            for s in range(0, x.shape[0], rows):
+                xc = x[s : s + rows]
+                if self._transform is not None:
+                    xc = np.asarray(self._transform(xc, self.model.scaling), dtype=np.float64)
+                parts = [g.forward(xc) for g in self._groups]
+                cols = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+                if self._perm is not None:
+                    cols = cols[:, self._perm]
+                out[s : s + rows] = cols.mean(axis=1)
+        return out
 
     def predict(self, features, threshold: float | None = None) -> np.ndarray:
         """(N,) bool: reachable."""

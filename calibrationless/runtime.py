@@ -34,8 +34,15 @@ __all__ = ["Estimate", "Localiser", "ModelFileError", "compile_heads"]
 
 # ensemble spread: sample standard deviation over members (ddof 1), as the training side reports it
 STD_DDOF = 1
-# rows per chunk in batched prediction: keeps the hidden activations in cache
-_CHUNK_ROWS = 4096
+# Batched prediction runs in row chunks sized so that no single matrix product exceeds this many
+# multiply-adds: OpenBLAS runs such products on the calling thread, whereas above it (262144) it
+# wakes its worker threads for every product, which on a busy machine costs a scheduler time slice
+# per call (measured: 0.03 ms -> 0.5 ms for one 420x21x30 product). Chunks also keep the hidden
+# activations in cache. Both cores are used by handing halves of the chunks to two threads.
+_CHUNK_MAC = 262144
+_CHUNK_ROWS_MIN = 16
+_CHUNK_ROWS_MAX = 4096
+_THREADS_MIN_CHUNKS = 8
 # a block-diagonal layer is used when it costs at most this many times the dense work ...
 _BLOCK_WASTE = 4.0
 # ... or when its matrix is this small anyway (then call overhead dominates)
@@ -171,6 +178,10 @@ class _Group:
             self.post_scale = np.concatenate([h.post_scale for h in heads]).astype(dtype)  # type: ignore[misc]
             self.post_offset = np.concatenate([h.post_offset for h in heads]).astype(dtype)  # type: ignore[misc]
 
+    def macs_per_row(self) -> int:
+        """Multiply-adds per input row of this group's largest single matrix product."""
+        return max(int(np.prod(w.shape[-2:])) for w in self.weights)
+
     def forward(self, x: np.ndarray) -> np.ndarray:
         """(N, n_in) -> (N, n_columns)."""
         if self.mode == "block":
@@ -267,6 +278,26 @@ def compile_heads(
     return groups, (None if np.array_equal(perm, np.arange(perm.size)) else perm)
 
 
+def _available_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+_POOLS: dict = {}
+
+
+def _thread_pool(n: int):
+    """A process-wide pool (created on first use, so importing the runtime stays light)."""
+    pool = _POOLS.get(n)
+    if pool is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="localiser")
+    return pool
+
+
 # ---------------------------------------------------------------------------------------------
 # input transforms
 
@@ -332,11 +363,15 @@ def _resolve_transform(name: str):
 class Localiser:
     """A loaded localiser: ``predict`` (N, 21) raw features -> (N, 3) metres."""
 
-    def __init__(self, model: LocaliserModel, source: str = "", batch_dtype: str = "float64") -> None:
+    def __init__(
+        self, model: LocaliserModel, source: str = "", batch_dtype: str = "float64", threads: int | None = None
+    ) -> None:
         """``batch_dtype='float32'`` runs batched predictions in single precision (about twice as fast
-        for wide models; errors of order 1e-7 of the target range); single vectors stay float64."""
+        for wide models; errors of order 1e-7 of the target range); single vectors stay float64.
+        ``threads``: threads for large batches (default: up to 2, the cores available)."""
         if batch_dtype not in ("float64", "float32"):
             raise ValueError(f"batch_dtype must be 'float64' or 'float32', not {batch_dtype!r}")
+        self.threads = max(1, min(2, _available_cores())) if threads is None else max(1, int(threads))
         self.model = model
         self.source = source
         self._dtype = np.dtype(batch_dtype)
@@ -367,21 +402,27 @@ class Localiser:
             model.members, affine, out_scale, out_offset, single=False, dtype=self._dtype
         )
         self._groups1, self._perm1 = compile_heads(model.members, affine, out_scale, out_offset, single=True)
+        widest = max(g.macs_per_row() for g in self._groups)
+        self._chunk_rows = int(np.clip(_CHUNK_MAC // widest, _CHUNK_ROWS_MIN, _CHUNK_ROWS_MAX))
 
     # --- construction and files ---
 
     @classmethod
-    def from_model(cls, model: LocaliserModel, batch_dtype: str = "float64") -> Localiser:
-        return cls(model, batch_dtype=batch_dtype)
+    def from_model(cls, model: LocaliserModel, batch_dtype: str = "float64", threads: int | None = None) -> Localiser:
+        return cls(model, batch_dtype=batch_dtype, threads=threads)
 
     @classmethod
     def load(
-        cls, path: str | os.PathLike, feature_names: tuple[str, ...] = FEATURE_NAMES, batch_dtype: str = "float64"
+        cls,
+        path: str | os.PathLike,
+        feature_names: tuple[str, ...] = FEATURE_NAMES,
+        batch_dtype: str = "float64",
+        threads: int | None = None,
     ) -> Localiser:
         """Read a model file; refuses another format version, a tampered file or another feature layout."""
         model = load_localiser(path, expected_features=feature_names)
         try:
-            return cls(model, source=str(path), batch_dtype=batch_dtype)
+            return cls(model, source=str(path), batch_dtype=batch_dtype, threads=threads)
         except ValueError as exc:
             raise ModelFileError(f"{path}: {exc}") from None
 
@@ -414,6 +455,18 @@ class Localiser:
     def data_fingerprint(self) -> str:
         return self.model.data_fingerprint
 
+    def check_robot(self, **expected) -> None:
+        """Refuse a model recorded on another robot: each given key (``profile``, ``instance_seed``,
+        ``instance_fingerprint``) must match the model's ``meta['robot']`` where the model records it."""
+        robot = self.meta.get("robot") if isinstance(self.meta.get("robot"), dict) else {}
+        for key, want in expected.items():
+            if want is None or key not in robot:
+                continue
+            if robot[key] != want:
+                raise ModelFileError(
+                    f"{self.source or 'model'}: trained on robot {key} {robot[key]!r}, this robot has {want!r}"
+                )
+
     # --- prediction ---
 
     def _as_rows(self, features) -> np.ndarray:
@@ -424,19 +477,33 @@ class Localiser:
             raise ValueError(f"features: expected shape (N, {self.n_features}) or ({self.n_features},), got {x.shape}")
         return x
 
+    def _forward_chunk(self, xc: np.ndarray) -> np.ndarray:
+        if self._transform is not None:
+            xc = np.asarray(self._transform(xc, self.model.scaling), dtype=np.float64)
+        xc = xc.astype(self._dtype, copy=False)
+        parts = [g.forward(xc) for g in self._groups]
+        cols = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+        return cols if self._perm is None else cols[:, self._perm]
+
     def _forward(self, x: np.ndarray) -> np.ndarray:
         """(N, n_features) raw -> (N, members, 3) metres."""
         n = x.shape[0]
         out = np.empty((n, self.n_members * 3))
-        with np.errstate(over="ignore", invalid="ignore"):  # NaN rows stay NaN (and flagged), quietly
-            for start in range(0, n, _CHUNK_ROWS):
-                xc = x[start : start + _CHUNK_ROWS]
-                if self._transform is not None:
-                    xc = np.asarray(self._transform(xc, self.model.scaling), dtype=np.float64)
-                xc = xc.astype(self._dtype, copy=False)
-                parts = [g.forward(xc) for g in self._groups]
-                cols = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
-                out[start : start + xc.shape[0]] = cols if self._perm is None else cols[:, self._perm]
+        rows = self._chunk_rows
+        starts = list(range(0, n, rows))
+
+        def work(chunk_starts: list[int]) -> None:
+            with np.errstate(over="ignore", invalid="ignore"):  # NaN rows stay NaN (and flagged), quietly
+                for s in chunk_starts:
+                    out[s : s + rows] = self._forward_chunk(x[s : s + rows])
+
+        if self.threads > 1 and len(starts) >= _THREADS_MIN_CHUNKS:
+            pool = _thread_pool(self.threads)
+            k = -(-len(starts) // self.threads)
+            for f in [pool.submit(work, starts[i : i + k]) for i in range(0, len(starts), k)]:
+                f.result()
+        else:
+            work(starts)
         return out.reshape(n, self.n_members, 3)
 
     def predict_members(self, features) -> np.ndarray:

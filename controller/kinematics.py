@@ -45,6 +45,9 @@ from drivers.kinematics import (
 )
 
 _H_INDEX = {n: i for i, n in enumerate(HUMANOID_JOINT_NAMES)}
+# The robot models whose nominal geometry this module holds (names as device profiles give them).
+SUPPORTED_HUMANOID_MODELS: tuple[str, ...] = ("icub-v2",)
+SUPPORTED_PLACER_MODELS: tuple[str, ...] = ("katana-450-6m90a",)
 _P_INDEX = {n: i for i, n in enumerate(KATANA_MOTOR_NAMES)}
 
 
@@ -528,6 +531,23 @@ class CollisionModel:
         by a measured ``root_T_placer_base``, as a device profile gives it)."""
         base = layout.root_T_katana_base() if root_T_placer_base is None else root_T_placer_base
         return cls.nominal(base, table_box(layout), humanoid_geom, placer_geom)
+
+    @classmethod
+    def for_profile(cls, profile, layout: WorkcellLayout = NOMINAL_LAYOUT) -> CollisionModel:
+        """The nominal model for a device profile or a ``Workcell`` (anything with ``model``,
+        ``placer_model`` and ``root_T_placer_base``): its measured placer base, the layout's table.
+
+        Only the models this module describes are accepted; another robot needs its own geometry.
+        """
+        model = getattr(profile, "model", None)
+        placer_model = getattr(profile, "placer_model", None)
+        if model not in SUPPORTED_HUMANOID_MODELS:
+            raise KinematicsError(f"collision model: humanoid model {model!r} is not one of "
+                                  f"{', '.join(SUPPORTED_HUMANOID_MODELS)}")
+        if placer_model not in SUPPORTED_PLACER_MODELS:
+            raise KinematicsError(f"collision model: placer model {placer_model!r} is not one of "
+                                  f"{', '.join(SUPPORTED_PLACER_MODELS)}")
+        return cls.from_layout(layout, root_T_placer_base=np.asarray(profile.root_T_placer_base, dtype=float))
 
     @property
     def capsules_specs(self) -> list[CapsuleSpec]:

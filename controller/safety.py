@@ -8,18 +8,22 @@ apart:
 * :meth:`CollisionGuard.check_plan` checks a planned move of both robots along its whole trajectory
   before it starts (sampled, with an allowance for the motion between samples);
 * :meth:`CollisionGuard.watch` checks measured positions at run time; ``stop`` means brake both
-  robots;
+  robots. :class:`BrakingWatch` wraps it for a ``TrajectoryRunner`` and also checks, ahead of time,
+  that both robots can still brake clear of the margin (a fast robot needs more than the margin to
+  stop);
 * :meth:`CollisionGuard.retreat_plan` plans both robots to their safe poses, checks that plan (it may
   start inside the margin, but must not get closer) and returns it.
 
-A collection or reach loop does: plan -> ``check_plan`` -> run with ``watch`` -> on ``stop``: brake
-(``plan_stops``), ``retreat_plan``, run it, re-plan.
+A collection or reach loop does: plan -> ``check_plan`` -> run with ``BrakingWatch`` -> on ``stop``:
+brake (``plan_stops``), ``retreat_plan``, run it, re-plan.
 
-Bodies are capsules (see :mod:`controller.kinematics`) and the table is a box; distances are
-computed in numpy for all pairs (and all samples of a trajectory) at once. Pairs: every humanoid
-body against every placer body and the block; every body against the table except the placer's
-base, which stands on it; the humanoid's arm and hand against its own torso and head. A pair may be
-given its own margin, or be exempted (margin ``None``) — e.g. the hand and the block while reaching.
+Bodies are capsules (see :mod:`controller.kinematics`) and boxes (the table, the placer's foot
+plate); distances are computed in numpy for all pairs (and all samples of a trajectory) at once.
+Pairs: every humanoid body against every placer body and the block; every body against the table
+except the placer's column, which stands on it; the placer's forearm, wrist, gripper and block
+against its own column and plate; the humanoid's forearm and hand against its own torso and head.
+A pair may be given its own margin, or be exempted (margin ``None``) — e.g. the hand and the block
+while reaching.
 """
 
 from __future__ import annotations
@@ -32,7 +36,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controller.kinematics import CollisionModel, humanoid_vector, placer_vector
-from controller.trajectory import JointLimits, PlannedMove, TrajectoryError, plan, plan_synchronised
+from controller.trajectory import (
+    MotionLimits,
+    PlannedMove,
+    Setpoint,
+    TrajectoryError,
+    plan,
+    plan_stop,
+    plan_synchronised,
+)
 from drivers.kinematics import HUMANOID_JOINT_NAMES, KATANA_GRIPPER_NAME, KATANA_MOTOR_NAMES, KATANA_PARK_DEG
 
 log = logging.getLogger(__name__)
@@ -236,10 +248,11 @@ class GuardStats:
 class SafePoses:
     """Where each robot goes when the guard stops a move: out of the shared workspace.
 
-    The humanoid stands upright, looking ahead, its left arm hanging slightly back and out beside the
-    body with the elbow a little bent (the hand about 5 cm clear of the table's edge and 18 cm from
-    the block workspace); the placer parks upright over its base with the gripper turned away from
-    the humanoid (``KATANA_PARK_DEG``). Joints not named keep their current position.
+    The humanoid stands upright, looking ahead, its left arm lifted out to the side and forward with
+    the elbow bent, the hand at shoulder-to-head height (it clears the workspace by about 12 cm and
+    is reached without sweeping low over the table, which a hanging arm is not); the placer parks
+    upright over its base with the gripper turned away from the humanoid (``KATANA_PARK_DEG``).
+    Joints not named keep their current position.
     """
 
     humanoid_deg: Mapping[str, float] = field(
@@ -250,10 +263,10 @@ class SafePoses:
             "neck_pitch": 0.0,
             "neck_roll": 0.0,
             "neck_yaw": 0.0,
-            "l_shoulder_pitch": 5.0,
-            "l_shoulder_roll": 35.0,
+            "l_shoulder_pitch": -60.0,
+            "l_shoulder_roll": 90.0,
             "l_shoulder_yaw": 0.0,
-            "l_elbow": 20.0,
+            "l_elbow": 60.0,
             "l_wrist_prosup": 0.0,
             "l_wrist_pitch": 0.0,
             "l_wrist_yaw": 0.0,
@@ -344,6 +357,7 @@ class CollisionGuard:
         self_margin_m: float = 0.005,
         plan_clearance_m: float = 0.01,
         sweep_factor: float = 1.25,
+        fixed_humanoid_deg: Mapping[str, float] | None = None,
     ) -> None:
         for name, v in (("margin_m", margin_m), ("self_margin_m", self_margin_m),
                         ("plan_clearance_m", plan_clearance_m), ("sweep_factor", sweep_factor)):
@@ -355,6 +369,10 @@ class CollisionGuard:
         self.plan_clearance_m = float(plan_clearance_m)
         self.sweep_factor = float(sweep_factor)
         self.stats = GuardStats()
+        self.fixed_humanoid_deg = dict(fixed_humanoid_deg or {})
+        unknown = set(self.fixed_humanoid_deg) - set(HUMANOID_JOINT_NAMES)
+        if unknown:
+            raise ValueError(f"CollisionGuard: fixed_humanoid_deg names unknown joints {sorted(unknown)}")
         self._build_pairs(pair_margins or {}, check_self)
 
     # pair table ---------------------------------------------------------------------------------
@@ -415,6 +433,7 @@ class CollisionGuard:
         if box_pairs:
             poses = np.array([m.boxes[k].root_T_box for k in self._bk])
             self._box_R = poses[:, :3, :3]
+            self._boxes_axis_aligned = bool(np.allclose(self._box_R, np.eye(3), atol=1e-15))
             self._box_c = poses[:, :3, 3].T[:, None, :]  # (3, 1, B)
             self._box_h = np.array([m.boxes[k].half_extents_m for k in self._bk], dtype=float).T[:, None, :]
         # which robot each pair's bodies belong to (for the motion allowance of plan checks)
@@ -432,8 +451,11 @@ class CollisionGuard:
             out[:, :nc] = _segseg_soa(p0[:, :, ci], p1[:, :, ci], p0[:, :, cj], p1[:, :, cj])[0] - self._rsum
         if self._bi.size:
             # into each box's frame: R^T (p - c)
-            a = np.einsum("pji,jnp->inp", self._box_R, p0[:, :, self._bi] - self._box_c)
-            b = np.einsum("pji,jnp->inp", self._box_R, p1[:, :, self._bi] - self._box_c)
+            a = p0[:, :, self._bi] - self._box_c
+            b = p1[:, :, self._bi] - self._box_c
+            if not self._boxes_axis_aligned:
+                a = np.einsum("pji,jnp->inp", self._box_R, a)
+                b = np.einsum("pji,jnp->inp", self._box_R, b)
             out[:, nc:] = _seg_aabb_soa(a, b, self._box_h) - self._rbox
         return out
 
@@ -441,10 +463,30 @@ class CollisionGuard:
         """Surface distances (N, P) of every pair (``self.pairs`` order) for N configurations.
 
         ``humanoid_deg``: (16,) / (N,16) in ``HUMANOID_JOINT_NAMES`` order, or a mapping by name;
-        ``placer_deg``: (5,) / (N,5) motor angles, or a mapping (the gripper is ignored).
+        ``placer_deg``: (5,) / (N,5) motor angles, or a mapping (the gripper is ignored). A mapping
+        must hold every joint that moves a body (the eyes may be left out), or the guard's
+        ``fixed_humanoid_deg`` must give it (joints that no bus reports); otherwise ``ValueError``.
         """
-        p0, p1 = self.model.capsules_soa(humanoid_deg, placer_deg)
+        p0, p1 = self.model.capsules_soa(self._humanoid_input(humanoid_deg), self._placer_input(placer_deg))
         return self._distances_from_capsules(p0, p1)
+
+    def _humanoid_input(self, joints):
+        if not isinstance(joints, Mapping):
+            return joints
+        merged = {**self.fixed_humanoid_deg, **joints}
+        missing = [n for n in HUMANOID_JOINT_NAMES if n not in merged and not n.startswith("eyes_")]
+        if missing:
+            raise ValueError(f"collision guard: no position for humanoid joint(s) {', '.join(missing)} "
+                             f"(measure them or give them in fixed_humanoid_deg)")
+        return merged
+
+    @staticmethod
+    def _placer_input(motors):
+        if isinstance(motors, Mapping):
+            missing = [n for n in KATANA_MOTOR_NAMES if n not in motors]
+            if missing:
+                raise ValueError(f"collision guard: no position for placer motor(s) {', '.join(missing)}")
+        return motors
 
     def min_distances(self, humanoid_joints_deg, placer_motors_deg) -> dict[Pair, float]:
         """The distance of every checked pair, in metres (negative: the bodies overlap)."""
@@ -476,8 +518,10 @@ class CollisionGuard:
             all_names, to_vec = HUMANOID_JOINT_NAMES, humanoid_vector
         else:
             all_names, to_vec = KATANA_MOTOR_NAMES, placer_vector
+        fixed = self.fixed_humanoid_deg if robot == "humanoid" else {}
         if not isinstance(move_or_pose, PlannedMove):
-            return np.broadcast_to(to_vec(move_or_pose), (t.size, len(all_names)))
+            pose = self._humanoid_input(move_or_pose) if robot == "humanoid" else self._placer_input(move_or_pose)
+            return np.broadcast_to(to_vec(pose), (t.size, len(all_names)))
         move = move_or_pose
         idx = []
         cols = []
@@ -488,14 +532,23 @@ class CollisionGuard:
                 raise ValueError(f"check_plan: {robot} move has unknown joint '{name}'")
             idx.append(all_names.index(name))
             cols.append(j)
-        missing = [n for n in all_names if n not in move.names and not n.startswith("eyes_")]
-        if missing and base is None:
+        if isinstance(base, Mapping):
+            base = {**fixed, **base}
+        elif base is None and fixed:
+            base = fixed
+        if base is None:
+            covered = set(move.names)
+        elif isinstance(base, Mapping):
+            covered = set(move.names) | set(base)
+        else:  # a full vector
+            covered = set(all_names)
+        missing = [n for n in all_names if n not in covered and not n.startswith("eyes_")]
+        if missing:
             raise ValueError(f"check_plan: the {robot} move does not cover {', '.join(missing)}; "
                              f"give the {robot} pose the other joints hold")
         out = np.empty((t.size, len(all_names)))
         out[:] = 0.0 if base is None else to_vec(base)
-        samples = move.sample_at(t).position_deg
-        out[:, idx] = samples[:, cols]
+        out[:, idx] = move.positions_at(t)[:, cols]
         return out
 
     def check_plan(
@@ -506,6 +559,7 @@ class CollisionGuard:
         humanoid_pose: Mapping[str, float] | np.ndarray | None = None,
         placer_pose: Mapping[str, float] | np.ndarray | None = None,
         allow_start_violation: bool = False,
+        clearance_m: float | None = None,
     ) -> PlanCheck:
         """Check a move of both robots (or of one while the other holds a pose) along its whole time.
 
@@ -513,9 +567,21 @@ class CollisionGuard:
         pose. The trajectory is sampled every ``dt_s``; between two samples a pair's distance is
         bounded below by ``(d_k + d_k+1 - sweep) / 2``, where sweep is how far the two bodies' end
         points moved (times ``sweep_factor``), and that bound must stay at least margin +
-        ``plan_clearance_m``. With ``allow_start_violation`` (retreats), a pair already closer than
-        that at the start passes as long as it gets no closer than it started.
+        ``plan_clearance_m`` (or ``clearance_m`` when given). With ``allow_start_violation``
+        (retreats), a pair already closer than that at the start passes as long as it gets no closer
+        than it started.
         """
+        check = self._evaluate_plan(humanoid_move, placer_move, dt_s, humanoid_pose, placer_pose,
+                                    allow_start_violation, clearance_m)
+        self.stats.plans_checked += 1
+        if not check.ok:
+            self.stats.plans_rejected += 1
+            log.info("plan rejected: %s-%s at t=%.3f s (%.1f mm)", *check.pair, check.first_violation_t_s,
+                     check.distance_m * 1e3)
+        return check
+
+    def _evaluate_plan(self, humanoid_move, placer_move, dt_s, humanoid_pose, placer_pose,
+                       allow_start_violation, clearance_m) -> PlanCheck:
         dt = float(dt_s)
         if not math.isfinite(dt) or dt <= 0:
             raise ValueError(f"check_plan: dt_s is {dt_s} (must be finite and > 0)")
@@ -530,7 +596,7 @@ class CollisionGuard:
         qp = self._configs(placer_move, t, placer_pose, "placer")
         p0, p1 = self.model.capsules_soa(qh, qp)
         d = self._distances_from_capsules(p0, p1)  # (K, P)
-        threshold = self.margins_m + self.plan_clearance_m
+        threshold = self.margins_m + (self.plan_clearance_m if clearance_m is None else float(clearance_m))
         # lower bound of each pair's distance over each interval between samples
         if t.size > 1:
             dp0 = np.diff(p0, axis=1)
@@ -549,17 +615,13 @@ class CollisionGuard:
             if start_bad.any():
                 threshold = np.where(start_bad, d[0] - START_VIOLATION_TOLERANCE_M, threshold)
                 bound = np.where(start_bad[None, :], d, bound)
-        self.stats.plans_checked += 1
         flat_min = int(np.argmin(d))
         kmin, pmin = divmod(flat_min, d.shape[1])
         bad = bound < threshold
         if not bad.any():
             return PlanCheck(True, None, None, None, float(d[kmin, pmin]), self.pairs[pmin], t.size)
-        self.stats.plans_rejected += 1
         kv = int(np.argmax(bad.any(axis=1)))
         pv = int(np.argmax(np.where(bad[kv], threshold - bound[kv], -np.inf)))
-        log.info("plan rejected: %s-%s at t=%.3f s (%.1f mm < %.1f mm)", *self.pairs[pv], t[kv],
-                 bound[kv, pv] * 1e3, threshold[pv] * 1e3)
         return PlanCheck(False, float(t[kv]), self.pairs[pv], float(bound[kv, pv]), float(d[kmin, pmin]),
                          self.pairs[pmin], t.size)
 
@@ -569,8 +631,8 @@ class CollisionGuard:
         self,
         humanoid_deg: Mapping[str, float],
         placer_deg: Mapping[str, float],
-        humanoid_limits: JointLimits,
-        placer_limits: JointLimits,
+        humanoid_limits: MotionLimits,
+        placer_limits: MotionLimits,
         safe: SafePoses = DEFAULT_SAFE_POSES,
         dt_s: float = 0.02,
     ) -> RetreatPlan:
@@ -636,7 +698,7 @@ def _complete(pose: Mapping[str, float], names: Sequence[str]) -> dict[str, floa
     return {n: float(pose.get(n, 0.0)) for n in names}
 
 
-def _goal(limits: JointLimits, now: Mapping[str, float], safe: Mapping[str, float], robot: str) -> np.ndarray:
+def _goal(limits: MotionLimits, now: Mapping[str, float], safe: Mapping[str, float], robot: str) -> np.ndarray:
     out = []
     for name in limits.names:
         if name in safe:
@@ -646,3 +708,81 @@ def _goal(limits: JointLimits, now: Mapping[str, float], safe: Mapping[str, floa
         else:
             raise GuardError(f"retreat: no current position of {robot} joint '{name}'")
     return np.array(out)
+
+
+# --------------------------------------------------------------------------------------------------
+# runtime monitor
+
+
+class BrakingWatch:
+    """A ``TrajectoryRunner`` monitor: stop while both robots can still brake clear of the margin.
+
+    A robot moving fast needs far more than any margin to stop, so watching distances alone comes
+    too late. This monitor (1) checks the measured positions on every tick, when a ``measured``
+    callable is given, with :meth:`CollisionGuard.watch`; and (2) every ``check_every`` ticks plans
+    the brakes both robots would make from the commanded state ``check_every`` ticks ahead and checks
+    those braking paths with :meth:`CollisionGuard.check_plan` (margin only, no plan clearance).
+    If that path is not clear it stops now — the brake from the current state is the one the
+    previous check verified, so a stop by this rule always brakes on a checked path.
+
+    ``moves`` are the (humanoid, placer) moves being run, in the runner's order; ``limits`` their
+    joint limits; ``tick_s`` the runner's period; ``humanoid_pose`` / ``placer_pose`` the joints the
+    moves do not cover. ``measured()`` returns (humanoid, placer) positions as mappings or arrays.
+    Returns the :class:`GuardStatus` that stopped the run (the runner keeps it in ``stopped_by``).
+    """
+
+    def __init__(
+        self,
+        guard: CollisionGuard,
+        moves: Sequence[PlannedMove],
+        limits: Sequence[MotionLimits],
+        tick_s: float,
+        check_every: int = 5,
+        measured=None,
+        humanoid_pose: Mapping[str, float] | np.ndarray | None = None,
+        placer_pose: Mapping[str, float] | np.ndarray | None = None,
+        dt_s: float = 0.05,
+    ) -> None:
+        if len(moves) != 2 or len(limits) != 2:
+            raise ValueError("BrakingWatch: give the (humanoid, placer) moves and their limits")
+        if not math.isfinite(tick_s) or tick_s <= 0:
+            raise ValueError(f"BrakingWatch: tick_s is {tick_s} (must be finite and > 0)")
+        if int(check_every) < 1:
+            raise ValueError(f"BrakingWatch: check_every is {check_every} (must be >= 1)")
+        self.guard = guard
+        self.moves = list(moves)
+        self.limits = list(limits)
+        self.check_every = int(check_every)
+        self.lookahead_s = self.check_every * float(tick_s)
+        self.measured = measured
+        self.humanoid_pose = humanoid_pose
+        self.placer_pose = placer_pose
+        self.dt_s = float(dt_s)
+        self.ticks = 0
+        self.brake_checks = 0
+
+    def __call__(self, t_s: float, setpoints: Sequence[Setpoint]) -> GuardStatus | None:
+        tick = self.ticks
+        self.ticks += 1
+        if self.measured is not None:
+            status = self.guard.watch(*self.measured())
+            if status.stop:
+                return status
+        if tick % self.check_every:
+            return None
+        t_next = t_s + self.lookahead_s
+        if all(t_next >= m.duration_s for m in self.moves):
+            return None  # from there on the move is the checked plan coming to rest
+        brakes = []
+        for move, lim in zip(self.moves, self.limits, strict=True):
+            pos, vel, acc = move.at_time(t_next)
+            brakes.append(plan_stop(pos, vel, acc, lim, label="brake check"))
+        self.brake_checks += 1
+        check = self.guard._evaluate_plan(brakes[0], brakes[1], self.dt_s, self.humanoid_pose, self.placer_pose,
+                                          False, 0.0)
+        if check.ok:
+            return None
+        self.guard.stats.stops += 1
+        log.warning("guard stop at t=%.3f s: a brake %.3f s later would bring %s-%s to %.1f mm",
+                    t_s, self.lookahead_s, *check.pair, check.distance_m * 1e3)
+        return GuardStatus("stop", check.pair, check.distance_m, check.pair)

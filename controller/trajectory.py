@@ -66,7 +66,7 @@ def _as_vector(values, n: int, field_name: str, names: Sequence[str]) -> np.ndar
 
 
 @dataclass(frozen=True)
-class JointLimits:
+class MotionLimits:
     """Per-joint position range and velocity / acceleration / jerk limits of one robot.
 
     Arrays are in the order of ``names``. Velocity, acceleration and jerk limits must be > 0
@@ -117,7 +117,7 @@ class JointLimits:
         velocity_deg_s: Mapping[str, float] | float,
         acceleration_deg_s2: Mapping[str, float] | float,
         jerk_deg_s3: Mapping[str, float] | float,
-    ) -> JointLimits:
+    ) -> MotionLimits:
         """Build limits for ``names`` from per-joint tables (a scalar applies to every joint)."""
 
         def pick(table, name: str, what: str):
@@ -147,7 +147,24 @@ class JointLimits:
             max_jerk_deg_s3=np.array([pick(jerk_deg_s3, n, "jerk_deg_s3") for n in names], float),
         )
 
-    def subset(self, names: Sequence[str]) -> JointLimits:
+    @classmethod
+    def from_profile(cls, limits: Mapping[str, object], names: Sequence[str]) -> MotionLimits:
+        """Limits for ``names`` from a device profile's ``[limits.*]`` tables (``Profile.limits`` or
+        ``Workcell.limits``: per joint ``min_deg``, ``max_deg``, ``max_speed_deg_s``,
+        ``max_accel_deg_s2``, ``max_jerk_deg_s3``)."""
+        rows = []
+        for name in names:
+            if name not in limits:
+                raise TrajectoryError(f"profile limits: no [limits.{name}] table")
+            lim = limits[name]
+            try:
+                rows.append((lim.min_deg, lim.max_deg, lim.max_speed_deg_s, lim.max_accel_deg_s2, lim.max_jerk_deg_s3))
+            except AttributeError as exc:
+                raise TrajectoryError(f"profile limits: [limits.{name}] lacks {exc.name}") from None
+        arr = np.array(rows, dtype=float).reshape(len(rows), 5)
+        return cls(tuple(names), arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4])
+
+    def subset(self, names: Sequence[str]) -> MotionLimits:
         """The limits of some of the joints, in the order given."""
         idx = []
         for name in names:
@@ -155,7 +172,7 @@ class JointLimits:
                 raise TrajectoryError(f"joint {name} is not one of {', '.join(self.names)}")
             idx.append(self.names.index(name))
         ix = np.array(idx, dtype=int)
-        return JointLimits(
+        return MotionLimits(
             tuple(names),
             self.min_deg[ix],
             self.max_deg[ix],
@@ -164,12 +181,12 @@ class JointLimits:
             self.max_jerk_deg_s3[ix],
         )
 
-    def scaled(self, speed_factor: float) -> JointLimits:
+    def scaled(self, speed_factor: float) -> MotionLimits:
         """Limits for a slower (or faster) motion: velocity x f, acceleration x f^2, jerk x f^3."""
         f = float(speed_factor)
         if not math.isfinite(f) or f <= 0:
             raise TrajectoryError(f"speed_factor is {speed_factor} (must be finite and > 0)")
-        return JointLimits(
+        return MotionLimits(
             self.names,
             self.min_deg,
             self.max_deg,
@@ -208,7 +225,7 @@ class JointLimits:
 class MoveRequest:
     """What to plan: from a current state (velocity/acceleration default to rest) to a target at rest."""
 
-    limits: JointLimits
+    limits: MotionLimits
     start_deg: np.ndarray
     target_deg: np.ndarray
     start_velocity_deg_s: np.ndarray | None = None
@@ -245,7 +262,7 @@ class Setpoint:
 class PlannedMove:
     """A planned jerk-limited move. ``at_time`` holds the end state after ``duration_s``."""
 
-    limits: JointLimits
+    limits: MotionLimits
     start_deg: np.ndarray
     target_deg: np.ndarray
     duration_s: float
@@ -292,6 +309,14 @@ class PlannedMove:
         for i, ti in enumerate(t):
             pos[i], vel[i], acc[i] = self.at_time(ti)
         return TrajectorySamples(t, pos, vel, acc)
+
+    def positions_at(self, t_s: np.ndarray) -> np.ndarray:
+        """(K, n) positions only at the times ``t_s`` (clamped to the move), cheaper than sampling."""
+        t = np.clip(np.asarray(t_s, dtype=float).reshape(-1), 0.0, self.duration_s)
+        if self._trajectory is None:
+            return np.broadcast_to(self.start_deg, (t.size, self.limits.n)).copy()
+        at = self._trajectory.at_time
+        return np.array([at(ti)[0] for ti in t.tolist()], dtype=float).reshape(t.size, self.limits.n)
 
     def setpoint(self, t_s: float) -> Setpoint:
         p, v, a = self.at_time(t_s)
@@ -375,7 +400,7 @@ def plan_move(request: MoveRequest) -> PlannedMove:
 
 
 def plan(
-    limits: JointLimits,
+    limits: MotionLimits,
     start_deg,
     target_deg,
     start_velocity_deg_s=None,
@@ -446,7 +471,7 @@ def plan_stop(
     current_deg,
     current_velocity_deg_s,
     current_acceleration_deg_s2,
-    limits: JointLimits,
+    limits: MotionLimits,
     label: str = "stop",
 ) -> PlannedMove:
     """Brake from the current state to rest (velocity and acceleration zero) within the limits.
@@ -484,7 +509,7 @@ def plan_stop(
     return move
 
 
-def plan_stops(setpoints: Sequence[Setpoint], limits: Sequence[JointLimits]) -> list[PlannedMove]:
+def plan_stops(setpoints: Sequence[Setpoint], limits: Sequence[MotionLimits]) -> list[PlannedMove]:
     """Brakes for several robots from their last commanded setpoints (as a runner returns them)."""
     if len(setpoints) != len(limits):
         raise TrajectoryError(f"plan_stops: {len(setpoints)} setpoints for {len(limits)} robots")
@@ -534,13 +559,14 @@ class TrajectoryRunner:
         self,
         moves: Sequence[PlannedMove],
         sinks: Sequence[Sink],
-        monitor: Callable[[float], object | None] | None = None,
+        monitor: Callable[[float, list[Setpoint]], object | None] | None = None,
     ) -> RunResult:
-        """Run ``moves[i]`` into ``sinks[i]``; ``monitor(t_s)`` returning not-None stops the run.
+        """Run ``moves[i]`` into ``sinks[i]``; ``monitor(t_s, setpoints)`` returning not-None stops it.
 
         The monitor is called after the setpoints of a tick are sent (it typically reads the
-        measured positions and asks the collision guard). On a stop the run returns at once with the
-        last setpoints sent, from which :func:`plan_stops` brakes.
+        measured positions and asks the collision guard, e.g. ``controller.safety.BrakingWatch``).
+        On a stop the run returns at once with the last setpoints sent, from which
+        :func:`plan_stops` brakes.
         """
         if len(moves) != len(sinks):
             raise TrajectoryError(f"TrajectoryRunner.run: {len(moves)} moves for {len(sinks)} sinks")
@@ -557,7 +583,7 @@ class TrajectoryRunner:
                 sink(sp)
             k += 1
             if monitor is not None:
-                verdict = monitor(t)
+                verdict = monitor(t, last)
                 if verdict is not None:
                     log.info("run stopped at t=%.3f s of %.3f s: %s", t, duration, verdict)
                     return RunResult(False, k, t, last, verdict)

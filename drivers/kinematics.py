@@ -111,6 +111,14 @@ HUMANOID_HOME_DEG: dict[str, float] = {
     "l_elbow": 45.0,
 }
 
+# The left arm hanging beside the body, out of the reference-point workspace (the hand at HOME is
+# inside it, where the placer would touch it).
+HUMANOID_ARM_DOWN_DEG: dict[str, float] = {
+    **dict.fromkeys(HUMANOID_JOINT_NAMES, 0.0),
+    "l_shoulder_roll": 12.0,
+    "l_elbow": 15.0,
+}
+
 KATANA_MOTOR_NAMES: tuple[str, ...] = ("katana_m1", "katana_m2", "katana_m3", "katana_m4", "katana_m5")
 KATANA_GRIPPER_NAME = "katana_gripper"
 

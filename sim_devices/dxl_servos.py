@@ -222,8 +222,10 @@ class _Servo:
         touched = lambda a: addr <= a < end  # noqa: E731
         if touched(ct.ADDR_TORQUE_ENABLE):
             if self.torque_on and not was_on:
+                # hold where the horn is (Goal Position reads the present pulse; no sub-pulse jump)
                 ct.put(self.table, ct.FIELDS_BY_NAME["goal_position"], self._present_pulse())
-                self._command()
+                j = self.spec.joint
+                self.plant.set_joint_target_deg(j, self.plant.joint_position_deg(j))
             elif was_on and not self.torque_on:
                 self.plant.stop_joint(self.spec.joint)
         if touched(ct.ADDR_GOAL_POSITION) and self.torque_on:
@@ -283,6 +285,7 @@ class DxlServoChain:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._closed = False
+        self._busy = False  # the service thread holds unhandled bytes
         self._has_listener = hasattr(clock, "add_listener")
         if self._has_listener:
             clock.add_listener(self._on_tick)
@@ -365,9 +368,30 @@ class DxlServoChain:
     # ------------------------------------------------------------ clock
 
     def _on_tick(self, t: float) -> None:
-        if not self._closed:
-            with self._lock:
-                self._update(t)
+        if self._closed:
+            return
+        self._settle_input()
+        with self._lock:
+            self._update(t)
+
+    def _settle_input(self, max_wait_s: float = 0.02) -> None:
+        """Let the service thread handle every byte the host has written before time moves on.
+
+        Writes without a status packet (SYNC_WRITE, broadcasts) would otherwise race with a lockstep
+        clock: the host writes, advances the clock, and the servo would act one tick late or early.
+        """
+        master = self._master
+        if master is None or self._thread is None:
+            return
+        deadline = time.monotonic() + max_wait_s
+        while time.monotonic() < deadline:
+            try:
+                pending, _, _ = select.select([master], [], [], 0)
+            except (OSError, ValueError):
+                return
+            if not pending and not self._busy:
+                return
+            time.sleep(0.0001)
 
     def _update(self, t: float) -> None:
         dt = t - self._last_t
@@ -413,11 +437,12 @@ class DxlServoChain:
             return [self._status(s, p2.ERR_INSTRUCTION) for s in self._targets(pkt.id)]
         targets = self._targets(pkt.id)
         for s in targets:
+            level_before = s.status_return_level  # a write of the level itself answers at the old level
             reply = self._single(s, inst, prm)
             if reply is None or bcast:
                 continue
             err, params, level = reply
-            if s.status_return_level >= level:
+            if level_before >= level:
                 out.append(self._status(s, err, params))
         # REBOOT / FACTORY_RESET take effect after the status packet has been built
         if inst == p2.INST_REBOOT:
@@ -547,6 +572,7 @@ class DxlServoChain:
                     continue
                 if not buf:
                     first_t = now
+                self._busy = True
                 buf += self._corrupt(data)
                 last_t = now
             elif buf and now - last_t > 0.05:
@@ -563,6 +589,7 @@ class DxlServoChain:
                 del buf[:drop]
                 self._handle_frame(frame, first_t)
                 first_t = time.monotonic()
+            self._busy = bool(buf)
 
     def _handle_frame(self, frame: bytes, first_t: float) -> None:
         self.counters["packets"] += 1

@@ -248,11 +248,10 @@ def _start_emulators(host: SimHost, profile: Profile, opts: HostOptions) -> None
             host.emulators[what] = emu
             host.endpoints.update(_provisional(s, channel))
         elif s.type == "dynamixel":
-            from sim_devices.dxl_servos import DxlFaults, DxlServoChain, DxlServoSpec
+            from sim_devices.dxl_servos import DxlFaults, DxlServoChain, servo_specs_from_config
 
             cfg = s.config(_provisional(s, "pending"))
-            servos = [DxlServoSpec(id=j.id, joint=name, zero_pulse=j.zero_pulse, direction=j.direction)
-                      for name, j in cfg.joints.items()]
+            servos = servo_specs_from_config(cfg)
             faults = _parse(DxlFaults, _fault_table(opts, "dxl", what), f"{profile.label}: [sim.faults.dxl]")
             emu = DxlServoChain(world.humanoid, clock, servos, baudrate=cfg.baudrate, pace=opts.pace_serial,
                                 faults=faults).start()

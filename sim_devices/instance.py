@@ -64,7 +64,7 @@ class InstanceSpec:
     link_error_clip_m: float = 0.004
     focal_rel_sigma: float = 0.015
     aspect_rel_sigma: float = 0.003  # fy / fx - 1
-    principal_offset_px: tuple[float, float] = (10.0, 35.0)  # |(cx, cy) - centre| uniform in range
+    principal_offset_px: tuple[float, float] = (10.0, 45.0)  # |(cx, cy) - centre|; real iCub: 41 and 17 px
     k1_mean: float = -0.32
     k1_sigma: float = 0.01
     k2_mean: float = 0.08

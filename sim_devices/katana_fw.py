@@ -27,6 +27,9 @@ or by the emulator itself with ``step_plant=True`` (a ``ServoBank`` alone, in te
 ``add_listener`` (``ManualClock``, lockstep) the firmware cycle runs on every advance; otherwise it runs
 every 10 ms in the service thread and before each reply. A serial exchange takes no simulated time.
 
+Seeded faults (``SerialFaults``): bit flips in bytes of either direction, dropped replies, late replies
+(a slow controller), scheduled crashes of one or all motors.
+
 Unsupported commands ('G', 'G'+128, 'H', 'E', 'I', 'M', 'T', 'X', 'S' parameter reads, 'C' sid+128) get a
 reply of the right size with byte 1 = 0 (not OK); unknown 'N' subcommands get no reply.
 """
@@ -65,11 +68,13 @@ class SerialFaults:
     seed: int = 0
     corrupt_byte_rate: float = 0.0  # probability that a byte (either direction) gets a bit flipped
     drop_reply_rate: float = 0.0  # probability that a reply is not sent at all
+    late_reply_rate: float = 0.0  # probability that a reply is sent late (after late_reply_s of wall time)
+    late_reply_s: float = 0.35
     crash_at_s: tuple[float, ...] = ()  # clock times at which the arm crashes
     crash_motor: int | None = None  # 1..6 for a single crashed motor, None = all motors
 
     def __post_init__(self) -> None:
-        for name in ("corrupt_byte_rate", "drop_reply_rate"):
+        for name in ("corrupt_byte_rate", "drop_reply_rate", "late_reply_rate"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"SerialFaults.{name} must be within [0, 1], got {v}")
@@ -222,7 +227,7 @@ class KatanaFirmware:
         self._last_t = clock.now()
         self.counters: dict[str, int] = {
             "requests": 0, "replies": 0, "bad_frames": 0, "corrupted_bytes": 0, "dropped_replies": 0,
-            "refused": 0, "crashes": 0, "calibrations": 0,
+            "refused": 0, "crashes": 0, "calibrations": 0, "late_replies": 0,
         }
         self._master: int | None = None
         self._slave: int | None = None
@@ -603,6 +608,9 @@ class KatanaFirmware:
             self.counters["dropped_replies"] += 1
             return
         wire = self._corrupt(codec.encode_reply(reply))
+        if self.faults.late_reply_rate > 0 and self._rng.random() < self.faults.late_reply_rate:
+            self.counters["late_replies"] += 1
+            _sleep_until(time.monotonic() + self.faults.late_reply_s)
         self._write(wire)
         self.counters["replies"] += 1
 

@@ -188,7 +188,11 @@ class StereoRenderer:
                 canvas.fx_px, canvas.fy_px, canvas.cx_px - du, canvas.cy_px - dv, canvas.width_px, canvas.height_px
             )
         self._noise_bank = self._make_noise_bank()
-        self._worker: _RenderWorker | None = _RenderWorker(world) if parallel else None
+        self._worker: _RenderWorker | None = None
+        if parallel:
+            self._worker = _RenderWorker(
+                world, self.cameras["right"], self.canvases["right"], self._proj["right"], self._renderer_flag
+            )
         self.parallel = parallel
         log.info(
             "renderer %s, canvases %s", self.renderer,
@@ -224,9 +228,9 @@ class StereoRenderer:
         return self._finish(eye, self.render_ideal(eye))
 
     def _finish(self, eye: str, img: np.ndarray) -> np.ndarray:
-        maps = self._maps[eye]
-        if maps is not None:
-            img = cv2.remap(img, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return self._add_noise(_apply_lens(img, self._maps[eye]))
+
+    def _add_noise(self, img: np.ndarray) -> np.ndarray:
         if self._noise_bank is not None:
             k = int(self._rng.integers(len(self._noise_bank)))
             h, w = img.shape[:2]
@@ -237,19 +241,17 @@ class StereoRenderer:
         return img
 
     def render_pair(self) -> StereoPair:
-        """Both eyes at the current simulated time (with ``parallel``, the right eye is drawn by a
-        worker process while this one draws the left)."""
+        """Both eyes at the current simulated time (with ``parallel``, the right eye is drawn and
+        bent through its lens by a worker process while this one draws the left)."""
         if self._worker is None:
             left = self.render_eye("left")
             right = self.render_eye("right")
         else:
             world = self.world
             world.sync()
-            self._worker.submit(world, self._request("right"), self._renderer_flag)
-            left_ideal = self.render_ideal("left")
-            right_ideal = cv2.cvtColor(self._worker.result(), cv2.COLOR_RGBA2BGR)
-            left = self._finish("left", left_ideal)
-            right = self._finish("right", right_ideal)
+            self._worker.submit(world, opengl_view(world.world_T_root @ world.true_eye_pose_root("right")))
+            left = self.render_eye("left")
+            right = self._add_noise(self._worker.result())
         return StereoPair(left, right, self.world.clock.now(), self.renderer)
 
     def close(self) -> None:
@@ -272,40 +274,50 @@ def _camera_image(client, width: int, height: int, view, proj, renderer_flag: in
     return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
 
 
+def _apply_lens(img_bgr: np.ndarray, maps: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    if maps is None:
+        return img_bgr
+    return cv2.remap(img_bgr, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
 class _RenderWorker:
-    """A process with its own copy of the world's bodies that renders one view on request.
+    """A process with its own copy of the world's bodies that renders one camera on request.
 
     Only joint states are mirrored (the scene is rebuilt from the same robot instance), so it
-    shows what the world shows as long as nobody edits the pybullet bodies directly.
+    shows what the world shows as long as nobody edits the pybullet bodies directly. It returns
+    the image after the lens (without noise, which the caller's seeded generator adds).
     """
 
-    def __init__(self, world) -> None:
+    def __init__(self, world, cam: CameraIntrinsics, canvas: Canvas, proj: list[float], flag: int) -> None:
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")  # a fresh interpreter: forking a live pybullet client is unsafe
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(
-            target=_worker_main, args=(child, world.instance.to_json(), world.renderer), daemon=True,
+            target=_worker_main,
+            args=(child, world.instance.to_json(), world.renderer, cam, canvas, proj, flag),
+            daemon=True,
             name="stereo-render-worker",
         )
         self._proc.start()
         child.close()
-        status = self._conn.recv()
+        try:
+            status = self._conn.recv()
+        except EOFError:
+            status = "worker exited"
         if status != "ready":
             self.close()
             raise RenderError(f"render worker failed to start: {status}")
-        self._shape: tuple[int, int] = (0, 0)
+        self._shape = (cam.height_px, cam.width_px, 3)
 
-    def submit(self, world, request: tuple, renderer_flag: int) -> None:
-        w, h, view, proj = request
-        self._shape = (h, w)
-        self._conn.send((world.humanoid_joints_deg(), world.placer_motors_deg(), w, h, view, proj, renderer_flag))
+    def submit(self, world, view: list[float]) -> None:
+        self._conn.send((world.humanoid_joints_deg(), world.placer_motors_deg(), view))
 
     def result(self) -> np.ndarray:
         data = self._conn.recv_bytes()
         if data[:6] == b"error:":
             raise RenderError(f"render worker: {data[6:].decode()}")
-        return np.frombuffer(data, dtype=np.uint8).reshape(*self._shape, 4)
+        return np.frombuffer(data, dtype=np.uint8).reshape(self._shape)
 
     def close(self) -> None:
         try:
@@ -315,15 +327,17 @@ class _RenderWorker:
         self._proc.join(timeout=5.0)
         if self._proc.is_alive():
             self._proc.terminate()
+            self._proc.join(timeout=5.0)
         self._conn.close()
 
 
-def _worker_main(conn, instance_json: str, renderer: str) -> None:
+def _worker_main(conn, instance_json: str, renderer: str, cam, canvas, proj, flag: int) -> None:
     from sim_devices.instance import RobotInstance
     from sim_devices.world import World
 
     try:
         world = World(RobotInstance.from_json(instance_json), renderer=renderer)
+        maps = distortion_maps(cam, canvas) if cam.has_distortion else None
     except Exception as e:  # reported to the parent, which raises
         conn.send(f"{type(e).__name__}: {e}")
         return
@@ -333,14 +347,16 @@ def _worker_main(conn, instance_json: str, renderer: str) -> None:
             msg = conn.recv()
             if msg is None:
                 break
-            joints, motors, w, h, view, proj, flag = msg
+            joints, motors, view = msg
             try:
                 for name, value in joints.items():
                     world.humanoid.set_joint_position_deg(name, value)
                 for name, value in motors.items():
                     world.placer.set_joint_position_deg(name, value)
                 world.sync()
-                conn.send_bytes(_camera_image(world.client, w, h, view, proj, flag).tobytes())
+                rgba = _camera_image(world.client, canvas.width_px, canvas.height_px, view, proj, flag)
+                img = _apply_lens(cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR), maps)
+                conn.send_bytes(img.tobytes())
             except Exception as e:
                 conn.send_bytes(b"error:" + f"{type(e).__name__}: {e}".encode())
     except EOFError:
@@ -369,7 +385,7 @@ def measure_render_pair_ms(
 
     Builds a world for ``RobotInstance.sample(seed)`` with the given renderer, looks at a block in
     the workspace and renders ``warmup + n`` pairs (``parallel``: the right eye in a worker
-    process). Returns ``{"renderer", "parallel", "median_ms", "p90_ms", "min_ms", "n",
+    process). Returns ``{"renderer", "parallel", "median_ms", "p90_ms", "min_ms", "cpu_ms", "n",
     "canvas"}``; raises ``RenderError`` if the renderer cannot be used.
     """
     from sim_devices.instance import RobotInstance
@@ -379,12 +395,13 @@ def measure_render_pair_ms(
         world.place_block_root((-0.36, -0.08, 0.04))
         world.set_humanoid_pose_deg({"neck_pitch": -25.0, "eyes_tilt": -18.0, "eyes_vergence": 12.0})
         with StereoRenderer(world, seed=seed, parallel=parallel) as r:
-            times = []
+            times, cpu = [], []
             for i in range(warmup + n):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 r.render_pair()
                 if i >= warmup:
                     times.append((time.perf_counter() - t0) * 1000.0)
+                    cpu.append((time.process_time() - c0) * 1000.0)
         times.sort()
         c = r.canvases["left"]
         return {
@@ -393,6 +410,9 @@ def measure_render_pair_ms(
             "median_ms": statistics.median(times),
             "p90_ms": times[min(len(times) - 1, int(round(0.9 * (len(times) - 1))))],
             "min_ms": times[0],
+            # CPU time of this process per pair (all its threads; not the worker's): what a pair
+            # costs when the machine is busy with other work and wall times are inflated
+            "cpu_ms": statistics.median(cpu),
             "n": n,
             "canvas": [c.width_px, c.height_px, round(c.scale, 4)],
         }

@@ -153,8 +153,9 @@ class World:
         self.placer_collided = False
         self.contact_events: list[Contact] = []
         self._touching: set[tuple[str, str]] = set()
+        self._last_contacts: dict[tuple[str, str], list[Contact]] = {}
         self._since_check_s = 0.0
-        self._moved_since_check = True
+        self._moved = {"humanoid": True, "placer": True}  # since the last contact check
         if humanoid_pose_deg:
             self.set_humanoid_pose_deg(humanoid_pose_deg)
         if placer_motors_deg:
@@ -254,7 +255,7 @@ class World:
         with self.lock:
             for name, value in joints_deg.items():
                 self.humanoid.set_joint_position_deg(name, float(value))
-            self._moved_since_check = True
+            self._moved["humanoid"] = True
 
     def set_placer_motors_deg(self, motors_deg: Mapping[str, float]) -> None:
         """Teleport placer motors (Katana motor angles, deg); the others keep their positions."""
@@ -266,7 +267,7 @@ class World:
         with self.lock:
             for name, value in motors_deg.items():
                 self.placer.set_joint_position_deg(name, float(value))
-            self._moved_since_check = True
+            self._moved["placer"] = True
 
     def place_block_root(
         self, p_root: np.ndarray | tuple[float, float, float], gripper_pitch_deg: float | None = None,
@@ -302,9 +303,7 @@ class World:
         return {n: self.placer.joint_position_deg(n) for n in (*kin.KATANA_MOTOR_NAMES, kin.KATANA_GRIPPER_NAME)}
 
     def is_moving(self) -> bool:
-        return any(self.humanoid.joint_moving(n) for n in self.humanoid.joint_names()) or any(
-            self.placer.joint_moving(n) for n in self.placer.joint_names()
-        )
+        return _bank_moving(self.humanoid) or _bank_moving(self.placer)
 
     # ground truth ---------------------------------------------------------------------------------
 
@@ -431,34 +430,47 @@ class World:
 
     def _substep(self, dt_s: float, t_s: float) -> None:
         with self.lock:
-            moving = self.is_moving()
-            self.humanoid.step(dt_s)
-            self.placer.step(dt_s)
-            if moving:
-                self._moved_since_check = True
+            for name, bank in (("humanoid", self.humanoid), ("placer", self.placer)):
+                if _bank_moving(bank):
+                    bank.step(dt_s)
+                    self._moved[name] = True
             self._since_check_s += dt_s
             if self._since_check_s + 1e-12 >= self.contact_check_period_s:
                 self._since_check_s = 0.0
-                if self._moved_since_check:
-                    self._moved_since_check = False
-                    self._check_contacts()
+                if self._moved["humanoid"] or self._moved["placer"]:
+                    self._check_contacts(dict(self._moved))
+                    self._moved = {"humanoid": False, "placer": False}
 
-    def _check_contacts(self) -> None:
-        contacts = self.true_contacts(0.0)
+    def _check_contacts(self, moved: dict[str, bool]) -> None:
+        self.sync()
+        contacts = []
+        for a, b in self._pairs():
+            names = (self.body_names[a], self.body_names[b])
+            if any(moved.get(n, False) for n in names):
+                contacts.extend(self._closest(a, b, 0.0))
+            else:  # neither body moved: whatever touched before still touches
+                contacts.extend(self._last_contacts.get(names, []))
+        self._last_contacts = {}
+        for ct in contacts:
+            self._last_contacts.setdefault((ct.body_a, ct.body_b), []).append(ct)
         touching = set()
+        freeze = False
         for ct in contacts:
             key = (ct.body_a, ct.body_b)
+            new = key not in self._touching and key not in touching
             touching.add(key)
-            if key not in self._touching:
+            if new:
                 self.contact_events.append(ct)
                 log.warning(
                     "contact at t=%.3f s: %s/%s with %s/%s (%.4f m)",
                     ct.t_s, ct.body_a, ct.link_a, ct.body_b, ct.link_b, ct.distance_m,
                 )
-            if "placer" in key and self.stop_placer_on_collision:
-                if not self.placer_collided:
-                    log.warning("placer collided: motors frozen")
-                self.placer_collided = True
+                # a new placer contact is a crash; once it is cleared the arm may back out of it
+                freeze = freeze or "placer" in key
+        if freeze:
+            self.placer_collided = True
+            if self.stop_placer_on_collision:
+                log.warning("placer collided: motors frozen")
                 for n in self.placer.joint_names():
                     self.placer.set_joint_position_deg(n, self.placer.joint_position_deg(n))
         self._touching = touching
@@ -473,7 +485,7 @@ class World:
         with self.lock:
             if getattr(self, "client", None) is not None:
                 try:
-                    if self._egl_plugin is not None:
+                    if getattr(self, "_egl_plugin", None) is not None:
                         self.client.unloadPlugin(self._egl_plugin)
                         self._egl_plugin = None
                     self.client.disconnect()
@@ -492,6 +504,14 @@ class World:
             self.close()
         except Exception:
             pass
+
+
+def _bank_moving(bank: ServoBank) -> bool:
+    """``any(bank.joint_moving(n))`` without the per-name lookups (this runs every substep)."""
+    for s in bank._servos.values():
+        if abs(s.velocity_deg_s) > 1e-9 or abs(s.target_deg - s.position_deg) > 1e-9:
+            return True
+    return False
 
 
 def _pose_to_pybullet(t: np.ndarray) -> tuple[list[float], list[float]]:

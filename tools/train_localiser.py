@@ -13,6 +13,8 @@ classifier ("reachable when closer than 0.60 m") and writes ``DIR/reachability.j
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import logging
 import sys
 import time
@@ -46,6 +48,20 @@ def choose_scaling(dataset, name: str | None) -> ScalingLimits:
     if dataset.meta.get("format") == "original":
         return preset("authors")
     return preset("paper")
+
+
+def robot_identity(dataset) -> dict:
+    """What names the robot a dataset was recorded on (a localiser belongs to one robot)."""
+    meta = dataset.meta if isinstance(dataset.meta, dict) else {}
+    ident: dict = {}
+    if "profile" in meta:
+        ident["profile"] = meta["profile"]
+    if "instance_seed" in meta:
+        ident["instance_seed"] = meta["instance_seed"]
+    if isinstance(meta.get("robot_instance"), dict):
+        blob = json.dumps(meta["robot_instance"], sort_keys=True).encode()
+        ident["instance_fingerprint"] = hashlib.sha256(blob).hexdigest()[:16]
+    return ident
 
 
 def parse_seeds(text: str | None, seed: int) -> list[int]:
@@ -115,9 +131,9 @@ def train(args: argparse.Namespace) -> dict:
         ds, rec.name, args.split, seeds, args.runs, scaling, epochs=args.epochs, label=label,
         keep=args.keep, progress=progress,
     )
-    model.meta = {**model.meta, "scaling_name": scaling.name, "frame": ds.meta.get("frame", "")}
-    if isinstance(ds.meta, dict) and "profile" in ds.meta:
-        model.meta["profile"] = ds.meta["profile"]
+    model.meta = {
+        **model.meta, "scaling_name": scaling.name, "frame": ds.meta.get("frame", ""), "robot": robot_identity(ds)
+    }
     model_path = save_localiser(out / MODEL_FILE, model)
     metrics = result.metrics()
     metrics.update(

@@ -8,7 +8,9 @@ latest position of every joint as a :class:`~drivers.base.Reading` stamped with 
 receipt, and a per-joint sequence number. Two receive modes, chosen by ``CanJointsConfig.receive``:
 
 * ``"thread"``: a python-can ``Notifier`` thread decodes frames as they arrive (hardware, or any
-  real-time run on ``MonotonicClock``).
+  real-time run on ``MonotonicClock``). The reading's timestamp is ``clock.now()`` minus the age of
+  the interface's own receive timestamp, so a backlog in the queue does not make old data look new
+  (interfaces that stamp on parsing, such as ``slcan``, give no such correction).
 * ``"poll"``: no thread; the driver drains the bus with ``bus.recv(0)`` at the start of every public
   call, while it waits for a reply, and on every tick of the clock (it registers a listener on
   clocks that have ``add_listener``, such as ``ManualClock``). In a lockstep simulation, where time
@@ -35,6 +37,7 @@ import logging
 import math
 import queue
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -62,8 +65,9 @@ log = logging.getLogger(__name__)
 
 LIMIT_POLICIES = ("refuse", "clamp")
 RECEIVE_MODES = ("auto", "thread", "poll")
-SEND_TIMEOUT_S = 0.1
+SEND_TIMEOUT_S = 0.5  # a send blocked this long means a full TX queue: bus-off or a dead adapter
 RESEND_BCAST_EVERY_S = 0.1
+MAX_TIMESTAMP_AGE_S = 5.0  # an older interface timestamp is taken as a clock mismatch and ignored
 DIRECT_MIN_PERIOD_S = 0.01  # the shortest interval a position-direct step is judged over
 DIRECT_SPEED_TOLERANCE = 1.05
 
@@ -388,7 +392,14 @@ class _NotifierListener(can.Listener):
         self._owner = owner
 
     def on_message_received(self, msg: can.Message) -> None:
-        self._owner._handle(msg, self._owner.clock.now())
+        now = self._owner.clock.now()
+        # python-can stamps frames in time.time() seconds, at reception by the kernel or adapter
+        # (socketcan, virtual) or when parsed (slcan). Their age corrects for a backlog in the
+        # receive queue, so a late-processed frame is not taken for a fresh one.
+        age = time.time() - msg.timestamp
+        if 0.0 < age < MAX_TIMESTAMP_AGE_S:
+            now -= age
+        self._owner._handle(msg, now)
 
     def on_error(self, exc: Exception) -> None:
         self._owner._on_receive_error(exc)

@@ -96,6 +96,7 @@ class DynamixelConfig:
     stale_after_s: float = 0.1
     poll_period_s: float = 0.005  # cached readings younger than this are not re-read
     retries: int = 2
+    drain_quiet_s: float = 0.003  # after a lost/corrupt status: silence awaited before the next request
     limit_policy: str = "refuse"
     verify_commands: bool = True
     set_position_limits: bool = True  # write the joint limits into Min/Max Position Limit (EEPROM)
@@ -203,6 +204,23 @@ def _typed(value: Any, kind: str, where: str) -> Any:
     return value
 
 
+class BlockingPortHandler(PortHandler):
+    """dynamixel-sdk's ``PortHandler`` whose reads wait in ``select`` instead of spinning.
+
+    The SDK opens the port with ``timeout=0`` and polls it in a tight loop until a packet is complete
+    or its packet timeout passes. A short pyserial read timeout keeps that loop (and the SDK's own
+    packet timeouts) unchanged while the thread sleeps in the kernel until bytes arrive: no core burnt,
+    and no GIL held against the other threads of the process.
+    """
+
+    read_wait_s = 0.002
+
+    def setupPort(self, cflag_baud):  # noqa: N802 (the SDK's name)
+        ok = super().setupPort(cflag_baud)
+        self.ser.timeout = self.read_wait_s
+        return ok
+
+
 @dataclass
 class _SyncResult:
     data: dict[int, bytes] = field(default_factory=dict)
@@ -219,7 +237,7 @@ class DynamixelJoints(Device):
         clock: Clock | None = None,
         *,
         name: str | None = None,
-        port_handler_factory: Callable[[str], PortHandler] = PortHandler,
+        port_handler_factory: Callable[[str], PortHandler] = BlockingPortHandler,
     ) -> None:
         super().__init__()
         if not isinstance(config, DynamixelConfig):
@@ -242,6 +260,7 @@ class DynamixelJoints(Device):
         self._mode: dict[str, ControlMode] = {}
         self._hw_error: dict[str, int] = {}
         self._suspects: set[int] = set()
+        self._pending_mode: dict[str, ControlMode] = {}
         self._direct_last: dict[str, tuple[float, float]] = {}
         self.stats: Counter[str] = Counter()
 
@@ -317,9 +336,14 @@ class DynamixelJoints(Device):
             with self._io:
                 res = fn(port, dxl_id, *args)
             result, error = res[-2], res[-1]
+            if result == COMM_SUCCESS and error & 0x7F == p2.ERR_CRC:
+                self.stats["crc_rejected"] += 1  # the servo got our packet corrupted: send it again
+                last = COMM_RX_CORRUPT
+                continue
             if result == COMM_SUCCESS:
                 self._status_error(dxl_id, error, what)
                 return res
+            self._drain()
             last = result
         raise self._comm_error(last, f"{what} (servo {dxl_id})")
 
@@ -328,8 +352,28 @@ class DynamixelJoints(Device):
         self._txrx(what, dxl_id, fn, addr, value & ((1 << (8 * size)) - 1))
 
     def _read(self, dxl_id: int, addr: int, size: int, what: str) -> int:
-        fn = {1: self._ph.read1ByteTxRx, 2: self._ph.read2ByteTxRx, 4: self._ph.read4ByteTxRx}[size]
-        return self._txrx(what, dxl_id, fn, addr)[0]
+        # readTxRx, not read4ByteTxRx: the SDK's helpers index the data of an error status (none) and crash
+        port = self._require_port()
+        last = 0
+        for attempt in range(self.config.retries + 1):
+            if attempt:
+                self.stats["retries"] += 1
+            with self._io:
+                data, result, error = self._ph.readTxRx(port, dxl_id, addr, size)
+            if result == COMM_SUCCESS and error & 0x7F == p2.ERR_CRC:
+                self.stats["crc_rejected"] += 1
+                last = COMM_RX_CORRUPT
+                continue
+            if result == COMM_SUCCESS:
+                self._status_error(dxl_id, error, what)
+                if len(data) == size:
+                    return int.from_bytes(bytes(data), "little")
+                self.stats["corrupt"] += 1
+                last = COMM_RX_CORRUPT
+                continue
+            self._drain()
+            last = result
+        raise self._comm_error(last, f"{what} (servo {dxl_id})")
 
     def _sync_read(self, addr: int, length: int, ids: list[int]) -> _SyncResult:
         """SYNC_READ of ``ids``: the data of every servo that answered, resent for the missing ones.
@@ -365,6 +409,8 @@ class DynamixelJoints(Device):
                             self.stats["status_errors"] += 1
                             continue
                         out.data[dxl_id] = bytes(data)
+            if failed:
+                self._drain()
             # a servo that was already silent last time gets one try per call, not a retry each
             given_up += [i for i in failed if i in suspects]
             failed = [i for i in failed if i not in suspects]
@@ -375,6 +421,22 @@ class DynamixelJoints(Device):
         self._suspects = (self._suspects - set(ids)) | out.failed
         self.stats["sync_reads"] += 1
         return out
+
+    def _drain(self) -> None:
+        """After a lost or corrupt status: drop what still arrives until the line is quiet, so that a
+        late status packet is never taken for the answer to the next request (no sequence numbers)."""
+        port = self._port
+        if port is None or port.ser is None:
+            return
+        old = port.ser.timeout
+        try:
+            port.ser.timeout = self.config.drain_quiet_s
+            while port.ser.read(4096):
+                self.stats["late_bytes_dropped"] += 1
+        except Exception:  # noqa: BLE001 - pyserial errors surface on the next transfer
+            pass
+        finally:
+            port.ser.timeout = old
 
     def _sync_write(self, addr: int, length: int, values: dict[int, bytes]) -> None:
         port = self._require_port()
@@ -403,6 +465,7 @@ class DynamixelJoints(Device):
         self._seq = dict.fromkeys(self._specs, 0)
         self._hw_error.clear()
         self._mode.clear()
+        self._pending_mode.clear()
         self._last_poll_t = None
         try:
             self._configure()
@@ -428,23 +491,35 @@ class DynamixelJoints(Device):
         if missing:
             raise DeviceTimeout(f"{self.name}: no answer to ping from {', '.join(missing)}")
         rdt = cfg.return_delay_time_us // 2
+        first, last = ct.ADDR_RETURN_DELAY_TIME, ct.ADDR_HARDWARE_ERROR_STATUS
         for name, s in self._specs.items():
-            if self._read(s.id, ct.ADDR_HARDWARE_ERROR_STATUS, 1, "read hardware error status"):
-                self._hw_error[name] = self._read(s.id, ct.ADDR_HARDWARE_ERROR_STATUS, 1, "read hardware error")
-                self.fault(f"hardware error on servo {s.id} ({name})")
-            wanted = {ct.ADDR_RETURN_DELAY_TIME: (1, rdt), ct.ADDR_OPERATING_MODE: (1, ct.POSITION_MODE)}
+            # one READ of the block Return Delay Time .. Hardware Error Status
+            block = self._read_block(s.id, first, last - first + 1, "read the control table")
+
+            def at(addr: int, size: int, block=block) -> int:
+                return int.from_bytes(block[addr - first : addr - first + size], "little")
+
+            if at(ct.ADDR_HARDWARE_ERROR_STATUS, 1):
+                self._hw_error[name] = at(ct.ADDR_HARDWARE_ERROR_STATUS, 1)
+                self.fault(f"hardware error {self._hw_error[name]:#04x} on servo {s.id} ({name})")
+            wanted = {ct.ADDR_RETURN_DELAY_TIME: (1, rdt), ct.ADDR_OPERATING_MODE: (1, ct.POSITION_MODE),
+                      ct.ADDR_STATUS_RETURN_LEVEL: (1, 2)}
             if cfg.set_position_limits:
                 lo, hi = sorted((s.deg_to_pulse(s.min_deg), s.deg_to_pulse(s.max_deg)))
                 wanted[ct.ADDR_MIN_POSITION_LIMIT] = (4, lo)
                 wanted[ct.ADDR_MAX_POSITION_LIMIT] = (4, hi)
-            changes = {a: v for a, v in wanted.items() if self._read(s.id, a, v[0], f"read {a}") != v[1]}
-            if changes:
+            changes = {a: v for a, v in wanted.items() if at(a, v[0]) != v[1]}
+            torque = at(ct.ADDR_TORQUE_ENABLE, 1)
+            if any(ct.field_at(a).eeprom for a in changes) and torque:
                 # EEPROM: writable only with the torque off
                 self._write(s.id, ct.ADDR_TORQUE_ENABLE, 1, 0, "torque off")
-                for addr, (size, value) in changes.items():
-                    self._write(s.id, addr, size, value, f"EEPROM address {addr}")
-            torque = self._read(s.id, ct.ADDR_TORQUE_ENABLE, 1, "read torque enable")
+                torque = 0
+            for addr, (size, value) in changes.items():
+                self._write(s.id, addr, size, value, f"control table address {addr}")
             self._mode[name] = ControlMode.POSITION if torque else ControlMode.IDLE
+
+    def _read_block(self, dxl_id: int, addr: int, size: int, what: str) -> bytes:
+        return self._read(dxl_id, addr, size, what).to_bytes(size, "little")
 
     def _close(self) -> None:
         if self._port is not None and self.config.torque_off_on_close:
@@ -643,6 +718,10 @@ class DynamixelJoints(Device):
         if stale:
             self.stats["stale_refusals"] += 1
             raise StaleReadingError(f"{self.name}: refusing to move joint(s) with stale positions: {', '.join(stale)}")
+        for n in [n for n in names if n in self._pending_mode]:
+            self.set_control_mode(self._pending_mode[n], [n])  # heard again: apply the mode it missed
+            if n in self._pending_mode:
+                raise DeviceFault(f"{self.name}: joint '{n}' did not take its {self._pending_mode[n].name} mode")
 
     def move_to(
         self,
@@ -712,23 +791,31 @@ class DynamixelJoints(Device):
             raise
         self._send_verified(ct.ADDR_PROFILE_VELOCITY, 8, plan, False)
 
-    def _send_verified(self, addr: int, length: int, values: dict[int, bytes], verify: bool) -> None:
+    def _send_verified(
+        self, addr: int, length: int, values: dict[int, bytes], verify: bool, allow_silent: bool = False
+    ) -> set[int]:
+        """Sync write, read back, resend what did not arrive. Returns the servos that never answered
+        (only with ``allow_silent``; otherwise they raise ``DeviceFault``)."""
         todo = dict(values)
+        silent: set[int] = set()
         for attempt in range(self.config.retries + 1):
             self._sync_write(addr, length, todo)
             if not verify:
-                return
+                return set()
             back = self._sync_read(addr, length, list(todo))
             wrong = {i: d for i, d in todo.items() if back.data.get(i) != d}
             if not wrong:
-                return
+                return set()
             refused = [i for i in wrong if i in back.errors]
             if refused:
                 raise DeviceError(f"{self.name}: servo(s) {refused} refused the write: "
                                   f"{p2.describe_error(back.errors[refused[0]])}")
+            silent = {i for i in wrong if i in back.failed}
             if attempt < self.config.retries:
                 self.stats["resent_commands"] += len(wrong)
             todo = wrong
+        if allow_silent and set(todo) == silent:
+            return silent
         names = ", ".join(self._by_id[i] for i in todo)
         raise DeviceFault(f"{self.name}: servo(s) of {names} did not take the write after {self.config.retries + 1} "
                           "attempts")
@@ -780,9 +867,9 @@ class DynamixelJoints(Device):
         if res.failed:
             raise DeviceTimeout(f"{self.name}: could not read servo(s) {sorted(res.failed)} to stop them")
 
-    def _set_torque(self, names: Iterable[str], on: bool) -> None:
+    def _set_torque(self, names: Iterable[str], on: bool, allow_silent: bool = False) -> set[int]:
         values = {self._specs[n].id: bytes((1 if on else 0,)) for n in names}
-        self._send_verified(ct.ADDR_TORQUE_ENABLE, 1, values, True)
+        return self._send_verified(ct.ADDR_TORQUE_ENABLE, 1, values, True, allow_silent)
 
     def set_control_mode(self, mode: ControlMode | int, names: Iterable[str] | None = None) -> None:
         """IDLE = torque off; POSITION = torque on, profiled moves; DIRECT = torque on, streamed set points."""
@@ -796,10 +883,17 @@ class DynamixelJoints(Device):
         wanted = self._check_names(names)
         if mode is not ControlMode.IDLE and any(n in self._hw_error for n in wanted):
             raise DeviceFault(f"{self.name}: hardware error on {', '.join(self._hw_error)}; recover() first")
-        self._set_torque(wanted, mode is not ControlMode.IDLE)
+        # a servo that does not answer at all gets its mode when it is heard again (its joint is stale
+        # meanwhile, so no move can reach it); a servo that answers wrongly is a fault
+        silent = self._set_torque(wanted, mode is not ControlMode.IDLE, allow_silent=True)
         for n in wanted:
-            self._mode[n] = mode
             self._direct_last.pop(n, None)
+            if self._specs[n].id in silent:
+                self._pending_mode[n] = mode
+                log.warning("%s: joint '%s' did not answer; %s mode pending", self.name, n, mode.name)
+            else:
+                self._mode[n] = mode
+                self._pending_mode.pop(n, None)
 
     def control_mode(self, name: str) -> ControlMode:
         self.require_connected()

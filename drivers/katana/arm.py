@@ -66,6 +66,7 @@ class LinkStats:
     crc_errors: int = 0
     protocol_errors: int = 0  # wrong size / letter / firmware error flag
     failures: int = 0  # exchanges that failed after all retries
+    late_bytes_dropped: int = 0  # reads that found bytes after a timeout (a late reply, discarded)
 
 
 @runtime_checkable
@@ -109,6 +110,7 @@ class KatanaConfig:
     address: int = codec.DEFAULT_ADDRESS
     read_timeout_s: float = 0.3
     write_timeout_s: float | None = None
+    drain_quiet_s: float = 0.02  # after a short read: silence awaited before the retry
     retries: int = 3
     model: str = "6M90A_F"
     max_firmware_version: int = 3  # K400/K450 configurations reject newer master firmware (checkKatanaType)
@@ -338,6 +340,7 @@ class KatanaArm(Device):
                     continue
                 if len(data) < size:
                     self.stats.timeouts += 1
+                    self._drain()
                     last = DeviceTimeout(
                         f"{self.name}: reply to '{chr(code) if code < 128 else hex(code)}' incomplete "
                         f"({len(data)} of {size} bytes within {self.config.read_timeout_s * 1000:.0f} ms)"
@@ -355,6 +358,26 @@ class KatanaArm(Device):
         self.stats.failures += 1
         assert last is not None
         raise last
+
+    def _drain(self) -> None:
+        """After a short read, discard what still arrives until the line is quiet.
+
+        The protocol has no sequence numbers: a reply that comes in late would otherwise be taken
+        for the reply to the retried (or the next) request, an old value handed back as fresh.
+        """
+        ser = self._ser
+        if ser is None:
+            return
+        old = ser.timeout
+        try:
+            ser.timeout = self.config.drain_quiet_s
+            while ser.read(4096):
+                self.stats.late_bytes_dropped += 1
+        except (serial.SerialException, OSError):
+            pass
+        finally:
+            ser.timeout = old
+        ser.reset_input_buffer()
 
     def _reading(self, value):
         self._seq += 1

@@ -176,3 +176,20 @@ def test_model_validation():
     neg = CapsuleSpec("y", "placer", "placer_link", 1, (0, 0, 0), 2, (0, 0, 0), -0.1)
     with pytest.raises(kin.KinematicsError, match="radius_m"):
         CollisionModel(good.humanoid, good.placer, good.humanoid_capsules, [*good.placer_capsules, neg])
+
+
+def test_model_for_a_device_profile():
+    from drivers.profile import load_profile
+
+    profile = load_profile("sim")
+    model = CollisionModel.for_profile(profile)
+    np.testing.assert_allclose(model.placer.root_T_base, profile.root_T_placer_base)
+    assert [b.name for b in model.boxes] == ["table", "placer_plate"]
+
+    class Other:
+        model = "nao"
+        placer_model = "katana-450-6m90a"
+        root_T_placer_base = np.eye(4)
+
+    with pytest.raises(kin.KinematicsError, match="humanoid model 'nao' is not one of icub-v2"):
+        CollisionModel.for_profile(Other())

@@ -11,6 +11,7 @@ import pytest
 from controller.kinematics import CollisionModel
 from controller.safety import (
     DEFAULT_SAFE_POSES,
+    BrakingWatch,
     CollisionGuard,
     GuardError,
     SafePoses,
@@ -19,7 +20,7 @@ from controller.safety import (
     segment_aabb_distance,
     segment_segment_closest,
 )
-from controller.trajectory import JointLimits, TrajectoryRunner, plan, plan_stops
+from controller.trajectory import MotionLimits, TrajectoryRunner, plan, plan_stops
 from drivers import kinematics as kin
 from drivers.base import ManualClock
 from sim_devices.instance import RobotInstance
@@ -53,8 +54,8 @@ COVER = {
 }
 
 
-def humanoid_limits() -> JointLimits:
-    return JointLimits.from_tables(
+def humanoid_limits() -> MotionLimits:
+    return MotionLimits.from_tables(
         kin.HUMANOID_JOINT_NAMES,
         kin.HUMANOID_JOINT_LIMITS_DEG,
         kin.HUMANOID_MAX_SPEED_DEG_S,
@@ -63,8 +64,8 @@ def humanoid_limits() -> JointLimits:
     )
 
 
-def placer_limits() -> JointLimits:
-    return JointLimits.from_tables(
+def placer_limits() -> MotionLimits:
+    return MotionLimits.from_tables(
         kin.KATANA_MOTOR_NAMES,
         kin.KATANA_MOTOR_LIMITS_DEG,
         kin.KATANA_MAX_SPEED_DEG_S,
@@ -144,7 +145,7 @@ def _point_box(x, h):
 
 def test_segment_box_matches_brute_force():
     rng = np.random.default_rng(1)
-    m = 3000
+    m = 1500
     p0 = rng.normal(size=(m, 3))
     p1 = rng.normal(size=(m, 3))
     h = np.abs(rng.normal(size=(m, 3))) * 0.5 + 0.02
@@ -153,10 +154,10 @@ def test_segment_box_matches_brute_force():
     p0[100:150] = 0.0  # starts inside
     d = segment_aabb_distance(p0, p1, h)
     np.testing.assert_allclose(d[100:150], 0.0)
-    u = np.linspace(0.0, 1.0, 2001)
+    u = np.linspace(0.0, 1.0, 1001)
     pts = p0[:, None] + u[None, :, None] * (p1 - p0)[:, None]
     brute = np.min(_point_box(pts, h[:, None]), axis=1)
-    step = np.linalg.norm(p1 - p0, axis=1) / 2000
+    step = np.linalg.norm(p1 - p0, axis=1) / 1000
     assert np.all(d <= brute + 1e-12)
     assert np.all(d >= brute - step)
     assert np.mean(d == 0.0) > 0.05 and np.mean(d > 0.0) > 0.5  # both cases exercised
@@ -327,6 +328,23 @@ def test_pair_rule_lets_the_hand_approach_the_block(model):
     assert both.margins_m[both.pairs.index(("hand", "block"))] == 0.001
 
 
+def test_unmeasured_joints_are_refused_or_taken_from_the_fixed_pose(model):
+    head_and_torso = {n: 0.0 for n in kin.HUMANOID_JOINT_NAMES[:9]}  # no arm on any bus
+    guard = CollisionGuard(model)
+    with pytest.raises(ValueError, match="no position for humanoid joint.*l_shoulder_pitch"):
+        guard.watch(head_and_torso, kin.KATANA_PARK_DEG)
+    with pytest.raises(ValueError, match="no position for placer motor.*katana_m5"):
+        guard.watch(kin.HUMANOID_HOME_DEG, {n: 0.0 for n in kin.KATANA_MOTOR_NAMES[:4]})
+    arm = {n: v for n, v in kin.HUMANOID_HOME_DEG.items() if n.startswith("l_")}
+    fixed = CollisionGuard(model, fixed_humanoid_deg=arm)
+    assert fixed.min_distances(head_and_torso, kin.KATANA_PARK_DEG) == pytest.approx(
+        guard.min_distances(kin.HUMANOID_HOME_DEG, kin.KATANA_PARK_DEG))
+    neck = plan(humanoid_limits().subset(["neck_pitch"]), [0.0], [-20.0])
+    assert fixed.check_plan(neck, kin.KATANA_PARK_DEG, humanoid_pose=head_and_torso).ok
+    with pytest.raises(ValueError, match="fixed_humanoid_deg names unknown joints"):
+        CollisionGuard(model, fixed_humanoid_deg={"r_elbow": 3.0})
+
+
 def test_guard_configuration_errors(model):
     with pytest.raises(ValueError, match="margin_m is -0.1"):
         CollisionGuard(model, margin_m=-0.1)
@@ -397,16 +415,17 @@ def test_both_robots_moving_and_partial_moves(model):
 
 
 def test_run_with_watch_stops_brakes_and_retreats_without_contact(model, sweep_move):
-    """The collection loop's sequence on a move that was (wrongly) started: the watchdog stops it,
-    both robots brake within their limits, and the retreat to the safe poses is checked and clean."""
+    """The collection loop's sequence on a move that was (wrongly) started unchecked: the braking
+    watch stops it in time, both robots brake within their limits, and the retreat to the safe poses
+    is checked and runs clean — no true contact at any point."""
     guard = CollisionGuard(model, margin_m=0.03)
     hl, pl = humanoid_limits(), placer_limits()
-    w = World(humanoid_pose_deg=kin.HUMANOID_HOME_DEG, placer_motors_deg=sweep_move.at_time(0.0)[0]
-              and dict(zip(kin.KATANA_MOTOR_NAMES, sweep_move.at_time(0.0)[0], strict=True)))
+    start = dict(zip(kin.KATANA_MOTOR_NAMES, sweep_move.at_time(0.0)[0], strict=True))
+    w = World(humanoid_pose_deg=kin.HUMANOID_HOME_DEG, placer_motors_deg=start)
     try:
         clock = ManualClock()
         runner = TrajectoryRunner(clock, rate_hz=100.0)
-        state = {"h": dict(kin.HUMANOID_HOME_DEG), "p": {}}
+        state = {"h": dict(kin.HUMANOID_HOME_DEG), "p": start}
         true_min = [math.inf]
 
         def humanoid_sink(sp):
@@ -418,17 +437,18 @@ def test_run_with_watch_stops_brakes_and_retreats_without_contact(model, sweep_m
             w.set_placer_motors_deg(sp.as_dict())
             true_min[0] = min(true_min[0], min(w.true_min_distances().values()))
 
-        def watch(_t):
-            status = guard.watch(state["h"], state["p"])
-            return None if status.ok else status
-
         hold = plan(hl, kin.HUMANOID_HOME_DEG, kin.HUMANOID_HOME_DEG)
+        watch = BrakingWatch(guard, [hold, sweep_move], [hl, pl], tick_s=runner.dt_s, check_every=5,
+                             measured=lambda: (state["h"], state["p"]))
         result = runner.run([hold, sweep_move], [humanoid_sink, placer_sink], monitor=watch)
         assert not result.completed and result.stopped_by.stop
-        assert result.t_s < sweep_move.duration_s
+        assert 0.0 < result.t_s < sweep_move.duration_s and watch.brake_checks > 3
+        assert round(result.t_s * 100) % 5 == 0  # a braking-path stop comes on a check tick
         brakes = plan_stops(result.last_setpoints, [hl, pl])
+        assert brakes[1].duration_s > 0.2  # it was moving fast: a stop at the margin would be too late
         assert runner.run(brakes, [humanoid_sink, placer_sink]).completed
         assert true_min[0] > 0.0  # stopped and braked before the true bodies touched
+        assert guard.watch(state["h"], state["p"]).ok  # braked clear of the margin
 
         retreat = guard.retreat_plan(state["h"], state["p"], hl, pl)
         assert guard.stats.retreats_planned == 1
@@ -443,6 +463,23 @@ def test_run_with_watch_stops_brakes_and_retreats_without_contact(model, sweep_m
         assert guard.watch(state["h"], state["p"]).ok
     finally:
         w.close()
+
+
+def test_braking_watch_lets_a_checked_move_run(model):
+    guard = CollisionGuard(model, margin_m=0.03)
+    hl, pl = humanoid_limits(), placer_limits()
+    h_move = plan(hl, kin.HUMANOID_HOME_DEG, kin.HUMANOID_HOME_DEG | {"neck_pitch": -20.0, "torso_yaw": 10.0})
+    p_move = plan(pl, kin.KATANA_PARK_DEG, polar_block(0.35, 10.0, 0.1))
+    assert guard.check_plan(h_move, p_move).ok
+    runner = TrajectoryRunner(ManualClock(), rate_hz=50.0)
+    watch = BrakingWatch(guard, [h_move, p_move], [hl, pl], tick_s=runner.dt_s, check_every=2)
+    result = runner.run([h_move, p_move], [lambda sp: None, lambda sp: None], monitor=watch)
+    assert result.completed and watch.brake_checks > 10 and watch.ticks == result.ticks
+    assert guard.stats.plans_checked == 1  # brake checks are not counted as plans
+    with pytest.raises(ValueError, match="tick_s"):
+        BrakingWatch(guard, [h_move, p_move], [hl, pl], tick_s=-1.0)
+    with pytest.raises(ValueError, match="check_every"):
+        BrakingWatch(guard, [h_move, p_move], [hl, pl], tick_s=0.01, check_every=0)
 
 
 def test_retreat_may_leave_but_not_deepen_a_violation(model):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from controller.trajectory import (
-    JointLimits,
+    MotionLimits,
     MoveRequest,
     PlannedMove,
     TrajectoryError,
@@ -24,8 +24,8 @@ from drivers.base import ManualClock
 NAMES = ("j0", "j1", "j2", "j3", "j4")
 
 
-def limits5() -> JointLimits:
-    return JointLimits(
+def limits5() -> MotionLimits:
+    return MotionLimits(
         NAMES,
         min_deg=np.array([-170.0, -10.0, -120.0, -110.0, -160.0]),
         max_deg=np.array([165.0, 120.0, 115.0, 100.0, 160.0]),
@@ -39,7 +39,7 @@ def fd_jerk(samples, dt: float) -> np.ndarray:
     return np.diff(samples.acceleration_deg_s2, axis=0) / dt
 
 
-def assert_within_limits(move: PlannedMove, lim: JointLimits, dt: float = 1e-3) -> None:
+def assert_within_limits(move: PlannedMove, lim: MotionLimits, dt: float = 1e-3) -> None:
     s = move.sample(dt)
     tol = 1e-6
     assert np.all(np.abs(s.velocity_deg_s) <= lim.max_velocity_deg_s * (1 + tol) + tol)
@@ -104,7 +104,7 @@ def test_sample_grid_and_clamping():
 
 
 def test_synchronised_moves_finish_together_and_stay_within_limits():
-    humanoid = JointLimits.from_tables(
+    humanoid = MotionLimits.from_tables(
         ["a", "b", "c"], {"a": (-90, 90), "b": (-90, 90), "c": (0, 160)}, 30.0, 100.0, 1000.0
     )
     placer = limits5()
@@ -123,6 +123,18 @@ def test_synchronised_moves_finish_together_and_stay_within_limits():
     # Already planned moves can be synchronised too.
     again = plan_synchronised(alone)
     assert again[0].duration_s == pytest.approx(again[1].duration_s, abs=1e-6)
+
+
+def test_synchronised_with_a_robot_that_holds():
+    lim = limits5()
+    hold, move = plan_synchronised(
+        [MoveRequest(lim, np.ones(5), np.ones(5)), MoveRequest(lim, np.zeros(5), np.full(5, 30.0))]
+    )
+    assert hold.duration_s == pytest.approx(move.duration_s) and move.duration_s > 0
+    for t in np.linspace(0.0, hold.duration_s, 7):
+        p, v, _ = hold.at_time(t)
+        np.testing.assert_allclose(p, 1.0, atol=1e-12)
+        np.testing.assert_allclose(v, 0.0, atol=1e-12)
 
 
 def test_synchronised_with_moving_start():
@@ -198,7 +210,7 @@ def test_bad_limits_are_refused_with_the_field_named(kwargs, fragment):
     }
     fields.update(kwargs)
     with pytest.raises(TrajectoryError) as err:
-        JointLimits(NAMES, **fields)
+        MotionLimits(NAMES, **fields)
     assert fragment in str(err.value)
     assert "\n" not in str(err.value)
 
@@ -247,9 +259,22 @@ def test_limits_helpers():
     with pytest.raises(TrajectoryError, match="joint zz is not one of"):
         lim.subset(["zz"])
     with pytest.raises(TrajectoryError, match="velocity_deg_s: no entry for joint b"):
-        JointLimits.from_tables(["a", "b"], {"a": (0, 1), "b": (0, 1)}, {"a": 1.0}, 1.0, 1.0)
+        MotionLimits.from_tables(["a", "b"], {"a": (0, 1), "b": (0, 1)}, {"a": 1.0}, 1.0, 1.0)
     with pytest.raises(TrajectoryError, match="duplicate"):
-        JointLimits.from_tables(["a", "a"], {"a": (0, 1)}, 1.0, 1.0, 1.0)
+        MotionLimits.from_tables(["a", "a"], {"a": (0, 1)}, 1.0, 1.0, 1.0)
+
+
+def test_limits_from_a_device_profile():
+    from drivers.profile import load_profile
+
+    profile = load_profile("sim")
+    names = ["katana_m1", "katana_m2", "neck_pitch"]
+    lim = MotionLimits.from_profile(profile.limits, names)
+    assert lim.names == tuple(names)
+    assert lim.max_jerk_deg_s3[2] == profile.limits["neck_pitch"].max_jerk_deg_s3
+    assert lim.min_deg[1] == profile.limits["katana_m2"].min_deg
+    with pytest.raises(TrajectoryError, match=r"no \[limits.not_a_joint\] table"):
+        MotionLimits.from_profile(profile.limits, ["not_a_joint"])
 
 
 def test_runner_steps_on_manual_clock_and_ends_at_target():
@@ -284,7 +309,14 @@ def test_runner_monitor_stops_and_brake_follows():
     move = plan(lim, np.zeros(5), np.full(5, 90.0))
     sent = []
     runner = TrajectoryRunner(clock, rate_hz=50.0)
-    result = runner.run([move], [sent.append], monitor=lambda t: "too close" if t >= 0.5 else None)
+    seen = []
+
+    def monitor(t, setpoints):
+        seen.append(setpoints[0])
+        return "too close" if t >= 0.5 else None
+
+    result = runner.run([move], [sent.append], monitor=monitor)
+    assert seen == sent
     assert not result.completed
     assert result.stopped_by == "too close"
     assert result.t_s == pytest.approx(0.5)

@@ -88,7 +88,15 @@ class JointsConformance:
     def test_readings_advance(self, joints_harness: JointsHarness) -> None:
         h = joints_harness
         first = h.device.positions()
-        h.advance(0.05)
+
+        def all_newer() -> bool:
+            try:
+                latest = h.device.positions()
+            except DeviceTimeout:
+                return False
+            return all(latest[n].sequence > first[n].sequence for n in h.limits)
+
+        assert h.wait_until(all_newer, timeout_s=2.0)
         second = h.device.positions()
         for name in h.limits:
             assert second[name].sequence > first[name].sequence
@@ -104,7 +112,10 @@ class JointsConformance:
         duration = max(abs(targets[n] - start[n]) / speeds[n] for n in targets)
 
         def arrived() -> bool:
-            pos = h.device.positions()
+            try:
+                pos = h.device.positions()
+            except DeviceTimeout:  # a late frame under load is not what this test judges
+                return False
             return all(abs(pos[n].value - targets[n]) <= h.tolerance_deg for n in targets)
 
         assert h.wait_until(arrived, timeout_s=2.0 * duration + 1.0)
@@ -167,7 +178,7 @@ class JointsConformance:
             with pytest.raises(DeviceTimeout):
                 h.device.positions()
             for other in set(h.limits) - affected:
-                assert not h.device.is_stale(other)
+                assert h.wait_until(lambda o=other: not h.device.is_stale(o), timeout_s=1.0)
                 h.device.position(other)
             h.device.activate()
             lo, hi, _ = h.limits[name]

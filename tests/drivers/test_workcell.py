@@ -115,16 +115,24 @@ def test_moves_outside_the_profile_limits_are_refused_before_anything_moves(sim:
         sim.joints.bus_for("l_elbow")
 
 
-def test_camera_faults_from_the_profile_reach_the_driver():
-    wc = open_workcell("sim", sim_options={"renderer": "tiny", "faults": {"cameras": {"drop_rate": 0.3}}})
+def test_faults_set_in_the_profile_reach_every_emulator_and_the_drivers_notice():
+    faults = {"cameras": {"drop_rate": 0.3}, "can": {"frame_loss": 0.05}, "katana": {"corrupt_byte_rate": 0.01}}
+    wc = open_workcell("sim", sim_options={"renderer": "tiny", "faults": faults})
     try:
         for _ in range(20):
             wc.stereo.release(wc.stereo.grab_pair(timeout_s=1.0, latest=False))
+        for _ in range(40):
+            wc.placer.read_positions_enc()  # raw encoders: readable before calibration
+            wc.clock.sleep(0.01)
+            wc.joints.positions()
         counts = wc.host.fault_counts()
         assert counts["cameras.left"]["dropped_fault"] > 0
         report = wc.stereo.report()
         assert report["left"]["sequence_gaps"] >= counts["cameras.left"]["dropped_fault"] - 1
         assert wc.stereo.stats.max_abs_skew_s <= wc.profile.stereo.max_skew_s
+        assert counts["joints.head"]["frames_lost"] > 0
+        assert counts["placer"]["corrupted_bytes"] > 0
+        assert wc.placer.stats.retries > 0  # the driver saw the corruption and asked again
     finally:
         wc.close()
     assert all(d.state is DeviceState.DISCONNECTED for d in wc.devices().values())
@@ -218,20 +226,24 @@ def test_a_bad_host_entry_point_is_one_clear_error():
         open_workcell(p)
 
 
+STARTED_HOSTS: list[FakeHost] = []
+
+
+def remembered_host(profile, options):
+    host = FakeHost(options)
+    STARTED_HOSTS.append(host)
+    return host
+
+
 def test_a_failing_device_closes_everything_opened_before():
-    hosts = []
-
-    def remember(profile, options):
-        h = FakeHost(options)
-        hosts.append(h)
-        return h
-
-    sys.modules[__name__].remember_host = remember
-    text = CAMERAS_ONLY.replace("fake_host", "remember_host").replace('node = "${sim.camera_right}"', 'node = "absent"')
+    STARTED_HOSTS.clear()
+    text = CAMERAS_ONLY.replace("fake_host", "remembered_host")
+    text = text.replace('node = "${sim.camera_right}"', 'node = "absent"')
     p = parse_profile(text, path=Path("c.toml"))
     with pytest.raises(DeviceError, match="no video node 'absent'"):
         open_workcell(p)
-    assert hosts and hosts[0].closed
+    assert len(STARTED_HOSTS) == 1 and STARTED_HOSTS[0].closed
+    assert not STARTED_HOSTS[0].cams["left"].is_connected
 
 
 def test_open_workcell_refuses_a_clock_for_a_simulated_profile():

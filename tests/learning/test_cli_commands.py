@@ -26,7 +26,8 @@ def folder(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("data") / "synthetic"
     ds = synthetic_dataset(n=200, n_rp=20, seed=2, reachable_centre=(0.35, -0.15, -0.70))
     ds.diagnostics = {"stereo_skew_s": np.zeros(len(ds))}
-    write_dataset(path, ds, {"frame": "root", "source": "synthetic"})
+    write_dataset(path, ds, {"frame": "root", "source": "synthetic", "instance_seed": 5,
+                             "robot_instance": {"joint_offsets_deg": {"neck_pitch": 1.2}}})
     return path
 
 
@@ -62,6 +63,7 @@ def test_cli_train_and_evaluate_paper_recipe(folder, tmp_path, capsys):
         assert (out / name).is_file(), name
     loc = Localiser.load(out / "model.json")
     assert loc.meta["split"] == {"kind": "random", "seed": 3, "test_fraction": 0.2}
+    assert loc.meta["robot"]["instance_seed"] == 5 and len(loc.meta["robot"]["instance_fingerprint"]) == 16
     assert "paper, random split" in capsys.readouterr().out
 
     ev = tmp_path / "eval"

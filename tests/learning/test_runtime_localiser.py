@@ -169,3 +169,25 @@ def test_runtime_imports_and_runs_without_torch(tmp_path):
     out = json.loads(res.stdout)
     assert out["heavy"] == []
     np.testing.assert_allclose(out["mean"], Localiser.load(path).predict(np.array(x)), atol=1e-14)
+
+
+def test_runtime_threaded_batches_equal_serial():
+    model = paper_like_model(8, members=3)
+    x = inside_features(20000)
+    one = Localiser.from_model(model, threads=1)
+    two = Localiser.from_model(model, threads=2)
+    assert one._chunk_rows * 8 <= len(x)  # enough chunks for the threaded path
+    assert np.array_equal(one.predict_members(x), two.predict_members(x))
+    np.testing.assert_allclose(two.predict(x), reference_members(model, x).mean(axis=1), atol=1e-12)
+
+
+def test_runtime_refuses_another_robot():
+    from calibrationless.modelfile import ModelFileError
+
+    model = paper_like_model(9)
+    model.meta = {"robot": {"profile": "sim", "instance_seed": 7}}
+    loc = Localiser.from_model(model)
+    loc.check_robot(profile="sim", instance_seed=7)
+    loc.check_robot(instance_fingerprint="abc")  # not recorded: nothing to compare
+    with pytest.raises(ModelFileError, match="trained on robot instance_seed 7, this robot has 8"):
+        loc.check_robot(profile="sim", instance_seed=8)

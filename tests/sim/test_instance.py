@@ -37,7 +37,7 @@ def test_sampled_differences_have_the_real_robot_sizes():
         assert len(errs) == 17 and np.all(np.abs(errs) <= 0.004) and 0.0005 < np.std(errs) < 0.004
         for eye, cam in inst.true_cameras().items():
             assert abs(cam.fx_px / kin.NOMINAL_CAMERA.fx_px - 1.0) < 0.06, eye
-            assert 10.0 <= math.hypot(cam.cx_px - 320.0, cam.cy_px - 240.0) <= 35.0
+            assert 10.0 <= math.hypot(cam.cx_px - 320.0, cam.cy_px - 240.0) <= 45.0
             assert -0.36 < cam.k1 < -0.28 and 0.06 < cam.k2 < 0.10
         nominal_base = kin.NOMINAL_LAYOUT.root_T_katana_base()
         true_base = inst.true_placer_base()

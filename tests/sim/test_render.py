@@ -8,7 +8,7 @@ import pytest
 
 from drivers import kinematics as kin
 from sim_devices.instance import RobotInstance
-from sim_devices.render import RenderError, StereoRenderer, opengl_projection, plan_canvas
+from sim_devices.render import RenderError, StereoRenderer, measure_render_pair_ms, opengl_projection, plan_canvas
 from sim_devices.world import World
 
 POSE = {"neck_pitch": -25.0, "eyes_tilt": -18.0, "eyes_vergence": 12.0}
@@ -144,8 +144,8 @@ def test_fronto_parallel_square_lands_on_the_predicted_pixel(renderer):
 
 
 def test_parallel_rendering_gives_the_same_pair(world):
-    seq = StereoRenderer(world, noise_std=0.0)
-    with StereoRenderer(world, noise_std=0.0, parallel=True) as par:
+    seq = StereoRenderer(world, noise_std=2.0, seed=3)
+    with StereoRenderer(world, noise_std=2.0, seed=3, parallel=True) as par:
         a, b = seq.render_pair(), par.render_pair()
         np.testing.assert_array_equal(a.left, b.left)
         np.testing.assert_array_equal(a.right, b.right)
@@ -168,3 +168,10 @@ def test_renderer_can_be_switched_and_is_recorded():
         u, v, n = red_centroid(r.render_eye("left"))
         expected = block_centre_px(w, r.cameras["left"], "left")
         assert n > 300 and np.hypot(u - expected[0], v - expected[1]) < 3.0
+
+
+def test_measure_render_pair_ms_reports_the_renderer():
+    d = measure_render_pair_ms("tiny", n=2, warmup=0)
+    assert d["renderer"] == "tiny" and d["parallel"] is False and d["n"] == 2
+    assert 0 < d["min_ms"] <= d["median_ms"] <= d["p90_ms"] and d["cpu_ms"] > 0
+    assert d["canvas"][0] >= 640 and d["canvas"][1] >= 480

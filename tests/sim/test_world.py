@@ -11,7 +11,7 @@ from drivers import kinematics as kin
 from drivers.base import ManualClock
 from sim_devices.instance import RobotInstance
 from sim_devices.models import build
-from sim_devices.world import ROOT_T_KATANA_BASE_NOMINAL, World, WorkspaceError, WorldError
+from sim_devices.world import ROOT_T_KATANA_BASE_NOMINAL, WorkspaceError, World, WorldError
 
 
 @pytest.fixture(scope="module")
@@ -177,7 +177,27 @@ def test_distances_and_contacts():
         assert w.true_min_distances()["placer-table"] < 0.01
         w.clear_placer_collision()
         assert not w.placer_collided
+        # once cleared, the arm can back out of the contact it is in
+        n_events = len(w.contact_events)
+        w.placer.set_joint_target_deg("katana_m2", start["katana_m2"])
+        w.clock.advance(2.0)
+        assert w.placer.joint_position_deg("katana_m2") == pytest.approx(start["katana_m2"])
+        assert not w.placer_collided and len(w.contact_events) == n_events
+        assert w.true_min_distances()["placer-table"] > 0.0
         # the humanoid's hand pushed into the placer's block is a humanoid-placer contact
         w.set_placer_motors_deg(kin.KATANA_PARK_DEG)
         w.place_block_root(w.true_palm_position_root() + np.array([0.0, 0.0, 0.0]), check_workspace=False)
         assert any({ct.body_a, ct.body_b} == {"humanoid", "placer"} for ct in w.true_contacts())
+
+
+def test_arm_down_pose_keeps_the_hand_out_of_the_placer_workspace():
+    with World(RobotInstance.sample(2), humanoid_pose_deg=kin.HUMANOID_ARM_DOWN_DEG) as w:
+        rng = np.random.default_rng(0)
+        lo, hi = np.array(w.layout.block_workspace_min_m), np.array(w.layout.block_workspace_max_m)
+        assert w.true_min_distances()["arm-body"] > 0.0
+        for _ in range(60):
+            try:
+                w.place_block_root(rng.uniform(lo, hi))
+            except WorkspaceError:
+                continue
+            assert w.true_min_distances()["humanoid-placer"] > 0.0

@@ -409,3 +409,34 @@ def test_close_is_idempotent_and_final(rig):
     with pytest.raises(NotConnectedError):
         rig.bus.stop()
     assert not math.isnan(rig.clock.now())
+
+
+def test_receive_path_takes_any_frame():
+    """Random frames (any id, length, flags) are decoded, counted or ignored; nothing else happens."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    r = make_rig()
+    try:
+
+        @settings(max_examples=400, deadline=None)
+        @given(st.integers(0, 0x1FFFFFFF), st.binary(max_size=8), st.booleans(), st.booleans(), st.booleans())
+        def feed(can_id, data, extended, remote, error):
+            msg = can.Message(
+                arbitration_id=can_id if extended else can_id & 0x7FF,
+                data=data,
+                is_extended_id=extended,
+                is_remote_frame=remote,
+                is_error_frame=error,
+                check=False,
+            )
+            r.bus._handle(msg, r.clock.now())
+
+        feed()
+        s = r.bus.stats
+        assert s["frames_received"] == (
+            s["broadcasts"] + s["replies"] + s["malformed"] + s["frames_ignored"] + s["error_frames"]
+        )
+        assert s["malformed"] > 0 and s["error_frames"] > 0
+    finally:
+        r.close()

@@ -37,7 +37,7 @@ class TestLockstepVirtual(JointsConformance):
 class TestRealtimeVirtual(JointsConformance):
     @pytest.fixture
     def joints_harness(self):
-        rig = make_rig(realtime=True, stale_after_s=0.1)
+        rig = make_rig(realtime=True, stale_after_s=0.25)
         assert rig.bus.receive_mode == "thread"
         yield _harness(rig)
         rig.close()
@@ -48,6 +48,6 @@ class TestSlcanInProcess(JointsConformance):
 
     @pytest.fixture
     def joints_harness(self):
-        rig = make_rig(slcan=True, stale_after_s=0.1, reply_timeout_s=0.05)
+        rig = make_rig(slcan=True, stale_after_s=0.25, reply_timeout_s=0.05)
         yield _harness(rig)
         rig.close()

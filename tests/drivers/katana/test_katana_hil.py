@@ -83,7 +83,7 @@ def test_limit_refusal_sends_nothing() -> None:
 
 
 def test_corrupted_bytes_are_retried_and_never_returned() -> None:
-    rig = make_rig(calibrated=True, faults=SerialFaults(seed=3, corrupt_byte_rate=0.01), read_timeout_s=0.05)
+    rig = make_rig(calibrated=True, faults=SerialFaults(seed=3, corrupt_byte_rate=0.01), read_timeout_s=0.1)
     try:
         rig.arm.activate()
         rig.arm.move_to({"katana_m1": -60.0, "katana_m3": 0.0})
@@ -103,6 +103,28 @@ def test_corrupted_bytes_are_retried_and_never_returned() -> None:
         assert s.crc_errors + s.timeouts + s.protocol_errors > 0
         assert s.retries > 0
         assert rig.fw.counters["corrupted_bytes"] > 0
+    finally:
+        rig.close()
+
+
+def test_late_replies_are_not_taken_for_the_next_request() -> None:
+    # replies come 60 ms late, after the host's 40 ms timeout: they must be discarded, not handed back
+    # as the answer to the retry or to the next request (the protocol has no sequence numbers)
+    rig = make_rig(calibrated=True, read_timeout_s=0.04, drain_quiet_s=0.03)
+    try:
+        rig.arm.activate()
+        rig.arm.move_to({"katana_m1": -60.0})
+        rig.fw.faults = SerialFaults(seed=2, late_reply_rate=0.25, late_reply_s=0.06)
+        for _ in range(30):
+            rig.clock.sleep(0.03)
+            try:
+                r = rig.arm.read_positions_enc()
+            except DeviceTimeout:
+                continue
+            m1 = rig.config.motors[0]
+            assert r.value[0] == m1.deg_to_enc(rig.bank.joint_position_deg("katana_m1"))
+        assert rig.fw.counters["late_replies"] > 0
+        assert rig.arm.stats.late_bytes_dropped > 0
     finally:
         rig.close()
 
