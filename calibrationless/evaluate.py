@@ -263,6 +263,12 @@ def run_experiment(
 # figures
 
 
+def _have_matplotlib() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("matplotlib") is not None
+
+
 def _pyplot():
     import matplotlib
 
@@ -391,6 +397,10 @@ def write_report(
     """``out_dir/report.md`` and its PNG figures; returns the path of report.md."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    figures = _have_matplotlib()
+    notes = list(notes)
+    if not figures:
+        notes.append("Figures need matplotlib (the 'plots' extra: pip install '.[plots]'); this report has none.")
     lines = [f"# {title}", ""]
     lines += _data_notes(dataset)
     lines.append("")
@@ -451,7 +461,7 @@ def write_report(
                 lines.append(f"| {key} X/Y/Z | " + " / ".join(_fmt(evaluation[key][a], 3) for a in AXES) + " |")
         lines.append("")
 
-    if sweep is not None:
+    if sweep is not None and figures:
         fig4 = plot_hidden_sweep(sweep, out / "fig4_hidden_sweep.png")
         best_i = int(np.argmin(sweep["mean_mm"]))
         lines += [
@@ -465,7 +475,7 @@ def write_report(
             "",
         ]
 
-    shown = [r for r in results if r.truth_m is not None and r.pred_m is not None]
+    shown = [r for r in results if r.truth_m is not None and r.pred_m is not None] if figures else []
     if shown:
         lines += ["## Fig. 5: per-sample estimates, sorted by location", ""]
         for r in shown:

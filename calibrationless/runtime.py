@@ -260,6 +260,59 @@ def _plan(heads: list[_Head], single: bool, dtype: np.dtype) -> list[_Group]:
     return groups
 
 
+class _MeanPath:
+    """The single-vector path with the ensemble mean folded into the last layer.
+
+    When every output comes from one group whose last layer is linear, the mean over members
+    (and the reordering of columns to axes) is a fixed linear map of that layer's outputs, so it
+    is folded into the layer's weights: the last product yields the three mean coordinates.
+    """
+
+    def __init__(self, group: _Group, avg: np.ndarray) -> None:
+        self.acts = group.acts
+        n = len(group.acts)
+        if group.mode == "block":
+            self.mode = "block"
+            self.weights = list(group.weights[:-1]) + [np.ascontiguousarray(group.weights[-1] @ avg)]
+            self.biases = list(group.biases[:-1]) + [group.biases[-1] @ avg]
+        else:
+            self.mode = "stack"
+            self.n_heads = group.n_heads
+            w_last, b_last = group.weights[-1], group.biases[-1][:, 0, :]  # (G, h, o), (G, o)
+            o = w_last.shape[2]
+            per_head = [avg[g * o : (g + 1) * o] for g in range(group.n_heads)]
+            self.w0_cat, self.b0_cat = group.w0_cat, group.b0_cat
+            self.mid = list(zip(group.weights[1:-1], group.biases[1:-1], group.acts[1:-1], strict=True))
+            self.w_last = np.ascontiguousarray(np.concatenate([w_last[g] @ per_head[g] for g in range(group.n_heads)]))
+            self.b_last = sum(b_last[g] @ per_head[g] for g in range(group.n_heads))
+        self.n_layers = n
+
+    def forward_one(self, x: np.ndarray) -> np.ndarray:
+        if self.mode == "block":
+            h = x
+            for w, b, a in zip(self.weights, self.biases, self.acts, strict=True):
+                h = h @ w
+                h += b
+                if a == "tanh":
+                    np.tanh(h, out=h)
+                elif a != "linear":
+                    h = _apply_act(a, h)
+            return h
+        h = x @ self.w0_cat
+        h += self.b0_cat
+        h = _apply_act(self.acts[0], h)
+        if self.mid:
+            h = h.reshape(self.n_heads, 1, -1)
+            for w, b, a in self.mid:
+                h = np.matmul(h, w)
+                h += b
+                h = _apply_act(a, h)
+            h = h.reshape(-1)
+        y = h @ self.w_last
+        y += self.b_last
+        return y
+
+
 def compile_heads(
     members: list[list[MLPHead]],
     affine_in: tuple[np.ndarray, np.ndarray] | None,
@@ -402,6 +455,15 @@ class Localiser:
             model.members, affine, out_scale, out_offset, single=False, dtype=self._dtype
         )
         self._groups1, self._perm1 = compile_heads(model.members, affine, out_scale, out_offset, single=True)
+        # single-vector path: columns -> mean per axis as one (columns, 3) map, folded where possible
+        n_cols = 3 * self.n_members
+        order = np.arange(n_cols) if self._perm1 is None else self._perm1
+        avg = np.zeros((n_cols, 3))
+        avg[order, np.arange(n_cols) % 3] = 1.0 / self.n_members
+        self._avg1 = avg
+        g0 = self._groups1[0]
+        foldable = len(self._groups1) == 1 and g0.acts[-1] == "linear" and g0.post_scale is None
+        self._mean1 = _MeanPath(g0, avg) if foldable else None
         widest = max(g.macs_per_row() for g in self._groups)
         self._chunk_rows = int(np.clip(_CHUNK_MAC // widest, _CHUNK_ROWS_MIN, _CHUNK_ROWS_MAX))
 
@@ -526,13 +588,11 @@ class Localiser:
             raise ValueError(f"features: expected shape ({self.n_features},), got {x.shape}")
         if self._transform is not None:
             x = np.asarray(self._transform(x.reshape(1, -1), self.model.scaling), dtype=np.float64)[0]
+        if self._mean1 is not None:
+            return self._mean1.forward_one(x)
         groups = self._groups1
         cols = groups[0].forward_one(x) if len(groups) == 1 else np.concatenate([g.forward_one(x) for g in groups])
-        if self._perm1 is not None:
-            cols = cols[self._perm1]
-        if self.n_members == 1:
-            return cols
-        return cols.reshape(self.n_members, 3).mean(axis=0)
+        return cols @ self._avg1
 
     def predict_with_uncertainty(self, features) -> tuple[np.ndarray, np.ndarray]:
         """Ensemble mean and spread (standard deviation over members), both (N, 3) metres."""

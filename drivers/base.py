@@ -36,6 +36,10 @@ class DeviceFault(DeviceError):
     """The device reports a fault (crash, bus-off, hardware error) or is in the FAULT state."""
 
 
+class StaleReadingError(DeviceTimeout):
+    """A reading is missing or older than the allowed age: never handed back as if fresh."""
+
+
 class LimitError(DeviceError):
     """A command lies outside the limits of the device profile and was refused."""
 

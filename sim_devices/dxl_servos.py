@@ -93,6 +93,13 @@ class DxlFaults:
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"DxlFaults.{name} must be within [0, 1], got {v}")
 
+    @classmethod
+    def from_dict(cls, table: dict, where: str = "faults.dxl") -> DxlFaults:
+        """From a profile table (``[sim.faults.dxl]``); errors name the field."""
+        from sim_devices.katana_fw import _fault_kwargs
+
+        return cls(**_fault_kwargs(cls, table, where))
+
 
 class _Servo:
     def __init__(self, spec: DxlServoSpec, plant: JointPlant, baudrate: int, clock: Clock) -> None:

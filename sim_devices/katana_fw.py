@@ -81,6 +81,42 @@ class SerialFaults:
         if self.crash_motor is not None and not 1 <= self.crash_motor <= codec.N_MOTORS:
             raise ValueError(f"SerialFaults.crash_motor must be 1..6 or None, got {self.crash_motor}")
 
+    @classmethod
+    def from_dict(cls, table: dict, where: str = "faults.katana") -> SerialFaults:
+        """From a profile table (``[sim.faults.katana]``); errors name the field."""
+        return cls(**_fault_kwargs(cls, table, where))
+
+
+def _fault_kwargs(cls, table: dict, where: str) -> dict:
+    import dataclasses
+
+    if not isinstance(table, dict):
+        raise ValueError(f"{where}: must be a table, got {type(table).__name__}")
+    types = {f.name: str(f.type) for f in dataclasses.fields(cls)}
+    out = {}
+    for key, value in table.items():
+        if key not in types:
+            raise ValueError(f"{where}.{key}: unknown field (known: {', '.join(types)})")
+        kind = types[key]
+        if "tuple" in kind:
+            if not isinstance(value, (list, tuple)):
+                raise ValueError(f"{where}.{key}: must be a list, got {value!r}")
+            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
+        elif value is None and "None" in kind:
+            pass
+        elif "float" in kind:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{where}.{key}: must be a number, got {value!r}")
+            value = float(value)
+        elif "int" in kind and (isinstance(value, bool) or not isinstance(value, int)):
+            raise ValueError(f"{where}.{key}: must be an integer, got {value!r}")
+        out[key] = value
+    try:
+        cls(**out)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    return out
+
 
 @dataclass(frozen=True)
 class KatanaFirmwareConfig:

@@ -42,6 +42,8 @@ from calibrationless.features import (
 from calibrationless.vision import Detection, DetectionStatus, Detector, RedBlockDetector
 from drivers import kinematics as kin
 from sim_devices.instance import RobotInstance
+from sim_devices.render import RenderError, StereoRenderer
+from sim_devices.world import WorkspaceError, World
 
 log = logging.getLogger(__name__)
 
@@ -150,6 +152,7 @@ class SamplerConfig:
     encoder_noise_ticks: float = 1.0  # normal noise before quantisation
     image_noise_std: float = 2.0  # renderer sensor noise (grey levels)
     max_attempts_per_sample: int = 20  # an RP that yields no sample in this many poses is replaced
+    parallel: bool = False  # render the right eye in a worker process (same pixels, faster on 2 cores)
 
     def workspace(self, layout: kin.WorkcellLayout) -> tuple[np.ndarray, np.ndarray]:
         lo = np.asarray(self.workspace_min_m if self.workspace_min_m is not None else layout.block_workspace_min_m)
@@ -392,9 +395,6 @@ def run_sampler(
     progress: bool = True,
 ) -> SamplerReport:
     """Render ``config.samples`` samples on ``instance`` and write them as a dataset folder."""
-    from sim_devices.render import StereoRenderer
-    from sim_devices.world import WorkspaceError, World
-
     layout = instance.layout
     config.validate(layout)
     out_dir = Path(out_dir)
@@ -418,13 +418,18 @@ def run_sampler(
 
     t_start = time.perf_counter()
     world = World(instance=instance)
+    renderer = None
     try:
-        renderer = StereoRenderer(
-            world,
-            renderer=config.renderer,
-            noise_std=config.image_noise_std,
-            seed=int(render_seq.generate_state(1)[0]),
-        )
+        try:
+            renderer = StereoRenderer(
+                world,
+                renderer=config.renderer,
+                noise_std=config.image_noise_std,
+                seed=int(render_seq.generate_state(1)[0]),
+                parallel=config.parallel,
+            )
+        except RenderError as exc:
+            raise SamplerError(f"renderer '{config.renderer}': {exc}") from None
         default_workspace = config.workspace_min_m is None and config.workspace_max_m is None
         scaling = sim_scaling(lo, hi, name="sim" if default_workspace else "sim-custom")
         meta = {
@@ -478,8 +483,8 @@ def run_sampler(
                         pair = renderer.render_pair()
                         render_s += time.perf_counter() - t0
                         renders += 1
-                        left = detector.detect(pair.left_bgr)
-                        right = detector.detect(pair.right_bgr)
+                        left = detector.detect(pair.left)
+                        right = detector.detect(pair.right)
                         reason = _reject_reason(left, right)
                         if reason is None:
                             break
@@ -547,5 +552,7 @@ def run_sampler(
             elapsed_s=elapsed,
         )
     finally:
+        if renderer is not None:
+            renderer.close()
         world.close()
 

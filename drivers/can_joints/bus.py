@@ -56,6 +56,7 @@ from drivers.base import (
     NotConnectedError,
     ProtocolError,
     Reading,
+    StaleReadingError,
 )
 from drivers.can_joints import codec
 from drivers.can_joints.codec import Command, ControlMode, PollingReply, PollingRequest, PositionBroadcast
@@ -84,10 +85,6 @@ def nothing_waiting(bus: can.BusABC) -> bool:
     """
     q = getattr(bus, "queue", None)
     return isinstance(q, queue.Queue) and q.empty()
-
-
-class StaleReadingError(DeviceTimeout):
-    """A joint's latest position is missing or older than the allowed age."""
 
 
 class ConfigError(ValueError):

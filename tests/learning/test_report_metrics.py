@@ -84,3 +84,13 @@ def test_report_metrics_json_is_strict(tmp_path):
     path = write_metrics(tmp_path / "m.json", {"a": math.nan, "b": np.float64(2.5), "c": [np.int64(3)],
                                                "_private": object()})
     assert json.loads(path.read_text()) == {"a": None, "b": 2.5, "c": [3]}
+
+
+def test_report_without_matplotlib_still_writes_the_tables(tmp_path, monkeypatch):
+    import calibrationless.evaluate as ev
+
+    monkeypatch.setattr(ev, "_have_matplotlib", lambda: False)
+    path = write_report(tmp_path, [_result("paper", "random", np.random.default_rng(1))])
+    text = path.read_text()
+    assert "Table III" in text and "'plots' extra" in text
+    assert not list(tmp_path.glob("*.png"))

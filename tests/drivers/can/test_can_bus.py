@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
-import math
 import tomllib
 
 import can
 import pytest
 from can_rig import TEST_JOINTS, make_rig, new_channel
 
-from drivers.base import DeviceFault, DeviceState, DeviceTimeout, LimitError, ManualClock, NotConnectedError
+from drivers.base import (
+    DeviceError,
+    DeviceFault,
+    DeviceState,
+    DeviceTimeout,
+    LimitError,
+    ManualClock,
+    NotConnectedError,
+)
 from drivers.can_joints import (
     CanJointsConfig,
     ConfigError,
@@ -114,7 +121,7 @@ def test_head_torso_config():
 
 def test_unknown_interface_is_a_clear_error():
     cfg = CanJointsConfig(joints=TEST_JOINTS, interface="no-such-interface", channel="x")
-    with pytest.raises(Exception) as info:
+    with pytest.raises(DeviceError) as info:
         JointBus(cfg, ManualClock()).connect()
     assert "no-such-interface" in str(info.value)
 
@@ -209,7 +216,7 @@ def test_inhibit_refuses_and_stops(rig):
 
 def test_position_direct_streaming(rig):
     rig.bus.activate()
-    with pytest.raises(Exception, match="DIRECT"):
+    with pytest.raises(DeviceError, match="DIRECT"):
         rig.bus.move_direct({"neck_pitch": 5.1})
     rig.bus.set_control_mode(ControlMode.DIRECT, ["neck_pitch"])
     # a 10 deg jump in one step implies 1000 deg/s: refused, nothing sent
@@ -408,7 +415,8 @@ def test_close_is_idempotent_and_final(rig):
     rig.bus.close()
     with pytest.raises(NotConnectedError):
         rig.bus.stop()
-    assert not math.isnan(rig.clock.now())
+    with pytest.raises(NotConnectedError):
+        rig.bus.is_stale("neck_pitch")
 
 
 def test_receive_path_takes_any_frame():

@@ -1,0 +1,128 @@
+"""Serial-driver figures for ``bench drivers``: Katana position-read round trip, Dynamixel sync read.
+
+Both drivers run against their emulators over real pseudo-terminals. A pty has no baud rate, so the
+emulators pace their bytes on the wall clock at the configured rate (57600 baud for the Katana, 1
+Mbaud for the servos): what is measured on top of the wire time is the driver's own overhead (and
+the emulator's reaction time).
+
+* ``katana_read_rtt_ratio``: median round trip of one ``'N' 3`` exchange (``KatanaArm.read_positions_enc``:
+  request 8 bytes, reply 15 bytes) divided by its wire time, 23 x 10 bits / 57600 baud = 3.99 ms.
+* ``dxl_sync_read_6_ms``: median time of one sync read of Present Position from 6 servos through
+  ``DynamixelJoints.poll`` (request 20 bytes, 6 status packets of 15 bytes: 1.1 ms on the wire).
+  The same read through the SDK's own ``GroupSyncRead`` and stock ``PortHandler`` is the baseline.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+from drivers.base import ManualClock
+from drivers.dynamixel import DxlJointSpec, DynamixelConfig, DynamixelJoints
+from drivers.katana import KatanaArm, KatanaConfig
+from sim_devices.dxl_servos import DxlServoChain, servo_specs_from_config
+from sim_devices.katana_fw import KatanaFirmware, KatanaFirmwareConfig, katana_servo_bank
+from sim_devices.plant import ServoBank
+
+KATANA_BAUD = 57600
+KATANA_READ_BYTES = 8 + 15  # 'N' 3 request + reply (with CRC)
+DXL_BAUD = 1_000_000
+HEAD = ("neck_pitch", "neck_roll", "neck_yaw", "eyes_tilt", "eyes_version", "eyes_vergence")
+
+
+def _stats_ms(samples_s: list[float]) -> tuple[float, float]:
+    ordered = sorted(samples_s)
+    return statistics.median(ordered) * 1e3, ordered[int(0.9 * (len(ordered) - 1))] * 1e3
+
+
+def bench_katana(quick: bool = False) -> dict:
+    """Median 'N' 3 round trip of the Katana driver over a paced pty, and its ratio to the wire time."""
+    n = 200 if quick else 1000
+    clock = ManualClock()
+    fw = KatanaFirmware(katana_servo_bank(), clock, config=KatanaFirmwareConfig(calibrated=True, pace=True))
+    fw.start()
+    arm = KatanaArm(KatanaConfig(port=fw.port, assume_calibrated=True), clock)
+    try:
+        arm.connect()
+        for _ in range(20):  # warm up
+            arm.read_positions_enc()
+        samples = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            arm.read_positions_enc()
+            samples.append(time.perf_counter() - t0)
+        retries = arm.stats.retries
+    finally:
+        arm.close()
+        fw.close()
+    wire_ms = KATANA_READ_BYTES * 10 / KATANA_BAUD * 1e3
+    median_ms, p90_ms = _stats_ms(samples)
+    return {
+        "katana_read_rtt_ratio": median_ms / wire_ms,
+        "katana_read_rtt_ms": median_ms,
+        "katana_read_rtt_p90_ms": p90_ms,
+        "katana_read_wire_ms": wire_ms,
+        "katana_reads": n,
+        "katana_retries": retries,
+    }
+
+
+def bench_dxl(quick: bool = False) -> dict:
+    """Median sync read of 6 emulated servos at 1 Mbaud through the driver, and through the bare SDK."""
+    from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, PacketHandler, PortHandler
+
+    n = 300 if quick else 2000
+    clock = ManualClock()
+    bank = ServoBank()
+    for name in HEAD:
+        bank.add_joint(name, 0.0, 276.0, 3000.0, -180.0, 180.0)
+    cfg = DynamixelConfig(
+        port="-", baudrate=DXL_BAUD,
+        joints={name: DxlJointSpec(i + 1, -40.0, 40.0, 150.0) for i, name in enumerate(HEAD)},
+    )
+    chain = DxlServoChain(bank, clock, servo_specs_from_config(cfg), baudrate=DXL_BAUD, pace=True).start()
+    cfg.port = chain.port
+    bus = DynamixelJoints(cfg, clock)
+    out: dict = {}
+    try:
+        bus.connect()  # writes Return Delay Time 0 to every servo
+        for _ in range(20):
+            bus.poll()
+        samples = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            bus.poll()
+            samples.append(time.perf_counter() - t0)
+        median_ms, p90_ms = _stats_ms(samples)
+        out.update(dxl_sync_read_6_ms=median_ms, dxl_sync_read_6_p90_ms=p90_ms, dxl_sync_reads=n,
+                   dxl_lost_readings=int(bus.stats["lost_readings"]))
+        bus.close()
+        # baseline: the SDK's own GroupSyncRead on its stock (spinning) PortHandler
+        port = PortHandler(chain.port)
+        port.openPort()
+        group = GroupSyncRead(port, PacketHandler(2.0), 132, 4)
+        for i in range(1, 7):
+            group.addParam(i)
+        samples = []
+        failures = 0
+        for _ in range(n):
+            t0 = time.perf_counter()
+            if group.txRxPacket() != COMM_SUCCESS:
+                failures += 1
+            samples.append(time.perf_counter() - t0)
+        port.closePort()
+        out.update(dxl_sdk_group_sync_read_6_ms=_stats_ms(samples)[0], dxl_sdk_group_failures=failures)
+    finally:
+        bus.close()
+        chain.close()
+    out["dxl_sync_read_6_wire_ms"] = (14 + 6 + 6 * 15) * 10 / DXL_BAUD * 1e3
+    return out
+
+
+if __name__ == "__main__":
+    import sys
+
+    quick = "--quick" in sys.argv
+    res = {**bench_katana(quick), **bench_dxl(quick)}
+    for key, value in res.items():
+        print(f"{key:36s} {value:10.3f}" if isinstance(value, float) else f"{key:36s} {value:10d}")
