@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from drivers.base import Clock, ProtocolError
 from drivers.dynamixel import control_table as ct
 from drivers.dynamixel import protocol as p2
+from sim_devices.katana_fw import fault_kwargs
 from sim_devices.plant import JointPlant
 
 log = logging.getLogger(__name__)
@@ -96,9 +97,7 @@ class DxlFaults:
     @classmethod
     def from_dict(cls, table: dict, where: str = "faults.dxl") -> DxlFaults:
         """From a profile table (``[sim.faults.dxl]``); errors name the field."""
-        from sim_devices.katana_fw import _fault_kwargs
-
-        return cls(**_fault_kwargs(cls, table, where))
+        return cls(**fault_kwargs(cls, table, where))
 
 
 class _Servo:

@@ -44,7 +44,7 @@ import threading
 import time
 import tty
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from drivers.base import Clock, ProtocolError
 from drivers.katana import codec
@@ -84,15 +84,14 @@ class SerialFaults:
     @classmethod
     def from_dict(cls, table: dict, where: str = "faults.katana") -> SerialFaults:
         """From a profile table (``[sim.faults.katana]``); errors name the field."""
-        return cls(**_fault_kwargs(cls, table, where))
+        return cls(**fault_kwargs(cls, table, where))
 
 
-def _fault_kwargs(cls, table: dict, where: str) -> dict:
-    import dataclasses
-
+def fault_kwargs(cls, table: dict, where: str) -> dict:
+    """Checked keyword arguments for a frozen fault dataclass from a profile table."""
     if not isinstance(table, dict):
         raise ValueError(f"{where}: must be a table, got {type(table).__name__}")
-    types = {f.name: str(f.type) for f in dataclasses.fields(cls)}
+    types = {f.name: str(f.type) for f in fields(cls)}
     out = {}
     for key, value in table.items():
         if key not in types:

@@ -89,6 +89,10 @@ class ServoBank:
         s.position_deg = s.target_deg = min(max(float(position_deg), s.lower_deg), s.upper_deg)
         s.velocity_deg_s = 0.0
 
+    def set_joint_max_accel_deg_s2(self, name: str, accel_deg_s2: float) -> None:
+        """Change a joint's acceleration limit (a motor controller's parameter, e.g. Katana 'S' 4)."""
+        self._get(name).max_accel_deg_s2 = float(accel_deg_s2)
+
     def stop_joint(self, name: str) -> None:
         """Brake at the acceleration limit: the target becomes the nearest stopping point."""
         s = self._get(name)

@@ -219,6 +219,16 @@ def target_in_eyes(geom: kin.HumanoidGeometry, joints_deg: Mapping[str, float], 
     return out
 
 
+# Solved angles stay this far inside the limits, so that encoder noise on a joint at its limit
+# never reads outside the limits (which the fixed feature scaling would flag as extrapolation).
+_LIMIT_MARGIN_DEG = 0.05
+
+
+def _clamp(name: str, value_deg: float) -> float:
+    lo, hi = kin.HUMANOID_JOINT_LIMITS_DEG[name]
+    return float(min(max(value_deg, lo + _LIMIT_MARGIN_DEG), hi - _LIMIT_MARGIN_DEG))
+
+
 def _solve(
     geom: kin.HumanoidGeometry,
     joints: dict[str, float],
@@ -228,7 +238,6 @@ def _solve(
     h_deg: float = 0.05,
 ) -> dict[str, float]:
     """Gauss-Newton on ``residual(joints)`` over the named joints, clamped to the joint limits."""
-    lim = kin.HUMANOID_JOINT_LIMITS_DEG
     j = dict(joints)
     for _ in range(iterations):
         r = residual(j)
@@ -240,8 +249,7 @@ def _solve(
         step = np.linalg.lstsq(jac, -r, rcond=None)[0]
         step = np.clip(step, -20.0, 20.0)
         for c, name in enumerate(names):
-            lo, hi = lim[name]
-            j[name] = float(np.clip(j[name] + step[c], lo, hi))
+            j[name] = _clamp(name, j[name] + step[c])
         if np.max(np.abs(step)) < 1e-3:
             break
     return j
@@ -261,14 +269,13 @@ def look_at(
     version and vergence then centre the point in both eyes. All angles stay within the limits.
     """
     p = np.asarray(fixation_root, dtype=float).reshape(3)
-    lim = kin.HUMANOID_JOINT_LIMITS_DEG
-    j = {n: 0.0 for n in kin.HUMANOID_JOINT_NAMES}
+    j = {n: 0.0 for n in kin.TORSO_JOINT_NAMES + kin.HEAD_JOINT_NAMES}
     j.update(base_joints_deg)
     for n in ("neck_pitch", "neck_yaw", "eyes_tilt", "eyes_version"):
         j[n] = 0.0
     head = kin.head_center_pose(geom, j)[:3, 3]
     dist = float(np.linalg.norm(p - head))
-    j["eyes_vergence"] = float(np.clip(math.degrees(2.0 * math.atan2(0.034, max(dist, 1e-3))), *lim["eyes_vergence"]))
+    j["eyes_vergence"] = _clamp("eyes_vergence", math.degrees(2.0 * math.atan2(0.034, max(dist, 1e-3))))
 
     def cyclopean(jj: dict[str, float]) -> np.ndarray:
         e = target_in_eyes(geom, jj, p)
@@ -276,7 +283,7 @@ def look_at(
 
     full = _solve(geom, j, ("neck_pitch", "neck_yaw"), cyclopean)
     for n, jit in zip(("neck_pitch", "neck_yaw"), neck_jitter_deg, strict=True):
-        j[n] = float(np.clip(neck_share * full[n] + jit, *lim[n]))
+        j[n] = _clamp(n, neck_share * full[n] + jit)
     return _solve(geom, j, ("eyes_tilt", "eyes_version", "eyes_vergence"), lambda jj: target_in_eyes(geom, jj, p))
 
 

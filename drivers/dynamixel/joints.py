@@ -48,8 +48,9 @@ from drivers.base import (
     NotConnectedError,
     ProtocolError,
     Reading,
+    StaleReadingError,
 )
-from drivers.can_joints import ControlMode, StaleReadingError
+from drivers.can_joints import ControlMode
 from drivers.dynamixel import control_table as ct
 from drivers.dynamixel import protocol as p2
 
@@ -295,7 +296,7 @@ class DynamixelJoints(Device):
         """Hardware Error Status of the joints whose servo raised the alert bit."""
         return dict(self._hw_error)
 
-    # ------------------------------------------------------------ transport helpers
+    # ------------------------------------------------------------ transport
 
     def _require_port(self) -> PortHandler:
         if self._port is None:
@@ -352,7 +353,7 @@ class DynamixelJoints(Device):
         self._txrx(what, dxl_id, fn, addr, value & ((1 << (8 * size)) - 1))
 
     def _read(self, dxl_id: int, addr: int, size: int, what: str) -> int:
-        # readTxRx, not read4ByteTxRx: the SDK's helpers index the data of an error status (none) and crash
+        # readTxRx, not read4ByteTxRx: the SDK read*ByteTxRx index the data of an error status (none) and crash
         port = self._require_port()
         last = 0
         for attempt in range(self.config.retries + 1):

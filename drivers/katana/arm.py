@@ -126,7 +126,7 @@ class KatanaConfig:
     move_timeout_s: float = 60.0
     calibration_poll_s: float = 1.0
     calibration_timeout_s: float = 180.0
-    assume_calibrated: bool = False  # the controller was calibrated by an earlier session
+    assume_calibrated: bool = False  # the controller was calibrated since its last power-up
     name: str = "katana"
 
     def validate(self, where: str = "katana") -> KatanaConfig:

@@ -169,3 +169,12 @@ def test_inject_crash_of_one_motor() -> None:
     assert _status(fw) == (8, 8, 8, 8, 40, 8)
     with pytest.raises(ValueError):
         SerialFaults(corrupt_byte_rate=1.5)
+
+
+def test_faults_from_a_profile_table() -> None:
+    f = SerialFaults.from_dict({"seed": 4, "corrupt_byte_rate": 0.01, "crash_at_s": [30, 60]})
+    assert f.crash_at_s == (30, 60) and f.corrupt_byte_rate == 0.01
+    with pytest.raises(ValueError, match=r"sim\.faults\.katana\.drop_rate: unknown field"):
+        SerialFaults.from_dict({"drop_rate": 0.1}, where="sim.faults.katana")
+    with pytest.raises(ValueError, match="within"):
+        SerialFaults.from_dict({"drop_reply_rate": 2})

@@ -36,7 +36,7 @@ def test_byte_exact_exchange_on_the_wire() -> None:
         rig.close()
 
 
-def test_lockstep_session_values_match_the_plant() -> None:
+def test_lockstep_values_match_the_plant() -> None:
     rig = make_rig()
     try:
         arm = rig.arm
