@@ -37,7 +37,6 @@ import dataclasses
 import hashlib
 import logging
 import math
-import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -77,6 +76,8 @@ class Recipe:
     loss: str = "mse"  # torch engine: "mse" or "huber"
     huber_delta: float = 0.02  # in scaled target units ([-1, 1] over the target limits)
     lr_final: float = 1e-4  # torch engine: cosine decay from lr to lr_final
+    standardize: bool = False  # torch engine: train on standardised inputs/targets, folded back into the heads
+    input_noise: float = 0.0  # torch engine: std of Gaussian noise on standardised inputs while training
     notes: str = ""
 
     def to_dict(self) -> dict:
@@ -371,21 +372,38 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
     torch.manual_seed(seed)
     sizes = [d, *recipe.hidden, n_out]
     acts = [recipe.activation] * len(recipe.hidden) + [recipe.output_activation]
+    # Standardising inputs and targets (statistics of this training set) conditions the problem and
+    # makes one weight decay fit every input; the affine maps are folded into the first and last
+    # layers afterwards, so the heads read the transform's output and write the target scaling.
+    x_mu, x_sd = np.zeros(d), np.ones(d)
+    t_mu, t_sd = np.zeros(k), np.ones(k)
+    if recipe.standardize:
+        x_mu, x_sd = X.mean(axis=0), X.std(axis=0)
+        flat = x_sd < 1e-3  # (nearly) constant inputs: leave them as they are
+        x_mu[flat], x_sd[flat] = 0.0, 1.0
+        if recipe.output_activation == "linear":
+            t_mu, t_sd = T.mean(axis=0), np.maximum(T.std(axis=0), 1e-6)
     # float32 is twice as fast here and ample for training; the heads are handed over as float64
     dtype = torch.float32
     net = BatchedMLP(n_nets, sizes, acts, init=recipe.init, seed=seed, dtype=dtype)
-    xt = torch.as_tensor(X, dtype=dtype)
-    tt = torch.as_tensor(T, dtype=dtype)
+    xt = torch.as_tensor((X - x_mu) / x_sd, dtype=dtype)
+    tt = torch.as_tensor((T - t_mu) / t_sd, dtype=dtype)
+    delta = torch.as_tensor(recipe.huber_delta / t_sd, dtype=dtype)  # per axis, in the training units
     if recipe.per_axis:
         target = tt.T.repeat(members, 1).unsqueeze(-1)  # (n_nets, N, 1), net i learns axis i % k
+        delta = delta.repeat(members)[:, None, None]
     else:
         target = tt.unsqueeze(0).expand(n_nets, -1, -1)
+    gen = torch.Generator().manual_seed(int(seed))
 
     def loss_fn() -> torch.Tensor:
-        pred = net(xt)
-        r = pred - target
+        x_in = xt
+        if recipe.input_noise > 0:
+            x_in = xt.unsqueeze(0) + recipe.input_noise * torch.randn((n_nets, *xt.shape), generator=gen, dtype=dtype)
+        r = net(x_in) - target
         if recipe.loss == "huber":
-            per = torch.nn.functional.huber_loss(pred, target, delta=recipe.huber_delta, reduction="none")
+            a = r.abs()
+            per = torch.where(a <= delta, 0.5 * r * r, delta * (a - 0.5 * delta))
         else:
             per = r.pow(2)
         data = per.mean(dim=(1, 2))
@@ -407,7 +425,9 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
             loss.backward()
             opt.step()
     elif recipe.optimizer == "lbfgs":
-        opt = torch.optim.LBFGS(net.parameters(), lr=recipe.lr, max_iter=20, history_size=50, line_search_fn="strong_wolfe")
+        opt = torch.optim.LBFGS(
+            net.parameters(), lr=recipe.lr, max_iter=20, history_size=50, line_search_fn="strong_wolfe"
+        )
 
         def closure():
             opt.zero_grad(set_to_none=True)
@@ -424,6 +444,13 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
 
     models = []
     heads = net.to_heads(axes=(0,) if recipe.per_axis else tuple(range(k)))
+    for i, h in enumerate(heads):
+        cols = [i % k] if recipe.per_axis else list(range(k))
+        w0 = h.weights[0] / x_sd[:, None]
+        h.biases[0] = h.biases[0] - (x_mu / x_sd) @ h.weights[0]
+        h.weights[0] = w0
+        h.weights[-1] = h.weights[-1] * t_sd[cols][None, :]
+        h.biases[-1] = h.biases[-1] * t_sd[cols] + t_mu[cols]
     for m in range(n_models):
         mem = []
         for e in range(recipe.ensemble):

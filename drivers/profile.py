@@ -338,6 +338,8 @@ def _fill_katana(table: dict, limits: Mapping[str, JointLimits], where: str) -> 
             elif given[m] != [limits[m].min_deg, limits[m].max_deg]:
                 raise ValueError(f"{where} limits_deg.{m}: {given[m]} differs from [limits.{m}] "
                                  f"[{limits[m].min_deg}, {limits[m].max_deg}]; give each limit once")
+    if table.get("max_speed_deg_s") is None:
+        table["max_speed_deg_s"] = {m: limits[m].max_speed_deg_s for m in motors}
     return [m for m in motors if m != "katana_gripper"]
 
 

@@ -18,6 +18,7 @@ Everything is drawn from one seed, so the same seed, instance and renderer give 
 
 from __future__ import annotations
 
+import importlib.metadata
 import logging
 import math
 import time
@@ -28,7 +29,6 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-import calibrationless
 from calibrationless.dataset import DatasetWriter
 from calibrationless.features import (
     FEATURE_NAMES,
@@ -387,6 +387,13 @@ class SamplerReport:
     elapsed_s: float
 
 
+def _software_version() -> str:
+    try:
+        return importlib.metadata.version("calibrationless")
+    except importlib.metadata.PackageNotFoundError:
+        return ""
+
+
 def _reject_reason(left: Detection, right: Detection) -> str | None:
     if left.found and right.found:
         return None
@@ -441,7 +448,7 @@ def run_sampler(
         scaling = sim_scaling(lo, hi, name="sim" if default_workspace else "sim-custom")
         meta = {
             "source": "sim-dataset (direct sampler)",
-            "software_version": calibrationless.__version__ if hasattr(calibrationless, "__version__") else "",
+            "software_version": _software_version(),
             "frame": "root (iCub root: x backward, y right, z up)",
             "units": {"image": "px", "joints": "deg", "targets": "m"},
             "scaling": scaling.to_dict(),

@@ -18,3 +18,11 @@ def original_csv() -> Path:
     if not ORIGINAL_CSV.is_file():
         pytest.skip(f"original dataset not present at {ORIGINAL_CSV}")
     return ORIGINAL_CSV
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--profile",
+        default=None,
+        help="device profile (built-in name or .toml) whose real devices the conformance suites test",
+    )

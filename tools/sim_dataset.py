@@ -83,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"std of the fixation point around the block, m (default {d.fixation_jitter_m})")
     ap.add_argument("--encoder-noise-ticks", type=float, default=1.0)
     ap.add_argument("--image-noise", type=float, default=2.0, help="sensor noise std, grey levels (default 2)")
+    ap.add_argument("--parallel", action="store_true",
+                    help="render the right eye in a worker process (same pixels, faster on 2 cores)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
@@ -118,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             placement=args.placement,
             encoder_noise_ticks=args.encoder_noise_ticks,
             image_noise_std=args.image_noise,
+            parallel=args.parallel,
         )
         report = run_sampler(config, instance, args.out, progress=not args.quiet)
     except (UsageError, SamplerError, InstanceFileError, WorldError, DatasetError) as exc:

@@ -56,11 +56,11 @@ def test_builtin_profiles_are_listed():
 def test_builtin_profiles_load_with_limits_for_every_driven_joint(name):
     p = load_profile(name)
     assert p.name == name and p.model == "icub-v2" and p.placer_model.startswith("katana")
-    assert set(p.joints) == {"head", "torso"}
+    assert set(p.joints) == {"head", "torso", "left_arm"}
     assert p.joint_names["joints.head"] == HEAD_JOINTS
     assert set(p.joint_names["joints.torso"]) == {"torso_pitch", "torso_roll", "torso_yaw"}
     driven = [j for names in p.joint_names.values() for j in names]
-    assert len(driven) == 14 and set(driven) <= set(p.limits)
+    assert len(driven) == 21 and set(driven) <= set(p.limits)
     for lim in p.limits.values():
         assert lim.min_deg < lim.max_deg and lim.max_speed_deg_s > 0 and lim.max_jerk_deg_s3 > lim.max_accel_deg_s2
     for j in driven:

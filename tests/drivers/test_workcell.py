@@ -49,14 +49,16 @@ def test_open_workcell_gives_connected_devices(sim: Workcell):
     from drivers.katana import KatanaArm
 
     assert sim.is_connected
-    assert set(sim.humanoid.buses) == {"head", "torso"}
+    assert set(sim.humanoid.buses) == {"head", "torso", "left_arm"}
     assert all(isinstance(b, JointBus) and b.is_connected for b in sim.humanoid.buses.values())
     assert isinstance(sim.placer, KatanaArm) and sim.placer.is_connected
     assert isinstance(sim.stereo, StereoCamera)
     assert sim.stereo.left.streaming and sim.stereo.right.streaming
-    assert set(sim.devices()) == {"joints.head", "joints.torso", "placer", "cameras.left", "cameras.right"}
+    assert set(sim.devices()) == {
+        "joints.head", "joints.torso", "joints.left_arm", "placer", "cameras.left", "cameras.right"
+    }
     assert sim.granted_formats["left"].width_px == 640
-    assert len(sim.joints.joint_names) == 9
+    assert len(sim.joints.joint_names) == 16
     assert set(sim.limits) >= set(sim.joints.joint_names)
     assert np.allclose(sim.root_T_placer_base, kin.NOMINAL_LAYOUT.root_T_katana_base())
     assert sim.model == "icub-v2"
@@ -111,8 +113,8 @@ def test_moves_outside_the_profile_limits_are_refused_before_anything_moves(sim:
         sim.joints.move_to({"neck_yaw": 5.0}, speeds_deg_s=500.0)
     sim.clock.sleep(0.2)
     assert sim.joints.positions()["torso_yaw"].value == pytest.approx(before, abs=0.01)
-    with pytest.raises(KeyError, match="l_elbow"):
-        sim.joints.bus_for("l_elbow")
+    with pytest.raises(KeyError, match="r_elbow"):
+        sim.joints.bus_for("r_elbow")
 
 
 def test_faults_set_in_the_profile_reach_every_emulator_and_the_drivers_notice():

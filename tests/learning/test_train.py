@@ -134,7 +134,9 @@ def test_paper_recipe_is_the_papers():
     )
     assert (r.lr, r.momentum, r.epochs, r.init, r.input_transform) == (0.35, 0.1, 2000, "pybrain", "scaled21")
     s = RECIPES["paper-sigmoid-out"]
-    assert s.output_activation == "sigmoid" and dataclasses.replace(s, name="paper", description="", output_activation="linear") == dataclasses.replace(r, description="")
+    assert s.output_activation == "sigmoid"
+    same = dataclasses.replace(s, name="paper", description="", output_activation="linear")
+    assert same == dataclasses.replace(r, description="")
     assert resolve_recipe("best") is RECIPES[BEST]
     with pytest.raises(ValueError, match="unknown recipe"):
         resolve_recipe("nope")
@@ -285,7 +287,8 @@ def test_paper_recipe_on_original_data_short(original_csv):
 
     ds = load_dataset(original_csv)
     split = make_split("random", len(ds), 0)
-    models = fit("paper", ds.features[split.train], ds.targets_m[split.train], AUTHORS_SCRIPT, seed=0, runs=2, epochs=20)
+    f, t = ds.features[split.train], ds.targets_m[split.train]
+    models = fit("paper", f, t, AUTHORS_SCRIPT, seed=0, runs=2, epochs=20)
     for m in models:
         got = mae_mm(predict(m, ds.features[split.test])[0], ds.targets_m[split.test])
         # predicting the training mean scores about 90-190 mm per axis; 20 epochs already do much better

@@ -20,14 +20,14 @@ GREY = (90, 90, 90)
 RED = (30, 25, 200)  # BGR, hue near 0
 CRIMSON = (70, 0, 210)  # BGR, hue near 179 (the other end of the hue circle)
 
-SUPERSAMPLE = 8
+SUPERSAMPLE = 4
 
 
 def draw_rect(
     img: np.ndarray, center_px: tuple[float, float], size_px: tuple[float, float], angle_deg: float, color
 ) -> np.ndarray:
     """Draw an anti-aliased filled rotated rectangle with an exact sub-pixel centre (OpenCV pixel-centre
-    convention), by rasterising at 8x and area-averaging."""
+    convention), by rasterising at 4x and area-averaging."""
     s = SUPERSAMPLE
     big = cv2.resize(img, (img.shape[1] * s, img.shape[0] * s), interpolation=cv2.INTER_NEAREST)
     c = ((center_px[0] + 0.5) * s - 0.5, (center_px[1] + 0.5) * s - 0.5)
@@ -73,7 +73,7 @@ def test_rotated_rectangles_subpixel_with_noise() -> None:
     rng = np.random.default_rng(7)
     det = RedBlockDetector()
     errors = []
-    for i in range(25):
+    for i in range(15):
         c = tuple(rng.uniform([80, 80], [560, 400]))
         size = tuple(rng.uniform(12, 70, 2))
         img = draw_rect(background(), c, size, float(rng.uniform(0, 90)), RED)

@@ -192,7 +192,8 @@ def _goals(result: dict) -> dict:
 
 def run(args: argparse.Namespace) -> dict:
     quick = bool(getattr(args, "quick", False))
-    sizes = tuple(int(s) for s in args.sizes.split(",")) if args.sizes else (QUICK_TRAIN_SIZES if quick else TRAIN_SIZES)
+    default_sizes = QUICK_TRAIN_SIZES if quick else TRAIN_SIZES
+    sizes = tuple(int(s) for s in args.sizes.split(",")) if args.sizes else default_sizes
     n_test = args.test_samples or (300 if quick else 1000)
     paper_runs = args.paper_runs or (1 if quick else 3)
     pairs = args.render_pairs or (3 if quick else 10)

@@ -1,0 +1,559 @@
+"""Where the block and the humanoid's gaze go during a reference-point collection.
+
+Two jobs, both on the NOMINAL kinematics and the configured placer base (all a real robot has):
+
+* **Reference points** (:class:`ReferencePointPlanner`): block positions in the root frame that the
+  placer can reach (Katana IK within its limits), that the collision guard accepts with the block
+  held there, and that the humanoid can see (a gaze within its joint limits puts the block well
+  inside both nominal images). Two placements: ``random`` (uniform draws, the paper's way; its data
+  ended up unevenly spread) and ``coverage`` (the default): a scrambled Halton sequence, a
+  low-discrepancy sequence, so that any prefix of the points fills the workspace evenly; candidates
+  the checks refuse are skipped, which keeps the low discrepancy over the usable part. The points are
+  then ordered by a greedy nearest-neighbour tour in placer time, so the slow placer moves little.
+
+* **Humanoid poses** (:class:`PoseSampler`): random poses that look at a reference point: the torso
+  is drawn within ranges; a fixation point is drawn around the point; the neck takes a random share
+  of the gaze shift toward it and the eyes (tilt, version, vergence) do the rest
+  (:class:`GazeSolver`). A pose is only proposed when the nominal projection of the block lies
+  inside both images by a margin (the true cameras differ from the nominal ones).
+
+Randomness is counter-based: the pose for reference point ``r``, attempt ``k`` depends only on
+``(seed, r, k)``, so a resumed collection proposes exactly what an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers import kinematics as kin
+
+log = logging.getLogger(__name__)
+
+PLACEMENTS = ("coverage", "random")
+_EYE_JOINTS = ("eyes_tilt", "eyes_version", "eyes_vergence")
+_NECK_JOINTS = ("neck_pitch", "neck_yaw")
+_BLOCK_HALF_M = 0.02  # the block is a 4 cm cube
+
+
+class PlacementError(ValueError):
+    """Bad placement input, or a workspace the checks leave (almost) nothing of."""
+
+
+# --------------------------------------------------------------------------------------------------
+# low-discrepancy sequence
+
+_PRIMES = (2, 3, 5, 7, 11, 13, 17, 19, 23, 29)
+
+
+def scrambled_halton(n: int, dim: int, seed: int, start: int = 0) -> np.ndarray:
+    """Points ``start .. start+n-1`` of a randomly digit-permuted Halton sequence in ``[0, 1)^dim``.
+
+    Each base ``b`` (the first primes) gets an independent random permutation of its digits per digit
+    position that keeps 0 fixed (so the sequence stays well defined for every index), drawn from
+    ``seed``; this breaks the correlation between dimensions that plain Halton shows in higher bases
+    while keeping its low discrepancy.
+    """
+    if dim < 1 or dim > len(_PRIMES):
+        raise PlacementError(f"scrambled_halton: dim must be 1..{len(_PRIMES)}, got {dim}")
+    if n < 0 or start < 0:
+        raise PlacementError("scrambled_halton: n and start must be >= 0")
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x4A17])
+    idx = np.arange(start, start + n, dtype=np.int64) + 1  # skip the all-zero first point
+    out = np.empty((n, dim))
+    for d in range(dim):
+        b = _PRIMES[d]
+        digits = max(1, math.ceil(math.log(max(int(idx[-1]) if n else 1, 2) + 1, b)) + 1)
+        perms = np.stack([np.concatenate([[0], 1 + rng.permutation(b - 1)]) for _ in range(digits)])
+        x = np.zeros(n)
+        rem = idx.copy()
+        scale = 1.0 / b
+        for k in range(digits):
+            x += perms[k][rem % b] * scale
+            rem //= b
+            scale /= b
+        out[:, d] = x
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# workspace
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """An axis-aligned box of block-centre positions in the root frame (m)."""
+
+    min_m: tuple[float, float, float]
+    max_m: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        lo = np.asarray(self.min_m, dtype=float)
+        hi = np.asarray(self.max_m, dtype=float)
+        if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise PlacementError("workspace: min_m and max_m need 3 finite coordinates each")
+        if np.any(lo >= hi):
+            raise PlacementError(f"workspace {lo.tolist()} .. {hi.tolist()} m is empty (need min < max per axis)")
+        object.__setattr__(self, "min_m", tuple(float(v) for v in lo))
+        object.__setattr__(self, "max_m", tuple(float(v) for v in hi))
+
+    @classmethod
+    def from_layout(cls, layout: kin.WorkcellLayout = kin.NOMINAL_LAYOUT) -> Workspace:
+        return cls(tuple(layout.block_workspace_min_m), tuple(layout.block_workspace_max_m))  # type: ignore[arg-type]
+
+    def contains(self, p_root: Sequence[float] | np.ndarray) -> bool:
+        p = np.asarray(p_root, dtype=float)
+        return bool(np.all(p >= self.min_m) and np.all(p <= self.max_m))
+
+    def at(self, u: np.ndarray) -> np.ndarray:
+        """Points at unit-cube coordinates ``u`` (N,3)."""
+        lo, hi = np.asarray(self.min_m), np.asarray(self.max_m)
+        return lo + np.asarray(u, dtype=float) * (hi - lo)
+
+    def to_dict(self) -> dict:
+        return {"min_m": list(self.min_m), "max_m": list(self.max_m)}
+
+
+# --------------------------------------------------------------------------------------------------
+# gaze
+
+
+def _dh(link: kin.DHLink, q_rad: float) -> np.ndarray:
+    return kin.dh_transform(link, q_rad)
+
+
+class GazeSolver:
+    """Neck and eye angles that look at a point, on a nominal humanoid geometry.
+
+    The eyes are solved in closed form: both eye centres lie on the tilt axis (the z axis of the
+    frame after the neck yaw, at ``d = -/+ 0.034`` m), and with the iCub's DH conventions the optical
+    axis in that frame is ``(-cos pan cos tilt, -cos pan sin tilt, sin pan)``, so
+    ``tilt = atan2(-u_y, -u_x)`` (the same for both eyes) and ``pan = asin(u_z)`` for the unit
+    direction ``u`` from each eye centre to the point. The neck is found by Gauss-Newton on the eye
+    angles that fixation would need (tilt and version toward zero), with the torso part of the chain
+    computed once. ``limits_deg`` bound every solved joint (defaults: the real robot's).
+    """
+
+    def __init__(
+        self,
+        geom: kin.HumanoidGeometry = kin.NOMINAL_HUMANOID,
+        camera: kin.CameraIntrinsics = kin.NOMINAL_CAMERA,
+        limits_deg: Mapping[str, tuple[float, float]] | None = None,
+    ) -> None:
+        self.geom = geom
+        self.camera = camera
+        self.limits = dict(kin.HUMANOID_JOINT_LIMITS_DEG)
+        if limits_deg:
+            self.limits.update({k: (float(v[0]), float(v[1])) for k, v in limits_deg.items()})
+        self._h0 = geom.h0_matrix()
+        self._chain_links = [*geom.torso_links, geom.eye_torso_yaw_link, *geom.neck_links]
+        self._eye_links = {"left": geom.left_eye_links, "right": geom.right_eye_links}
+        o = geom.offset_deg
+        self._off = {n: o(n) for n in (*kin.HUMANOID_JOINT_NAMES, *kin.EYE_OFFSET_NAMES)}
+        self._eye_d = {eye: float(links[0].d_m) for eye, links in self._eye_links.items()}
+
+    # chain pieces -------------------------------------------------------------------------------
+
+    def _torso_frame(self, j: Mapping[str, float]) -> np.ndarray:
+        t = self._h0
+        for link, n in zip(self._chain_links[:3], kin.TORSO_JOINT_NAMES, strict=True):
+            t = t @ _dh(link, math.radians(j.get(n, 0.0) + self._off[n]))
+        return t
+
+    def _head_from_torso(self, torso: np.ndarray, j: Mapping[str, float]) -> np.ndarray:
+        t = torso
+        for link, n in zip(self._chain_links[3:], ("neck_pitch", "neck_roll", "neck_yaw"), strict=True):
+            t = t @ _dh(link, math.radians(j.get(n, 0.0) + self._off[n]))
+        return t
+
+    def head_frame(self, joints_deg: Mapping[str, float]) -> np.ndarray:
+        """``root_T_head``: the frame after the neck yaw (where both eye chains branch off)."""
+        return self._head_from_torso(self._torso_frame(joints_deg), joints_deg)
+
+    def eye_poses(self, head: np.ndarray, joints_deg: Mapping[str, float]) -> dict[str, np.ndarray]:
+        """``root_T_eye`` of both eyes given the head frame and the eye joints."""
+        j = joints_deg
+        o = self._off
+        out = {}
+        for eye, sign in (("left", 1.0), ("right", -1.0)):
+            tilt = j.get("eyes_tilt", 0.0) + o["eyes_tilt"] + o[f"{eye}_eye_tilt"]
+            pan = (j.get("eyes_version", 0.0) + sign * 0.5 * j.get("eyes_vergence", 0.0) + o["eyes_version"]
+                   + sign * 0.5 * o["eyes_vergence"] + o[f"{eye}_eye_pan"])
+            l_tilt, l_pan = self._eye_links[eye]
+            out[eye] = head @ _dh(l_tilt, math.radians(tilt)) @ _dh(l_pan, math.radians(pan))
+        return out
+
+    def eye_angles(self, head: np.ndarray, p_root: np.ndarray) -> dict[str, float]:
+        """Tilt, version and vergence (commanded degrees) that fixate ``p_root`` from ``head``."""
+        r = head[:3, :3]
+        q = r.T @ (np.asarray(p_root, dtype=float) - head[:3, 3])
+        qx, qy, qz = float(q[0]), float(q[1]), float(q[2])
+        o = self._off
+        pans = {}
+        tilt_sum = 0.0
+        for eye in ("left", "right"):
+            uz = qz - self._eye_d[eye]
+            norm = math.sqrt(qx * qx + qy * qy + uz * uz) or 1e-9
+            tilt_sum += math.degrees(math.atan2(-qy, -qx)) - o[f"{eye}_eye_tilt"]
+            pans[eye] = math.degrees(math.asin(max(-1.0, min(1.0, uz / norm)))) - o[f"{eye}_eye_pan"]
+        tilt = 0.5 * tilt_sum - o["eyes_tilt"]
+        tilt = (tilt + 180.0) % 360.0 - 180.0
+        version = 0.5 * (pans["left"] + pans["right"]) - o["eyes_version"]
+        vergence = (pans["left"] - pans["right"]) - o["eyes_vergence"]
+        return {"eyes_tilt": tilt, "eyes_version": version, "eyes_vergence": vergence}
+
+    # solving ------------------------------------------------------------------------------------
+
+    def look_at(
+        self,
+        base_joints_deg: Mapping[str, float],
+        fixation_root: Sequence[float] | np.ndarray,
+        neck_share: float = 1.0,
+        neck_jitter_deg: tuple[float, float] = (0.0, 0.0),
+        iterations: int = 10,
+    ) -> dict[str, float]:
+        """Every humanoid joint: ``base_joints_deg`` (torso, neck roll, arm) plus the neck pitch and
+        yaw (``neck_share`` of the head turn that brings the eyes' tilt and version to zero, plus
+        jitter, within the limits) and the eye tilt, version and vergence that fixate
+        ``fixation_root`` (NOT clipped: the caller checks them against the limits)."""
+        p = np.asarray(fixation_root, dtype=float).reshape(3)
+        j = dict.fromkeys(kin.HUMANOID_JOINT_NAMES, 0.0)
+        j.update({k: float(v) for k, v in base_joints_deg.items()})
+        torso = self._torso_frame(j)
+        neck = np.array([0.0, 0.0])
+
+        def residual(v: np.ndarray) -> np.ndarray:
+            jj = {**j, "neck_pitch": float(v[0]), "neck_yaw": float(v[1])}
+            e = self.eye_angles(self._head_from_torso(torso, jj), p)
+            return np.array([e["eyes_tilt"], e["eyes_version"]])
+
+        # Chord method: the Jacobian once at the start (the map is close to linear), then one
+        # evaluation per step.
+        h = 0.05
+        r = residual(neck)
+        jac = np.empty((2, 2))
+        for c in range(2):
+            dv = neck.copy()
+            dv[c] += h
+            jac[:, c] = (residual(dv) - r) / h
+        try:
+            jinv = np.linalg.inv(jac)
+        except np.linalg.LinAlgError:
+            jinv = -np.eye(2)
+        for _ in range(iterations):
+            step = np.clip(-(jinv @ r), -30.0, 30.0)
+            neck = neck + step
+            for c, n in enumerate(_NECK_JOINTS):
+                neck[c] = float(np.clip(neck[c], *self.limits[n]))
+            if float(np.max(np.abs(step))) < 1e-3:
+                break
+            r = residual(neck)
+        for c, (n, jit) in enumerate(zip(_NECK_JOINTS, neck_jitter_deg, strict=True)):
+            j[n] = float(np.clip(neck_share * neck[c] + jit, *self.limits[n]))
+        j.update(self.eye_angles(self._head_from_torso(torso, j), p))
+        return j
+
+    def project(self, joints_deg: Mapping[str, float], points_root: np.ndarray) -> dict[str, np.ndarray]:
+        """Nominal pixel coordinates (N,2) of root points in each eye (NaN behind the camera)."""
+        pts = np.asarray(points_root, dtype=float).reshape(-1, 3)
+        eyes = self.eye_poses(self.head_frame(joints_deg), joints_deg)
+        out = {}
+        for eye, t in eyes.items():
+            pe = (pts - t[:3, 3]) @ t[:3, :3]
+            behind = pe[:, 2] <= 1e-3
+            pe[behind, 2] = 1.0
+            uv = self.camera.project(pe)
+            uv[behind] = np.nan
+            out[eye] = uv
+        return out
+
+    def block_in_view(self, joints_deg: Mapping[str, float], p_root: Sequence[float] | np.ndarray,
+                      margin_px: float) -> bool:
+        """True when the 8 corners of the block at ``p_root`` project at least ``margin_px`` inside
+        both nominal images."""
+        c = np.asarray(p_root, dtype=float).reshape(3)
+        corners = c + _BLOCK_HALF_M * _CUBE
+        w, h = self.camera.width_px, self.camera.height_px
+        for uv in self.project(joints_deg, corners).values():
+            if not np.all(np.isfinite(uv)):
+                return False
+            if (uv[:, 0].min() < margin_px or uv[:, 0].max() > w - 1 - margin_px or uv[:, 1].min() < margin_px
+                    or uv[:, 1].max() > h - 1 - margin_px):
+                return False
+        return True
+
+
+_CUBE = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+
+
+# --------------------------------------------------------------------------------------------------
+# humanoid poses
+
+
+@dataclass(frozen=True)
+class PoseSpec:
+    """How humanoid poses are drawn (degrees; ranges are uniform ``(lo, hi)``, clipped to the limits)."""
+
+    torso_pitch_deg: tuple[float, float] = (0.0, 30.0)
+    torso_roll_deg: tuple[float, float] = (-10.0, 10.0)
+    torso_yaw_deg: tuple[float, float] = (-20.0, 20.0)
+    neck_roll_deg: tuple[float, float] = (0.0, 0.0)
+    neck_share: tuple[float, float] = (0.4, 1.0)  # share of the head turn toward the fixation the neck takes
+    neck_jitter_deg: float = 2.0  # normal noise on the neck angles
+    fixation_jitter_m: float = 0.03  # normal noise (per axis) of the fixation point around the block
+    image_margin_px: float = 40.0  # the nominal block projection keeps this far from every image edge
+    limit_margin_deg: float = 0.5  # solved angles keep this far inside the joint limits
+    max_draws: int = 30  # draws per proposal before the point is declared not viewable
+
+    def ranges(self) -> dict[str, tuple[float, float]]:
+        return {
+            "torso_pitch": self.torso_pitch_deg,
+            "torso_roll": self.torso_roll_deg,
+            "torso_yaw": self.torso_yaw_deg,
+            "neck_roll": self.neck_roll_deg,
+        }
+
+    def validate(self, limits_deg: Mapping[str, tuple[float, float]]) -> None:
+        for name, (lo, hi) in self.ranges().items():
+            if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+                raise PlacementError(f"pose range '{name}' = [{lo:g}, {hi:g}] deg is not a range (need lo <= hi)")
+            jlo, jhi = limits_deg[name]
+            if lo < jlo or hi > jhi:
+                raise PlacementError(
+                    f"pose range '{name}' = [{lo:g}, {hi:g}] deg is outside the joint limits [{jlo:g}, {jhi:g}] deg"
+                )
+        lo, hi = self.neck_share
+        if not 0.0 <= lo <= hi <= 1.0:
+            raise PlacementError(f"neck_share = [{lo:g}, {hi:g}] must lie within [0, 1] with lo <= hi")
+        for name in ("neck_jitter_deg", "fixation_jitter_m", "image_margin_px", "limit_margin_deg"):
+            if not getattr(self, name) >= 0:
+                raise PlacementError(f"pose spec: {name} must be >= 0")
+        if self.max_draws < 1:
+            raise PlacementError("pose spec: max_draws must be >= 1")
+
+    def to_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> PoseSpec:
+        kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
+        try:
+            return cls(**kw)
+        except TypeError as exc:
+            raise PlacementError(f"pose spec: {exc}") from None
+
+
+def stream_rng(seed: int, *keys: int) -> np.random.Generator:
+    """A generator that depends only on ``seed`` and ``keys`` (counter-based streams)."""
+    return np.random.default_rng([int(seed) & 0xFFFFFFFF, *[int(k) & 0xFFFFFFFF for k in keys]])
+
+
+class PoseSampler:
+    """Random humanoid poses (the joints the buses move) that look at a reference point.
+
+    ``joint_names`` are the joints to return (the humanoid's bus joints); ``fixed_deg`` the joints
+    no bus moves (e.g. the arm), used for the kinematics only.
+    """
+
+    def __init__(
+        self,
+        spec: PoseSpec,
+        joint_names: Sequence[str],
+        limits_deg: Mapping[str, tuple[float, float]],
+        gaze: GazeSolver,
+        fixed_deg: Mapping[str, float] | None = None,
+        seed: int = 0,
+    ) -> None:
+        spec.validate({**kin.HUMANOID_JOINT_LIMITS_DEG, **limits_deg})
+        self.spec = spec
+        self.joint_names = tuple(joint_names)
+        self.limits = {n: (float(lo), float(hi)) for n, (lo, hi) in limits_deg.items()}
+        self.gaze = gaze
+        self.fixed = dict(fixed_deg or {})
+        self.seed = int(seed)
+
+    def _inside(self, pose: Mapping[str, float]) -> bool:
+        m = self.spec.limit_margin_deg
+        for n in self.joint_names:
+            lo, hi = self.limits[n]
+            v = pose[n]
+            # the eyes' vergence may rest on its lower limit (0: parallel eyes) without margin
+            if not (lo + m <= v <= hi - m) and not (n == "eyes_vergence" and lo <= v <= hi - m):
+                return False
+        return True
+
+    def propose(self, p_root: Sequence[float] | np.ndarray, rp_id: int, attempt: int) -> dict[str, float] | None:
+        """The pose for attempt ``attempt`` at reference point ``rp_id`` (``None``: none found)."""
+        s = self.spec
+        rng = stream_rng(self.seed, 1, rp_id, attempt)
+        p = np.asarray(p_root, dtype=float).reshape(3)
+        for _ in range(s.max_draws):
+            base = dict(self.fixed)
+            for n, (lo, hi) in s.ranges().items():
+                jlo, jhi = self.limits.get(n, (lo, hi))
+                base[n] = float(np.clip(rng.uniform(lo, hi), jlo, jhi))
+            fixation = p + rng.normal(0.0, s.fixation_jitter_m, 3)
+            share = float(rng.uniform(*s.neck_share))
+            jitter = (float(rng.normal(0.0, s.neck_jitter_deg)), float(rng.normal(0.0, s.neck_jitter_deg)))
+            pose = self.gaze.look_at(base, fixation, share, jitter)
+            if not self._inside(pose):
+                continue
+            if not self.gaze.block_in_view(pose, p, s.image_margin_px):
+                continue
+            return {n: pose[n] for n in self.joint_names}
+        return None
+
+
+# --------------------------------------------------------------------------------------------------
+# reference points
+
+
+@dataclass(frozen=True)
+class ReferencePoint:
+    """A planned block position (root frame, nominal) and the placer motors that put it there."""
+
+    rp_id: int
+    position_root_m: tuple[float, float, float]
+    motors_deg: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"rp_id": self.rp_id, "position_root_m": list(self.position_root_m), "motors_deg": dict(self.motors_deg)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> ReferencePoint:
+        try:
+            pos = tuple(float(v) for v in d["position_root_m"])
+            motors = {str(k): float(v) for k, v in d["motors_deg"].items()}
+            if len(pos) != 3 or set(motors) != set(kin.KATANA_MOTOR_NAMES):
+                raise ValueError("needs 3 coordinates and the 5 Katana motors")
+            return cls(int(d["rp_id"]), pos, motors)  # type: ignore[arg-type]
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise PlacementError(f"reference point {d!r}: {exc}") from None
+
+
+@dataclass
+class PlacementReport:
+    """How many candidates each check refused while planning."""
+
+    candidates: int = 0
+    refused: dict[str, int] = field(default_factory=dict)
+
+    def refuse(self, reason: str) -> None:
+        self.refused[reason] = self.refused.get(reason, 0) + 1
+
+
+class ReferencePointPlanner:
+    """Plans reference points the placer can reach, the guard accepts and the humanoid can see.
+
+    ``root_T_placer_base`` is the configured (measured) placer base; ``guard`` a
+    :class:`controller.safety.CollisionGuard` (with the humanoid's fixed joints); ``neutral_pose_deg``
+    the humanoid pose used for the static guard check (the head is solved to look at the point);
+    ``motor_limits_deg`` the placer's limits for the IK.
+    """
+
+    def __init__(
+        self,
+        root_T_placer_base: np.ndarray,
+        guard,
+        workspace: Workspace,
+        gaze: GazeSolver,
+        neutral_pose_deg: Mapping[str, float],
+        motor_limits_deg: Mapping[str, tuple[float, float]] | None = None,
+        katana_geom: kin.KatanaGeometry = kin.NOMINAL_KATANA,
+        image_margin_px: float = 40.0,
+        clearance_m: float | None = None,
+    ) -> None:
+        self.root_T_base = np.asarray(root_T_placer_base, dtype=float)
+        self.base_T_root = kin.invert_transform(self.root_T_base)
+        self.guard = guard
+        self.workspace = workspace
+        self.gaze = gaze
+        self.neutral = dict(neutral_pose_deg)
+        self.motor_limits = dict(motor_limits_deg or kin.KATANA_MOTOR_LIMITS_DEG)
+        self.geom = katana_geom
+        self.image_margin_px = float(image_margin_px)
+        self.clearance_m = clearance_m
+
+    def check(self, p_root: Sequence[float] | np.ndarray) -> tuple[dict[str, float] | None, str | None]:
+        """``(motors, None)`` for a usable point, else ``(None, reason)``: ``outside``, ``ik``,
+        ``not_visible`` or ``guard``."""
+        p = np.asarray(p_root, dtype=float).reshape(3)
+        if not self.workspace.contains(p):
+            return None, "outside"
+        p_base = self.base_T_root[:3, :3] @ p + self.base_T_root[:3, 3]
+        try:
+            motors = kin.katana_ik(self.geom, p_base, limits_deg=self.motor_limits)
+        except kin.UnreachableError:
+            return None, "ik"
+        look = self.gaze.look_at(self.neutral, p)
+        if not self.gaze.block_in_view(look, p, self.image_margin_px):
+            return None, "not_visible"
+        h = {n: look[n] for n in kin.HUMANOID_JOINT_NAMES if n in look}
+        chk = self.guard.check_plan(h, motors, clearance_m=self.clearance_m)
+        if not chk.ok:
+            return None, "guard"
+        return motors, None
+
+    def plan(self, k: int, placement: str = "coverage", seed: int = 0,
+             start_motors_deg: Mapping[str, float] | None = None,
+             speeds_deg_s: Mapping[str, float] | None = None) -> tuple[list[ReferencePoint], PlacementReport]:
+        """``k`` reference points, ordered for short placer moves from ``start_motors_deg``."""
+        if placement not in PLACEMENTS:
+            raise PlacementError(f"placement must be one of {', '.join(PLACEMENTS)} (got {placement!r})")
+        if k < 1:
+            raise PlacementError(f"the number of reference points must be >= 1 (got {k})")
+        report = PlacementReport()
+        rng = stream_rng(seed, 2)
+        chosen: list[tuple[np.ndarray, dict[str, float]]] = []
+        batch = max(16, 2 * k)
+        index = 0
+        limit = 200 * k + 2000
+        while len(chosen) < k:
+            if report.candidates >= limit:
+                raise PlacementError(
+                    f"only {len(chosen)} of {k} reference points found in {report.candidates} candidates "
+                    f"(refused: {report.refused}); the workspace {self.workspace.to_dict()} is mostly unusable"
+                )
+            if placement == "coverage":
+                u = scrambled_halton(batch, 3, seed, start=index)
+            else:
+                u = rng.random((batch, 3))
+            index += batch
+            for p in self.workspace.at(u):
+                report.candidates += 1
+                motors, reason = self.check(p)
+                if motors is None:
+                    report.refuse(str(reason))
+                    continue
+                chosen.append((p, motors))
+                if len(chosen) == k:
+                    break
+        order = _tour([m for _, m in chosen], start_motors_deg, speeds_deg_s)
+        rps = [
+            ReferencePoint(i, tuple(float(v) for v in chosen[j][0]), dict(chosen[j][1]))  # type: ignore[arg-type]
+            for i, j in enumerate(order)
+        ]
+        log.info("planned %d reference points from %d candidates (refused: %s)", k, report.candidates,
+                 report.refused)
+        return rps, report
+
+
+def _tour(motors: list[dict[str, float]], start: Mapping[str, float] | None,
+          speeds: Mapping[str, float] | None) -> list[int]:
+    """Greedy nearest-neighbour order by the slowest motor's travel time."""
+    names = kin.KATANA_MOTOR_NAMES
+    v = np.array([float((speeds or {}).get(n, kin.KATANA_MAX_SPEED_DEG_S[n])) for n in names])
+    q = np.array([[m[n] for n in names] for m in motors])
+    cur = np.array([float((start or kin.KATANA_PARK_DEG)[n]) for n in names])
+    left = list(range(len(motors)))
+    order = []
+    while left:
+        t = np.max(np.abs(q[left] - cur) / v, axis=1)
+        j = left.pop(int(np.argmin(t)))
+        order.append(j)
+        cur = q[j]
+    return order

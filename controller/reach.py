@@ -1,0 +1,1237 @@
+"""Operational-space reaching with the humanoid's left arm, driven by the live localiser.
+
+The controller moves the hand so that a fixed point of it, the *grasp point*, ends at the object's
+estimated centre, with the palm facing up under the object:
+
+* **Task.** The grasp point's position (3 rows of the palm Jacobian, shifted to that point) and the
+  hand's orientation (3 rows): the palm normal toward ``+z`` of the root frame and the hand's axis
+  (wrist -> fingertips) horizontal, pointing from the shoulder toward the target. Orientation rows
+  are weighted down (``rotation_weight_m``), so that where both cannot be had the position wins.
+* **Damped least squares** on the NOMINAL kinematics (``controller.kinematics``), with the damping
+  raised near singularities, a null-space pull toward a preferred posture, and joint limits met by
+  saturation in the null space (a joint that would pass its braking-distance limit is fixed at
+  that limit and the task is re-solved with the others).
+* **Smoothing.** The joint velocity asked by the least squares goes through an online ruckig
+  instance (velocity interface, one update per tick) under the profile's acceleration and jerk
+  limits; the positions it integrates are streamed to the arm's joint bus in position-direct mode,
+  at a fixed control rate on the ``Clock``.
+* **Target.** Every tick the controller asks a :class:`TargetSource`. :class:`FixedTarget` gives a
+  point directly; :class:`VisualTarget` grabs stereo pairs, detects the object, runs the localiser
+  on the features and the encoders, filters the estimates (:class:`TargetFilter`: median, outlier
+  gate, alpha-beta tracker), asks the reachability classifier and drives the gaze. Nothing in this
+  module knows the true position of anything.
+* **Phases.** ``look`` (hold the arm, keep looking, until the estimate is steady, not an
+  extrapolation, classified reachable and feasible for the nominal arm) -> ``approach`` (to a
+  pre-grasp point behind and below the target) -> ``close`` (slowly in to the target) ->
+  ``reached`` when the nominal grasp point stays within tolerance of the estimate; or ``timeout``,
+  ``guard_stop`` (the collision guard, on the measured and braking-ahead positions),
+  ``unreachable``, ``not_seen``, ``extrapolation``.
+
+Palm-to-block distance (how a reach is scored): the distance between the grasp point (a point fixed
+in the palm frame, see :class:`GraspGeometry`) and the block's centre. The grasp point lies above
+the palm's surface by half the block's size (plus a stand-off, 0 by default), so a grasp point at
+the block's centre means the palm touches the block's bottom face without entering it. Touching
+the block with the palm is the goal; the guard gives that pair (and the hand against the gripper
+right behind the block) margins of their own, sized from the nominal capsules at the grasp, and
+keeps every other pair (the arm against the placer's links, base and the table) at its margin.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
+
+from controller.gaze import GAZE_JOINTS, GazeServo
+from controller.kinematics import HUMANOID_OUTLINE, HumanoidKinematics
+from drivers.base import Clock, DeviceError
+from drivers.kinematics import (
+    ARM_JOINT_NAMES,
+    HUMANOID_HOME_DEG,
+    HUMANOID_JOINT_LIMITS_DEG,
+    HUMANOID_JOINT_NAMES,
+    HUMANOID_MAX_ACCEL_DEG_S2,
+    HUMANOID_MAX_SPEED_DEG_S,
+    NOMINAL_HUMANOID,
+    NOMINAL_KATANA,
+    HumanoidGeometry,
+)
+
+log = logging.getLogger(__name__)
+
+ARM: tuple[str, ...] = ARM_JOINT_NAMES
+_UP = np.array([0.0, 0.0, 1.0])
+
+
+class ReachError(ValueError):
+    """Bad reach input (configuration, target, devices); one line naming the problem."""
+
+
+# --------------------------------------------------------------------------------------------------
+# the hand
+
+
+@dataclass(frozen=True)
+class GraspGeometry:
+    """Where the object should end up relative to the hand, in the palm frame (metres, unit vectors).
+
+    ``grasp_point_m``: the point that should coincide with the object's centre; ``normal``: the
+    palm's normal (the side of the hand that meets the object); ``axis``: the hand's long axis from
+    the wrist toward the fingertips.
+    """
+
+    grasp_point_m: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    axis: tuple[float, float, float]
+
+    @classmethod
+    def for_block(
+        cls,
+        geom: HumanoidGeometry = NOMINAL_HUMANOID,
+        block_size_m: float = NOMINAL_KATANA.block_size_m,
+        along_m: float = 0.025,
+        standoff_m: float = 0.0,
+        hand_half_thickness_m: float = HUMANOID_OUTLINE["hand_half_m"][1],
+    ) -> GraspGeometry:
+        """The hand of an iCub-like model (a box from the wrist to just past the palm frame, 3 cm
+        thick along the palm frame's y) holding a cube of ``block_size_m`` on the side facing -y of
+        the palm frame (up when the hand is flat and forward, as at the home posture).
+
+        The object's centre sits ``along_m`` from the middle of the hand toward the fingertips
+        (so the hand does not reach under whatever holds the object from behind), half the block
+        plus ``standoff_m`` above the palm's surface.
+        """
+        last = geom.left_arm_links[-1]
+        wrist = np.array([-last.a_m, 0.0, -last.d_m])  # wrist centre in the palm frame (last DH link)
+        axis = -wrist / np.linalg.norm(wrist)
+        normal = np.array([0.0, -1.0, 0.0])
+        centre = 0.5 * wrist
+        g = centre + along_m * axis + (hand_half_thickness_m + 0.5 * block_size_m + standoff_m) * normal
+        return cls(tuple(float(v) for v in g), tuple(float(v) for v in normal), tuple(float(v) for v in axis))
+
+
+def grasp_point_root(root_T_palm: np.ndarray, grasp: GraspGeometry) -> np.ndarray:
+    """The grasp point in the root frame for a palm pose (4,4)."""
+    return root_T_palm[:3, :3] @ np.asarray(grasp.grasp_point_m) + root_T_palm[:3, 3]
+
+
+def hand_axes_root(root_T_palm: np.ndarray, grasp: GraspGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """(palm normal, hand axis) in the root frame."""
+    r = root_T_palm[:3, :3]
+    return r @ np.asarray(grasp.normal), r @ np.asarray(grasp.axis)
+
+
+def desired_axis(shoulder_root_m: np.ndarray, target_root_m: np.ndarray) -> np.ndarray:
+    """The hand axis wanted at a target: horizontal, from the shoulder toward the target."""
+    d = np.asarray(target_root_m, dtype=float) - np.asarray(shoulder_root_m, dtype=float)
+    d[2] = 0.0
+    n = float(np.linalg.norm(d))
+    if n < 1e-6:
+        return np.array([-1.0, 0.0, 0.0])  # straight ahead (root x points backward)
+    return d / n
+
+
+# --------------------------------------------------------------------------------------------------
+# configuration
+
+
+@dataclass(frozen=True)
+class ReachConfig:
+    """How the reach behaves. Distances in metres, times in seconds, angles in degrees."""
+
+    rate_hz: float = 100.0
+    timeout_s: float = 15.0  # the whole reach, looking included
+    look_timeout_s: float = 6.0  # give up if no usable estimate came in this long
+    lost_timeout_s: float = 1.5  # after starting, give up when the object is not seen this long
+    approach_speed_m_s: float = 0.18
+    close_speed_m_s: float = 0.05
+    position_gain_per_s: float = 4.0
+    rotation_gain_per_s: float = 3.0
+    max_angular_speed_rad_s: float = 1.2
+    rotation_weight_m: float = 0.08  # 1 rad of orientation error weighs as much as this many metres
+    damping_m: float = 0.01  # least-squares damping far from singularities
+    damping_max_m: float = 0.06  # ... raised to this at a singularity
+    singular_value_threshold: float = 0.04
+    null_gain_per_s: float = 0.6  # pull toward the preferred posture, in the null space of the task
+    joint_margin_deg: float = 2.0  # distance kept from the joint limits
+    velocity_scale: float = 0.9  # share of the joint speed limits the reach uses
+    acceleration_scale: float = 0.8
+    pregrasp_back_m: float = 0.06  # pre-grasp: this far back along the hand axis ...
+    pregrasp_below_m: float = 0.04  # ... and this far below the target
+    pregrasp_tolerance_m: float = 0.012
+    tolerance_m: float = 0.003  # nominal grasp point to the estimate, to call the reach done
+    orientation_tolerance_deg: float = 25.0
+    settle_s: float = 0.25  # within tolerance and nearly still for this long
+    settle_speed_deg_s: float = 2.0
+    reach_probability: float = 0.5  # the reachability classifier's threshold to start
+    abort_probability: float = 0.2  # ... and under which a started reach goes back to looking
+    steady_frames: int = 3  # consecutive usable estimates needed before starting
+    feasibility_check: bool = True  # nominal IK check of the target before starting
+    guard_every: int = 1  # guard checks every this many ticks
+    placer_period_s: float = 0.05  # how often the placer's measured position is refreshed
+    resync_deg: float = 3.0  # the command restarts from the measured arm when they differ by more
+    preferred_deg: Mapping[str, float] = field(default_factory=lambda: {n: HUMANOID_HOME_DEG[n] for n in ARM})
+
+    def validate(self) -> ReachConfig:
+        positive = (
+            "rate_hz", "timeout_s", "look_timeout_s", "lost_timeout_s", "approach_speed_m_s", "close_speed_m_s",
+            "position_gain_per_s", "rotation_gain_per_s", "max_angular_speed_rad_s", "damping_m", "damping_max_m",
+            "singular_value_threshold", "velocity_scale", "acceleration_scale", "pregrasp_tolerance_m",
+            "tolerance_m", "orientation_tolerance_deg", "placer_period_s", "resync_deg",
+        )
+        for name in positive:
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ReachError(f"ReachConfig.{name}: must be a finite number > 0 (got {v!r})")
+        for name in ("rotation_weight_m", "null_gain_per_s", "joint_margin_deg", "pregrasp_back_m",
+                     "pregrasp_below_m", "settle_s", "settle_speed_deg_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ReachError(f"ReachConfig.{name}: must be a finite number >= 0 (got {v!r})")
+        if self.velocity_scale > 1 or self.acceleration_scale > 1:
+            raise ReachError("ReachConfig.velocity_scale and acceleration_scale: must be <= 1")
+        if not 0.0 < self.abort_probability <= self.reach_probability < 1.0:
+            raise ReachError("ReachConfig: need 0 < abort_probability <= reach_probability < 1")
+        if self.steady_frames < 1 or self.guard_every < 1:
+            raise ReachError("ReachConfig: steady_frames and guard_every must be >= 1")
+        unknown = set(self.preferred_deg) - set(ARM)
+        if unknown:
+            raise ReachError(f"ReachConfig.preferred_deg: not left-arm joints: {sorted(unknown)}")
+        return self
+
+
+@dataclass(frozen=True)
+class ArmLimits:
+    """Position, velocity, acceleration and jerk limits of the arm joints (ARM order; deg units)."""
+
+    min_deg: np.ndarray
+    max_deg: np.ndarray
+    velocity_deg_s: np.ndarray
+    acceleration_deg_s2: np.ndarray
+    jerk_deg_s3: np.ndarray
+
+    @classmethod
+    def from_profile(cls, limits: Mapping[str, Any]) -> ArmLimits:
+        """From a profile's / workcell's ``[limits.*]`` tables (``JointLimits`` per joint)."""
+        missing = [n for n in ARM if n not in limits]
+        if missing:
+            raise ReachError(f"profile limits: no [limits.{missing[0]}] table for the left arm")
+        rows = np.array([[limits[n].min_deg, limits[n].max_deg, limits[n].max_speed_deg_s, limits[n].max_accel_deg_s2,
+                          limits[n].max_jerk_deg_s3] for n in ARM], dtype=float)
+        return cls(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4])
+
+    @classmethod
+    def nominal(cls) -> ArmLimits:
+        """The nominal arm: the real robot's ranges, the simulated servos' speeds and accelerations."""
+        lo = np.array([HUMANOID_JOINT_LIMITS_DEG[n][0] for n in ARM])
+        hi = np.array([HUMANOID_JOINT_LIMITS_DEG[n][1] for n in ARM])
+        v = np.array([HUMANOID_MAX_SPEED_DEG_S[n] for n in ARM])
+        a = np.array([HUMANOID_MAX_ACCEL_DEG_S2[n] for n in ARM])
+        return cls(lo, hi, v, a, 10.0 * a)
+
+
+# --------------------------------------------------------------------------------------------------
+# damped least squares with joint limits
+
+
+def _task(
+    hk: HumanoidKinematics, q_full_deg: np.ndarray, grasp: GraspGeometry
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(grasp point, palm normal, hand axis, J (6, 7) of the grasp point, shoulder) at a configuration."""
+    palm, jac = hk.palm_pose_and_jacobian(q_full_deg)
+    r = palm[:3, :3]
+    offset = r @ np.asarray(grasp.grasp_point_m)
+    g = palm[:3, 3] + offset
+    jg = jac.copy()
+    # v_point = v_palm + w x offset = v_palm - offset x w
+    jg[:3] -= np.cross(offset[None, :], jac[3:].T).T
+    n = r @ np.asarray(grasp.normal)
+    a = r @ np.asarray(grasp.axis)
+    shoulder = hk.arm_frames(q_full_deg)[0, HumanoidKinematics.FRAME_SHOULDER, :3, 3]
+    return g, n, a, jg, shoulder
+
+
+def orientation_error(n: np.ndarray, a: np.ndarray, n_des: np.ndarray, a_des: np.ndarray) -> np.ndarray:
+    """A rotation vector (rad, root frame) that turns (n, a) toward (n_des, a_des)."""
+    return 0.5 * (np.cross(n, n_des) + np.cross(a, a_des))
+
+
+def dls_solve(
+    jac: np.ndarray,
+    task: np.ndarray,
+    weights: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    damping: float,
+    null: np.ndarray | None = None,
+) -> np.ndarray:
+    """Joint step x minimising ``|W (J x - task)|^2 + damping^2 |x|^2`` with ``lower <= x <= upper``.
+
+    Saturation in the null space: solve; if a joint leaves its box, fix the worst one at its bound,
+    take its motion out of the task and solve again with the others. ``null`` (a joint step) is
+    added in the null space of the (weighted) task of the free joints.
+    """
+    n = jac.shape[1]
+    jw = jac * weights[:, None]
+    tw = task * weights
+    free = np.ones(n, dtype=bool)
+    fixed = np.zeros(n)
+    lam2 = damping * damping
+    eye_m = np.eye(jw.shape[0])
+    x = np.zeros(n)
+    for _ in range(n + 1):
+        jf = jw * free[None, :]
+        rhs = tw - jw @ fixed
+        a = jf @ jf.T + lam2 * eye_m
+        y = np.linalg.solve(a, rhs)
+        x = fixed + jf.T @ y
+        if null is not None:
+            z = null * free
+            # (I - J^+ J) z with the damped pseudo-inverse of the free columns
+            x = x + z - jf.T @ np.linalg.solve(a, jf @ z)
+        over = np.maximum(x - upper, 0.0) + np.maximum(lower - x, 0.0)
+        over[~free] = 0.0
+        if not np.any(over > 1e-12):
+            return x
+        k = int(np.argmax(over))
+        free[k] = False
+        fixed[k] = min(max(x[k], lower[k]), upper[k])
+        if not free.any():
+            break
+    return np.clip(x, lower, upper)
+
+
+def adaptive_damping(jac: np.ndarray, cfg: ReachConfig) -> float:
+    """The damping for this Jacobian: ``damping_m`` away from singularities, rising to
+    ``damping_max_m`` as the smallest singular value of the position rows goes to zero."""
+    s_min = float(np.linalg.svd(jac[:3], compute_uv=False)[-1])
+    eps = cfg.singular_value_threshold
+    if s_min >= eps:
+        return cfg.damping_m
+    f = 1.0 - (s_min / eps) ** 2
+    return math.sqrt(cfg.damping_m**2 + f * (cfg.damping_max_m**2 - cfg.damping_m**2))
+
+
+@dataclass
+class IKResult:
+    """Offline inverse kinematics: the joint angles (deg, ARM order), and how close they came."""
+
+    q_deg: np.ndarray
+    position_error_m: float
+    orientation_error_deg: float
+    iterations: int
+    converged: bool
+
+    def as_dict(self) -> dict[str, float]:
+        return {n: float(v) for n, v in zip(ARM, self.q_deg, strict=True)}
+
+
+def _angle_deg(u: np.ndarray, v: np.ndarray) -> float:
+    return math.degrees(math.acos(float(np.clip(np.dot(u, v), -1.0, 1.0))))
+
+
+def solve_ik(
+    target_m: Sequence[float],
+    base_joints_deg: Mapping[str, float],
+    kinematics: HumanoidKinematics | None = None,
+    grasp: GraspGeometry | None = None,
+    config: ReachConfig | None = None,
+    limits: ArmLimits | None = None,
+    start_deg: Mapping[str, float] | None = None,
+    tolerance_m: float = 0.002,
+    orientation_tolerance_deg: float | None = None,
+    iterations: int = 120,
+    restarts: Sequence[Mapping[str, float]] = (),
+) -> IKResult:
+    """Arm angles that put the grasp point at ``target_m`` with the reach orientation.
+
+    The same damped least squares as the controller, iterated offline from ``start_deg`` (default:
+    the arm joints of ``base_joints_deg``), then from each of ``restarts`` until one converges.
+    ``kinematics`` defaults to the nominal model; pass a robot's true geometry to ask whether
+    that robot can reach a point. ``converged``: position within ``tolerance_m`` and orientation
+    within ``orientation_tolerance_deg`` (default: the config's), inside the joint limits less the
+    margin.
+    """
+    hk = kinematics or HumanoidKinematics()
+    grasp = grasp or GraspGeometry.for_block()
+    cfg = (config or ReachConfig()).validate()
+    lim = limits or ArmLimits.nominal()
+    tol_deg = cfg.orientation_tolerance_deg if orientation_tolerance_deg is None else orientation_tolerance_deg
+    target = np.asarray(target_m, dtype=float).reshape(3)
+    if not np.all(np.isfinite(target)):
+        raise ReachError(f"solve_ik: target {target.tolist()} is not finite")
+    lo = lim.min_deg + cfg.joint_margin_deg
+    hi = lim.max_deg - cfg.joint_margin_deg
+    base = {n: float(base_joints_deg.get(n, 0.0)) for n in HUMANOID_JOINT_NAMES}
+    starts = [start_deg if start_deg is not None else base, *restarts]
+    pref = np.array([cfg.preferred_deg.get(n, 0.5 * (lo[i] + hi[i])) for i, n in enumerate(ARM)])
+    weights = np.array([1.0, 1.0, 1.0, cfg.rotation_weight_m, cfg.rotation_weight_m, cfg.rotation_weight_m])
+    best: IKResult | None = None
+    arm_idx = [HUMANOID_JOINT_NAMES.index(n) for n in ARM]
+    for s in starts:
+        q_full = np.array([base[n] for n in HUMANOID_JOINT_NAMES])
+        q = np.clip(np.array([float(s.get(n, base[n])) for n in ARM]), lo, hi)
+        it = 0
+        for it in range(1, iterations + 1):
+            q_full[arm_idx] = q
+            g, nrm, ax, jg, shoulder = _task(hk, q_full, grasp)
+            e_p = target - g
+            e_r = orientation_error(nrm, ax, _UP, desired_axis(shoulder, target))
+            step_p = float(np.linalg.norm(e_p))
+            if step_p > 0.05:
+                e_p = e_p * (0.05 / step_p)
+            task = np.concatenate([e_p, np.clip(e_r, -0.3, 0.3)])
+            dq_lo = np.radians(lo - q)
+            dq_hi = np.radians(hi - q)
+            null = 0.05 * np.radians(pref - q)
+            dq = dls_solve(jg, task, weights, np.maximum(dq_lo, -0.3), np.minimum(dq_hi, 0.3),
+                           adaptive_damping(jg, cfg), null)
+            q = np.clip(q + np.degrees(dq), lo, hi)
+            if step_p < 0.2 * tolerance_m and float(np.max(np.abs(dq))) < 1e-5:
+                break
+        q_full[arm_idx] = q
+        g, nrm, ax, _, shoulder = _task(hk, q_full, grasp)
+        pos_err = float(np.linalg.norm(target - g))
+        rot_err = max(_angle_deg(nrm, _UP), _angle_deg(ax, desired_axis(shoulder, target)))
+        res = IKResult(q.copy(), pos_err, rot_err, it, pos_err <= tolerance_m and rot_err <= tol_deg)
+        if best is None or (res.converged and not best.converged) or (
+            res.converged == best.converged and res.position_error_m < best.position_error_m
+        ):
+            best = res
+        if res.converged:
+            break
+    assert best is not None
+    return best
+
+
+# --------------------------------------------------------------------------------------------------
+# the target
+
+
+@dataclass(frozen=True)
+class TargetEstimate:
+    """What a target source says at one tick.
+
+    ``status``: "ok" (``position_m`` usable), "not_seen", "extrapolation" (the localiser's input is
+    outside its training range), "unsteady" (too few agreeing estimates yet). ``reachable``: the
+    classifier's verdict (None: no classifier); ``probability``: its output; ``fresh``: a new
+    measurement came in this tick.
+    """
+
+    status: str
+    position_m: np.ndarray | None = None
+    reachable: bool | None = None
+    probability: float | None = None
+    fresh: bool = False
+    t_s: float = float("nan")
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok" and self.position_m is not None
+
+
+class TargetSource(Protocol):
+    def poll(self, now_s: float, joints_deg: Mapping[str, float]) -> TargetEstimate: ...
+
+
+class FixedTarget:
+    """A target given directly (root frame, m): no vision, no classifier."""
+
+    def __init__(self, position_m: Sequence[float]) -> None:
+        p = np.asarray(position_m, dtype=float).reshape(-1)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ReachError(f"target must be 3 finite coordinates in metres, got {list(position_m)!r}")
+        self.position_m = p
+
+    def poll(self, now_s: float, joints_deg: Mapping[str, float]) -> TargetEstimate:
+        return TargetEstimate("ok", self.position_m.copy(), None, None, False, now_s)
+
+
+class TargetFilter:
+    """Robust tracking of a noisy position estimate.
+
+    Each measurement first passes an outlier gate (farther than ``gate_m`` from the prediction is
+    rejected, unless ``reset_after`` such rejections come in a row: the object really moved, and
+    the filter restarts there); the median of the last ``window`` accepted measurements then feeds
+    an alpha-beta tracker (position and velocity), whose speed is capped at ``max_speed_m_s``.
+    ``estimate(t)`` predicts to time ``t``.
+    """
+
+    def __init__(
+        self,
+        window: int = 5,
+        gate_m: float = 0.03,
+        reset_after: int = 4,
+        alpha: float = 0.5,
+        beta: float = 0.08,
+        max_speed_m_s: float = 0.15,
+        min_count: int = 3,
+    ) -> None:
+        if window < 1 or reset_after < 1 or min_count < 1:
+            raise ReachError("TargetFilter: window, reset_after and min_count must be >= 1")
+        if not (0 < alpha <= 1 and 0 <= beta < 2 and gate_m > 0 and max_speed_m_s >= 0):
+            raise ReachError("TargetFilter: need 0 < alpha <= 1, 0 <= beta < 2, gate_m > 0, max_speed_m_s >= 0")
+        self.window, self.gate_m, self.reset_after = int(window), float(gate_m), int(reset_after)
+        self.alpha, self.beta, self.max_speed_m_s, self.min_count = float(alpha), float(beta), float(max_speed_m_s), int(
+            min_count
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        self._recent: deque[np.ndarray] = deque(maxlen=self.window)
+        self._rejected: list[tuple[float, np.ndarray]] = []
+        self.x: np.ndarray | None = None
+        self.v = np.zeros(3)
+        self.t: float | None = None
+        self.accepted = 0
+        self.rejected = 0
+
+    @property
+    def count(self) -> int:
+        return len(self._recent)
+
+    @property
+    def steady(self) -> bool:
+        return self.x is not None and len(self._recent) >= self.min_count
+
+    def estimate(self, t_s: float) -> np.ndarray | None:
+        if self.x is None or self.t is None:
+            return None
+        return self.x + self.v * max(0.0, t_s - self.t)
+
+    def update(self, p_m: np.ndarray, t_s: float) -> bool:
+        """Feed a measurement; False if it was gated out."""
+        p = np.asarray(p_m, dtype=float).reshape(3)
+        if not np.all(np.isfinite(p)):
+            return False
+        pred = self.estimate(t_s)
+        if pred is not None and float(np.linalg.norm(p - pred)) > self.gate_m:
+            self._rejected.append((t_s, p))
+            self.rejected += 1
+            if len(self._rejected) < self.reset_after:
+                return False
+            # several in a row agree elsewhere: restart from them
+            pts = np.array([r[1] for r in self._rejected])
+            self.reset()
+            for q in pts:
+                self._recent.append(q)
+            self.x = np.median(pts, axis=0)
+            self.t = t_s
+            self.accepted = len(pts)
+            return True
+        self._rejected.clear()
+        self._recent.append(p)
+        self.accepted += 1
+        med = np.median(np.array(self._recent), axis=0)
+        if self.x is None or self.t is None:
+            self.x, self.t = med, t_s
+            return True
+        dt = max(t_s - self.t, 1e-6)
+        pred = self.x + self.v * dt
+        r = med - pred
+        self.x = pred + self.alpha * r
+        self.v = self.v + (self.beta / dt) * r
+        sp = float(np.linalg.norm(self.v))
+        if sp > self.max_speed_m_s > 0:
+            self.v *= self.max_speed_m_s / sp
+        elif self.max_speed_m_s == 0:
+            self.v[:] = 0.0
+        self.t = t_s
+        return True
+
+
+class PointLocaliser(Protocol):
+    def predict(self, features: np.ndarray) -> np.ndarray: ...
+
+
+class Classifier(Protocol):
+    def predict_proba(self, features: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass
+class VisionFrame:
+    """The last stereo pair the visual source used (for videos and reports)."""
+
+    t_s: float
+    left_bgr: np.ndarray
+    left_detection: Any
+    right_detection: Any
+    measurement_m: np.ndarray | None
+    estimate_m: np.ndarray | None
+
+
+@dataclass
+class VisionStats:
+    frames: int = 0
+    used: int = 0
+    not_seen: int = 0
+    truncated: int = 0
+    occluded: int = 0
+    extrapolated: int = 0
+    gated: int = 0
+    detect_s: float = 0.0
+    localise_s: list[float] = field(default_factory=list)
+
+
+class VisualTarget:
+    """The object's position from the cameras: detect, localise, filter, classify, and look at it.
+
+    ``stereo``: a ``StereoCamera``-like object (``grab_pair(timeout_s, not_before_s, latest)``,
+    ``release``); ``detector``: ``detect(image) -> Detection``; ``localiser``: anything with
+    ``predict((N, 21)) -> (N, 3)`` (the numpy runtime, the geometric baseline), used through
+    ``predict_one`` and ``extrapolated`` when it has them; ``reachability``: ``predict_proba``
+    (optional); ``gaze`` and ``head``: a gaze servo and the joint bus that streams its set points
+    (optional: without them the head stays still).
+
+    A detection is used only when both eyes find the object whole (not touching the border) and
+    its area has not shrunk well below the recent median (something in front of it). A new pair is
+    processed every ``vision_period_s``.
+    """
+
+    def __init__(
+        self,
+        stereo: Any,
+        detector: Any,
+        localiser: PointLocaliser,
+        *,
+        reachability: Classifier | None = None,
+        reach_threshold: float = 0.5,
+        target_filter: TargetFilter | None = None,
+        gaze: GazeServo | None = None,
+        head: Any | None = None,
+        vision_period_s: float = 0.1,
+        occlusion_ratio: float = 0.6,
+        keep_frames: bool = False,
+        on_frame: Callable[[VisionFrame], None] | None = None,
+    ) -> None:
+        from calibrationless.features import feature_vector  # noqa: F401  (fail early if missing)
+
+        if not (math.isfinite(vision_period_s) and vision_period_s > 0):
+            raise ReachError(f"VisualTarget: vision_period_s must be > 0 (got {vision_period_s})")
+        self.stereo = stereo
+        self.detector = detector
+        self.localiser = localiser
+        self.reachability = reachability
+        self.reach_threshold = float(reach_threshold)
+        self.filter = target_filter or TargetFilter()
+        self.gaze = gaze
+        self.head = head
+        self.vision_period_s = float(vision_period_s)
+        self.occlusion_ratio = float(occlusion_ratio)
+        self.keep_frames = keep_frames
+        self.on_frame = on_frame
+        self.stats = VisionStats()
+        self.last_frame: VisionFrame | None = None
+        self._areas: deque[float] = deque(maxlen=9)
+        self._t_last: float | None = None
+        self._t_seen: float | None = None
+        self._status = "not_seen"
+        self._prob: float | None = None
+        self._predict_one = getattr(localiser, "predict_one", None)
+        self._extrapolated = getattr(localiser, "extrapolated", None)
+        self._dt_last = 0.01
+        self._t_prev_poll: float | None = None
+
+    def reset(self) -> None:
+        self.filter.reset()
+        self._areas.clear()
+        self._t_last = None
+        self._t_seen = None
+        self._status = "not_seen"
+        self._prob = None
+        if self.gaze is not None:
+            self.gaze.reset()
+
+    @property
+    def seen_s(self) -> float | None:
+        """When the object was last used (clock time), or None."""
+        return self._t_seen
+
+    def locate(self, features: np.ndarray) -> tuple[np.ndarray, bool]:
+        """(position (3,), extrapolated) for one feature vector."""
+        if self._predict_one is not None:
+            p = np.asarray(self._predict_one(features), dtype=float).reshape(3)
+        else:
+            p = np.asarray(self.localiser.predict(features[None, :]), dtype=float).reshape(3)
+        extra = bool(self._extrapolated(features[None, :])[0]) if self._extrapolated is not None else False
+        return p, extra or not bool(np.all(np.isfinite(p)))
+
+    def _process(self, now_s: float, joints_deg: Mapping[str, float]) -> bool:
+        from calibrationless.features import JOINT_NAMES, feature_vector
+
+        pair = self.stereo.grab_pair(timeout_s=0.2, not_before_s=self._t_last, latest=True)
+        try:
+            left_img = pair.left.image
+            right_img = pair.right.image
+        finally:
+            self.stereo.release(pair)
+        self.stats.frames += 1
+        t0 = time.perf_counter()
+        dl = self.detector.detect(left_img)
+        dr = self.detector.detect(right_img)
+        self.stats.detect_s += time.perf_counter() - t0
+        measurement = None
+        centres = (None if dl.status.value == "not_found" else (dl.cx_px, dl.cy_px),
+                   None if dr.status.value == "not_found" else (dr.cx_px, dr.cy_px))
+        if self.gaze is not None:
+            self.gaze.update(centres[0], centres[1], joints_deg, now_s)
+        if not (dl.found and dr.found):
+            if dl.status.value == "not_found" or dr.status.value == "not_found":
+                self.stats.not_seen += 1
+                self._status = "not_seen"
+            else:
+                self.stats.truncated += 1
+                self._status = "not_seen"
+        else:
+            area = 0.5 * (dl.area_px + dr.area_px)
+            med = float(np.median(self._areas)) if len(self._areas) >= 3 else None
+            if med is not None and area < self.occlusion_ratio * med:
+                self.stats.occluded += 1
+                self._status = "not_seen"
+            else:
+                self._areas.append(area)
+                t1 = time.perf_counter()
+                f = feature_vector(dl.box, dr.box, {n: joints_deg[n] for n in JOINT_NAMES})
+                p, extra = self.locate(f)
+                if extra:
+                    self.stats.extrapolated += 1
+                    self._status = "extrapolation"
+                else:
+                    measurement = p
+                    if not self.filter.update(p, now_s):
+                        self.stats.gated += 1
+                    self.stats.used += 1
+                    self._t_seen = now_s
+                    self._status = "ok" if self.filter.steady else "unsteady"
+                if self.reachability is not None:
+                    self._prob = float(self.reachability.predict_proba(f[None, :])[0])
+                self.stats.localise_s.append(time.perf_counter() - t1)
+        est = self.filter.estimate(now_s)
+        frame = VisionFrame(now_s, left_img if self.keep_frames else left_img[:0], dl, dr, measurement, est)
+        self.last_frame = frame
+        if self.on_frame is not None:
+            self.on_frame(VisionFrame(now_s, left_img, dl, dr, measurement, est))
+        return True
+
+    def poll(self, now_s: float, joints_deg: Mapping[str, float]) -> TargetEstimate:
+        fresh = False
+        if self._t_last is None or now_s - self._t_last >= self.vision_period_s - 1e-9:
+            try:
+                fresh = self._process(now_s, joints_deg)
+            except DeviceError as exc:  # a camera timeout: try again next period
+                log.info("vision: no stereo pair (%s)", exc)
+            self._t_last = now_s
+        dt = self._dt_last if self._t_prev_poll is None else max(now_s - self._t_prev_poll, 1e-6)
+        self._t_prev_poll = now_s
+        self._dt_last = dt
+        if self.gaze is not None and self.head is not None:
+            cmd = self.gaze.step(joints_deg, now_s, dt)
+            if cmd is not None:
+                self.head.move_direct(cmd)
+        est = self.filter.estimate(now_s)
+        reachable = None if self._prob is None else self._prob >= self.reach_threshold
+        status = self._status
+        if status == "ok" and est is None:
+            status = "unsteady"
+        if status in ("not_seen", "extrapolation") and est is not None and self._t_seen is not None:
+            # a recent good estimate stays usable for a moment (a dropped frame, a passing occlusion)
+            if now_s - self._t_seen <= 2.5 * self.vision_period_s:
+                status = "ok"
+        return TargetEstimate(status, est, reachable, self._prob, fresh, now_s)
+
+
+# --------------------------------------------------------------------------------------------------
+# the controller
+
+
+class ReachOutcome(enum.StrEnum):
+    REACHED = "reached"
+    TIMEOUT = "timeout"
+    GUARD_STOP = "guard_stop"
+    UNREACHABLE = "unreachable"
+    NOT_SEEN = "not_seen"
+    EXTRAPOLATION = "extrapolation"
+    LOST = "lost"
+
+
+class Phase(enum.IntEnum):
+    LOOK = 0
+    APPROACH = 1
+    CLOSE = 2
+    DONE = 3
+
+
+@dataclass
+class ReachResult:
+    """How a reach ended, with its trace (one row per tick) and timings."""
+
+    outcome: ReachOutcome
+    message: str
+    duration_s: float
+    ticks: int
+    target_m: np.ndarray | None  # the last filtered estimate
+    grasp_nominal_m: np.ndarray  # the nominal grasp point at the measured end pose
+    nominal_error_m: float  # between the two (what the controller saw)
+    q_deg: dict[str, float]
+    guard: Any | None = None
+    refusals: list[str] = field(default_factory=list)
+    trace_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    trace_phase: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    trace_target_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    trace_grasp_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    tick_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))  # localise + control + trajectory
+    vision_tick_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the same, on vision ticks
+    guard_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    reach_started_s: float | None = None
+
+    @property
+    def reached(self) -> bool:
+        return self.outcome is ReachOutcome.REACHED
+
+
+class ArmBus(Protocol):
+    def move_direct(self, targets_deg: Mapping[str, float]) -> None: ...
+
+
+class JointReader(Protocol):
+    def positions(self, names: Sequence[str] | None = None) -> Mapping[str, Any]: ...
+
+
+def _value(r: Any) -> float:
+    return float(getattr(r, "value", r))
+
+
+class ReachController:
+    """Reaches with the left arm (see the module docstring).
+
+    ``joints``: reads every humanoid joint (``positions()`` -> name -> ``Reading``); ``arm``: the
+    joint bus of the left arm, in position-direct mode (``move_direct``; the controller switches it
+    to DIRECT with ``set_control_mode`` when it has one); ``clock``: the clock to tick on;
+    ``limits``: the arm's limits; ``guards``: the collision guard for the approach and the one for
+    closing in (``(approach, close)``, or one guard for both, or ``None``); ``placer``: a callable
+    returning the placer's measured motor angles (needed with a guard); ``observer``: called as
+    ``observer(t_s, phase, joints_deg)`` after every tick (for scoring and videos, never for
+    control).
+    """
+
+    def __init__(
+        self,
+        joints: JointReader,
+        arm: ArmBus,
+        clock: Clock,
+        *,
+        limits: ArmLimits | None = None,
+        config: ReachConfig | None = None,
+        kinematics: HumanoidKinematics | None = None,
+        grasp: GraspGeometry | None = None,
+        guards: Any | tuple[Any, Any] | None = None,
+        placer: Callable[[], Mapping[str, float]] | None = None,
+        observer: Callable[[float, Phase, Mapping[str, float]], None] | None = None,
+    ) -> None:
+        self.joints = joints
+        self.arm = arm
+        self.clock = clock
+        self.limits = limits or ArmLimits.nominal()
+        self.config = (config or ReachConfig()).validate()
+        self.kin = kinematics or HumanoidKinematics()
+        self.grasp = grasp or GraspGeometry.for_block()
+        if guards is None or isinstance(guards, tuple):
+            self.guards = guards
+        else:
+            self.guards = (guards, guards)
+        if self.guards is not None and placer is None:
+            raise ReachError("ReachController: a collision guard needs the placer's measured position (placer=...)")
+        self.placer = placer
+        self.observer = observer
+        if not callable(getattr(arm, "move_direct", None)):
+            raise ReachError("ReachController: the arm's joint bus cannot stream position set points (no move_direct)")
+        cfg = self.config
+        self.dt_s = 1.0 / cfg.rate_hz
+        self._lo = self.limits.min_deg + cfg.joint_margin_deg
+        self._hi = self.limits.max_deg - cfg.joint_margin_deg
+        if np.any(self._lo >= self._hi):
+            raise ReachError("ReachController: joint_margin_deg leaves no range for some arm joint")
+        self._vmax = self.limits.velocity_deg_s * cfg.velocity_scale
+        self._amax = self.limits.acceleration_deg_s2 * cfg.acceleration_scale
+        self._jmax = self.limits.jerk_deg_s3 * cfg.acceleration_scale
+        self._pref = np.array([cfg.preferred_deg.get(n, 0.5 * (self._lo[i] + self._hi[i])) for i, n in enumerate(ARM)])
+        self._weights = np.array([1.0, 1.0, 1.0, cfg.rotation_weight_m, cfg.rotation_weight_m, cfg.rotation_weight_m])
+        self._otg = Ruckig(len(ARM), self.dt_s)
+        self._inp = InputParameter(len(ARM))
+        self._out = OutputParameter(len(ARM))
+        self._inp.control_interface = ControlInterface.Velocity
+        self._inp.max_velocity = self._vmax.tolist()
+        self._inp.max_acceleration = self._amax.tolist()
+        self._inp.max_jerk = self._jmax.tolist()
+        self._arm_idx = [HUMANOID_JOINT_NAMES.index(n) for n in ARM]
+        self._placer_cache: tuple[float, dict[str, float]] | None = None
+
+    # helpers ------------------------------------------------------------------------------------
+
+    def read_joints(self) -> dict[str, float]:
+        return {n: _value(r) for n, r in self.joints.positions().items()}
+
+    def _placer_now(self, now_s: float) -> dict[str, float]:
+        c = self._placer_cache
+        if c is None or now_s - c[0] >= self.config.placer_period_s:
+            motors = {k: float(v) for k, v in self.placer().items()}  # type: ignore[misc]
+            self._placer_cache = (now_s, motors)
+            return motors
+        return c[1]
+
+    def grasp_point(self, joints_deg: Mapping[str, float]) -> np.ndarray:
+        """The nominal grasp point (root, m) at these joint angles."""
+        return grasp_point_root(self.kin.palm_pose(dict(joints_deg)), self.grasp)
+
+    def pregrasp(self, target_m: np.ndarray, joints_deg: Mapping[str, float]) -> np.ndarray:
+        shoulder = self.kin.arm_frames(dict(joints_deg))[0, HumanoidKinematics.FRAME_SHOULDER, :3, 3]
+        a = desired_axis(shoulder, target_m)
+        return target_m - self.config.pregrasp_back_m * a - self.config.pregrasp_below_m * _UP
+
+    def check_target(self, target_m: np.ndarray, joints_deg: Mapping[str, float]) -> tuple[bool, str]:
+        """Whether the nominal arm can reach ``target_m`` (and its pre-grasp) from here."""
+        target = np.asarray(target_m, dtype=float)
+        if not np.all(np.isfinite(target)):
+            return False, "target is not finite"
+        start = {n: float(joints_deg[n]) for n in ARM}
+        for what, p in (("pre-grasp", self.pregrasp(target, joints_deg)), ("target", target)):
+            res = solve_ik(p, joints_deg, self.kin, self.grasp, self.config, self.limits, start_deg=start,
+                           tolerance_m=max(self.config.tolerance_m, 0.002),
+                           restarts=[{n: self._pref[i] for i, n in enumerate(ARM)}])
+            if not res.converged:
+                return False, (f"{what} ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}) m out of the arm's reach "
+                               f"(nominal IK: {res.position_error_m * 1000:.0f} mm, {res.orientation_error_deg:.0f} deg off)")
+            start = res.as_dict()
+        return True, ""
+
+    def _guard_check(self, guard: Any, h_meas: dict[str, float], q_stop: np.ndarray, placer: dict[str, float]):
+        st = guard.watch(h_meas, placer)
+        if st.stop:
+            return st
+        h_ahead = dict(h_meas)
+        h_ahead.update({n: float(v) for n, v in zip(ARM, q_stop, strict=True)})
+        st2 = guard.watch(h_ahead, placer)
+        return st2 if st2.stop else None
+
+    def _set_direct(self) -> None:
+        setter = getattr(self.arm, "set_control_mode", None)
+        if callable(setter):
+            from drivers.can_joints.codec import ControlMode
+
+            setter(ControlMode.DIRECT, list(ARM))
+
+    # the loop -----------------------------------------------------------------------------------
+
+    def reach(self, source: TargetSource) -> ReachResult:
+        """Run one reach until it ends (see :class:`ReachOutcome`); the arm is left braked in place."""
+        cfg = self.config
+        clock = self.clock
+        self._set_direct()
+        joints = self.read_joints()
+        missing = [n for n in ARM if n not in joints]
+        if missing:
+            raise ReachError(f"ReachController: the joint buses report no '{missing[0]}' (no left-arm bus?)")
+        q_meas = np.array([joints[n] for n in ARM])
+        inp, out = self._inp, self._out
+        inp.current_position = q_meas.tolist()
+        inp.current_velocity = [0.0] * len(ARM)
+        inp.current_acceleration = [0.0] * len(ARM)
+        inp.target_acceleration = [0.0] * len(ARM)
+        q_ref = q_meas.copy()
+        v_ref = np.zeros(len(ARM))
+        self._placer_cache = None
+        phase = Phase.LOOK
+        t0 = clock.now()
+        k = 0
+        steady = 0
+        refusals: list[str] = []
+        last_refused: np.ndarray | None = None
+        settle_since: float | None = None
+        reach_started: float | None = None
+        last_ok: float | None = None
+        seen_any = False
+        extrapolated_any = False
+        unreachable_any = False
+        outcome: ReachOutcome | None = None
+        message = ""
+        guard_status = None
+        tr_t, tr_ph, tr_tg, tr_g = [], [], [], []
+        tick_ms, vision_ms, guard_ms = [], [], []
+        target: np.ndarray | None = None
+        while outcome is None:
+            now = clock.now()
+            joints = self.read_joints()
+            q_meas = np.array([joints[n] for n in ARM])
+            est = source.poll(now, joints)
+            c0 = time.perf_counter()
+            loc_s = 0.0
+            if est.fresh:
+                stats = getattr(source, "stats", None)
+                if stats is not None and getattr(stats, "localise_s", None):
+                    loc_s = stats.localise_s[-1]
+            if est.status != "not_seen":
+                seen_any = True
+            if est.status == "extrapolation":
+                extrapolated_any = True
+            if est.ok:
+                target = np.asarray(est.position_m, dtype=float)
+                last_ok = now
+            if abs(q_ref - q_meas).max() > cfg.resync_deg:
+                log.info("reach: command %.1f deg from the measured arm: restarting from the measurement",
+                         abs(q_ref - q_meas).max())
+                q_ref = q_meas.copy()
+                v_ref[:] = 0.0
+                inp.current_position = q_ref.tolist()
+                inp.current_velocity = [0.0] * len(ARM)
+                inp.current_acceleration = [0.0] * len(ARM)
+            # phase logic ----------------------------------------------------------------------
+            if phase is Phase.LOOK:
+                if est.ok and est.reachable is not False and (not est.fresh or True):
+                    steady = steady + 1 if est.fresh or isinstance(source, FixedTarget) else steady
+                elif est.fresh:
+                    steady = 0
+                if est.reachable is False:
+                    unreachable_any = True
+                if steady >= cfg.steady_frames or (isinstance(source, FixedTarget) and est.ok):
+                    ok, why = (True, "")
+                    if cfg.feasibility_check and target is not None:
+                        if last_refused is not None and np.linalg.norm(target - last_refused) < 0.01:
+                            ok, why = False, ""
+                        else:
+                            ok, why = self.check_target(target, joints)
+                    if ok:
+                        phase = Phase.APPROACH
+                        reach_started = now
+                        log.info("reach: target (%.3f, %.3f, %.3f) m, approaching", *target)
+                    else:
+                        if why:
+                            refusals.append(why)
+                            log.info("reach: %s", why)
+                        last_refused = target.copy() if target is not None else None
+                        unreachable_any = True
+                        steady = 0
+                        if isinstance(source, FixedTarget):
+                            outcome, message = ReachOutcome.UNREACHABLE, why
+                if outcome is None and now - t0 >= cfg.look_timeout_s:
+                    if unreachable_any:
+                        outcome, message = ReachOutcome.UNREACHABLE, (refusals[-1] if refusals else
+                                                                      "the classifier says the object is out of reach")
+                    elif extrapolated_any:
+                        outcome, message = ReachOutcome.EXTRAPOLATION, "the localiser's input stays outside its range"
+                    elif not seen_any:
+                        outcome, message = ReachOutcome.NOT_SEEN, "the object was not seen"
+                    else:
+                        outcome, message = ReachOutcome.TIMEOUT, "no steady estimate"
+            elif phase in (Phase.APPROACH, Phase.CLOSE):
+                if est.probability is not None and est.probability < cfg.abort_probability and est.fresh:
+                    log.info("reach: the classifier now says out of reach (p=%.2f): looking again", est.probability)
+                    phase, steady, reach_started = Phase.LOOK, 0, None
+                elif last_ok is None or now - last_ok > cfg.lost_timeout_s:
+                    outcome, message = ReachOutcome.LOST, "the object was lost from view"
+            # the task -------------------------------------------------------------------------
+            q_full = np.zeros(len(HUMANOID_JOINT_NAMES))
+            for i, n in enumerate(HUMANOID_JOINT_NAMES):
+                q_full[i] = joints.get(n, 0.0)
+            q_full[self._arm_idx] = q_ref
+            qdot = np.zeros(len(ARM))
+            g_meas = None
+            if phase in (Phase.APPROACH, Phase.CLOSE) and target is not None and outcome is None:
+                g, nrm, ax, jg, shoulder = _task(self.kin, q_full, self.grasp)
+                a_des = desired_axis(shoulder, target)
+                goal = target if phase is Phase.CLOSE else target - cfg.pregrasp_back_m * a_des - cfg.pregrasp_below_m * _UP
+                speed = cfg.close_speed_m_s if phase is Phase.CLOSE else cfg.approach_speed_m_s
+                e_p = goal - g
+                v_lin = cfg.position_gain_per_s * e_p
+                nv = float(np.linalg.norm(v_lin))
+                if nv > speed:
+                    v_lin *= speed / nv
+                e_r = orientation_error(nrm, ax, _UP, a_des)
+                w = cfg.rotation_gain_per_s * e_r
+                nw = float(np.linalg.norm(w))
+                if nw > cfg.max_angular_speed_rad_s:
+                    w *= cfg.max_angular_speed_rad_s / nw
+                # joint speed box: the speed limit, and what still lets the joint brake before its limit
+                room_hi = np.maximum(self._hi - q_ref, 0.0)
+                room_lo = np.maximum(q_ref - self._lo, 0.0)
+                v_hi = np.minimum(self._vmax, np.sqrt(2.0 * self._amax * room_hi))
+                v_lo = -np.minimum(self._vmax, np.sqrt(2.0 * self._amax * room_lo))
+                null = cfg.null_gain_per_s * np.radians(self._pref - q_ref)
+                qdot = np.degrees(dls_solve(jg, np.concatenate([v_lin, w]), self._weights, np.radians(v_lo),
+                                            np.radians(v_hi), adaptive_damping(jg, cfg), null))
+                q_full_m = q_full.copy()
+                q_full_m[self._arm_idx] = q_meas
+                g_meas = grasp_point_root(self.kin.palm_pose(q_full_m), self.grasp)
+                if phase is Phase.APPROACH and float(np.linalg.norm(goal - g_meas)) < cfg.pregrasp_tolerance_m:
+                    phase = Phase.CLOSE
+                    log.info("reach: at the pre-grasp point, closing in")
+                elif phase is Phase.CLOSE:
+                    pm = self.kin.palm_pose(q_full_m)
+                    n_m, a_m = hand_axes_root(pm, self.grasp)
+                    err = float(np.linalg.norm(target - g_meas))
+                    ang = max(_angle_deg(n_m, _UP), _angle_deg(a_m, a_des))
+                    still = float(np.max(np.abs(v_ref))) < cfg.settle_speed_deg_s
+                    if err < cfg.tolerance_m and ang < cfg.orientation_tolerance_deg and still:
+                        settle_since = now if settle_since is None else settle_since
+                        if now - settle_since >= cfg.settle_s:
+                            outcome, message = ReachOutcome.REACHED, f"within {err * 1000:.1f} mm of the estimate"
+                    else:
+                        settle_since = None
+            # trajectory step ------------------------------------------------------------------
+            inp.target_velocity = qdot.tolist()
+            res = self._otg.update(inp, out)
+            if res not in (Result.Working, Result.Finished):
+                raise ReachError(f"ReachController: ruckig failed ({res})")
+            q_new = np.asarray(out.new_position, dtype=float)
+            v_new = np.asarray(out.new_velocity, dtype=float)
+            # position limits: never command beyond the range (ruckig's velocity interface does not know it)
+            clipped = np.clip(q_new, self.limits.min_deg + 0.1, self.limits.max_deg - 0.1)
+            if np.any(clipped != q_new):
+                v_new = np.where(clipped != q_new, 0.0, v_new)
+                q_new = clipped
+                out.new_position = q_new.tolist()
+                out.new_velocity = v_new.tolist()
+            out.pass_to_input(inp)
+            ctrl_s = time.perf_counter() - c0
+            # guard -------------------------------------------------------------------------------
+            if self.guards is not None and k % cfg.guard_every == 0:
+                g0 = time.perf_counter()
+                guard = self.guards[1] if phase is Phase.CLOSE else self.guards[0]
+                q_stop = q_new + np.sign(v_new) * v_new * v_new / (2.0 * self._amax)
+                st = self._guard_check(guard, joints, q_stop, self._placer_now(now))
+                guard_ms.append(1000.0 * (time.perf_counter() - g0))
+                if st is not None:
+                    guard_status = st
+                    outcome, message = ReachOutcome.GUARD_STOP, f"guard: {st}"
+                    q_new, v_new = q_ref, v_ref  # do not send the step that was judged unsafe
+            if outcome is None or outcome is ReachOutcome.REACHED:
+                self.arm.move_direct({n: float(v) for n, v in zip(ARM, q_new, strict=True)})
+                q_ref, v_ref = q_new, v_new
+            tick_ms.append(1000.0 * (ctrl_s))
+            if est.fresh:
+                vision_ms.append(1000.0 * (ctrl_s + loc_s))
+            tr_t.append(now - t0)
+            tr_ph.append(int(phase))
+            tr_tg.append(target if target is not None else np.full(3, np.nan))
+            if g_meas is None:
+                q_full_m = q_full.copy()
+                q_full_m[self._arm_idx] = q_meas
+                g_meas = grasp_point_root(self.kin.palm_pose(q_full_m), self.grasp)
+            tr_g.append(g_meas)
+            if self.observer is not None:
+                self.observer(now, phase, joints)
+            k += 1
+            if outcome is None and now - t0 >= cfg.timeout_s:
+                outcome, message = ReachOutcome.TIMEOUT, f"not reached within {cfg.timeout_s:g} s"
+            if outcome is None:
+                clock.sleep(max(0.0, t0 + k * self.dt_s - clock.now()))
+        self._brake(q_ref, v_ref)
+        joints = self.read_joints()
+        g_end = self.grasp_point(joints)
+        nominal_err = float(np.linalg.norm(g_end - target)) if target is not None else float("nan")
+        log.info("reach: %s (%s) after %.2f s", outcome.value, message, clock.now() - t0)
+        return ReachResult(
+            outcome=outcome, message=message, duration_s=clock.now() - t0, ticks=k, target_m=target,
+            grasp_nominal_m=g_end, nominal_error_m=nominal_err, q_deg={n: joints[n] for n in ARM},
+            guard=guard_status, refusals=refusals, trace_t_s=np.array(tr_t), trace_phase=np.array(tr_ph),
+            trace_target_m=np.array(tr_tg).reshape(-1, 3), trace_grasp_m=np.array(tr_g).reshape(-1, 3),
+            tick_ms=np.array(tick_ms), vision_tick_ms=np.array(vision_ms), guard_ms=np.array(guard_ms),
+            reach_started_s=None if reach_started is None else reach_started - t0,
+        )
+
+    def _brake(self, q_ref: np.ndarray, v_ref: np.ndarray, max_ticks: int = 200) -> None:
+        """Bring the commanded arm to rest within the limits, streaming as usual."""
+        if float(np.max(np.abs(v_ref))) < 1e-6:
+            return
+        inp, out = self._inp, self._out
+        inp.target_velocity = [0.0] * len(ARM)
+        t0 = self.clock.now()
+        for k in range(1, max_ticks + 1):
+            res = self._otg.update(inp, out)
+            q_new = np.clip(np.asarray(out.new_position, dtype=float), self.limits.min_deg + 0.1,
+                            self.limits.max_deg - 0.1)
+            out.new_position = q_new.tolist()
+            out.pass_to_input(inp)
+            self.arm.move_direct({n: float(v) for n, v in zip(ARM, q_new, strict=True)})
+            if res == Result.Finished or float(np.max(np.abs(out.new_velocity))) < 1e-6:
+                break
+            self.clock.sleep(max(0.0, t0 + k * self.dt_s - self.clock.now()))
+
+    # joint-space moves --------------------------------------------------------------------------
+
+    def move_arm(
+        self,
+        target_deg: Mapping[str, float],
+        *,
+        guard: Any | None = None,
+        speed_scale: float = 1.0,
+    ) -> bool:
+        """A planned joint-space move of the arm (ruckig, offline) streamed in position-direct mode.
+
+        With a guard the plan is checked along its whole length first and watched while it runs.
+        Returns False if the guard refused or stopped it (the arm is then braked where it is).
+        """
+        from controller.trajectory import MotionLimits, TrajectoryRunner, plan, plan_stop
+
+        self._set_direct()
+        joints = self.read_joints()
+        lim = MotionLimits(ARM, self.limits.min_deg, self.limits.max_deg, self._vmax * speed_scale,
+                           self._amax * speed_scale**2, self._jmax * speed_scale**3)
+        start = np.array([joints[n] for n in ARM])
+        goal = np.array([float(target_deg.get(n, joints[n])) for n in ARM])
+        move = plan(lim, start, goal, label="arm")
+        if guard is not None and self.placer is not None:
+            full = {n: joints[n] for n in HUMANOID_JOINT_NAMES if n in joints}
+            chk = guard.check_plan(move, self.placer(), humanoid_pose=full, placer_pose=self.placer())
+            if not chk.ok:
+                log.info("arm move refused by the guard: %s at %.0f mm", chk.pair, 1000 * (chk.distance_m or 0))
+                return False
+        runner = TrajectoryRunner(self.clock, self.config.rate_hz)
+
+        def sink(sp) -> None:
+            self.arm.move_direct(sp.as_dict())
+
+        def monitor(t_s: float, sps) -> object | None:
+            if guard is None or self.placer is None:
+                return None
+            h = self.read_joints()
+            st = guard.watch(h, self._placer_now(self.clock.now()))
+            return st if st.stop else None
+
+        res = runner.run([move], [sink], monitor=monitor)
+        if not res.completed:
+            sp = res.last_setpoints[0]
+            stop = plan_stop(sp.position_deg, sp.velocity_deg_s, sp.acceleration_deg_s2, lim)
+            runner.run([stop], [sink])
+            return False
+        return True
+
+    def retreat(self, rest_deg: Mapping[str, float], *, guard: Any | None = None, back_m: float = 0.06,
+                down_m: float = 0.05) -> bool:
+        """Back the hand away from the object (down and back along the approach), then move to ``rest_deg``."""
+        joints = self.read_joints()
+        g = self.grasp_point(joints)
+        shoulder = self.kin.arm_frames(joints)[0, HumanoidKinematics.FRAME_SHOULDER, :3, 3]
+        a = desired_axis(shoulder, g)
+        away = g - back_m * a - down_m * _UP
+        res = solve_ik(away, joints, self.kin, self.grasp, self.config, self.limits,
+                       start_deg={n: joints[n] for n in ARM}, tolerance_m=0.01, orientation_tolerance_deg=90.0)
+        ok = True
+        if res.position_error_m < 0.03:
+            ok = self.move_arm(res.as_dict(), guard=guard, speed_scale=0.5)
+        return self.move_arm(rest_deg, guard=guard) and ok
+
+
+def arm_vector(joints_deg: Mapping[str, float]) -> np.ndarray:
+    return np.array([float(joints_deg[n]) for n in ARM])
+
+
+def head_joint_names() -> tuple[str, ...]:
+    return GAZE_JOINTS

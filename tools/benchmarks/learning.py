@@ -1,0 +1,321 @@
+"""``bench learning``: the paper's experiment on its own data, the best recipe, training and runtime speed.
+
+Writes ``learning.json`` with:
+
+* ``results[recipe][split]``: ``mae_mm`` {x, y, z} (mean over runs/seeds), ``mae_mm_min``,
+  ``mae_mm_max``, ``euclidean_mm`` and, for ensembles, ``coverage`` (fraction of test errors inside
+  1 and 2 standard deviations of the ensemble spread). ``paper``: 10 runs on one random 80/20 split
+  (as the paper) and on one ``rp`` split (whole reference points held out); ``best``: 3 seeds per
+  split, each seed its own split.
+* ``paper_protocol_train_s``: wall time of the whole paper protocol (3 axes x 10 runs x 2000 epochs
+  of online updates on the ~830 training samples of the random split).
+* ``sklearn_ratio``: scikit-learn's ``MLPRegressor(solver="sgd", batch_size=1, ...)`` on the same
+  data, timed on a short run and scaled to the same number of updates, divided by ours.
+* ``runtime_us_per_estimate``, ``runtime_batch_100k_ms``, ``runtime_import_ms``: the numpy runtime
+  (``calibrationless.runtime.Localiser``) on the best model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+NAME = "learning"
+HELP = "paper recipe vs best recipe on the original data, training speed, runtime speed"
+
+PAPER_TABLE_III_MM = {"x": 15.9, "y": 43.1, "z": 37.3}
+GOALS = {
+    "best_random_mm": "<= 15 every axis",
+    "best_rp_mm": "<= 25 every axis",
+    "paper_protocol_train_s": "<= 60",
+    "runtime_us_per_estimate": "<= 20",
+    "runtime_batch_100k_ms": "<= 50",
+    "runtime_import_ms": "<= 150",
+}
+_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_CSV = Path(
+    os.environ.get("ICUB_KATANA_CSV", _ROOT.parent / "shared" / "datasets" / "icub-katana-2012" / "thingtolearn.csv")
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", type=Path, default=DEFAULT_CSV, help=f"the authors' CSV (default {DEFAULT_CSV})")
+    parser.add_argument("--format", default="auto", choices=("auto", "folder", "original"), help="dataset format")
+    parser.add_argument("--scaling", default="authors", help="scaling preset (default authors)")
+    parser.add_argument("--seed", type=int, default=0, help="split/seed base (default 0)")
+    parser.add_argument("--paper-runs", type=int, default=10, help="runs of the paper recipe (default 10)")
+    parser.add_argument("--best-seeds", type=int, default=3, help="seeds of the best recipe per split (default 3)")
+
+
+def _axes(d: dict) -> str:
+    return " ".join(f"{a}={d[a]:6.1f}" for a in "xyz")
+
+
+def _summarise(per_run: list[dict], euclid: list[float]) -> dict:
+    return {
+        "mae_mm": {a: float(np.mean([r[a] for r in per_run])) for a in "xyz"},
+        "mae_mm_min": {a: float(np.min([r[a] for r in per_run])) for a in "xyz"},
+        "mae_mm_max": {a: float(np.max([r[a] for r in per_run])) for a in "xyz"},
+        "euclidean_mm": float(np.mean(euclid)),
+        "runs": len(per_run),
+    }
+
+
+def _evaluate(models, ds, test_idx) -> tuple[list[dict], list[float], list[dict]]:
+    from calibrationless.train import coverage, mae_mm, predict
+
+    maes, eucl, covs = [], [], []
+    for m in models:
+        mean, std = predict(m, ds.features[test_idx])
+        truth = ds.targets_m[test_idx]
+        maes.append(mae_mm(mean, truth))
+        eucl.append(float(np.mean(np.linalg.norm(mean - truth, axis=1)) * 1000.0))
+        if len(m.members) > 1:
+            covs.append(coverage(mean, std, truth))
+    return maes, eucl, covs
+
+
+def _mean_coverage(covs: list[dict]) -> dict:
+    return {k: {a: float(np.mean([c[k][a] for c in covs])) for a in "xyz"} for k in ("1sigma", "2sigma")}
+
+
+def _sklearn_seconds_per_update(X: np.ndarray, y: np.ndarray, epochs: int) -> float:
+    """scikit-learn's online SGD MLP (the paper's settings) on one axis: seconds per sample update."""
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.neural_network import MLPRegressor
+
+    reg = MLPRegressor(
+        solver="sgd",
+        batch_size=1,
+        learning_rate_init=0.35,
+        momentum=0.1,
+        hidden_layer_sizes=(10,),
+        activation="logistic",
+        nesterovs_momentum=False,
+        learning_rate="constant",
+        alpha=0.0,
+        max_iter=epochs,
+        tol=0.0,
+        n_iter_no_change=epochs + 1,
+        shuffle=True,
+        random_state=0,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        t0 = time.perf_counter()
+        reg.fit(X, y)
+        dt = time.perf_counter() - t0
+    return dt / (epochs * X.shape[0])
+
+
+def _runtime_figures(model, features: np.ndarray, quick: bool) -> dict:
+    from calibrationless.runtime import Localiser
+
+    loc = Localiser.from_model(model)
+    one = features[0].copy()
+    loc.predict(one[None, :])
+    reps = 2000 if quick else 20000
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            loc.predict(one[None, :])
+        best = min(best, (time.perf_counter() - t0) / reps)
+    rng = np.random.default_rng(0)
+    batch = features[rng.integers(0, features.shape[0], 100_000)]
+    loc.predict(batch)
+    times = []
+    for _ in range(3 if quick else 7):
+        t0 = time.perf_counter()
+        loc.predict(batch)
+        times.append(time.perf_counter() - t0)
+    imports = []
+    for _ in range(3 if quick else 5):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import calibrationless.runtime"], check=True, cwd=_ROOT)
+        imports.append(time.perf_counter() - t0)
+    # the bare interpreter start, to report what the import itself costs
+    bare = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "pass"], check=True, cwd=_ROOT)
+        bare.append(time.perf_counter() - t0)
+    return {
+        "runtime_us_per_estimate": best * 1e6,
+        "runtime_batch_100k_ms": float(np.min(times)) * 1e3,
+        "runtime_import_ms": float(np.min(imports)) * 1e3,
+        "runtime_import_ms_minus_interpreter": float(np.min(imports) - np.min(bare)) * 1e3,
+        "runtime_model": model.recipe.get("name", "?"),
+    }
+
+
+def run(args: argparse.Namespace) -> dict:
+    from calibrationless.dataset import load_dataset, make_split
+    from calibrationless.features import preset
+    from calibrationless.train import BEST, PAPER, fit, resolve_recipe
+
+    data = Path(args.data)
+    if not data.exists():
+        print(f"bench learning: no dataset at {data} (pass --data CSV); skipped")
+        return {"skipped": f"no dataset at {data}"}
+    ds = load_dataset(data, getattr(args, "format", "auto"))
+    scaling = preset(getattr(args, "scaling", "authors"))
+    quick = bool(args.quick)
+    seed = int(getattr(args, "seed", 0))
+    paper_runs = 3 if quick else int(args.paper_runs)
+    paper_epochs = 100 if quick else PAPER.epochs
+    best = resolve_recipe("best")
+    best_seeds = 1 if quick else int(args.best_seeds)
+    best_epochs = max(50, best.epochs // 10) if quick else None
+    result: dict = {
+        "data": str(data),
+        "n_samples": len(ds),
+        "n_reference_points": ds.n_reference_points,
+        "scaling": scaling.name,
+        "quick": quick,
+        "best_recipe": BEST,
+        "best_recipe_params": best.to_dict(),
+        "paper_table_iii_mm": PAPER_TABLE_III_MM,
+        "results": {"paper": {}, "best": {}},
+        "goals": GOALS,
+    }
+
+    # --- the paper recipe: one split, `paper_runs` runs trained together ---
+    for kind in ("random", "rp"):
+        split = make_split(kind, ds.rp_id if kind == "rp" else len(ds), seed)
+        t0 = time.perf_counter()
+        models = fit(
+            PAPER,
+            ds.features[split.train],
+            ds.targets_m[split.train],
+            scaling,
+            seed=seed,
+            runs=paper_runs,
+            epochs=paper_epochs,
+        )
+        train_s = time.perf_counter() - t0
+        maes, eucl, _ = _evaluate(models, ds, split.test)
+        entry = {
+            **_summarise(maes, eucl),
+            "epochs": paper_epochs,
+            "n_train": int(split.train.size),
+            "n_test": int(split.test.size),
+            "train_s": train_s,
+        }
+        result["results"]["paper"][kind] = entry
+        if kind == "random":
+            # 3 axes x runs x epochs of online updates on the training samples, wall clock
+            result["paper_protocol_train_s"] = train_s
+            result["paper_protocol"] = {
+                "axes": 3,
+                "runs": paper_runs,
+                "epochs": paper_epochs,
+                "n_train": int(split.train.size),
+                "updates_per_net": paper_epochs * int(split.train.size),
+            }
+        print(f"paper  {kind:6s} {paper_runs:2d} runs  {_axes(entry['mae_mm'])}  ({train_s:.1f} s)", flush=True)
+
+    # --- scikit-learn on the same updates ---
+    split = make_split("random", len(ds), seed)
+    X = scaling.scale_features(ds.features[split.train])
+    y = scaling.scale_targets(ds.targets_m[split.train])[:, 0]
+    sk_epochs = 2 if quick else 5
+    per_update = _sklearn_seconds_per_update(X, y, sk_epochs)
+    proto = result["paper_protocol"]
+    sk_total = per_update * proto["updates_per_net"] * proto["axes"] * proto["runs"]
+    result["sklearn_protocol_s_estimated"] = sk_total
+    result["sklearn_us_per_update"] = per_update * 1e6
+    result["sklearn_ratio"] = sk_total / result["paper_protocol_train_s"]
+
+    # --- the best recipe: each seed its own split ---
+    best_models = {}
+    for kind in ("random", "rp"):
+        maes, eucl, covs, times = [], [], [], []
+        for s in range(seed, seed + best_seeds):
+            split = make_split(kind, ds.rp_id if kind == "rp" else len(ds), s)
+            t0 = time.perf_counter()
+            (m,) = fit(best, ds.features[split.train], ds.targets_m[split.train], scaling, seed=s, epochs=best_epochs)
+            times.append(time.perf_counter() - t0)
+            a, e, c = _evaluate([m], ds, split.test)
+            maes += a
+            eucl += e
+            covs += c
+            best_models.setdefault(kind, m)
+        entry = {
+            **_summarise(maes, eucl),
+            "seeds": list(range(seed, seed + best_seeds)),
+            "train_s_mean": float(np.mean(times)),
+        }
+        if covs:
+            entry["coverage"] = _mean_coverage(covs)
+        result["results"]["best"][kind] = entry
+        line = f"best   {kind:6s} {best_seeds:2d} seeds {_axes(entry['mae_mm'])}  ({np.mean(times):.1f} s/model)"
+        print(line, flush=True)
+
+    # --- the numpy runtime on the best model ---
+    try:
+        result.update(_runtime_figures(best_models["random"], ds.features, quick))
+    except ModuleNotFoundError as exc:
+        result["runtime_error"] = f"calibrationless.runtime unavailable ({exc})"
+
+    _print_table(result)
+    return result
+
+
+def _print_table(r: dict) -> None:
+    paper, best = r["results"]["paper"], r["results"]["best"]
+    print()
+    print(f"{'MAE per axis (mm)':34s} {'x':>7s} {'y':>7s} {'z':>7s}")
+    print(f"{'paper Table III (their split)':34s} " + " ".join(f"{PAPER_TABLE_III_MM[a]:7.1f}" for a in "xyz"))
+    for name, res in (("paper recipe", paper), (f"best ({r['best_recipe']})", best)):
+        for kind in ("random", "rp"):
+            e = res[kind]
+            label = f"{name}, {kind} ({e['runs']} {'runs' if name.startswith('paper') else 'seeds'})"
+            print(f"{label:34s} " + " ".join(f"{e['mae_mm'][a]:7.1f}" for a in "xyz")
+                  + "   [min " + "/".join(f"{e['mae_mm_min'][a]:.1f}" for a in "xyz")
+                  + ", max " + "/".join(f"{e['mae_mm_max'][a]:.1f}" for a in "xyz") + "]")
+    for kind in ("random", "rp"):
+        cov = best[kind].get("coverage")
+        if cov:
+            print(f"best {kind:6s} coverage 1 sigma " + " ".join(f"{cov['1sigma'][a]:.2f}" for a in "xyz")
+                  + "   2 sigma " + " ".join(f"{cov['2sigma'][a]:.2f}" for a in "xyz") + "   (Gaussian: 0.68 / 0.95)")
+    p = r["paper_protocol"]
+    print()
+    print(f"paper protocol ({p['axes']} axes x {p['runs']} runs x {p['epochs']} epochs x {p['n_train']} samples): "
+          f"{r['paper_protocol_train_s']:.1f} s (goal <= 60 s); scikit-learn estimate "
+          f"{r['sklearn_protocol_s_estimated']:.1f} s, ratio {r['sklearn_ratio']:.1f}x")
+    if "runtime_us_per_estimate" in r:
+        print(f"runtime ({r['runtime_model']}): {r['runtime_us_per_estimate']:.1f} us/estimate (goal <= 20), "
+              f"100k batch {r['runtime_batch_100k_ms']:.1f} ms (goal <= 50), import {r['runtime_import_ms']:.0f} ms "
+              f"(goal <= 150; {r['runtime_import_ms_minus_interpreter']:.0f} ms over a bare interpreter)")
+    elif "runtime_error" in r:
+        print(r["runtime_error"])
+
+
+def summary_rows(result: dict) -> list[tuple]:
+    if "skipped" in result:
+        return [("learning", "skipped", "-", result["skipped"])]
+    rows = []
+    paper, best = result["results"]["paper"], result["results"]["best"]
+    for a in "xyz":
+        rows.append(
+            (f"paper recipe random MAE {a} (mm)", paper["random"]["mae_mm"][a], PAPER_TABLE_III_MM[a], "Table III")
+        )
+    for a in "xyz":
+        rows.append((f"best random MAE {a} (mm)", best["random"]["mae_mm"][a], paper["random"]["mae_mm"][a], "<= 15"))
+    for a in "xyz":
+        rows.append((f"best rp MAE {a} (mm)", best["rp"]["mae_mm"][a], paper["rp"]["mae_mm"][a], "<= 25"))
+    sk = result["sklearn_protocol_s_estimated"]
+    rows.append(("paper protocol train (s) vs sklearn", result["paper_protocol_train_s"], sk, "<= 60"))
+    if "runtime_us_per_estimate" in result:
+        rows.append(("runtime per estimate (us)", result["runtime_us_per_estimate"], "-", "<= 20"))
+        rows.append(("runtime 100k batch (ms)", result["runtime_batch_100k_ms"], "-", "<= 50"))
+        rows.append(("runtime import (ms)", result["runtime_import_ms"], "-", "<= 150"))
+    return rows
