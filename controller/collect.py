@@ -476,7 +476,9 @@ class Collector:
         max_speed = getattr(dev.placer, "max_speed_deg_s", None)
         if callable(max_speed):
             self.p_vmax = np.minimum(self.p_vmax, [max_speed(n) for n in self.p_names])
-        self.fixed_deg = {n: v for n, v in cfg.arm_pose().items() if n not in self.h_names}
+        # The arm stays at its configured pose: held by its bus if it has one, else given to the guard.
+        self.arm_pose = cfg.arm_pose()
+        self.fixed_deg = {n: v for n, v in self.arm_pose.items() if n not in self.h_names}
         missing = [n for n in kin.HUMANOID_JOINT_NAMES
                    if n not in self.h_names and n not in self.fixed_deg and not n.startswith("eyes_")]
         if missing:
@@ -499,12 +501,13 @@ class Collector:
         hi = cfg.workspace_max_m or kin.NOMINAL_LAYOUT.block_workspace_max_m
         try:
             self.workspace = Workspace(tuple(lo), tuple(hi))  # type: ignore[arg-type]
-            self.poses = PoseSampler(cfg.pose, self.h_names, limits_deg, self.gaze, self.fixed_deg, seed=cfg.seed)
+            self.poses = PoseSampler(cfg.pose, self.h_names, limits_deg, self.gaze, self.arm_pose, seed=cfg.seed)
         except PlacementError as exc:
             raise CollectError(str(exc)) from None
         self.max_skew_s = cfg.max_skew_s if cfg.max_skew_s is not None else float(
             getattr(dev.stereo, "max_skew_s", 0.005))
-        self.safe_head = {n: float(v) for n, v in DEFAULT_SAFE_POSES.humanoid_deg.items() if n in self.h_names}
+        self.safe_head = {n: float(v) for n, v in {**DEFAULT_SAFE_POSES.humanoid_deg, **self.arm_pose}.items()
+                          if n in self.h_names}
         self.counts = CollectCounts()
         self.rejections: Counter[str] = Counter()
         self._p_cache: dict[str, float] | None = None
@@ -618,7 +621,7 @@ class Collector:
         spares = cfg.resolved_spares()
         planner = ReferencePointPlanner(
             self.dev.root_T_placer_base, self.guard, self.workspace, self.gaze,
-            neutral_pose_deg={**self.fixed_deg, **self.safe_head},
+            neutral_pose_deg={**self.arm_pose, **self.safe_head},
             motor_limits_deg={n: (float(self.dev.limits[n].min_deg), float(self.dev.limits[n].max_deg))
                               for n in self.p_names},
             image_margin_px=cfg.pose.image_margin_px,
@@ -840,8 +843,13 @@ class Collector:
         if move.duration_s <= 0.0 or np.allclose(move.start_deg, move.target_deg, atol=1e-9):
             return _no_op  # a robot that holds gets no commands
         dt = self.runner.dt_s
-        names = move.names
-        lo, hi = move.limits.min_deg, move.limits.max_deg
+        # only the joints this move changes get commands; the others hold where they are
+        idx = np.flatnonzero(np.abs(move.target_deg - move.start_deg) > 1e-9)
+        if move.kind == "stop":
+            idx = np.arange(len(move.names))
+        names = [move.names[i] for i in idx]
+        lo, hi = move.limits.min_deg[idx], move.limits.max_deg[idx]
+        vmax = vmax[idx]
         floor = np.minimum(vmax, 1.0)
         done = [False]
 
@@ -850,12 +858,12 @@ class Collector:
                 return
             final = sp.t_s + dt >= move.duration_s - 1e-9
             nxt, vel, _ = move.at_time(sp.t_s + dt)
+            nxt, vel, pos, v_now = nxt[idx], vel[idx], sp.position_deg[idx], sp.velocity_deg_s[idx]
             if final:
                 speed = vmax
                 done[0] = True
             else:
-                need = np.maximum(np.maximum(np.abs(sp.velocity_deg_s), np.abs(vel)),
-                                  np.abs(nxt - sp.position_deg) / dt)
+                need = np.maximum(np.maximum(np.abs(v_now), np.abs(vel)), np.abs(nxt - pos) / dt)
                 speed = np.clip(need * 1.1, floor, vmax)
             target = np.clip(nxt, lo, hi)
             send({n: float(v) for n, v in zip(names, target, strict=True)},

@@ -50,8 +50,8 @@ from typing import Any, Protocol
 import numpy as np
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
 
-from controller.gaze import GAZE_JOINTS, GazeServo
-from controller.kinematics import HUMANOID_OUTLINE, HumanoidKinematics
+from controller.gaze import GazeServo
+from controller.kinematics import HUMANOID_OUTLINE
 from drivers.base import Clock, DeviceError
 from drivers.kinematics import (
     ARM_JOINT_NAMES,
@@ -62,6 +62,7 @@ from drivers.kinematics import (
     HUMANOID_MAX_SPEED_DEG_S,
     NOMINAL_HUMANOID,
     NOMINAL_KATANA,
+    TORSO_JOINT_NAMES,
     HumanoidGeometry,
 )
 
@@ -242,21 +243,76 @@ class ArmLimits:
 # damped least squares with joint limits
 
 
-def _task(
-    hk: HumanoidKinematics, q_full_deg: np.ndarray, grasp: GraspGeometry
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(grasp point, palm normal, hand axis, J (6, 7) of the grasp point, shoulder) at a configuration."""
-    palm, jac = hk.palm_pose_and_jacobian(q_full_deg)
-    r = palm[:3, :3]
-    offset = r @ np.asarray(grasp.grasp_point_m)
-    g = palm[:3, 3] + offset
-    jg = jac.copy()
-    # v_point = v_palm + w x offset = v_palm - offset x w
-    jg[:3] -= np.cross(offset[None, :], jac[3:].T).T
-    n = r @ np.asarray(grasp.normal)
-    a = r @ np.asarray(grasp.axis)
-    shoulder = hk.arm_frames(q_full_deg)[0, HumanoidKinematics.FRAME_SHOULDER, :3, 3]
-    return g, n, a, jg, shoulder
+class ArmModel:
+    """Forward kinematics and palm Jacobian of the arm chain, one configuration at a time.
+
+    The fast path of the control loop (a few tens of microseconds); the same chain as
+    ``controller.kinematics.HumanoidKinematics`` (iKin's torso and left-arm DH rows, joint zero
+    offsets of the geometry added), checked against it in the tests. Pass a robot's true geometry
+    to compute what that robot's hand really does.
+    """
+
+    def __init__(self, geom: HumanoidGeometry = NOMINAL_HUMANOID) -> None:
+        self.geom = geom
+        links = [*geom.torso_links, geom.arm_torso_yaw_link, *geom.left_arm_links]
+        names = (*TORSO_JOINT_NAMES, *ARM)
+        self._h0 = geom.h0_matrix()
+        self._a = [lk.a_m for lk in links]
+        self._d = [lk.d_m for lk in links]
+        self._ca = [math.cos(lk.alpha_rad) for lk in links]
+        self._sa = [math.sin(lk.alpha_rad) for lk in links]
+        self._off = [lk.offset_rad + math.radians(geom.offset_deg(n)) for lk, n in zip(links, names, strict=True)]
+        self._torso_idx = [HUMANOID_JOINT_NAMES.index(n) for n in TORSO_JOINT_NAMES]
+
+    def torso_deg(self, joints_deg: Mapping[str, float]) -> np.ndarray:
+        return np.array([float(joints_deg.get(n, 0.0)) for n in TORSO_JOINT_NAMES])
+
+    def frames(self, torso_deg: Sequence[float], arm_deg: Sequence[float]) -> list[np.ndarray]:
+        """11 root frames: H0, after torso pitch, roll, yaw (shoulder base), after each arm joint (last: palm)."""
+        q = [*torso_deg, *arm_deg]
+        t = self._h0
+        out = [t]
+        for k in range(10):
+            th = math.radians(q[k]) + self._off[k]
+            ct, st = math.cos(th), math.sin(th)
+            ca, sa, a = self._ca[k], self._sa[k], self._a[k]
+            m = np.array(((ct, -st * ca, st * sa, a * ct), (st, ct * ca, -ct * sa, a * st), (0.0, sa, ca, self._d[k]),
+                          (0.0, 0.0, 0.0, 1.0)))
+            t = t @ m
+            out.append(t)
+        return out
+
+    def palm_pose(self, joints_deg: Mapping[str, float]) -> np.ndarray:
+        return self.frames(self.torso_deg(joints_deg), [float(joints_deg[n]) for n in ARM])[-1]
+
+    def shoulder(self, joints_deg: Mapping[str, float]) -> np.ndarray:
+        """The shoulder's centre (root, m)."""
+        return self.frames(self.torso_deg(joints_deg), [float(joints_deg[n]) for n in ARM])[5][:3, 3]
+
+    def task(
+        self, torso_deg: Sequence[float], arm_deg: Sequence[float], grasp: GraspGeometry
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(grasp point, palm normal, hand axis, Jacobian (6, 7) of the grasp point per rad, shoulder)."""
+        f = self.frames(torso_deg, arm_deg)
+        palm = f[-1]
+        r = palm[:3, :3]
+        g = palm[:3, 3] + r @ np.asarray(grasp.grasp_point_m)
+        z = np.array([f[k][:3, 2] for k in range(3, 10)])
+        o = np.array([f[k][:3, 3] for k in range(3, 10)])
+        jac = np.empty((6, 7))
+        jac[:3] = np.cross(z, g - o).T  # linear velocity of the grasp point itself
+        jac[3:] = z.T
+        return g, r @ np.asarray(grasp.normal), r @ np.asarray(grasp.axis), jac, f[5][:3, 3]
+
+
+def _model(kinematics: ArmModel | HumanoidGeometry | None) -> ArmModel:
+    if kinematics is None:
+        return ArmModel()
+    if isinstance(kinematics, ArmModel):
+        return kinematics
+    if isinstance(kinematics, HumanoidGeometry):
+        return ArmModel(kinematics)
+    raise ReachError(f"kinematics: expected an ArmModel or a HumanoidGeometry, got {type(kinematics).__name__}")
 
 
 def orientation_error(n: np.ndarray, a: np.ndarray, n_des: np.ndarray, a_des: np.ndarray) -> np.ndarray:
@@ -341,7 +397,7 @@ def _angle_deg(u: np.ndarray, v: np.ndarray) -> float:
 def solve_ik(
     target_m: Sequence[float],
     base_joints_deg: Mapping[str, float],
-    kinematics: HumanoidKinematics | None = None,
+    kinematics: ArmModel | HumanoidGeometry | None = None,
     grasp: GraspGeometry | None = None,
     config: ReachConfig | None = None,
     limits: ArmLimits | None = None,
@@ -360,7 +416,7 @@ def solve_ik(
     within ``orientation_tolerance_deg`` (default: the config's), inside the joint limits less the
     margin.
     """
-    hk = kinematics or HumanoidKinematics()
+    hk = _model(kinematics)
     grasp = grasp or GraspGeometry.for_block()
     cfg = (config or ReachConfig()).validate()
     lim = limits or ArmLimits.nominal()
@@ -375,30 +431,26 @@ def solve_ik(
     pref = np.array([cfg.preferred_deg.get(n, 0.5 * (lo[i] + hi[i])) for i, n in enumerate(ARM)])
     weights = np.array([1.0, 1.0, 1.0, cfg.rotation_weight_m, cfg.rotation_weight_m, cfg.rotation_weight_m])
     best: IKResult | None = None
-    arm_idx = [HUMANOID_JOINT_NAMES.index(n) for n in ARM]
+    torso = hk.torso_deg(base)
     for s in starts:
-        q_full = np.array([base[n] for n in HUMANOID_JOINT_NAMES])
         q = np.clip(np.array([float(s.get(n, base[n])) for n in ARM]), lo, hi)
         it = 0
-        for it in range(1, iterations + 1):
-            q_full[arm_idx] = q
-            g, nrm, ax, jg, shoulder = _task(hk, q_full, grasp)
+        for it in range(1, iterations + 1):  # noqa: B007 (the count is reported)
+            g, nrm, ax, jg, shoulder = hk.task(torso, q, grasp)
             e_p = target - g
             e_r = orientation_error(nrm, ax, _UP, desired_axis(shoulder, target))
-            step_p = float(np.linalg.norm(e_p))
-            if step_p > 0.05:
-                e_p = e_p * (0.05 / step_p)
+            dist = float(np.linalg.norm(e_p))
+            if dist > 0.05:
+                e_p = e_p * (0.05 / dist)
             task = np.concatenate([e_p, np.clip(e_r, -0.3, 0.3)])
-            dq_lo = np.radians(lo - q)
-            dq_hi = np.radians(hi - q)
-            null = 0.05 * np.radians(pref - q)
-            dq = dls_solve(jg, task, weights, np.maximum(dq_lo, -0.3), np.minimum(dq_hi, 0.3),
+            # the posture pull only while far: near the goal it would bias the solution
+            null = 0.05 * np.radians(pref - q) if dist > 0.005 else None
+            dq = dls_solve(jg, task, weights, np.maximum(np.radians(lo - q), -0.3), np.minimum(np.radians(hi - q), 0.3),
                            adaptive_damping(jg, cfg), null)
             q = np.clip(q + np.degrees(dq), lo, hi)
-            if step_p < 0.2 * tolerance_m and float(np.max(np.abs(dq))) < 1e-5:
+            if dist < 0.25 * tolerance_m and float(np.max(np.abs(dq))) < 1e-4:
                 break
-        q_full[arm_idx] = q
-        g, nrm, ax, _, shoulder = _task(hk, q_full, grasp)
+        g, nrm, ax, _, shoulder = hk.task(torso, q, grasp)
         pos_err = float(np.linalg.norm(target - g))
         rot_err = max(_angle_deg(nrm, _UP), _angle_deg(ax, desired_axis(shoulder, target)))
         res = IKResult(q.copy(), pos_err, rot_err, it, pos_err <= tolerance_m and rot_err <= tol_deg)
@@ -452,7 +504,7 @@ class FixedTarget:
         self.position_m = p
 
     def poll(self, now_s: float, joints_deg: Mapping[str, float]) -> TargetEstimate:
-        return TargetEstimate("ok", self.position_m.copy(), None, None, False, now_s)
+        return TargetEstimate("ok", self.position_m.copy(), None, None, True, now_s)
 
 
 class TargetFilter:
@@ -480,9 +532,8 @@ class TargetFilter:
         if not (0 < alpha <= 1 and 0 <= beta < 2 and gate_m > 0 and max_speed_m_s >= 0):
             raise ReachError("TargetFilter: need 0 < alpha <= 1, 0 <= beta < 2, gate_m > 0, max_speed_m_s >= 0")
         self.window, self.gate_m, self.reset_after = int(window), float(gate_m), int(reset_after)
-        self.alpha, self.beta, self.max_speed_m_s, self.min_count = float(alpha), float(beta), float(max_speed_m_s), int(
-            min_count
-        )
+        self.alpha, self.beta = float(alpha), float(beta)
+        self.max_speed_m_s, self.min_count = float(max_speed_m_s), int(min_count)
         self.reset()
 
     def reset(self) -> None:
@@ -830,7 +881,7 @@ class ReachController:
         *,
         limits: ArmLimits | None = None,
         config: ReachConfig | None = None,
-        kinematics: HumanoidKinematics | None = None,
+        kinematics: ArmModel | HumanoidGeometry | None = None,
         grasp: GraspGeometry | None = None,
         guards: Any | tuple[Any, Any] | None = None,
         placer: Callable[[], Mapping[str, float]] | None = None,
@@ -841,7 +892,7 @@ class ReachController:
         self.clock = clock
         self.limits = limits or ArmLimits.nominal()
         self.config = (config or ReachConfig()).validate()
-        self.kin = kinematics or HumanoidKinematics()
+        self.kin = _model(kinematics)
         self.grasp = grasp or GraspGeometry.for_block()
         if guards is None or isinstance(guards, tuple):
             self.guards = guards
@@ -889,11 +940,10 @@ class ReachController:
 
     def grasp_point(self, joints_deg: Mapping[str, float]) -> np.ndarray:
         """The nominal grasp point (root, m) at these joint angles."""
-        return grasp_point_root(self.kin.palm_pose(dict(joints_deg)), self.grasp)
+        return grasp_point_root(self.kin.palm_pose(joints_deg), self.grasp)
 
     def pregrasp(self, target_m: np.ndarray, joints_deg: Mapping[str, float]) -> np.ndarray:
-        shoulder = self.kin.arm_frames(dict(joints_deg))[0, HumanoidKinematics.FRAME_SHOULDER, :3, 3]
-        a = desired_axis(shoulder, target_m)
+        a = desired_axis(self.kin.shoulder(joints_deg), target_m)
         return target_m - self.config.pregrasp_back_m * a - self.config.pregrasp_below_m * _UP
 
     def check_target(self, target_m: np.ndarray, joints_deg: Mapping[str, float]) -> tuple[bool, str]:
@@ -902,13 +952,15 @@ class ReachController:
         if not np.all(np.isfinite(target)):
             return False, "target is not finite"
         start = {n: float(joints_deg[n]) for n in ARM}
-        for what, p in (("pre-grasp", self.pregrasp(target, joints_deg)), ("target", target)):
+        checks = (("pre-grasp", self.pregrasp(target, joints_deg), 0.01, 35.0),
+                  ("target", target, max(self.config.tolerance_m, 0.002), self.config.orientation_tolerance_deg))
+        for what, p, tol_m, tol_deg in checks:
             res = solve_ik(p, joints_deg, self.kin, self.grasp, self.config, self.limits, start_deg=start,
-                           tolerance_m=max(self.config.tolerance_m, 0.002),
+                           tolerance_m=tol_m, orientation_tolerance_deg=tol_deg,
                            restarts=[{n: self._pref[i] for i, n in enumerate(ARM)}])
             if not res.converged:
-                return False, (f"{what} ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}) m out of the arm's reach "
-                               f"(nominal IK: {res.position_error_m * 1000:.0f} mm, {res.orientation_error_deg:.0f} deg off)")
+                return False, (f"{what} ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is out of the arm's reach (nominal "
+                               f"IK: {res.position_error_m * 1000:.0f} mm, {res.orientation_error_deg:.0f} deg off)")
             start = res.as_dict()
         return True, ""
 
@@ -924,7 +976,7 @@ class ReachController:
     def _set_direct(self) -> None:
         setter = getattr(self.arm, "set_control_mode", None)
         if callable(setter):
-            from drivers.can_joints.codec import ControlMode
+            from drivers.can_joints import ControlMode
 
             setter(ControlMode.DIRECT, list(ARM))
 
@@ -941,13 +993,15 @@ class ReachController:
             raise ReachError(f"ReachController: the joint buses report no '{missing[0]}' (no left-arm bus?)")
         q_meas = np.array([joints[n] for n in ARM])
         inp, out = self._inp, self._out
+        n_arm = len(ARM)
         inp.current_position = q_meas.tolist()
-        inp.current_velocity = [0.0] * len(ARM)
-        inp.current_acceleration = [0.0] * len(ARM)
-        inp.target_acceleration = [0.0] * len(ARM)
+        inp.current_velocity = [0.0] * n_arm
+        inp.current_acceleration = [0.0] * n_arm
+        inp.target_acceleration = [0.0] * n_arm
         q_ref = q_meas.copy()
-        v_ref = np.zeros(len(ARM))
+        v_ref = np.zeros(n_arm)
         self._placer_cache = None
+        fixed_source = isinstance(source, FixedTarget)
         phase = Phase.LOOK
         t0 = clock.now()
         k = 0
@@ -957,15 +1011,19 @@ class ReachController:
         settle_since: float | None = None
         reach_started: float | None = None
         last_ok: float | None = None
-        seen_any = False
-        extrapolated_any = False
-        unreachable_any = False
+        seen_any = extrapolated_any = unreachable_any = False
         outcome: ReachOutcome | None = None
         message = ""
         guard_status = None
-        tr_t, tr_ph, tr_tg, tr_g = [], [], [], []
-        tick_ms, vision_ms, guard_ms = [], [], []
+        tr_t: list[float] = []
+        tr_ph: list[int] = []
+        tr_tg: list[np.ndarray] = []
+        tr_g: list[np.ndarray] = []
+        tick_ms: list[float] = []
+        vision_ms: list[float] = []
+        guard_ms: list[float] = []
         target: np.ndarray | None = None
+        nan3 = np.full(3, np.nan)
         while outcome is None:
             now = clock.now()
             joints = self.read_joints()
@@ -973,40 +1031,40 @@ class ReachController:
             est = source.poll(now, joints)
             c0 = time.perf_counter()
             loc_s = 0.0
-            if est.fresh:
+            if est.fresh and not fixed_source:
                 stats = getattr(source, "stats", None)
-                if stats is not None and getattr(stats, "localise_s", None):
+                if stats is not None and stats.localise_s:
                     loc_s = stats.localise_s[-1]
-            if est.status != "not_seen":
-                seen_any = True
-            if est.status == "extrapolation":
-                extrapolated_any = True
+            seen_any = seen_any or est.status != "not_seen"
+            extrapolated_any = extrapolated_any or est.status == "extrapolation"
             if est.ok:
                 target = np.asarray(est.position_m, dtype=float)
                 last_ok = now
-            if abs(q_ref - q_meas).max() > cfg.resync_deg:
+            if float(np.max(np.abs(q_ref - q_meas))) > cfg.resync_deg:
                 log.info("reach: command %.1f deg from the measured arm: restarting from the measurement",
-                         abs(q_ref - q_meas).max())
+                         float(np.max(np.abs(q_ref - q_meas))))
                 q_ref = q_meas.copy()
-                v_ref[:] = 0.0
+                v_ref = np.zeros(n_arm)
                 inp.current_position = q_ref.tolist()
-                inp.current_velocity = [0.0] * len(ARM)
-                inp.current_acceleration = [0.0] * len(ARM)
-            # phase logic ----------------------------------------------------------------------
+                inp.current_velocity = [0.0] * n_arm
+                inp.current_acceleration = [0.0] * n_arm
+            torso = self.kin.torso_deg(joints)
+            plan_s = 0.0
+            # phases ---------------------------------------------------------------------------
             if phase is Phase.LOOK:
-                if est.ok and est.reachable is not False and (not est.fresh or True):
-                    steady = steady + 1 if est.fresh or isinstance(source, FixedTarget) else steady
-                elif est.fresh:
-                    steady = 0
                 if est.reachable is False:
                     unreachable_any = True
-                if steady >= cfg.steady_frames or (isinstance(source, FixedTarget) and est.ok):
-                    ok, why = (True, "")
-                    if cfg.feasibility_check and target is not None:
-                        if last_refused is not None and np.linalg.norm(target - last_refused) < 0.01:
-                            ok, why = False, ""
+                if est.fresh:
+                    steady = steady + 1 if est.ok and est.reachable is not False else 0
+                if steady >= cfg.steady_frames and target is not None:
+                    p0 = time.perf_counter()
+                    ok, why = True, ""
+                    if cfg.feasibility_check:
+                        if last_refused is not None and float(np.linalg.norm(target - last_refused)) < 0.01:
+                            ok = False  # refused a moment ago at (nearly) the same place
                         else:
                             ok, why = self.check_target(target, joints)
+                    plan_s = time.perf_counter() - p0
                     if ok:
                         phase = Phase.APPROACH
                         reach_started = now
@@ -1015,66 +1073,55 @@ class ReachController:
                         if why:
                             refusals.append(why)
                             log.info("reach: %s", why)
-                        last_refused = target.copy() if target is not None else None
+                            last_refused = target.copy()
                         unreachable_any = True
                         steady = 0
-                        if isinstance(source, FixedTarget):
+                        if fixed_source:
                             outcome, message = ReachOutcome.UNREACHABLE, why
                 if outcome is None and now - t0 >= cfg.look_timeout_s:
                     if unreachable_any:
-                        outcome, message = ReachOutcome.UNREACHABLE, (refusals[-1] if refusals else
-                                                                      "the classifier says the object is out of reach")
+                        outcome = ReachOutcome.UNREACHABLE
+                        message = refusals[-1] if refusals else "the classifier says the object is out of reach"
                     elif extrapolated_any:
                         outcome, message = ReachOutcome.EXTRAPOLATION, "the localiser's input stays outside its range"
                     elif not seen_any:
                         outcome, message = ReachOutcome.NOT_SEEN, "the object was not seen"
                     else:
                         outcome, message = ReachOutcome.TIMEOUT, "no steady estimate"
-            elif phase in (Phase.APPROACH, Phase.CLOSE):
-                if est.probability is not None and est.probability < cfg.abort_probability and est.fresh:
-                    log.info("reach: the classifier now says out of reach (p=%.2f): looking again", est.probability)
-                    phase, steady, reach_started = Phase.LOOK, 0, None
-                elif last_ok is None or now - last_ok > cfg.lost_timeout_s:
-                    outcome, message = ReachOutcome.LOST, "the object was lost from view"
+            elif est.fresh and est.probability is not None and est.probability < cfg.abort_probability:
+                log.info("reach: the classifier now says out of reach (p=%.2f): looking again", est.probability)
+                phase, steady, reach_started, settle_since = Phase.LOOK, 0, None, None
+            elif last_ok is None or now - last_ok > cfg.lost_timeout_s:
+                outcome, message = ReachOutcome.LOST, "the object was lost from view"
             # the task -------------------------------------------------------------------------
-            q_full = np.zeros(len(HUMANOID_JOINT_NAMES))
-            for i, n in enumerate(HUMANOID_JOINT_NAMES):
-                q_full[i] = joints.get(n, 0.0)
-            q_full[self._arm_idx] = q_ref
-            qdot = np.zeros(len(ARM))
+            qdot = np.zeros(n_arm)
             g_meas = None
             if phase in (Phase.APPROACH, Phase.CLOSE) and target is not None and outcome is None:
-                g, nrm, ax, jg, shoulder = _task(self.kin, q_full, self.grasp)
+                g, nrm, ax, jg, shoulder = self.kin.task(torso, q_ref, self.grasp)
                 a_des = desired_axis(shoulder, target)
-                goal = target if phase is Phase.CLOSE else target - cfg.pregrasp_back_m * a_des - cfg.pregrasp_below_m * _UP
+                goal = target
+                if phase is Phase.APPROACH:
+                    goal = target - cfg.pregrasp_back_m * a_des - cfg.pregrasp_below_m * _UP
                 speed = cfg.close_speed_m_s if phase is Phase.CLOSE else cfg.approach_speed_m_s
-                e_p = goal - g
-                v_lin = cfg.position_gain_per_s * e_p
+                v_lin = cfg.position_gain_per_s * (goal - g)
                 nv = float(np.linalg.norm(v_lin))
                 if nv > speed:
                     v_lin *= speed / nv
-                e_r = orientation_error(nrm, ax, _UP, a_des)
-                w = cfg.rotation_gain_per_s * e_r
+                w = cfg.rotation_gain_per_s * orientation_error(nrm, ax, _UP, a_des)
                 nw = float(np.linalg.norm(w))
                 if nw > cfg.max_angular_speed_rad_s:
                     w *= cfg.max_angular_speed_rad_s / nw
                 # joint speed box: the speed limit, and what still lets the joint brake before its limit
-                room_hi = np.maximum(self._hi - q_ref, 0.0)
-                room_lo = np.maximum(q_ref - self._lo, 0.0)
-                v_hi = np.minimum(self._vmax, np.sqrt(2.0 * self._amax * room_hi))
-                v_lo = -np.minimum(self._vmax, np.sqrt(2.0 * self._amax * room_lo))
+                v_hi = np.minimum(self._vmax, np.sqrt(2.0 * self._amax * np.maximum(self._hi - q_ref, 0.0)))
+                v_lo = -np.minimum(self._vmax, np.sqrt(2.0 * self._amax * np.maximum(q_ref - self._lo, 0.0)))
                 null = cfg.null_gain_per_s * np.radians(self._pref - q_ref)
                 qdot = np.degrees(dls_solve(jg, np.concatenate([v_lin, w]), self._weights, np.radians(v_lo),
                                             np.radians(v_hi), adaptive_damping(jg, cfg), null))
-                q_full_m = q_full.copy()
-                q_full_m[self._arm_idx] = q_meas
-                g_meas = grasp_point_root(self.kin.palm_pose(q_full_m), self.grasp)
+                g_meas, n_m, a_m, _, _ = self.kin.task(torso, q_meas, self.grasp)
                 if phase is Phase.APPROACH and float(np.linalg.norm(goal - g_meas)) < cfg.pregrasp_tolerance_m:
                     phase = Phase.CLOSE
                     log.info("reach: at the pre-grasp point, closing in")
                 elif phase is Phase.CLOSE:
-                    pm = self.kin.palm_pose(q_full_m)
-                    n_m, a_m = hand_axes_root(pm, self.grasp)
                     err = float(np.linalg.norm(target - g_meas))
                     ang = max(_angle_deg(n_m, _UP), _angle_deg(a_m, a_des))
                     still = float(np.max(np.abs(v_ref))) < cfg.settle_speed_deg_s
@@ -1089,18 +1136,18 @@ class ReachController:
             res = self._otg.update(inp, out)
             if res not in (Result.Working, Result.Finished):
                 raise ReachError(f"ReachController: ruckig failed ({res})")
+            out.pass_to_input(inp)
             q_new = np.asarray(out.new_position, dtype=float)
             v_new = np.asarray(out.new_velocity, dtype=float)
-            # position limits: never command beyond the range (ruckig's velocity interface does not know it)
+            # never command beyond the range (ruckig's velocity interface does not know it)
             clipped = np.clip(q_new, self.limits.min_deg + 0.1, self.limits.max_deg - 0.1)
             if np.any(clipped != q_new):
                 v_new = np.where(clipped != q_new, 0.0, v_new)
                 q_new = clipped
-                out.new_position = q_new.tolist()
-                out.new_velocity = v_new.tolist()
-            out.pass_to_input(inp)
-            ctrl_s = time.perf_counter() - c0
-            # guard -------------------------------------------------------------------------------
+                inp.current_position = q_new.tolist()
+                inp.current_velocity = v_new.tolist()
+            ctrl_s = time.perf_counter() - c0 - plan_s
+            # guard ------------------------------------------------------------------------------
             if self.guards is not None and k % cfg.guard_every == 0:
                 g0 = time.perf_counter()
                 guard = self.guards[1] if phase is Phase.CLOSE else self.guards[0]
@@ -1110,20 +1157,21 @@ class ReachController:
                 if st is not None:
                     guard_status = st
                     outcome, message = ReachOutcome.GUARD_STOP, f"guard: {st}"
-                    q_new, v_new = q_ref, v_ref  # do not send the step that was judged unsafe
             if outcome is None or outcome is ReachOutcome.REACHED:
                 self.arm.move_direct({n: float(v) for n, v in zip(ARM, q_new, strict=True)})
                 q_ref, v_ref = q_new, v_new
-            tick_ms.append(1000.0 * (ctrl_s))
-            if est.fresh:
+            else:
+                # the step judged unsafe is not sent; brake from the state last commanded
+                inp.current_position = q_ref.tolist()
+                inp.current_velocity = v_ref.tolist()
+            tick_ms.append(1000.0 * ctrl_s)
+            if est.fresh and not fixed_source:
                 vision_ms.append(1000.0 * (ctrl_s + loc_s))
+            if g_meas is None:
+                g_meas = self.kin.task(torso, q_meas, self.grasp)[0]
             tr_t.append(now - t0)
             tr_ph.append(int(phase))
-            tr_tg.append(target if target is not None else np.full(3, np.nan))
-            if g_meas is None:
-                q_full_m = q_full.copy()
-                q_full_m[self._arm_idx] = q_meas
-                g_meas = grasp_point_root(self.kin.palm_pose(q_full_m), self.grasp)
+            tr_tg.append(target if target is not None else nan3)
             tr_g.append(g_meas)
             if self.observer is not None:
                 self.observer(now, phase, joints)
@@ -1140,7 +1188,7 @@ class ReachController:
         return ReachResult(
             outcome=outcome, message=message, duration_s=clock.now() - t0, ticks=k, target_m=target,
             grasp_nominal_m=g_end, nominal_error_m=nominal_err, q_deg={n: joints[n] for n in ARM},
-            guard=guard_status, refusals=refusals, trace_t_s=np.array(tr_t), trace_phase=np.array(tr_ph),
+            guard=guard_status, refusals=refusals, trace_t_s=np.array(tr_t), trace_phase=np.array(tr_ph, dtype=int),
             trace_target_m=np.array(tr_tg).reshape(-1, 3), trace_grasp_m=np.array(tr_g).reshape(-1, 3),
             tick_ms=np.array(tick_ms), vision_tick_ms=np.array(vision_ms), guard_ms=np.array(guard_ms),
             reach_started_s=None if reach_started is None else reach_started - t0,
@@ -1157,8 +1205,8 @@ class ReachController:
             res = self._otg.update(inp, out)
             q_new = np.clip(np.asarray(out.new_position, dtype=float), self.limits.min_deg + 0.1,
                             self.limits.max_deg - 0.1)
-            out.new_position = q_new.tolist()
             out.pass_to_input(inp)
+            inp.current_position = q_new.tolist()
             self.arm.move_direct({n: float(v) for n, v in zip(ARM, q_new, strict=True)})
             if res == Result.Finished or float(np.max(np.abs(out.new_velocity))) < 1e-6:
                 break
@@ -1218,8 +1266,7 @@ class ReachController:
         """Back the hand away from the object (down and back along the approach), then move to ``rest_deg``."""
         joints = self.read_joints()
         g = self.grasp_point(joints)
-        shoulder = self.kin.arm_frames(joints)[0, HumanoidKinematics.FRAME_SHOULDER, :3, 3]
-        a = desired_axis(shoulder, g)
+        a = desired_axis(self.kin.shoulder(joints), g)
         away = g - back_m * a - down_m * _UP
         res = solve_ik(away, joints, self.kin, self.grasp, self.config, self.limits,
                        start_deg={n: joints[n] for n in ARM}, tolerance_m=0.01, orientation_tolerance_deg=90.0)
@@ -1228,10 +1275,3 @@ class ReachController:
             ok = self.move_arm(res.as_dict(), guard=guard, speed_scale=0.5)
         return self.move_arm(rest_deg, guard=guard) and ok
 
-
-def arm_vector(joints_deg: Mapping[str, float]) -> np.ndarray:
-    return np.array([float(joints_deg[n]) for n in ARM])
-
-
-def head_joint_names() -> tuple[str, ...]:
-    return GAZE_JOINTS

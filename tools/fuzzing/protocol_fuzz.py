@@ -39,6 +39,8 @@ class Wire:
 
     def take(self, size: int) -> bytes:
         self.before_read()
+        if size is None or size <= 0:  # as pyserial: nothing is read for a size of 0 or less
+            return b""
         out = bytes(self.rx[:size])
         del self.rx[:size]
         return out

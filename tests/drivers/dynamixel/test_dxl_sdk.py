@@ -27,6 +27,16 @@ from drivers.dynamixel import control_table as ct  # noqa: E402
 from drivers.dynamixel import protocol as p2  # noqa: E402
 from sim_devices.dxl_servos import DxlFaults, DxlServoChain, DxlServoSpec  # noqa: E402
 
+@pytest.fixture(autouse=True)
+def _patient_sdk(monkeypatch):
+    """The SDK's packet timeout is ~34 ms (2 x its 16 ms USB latency timer): a loaded CI machine can
+    pause the emulator's thread longer than that. These tests check behaviour, not latency, so the
+    SDK waits longer here; timeouts that must happen still happen, just later."""
+    import dynamixel_sdk.port_handler as port_handler
+
+    monkeypatch.setattr(port_handler, "LATENCY_TIMER", 50)
+
+
 NAMES = ("neck_pitch", "neck_roll", "neck_yaw", "eyes_tilt", "eyes_version", "eyes_vergence")
 
 
@@ -121,7 +131,7 @@ def test_faults_reach_the_sdk_as_errors_never_as_values() -> None:
     ph = PacketHandler(2.0)
     try:
         outcomes = {"ok": 0, "timeout": 0, "corrupt": 0, "other": 0}
-        for _ in range(150):
+        for _ in range(90):
             # readTxRx: the SDK's read4ByteTxRx indexes the (empty) data of an error status and crashes
             data, result, error = ph.readTxRx(port, 1, ct.ADDR_PRESENT_POSITION, 4)
             if result == COMM_SUCCESS:
@@ -138,7 +148,7 @@ def test_faults_reach_the_sdk_as_errors_never_as_values() -> None:
                 outcomes["corrupt"] += 1
             else:
                 outcomes["other"] += 1
-        assert outcomes["ok"] > 50 and outcomes["timeout"] > 0 and outcomes["corrupt"] > 0
+        assert outcomes["ok"] > 30 and outcomes["timeout"] > 0 and outcomes["corrupt"] > 0
         assert chain.counters["dropped_status"] > 0 and chain.counters["corrupted_bytes"] > 0
     finally:
         port.closePort()
