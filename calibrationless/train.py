@@ -78,6 +78,7 @@ class Recipe:
     lr_final: float = 1e-4  # torch engine: cosine decay from lr to lr_final
     standardize: bool = False  # torch engine: train on standardised inputs/targets, folded back into the heads
     input_noise: float = 0.0  # torch engine: std of Gaussian noise on standardised inputs while training
+    drop_constant_inputs: bool = False  # torch engine: pin the weights of inputs that never vary to zero
     notes: str = ""
 
     def to_dict(self) -> dict:
@@ -375,6 +376,9 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
     # Standardising inputs and targets (statistics of this training set) conditions the problem and
     # makes one weight decay fit every input; the affine maps are folded into the first and last
     # layers afterwards, so the heads read the transform's output and write the target scaling.
+    # An input that does not vary over the training set (a joint held still while collecting)
+    # carries no information; its weights stay zero so that noise on it later changes nothing.
+    keep = X.std(axis=0) > 1e-3 if recipe.drop_constant_inputs else np.ones(d, dtype=bool)
     x_mu, x_sd = np.zeros(d), np.ones(d)
     t_mu, t_sd = np.zeros(k), np.ones(k)
     if recipe.standardize:
@@ -386,7 +390,7 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
     # float32 is twice as fast here and ample for training; the heads are handed over as float64
     dtype = torch.float32
     net = BatchedMLP(n_nets, sizes, acts, init=recipe.init, seed=seed, dtype=dtype)
-    xt = torch.as_tensor((X - x_mu) / x_sd, dtype=dtype)
+    xt = torch.as_tensor((X - x_mu) / x_sd * keep, dtype=dtype)
     tt = torch.as_tensor((T - t_mu) / t_sd, dtype=dtype)
     delta = torch.as_tensor(recipe.huber_delta / t_sd, dtype=dtype)  # per axis, in the training units
     if recipe.per_axis:
@@ -446,9 +450,10 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
     heads = net.to_heads(axes=(0,) if recipe.per_axis else tuple(range(k)))
     for i, h in enumerate(heads):
         cols = [i % k] if recipe.per_axis else list(range(k))
-        w0 = h.weights[0] / x_sd[:, None]
-        h.biases[0] = h.biases[0] - (x_mu / x_sd) @ h.weights[0]
-        h.weights[0] = w0
+        # trained on (x - mu) / sd * keep
+        gain = keep / x_sd
+        h.biases[0] = h.biases[0] - (x_mu * gain) @ h.weights[0]
+        h.weights[0] = h.weights[0] * gain[:, None]
         h.weights[-1] = h.weights[-1] * t_sd[cols][None, :]
         h.biases[-1] = h.biases[-1] * t_sd[cols] + t_mu[cols]
     for m in range(n_models):

@@ -9,6 +9,9 @@ model. The derived transforms only regroup what the network would otherwise have
 itself from few reference points:
 
 - ``scaled21``: the paper's input, the 21 values scaled to [-1, 1] with the fixed limits.
+- ``stereo``: ``scaled21`` plus the stereo disparity of the object's centre, horizontal and vertical
+  (left minus right, in quarter half-images: 80 px and 60 px per unit). Depth lives in that small
+  difference of two large numbers; handing it over saves the network from cancelling them itself.
 - ``gaze``: per eye, the horizontal and vertical image offsets of the object from the image centre
   (x and y, [-1, 1] over the half image) next to the angles that turn the eyes (version, tilt, neck
   pitch, torso yaw/roll/pitch, scaled by their limits); the stereo disparity (left minus right centre
@@ -83,15 +86,26 @@ def _gaze_columns(f: np.ndarray, scaling: ScalingLimits) -> list[np.ndarray]:
     off = _image_offsets(f)
     half_w, half_h = IMAGE_WIDTH_PX / 2.0, IMAGE_HEIGHT_PX / 2.0
     cols = [off["left_u"], off["left_v"], off["right_u"], off["right_v"]]
-    # disparity in half-image units (small numbers carry the depth, so keep them at full scale)
-    cols.append((_column(f, "left_cx_px") - _column(f, "right_cx_px")) / half_w * 4.0)
-    cols.append((_column(f, "left_cy_px") - _column(f, "right_cy_px")) / half_h * 4.0)
+    cols.extend(_disparity_columns(f))
     size_w = 0.5 * (_column(f, "left_w_px") + _column(f, "right_w_px"))
     size_h = 0.5 * (_column(f, "left_h_px") + _column(f, "right_h_px"))
     cols.append(size_w / half_w * 4.0 - 1.0)
     cols.append(size_h / half_h * 4.0 - 1.0)
     cols.extend(_joint_scaled(f, scaling, j) for j in _JOINTS)
     return cols
+
+
+def _disparity_columns(f: np.ndarray) -> list[np.ndarray]:
+    half_w, half_h = IMAGE_WIDTH_PX / 2.0, IMAGE_HEIGHT_PX / 2.0
+    return [
+        (_column(f, "left_cx_px") - _column(f, "right_cx_px")) / half_w * 4.0,
+        (_column(f, "left_cy_px") - _column(f, "right_cy_px")) / half_h * 4.0,
+    ]
+
+
+def stereo(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
+    f = _check(features_raw)
+    return np.concatenate([scaling.scale_features(f), np.stack(_disparity_columns(f), axis=1)], axis=1)
 
 
 def gaze(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
@@ -119,6 +133,7 @@ def gaze_sum(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
 
 INPUT_TRANSFORMS: dict[str, Callable[[np.ndarray, ScalingLimits], np.ndarray]] = {
     "scaled21": scaled21,
+    "stereo": stereo,
     "gaze": gaze,
     "gaze_sum": gaze_sum,
 }

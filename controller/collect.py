@@ -108,6 +108,7 @@ REJECTION_REASONS: tuple[str, ...] = (
     "truncated_right",
 )
 TIME_KEYS = ("moving", "rendering", "bus", "detection", "planning", "io")
+_STALE_RETRIES = 10  # 5 ms waits for a fresh joint reading before a stale one counts as a fault
 
 
 class CollectError(RuntimeError):
@@ -142,6 +143,8 @@ class CollectConfig:
     plan_clearance_m: float = 0.01
     low_margin_m: float = 0.01  # block-table and gripper-table margin (the workspace reaches near the table)
     brake_check_every: int = 4
+    placer_every: int = 2  # the placer (a serial link) gets a set point every this many control ticks
+    max_sleep_step_s: float = 0.025  # waits on the clock are cut into steps no longer than this
     max_skew_s: float | None = None  # default: the stereo camera's pairing limit
     max_encoder_age_s: float = 0.02
     still_tolerance_deg: float = 0.02
@@ -182,7 +185,7 @@ class CollectConfig:
             raise bad(f"placement must be one of {', '.join(PLACEMENTS)} (got {self.placement!r})")
         for name in ("control_rate_hz", "speed_factor", "max_encoder_age_s", "still_tolerance_deg",
                      "settle_tolerance_deg", "placer_tolerance_deg", "settle_timeout_s", "placer_timeout_s",
-                     "camera_timeout_s", "recover_timeout_s", "attempts_per_sample"):
+                     "camera_timeout_s", "recover_timeout_s", "attempts_per_sample", "max_sleep_step_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise bad(f"{name} must be a finite number > 0 (got {v!r})")
@@ -192,8 +195,8 @@ class CollectConfig:
                 raise bad(f"{name} must be >= 0 (got {v!r})")
         if self.max_skew_s is not None and not self.max_skew_s > 0:
             raise bad(f"max_skew_s must be > 0 (got {self.max_skew_s!r})")
-        if self.brake_check_every < 1 or self.meta_every < 1:
-            raise bad("brake_check_every and meta_every must be >= 1")
+        if self.brake_check_every < 1 or self.meta_every < 1 or self.placer_every < 1:
+            raise bad("brake_check_every, placer_every and meta_every must be >= 1")
         if self.spare_rps is not None and self.spare_rps < 0:
             raise bad("spare_rps must be >= 0")
         for name in self.arm_pose():
@@ -220,6 +223,30 @@ class CollectConfig:
             raise CollectError(f"collect config: {exc}") from None
         cfg.validate()
         return cfg
+
+
+class SteppedClock:
+    """A view of a clock whose ``sleep`` waits in steps of at most ``max_step_s``.
+
+    On a lockstep simulated clock every ``sleep`` is one cycle of every device emulator: a 50 ms
+    sleep would be a single CAN broadcast after 50 ms (the stale limit), so waits are cut into
+    steps as short as a real board's broadcast period allows readings to be. On a real clock it
+    only costs a few more wake-ups.
+    """
+
+    def __init__(self, clock: Clock, max_step_s: float) -> None:
+        self.clock = clock
+        self.max_step_s = float(max_step_s)
+
+    def now(self) -> float:
+        return self.clock.now()
+
+    def sleep(self, dt_s: float) -> None:
+        remaining = float(dt_s)
+        while remaining > 1e-12:
+            step = min(self.max_step_s, remaining)
+            self.clock.sleep(step)
+            remaining -= step
 
 
 # --------------------------------------------------------------------------------------------------
@@ -335,12 +362,13 @@ class CollectReport:
     reference_points: int  # RPs with at least one stored sample
     counts: CollectCounts
     rejections: dict[str, int]
-    time_split_s: dict[str, float]
+    time_split_s: dict[str, float]  # wall time of this run per section
     wall_s: float  # this run
     clock_s: float  # collecting-clock time of this run
     complete: bool
     resumed: bool
     guard_rejected_share: float = 0.0
+    clock_split_s: dict[str, float] = field(default_factory=dict)  # collecting-clock time per section
 
     @property
     def acceptance(self) -> float:
@@ -348,17 +376,21 @@ class CollectReport:
 
 
 class _Timer:
-    def __init__(self, initial: Mapping[str, float] | None = None) -> None:
+    """Wall time (and collecting-clock time) per section; nested sections charge the innermost."""
+
+    def __init__(self, initial: Mapping[str, float] | None = None, clock: Clock | None = None) -> None:
         self.total: dict[str, float] = dict.fromkeys(TIME_KEYS, 0.0)
         self.run: dict[str, float] = dict.fromkeys(TIME_KEYS, 0.0)
+        self.clock_run: dict[str, float] = dict.fromkeys(TIME_KEYS, 0.0)
         for k, v in (initial or {}).items():
             self.total[k] = self.total.get(k, 0.0) + float(v)
+        self.clock = clock
         self._stack: list[str] = []
 
     @contextmanager
     def __call__(self, key: str) -> Iterator[None]:
-        # Nested sections charge the innermost one only.
         t0 = time.perf_counter()
+        c0 = self.clock.now() if self.clock is not None else 0.0
         outer = self._stack[-1] if self._stack else None
         self._stack.append(key)
         try:
@@ -366,11 +398,14 @@ class _Timer:
         finally:
             self._stack.pop()
             dt = time.perf_counter() - t0
+            dc = (self.clock.now() - c0) if self.clock is not None else 0.0
             self.total[key] += dt
             self.run[key] += dt
+            self.clock_run[key] += dc
             if outer is not None:
                 self.total[outer] -= dt
                 self.run[outer] -= dt
+                self.clock_run[outer] -= dc
 
 
 @dataclass
@@ -417,7 +452,7 @@ class Collector:
     def __init__(
         self,
         devices: CollectionDevices,
-        config: CollectConfig,
+        config: CollectConfig | None,
         folder: str | Path,
         *,
         resume: bool = False,
@@ -435,6 +470,8 @@ class Collector:
         self.on_sample = on_sample
         if resume:
             config = self._config_from_folder(config)
+        if config is None:
+            raise CollectError("collect: a configuration is needed (except to resume)")
         config.validate()
         self.cfg = config
         self._setup()
@@ -492,7 +529,8 @@ class Collector:
         self.guard = CollisionGuard(model, margin_m=cfg.margin_m, plan_clearance_m=cfg.plan_clearance_m,
                                     pair_margins={("block", "table"): low, ("placer_gripper", "table"): low},
                                     fixed_humanoid_deg=self.fixed_deg)
-        self.runner = TrajectoryRunner(dev.clock, cfg.control_rate_hz)
+        self.clock = SteppedClock(dev.clock, cfg.max_sleep_step_s)
+        self.runner = TrajectoryRunner(self.clock, cfg.control_rate_hz)
         self.pk = PlacerKinematics(kin.NOMINAL_KATANA, dev.root_T_placer_base)
         limits_deg = {n: (float(dev.limits[n].min_deg), float(dev.limits[n].max_deg))
                       for n in self.h_names if n in dev.limits}
@@ -513,6 +551,8 @@ class Collector:
         self._p_cache: dict[str, float] | None = None
         self._placer_at: str | None = None  # the RP the placer holds the block at (None: unknown)
         self._stream_kwargs = {part: _accepts_verify(bus) for part, bus in dev.buses.items()}
+        self._tour_key: tuple[int, int] | None = None
+        self._tour: list[int] = []
 
     # ------------------------------------------------------------------ public
 
@@ -520,7 +560,7 @@ class Collector:
         """Collect until ``samples`` rows are stored (or every RP is used up)."""
         wall0 = time.perf_counter()
         clock0 = self.dev.clock.now()
-        self._timer = _Timer()
+        self._timer = _Timer(clock=self.dev.clock)
         self._ensure_active()
         writer, plan_rps, quotas, prog = self._open_folder()
         self.writer, self.plan, self.quotas = writer, plan_rps, quotas
@@ -602,7 +642,7 @@ class Collector:
         self.counts = CollectCounts.from_dict(meta.get("counts", {}))
         self.counts.resumes += 1
         self.rejections = Counter({k: int(v) for k, v in meta.get("rejections", {}).items()})
-        self._timer = _Timer(meta.get("time_split_s"))
+        self._timer = _Timer(meta.get("time_split_s"), clock=self.dev.clock)
         rows = _read_rows(self.folder, writer.header)
         self.session = max([int(coll.get("session", 0))] + [int(float(r["session"])) for r in rows]) + 1
         self.counts.accepted = len(rows)
@@ -676,6 +716,7 @@ class Collector:
             complete=complete,
             resumed=self.resume,
             guard_rejected_share=share,
+            clock_split_s=dict(self._timer.clock_run),
         )
 
     # ------------------------------------------------------------------ the main loop
@@ -689,7 +730,7 @@ class Collector:
             max_attempts = int(math.ceil(quota * cfg.attempts_per_sample)) + 2
             self._write_meta(prog)
             while prog.accepted_at_rp < quota and prog.attempt < max_attempts and self.writer.rows < cfg.samples:
-                accepted = self._attempt(rp, prog.attempt)
+                accepted = self._attempt(rp, prog.attempt, quota)
                 prog.attempt += 1
                 self.counts.attempts += 1
                 if accepted:
@@ -720,10 +761,19 @@ class Collector:
         log.debug("attempt rejected: %s", reason)
         return False
 
-    def _attempt(self, rp: ReferencePoint, attempt: int) -> bool:
+    def _pose_index(self, rp: ReferencePoint, attempt: int, quota: int) -> int:
+        """Which pose an attempt takes: the RP's first ``quota`` poses in a short tour, then new ones."""
+        key = (rp.rp_id, quota)
+        if self._tour_key != key:
+            speeds = {n: float(v) for n, v in zip(self.h_names, self.h_limits.max_velocity_deg_s, strict=True)}
+            self._tour = self.poses.tour(rp.position_root_m, rp.rp_id, quota, speeds)
+            self._tour_key = key
+        return self._tour[attempt] if attempt < len(self._tour) else attempt
+
+    def _attempt(self, rp: ReferencePoint, attempt: int, quota: int) -> bool:
         """One pose at one RP: propose, move, measure; True when a sample was stored."""
         with self._timer("planning"):
-            pose = self.poses.propose(rp.position_root_m, rp.rp_id, attempt)
+            pose = self.poses.propose(rp.position_root_m, rp.rp_id, self._pose_index(rp, attempt, quota))
         if pose is None:
             return self._reject("no_view_pose")
         key = f"rp{rp.rp_id}"
@@ -758,9 +808,18 @@ class Collector:
 
     # ------------------------------------------------------------------ moving
 
+    def _positions(self) -> dict[str, Any]:
+        """The joints' latest readings, waiting a little (on the clock) for fresh ones if one is stale."""
+        for _ in range(_STALE_RETRIES):
+            try:
+                return self.dev.joints.positions()
+            except StaleReadingError:
+                self.clock.sleep(0.005)
+        return self.dev.joints.positions()
+
     def _humanoid_now(self) -> dict[str, float]:
         with self._timer("bus"):
-            return {n: float(r.value) for n, r in self.dev.joints.positions().items()}
+            return {n: float(r.value) for n, r in self._positions().items()}
 
     def _placer_now(self) -> dict[str, float]:
         r = self.dev.placer.read_positions_deg()
@@ -778,8 +837,11 @@ class Collector:
         hl, pl = self.h_limits, self.p_limits
         h0 = self._clip(hl, np.array([h_now[n] for n in self.h_names]))
         p0 = self._clip(pl, np.array([p_now[n] for n in self.p_names]))
-        h1 = h0 if h_target is None else self._clip(hl, np.array([float(h_target[n]) for n in self.h_names]))
-        p1 = p0 if p_target is None else self._clip(pl, np.array([float(p_target[n]) for n in self.p_names]))
+        # joints a target leaves out stay where they are
+        h1 = h0 if h_target is None else self._clip(
+            hl, np.array([float(h_target.get(n, h_now[n])) for n in self.h_names]))
+        p1 = p0 if p_target is None else self._clip(
+            pl, np.array([float(p_target.get(n, p_now[n])) for n in self.p_names]))
         with self._timer("planning"):
             try:
                 hm, pm = plan_synchronised([MoveRequest(hl, h0, h1, label="humanoid"),
@@ -818,12 +880,20 @@ class Collector:
 
     def _run(self, hm: PlannedMove, pm: PlannedMove, placer_moves: bool, watch: bool) -> RunResult:
         h_sink = self._sink(hm, self._send_humanoid, self.h_vmax)
-        p_sink = self._sink(pm, self._send_placer, self.p_vmax) if placer_moves else _no_op
+        p_sink = (self._sink(pm, self._send_placer, self.p_vmax, every=self.cfg.placer_every, speed_step=0.1)
+                  if placer_moves else _no_op)
+
+        # The placer is read every tick while it moves, and every ``placer_every`` ticks while it
+        # should hold (a placer that moves when it should not is what the watch is for).
+        every = 1 if placer_moves else self.cfg.placer_every
+        ticks = [0]
 
         def measured():
-            h = {n: float(r.value) for n, r in self.dev.joints.positions().items()}
-            p = self._placer_now() if placer_moves else self._p_cache
-            return h, p
+            h = {n: float(r.value) for n, r in self._positions().items()}
+            if ticks[0] % every == 0 or self._p_cache is None:
+                self._placer_now()
+            ticks[0] += 1
+            return h, self._p_cache
 
         monitor = None
         if watch:
@@ -836,13 +906,15 @@ class Collector:
                 self._stop_all()
                 raise
 
-    def _sink(self, move: PlannedMove, send: Callable[[dict, dict, bool], None], vmax: np.ndarray
-              ) -> Callable[[Setpoint], None]:
-        """Streams a move as position targets one tick ahead, at the speed that reaches them in a tick
-        (the servo's own profile follows in between); the last target at full speed, verified."""
+    def _sink(self, move: PlannedMove, send: Callable[[dict, dict, bool], None], vmax: np.ndarray,
+              every: int = 1, speed_step: float | None = None) -> Callable[[Setpoint], None]:
+        """Streams a move as position targets ``every`` ticks, each aimed that far ahead at the speed
+        that reaches it in time (the servo's own profile follows in between); the last target at
+        full speed. ``speed_step`` rounds speeds up to multiples of that share of the maximum (fewer
+        speed changes to send on a slow link)."""
         if move.duration_s <= 0.0 or np.allclose(move.start_deg, move.target_deg, atol=1e-9):
             return _no_op  # a robot that holds gets no commands
-        dt = self.runner.dt_s
+        lead = self.runner.dt_s * every
         # only the joints this move changes get commands; the others hold where they are
         idx = np.flatnonzero(np.abs(move.target_deg - move.start_deg) > 1e-9)
         if move.kind == "stop":
@@ -851,20 +923,26 @@ class Collector:
         lo, hi = move.limits.min_deg[idx], move.limits.max_deg[idx]
         vmax = vmax[idx]
         floor = np.minimum(vmax, 1.0)
-        done = [False]
+        state = {"ticks": 0, "done": False}
 
         def sink(sp: Setpoint) -> None:
-            if done[0]:
+            if state["done"]:
                 return
-            final = sp.t_s + dt >= move.duration_s - 1e-9
-            nxt, vel, _ = move.at_time(sp.t_s + dt)
+            tick = state["ticks"]
+            state["ticks"] = tick + 1
+            final = sp.t_s + lead >= move.duration_s - 1e-9
+            if tick % every and not final:
+                return
+            nxt, vel, _ = move.at_time(sp.t_s + lead)
             nxt, vel, pos, v_now = nxt[idx], vel[idx], sp.position_deg[idx], sp.velocity_deg_s[idx]
             if final:
                 speed = vmax
-                done[0] = True
+                state["done"] = True
             else:
-                need = np.maximum(np.maximum(np.abs(v_now), np.abs(vel)), np.abs(nxt - pos) / dt)
-                speed = np.clip(need * 1.1, floor, vmax)
+                need = np.maximum(np.maximum(np.abs(v_now), np.abs(vel)), np.abs(nxt - pos) / lead) * 1.1
+                if speed_step:
+                    need = np.ceil(need / (vmax * speed_step)) * (vmax * speed_step)
+                speed = np.clip(need, floor, vmax)
             target = np.clip(nxt, lo, hi)
             send({n: float(v) for n, v in zip(names, target, strict=True)},
                  {n: float(v) for n, v in zip(names, speed, strict=True)}, final)
@@ -892,7 +970,7 @@ class Collector:
         """Wait on the clock until the humanoid reads its target (and the placer reports arrival)."""
         cfg = self.cfg
         target = dict(zip(hm.names, hm.end_deg, strict=True))
-        clock = self.dev.clock
+        clock = self.clock
         with self._timer("moving"):
             if pm is not None:
                 arrived = self.dev.placer.wait_arrived(timeout_s=cfg.placer_timeout_s)
@@ -900,7 +978,7 @@ class Collector:
             deadline = clock.now() + cfg.settle_timeout_s
             last = None
             while True:
-                h = {n: float(r.value) for n, r in self.dev.joints.positions().items()}
+                h = {n: float(r.value) for n, r in self._positions().items()}
                 err = max(abs(h[n] - target[n]) for n in self.h_names)
                 if err <= cfg.settle_tolerance_deg and last is not None and max(
                         abs(h[n] - last[n]) for n in self.h_names) <= cfg.still_tolerance_deg:
@@ -952,8 +1030,9 @@ class Collector:
         self._recover()
 
     def _recover(self) -> None:
-        """Bring every faulted device back (waiting out a bus-off or a crash) and re-activate it."""
-        clock = self.dev.clock
+        """Bring every faulted device back (waiting out a bus-off or a crash), re-activate it, and wait
+        for fresh joint readings."""
+        clock = self.clock
         deadline = clock.now() + self.cfg.recover_timeout_s
         with self._timer("bus"):
             for dev in self.dev.devices():
@@ -971,6 +1050,14 @@ class Collector:
                         if clock.now() >= deadline:
                             raise CollectError(f"{getattr(dev, 'name', dev)}: did not recover: {exc}") from None
                         clock.sleep(0.1)
+            while True:
+                try:
+                    self.dev.joints.positions()
+                    break
+                except StaleReadingError as exc:
+                    if clock.now() >= deadline:
+                        raise CollectError(f"joint readings stay stale: {exc}") from None
+                    clock.sleep(0.01)
 
     def _ensure_active(self) -> None:
         for dev in self.dev.devices():
@@ -987,16 +1074,17 @@ class Collector:
             try:
                 if not dev.joints.motion_done():
                     return self._reject("humanoid_moving")
-                h0 = dev.joints.positions()
+                h0 = self._positions()
             except DeviceError as exc:
                 if _is_stale(exc):
                     return self._reject("encoder_stale")
                 raise
-            p0 = self._placer_now()
+            # the placer's last reading (its arrival, or the previous sample) stands for "before"
+            p0 = dict(self._p_cache) if self._p_cache is not None else self._placer_now()
             moving = bool(dev.placer.is_moving())
             if getattr(dev.placer, "state", None) is DeviceState.FAULT:
                 raise DeviceError(f"placer in fault: {getattr(dev.placer, 'fault_reason', '')}")
-            t_settled = dev.clock.now()
+            t_settled = self.clock.now()
         with self._timer("rendering"):
             try:
                 pair = dev.stereo.read_pair(timeout_s=cfg.camera_timeout_s, not_before_s=t_settled)
@@ -1005,7 +1093,7 @@ class Collector:
                 return self._reject("camera_timeout")
         with self._timer("bus"):
             try:
-                h1 = dev.joints.positions()
+                h1 = self._positions()
             except DeviceError as exc:
                 if _is_stale(exc):
                     return self._reject("encoder_stale")

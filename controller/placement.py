@@ -38,6 +38,7 @@ PLACEMENTS = ("coverage", "random")
 _EYE_JOINTS = ("eyes_tilt", "eyes_version", "eyes_vergence")
 _NECK_JOINTS = ("neck_pitch", "neck_yaw")
 _BLOCK_HALF_M = 0.02  # the block is a 4 cm cube
+_SHARED_TORSO_DRAWS = 5  # gaze draws tried with an attempt's shared torso before drawing another
 
 
 class PlacementError(ValueError):
@@ -64,10 +65,14 @@ def scrambled_halton(n: int, dim: int, seed: int, start: int = 0) -> np.ndarray:
         raise PlacementError("scrambled_halton: n and start must be >= 0")
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x4A17])
     idx = np.arange(start, start + n, dtype=np.int64) + 1  # skip the all-zero first point
+    if n and int(idx[-1]) >= 2**40:
+        raise PlacementError("scrambled_halton: index beyond 2^40")
     out = np.empty((n, dim))
     for d in range(dim):
         b = _PRIMES[d]
-        digits = max(1, math.ceil(math.log(max(int(idx[-1]) if n else 1, 2) + 1, b)) + 1)
+        # the permutations are drawn for every digit an index below 2^40 can have, in a fixed order,
+        # so any window of the sequence is the same sequence
+        digits = math.ceil(40 * math.log(2) / math.log(b)) + 1
         perms = np.stack([np.concatenate([[0], 1 + rng.permutation(b - 1)]) for _ in range(digits)])
         x = np.zeros(n)
         rem = idx.copy()
@@ -308,6 +313,7 @@ class PoseSpec:
     image_margin_px: float = 40.0  # the nominal block projection keeps this far from every image edge
     limit_margin_deg: float = 0.5  # solved angles keep this far inside the joint limits
     max_draws: int = 30  # draws per proposal before the point is declared not viewable
+    torso_hold: int = 2  # consecutive attempts that share a torso draw (the torso is the slow part)
 
     def ranges(self) -> dict[str, tuple[float, float]]:
         return {
@@ -332,8 +338,8 @@ class PoseSpec:
         for name in ("neck_jitter_deg", "fixation_jitter_m", "image_margin_px", "limit_margin_deg"):
             if not getattr(self, name) >= 0:
                 raise PlacementError(f"pose spec: {name} must be >= 0")
-        if self.max_draws < 1:
-            raise PlacementError("pose spec: max_draws must be >= 1")
+        if self.max_draws < 1 or self.torso_hold < 1:
+            raise PlacementError("pose spec: max_draws and torso_hold must be >= 1")
 
     def to_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
@@ -386,16 +392,24 @@ class PoseSampler:
                 return False
         return True
 
+    def _torso(self, rng: np.random.Generator) -> dict[str, float]:
+        out = {}
+        for n, (lo, hi) in self.spec.ranges().items():
+            jlo, jhi = self.limits.get(n, (lo, hi))
+            out[n] = float(np.clip(rng.uniform(lo, hi), jlo, jhi))
+        return out
+
     def propose(self, p_root: Sequence[float] | np.ndarray, rp_id: int, attempt: int) -> dict[str, float] | None:
         """The pose for attempt ``attempt`` at reference point ``rp_id`` (``None``: none found)."""
         s = self.spec
         rng = stream_rng(self.seed, 1, rp_id, attempt)
+        # the torso has its own stream, shared by ``torso_hold`` consecutive attempts
+        torso_rng = stream_rng(self.seed, 3, rp_id, attempt // s.torso_hold)
         p = np.asarray(p_root, dtype=float).reshape(3)
-        for _ in range(s.max_draws):
-            base = dict(self.fixed)
-            for n, (lo, hi) in s.ranges().items():
-                jlo, jhi = self.limits.get(n, (lo, hi))
-                base[n] = float(np.clip(rng.uniform(lo, hi), jlo, jhi))
+        shared = self._torso(torso_rng)
+        for draw in range(s.max_draws):
+            # the shared torso first (with fresh gaze draws); if it cannot see the point, new torsos
+            base = {**self.fixed, **(shared if draw < _SHARED_TORSO_DRAWS else self._torso(rng))}
             fixation = p + rng.normal(0.0, s.fixation_jitter_m, 3)
             share = float(rng.uniform(*s.neck_share))
             jitter = (float(rng.normal(0.0, s.neck_jitter_deg)), float(rng.normal(0.0, s.neck_jitter_deg)))
@@ -406,6 +420,27 @@ class PoseSampler:
                 continue
             return {n: pose[n] for n in self.joint_names}
         return None
+
+    def tour(self, p_root: Sequence[float] | np.ndarray, rp_id: int, n: int,
+             speeds_deg_s: Mapping[str, float]) -> list[int]:
+        """The order in which to visit the first ``n`` poses of an RP: pose 0 first, then greedily
+        the nearest in time (the slowest joint's travel over its speed). Depends only on the
+        poses, so a resumed collection visits them in the same order; poses that cannot be
+        proposed go last."""
+        v = np.array([max(float(speeds_deg_s.get(j, 1.0)), 1e-6) for j in self.joint_names])
+        poses = [self.propose(p_root, rp_id, k) for k in range(n)]
+        ok = [k for k, q in enumerate(poses) if q is not None]
+        bad = [k for k, q in enumerate(poses) if q is None]
+        if not ok:
+            return list(range(n))
+        q = {k: np.array([poses[k][j] for j in self.joint_names]) for k in ok}  # type: ignore[index]
+        order = [ok[0]]
+        left = ok[1:]
+        while left:
+            cur = q[order[-1]]
+            t = [float(np.max(np.abs(q[k] - cur) / v)) for k in left]
+            order.append(left.pop(int(np.argmin(t))))
+        return order + bad
 
 
 # --------------------------------------------------------------------------------------------------

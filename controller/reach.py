@@ -170,6 +170,7 @@ class ReachConfig:
     pregrasp_tolerance_m: float = 0.012
     tolerance_m: float = 0.003  # nominal grasp point to the estimate, to call the reach done
     orientation_tolerance_deg: float = 25.0
+    orientation_deadband_deg: float = 8.0  # closer than this to the wanted orientation is good enough
     settle_s: float = 0.25  # within tolerance and nearly still for this long
     settle_speed_deg_s: float = 2.0
     reach_probability: float = 0.5  # the reachability classifier's threshold to start
@@ -178,7 +179,6 @@ class ReachConfig:
     feasibility_check: bool = True  # nominal IK check of the target before starting
     guard_every: int = 1  # guard checks every this many ticks
     placer_period_s: float = 0.05  # how often the placer's measured position is refreshed
-    resync_deg: float = 3.0  # the command restarts from the measured arm when they differ by more
     preferred_deg: Mapping[str, float] = field(default_factory=lambda: {n: HUMANOID_HOME_DEG[n] for n in ARM})
 
     def validate(self) -> ReachConfig:
@@ -186,14 +186,14 @@ class ReachConfig:
             "rate_hz", "timeout_s", "look_timeout_s", "lost_timeout_s", "approach_speed_m_s", "close_speed_m_s",
             "position_gain_per_s", "rotation_gain_per_s", "max_angular_speed_rad_s", "damping_m", "damping_max_m",
             "singular_value_threshold", "velocity_scale", "acceleration_scale", "pregrasp_tolerance_m",
-            "tolerance_m", "orientation_tolerance_deg", "placer_period_s", "resync_deg",
+            "tolerance_m", "orientation_tolerance_deg", "placer_period_s",
         )
         for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ReachError(f"ReachConfig.{name}: must be a finite number > 0 (got {v!r})")
         for name in ("rotation_weight_m", "null_gain_per_s", "joint_margin_deg", "pregrasp_back_m",
-                     "pregrasp_below_m", "settle_s", "settle_speed_deg_s"):
+                     "orientation_deadband_deg", "pregrasp_below_m", "settle_s", "settle_speed_deg_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise ReachError(f"ReachConfig.{name}: must be a finite number >= 0 (got {v!r})")
@@ -241,6 +241,13 @@ class ArmLimits:
 
 # --------------------------------------------------------------------------------------------------
 # damped least squares with joint limits
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of 3-vectors (or rows of (N, 3) arrays); ``np.cross`` is slow on small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
 
 
 class ArmModel:
@@ -300,7 +307,7 @@ class ArmModel:
         z = np.array([f[k][:3, 2] for k in range(3, 10)])
         o = np.array([f[k][:3, 3] for k in range(3, 10)])
         jac = np.empty((6, 7))
-        jac[:3] = np.cross(z, g - o).T  # linear velocity of the grasp point itself
+        jac[:3] = _cross(z, g - o).T  # linear velocity of the grasp point itself
         jac[3:] = z.T
         return g, r @ np.asarray(grasp.normal), r @ np.asarray(grasp.axis), jac, f[5][:3, 3]
 
@@ -315,9 +322,19 @@ def _model(kinematics: ArmModel | HumanoidGeometry | None) -> ArmModel:
     raise ReachError(f"kinematics: expected an ArmModel or a HumanoidGeometry, got {type(kinematics).__name__}")
 
 
-def orientation_error(n: np.ndarray, a: np.ndarray, n_des: np.ndarray, a_des: np.ndarray) -> np.ndarray:
-    """A rotation vector (rad, root frame) that turns (n, a) toward (n_des, a_des)."""
-    return 0.5 * (np.cross(n, n_des) + np.cross(a, a_des))
+def orientation_error(
+    n: np.ndarray, a: np.ndarray, n_des: np.ndarray, a_des: np.ndarray, deadband_rad: float = 0.0
+) -> np.ndarray:
+    """A rotation vector (rad, root frame) that turns (n, a) toward (n_des, a_des).
+
+    With a dead band, an error smaller than ``deadband_rad`` asks for nothing and a larger one only
+    for what exceeds it: the orientation is a loose goal, the position is the task.
+    """
+    e = 0.5 * (_cross(n, n_des) + _cross(a, a_des))
+    if deadband_rad > 0.0:
+        mag = float(np.linalg.norm(e))
+        e = e * (max(0.0, 1.0 - deadband_rad / mag) if mag > 1e-12 else 0.0)
+    return e
 
 
 def dls_solve(
@@ -432,13 +449,15 @@ def solve_ik(
     weights = np.array([1.0, 1.0, 1.0, cfg.rotation_weight_m, cfg.rotation_weight_m, cfg.rotation_weight_m])
     best: IKResult | None = None
     torso = hk.torso_deg(base)
+    db = math.radians(cfg.orientation_deadband_deg)
     for s in starts:
         q = np.clip(np.array([float(s.get(n, base[n])) for n in ARM]), lo, hi)
-        it = 0
+        it = best_it = 0
+        best_dist = math.inf
         for it in range(1, iterations + 1):  # noqa: B007 (the count is reported)
             g, nrm, ax, jg, shoulder = hk.task(torso, q, grasp)
             e_p = target - g
-            e_r = orientation_error(nrm, ax, _UP, desired_axis(shoulder, target))
+            e_r = orientation_error(nrm, ax, _UP, desired_axis(shoulder, target), db)
             dist = float(np.linalg.norm(e_p))
             if dist > 0.05:
                 e_p = e_p * (0.05 / dist)
@@ -449,6 +468,11 @@ def solve_ik(
                            adaptive_damping(jg, cfg), null)
             q = np.clip(q + np.degrees(dq), lo, hi)
             if dist < 0.25 * tolerance_m and float(np.max(np.abs(dq))) < 1e-4:
+                break
+            # stalled far from the goal (a limit or the arm's length in the way): give up on this start
+            if dist < best_dist - 5e-4:
+                best_dist, best_it = dist, it
+            elif it - best_it > 15:
                 break
         g, nrm, ax, _, shoulder = hk.task(torso, q, grasp)
         pos_err = float(np.linalg.norm(target - g))
@@ -915,6 +939,8 @@ class ReachController:
         self._jmax = self.limits.jerk_deg_s3 * cfg.acceleration_scale
         self._pref = np.array([cfg.preferred_deg.get(n, 0.5 * (self._lo[i] + self._hi[i])) for i, n in enumerate(ARM)])
         self._weights = np.array([1.0, 1.0, 1.0, cfg.rotation_weight_m, cfg.rotation_weight_m, cfg.rotation_weight_m])
+        self._deadband_rad = math.radians(cfg.orientation_deadband_deg)
+        self._arm_cols = np.array([HUMANOID_JOINT_NAMES.index(n) for n in ARM])
         self._otg = Ruckig(len(ARM), self.dt_s)
         self._inp = InputParameter(len(ARM))
         self._out = OutputParameter(len(ARM))
@@ -922,7 +948,6 @@ class ReachController:
         self._inp.max_velocity = self._vmax.tolist()
         self._inp.max_acceleration = self._amax.tolist()
         self._inp.max_jerk = self._jmax.tolist()
-        self._arm_idx = [HUMANOID_JOINT_NAMES.index(n) for n in ARM]
         self._placer_cache: tuple[float, dict[str, float]] | None = None
 
     # helpers ------------------------------------------------------------------------------------
@@ -962,16 +987,145 @@ class ReachController:
                 return False, (f"{what} ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is out of the arm's reach (nominal "
                                f"IK: {res.position_error_m * 1000:.0f} mm, {res.orientation_error_deg:.0f} deg off)")
             start = res.as_dict()
+        if self.guards is not None and self.placer is not None:
+            h = {n: float(v) for n, v in joints_deg.items() if n in HUMANOID_JOINT_NAMES}
+            h.update(start)
+            st = self.guards[1].watch(h, self._placer_now(self.clock.now()))
+            if st.stop:
+                return False, (f"target ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}) m: the guard would stop "
+                               f"the arm there ({st.pair[0]}-{st.pair[1]} at {st.distance_m * 1000:.0f} mm)")
         return True, ""
 
-    def _guard_check(self, guard: Any, h_meas: dict[str, float], q_stop: np.ndarray, placer: dict[str, float]):
-        st = guard.watch(h_meas, placer)
-        if st.stop:
-            return st
-        h_ahead = dict(h_meas)
-        h_ahead.update({n: float(v) for n, v in zip(ARM, q_stop, strict=True)})
-        st2 = guard.watch(h_ahead, placer)
-        return st2 if st2.stop else None
+    def _guard_check(self, guard: Any, h_meas: Mapping[str, float], q_stop: np.ndarray, placer: Mapping[str, float]):
+        """The guard on the measured pose and on where the arm would come to rest if it braked now."""
+        from controller.kinematics import humanoid_vector
+        from controller.safety import GuardStatus
+
+        h = humanoid_vector({n: v for n, v in h_meas.items() if n in HUMANOID_JOINT_NAMES})
+        both = np.stack([h, h])
+        both[1, self._arm_cols] = q_stop
+        clearance = guard.distances(both, placer) - guard.margins_m
+        i, k = np.unravel_index(int(np.argmin(clearance)), clearance.shape)
+        if clearance[i, k] >= 0.0:
+            return None
+        pair = guard.pairs[k]
+        guard.stats.stops += 1
+        where = "at the measured pose" if i == 0 else "braking ahead"
+        log.warning("reach guard stop %s: %s-%s at %.1f mm (margin %.1f mm)", where, *pair,
+                    1000 * (clearance[i, k] + guard.margins_m[k]), 1000 * guard.margins_m[k])
+        return GuardStatus("stop", pair, float(clearance[i, k] + guard.margins_m[k]), pair)
+
+    def _cartesian_qdot(
+        self, torso: np.ndarray, q_ref: np.ndarray, goal: np.ndarray, a_des: np.ndarray | None, speed_m_s: float
+    ) -> np.ndarray:
+        """Joint velocities (deg/s) that move the grasp point toward ``goal`` at most at ``speed_m_s``
+        and turn the hand toward the reach orientation (``a_des`` None: the orientation is free)."""
+        cfg = self.config
+        g, nrm, ax, jg, _ = self.kin.task(torso, q_ref, self.grasp)
+        v_lin = cfg.position_gain_per_s * (goal - g)
+        nv = float(np.linalg.norm(v_lin))
+        if nv > speed_m_s:
+            v_lin *= speed_m_s / nv
+        if a_des is None:
+            w = np.zeros(3)
+            weights = self._weights * np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+        else:
+            w = cfg.rotation_gain_per_s * orientation_error(nrm, ax, _UP, a_des, self._deadband_rad)
+            nw = float(np.linalg.norm(w))
+            if nw > cfg.max_angular_speed_rad_s:
+                w *= cfg.max_angular_speed_rad_s / nw
+            weights = self._weights
+        # joint speed box: the speed limit, and what still lets the joint brake before its limit
+        v_hi = np.minimum(self._vmax, np.sqrt(2.0 * self._amax * np.maximum(self._hi - q_ref, 0.0)))
+        v_lo = -np.minimum(self._vmax, np.sqrt(2.0 * self._amax * np.maximum(q_ref - self._lo, 0.0)))
+        null = cfg.null_gain_per_s * np.radians(self._pref - q_ref)
+        return np.degrees(dls_solve(jg, np.concatenate([v_lin, w]), weights, np.radians(v_lo), np.radians(v_hi),
+                                    adaptive_damping(jg, cfg), null))
+
+    def _ruckig_step(self, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One online ruckig update toward the joint velocities ``qdot``: the next (position, velocity)."""
+        inp, out = self._inp, self._out
+        inp.target_velocity = qdot.tolist()
+        res = self._otg.update(inp, out)
+        if res not in (Result.Working, Result.Finished):
+            raise ReachError(f"ReachController: ruckig failed ({res})")
+        out.pass_to_input(inp)
+        q_new = np.asarray(out.new_position, dtype=float)
+        v_new = np.asarray(out.new_velocity, dtype=float)
+        # never command beyond the range (ruckig's velocity interface does not know it)
+        clipped = np.clip(q_new, self.limits.min_deg + 0.1, self.limits.max_deg - 0.1)
+        if np.any(clipped != q_new):
+            v_new = np.where(clipped != q_new, 0.0, v_new)
+            q_new = clipped
+            inp.current_position = q_new.tolist()
+            inp.current_velocity = v_new.tolist()
+        return q_new, v_new
+
+    def _start_stream(self, q_meas: np.ndarray) -> None:
+        inp = self._inp
+        n = len(ARM)
+        inp.current_position = q_meas.tolist()
+        inp.current_velocity = [0.0] * n
+        inp.current_acceleration = [0.0] * n
+        inp.target_acceleration = [0.0] * n
+
+    def move_hand(
+        self, waypoints_m: Sequence[Sequence[float]], *, speed_m_s: float = 0.15, tolerance_m: float = 0.01,
+        orientation: bool = False, timeout_s: float = 8.0, guard: Any | None = None,
+    ) -> bool:
+        """Move the grasp point through ``waypoints_m`` in straight lines (Cartesian DLS, streamed).
+
+        The orientation is free unless ``orientation`` (then the reach orientation toward the last
+        waypoint). Stops on the guard (measured and braking-ahead poses; pairs already inside
+        their margin at the start may not get closer) and on the timeout; returns whether the
+        last waypoint was reached.
+        """
+        self._set_direct()
+        joints = self.read_joints()
+        q_meas = np.array([joints[n] for n in ARM])
+        self._start_stream(q_meas)
+        q_ref, v_ref = q_meas.copy(), np.zeros(len(ARM))
+        self._placer_cache = None
+        pts = [np.asarray(p, dtype=float).reshape(3) for p in waypoints_m]
+        start_d = None
+        if guard is not None and self.placer is not None:
+            start_d = guard.distances(joints, self._placer_now(self.clock.now()))[0] - guard.margins_m
+        t0 = self.clock.now()
+        k = 0
+        i = 0
+        ok = False
+        while True:
+            now = self.clock.now()
+            joints = self.read_joints()
+            q_meas = np.array([joints[n] for n in ARM])
+            torso = self.kin.torso_deg(joints)
+            g_meas = self.kin.task(torso, q_meas, self.grasp)[0]
+            last = i == len(pts) - 1
+            if float(np.linalg.norm(pts[i] - g_meas)) < (tolerance_m if last else 2.0 * tolerance_m):
+                if last:
+                    ok = True
+                    break
+                i += 1
+            a_des = desired_axis(self.kin.frames(torso, q_ref)[5][:3, 3], pts[-1]) if orientation else None
+            q_new, v_new = self._ruckig_step(self._cartesian_qdot(torso, q_ref, pts[i], a_des, speed_m_s))
+            if start_d is not None:
+                h = {n: float(v) for n, v in joints.items() if n in HUMANOID_JOINT_NAMES}
+                h.update({n: float(v) for n, v in zip(ARM, q_new, strict=True)})
+                d = guard.distances(h, self._placer_now(now))[0] - guard.margins_m
+                bad = (d < 0.0) & (d < np.minimum(start_d, 0.0) - 0.002)
+                if np.any(bad):
+                    kk = int(np.argmin(np.where(bad, d, np.inf)))
+                    log.info("move_hand stopped by the guard: %s-%s", *guard.pairs[kk])
+                    break
+            self.arm.move_direct({n: float(v) for n, v in zip(ARM, q_new, strict=True)})
+            q_ref, v_ref = q_new, v_new
+            k += 1
+            if now - t0 >= timeout_s:
+                log.info("move_hand: waypoint %d not reached within %.1f s", i, timeout_s)
+                break
+            self.clock.sleep(max(0.0, t0 + k * self.dt_s - self.clock.now()))
+        self._brake(q_ref, v_ref)
+        return ok
 
     def _set_direct(self) -> None:
         setter = getattr(self.arm, "set_control_mode", None)
@@ -992,12 +1146,9 @@ class ReachController:
         if missing:
             raise ReachError(f"ReachController: the joint buses report no '{missing[0]}' (no left-arm bus?)")
         q_meas = np.array([joints[n] for n in ARM])
-        inp, out = self._inp, self._out
+        inp = self._inp
         n_arm = len(ARM)
-        inp.current_position = q_meas.tolist()
-        inp.current_velocity = [0.0] * n_arm
-        inp.current_acceleration = [0.0] * n_arm
-        inp.target_acceleration = [0.0] * n_arm
+        self._start_stream(q_meas)
         q_ref = q_meas.copy()
         v_ref = np.zeros(n_arm)
         self._placer_cache = None
@@ -1040,14 +1191,6 @@ class ReachController:
             if est.ok:
                 target = np.asarray(est.position_m, dtype=float)
                 last_ok = now
-            if float(np.max(np.abs(q_ref - q_meas))) > cfg.resync_deg:
-                log.info("reach: command %.1f deg from the measured arm: restarting from the measurement",
-                         float(np.max(np.abs(q_ref - q_meas))))
-                q_ref = q_meas.copy()
-                v_ref = np.zeros(n_arm)
-                inp.current_position = q_ref.tolist()
-                inp.current_velocity = [0.0] * n_arm
-                inp.current_acceleration = [0.0] * n_arm
             torso = self.kin.torso_deg(joints)
             plan_s = 0.0
             # phases ---------------------------------------------------------------------------
@@ -1097,26 +1240,12 @@ class ReachController:
             qdot = np.zeros(n_arm)
             g_meas = None
             if phase in (Phase.APPROACH, Phase.CLOSE) and target is not None and outcome is None:
-                g, nrm, ax, jg, shoulder = self.kin.task(torso, q_ref, self.grasp)
-                a_des = desired_axis(shoulder, target)
+                a_des = desired_axis(self.kin.frames(torso, q_ref)[5][:3, 3], target)
                 goal = target
                 if phase is Phase.APPROACH:
                     goal = target - cfg.pregrasp_back_m * a_des - cfg.pregrasp_below_m * _UP
                 speed = cfg.close_speed_m_s if phase is Phase.CLOSE else cfg.approach_speed_m_s
-                v_lin = cfg.position_gain_per_s * (goal - g)
-                nv = float(np.linalg.norm(v_lin))
-                if nv > speed:
-                    v_lin *= speed / nv
-                w = cfg.rotation_gain_per_s * orientation_error(nrm, ax, _UP, a_des)
-                nw = float(np.linalg.norm(w))
-                if nw > cfg.max_angular_speed_rad_s:
-                    w *= cfg.max_angular_speed_rad_s / nw
-                # joint speed box: the speed limit, and what still lets the joint brake before its limit
-                v_hi = np.minimum(self._vmax, np.sqrt(2.0 * self._amax * np.maximum(self._hi - q_ref, 0.0)))
-                v_lo = -np.minimum(self._vmax, np.sqrt(2.0 * self._amax * np.maximum(q_ref - self._lo, 0.0)))
-                null = cfg.null_gain_per_s * np.radians(self._pref - q_ref)
-                qdot = np.degrees(dls_solve(jg, np.concatenate([v_lin, w]), self._weights, np.radians(v_lo),
-                                            np.radians(v_hi), adaptive_damping(jg, cfg), null))
+                qdot = self._cartesian_qdot(torso, q_ref, goal, a_des, speed)
                 g_meas, n_m, a_m, _, _ = self.kin.task(torso, q_meas, self.grasp)
                 if phase is Phase.APPROACH and float(np.linalg.norm(goal - g_meas)) < cfg.pregrasp_tolerance_m:
                     phase = Phase.CLOSE
@@ -1132,20 +1261,7 @@ class ReachController:
                     else:
                         settle_since = None
             # trajectory step ------------------------------------------------------------------
-            inp.target_velocity = qdot.tolist()
-            res = self._otg.update(inp, out)
-            if res not in (Result.Working, Result.Finished):
-                raise ReachError(f"ReachController: ruckig failed ({res})")
-            out.pass_to_input(inp)
-            q_new = np.asarray(out.new_position, dtype=float)
-            v_new = np.asarray(out.new_velocity, dtype=float)
-            # never command beyond the range (ruckig's velocity interface does not know it)
-            clipped = np.clip(q_new, self.limits.min_deg + 0.1, self.limits.max_deg - 0.1)
-            if np.any(clipped != q_new):
-                v_new = np.where(clipped != q_new, 0.0, v_new)
-                q_new = clipped
-                inp.current_position = q_new.tolist()
-                inp.current_velocity = v_new.tolist()
+            q_new, v_new = self._ruckig_step(qdot)
             ctrl_s = time.perf_counter() - c0 - plan_s
             # guard ------------------------------------------------------------------------------
             if self.guards is not None and k % cfg.guard_every == 0:
@@ -1220,11 +1336,14 @@ class ReachController:
         *,
         guard: Any | None = None,
         speed_scale: float = 1.0,
+        allow_start_violation: bool = False,
     ) -> bool:
         """A planned joint-space move of the arm (ruckig, offline) streamed in position-direct mode.
 
-        With a guard the plan is checked along its whole length first and watched while it runs.
-        Returns False if the guard refused or stopped it (the arm is then braked where it is).
+        With a guard the plan is checked along its whole length first and watched while it runs
+        (``allow_start_violation``: a move that starts inside a margin may run if it never gets
+        closer, e.g. one that backs away). Returns False if the guard refused or stopped it (the
+        arm is then braked where it is).
         """
         from controller.trajectory import MotionLimits, TrajectoryRunner, plan, plan_stop
 
@@ -1237,7 +1356,9 @@ class ReachController:
         move = plan(lim, start, goal, label="arm")
         if guard is not None and self.placer is not None:
             full = {n: joints[n] for n in HUMANOID_JOINT_NAMES if n in joints}
-            chk = guard.check_plan(move, self.placer(), humanoid_pose=full, placer_pose=self.placer())
+            placer = self.placer()
+            chk = guard.check_plan(move, placer, humanoid_pose=full, placer_pose=placer,
+                                   allow_start_violation=allow_start_violation)
             if not chk.ok:
                 log.info("arm move refused by the guard: %s at %.0f mm", chk.pair, 1000 * (chk.distance_m or 0))
                 return False
@@ -1246,12 +1367,25 @@ class ReachController:
         def sink(sp) -> None:
             self.arm.move_direct(sp.as_dict())
 
+        start_d = None
+        if guard is not None and self.placer is not None and allow_start_violation:
+            start_d = guard.distances(joints, self.placer())[0] - guard.margins_m
+
         def monitor(t_s: float, sps) -> object | None:
             if guard is None or self.placer is None:
                 return None
             h = self.read_joints()
-            st = guard.watch(h, self._placer_now(self.clock.now()))
-            return st if st.stop else None
+            placer_now = self._placer_now(self.clock.now())
+            if start_d is None:
+                st = guard.watch(h, placer_now)
+                return st if st.stop else None
+            # backing out of a margin: stop only on a pair that gets closer than it started
+            d = guard.distances(h, placer_now)[0] - guard.margins_m
+            bad = (d < 0.0) & (d < np.minimum(start_d, 0.0) - 0.002)
+            if np.any(bad):
+                k = int(np.argmin(np.where(bad, d, np.inf)))
+                return f"guard: {guard.pairs[k][0]}-{guard.pairs[k][1]} closing in while backing out"
+            return None
 
         res = runner.run([move], [sink], monitor=monitor)
         if not res.completed:
@@ -1261,17 +1395,89 @@ class ReachController:
             return False
         return True
 
-    def retreat(self, rest_deg: Mapping[str, float], *, guard: Any | None = None, back_m: float = 0.06,
-                down_m: float = 0.05) -> bool:
-        """Back the hand away from the object (down and back along the approach), then move to ``rest_deg``."""
+    def retreat(self, rest_deg: Mapping[str, float], *, guard: Any | None = None,
+                via_m: Sequence[Sequence[float]] | None = None) -> bool:
+        """Back the hand out the way a reach came in, then move the arm to ``rest_deg``.
+
+        The grasp point goes straight back to where the reach's pre-grasp point was (down and back
+        from the object), then through ``via_m`` (default: straight toward where the rest pose
+        holds it), and a planned joint move ends at ``rest_deg``; all guarded.
+        """
         joints = self.read_joints()
         g = self.grasp_point(joints)
         a = desired_axis(self.kin.shoulder(joints), g)
-        away = g - back_m * a - down_m * _UP
-        res = solve_ik(away, joints, self.kin, self.grasp, self.config, self.limits,
-                       start_deg={n: joints[n] for n in ARM}, tolerance_m=0.01, orientation_tolerance_deg=90.0)
-        ok = True
-        if res.position_error_m < 0.03:
-            ok = self.move_arm(res.as_dict(), guard=guard, speed_scale=0.5)
-        return self.move_arm(rest_deg, guard=guard) and ok
+        back = g - self.config.pregrasp_back_m * a - self.config.pregrasp_below_m * _UP
+        rest = dict(joints)
+        rest.update(rest_deg)
+        pts = [back, *(via_m if via_m is not None else [self.grasp_point(rest)])]
+        ok = self.move_hand(pts, guard=guard, tolerance_m=0.02)
+        return self.move_arm(rest_deg, guard=guard, allow_start_violation=True) and ok
 
+
+# --------------------------------------------------------------------------------------------------
+# the collision guard for reaching
+
+#: Pairs that meet at a grasp by design: the hand under the block (whose guard sphere also takes in
+#: the finger tips), the gripper right behind it, the forearm below it.
+GRASP_PAIRS: tuple[tuple[str, str], ...] = (
+    ("hand", "block"),
+    ("hand", "placer_gripper"),
+    ("forearm", "block"),
+    ("forearm", "placer_gripper"),
+)
+
+
+def grasp_pair_margins(
+    model: Any,
+    base_joints_deg: Mapping[str, float],
+    *,
+    grasp: GraspGeometry | None = None,
+    config: ReachConfig | None = None,
+    samples: int = 24,
+    seed: int = 0,
+    tolerance_m: float = 0.02,
+    margin_m: float = 0.03,
+    workspace: tuple[Sequence[float], Sequence[float]] | None = None,
+) -> dict[tuple[str, str], float]:
+    """Margins for :data:`GRASP_PAIRS` sized from the nominal model at grasps.
+
+    The guard's capsules are fatter than the bodies (a hand 3 cm thick is a capsule of 7.5 cm, the
+    block's sphere takes in the fingers), so at a correct grasp these pairs overlap in the model.
+    Random reachable grasps are solved with the nominal arm and placer; each pair's margin is its
+    smallest distance there less ``tolerance_m`` (never more than ``margin_m``): the guard then
+    lets the hand go as close as a grasp needs, and no closer. Every other pair keeps its margin.
+    """
+    from controller.safety import CollisionGuard
+    from drivers.kinematics import NOMINAL_LAYOUT, UnreachableError, invert_transform, katana_ik
+
+    cfg = config or ReachConfig()
+    grasp = grasp or GraspGeometry.for_block()
+    guard = CollisionGuard(model, margin_m=margin_m)
+    base_T_root = invert_transform(np.asarray(model.placer.root_T_base))
+    lo, hi = (np.asarray(v, dtype=float) for v in (workspace or (NOMINAL_LAYOUT.block_workspace_min_m,
+                                                                  NOMINAL_LAYOUT.block_workspace_max_m)))
+    rng = np.random.default_rng(seed)
+    pref = {n: float(cfg.preferred_deg.get(n, 0.0)) for n in ARM}
+    best = {pair: math.inf for pair in GRASP_PAIRS}
+    found = tries = 0
+    while found < samples and tries < 100 * samples:
+        tries += 1
+        p = rng.uniform(lo, hi)
+        res = solve_ik(p, base_joints_deg, None, grasp, cfg, restarts=[pref])
+        if not res.converged:
+            continue
+        try:
+            motors = katana_ik(model.placer.geom, base_T_root[:3, :3] @ p + base_T_root[:3, 3])
+        except UnreachableError:
+            continue
+        found += 1
+        h = {n: float(base_joints_deg.get(n, 0.0)) for n in HUMANOID_JOINT_NAMES}
+        h.update(res.as_dict())
+        d = guard.min_distances(h, motors)
+        for pair in GRASP_PAIRS:
+            for key, v in d.items():
+                if set(key) == set(pair):
+                    best[pair] = min(best[pair], v)
+    if found == 0:
+        raise ReachError("grasp_pair_margins: no reachable grasp found in the workspace")
+    return {pair: float(min(margin_m, v - tolerance_m)) for pair, v in best.items() if math.isfinite(v)}

@@ -4,7 +4,7 @@
 
 With ``--data`` (the authors' original CSV, or any dataset folder) it reproduces the paper's
 experiment: the paper's recipe on the random split (10 runs) and on the reference-point split, the
-best recipe on both splits (3 seeds each), the hidden-layer sweep of Fig. 4 and the reachability
+best recipe on both splits (3 training seeds each), the hidden-layer sweep of Fig. 4 and the reachability
 classifier; one report with Table III beside the paper, Fig. 4, 5 and 7. Without ``--data`` the
 demo runs on a simulated collection, when the toolkit has one.
 """
@@ -23,9 +23,10 @@ from tools.logsetup import init_logging
 
 log = logging.getLogger("demo")
 
-# The paper's protocol and the issue's: 10 runs of the paper recipe, 3 seeds of the best recipe.
+# The paper's protocol: 10 runs of the paper recipe. The best recipe: 3 training seeds, trained
+# together as one batched model (about the cost of one), on the same split as the paper recipe.
 PAPER_RUNS = 10
-BEST_SEEDS = (0, 1, 2)
+BEST_RUNS = 3
 # Fig. 4 with 500 epochs per net (the sweep trains 300 nets; 2,000 epochs would take minutes more)
 SWEEP_EPOCHS = 500
 # The original data is in the Katana frame, which does not record where the humanoid stands. The
@@ -49,14 +50,14 @@ def run_original_experiment(data: Path, out: Path, *, quick: bool = False, reach
     scaling = choose_scaling(ds, None)
     out.mkdir(parents=True, exist_ok=True)
     runs = 2 if quick else PAPER_RUNS
-    seeds = BEST_SEEDS[:1] if quick else BEST_SEEDS
+    best_runs = 1 if quick else BEST_RUNS
     epochs_paper = 50 if quick else None
     epochs_best = 100 if quick else None
     plan = [
         ("paper", "paper", "random", [0], runs, epochs_paper),
         ("paper", "paper", "rp", [0], runs, epochs_paper),
-        ("best", f"best ({BEST})", "random", list(seeds), 1, epochs_best),
-        ("best", f"best ({BEST})", "rp", list(seeds), 1, epochs_best),
+        ("best", f"best ({BEST})", "random", [0], best_runs, epochs_best),
+        ("best", f"best ({BEST})", "rp", [0], best_runs, epochs_best),
     ]
     results, summary = [], {}
     t_all = time.perf_counter()

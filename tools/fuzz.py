@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the input streams (default 0)")
     p.add_argument("--targets", default=None, help="comma-separated target names or group prefixes (default all)")
     p.add_argument("--timeout-s", type=float, default=10.0, help="per-input time limit before a HANG (default 10)")
-    p.add_argument("--max-seconds", type=float, default=None, help="stop a target after this long (inputs so far count)")
+    p.add_argument("--max-seconds", type=float, default=None, help="stop a target after this long (s)")
     p.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     p.add_argument("--strict", action="store_true", help="known defects count as failures")
     p.add_argument("--list", action="store_true", help="list the targets and exit")

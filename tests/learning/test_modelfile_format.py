@@ -172,3 +172,27 @@ def test_modelfile_unknown_transform_is_refused(tmp_path):
     path = save_localiser(tmp_path / "m.json", model)
     with pytest.raises(ModelFileError, match="unknown input transform 'fisheye'"):
         Localiser.load(path)
+
+
+def test_modelfile_random_corruption_only_raises_model_file_errors(tmp_path):
+    path = save_localiser(tmp_path / "m.json", paper_like_model(9))
+    good = path.read_bytes()
+    rng = np.random.default_rng(0)
+    x = inside_features(5)
+    want = Localiser.load(path).predict(x)
+    bad = tmp_path / "bad.json"
+    for i in range(200):
+        data = bytearray(good)
+        if i % 3 == 0:
+            data = data[: int(rng.integers(0, len(data)))]
+        else:
+            for _ in range(int(rng.integers(1, 4))):
+                data[int(rng.integers(0, len(data)))] = int(rng.integers(0, 256))
+        bad.write_bytes(bytes(data))
+        try:
+            loc = Localiser.load(bad)
+        except ModelFileError as exc:
+            assert str(bad) in str(exc) and "\n" not in str(exc)
+            continue
+        # a change that survives the checks (e.g. in whitespace) must not change the model
+        assert np.array_equal(loc.predict(x), want)

@@ -194,6 +194,10 @@ def _one(target: Target, case: Any, use_alarm: bool, timeout_s: float, res: Targ
     except Inherent as exc:
         return f"inherent: {exc}", None
     except Violation as exc:
+        issue = known_issues.match(target.name, exc, _exc_where(exc))
+        if issue is not None:
+            res.known[issue.id] = issue
+            return f"known {issue.id}: {type(exc).__name__}", None
         return f"VIOLATION: {_first_line(exc)}", f"{exc}"
     except target.allowed as exc:
         issue = known_issues.match(target.name, exc, _exc_where(exc), refused=True)

@@ -29,7 +29,6 @@ from drivers.can_joints import codec
 from drivers.can_joints.codec import (
     REPLY_LAYOUT,
     REQUEST_LAYOUT,
-    Command,
     PeriodicMessage,
     PollingReply,
     PollingRequest,
@@ -141,7 +140,9 @@ class CanEncode(Target):
         if isinstance(msg, PeriodicMessage) and msg.msg_type == codec.PeriodicType.POSITION:
             want = PositionBroadcast(msg.address, codec.decode_position_payload(bytes(msg.payload)))
         if _normal(back) != _normal(want):
-            raise Violation(f"{msg} encodes to 0x{frame.arbitration_id:03X} {frame.data.hex()}, which decodes to {back}")
+            raise Violation(
+                f"{msg} encodes to 0x{frame.arbitration_id:03X} {frame.data.hex()}, which decodes to {back}"
+            )
         return type(msg).__name__
 
 

@@ -1,0 +1,267 @@
+"""One reproduction per defect in ``tools/fuzzing/known.py``, each marked ``xfail(strict=True)``.
+
+Every test states the contract as it should hold. While the defect is there the test fails (an
+expected failure); once the fix named in the registry lands, the test passes, strict xfail turns
+that into a failure, and both the marker and the registry entry must go. The last test checks that
+registry and reproductions stay in step.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tools.fuzzing import known
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parents[0] / "drivers" / "can"))
+
+
+def xfail(issue_id: str):
+    return pytest.mark.xfail(strict=True, reason=f"{issue_id}: {known.by_id(issue_id).summary}")
+
+
+REPRODUCED = set()
+
+
+def reproduces(issue_id: str):
+    REPRODUCED.add(issue_id)
+    return xfail(issue_id)
+
+
+# ------------------------------------------------------------------ python-can slcan (PC-1)
+
+
+@reproduces("PC-1")
+def test_python_can_slcan_reads_a_good_line_after_a_corrupted_byte():
+    import can
+
+    from tools.fuzzing import protocol_fuzz
+
+    wire = protocol_fuzz.Wire()
+    bus = can.Bus(interface="slcan", channel=protocol_fuzz.register(wire), bitrate=1_000_000, sleep_after_open=0)
+    try:
+        wire.rx += b"t11\xff8\r"
+        with pytest.raises(can.CanError):
+            bus.recv(0)
+        wire.rx += b"t1118FFFFFFFF00000100\r"
+        msg = bus.recv(0)  # wedged: raises CanOperationError again
+        assert msg is not None and msg.arbitration_id == 0x111
+    finally:
+        bus.shutdown()
+        protocol_fuzz.unregister(wire)
+
+
+@xfail("PC-1")
+def test_jointbus_over_slcan_recovers_after_a_corrupted_byte():
+    """The adapter sends one byte that is not ASCII (line noise); the bus faults, then must recover."""
+    from can_rig import make_rig
+
+    from drivers.base import DeviceState
+
+    rig = make_rig(slcan=True, stale_after_s=0.25, reply_timeout_s=0.05)
+    try:
+        rig.bus.positions()
+        # the emulated adapter's pty: writing to its master side is what the adapter sends the host
+        os.write(rig.adapter._master, b"t11\xff8\r")
+        deadline = time.monotonic() + 2.0
+        while rig.bus.state is not DeviceState.FAULT and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert rig.bus.state is DeviceState.FAULT
+        rig.bus.recover()
+        assert rig.bus.positions()
+    finally:
+        rig.close()
+
+
+# ------------------------------------------------------------------ Katana (KT-1)
+
+
+@reproduces("KT-1")
+def test_katana_reply_after_its_timeout_is_not_taken_for_the_next_answer():
+    from tools.fuzzing.wire_serial import KatanaDriver, KatanaDriverCase
+
+    target = KatanaDriver()
+    try:
+        lo_hi = target.limits
+        rng = random.Random(1)
+        pose_a = {n: rng.uniform(lo + 1, hi - 1) for n, (lo, hi) in lo_hi.items()}
+        pose_b = {n: rng.uniform(lo + 1, hi - 1) for n, (lo, hi) in lo_hi.items()}
+        from drivers.base import DeviceTimeout
+
+        # the reply to the first read comes too late (after the timeout and the drain), every retry is lost
+        with pytest.raises(DeviceTimeout):
+            target.run(KatanaDriverCase("positions", pose_a, ["late", "drop", "drop", "drop"]))
+        # the arm has moved; the next read must return where it is now, or fail
+        target.run(KatanaDriverCase("positions", pose_b, ["ok"]))
+    finally:
+        target.close()
+
+
+# ------------------------------------------------------------------ datasets (DS-*)
+
+
+def _dataset(tmp_path: Path) -> Path:
+    from tools.fuzzing.files import _small_dataset_folder
+
+    _small_dataset_folder(tmp_path / "ds")
+    return tmp_path / "ds"
+
+
+@reproduces("DS-1")
+def test_dataset_folder_not_utf8_is_a_dataset_error(tmp_path):
+    from calibrationless.dataset import DatasetError, load_folder, load_original_csv
+
+    ds = _dataset(tmp_path)
+    csv = ds / "samples.csv"
+    csv.write_bytes(csv.read_bytes() + b"\xff\xfe\n")
+    with pytest.raises(DatasetError):
+        load_folder(ds)
+    orig = tmp_path / "orig.csv"
+    orig.write_bytes(b",".join([b"1"] * 24) + b"\n\xe9\n")
+    with pytest.raises(DatasetError):
+        load_original_csv(orig)
+
+
+@reproduces("DS-2")
+def test_meta_json_that_is_not_an_object_is_a_dataset_error(tmp_path):
+    from calibrationless.dataset import DatasetError, load_folder
+
+    ds = _dataset(tmp_path)
+    (ds / "meta.json").write_text("[]")
+    with pytest.raises(DatasetError):
+        load_folder(ds)
+
+
+@reproduces("DS-3")
+def test_numbers_with_underscores_are_refused(tmp_path):
+    from calibrationless.dataset import DatasetError, load_folder
+
+    ds = _dataset(tmp_path)
+    lines = (ds / "samples.csv").read_text().splitlines()
+    cells = lines[1].split(",")
+    cells[3] = "1_0"  # the first feature: Python's float() reads 10.0
+    lines[1] = ",".join(cells)
+    (ds / "samples.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError):
+        load_folder(ds)
+
+
+@reproduces("DS-4")
+def test_a_huge_cell_is_a_dataset_error(tmp_path):
+    from calibrationless.dataset import DatasetError, load_folder
+
+    ds = _dataset(tmp_path)
+    text = (ds / "samples.csv").read_text()
+    (ds / "samples.csv").write_text(text + "1" * 140_000 + "\n")
+    with pytest.raises(DatasetError):
+        load_folder(ds)
+
+
+@reproduces("DS-5")
+def test_a_sample_id_beyond_int64_is_a_dataset_error(tmp_path):
+    from calibrationless.dataset import DatasetError, load_folder
+
+    ds = _dataset(tmp_path)
+    lines = (ds / "samples.csv").read_text().splitlines()
+    lines[1] = "9" * 25 + lines[1][lines[1].index(","):]
+    (ds / "samples.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError):
+        load_folder(ds)
+
+
+# ------------------------------------------------------------------ model file (MF-1)
+
+
+@reproduces("MF-1")
+def test_model_file_with_a_list_as_dtype_is_a_model_file_error(tmp_path):
+    from calibrationless.modelfile import ModelFileError
+    from calibrationless.runtime import Localiser
+    from tools.fuzzing.files import _model_bytes, _resign
+
+    doc = json.loads(_model_bytes())
+    name = next(iter(doc["arrays"]))
+    doc["arrays"][name]["dtype"] = ["<f8"]
+    path = tmp_path / "m.json"
+    path.write_bytes(_resign(doc))
+    with pytest.raises(ModelFileError):
+        Localiser.load(path)
+
+
+# ------------------------------------------------------------------ profiles (PR-*)
+
+
+def _profile_text(name: str = "sim") -> str:
+    from drivers.profile import builtin_profiles
+
+    return builtin_profiles()[name].read_text()
+
+
+@reproduces("PR-1")
+def test_profile_not_utf8_is_a_profile_error(tmp_path):
+    from drivers.profile import ProfileError, load_profile
+
+    p = tmp_path / "bad.toml"
+    p.write_bytes(_profile_text().encode() + b"\n# \xff\n")
+    with pytest.raises(ProfileError):
+        load_profile(p)
+
+
+@reproduces("PR-2")
+def test_profile_with_a_5000_digit_integer_is_a_profile_error(tmp_path):
+    from drivers.profile import ProfileError, parse_profile
+
+    with pytest.raises(ProfileError):
+        parse_profile(_profile_text() + "\n[limits.x]\nmin_deg = " + "1" * 5000 + "\n")
+
+
+@reproduces("PR-3")
+def test_placer_base_with_infinity_is_a_profile_error(tmp_path):
+    from drivers.profile import ProfileError, parse_profile
+
+    text = _profile_text("hardware-example").replace("rpy_deg = [0.0, 0.0, 0.0]", "rpy_deg = [inf, 0.0, 0.0]")
+    with pytest.raises(ProfileError):
+        parse_profile(text)
+
+
+@reproduces("PR-4")
+def test_non_finite_settings_are_refused():
+    from drivers.profile import ProfileError, parse_profile
+
+    base = _profile_text("hardware-example")
+    for old, new in (("fps = 30.0", "fps = inf"), ("xyz_m = [-0.66, -0.06, -0.10]", "xyz_m = [nan, -0.06, -0.10]")):
+        assert old in base
+        with pytest.raises(ProfileError):
+            p = parse_profile(base.replace(old, new, 1))
+            assert np.all(np.isfinite(p.root_T_placer_base))
+
+
+# ------------------------------------------------------------------ not found by a fuzz target
+
+
+@pytest.mark.xfail(strict=True, reason="JointBus(receive='poll') on a clock without add_listener fails at connect "
+                   "with AttributeError instead of a configuration error")
+def test_poll_mode_without_a_lockstep_clock_is_refused_clearly():
+    from can_rig import TEST_JOINTS, new_channel
+
+    from drivers.base import DeviceError, MonotonicClock
+    from drivers.can_joints import CanJointsConfig, JointBus
+
+    cfg = CanJointsConfig(joints=dict(TEST_JOINTS), channel=new_channel(), receive="poll", connect_timeout_s=0.05)
+    with pytest.raises((ValueError, DeviceError)):
+        bus = JointBus(cfg, MonotonicClock())
+        try:
+            bus.connect()
+        finally:
+            bus.close()
+
+
+def test_every_known_issue_has_a_reproduction():
+    assert {i.id for i in known.ISSUES} == REPRODUCED

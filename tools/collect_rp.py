@@ -1,0 +1,432 @@
+"""``collect-rp``: collect a reference-point dataset through the device drivers.
+
+Example: ``collect-rp --devices sim --samples 1000 --out data/rp1`` (the built-in simulated
+workcell), ``collect-rp --profile my-lab.toml --samples 1000 --out data/lab1`` (a device profile),
+``collect-rp --devices sim --resume --out data/rp1`` (continue a killed run).
+
+The loop (``controller.collect``) talks only to the drivers. This program opens the workcell,
+activates it (the placer calibrates), and, on a simulated profile only, does what a lab does by
+hand: it fills in the MEASURED placer-to-humanoid base transform (in simulation the instance's true
+base stands for the measurement; on hardware the profile's ``[placer_base]`` is the measured one),
+turns the fault set on with ``--faults`` and scores the stored targets against the world's truth
+for the summary. The robot instance of a simulated run is written beside the dataset
+(``robot_instance.json``) for oracle baselines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calibrationless.dataset.format import SCHEMA_VERSION
+from controller.collect import (
+    COLLECTION_KIND,
+    CollectConfig,
+    CollectError,
+    CollectionDevices,
+    Collector,
+    CollectReport,
+    Sample,
+)
+from drivers.base import DeviceError, MonotonicClock
+from drivers.profile import ProfileError, load_profile
+from tools.logsetup import init_logging
+
+PROG = "collect-rp"
+log = logging.getLogger(PROG)
+
+INSTANCE_FILE = "robot_instance.json"
+# The issue's fault set, applied with --faults (rates per frame / byte). The scheduled crash and
+# bus-off are placed after the placer's calibration (about 18 s of clock time) at fractions of the
+# expected collection time.
+FAULT_RATES = {"can_frame_loss": 0.05, "serial_corrupt_byte_rate": 0.01, "camera_drop_rate": 0.05}
+CALIBRATION_S = 20.0
+EXPECTED_CLOCK_S_PER_SAMPLE = 1.1
+BUS_OFF_DURATION_S = 0.3
+
+
+class UsageError(ValueError):
+    pass
+
+
+def fault_options(samples: int, start_s: float = CALIBRATION_S) -> dict:
+    """The ``[sim.faults]`` tables of the issue's fault set for a collection of ``samples``."""
+    span = max(4.0, EXPECTED_CLOCK_S_PER_SAMPLE * samples)
+    crash_at = round(start_s + 0.35 * span, 3)
+    bus_off_at = round(start_s + 0.65 * span, 3)
+    return {
+        "can": {"frame_loss": FAULT_RATES["can_frame_loss"], "bus_off": [[bus_off_at, BUS_OFF_DURATION_S]]},
+        "katana": {"corrupt_byte_rate": FAULT_RATES["serial_corrupt_byte_rate"], "crash_at_s": [crash_at]},
+        "cameras": {"drop_rate": FAULT_RATES["camera_drop_rate"]},
+    }
+
+
+# --------------------------------------------------------------------------------------------------
+# arguments
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    dev = ap.add_mutually_exclusive_group()
+    dev.add_argument("--devices", default=None, help="a built-in device profile (sim, sim-dxl, ...); default sim")
+    dev.add_argument("--profile", type=Path, default=None, help="a device profile TOML file")
+    ap.add_argument("--samples", type=int, default=None, help="number of accepted samples to store")
+    ap.add_argument("--out", type=Path, required=True, help="dataset folder (created; with --resume: continued)")
+    ap.add_argument("--rps", type=int, default=None, help="reference points (default: samples / poses-per-rp)")
+    ap.add_argument("--poses-per-rp", type=int, default=10, help="humanoid poses per reference point (default 10)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the RP plan and the poses (default 0)")
+    ap.add_argument("--placement", choices=("coverage", "random"), default="coverage",
+                    help="coverage: low-discrepancy spread (default); random: uniform, as the paper")
+    ap.add_argument("--instance-seed", type=int, default=None,
+                    help="simulated robot instance (and fault streams) drawn from this seed (default: the profile's)")
+    ap.add_argument("--faults", action="store_true",
+                    help="simulation: CAN frame loss 5%%, serial corruption 1%%, camera drops 5%%, one placer crash, "
+                         "one bus-off period")
+    ap.add_argument("--renderer", choices=("auto", "tiny", "egl"), default=None,
+                    help="simulation: renderer (default: the profile's)")
+    ap.add_argument("--realtime", action="store_true", help="pace a simulated run to the wall clock")
+    ap.add_argument("--resume", action="store_true", help="continue the collection in --out")
+    ap.add_argument("--control-rate", type=float, default=None, help="trajectory set points per second (default 20)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    return ap
+
+
+def _check_out(out: Path, resume: bool) -> dict | None:
+    """Refuse what cannot work before any device is opened; returns the stored meta on resume."""
+    meta_path = out / "meta.json"
+    csv_path = out / "samples.csv"
+    if resume:
+        if not csv_path.is_file() or not meta_path.is_file():
+            raise UsageError(f"{out}: nothing to resume (samples.csv and meta.json needed)")
+        try:
+            meta = json.loads(meta_path.read_text())
+        except (OSError, ValueError) as exc:
+            raise UsageError(f"{meta_path}: not valid JSON ({exc})") from None
+        if not isinstance(meta, dict) or meta.get("schema_version") != SCHEMA_VERSION:
+            got = meta.get("schema_version") if isinstance(meta, dict) else None
+            raise UsageError(f"{meta_path}: schema_version {got!r}, this toolkit writes {SCHEMA_VERSION}")
+        if meta.get("kind") != COLLECTION_KIND:
+            raise UsageError(f"{meta_path}: not a reference-point collection (kind {meta.get('kind')!r})")
+        if not os.access(out, os.W_OK) or not os.access(csv_path, os.W_OK):
+            raise UsageError(f"{out}: output folder is not writable")
+        return meta
+    if csv_path.exists() and csv_path.stat().st_size > 0:
+        if meta_path.is_file():
+            try:
+                version = json.loads(meta_path.read_text()).get("schema_version")
+            except (OSError, ValueError, AttributeError):
+                version = None
+            if version != SCHEMA_VERSION:
+                raise UsageError(f"{meta_path}: a dataset of schema_version {version!r} is there (this toolkit writes "
+                                 f"{SCHEMA_VERSION}); choose another folder")
+        raise UsageError(f"{csv_path}: already holds samples (use --resume, or another folder)")
+    probe_dir = out
+    while not probe_dir.exists():
+        probe_dir = probe_dir.parent
+    if not probe_dir.is_dir() or not os.access(probe_dir, os.W_OK | os.X_OK):
+        raise UsageError(f"{out}: output folder is not writable")
+    return None
+
+
+# --------------------------------------------------------------------------------------------------
+# simulation-only helpers (the loop never sees these)
+
+
+def _pacer(clock: Any):
+    """A clock listener that keeps simulated time from running ahead of the wall clock."""
+    wall = MonotonicClock()
+    t0, w0 = clock.now(), wall.now()
+
+    def pace(t_s: float) -> None:
+        ahead = (t_s - t0) - (wall.now() - w0)
+        if ahead > 0:
+            wall.sleep(ahead)
+
+    return pace
+
+
+class TruthScore:
+    """Scores stored samples against the simulated world's truth (sim only, never fed back)."""
+
+    def __init__(self, ground_truth: Any) -> None:
+        self.gt = ground_truth
+        self.errors_m: list[float] = []
+
+    def __call__(self, sample: Sample) -> None:
+        truth = np.asarray(self.gt.block_position_root(), dtype=float)
+        self.errors_m.append(float(np.linalg.norm(truth - sample.target_root_m)))
+
+    def summary(self) -> dict:
+        e = np.asarray(self.errors_m)
+        return {
+            "scored": int(e.size),
+            "max_target_error_mm": float(e.max() * 1e3) if e.size else None,
+            "mean_target_error_mm": float(e.mean() * 1e3) if e.size else None,
+            "over_2mm": int(np.sum(e > 0.002)),
+        }
+
+
+def true_contacts(host: Any) -> int:
+    return len(host.ground_truth.contact_events)
+
+
+class _PairedSource:
+    """Frame sources for both simulated eyes that render the pair at once with a parallel renderer
+    (the right eye in a worker process while this one draws the left), the other eye's image kept
+    for the partner frame read at the same clock time (the scene is the same)."""
+
+    def __init__(self, renderer: Any, clock: Any) -> None:
+        self.renderer = renderer
+        self.clock = clock
+        self._kept: dict[str, tuple[float, np.ndarray]] = {}
+
+    def source(self, eye: str, native: tuple[int, int]):
+        import cv2
+
+        def render(timestamp_s: float, width_px: int, height_px: int) -> np.ndarray:
+            now = self.clock.now()
+            kept = self._kept.pop(eye, None)
+            if kept is not None and kept[0] == now:
+                img = kept[1]
+            else:
+                pair = self.renderer.render_pair()
+                img = pair[eye]
+                other = "right" if eye == "left" else "left"
+                self._kept[other] = (now, pair[other])
+            if (width_px, height_px) != native:
+                img = cv2.resize(img, (width_px, height_px), interpolation=cv2.INTER_AREA)
+            return img
+
+        return render
+
+
+def use_parallel_rendering(wc: Any) -> Any | None:
+    """Simulation only: render the stereo pair with the right eye in a worker process.
+
+    The host renders each eye on its own when the camera's frame is read; with two cores, drawing
+    both at once halves the wall time per pair. Returns the renderer (``close()`` it), or ``None``
+    when the simulated cameras do not allow it.
+    """
+    host = wc.host
+    stereo_cfg = wc.profile.stereo
+    if host is None or stereo_cfg is None:
+        return None
+    from sim_devices.render import RenderError, StereoRenderer
+
+    cams = {eye: host.emulators.get(f"cameras.{name}") for eye, name in (("left", stereo_cfg.left),
+                                                                         ("right", stereo_cfg.right))}
+    if any(c is None or not hasattr(c, "_source") for c in cams.values()):
+        log.info("parallel rendering not available with these simulated cameras")
+        return None
+    opts = host.options
+    try:
+        renderer = StereoRenderer(host.world, noise_std=opts.noise_std, seed=int(opts.seed) * 7919 + 17,
+                                  distortion=opts.distortion, parallel=True)
+    except (RenderError, OSError) as exc:
+        log.info("parallel rendering not available: %s", exc)
+        return None
+    paired = _PairedSource(renderer, wc.clock)
+    for eye, cam in cams.items():
+        intr = renderer.cameras[eye]
+        cam._source = paired.source(eye, (int(intr.width_px), int(intr.height_px)))
+    return renderer
+
+
+# --------------------------------------------------------------------------------------------------
+# running
+
+
+class _Bar:
+    def __init__(self, total: int, initial: int, enabled: bool) -> None:
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, unit="sample", desc="collect", dynamic_ncols=True)
+        self.n = initial
+
+    def __call__(self, rep: CollectReport) -> None:
+        if self.bar is None:
+            return
+        if rep.samples > self.n:
+            self.bar.update(rep.samples - self.n)
+            self.n = rep.samples
+        acc = rep.counts.accepted / rep.counts.attempts if rep.counts.attempts else 0.0
+        self.bar.set_postfix(acc=f"{acc:.0%}", avoided=rep.counts.collisions_avoided, refresh=False)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def open_devices(profile_arg: str | Path, sim: dict | None) -> Any:
+    from drivers.workcell import open_workcell
+
+    return open_workcell(profile_arg, sim_options=sim or None)
+
+
+def measured_placer_base(wc: Any) -> tuple[np.ndarray, str]:
+    """The placer base transform to use: on a simulated workcell the instance's true base (what a
+    lab's measurement gives), else the profile's ``[placer_base]``."""
+    if wc.host is not None:
+        return np.asarray(wc.host.ground_truth.placer_base_root(), dtype=float), "simulated measurement (true base)"
+    return np.asarray(wc.root_T_placer_base, dtype=float), "profile [placer_base]"
+
+
+def print_summary(rep: CollectReport, extra: dict, setup_s: float) -> None:
+    split = rep.time_split_s
+    core = {k: split.get(k, 0.0) for k in ("moving", "rendering", "bus", "detection")}
+    other = max(0.0, rep.wall_s - sum(core.values()))
+    rate = rep.new_samples / rep.wall_s if rep.wall_s > 0 else 0.0
+    rows = [
+        ("dataset", str(rep.folder)),
+        ("samples", f"{rep.samples} of {rep.samples_target} ({rep.new_samples} this run, {rate:.2f}/s)"),
+        ("reference points", str(rep.reference_points)),
+        ("attempts", f"{rep.counts.attempts} ({rep.acceptance:.0%} accepted)"),
+        ("moves", f"{rep.counts.moves} ({rep.counts.placer_moves} with the placer)"),
+        ("guard", f"{rep.counts.plans_rejected} of {rep.counts.plans_checked} plans rejected "
+                  f"({rep.guard_rejected_share:.1%}), collisions avoided {rep.counts.collisions_avoided}, "
+                  f"retreats {rep.counts.retreats}"),
+        ("device faults", f"{rep.counts.device_faults} (recoveries {rep.counts.recoveries})"),
+        ("rejected", ", ".join(f"{k} {v}" for k, v in rep.rejections.items()) or "none"),
+        ("time split", ", ".join(f"{k} {v:.1f} s" for k, v in core.items()) + f", other {other:.1f} s"),
+        ("wall time", f"{rep.wall_s:.1f} s (+ {setup_s:.1f} s set-up), clock {rep.clock_s:.1f} s"),
+    ]
+    rows += [(k, str(v)) for k, v in extra.items()]
+    width = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"{k:<{width}}  {v}")
+
+
+def run(args: argparse.Namespace) -> int:
+    stored = _check_out(args.out, args.resume)
+    rec = dict(stored.get("collect_rp", {})) if stored else {}
+    if args.resume:
+        profile_arg: str | Path = rec.get("profile") or "sim"
+        instance_seed = rec.get("instance_seed")
+        faults = bool(rec.get("faults", False))
+        renderer = rec.get("renderer_option")
+        given = args.profile or args.devices
+        if given is not None and str(given) != str(profile_arg):
+            log.warning("resuming with the recorded device profile %s (not %s)", profile_arg, given)
+    else:
+        if args.samples is None:
+            raise UsageError("--samples is required (unless --resume)")
+        if args.samples < 1:
+            raise UsageError(f"--samples must be >= 1 (got {args.samples})")
+        if args.rps is not None and not 1 <= args.rps <= args.samples:
+            raise UsageError(f"--rps must be within 1..samples (got {args.rps})")
+        if args.poses_per_rp < 1:
+            raise UsageError(f"--poses-per-rp must be >= 1 (got {args.poses_per_rp})")
+        profile_arg = str(args.profile) if args.profile is not None else (args.devices or "sim")
+        instance_seed, faults, renderer = args.instance_seed, args.faults, args.renderer
+    profile = load_profile(profile_arg)
+    sim: dict | None = None
+    if profile.simulated:
+        sim = {}
+        if instance_seed is not None:
+            sim["seed"] = int(instance_seed)
+        if renderer is not None:
+            sim["renderer"] = renderer
+        if faults:
+            samples = int(args.samples if args.samples is not None else stored.get("collection", {})
+                          .get("config", {}).get("samples", 100))
+            sim["faults"] = fault_options(samples)
+    elif faults or instance_seed is not None or renderer is not None:
+        raise UsageError(f"profile {profile.name!r} is not simulated: --faults, --instance-seed and --renderer "
+                         f"apply to simulated profiles only")
+
+    t_setup = time.perf_counter()
+    wc = open_devices(profile, sim)
+    try:
+        wc.activate()
+        base, base_source = measured_placer_base(wc)
+        wc.root_T_placer_base = base
+        devices = CollectionDevices.from_workcell(wc)
+        score = TruthScore(wc.host.ground_truth) if wc.host is not None else None
+        if args.realtime and callable(getattr(wc.clock, "add_listener", None)):
+            wc.clock.add_listener(_pacer(wc.clock))
+        meta: dict[str, Any] = {
+            "placer_base_source": base_source,
+            "collect_rp": {"profile": str(profile_arg), "instance_seed": instance_seed, "faults": faults,
+                           "renderer_option": renderer, "argv": sys.argv[1:]},
+            "faults": (sim or {}).get("faults", {}),
+        }
+        if wc.host is not None:
+            meta["robot_instance"] = {"simulated": True, "seed": getattr(wc.host.options, "seed", None),
+                                      "file": INSTANCE_FILE}
+            meta["renderer"] = getattr(wc.host.renderer, "renderer", None)
+        else:
+            meta["robot_instance"] = {"simulated": False, "profile": profile.name}
+        config = None
+        if not args.resume:
+            kw: dict[str, Any] = {"samples": args.samples, "rps": args.rps, "poses_per_rp": args.poses_per_rp,
+                                  "seed": args.seed, "placement": args.placement}
+            if args.control_rate is not None:
+                kw["control_rate_hz"] = args.control_rate
+            config = CollectConfig(**kw)
+        initial = int(stored.get("samples", 0)) if stored else 0
+        bar = _Bar(args.samples or int(stored["collection"]["config"]["samples"]), initial, not args.quiet)
+        setup_s = time.perf_counter() - t_setup
+        try:
+            collector = Collector(devices, config, args.out, resume=args.resume, meta=meta, progress=bar,
+                                  on_sample=score)
+            rep = collector.run()
+        finally:
+            bar.close()
+            if wc.host is not None and (args.out / "meta.json").is_file():
+                inst = wc.host.ground_truth.instance
+                (args.out / INSTANCE_FILE).write_text(inst.to_json())
+        extra: dict[str, Any] = {}
+        if wc.host is not None:
+            s = score.summary() if score is not None else {}
+            extra["target vs truth (sim)"] = (f"max {s['max_target_error_mm']:.3f} mm, {s['over_2mm']} over 2 mm"
+                                              if s.get("scored") else "no samples")
+            extra["true contacts (sim)"] = true_contacts(wc.host)
+            extra["faults injected (sim)"] = _fault_summary(wc.host.fault_counts())
+        print_summary(rep, extra, setup_s)
+        return 0 if rep.complete else 1
+    finally:
+        wc.close()
+
+
+def _fault_summary(counts: dict) -> str:
+    parts = []
+    for emu, kinds in sorted(counts.items()):
+        nonzero = {k: v for k, v in kinds.items() if isinstance(v, int | float) and v and (
+            "lost" in k or "fault" in k or "corrupt" in k or "crash" in k or "bus_off" in k or "silent" in k)
+            and "no_buffer" not in k}
+        if nonzero:
+            parts.append(f"{emu}: " + ", ".join(f"{k} {v}" for k, v in nonzero.items()))
+    return "; ".join(parts) or "none"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    init_logging(args.verbose)
+    if not args.verbose:
+        # per-event driver and guard messages would break the progress bar; the summary counts them
+        for name in ("drivers", "controller", "sim_devices"):
+            logging.getLogger(name).setLevel(logging.ERROR)
+    try:
+        return run(args)
+    except (UsageError, ProfileError, CollectError, DeviceError, ValueError) as exc:
+        msg = " ".join(str(exc).split())
+        print(f"{PROG}: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted (resume with --resume --out {args.out})", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

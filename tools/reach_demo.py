@@ -1,0 +1,872 @@
+"""``reach-demo``: the humanoid reaches for the block with its left arm, guided by a localiser.
+
+    reach-demo --devices sim --model M --trials N --seed S --out DIR
+               [--localiser learned|geometric-nominal|geometric-oracle] [--moving] [--no-video]
+
+The simulated workcell (``--devices``: a profile name or file) is opened on the robot instance of
+``--seed``. For every trial the placer puts the block at a random placement that the TRUE arm can
+reach (``--placements any`` also draws ones it cannot: they must be refused), the humanoid glances
+at where the placer says the block is, and the reach controller (``controller.reach``) takes over:
+stereo detections + encoders -> localiser -> filtered target -> damped least squares -> ruckig ->
+the arm's CAN bus, with the gaze servo keeping the block in view and the collision guard watching.
+With ``--moving`` the placer carries the block slowly to a nearby point while the arm reaches.
+
+Scored on the simulator's ground truth (never used to control): the final distance between the
+hand's grasp point and the block's centre (``controller.reach``: "palm-to-block distance"), split
+into what the localiser got wrong, what the nominal arm model gets wrong, and what the controller
+left; contacts between the arm and the placer (the palm touching the block is the goal, every
+other contact counts); with ``--moving``, the error during the last second of each trial.
+
+Writes ``DIR/metrics.json``, ``DIR/report.md`` (a table per localiser), ``DIR/final_error_hist.png``,
+``DIR/error_over_time.png`` and ``DIR/reach.mp4`` (one trial: a side view of both robots beside
+the left eye's image with the detection drawn). A model trained on another feature layout or on
+another robot is refused with one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import logging
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.gaze import GAZE_JOINTS, GazeServo, look_at
+from controller.reach import (
+    ARM,
+    ArmLimits,
+    ArmModel,
+    Phase,
+    ReachConfig,
+    ReachController,
+    ReachError,
+    ReachResult,
+    TargetFilter,
+    VisualTarget,
+    grasp_pair_margins,
+    grasp_point_root,
+    solve_ik,
+)
+from drivers import kinematics as kin
+from tools.logsetup import init_logging
+
+log = logging.getLogger("reach-demo")
+
+PROG = "reach-demo"
+LOCALISERS = ("learned", "geometric-nominal", "geometric-oracle")
+SUCCESS_MM = 10.0
+
+# The reach posture: the torso leant 15 deg forward (inside the sampler's torso range, so the
+# learned localiser sees familiar poses), the rest of the body upright.
+REACH_TORSO_DEG = {"torso_pitch": 15.0, "torso_roll": 0.0, "torso_yaw": 0.0}
+
+# The left arm on its own CAN bus (as on the iCub, one bus per limb): addresses and axes of its
+# boards, for a simulated profile that lacks the arm.
+ARM_BUS_ADDRESSES = ((1, 0), (1, 1), (2, 0), (2, 1), (3, 0), (3, 1), (4, 0))
+
+
+class UsageError(ValueError):
+    pass
+
+
+# --------------------------------------------------------------------------------------------------
+# profile
+
+
+def arm_bus_toml(channel: str = "${sim.can_left_arm}") -> str:
+    """The ``[joints.left_arm]`` bus and the ``[limits.l_*]`` tables of the left arm (TOML)."""
+    lines = [
+        "",
+        "# The left arm on its own CAN bus.",
+        "[joints.left_arm]",
+        'type = "can_joints"',
+        'interface = "virtual"',
+        f'channel = "{channel}"',
+        "bitrate = 1000000",
+        "stale_after_s = 0.05",
+        "encoder_ticks_per_deg = 182.044",
+        "zero_deg = 0.0",
+    ]
+    for name, (addr, axis) in zip(ARM, ARM_BUS_ADDRESSES, strict=True):
+        lines.append(f"joints.{name} = {{ address = {addr}, axis = {axis} }}")
+    for name in ARM:
+        lo, hi = kin.HUMANOID_JOINT_LIMITS_DEG[name]
+        v = kin.HUMANOID_MAX_SPEED_DEG_S[name]
+        a = kin.HUMANOID_MAX_ACCEL_DEG_S2[name]
+        lines += ["", f"[limits.{name}]", f"min_deg = {lo}", f"max_deg = {hi}", f"max_speed_deg_s = {v}",
+                  f"max_accel_deg_s2 = {a}", f"max_jerk_deg_s3 = {10.0 * a}"]
+    return "\n".join(lines) + "\n"
+
+
+def resolve_profile(spec: str | Path):
+    """The profile, with the left arm's bus added when a simulated profile lacks it."""
+    from drivers.profile import load_profile, parse_profile
+
+    prof = load_profile(spec)
+    driven = {j for names in prof.joint_names.values() for j in names}
+    missing = [j for j in ARM if j not in driven]
+    if not missing:
+        return prof
+    if prof.sim is None or prof.path is None:
+        raise UsageError(f"{prof.label}: no joint bus drives the left arm ({', '.join(missing)}); "
+                         "add a [joints.left_arm] section")
+    if len(missing) != len(ARM):
+        raise UsageError(f"{prof.label}: the left arm is only partly on a joint bus (missing {', '.join(missing)})")
+    log.warning("%s has no [joints.left_arm] bus: using it with the left arm's CAN bus added", prof.label)
+    text = Path(prof.path).read_text(encoding="utf-8") + arm_bus_toml()
+    return parse_profile(text, path=Path(prof.path), label=f"{prof.label} + left arm")
+
+
+# --------------------------------------------------------------------------------------------------
+# localisers
+
+
+def instance_fingerprint(instance: Any) -> str:
+    blob = json.dumps(instance.to_dict(), sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def load_learned(path: Path, instance: Any, profile_name: str | None = None):
+    """The numpy runtime for ``path``; refuses another feature layout and another robot (one line)."""
+    from calibrationless.runtime import Localiser
+
+    loc = Localiser.load(path)
+    loc.check_robot(instance_seed=instance.seed, instance_fingerprint=instance_fingerprint(instance),
+                    profile=profile_name)
+    return loc
+
+
+def make_localiser(kind: str, world: Any, model: Any | None):
+    from calibrationless.geometry import GeometricLocaliser
+
+    if kind == "learned":
+        if model is None:
+            raise UsageError("--localiser learned needs --model")
+        return model
+    if kind == "geometric-nominal":
+        return GeometricLocaliser.nominal()
+    if kind == "geometric-oracle":
+        cams = world.true_cameras()
+        return GeometricLocaliser(world.true_humanoid, cams["left"], cams["right"], name="geometric_oracle")
+    raise UsageError(f"unknown localiser {kind!r} (one of {', '.join(LOCALISERS)})")
+
+
+# --------------------------------------------------------------------------------------------------
+# true reachability (sim only: the robot never sees it)
+
+
+class TrueReach:
+    """Whether the TRUE arm of a robot instance can put its grasp point at a block position.
+
+    A point is reachable when inverse kinematics on the instance's true geometry converges (the
+    grasp orientation within the reach tolerance, inside the joint limits less the margin), and,
+    with the block placed there by the placer and the arm at that solution in a world of its own,
+    nothing of the arm touches the placer (the palm touching the block is the goal), the hand stays
+    2 cm above the table and away from the robot's own body.
+    """
+
+    def __init__(self, instance: Any, base_joints_deg: dict[str, float], config: ReachConfig | None = None) -> None:
+        from sim_devices.world import World
+
+        self.instance = instance
+        self.base = {n: float(base_joints_deg.get(n, 0.0)) for n in kin.HUMANOID_JOINT_NAMES}
+        self.config = config or ReachConfig()
+        self.model = ArmModel(instance.true_humanoid_geometry())
+        self.world = World(instance=instance, stop_placer_on_collision=False)
+        self.pref = {n: float(self.config.preferred_deg.get(n, 0.0)) for n in ARM}
+
+    def close(self) -> None:
+        self.world.close()
+
+    def __call__(self, p_root: Sequence[float], torso_deg: dict[str, float] | None = None) -> bool:
+        from sim_devices.world import WorkspaceError
+
+        base = dict(self.base)
+        if torso_deg:
+            base.update(torso_deg)
+        res = solve_ik(p_root, base, self.model, config=self.config, restarts=[self.pref])
+        if not res.converged:
+            return False
+        try:
+            self.world.place_block_root(np.asarray(p_root, dtype=float), check_workspace=False)
+        except WorkspaceError:
+            return False
+        pose = dict(base)
+        pose.update(res.as_dict())
+        self.world.set_humanoid_pose_deg(pose)
+        for c in self.world.true_contacts(margin_m=0.003):
+            palm_on_block = c.link_a == "l_hand" and c.link_b == "red_block"
+            if c.body_a == "humanoid" and c.body_b == "placer" and not palm_on_block:
+                return False
+        d = self.world.true_min_distances(max_distance_m=0.1)
+        return d["humanoid-table"] >= 0.02 and d["arm-body"] >= 0.005
+
+
+# --------------------------------------------------------------------------------------------------
+# the session
+
+
+@dataclass
+class TrialRecord:
+    index: int
+    localiser: str
+    placement_m: list[float]
+    outcome: str
+    message: str
+    duration_s: float
+    reach_s: float | None
+    final_mm: float  # true grasp point to true block centre
+    localiser_mm: float  # final estimate to true block centre
+    arm_model_mm: float  # true grasp point to the nominal model's, at the final pose
+    controller_mm: float  # nominal grasp point to the final estimate
+    true_contacts: int  # arm-placer contacts other than the palm on the block
+    contact_links: list[str]
+    palm_touched_block: bool
+    table_contacts: int
+    moving: bool
+    tracking_last_s_mm: float | None
+    vision: dict
+    tick_ms_median: float
+    tick_ms_p95: float
+    vision_tick_ms_median: float
+    guard_ms_median: float
+    series_t_s: list[float] = field(default_factory=list)
+    series_true_mm: list[float] = field(default_factory=list)
+    series_est_mm: list[float] = field(default_factory=list)
+
+    def brief(self) -> dict:
+        d = asdict(self)
+        for k in ("series_t_s", "series_true_mm", "series_est_mm"):
+            d.pop(k)
+        return d
+
+
+def _fmt(p: Sequence[float]) -> str:
+    return "(" + ", ".join(f"{v:.3f}" for v in p) + ")"
+
+
+class ReachSession:
+    """One simulated workcell, its reach controller, and the trials run on it."""
+
+    def __init__(
+        self,
+        profile: Any,
+        seed: int,
+        *,
+        renderer: str = "auto",
+        config: ReachConfig | None = None,
+        vision_period_s: float = 0.1,
+    ) -> None:
+        from controller.kinematics import CollisionModel
+        from controller.safety import DEFAULT_SAFE_POSES, CollisionGuard
+        from drivers.can_joints import ControlMode
+        from drivers.workcell import open_workcell
+
+        self.seed = int(seed)
+        self.config = config or ReachConfig()
+        self.vision_period_s = float(vision_period_s)
+        self.wc = open_workcell(profile, sim_options={"seed": self.seed, "katana_calibrated": True,
+                                                      "renderer": renderer})
+        try:
+            self.wc.activate()
+            if self.wc.host is None:
+                raise UsageError(f"{PROG}: the profile is not simulated; the demo scores against the simulator")
+            if self.wc.placer is None:
+                raise UsageError(f"{PROG}: the profile has no placer")
+            self.world = self.wc.host.world
+            self.instance = self.world.instance
+            self.clock = self.wc.clock
+            self.joints = self.wc.joints
+            self.arm_bus = self.joints.bus_for("l_elbow")
+            self.head_bus = self.joints.bus_for("eyes_version")
+            self._direct_mode = ControlMode.DIRECT
+            self._position_mode = ControlMode.POSITION
+            self.limits = ArmLimits.from_profile(self.wc.limits)
+            self.model = CollisionModel.for_profile(self.wc)
+            base = {n: r.value for n, r in self.joints.positions().items()}
+            base.update(REACH_TORSO_DEG)
+            margins = grasp_pair_margins(self.model, base, config=self.config, seed=self.seed)
+            margins[("hand", "table")] = 0.01
+            self.guard = CollisionGuard(self.model, margin_m=0.03, pair_margins=margins)
+            self.pair_margins = {f"{a}-{b}": round(v, 4) for (a, b), v in margins.items()}
+            self.controller = ReachController(
+                self.joints, self.arm_bus, self.clock, limits=self.limits, config=self.config,
+                guards=self.guard, placer=self.placer_deg, observer=self._observe,
+            )
+            self.grasp = self.controller.grasp
+            self.true_arm = ArmModel(self.instance.true_humanoid_geometry())
+            # between reaches the arm waits lifted out to the side (the guard's safe pose)
+            self.ready_deg = {n: float(DEFAULT_SAFE_POSES.humanoid_deg[n]) for n in ARM}
+            self.wc.placer.move_to(kin.KATANA_PARK_DEG)
+            self.wc.placer.wait_arrived(timeout_s=30.0)
+            if not self.controller.move_arm(self.ready_deg, guard=self.guard, allow_start_violation=True):
+                raise ReachError("the guard refused the move to the ready pose")
+            # the torso to the reach posture, the head straight
+            self.joints.move_to({**REACH_TORSO_DEG, **dict.fromkeys(("neck_pitch", "neck_roll", "neck_yaw"), 0.0)})
+            self.joints.wait_until_done(timeout_s=10.0)
+            self.base = {n: r.value for n, r in self.joints.positions().items()}
+        except BaseException:
+            self.wc.close()
+            raise
+        self._obs: Callable[[float, Phase, dict], None] | None = None
+        self.timing: dict[str, float] = {}
+
+    def close(self) -> None:
+        self.wc.close()
+
+    # devices -------------------------------------------------------------------------------------
+
+    def placer_deg(self) -> dict[str, float]:
+        return dict(self.wc.placer.read_positions_deg().value)
+
+    def _observe(self, t_s: float, phase: Phase, joints: dict) -> None:
+        if self._obs is not None:
+            self._obs(t_s, phase, joints)
+
+    def nominal_block_root(self) -> np.ndarray:
+        """Where the placer's encoders and the nominal placer model say the block is (root, m)."""
+        from controller.kinematics import PlacerKinematics
+
+        pk = PlacerKinematics(kin.NOMINAL_KATANA, self.wc.root_T_placer_base)
+        return pk.block_pose(self.placer_deg())[:3, 3]
+
+    def place(self, p_root: Sequence[float], speed_deg_s: float | None = None, wait: bool = True) -> None:
+        """Command the placer (nominal IK through the profile's base transform) to put the block at ``p_root``."""
+        base_T_root = kin.invert_transform(self.wc.root_T_placer_base)
+        p = np.asarray(p_root, dtype=float)
+        motors = kin.katana_ik(kin.NOMINAL_KATANA, base_T_root[:3, :3] @ p + base_T_root[:3, 3])
+        self._recover_placer()
+        self.wc.placer.move_to(motors, speed_deg_s)
+        if wait:
+            self.wc.placer.wait_arrived(timeout_s=30.0)
+
+    def _recover_placer(self) -> None:
+        from drivers.base import DeviceState
+
+        pl = self.wc.placer
+        if pl.state is DeviceState.FAULT or pl.crashed():
+            pl.clear_crash()
+            pl.activate()
+        self.world.clear_placer_collision()
+
+    def glance(self) -> None:
+        """Point the head at where the placer says the block is (position moves), then hand it to the servo."""
+        self.head_bus.set_control_mode(self._position_mode, list(GAZE_JOINTS))
+        joints = {n: r.value for n, r in self.joints.positions().items()}
+        self.joints.move_to(look_at(self.nominal_block_root(), joints))
+        self.joints.wait_until_done(list(GAZE_JOINTS), timeout_s=5.0)
+        self.head_bus.set_control_mode(self._direct_mode, list(GAZE_JOINTS))
+
+    def to_ready(self) -> bool:
+        ok = self.controller.retreat(self.ready_deg, guard=self.guard)
+        if not ok:
+            log.warning("the retreat to the ready pose was stopped by the guard")
+        return ok
+
+    # truth ---------------------------------------------------------------------------------------
+
+    def true_grasp_point(self) -> np.ndarray:
+        return grasp_point_root(self.world.true_palm_pose_root(), self.grasp)
+
+    def classify_contacts(self) -> tuple[list[str], bool, int]:
+        """(forbidden arm-placer contact link pairs, palm on block, table contacts) at this instant."""
+        bad, palm, table = [], False, 0
+        for c in self.world.true_contacts(margin_m=0.0):
+            if c.body_a != "humanoid":
+                continue
+            if c.body_b == "placer":
+                if c.link_a == "l_hand" and c.link_b == "red_block":
+                    palm = True
+                else:
+                    bad.append(f"{c.link_a}/{c.link_b}")
+            elif c.body_b == "table":
+                table += 1
+        return bad, palm, table
+
+    # one trial -----------------------------------------------------------------------------------
+
+    def trial(
+        self,
+        index: int,
+        placement: Sequence[float],
+        localiser_kind: str,
+        localiser: Any,
+        reachability: Any | None = None,
+        moving_to: Sequence[float] | None = None,
+        video: list | None = None,
+        place: bool = True,
+    ) -> TrialRecord:
+        from calibrationless.vision import RedBlockDetector
+
+        t_phase = time.perf_counter()
+        if place:
+            self.place(placement)
+        self.glance()
+        self.timing["place+glance"] = self.timing.get("place+glance", 0.0) + time.perf_counter() - t_phase
+        gaze = GazeServo(limits_deg={n: (self.wc.limits[n].min_deg, self.wc.limits[n].max_deg) for n in GAZE_JOINTS})
+        frames: dict[str, Any] = {}
+
+        def on_frame(fr) -> None:
+            frames["last"] = fr
+
+        source = VisualTarget(
+            self.wc.stereo, RedBlockDetector(), localiser, reachability=reachability,
+            reach_threshold=self.config.reach_probability, target_filter=TargetFilter(), gaze=gaze,
+            head=self.head_bus, vision_period_s=self.vision_period_s, on_frame=on_frame if video is not None else None,
+        )
+        series_t, series_true, series_est = [], [], []
+        state = {"k": 0, "moving_started": False, "bad": set(), "palm": False, "table": 0, "events": 0,
+                 "touching": False, "next_video": 0.0}
+        n_events0 = len(self.world.contact_events)
+
+        def observe(t_s: float, phase: Phase, joints: dict) -> None:
+            state["k"] += 1
+            if moving_to is not None and not state["moving_started"] and phase is Phase.APPROACH:
+                state["moving_started"] = True
+                self.place(moving_to, speed_deg_s=8.0, wait=False)
+            events = self.world.contact_events[n_events0:]
+            if len(events) > state["events"]:
+                for c in events[state["events"]:]:
+                    if c.body_a == "humanoid" and c.body_b == "placer":
+                        state["touching"] = True
+                state["events"] = len(events)
+            if state["touching"] and state["k"] % 2 == 0:
+                bad, palm, table = self.classify_contacts()
+                state["bad"].update(bad)
+                state["palm"] = state["palm"] or palm
+                state["table"] += table
+            if state["k"] % 5 == 0:
+                g = self.true_grasp_point()
+                b = self.world.true_block_position_root()
+                series_t.append(t_s)
+                series_true.append(1000.0 * float(np.linalg.norm(g - b)))
+                est = source.filter.estimate(t_s)
+                series_est.append(1000.0 * float(np.linalg.norm(est - b)) if est is not None else float("nan"))
+            if video is not None and t_s >= state["next_video"]:
+                state["next_video"] = t_s + 0.1
+                video.append(self.video_frame(frames.get("last"), phase, t_s))
+
+        self._obs = observe
+        t_wall = time.perf_counter()
+        self.timing.setdefault("reach", 0.0)
+        try:
+            res: ReachResult = self.controller.reach(source)
+        finally:
+            self._obs = None
+        # the end state, on the simulator's truth
+        g_true = self.true_grasp_point()
+        block = self.world.true_block_position_root()
+        joints = {n: r.value for n, r in self.joints.positions().items()}
+        g_nom = self.controller.grasp_point(joints)
+        est = res.target_m
+        bad, palm, table = self.classify_contacts()
+        state["bad"].update(bad)
+        for c in self.world.contact_events[n_events0:]:
+            if c.body_a == "humanoid" and c.body_b == "placer":
+                if c.link_a == "l_hand" and c.link_b == "red_block":
+                    palm = True
+                else:
+                    state["bad"].add(f"{c.link_a}/{c.link_b}")
+            elif c.body_a == "humanoid" and c.body_b == "table":
+                table += 1
+        tracking = None
+        if moving_to is not None and series_t:
+            t_end = series_t[-1]
+            last = [e for t, e in zip(series_t, series_true, strict=True) if t >= t_end - 1.0]
+            tracking = float(np.mean(last)) if last else None
+        vs = source.stats
+        rec = TrialRecord(
+            index=index, localiser=localiser_kind, placement_m=[float(v) for v in placement],
+            outcome=res.outcome.value, message=res.message, duration_s=res.duration_s, reach_s=res.reach_started_s,
+            final_mm=1000.0 * float(np.linalg.norm(g_true - block)),
+            localiser_mm=1000.0 * float(np.linalg.norm(est - block)) if est is not None else float("nan"),
+            arm_model_mm=1000.0 * float(np.linalg.norm(g_true - g_nom)),
+            controller_mm=1000.0 * float(np.linalg.norm(g_nom - est)) if est is not None else float("nan"),
+            true_contacts=len(state["bad"]), contact_links=sorted(state["bad"]),
+            palm_touched_block=bool(palm or state["palm"]), table_contacts=int(table + state["table"]),
+            moving=moving_to is not None, tracking_last_s_mm=tracking,
+            vision={"frames": vs.frames, "used": vs.used, "not_seen": vs.not_seen, "truncated": vs.truncated,
+                    "occluded": vs.occluded, "extrapolated": vs.extrapolated, "gated": vs.gated,
+                    "wall_s": time.perf_counter() - t_wall},
+            tick_ms_median=float(np.median(res.tick_ms)) if res.tick_ms.size else float("nan"),
+            tick_ms_p95=float(np.percentile(res.tick_ms, 95)) if res.tick_ms.size else float("nan"),
+            vision_tick_ms_median=float(np.median(res.vision_tick_ms)) if res.vision_tick_ms.size else float("nan"),
+            guard_ms_median=float(np.median(res.guard_ms)) if res.guard_ms.size else float("nan"),
+            series_t_s=[t - series_t[0] for t in series_t] if series_t else [],
+            series_true_mm=series_true, series_est_mm=series_est,
+        )
+        self._tick_samples = (res.tick_ms, res.vision_tick_ms)
+        log.info("trial %d %s: %s, final %.1f mm (localiser %.1f, arm model %.1f, controller %.1f), contacts %d",
+                 index, localiser_kind, rec.outcome, rec.final_mm, rec.localiser_mm, rec.arm_model_mm,
+                 rec.controller_mm, rec.true_contacts)
+        self.timing["reach"] += time.perf_counter() - t_wall
+        t_phase = time.perf_counter()
+        if not self.to_ready():
+            log.warning("trial %d: the arm did not get back to the ready pose", index)
+        self.timing["retreat"] = self.timing.get("retreat", 0.0) + time.perf_counter() - t_phase
+        return rec
+
+    # video ---------------------------------------------------------------------------------------
+
+    def external_view(self, width: int = 480, height: int = 480) -> np.ndarray:
+        """A side view of both robots from the humanoid's left, rendered from the world (BGR)."""
+        import pybullet as p
+
+        w = self.world
+        w.sync()
+        z0 = w.layout.root_height_m
+        view = w.client.computeViewMatrix(cameraEyePosition=[-0.30, -1.05, z0 + 0.45],
+                                          cameraTargetPosition=[-0.32, -0.08, z0 + 0.02],
+                                          cameraUpVector=[0.0, 0.0, 1.0])
+        proj = w.client.computeProjectionMatrixFOV(fov=50.0, aspect=width / height, nearVal=0.05, farVal=5.0)
+        flag = p.ER_BULLET_HARDWARE_OPENGL if w.renderer == "egl" else p.ER_TINY_RENDERER
+        with w.lock:
+            _, _, rgba, _, _ = w.client.getCameraImage(width, height, view, proj, shadow=0, renderer=flag,
+                                                       flags=p.ER_NO_SEGMENTATION_MASK)
+        img = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3]
+        return img[:, :, ::-1].copy()
+
+    def video_frame(self, frame: Any, phase: Phase, t_s: float) -> np.ndarray:
+        import cv2
+
+        from calibrationless.vision import draw_detection
+
+        side = self.external_view()
+        if frame is not None and frame.left_bgr.size:
+            eye = draw_detection(frame.left_bgr, frame.left_detection)
+        else:
+            eye = np.full((480, 640, 3), 255, dtype=np.uint8)
+        out = np.concatenate([side, eye], axis=1)
+        g = self.true_grasp_point()
+        b = self.world.true_block_position_root()
+        text = f"t {t_s:5.2f} s  {phase.name.lower():8s}  palm-block {1000 * np.linalg.norm(g - b):5.1f} mm"
+        cv2.putText(out, text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(out, "left eye", (490, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+        return out
+
+
+# --------------------------------------------------------------------------------------------------
+# placements
+
+
+def random_placements(
+    n: int,
+    rng: np.random.Generator,
+    true_reach: TrueReach,
+    root_T_placer_base: np.ndarray,
+    reachable: bool | None = True,
+    max_tries: int = 4000,
+) -> list[tuple[np.ndarray, bool]]:
+    """``n`` block positions in the layout's workspace that the placer can reach (nominal IK), with
+    the true arm's verdict; ``reachable`` True/False keeps only those, None keeps both."""
+    lo = np.asarray(kin.NOMINAL_LAYOUT.block_workspace_min_m)
+    hi = np.asarray(kin.NOMINAL_LAYOUT.block_workspace_max_m)
+    base_T_root = kin.invert_transform(root_T_placer_base)
+    out: list[tuple[np.ndarray, bool]] = []
+    tries = 0
+    while len(out) < n:
+        tries += 1
+        if tries > max_tries:
+            raise ReachError(f"found only {len(out)} of {n} placements in {max_tries} tries")
+        p = rng.uniform(lo, hi)
+        try:
+            kin.katana_ik(kin.NOMINAL_KATANA, base_T_root[:3, :3] @ p + base_T_root[:3, 3])
+        except kin.UnreachableError:
+            continue
+        ok = true_reach(p)
+        if reachable is None or ok == reachable:
+            out.append((p, ok))
+    return out
+
+
+def moving_destination(p: np.ndarray, rng: np.random.Generator, true_reach: TrueReach, offset_m: float = 0.04
+                       ) -> np.ndarray:
+    """A reachable point ``offset_m`` away from ``p`` (for the block to be carried to)."""
+    for _ in range(200):
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        q = p + offset_m * d
+        if kin.NOMINAL_LAYOUT.in_block_workspace(q) and true_reach(q):
+            return q
+    return p.copy()
+
+
+# --------------------------------------------------------------------------------------------------
+# results
+
+
+def summarise(records: Sequence[TrialRecord]) -> dict:
+    """Per localiser: trials, success within 10 mm, median / p95 final distance, contacts, ..."""
+    out: dict = {}
+    for kind in dict.fromkeys(r.localiser for r in records):
+        rs = [r for r in records if r.localiser == kind]
+        final = np.array([r.final_mm for r in rs])
+        part = {
+            "trials": len(rs),
+            "success_rate_10mm": float(np.mean(final <= SUCCESS_MM)) if rs else float("nan"),
+            "median_final_mm": float(np.median(final)) if rs else float("nan"),
+            "p95_final_mm": float(np.percentile(final, 95)) if rs else float("nan"),
+            "true_contacts": int(sum(r.true_contacts for r in rs)),
+            "trials_with_contact": int(sum(r.true_contacts > 0 for r in rs)),
+            "palm_touched_block": int(sum(r.palm_touched_block for r in rs)),
+            "table_contacts": int(sum(r.table_contacts for r in rs)),
+            "outcomes": {o: sum(r.outcome == o for r in rs) for o in dict.fromkeys(r.outcome for r in rs)},
+            "median_localiser_mm": float(np.nanmedian([r.localiser_mm for r in rs])) if rs else float("nan"),
+            "median_arm_model_mm": float(np.nanmedian([r.arm_model_mm for r in rs])) if rs else float("nan"),
+            "median_controller_mm": float(np.nanmedian([r.controller_mm for r in rs])) if rs else float("nan"),
+            "median_tick_ms": float(np.nanmedian([r.tick_ms_median for r in rs])) if rs else float("nan"),
+        }
+        track = [r.tracking_last_s_mm for r in rs if r.tracking_last_s_mm is not None]
+        if track:
+            part["tracking_last_s_mm_median"] = float(np.median(track))
+            part["tracking_last_s_mm_p95"] = float(np.percentile(track, 95))
+        out[kind.replace("-", "_")] = part
+    return out
+
+
+def plot_results(out_dir: Path, records: Sequence[TrialRecord]) -> list[Path]:
+    """The final-error histogram and the error-over-time plot (matplotlib, Agg)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    kinds = list(dict.fromkeys(r.localiser for r in records))
+    fig, ax = plt.subplots(figsize=(7, 4))
+    finals = [np.array([r.final_mm for r in records if r.localiser == k]) for k in kinds]
+    top = max([float(np.max(f)) for f in finals if f.size] + [SUCCESS_MM * 2])
+    bins = np.linspace(0.0, min(top, 80.0), 33)
+    for k, f in zip(kinds, finals, strict=True):
+        ax.hist(np.clip(f, 0, bins[-1]), bins=bins, alpha=0.5, label=f"{k} (median {np.median(f):.1f} mm)")
+    ax.axvline(SUCCESS_MM, color="k", ls="--", lw=1)
+    ax.set_xlabel("final palm-to-block distance (mm, true world)")
+    ax.set_ylabel("trials")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    p1 = out_dir / "final_error_hist.png"
+    fig.savefig(p1, dpi=110)
+    plt.close(fig)
+    paths.append(p1)
+    fig, axes = plt.subplots(1, len(kinds), figsize=(5 * len(kinds), 3.6), squeeze=False)
+    for ax, k in zip(axes[0], kinds, strict=True):
+        for r in (r for r in records if r.localiser == k):
+            if r.series_t_s:
+                ax.plot(r.series_t_s, r.series_true_mm, lw=0.7, alpha=0.6)
+        ax.axhline(SUCCESS_MM, color="k", ls="--", lw=1)
+        ax.set_yscale("log")
+        ax.set_xlabel("time since the reach began (s)")
+        ax.set_ylabel("palm-to-block (mm)")
+        ax.set_title(k)
+    fig.tight_layout()
+    p2 = out_dir / "error_over_time.png"
+    fig.savefig(p2, dpi=110)
+    plt.close(fig)
+    paths.append(p2)
+    return paths
+
+
+def write_video(path: Path, frames: Sequence[np.ndarray], fps: float = 10.0) -> Path | None:
+    """An MP4 of BGR frames (imageio-ffmpeg's H.264, else OpenCV's mp4v)."""
+    if not frames:
+        return None
+    h, w = frames[0].shape[:2]
+    try:
+        import imageio_ffmpeg
+
+        writer = imageio_ffmpeg.write_frames(str(path), (w, h), fps=fps, codec="libx264", pix_fmt_in="rgb24",
+                                             quality=6, macro_block_size=8)
+        writer.send(None)
+        for f in frames:
+            writer.send(np.ascontiguousarray(f[:, :, ::-1]))
+        writer.close()
+        return path
+    except Exception as exc:  # no ffmpeg binary, or it refused: OpenCV's own writer
+        log.info("imageio-ffmpeg could not write the video (%s); using OpenCV", exc)
+    import cv2
+
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    for f in frames:
+        vw.write(f)
+    vw.release()
+    return path
+
+
+def table_rows(summary: dict) -> list[str]:
+    lines = ["| localiser | trials | within 10 mm | median (mm) | p95 (mm) | localiser (mm) | arm model (mm) | "
+             "controller (mm) | arm-placer contacts | palm on block | outcomes |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for k, s in summary.items():
+        outcomes = ", ".join(f"{o} {n}" for o, n in s["outcomes"].items())
+        lines.append(f"| {k} | {s['trials']} | {100 * s['success_rate_10mm']:.0f}% | {s['median_final_mm']:.1f} | "
+                     f"{s['p95_final_mm']:.1f} | {s['median_localiser_mm']:.1f} | {s['median_arm_model_mm']:.1f} | "
+                     f"{s['median_controller_mm']:.1f} | {s['true_contacts']} | {s['palm_touched_block']} | "
+                     f"{outcomes} |")
+    return lines
+
+
+def write_report(out_dir: Path, summary: dict, records: Sequence[TrialRecord], meta: dict,
+                 figures: Sequence[Path], video: Path | None) -> Path:
+    lines = [
+        "# Reach demo",
+        "",
+        f"Robot instance seed {meta.get('seed')}, {meta.get('trials')} trial(s) per localiser"
+        + (", the block moving during the reach" if meta.get("moving") else "") + ".",
+        "",
+        "Palm-to-block distance: the hand's grasp point (half a block above the palm's centre) to the block's",
+        "centre, in the simulator's true world. It is split into the localiser's error (final estimate to the",
+        "true block), the nominal arm model's error (true grasp point to the nominal one, same joints) and what",
+        "the controller left (nominal grasp point to the estimate). Contacts: arm against placer (the palm on",
+        "the block is the goal and is counted apart).",
+        "",
+        *table_rows(summary),
+        "",
+    ]
+    for k, s in summary.items():
+        if "tracking_last_s_mm_median" in s:
+            lines.append(f"- {k}: tracking error during the last second, median {s['tracking_last_s_mm_median']:.1f} "
+                         f"mm, p95 {s['tracking_last_s_mm_p95']:.1f} mm")
+    if meta.get("reachability"):
+        lines += ["", "## Reachability", ""]
+        for name, m in meta["reachability"].items():
+            lines.append(f"- {name}: accuracy {m['accuracy']:.3f}, precision {m['precision']:.3f}, "
+                         f"recall {m['recall']:.3f}")
+    lines += ["", "## Figures", ""]
+    lines += [f"![{f.stem}]({f.name})" for f in figures]
+    if video is not None:
+        lines += ["", f"Video of trial 0: [{video.name}]({video.name})"]
+    lines += ["", "## Trials", "", "| # | localiser | placement (m) | outcome | final (mm) | contacts |",
+              "|---|---|---|---|---|---|"]
+    for r in records:
+        lines.append(f"| {r.index} | {r.localiser} | {_fmt(r.placement_m)} | {r.outcome} | {r.final_mm:.1f} | "
+                     f"{', '.join(r.contact_links) or '-'} |")
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+# --------------------------------------------------------------------------------------------------
+# the command
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap.add_argument("--devices", default="sim", help="device profile: a built-in name or a .toml file (default sim)")
+    ap.add_argument("--model", type=Path, help="localiser model file (train-localiser's model.json)")
+    ap.add_argument("--reachability", type=Path,
+                    help="reachability classifier file (default: reachability.json beside the model, if any)")
+    ap.add_argument("--localiser", choices=LOCALISERS, default="learned")
+    ap.add_argument("--trials", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0, help="robot instance and placements (default 0)")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--moving", action="store_true", help="the placer carries the block slowly during the reach")
+    ap.add_argument("--placements", choices=("reachable", "any"), default="reachable",
+                    help="reachable: only placements the true arm can reach; any: unreachable ones too")
+    ap.add_argument("--vision-period", type=float, default=0.1, help="s between processed stereo pairs (default 0.1)")
+    ap.add_argument("--renderer", choices=("auto", "tiny", "egl"), default="auto")
+    ap.add_argument("--video", action=argparse.BooleanOptionalAction, default=True, help="write reach.mp4")
+    ap.add_argument("--plots", action=argparse.BooleanOptionalAction, default=True, help="write the PNG figures")
+    return ap
+
+
+def check_args(args: argparse.Namespace) -> None:
+    if args.trials < 1:
+        raise UsageError(f"--trials must be >= 1 (got {args.trials})")
+    if not (math.isfinite(args.vision_period) and 0.02 <= args.vision_period <= 1.0):
+        raise UsageError(f"--vision-period must lie in [0.02, 1] s (got {args.vision_period})")
+    if args.localiser == "learned" and args.model is None:
+        raise UsageError("--localiser learned needs --model FILE")
+    for opt in ("model", "reachability"):
+        p = getattr(args, opt)
+        if p is not None and not p.is_file():
+            raise UsageError(f"--{opt} {p}: no such file")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        probe = args.out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise UsageError(f"--out {args.out}: cannot write there ({exc.strerror or exc})") from None
+
+
+def run(args: argparse.Namespace) -> dict:
+    from calibrationless.reachability import Reachability
+    from sim_devices.instance import RobotInstance
+
+    check_args(args)
+    profile = resolve_profile(args.devices)
+    # Refuse a mismatched model before opening anything.
+    instance = RobotInstance.sample(args.seed)
+    model = load_learned(args.model, instance) if args.model is not None and args.localiser == "learned" else None
+    reach_path = args.reachability
+    if reach_path is None and args.model is not None and (args.model.parent / "reachability.json").is_file():
+        reach_path = args.model.parent / "reachability.json"
+    reachability = Reachability.load(reach_path) if reach_path is not None else None
+    if reachability is None:
+        log.info("no reachability classifier: the nominal arm's own feasibility check gates the reach")
+    session = ReachSession(profile, args.seed, renderer=args.renderer, vision_period_s=args.vision_period)
+    true_reach = None
+    records: list[TrialRecord] = []
+    frames: list[np.ndarray] = []
+    try:
+        if session.instance.to_dict() != instance.to_dict():
+            raise UsageError(f"{PROG}: the workcell's robot instance is not the one of --seed {args.seed}")
+        loc = make_localiser(args.localiser, session.world, model)
+        true_reach = TrueReach(session.instance, session.base, session.config)
+        rng = np.random.default_rng(args.seed + 1000)
+        want = True if args.placements == "reachable" else None
+        placements = random_placements(args.trials, rng, true_reach, session.wc.root_T_placer_base, reachable=want)
+        for i, (p, ok) in enumerate(placements):
+            dest = moving_destination(p, rng, true_reach) if args.moving else None
+            rec = session.trial(i, p, args.localiser, loc, reachability, moving_to=dest,
+                                video=frames if (args.video and i == 0) else None)
+            rec.message += "" if ok else " [placement out of the true arm's reach]"
+            records.append(rec)
+            print(f"trial {i}: {_fmt(p)} {'reachable' if ok else 'UNREACHABLE'}: {rec.outcome}, final "
+                  f"{rec.final_mm:.1f} mm, contacts {rec.true_contacts}")
+    finally:
+        if true_reach is not None:
+            true_reach.close()
+        session.close()
+    summary = summarise(records)
+    log.info("wall time by part: %s", ", ".join(f"{k} {v:.1f} s" for k, v in session.timing.items()))
+    out: Path = args.out
+    figures = plot_results(out, records) if args.plots else []
+    video = write_video(out / "reach.mp4", frames) if frames else None
+    meta = {"seed": args.seed, "trials": args.trials, "moving": args.moving, "localiser": args.localiser,
+            "model": str(args.model) if args.model else None, "reachability_model": str(reach_path) if reach_path
+            else None, "pair_margins_m": session.pair_margins, "profile": getattr(profile, "label", str(profile))}
+    metrics = {"summary": summary, "meta": meta, "trials": [r.brief() for r in records]}
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n", encoding="utf-8")
+    report = write_report(out, summary, records, meta, figures, video)
+    metrics["report"] = str(report)
+    return metrics
+
+
+def main(argv: list[str] | None = None) -> int:
+    init_logging()
+    args = build_parser().parse_args(argv)
+    from calibrationless.modelfile import ModelFileError
+    from drivers.profile import ProfileError
+
+    try:
+        metrics = run(args)
+    except (UsageError, ModelFileError, ProfileError, ReachError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    for line in table_rows(metrics["summary"]):
+        print(line)
+    print(f"report: {metrics['report']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
