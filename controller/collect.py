@@ -143,7 +143,7 @@ class CollectConfig:
     plan_clearance_m: float = 0.01
     low_margin_m: float = 0.01  # block-table and gripper-table margin (the workspace reaches near the table)
     brake_check_every: int = 4
-    placer_every: int = 2  # the placer (a serial link) gets a set point every this many control ticks
+    placer_every: int = 4  # the placer (a serial link) gets a set point every this many control ticks
     max_sleep_step_s: float = 0.025  # waits on the clock are cut into steps no longer than this
     max_skew_s: float | None = None  # default: the stereo camera's pairing limit
     max_encoder_age_s: float = 0.02
@@ -431,7 +431,9 @@ class Sample:
     joints_deg: dict[str, float]
 
 
-class _MoveFailed(Exception):
+class MoveRefused(Exception):
+    """A move that did not happen or did not finish; ``reason`` is one of ``REJECTION_REASONS``."""
+
     def __init__(self, reason: str) -> None:
         super().__init__(reason)
         self.reason = reason
@@ -548,8 +550,11 @@ class Collector:
                           if n in self.h_names}
         self.counts = CollectCounts()
         self.rejections: Counter[str] = Counter()
+        self._timer = _Timer(clock=dev.clock)
+        self.session = 0
         self._p_cache: dict[str, float] | None = None
         self._placer_at: str | None = None  # the RP the placer holds the block at (None: unknown)
+        self._placer_target: dict[str, float] | None = None
         self._stream_kwargs = {part: _accepts_verify(bus) for part, bus in dev.buses.items()}
         self._tour_key: tuple[int, int] | None = None
         self._tour: list[int] = []
@@ -566,6 +571,8 @@ class Collector:
         self.writer, self.plan, self.quotas = writer, plan_rps, quotas
         stored0 = writer.rows
         try:
+            if writer.rows < self.cfg.samples:
+                self._start_pose()
             self._collect(prog)
         finally:
             report = self._report(stored0, wall0, clock0, writer.rows >= self.cfg.samples)
@@ -751,6 +758,20 @@ class Collector:
             prog.accepted_at_rp = 0
         self._write_meta(prog)
 
+    def _start_pose(self) -> None:
+        """Bring the humanoid to its safe pose (arm out of the workspace) before the first RP: the
+        placer holds, or parks first if the guard wants the way clear."""
+        try:
+            self.move(self.safe_head, None)
+            return
+        except MoveRefused as exc:
+            log.info("start pose with the placer where it is: %s; parking it first", exc.reason)
+        try:
+            self.move(None, dict(kin.KATANA_PARK_DEG))
+            self.move(self.safe_head, None)
+        except MoveRefused as exc:
+            raise CollectError(f"cannot reach the start poses safely ({exc.reason})") from None
+
     def _snapshot(self) -> CollectReport:
         share = self.counts.plans_rejected / self.counts.plans_checked if self.counts.plans_checked else 0.0
         return CollectReport(self.folder, self.writer.rows, 0, self.cfg.samples, 0, self.counts,
@@ -779,11 +800,12 @@ class Collector:
         key = f"rp{rp.rp_id}"
         try:
             if self._placer_at != key:
+                self._placer_at = None
                 self._show(rp, pose)
-                self._placer_at = key
+                self._placer_at, self._placer_target = key, dict(rp.motors_deg)
             else:
-                self._move(pose, None)
-        except _MoveFailed as exc:
+                self.move(pose, None)
+        except MoveRefused as exc:
             return self._reject(exc.reason)
         except DeviceError as exc:
             self._on_device_error(exc)
@@ -798,13 +820,13 @@ class Collector:
         """Bring the placer to ``rp`` and the humanoid to ``pose``: together if the guard allows it,
         else the placer first (the humanoid upright), then the humanoid."""
         try:
-            self._move(pose, rp.motors_deg)
+            self.move(pose, rp.motors_deg)
             return
-        except _MoveFailed as exc:
+        except MoveRefused as exc:
             if exc.reason != "guard_rejected":
                 raise
-        self._move(self.safe_head, rp.motors_deg)
-        self._move(pose, None)
+        self.move(self.safe_head, rp.motors_deg)
+        self.move(pose, None)
 
     # ------------------------------------------------------------------ moving
 
@@ -848,12 +870,13 @@ class Collector:
                                             MoveRequest(pl, p0, p1, label="placer")])
             except TrajectoryError as exc:
                 log.warning("move not planned: %s", exc)
-                raise _MoveFailed("plan_error") from None
+                raise MoveRefused("plan_error") from None
         return hm, pm, h_now, p_now
 
-    def _move(self, h_target: Mapping[str, float] | None, p_target: Mapping[str, float] | None) -> None:
-        """Move both robots (``None``: hold) on a checked, watched, synchronised trajectory, and wait
-        until they settle; after a guard stop, brake, retreat and try once more."""
+    def move(self, h_target: Mapping[str, float] | None, p_target: Mapping[str, float] | None) -> None:
+        """Move both robots (``None``: hold; joints a target leaves out hold) on a checked, watched,
+        synchronised trajectory, and wait until they settle; after a guard stop, brake, retreat to the
+        safe poses and try once more. :class:`MoveRefused` when the move was refused or stopped."""
         for round_ in range(2):
             hm, pm, _, _ = self._plan_pair(h_target, p_target)
             with self._timer("planning"):
@@ -861,7 +884,7 @@ class Collector:
             self.counts.plans_checked += 1
             if not chk.ok:
                 self.counts.plans_rejected += 1
-                raise _MoveFailed("guard_rejected")
+                raise MoveRefused("guard_rejected")
             placer_moves = _moves(pm)
             self.counts.moves += 1
             self.counts.placer_moves += int(placer_moves)
@@ -870,17 +893,17 @@ class Collector:
                 self._settle(hm, pm if placer_moves else None)
                 return
             if not isinstance(res.stopped_by, GuardStatus):
-                raise _MoveFailed("guard_stop")
+                raise MoveRefused("guard_stop")
             self.counts.collisions_avoided += 1
             log.warning("guard stop (%s): braking and retreating", res.stopped_by)
             self._brake_and_retreat(res)
             if round_ == 1:
                 break
-        raise _MoveFailed("guard_stop")
+        raise MoveRefused("guard_stop")
 
     def _run(self, hm: PlannedMove, pm: PlannedMove, placer_moves: bool, watch: bool) -> RunResult:
         h_sink = self._sink(hm, self._send_humanoid, self.h_vmax)
-        p_sink = (self._sink(pm, self._send_placer, self.p_vmax, every=self.cfg.placer_every, speed_step=0.1)
+        p_sink = (self._sink(pm, self._send_placer, self.p_vmax, every=self.cfg.placer_every, speed_step=0.25)
                   if placer_moves else _no_op)
 
         # The placer is read every tick while it moves, and every ``placer_every`` ticks while it
@@ -984,13 +1007,16 @@ class Collector:
                         abs(h[n] - last[n]) for n in self.h_names) <= cfg.still_tolerance_deg:
                     return
                 if clock.now() >= deadline:
-                    raise _MoveFailed("settle_timeout")
+                    raise MoveRefused("settle_timeout")
                 last = h
                 clock.sleep(0.01)
 
     def _brake_and_retreat(self, res: RunResult) -> None:
         brakes = plan_stops(res.last_setpoints, [self.h_limits, self.p_limits])
         placer_moving = bool(np.any(np.abs(res.last_setpoints[1].velocity_deg_s) > 1e-9))
+        if not placer_moving:
+            # the placer was meant to hold: whatever moves it now, stop it where it is
+            self.dev.placer.stop()
         self._run(brakes[0], brakes[1], placer_moving, watch=False)
         if placer_moving:
             with self._timer("moving"):
@@ -1025,9 +1051,17 @@ class Collector:
         log.warning("device error: %s", exc)
         self.counts.device_faults += 1
         self._stop_all()
-        self._placer_at = None
         self._p_cache = None
         self._recover()
+        # the block is still shown if the placer stands where the RP needs it (a humanoid fault)
+        if self._placer_at is not None and self._placer_target is not None:
+            try:
+                with self._timer("bus"):
+                    p = self._placer_now()
+                if max(abs(p[n] - self._placer_target[n]) for n in self.p_names) > self.cfg.placer_tolerance_deg:
+                    self._placer_at = None
+            except DeviceError:
+                self._placer_at = None
 
     def _recover(self) -> None:
         """Bring every faulted device back (waiting out a bus-off or a crash), re-activate it, and wait

@@ -148,12 +148,12 @@ def desired_axis(shoulder_root_m: np.ndarray, target_root_m: np.ndarray) -> np.n
 class ReachConfig:
     """How the reach behaves. Distances in metres, times in seconds, angles in degrees."""
 
-    rate_hz: float = 100.0
+    rate_hz: float = 50.0
     timeout_s: float = 15.0  # the whole reach, looking included
     look_timeout_s: float = 6.0  # give up if no usable estimate came in this long
     lost_timeout_s: float = 1.5  # after starting, give up when the object is not seen this long
-    approach_speed_m_s: float = 0.18
-    close_speed_m_s: float = 0.05
+    approach_speed_m_s: float = 0.25
+    close_speed_m_s: float = 0.08
     position_gain_per_s: float = 4.0
     rotation_gain_per_s: float = 3.0
     max_angular_speed_rad_s: float = 1.2
@@ -165,13 +165,17 @@ class ReachConfig:
     joint_margin_deg: float = 2.0  # distance kept from the joint limits
     velocity_scale: float = 0.9  # share of the joint speed limits the reach uses
     acceleration_scale: float = 0.8
-    pregrasp_back_m: float = 0.06  # pre-grasp: this far back along the hand axis ...
-    pregrasp_below_m: float = 0.04  # ... and this far below the target
+    pregrasp_back_m: float = 0.05  # pre-grasp: this far back along the hand axis ...
+    pregrasp_below_m: float = 0.035  # ... and this far below the target
     pregrasp_tolerance_m: float = 0.012
+    via_back_m: float = 0.08  # the first waypoint: this far back along the hand axis from the target ...
+    via_below_m: float = 0.06  # ... this far below it ...
+    via_min_z_m: float = -0.03  # ... but not lower than this (root z; the table top is 10 cm below root)
+    via_tolerance_m: float = 0.03
     tolerance_m: float = 0.003  # nominal grasp point to the estimate, to call the reach done
     orientation_tolerance_deg: float = 25.0
     orientation_deadband_deg: float = 8.0  # closer than this to the wanted orientation is good enough
-    settle_s: float = 0.25  # within tolerance and nearly still for this long
+    settle_s: float = 0.2  # within tolerance and nearly still for this long
     settle_speed_deg_s: float = 2.0
     reach_probability: float = 0.5  # the reachability classifier's threshold to start
     abort_probability: float = 0.2  # ... and under which a started reach goes back to looking
@@ -193,7 +197,8 @@ class ReachConfig:
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ReachError(f"ReachConfig.{name}: must be a finite number > 0 (got {v!r})")
         for name in ("rotation_weight_m", "null_gain_per_s", "joint_margin_deg", "pregrasp_back_m",
-                     "orientation_deadband_deg", "pregrasp_below_m", "settle_s", "settle_speed_deg_s"):
+                     "orientation_deadband_deg", "pregrasp_below_m", "settle_s", "settle_speed_deg_s", "via_back_m",
+                     "via_below_m", "via_tolerance_m"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise ReachError(f"ReachConfig.{name}: must be a finite number >= 0 (got {v!r})")
@@ -683,6 +688,7 @@ class VisualTarget:
         gaze: GazeServo | None = None,
         head: Any | None = None,
         vision_period_s: float = 0.1,
+        far_vision_period_s: float | None = None,
         occlusion_ratio: float = 0.6,
         keep_frames: bool = False,
         on_frame: Callable[[VisionFrame], None] | None = None,
@@ -700,7 +706,11 @@ class VisualTarget:
         self.gaze = gaze
         self.head = head
         self.vision_period_s = float(vision_period_s)
+        self.far_vision_period_s = float(far_vision_period_s) if far_vision_period_s else self.vision_period_s
+        if not (math.isfinite(self.far_vision_period_s) and self.far_vision_period_s >= self.vision_period_s):
+            raise ReachError("VisualTarget: far_vision_period_s must be >= vision_period_s")
         self.occlusion_ratio = float(occlusion_ratio)
+        self.phase: Any = None
         self.keep_frames = keep_frames
         self.on_frame = on_frame
         self.stats = VisionStats()
@@ -796,9 +806,16 @@ class VisualTarget:
             self.on_frame(VisionFrame(now_s, left_img, dl, dr, measurement, est))
         return True
 
+    def set_phase(self, phase: Any) -> None:
+        """The reach's phase: while the hand is on its way (``VIA``, ``APPROACH``) a static estimate
+        needs fewer looks, so pairs come every ``far_vision_period_s`` then."""
+        self.phase = phase
+
     def poll(self, now_s: float, joints_deg: Mapping[str, float]) -> TargetEstimate:
         fresh = False
-        if self._t_last is None or now_s - self._t_last >= self.vision_period_s - 1e-9:
+        far = self.phase is not None and getattr(self.phase, "name", "") in ("VIA", "APPROACH")
+        period = self.far_vision_period_s if far else self.vision_period_s
+        if self._t_last is None or now_s - self._t_last >= period - 1e-9:
             try:
                 fresh = self._process(now_s, joints_deg)
             except DeviceError as exc:  # a camera timeout: try again next period
@@ -839,9 +856,10 @@ class ReachOutcome(enum.StrEnum):
 
 class Phase(enum.IntEnum):
     LOOK = 0
-    APPROACH = 1
-    CLOSE = 2
-    DONE = 3
+    VIA = 1  # to a point well behind and below the target, so the hand comes at it from below
+    APPROACH = 2  # to the pre-grasp point
+    CLOSE = 3
+    DONE = 4
 
 
 @dataclass
@@ -949,6 +967,8 @@ class ReachController:
         self._inp.max_acceleration = self._amax.tolist()
         self._inp.max_jerk = self._jmax.tolist()
         self._placer_cache: tuple[float, dict[str, float]] | None = None
+        self.last_stream: list[np.ndarray] = []
+        self._recording = False
 
     # helpers ------------------------------------------------------------------------------------
 
@@ -977,23 +997,24 @@ class ReachController:
         if not np.all(np.isfinite(target)):
             return False, "target is not finite"
         start = {n: float(joints_deg[n]) for n in ARM}
-        checks = (("pre-grasp", self.pregrasp(target, joints_deg), 0.01, 35.0),
-                  ("target", target, max(self.config.tolerance_m, 0.002), self.config.orientation_tolerance_deg))
-        for what, p, tol_m, tol_deg in checks:
+        checks = (("pre-grasp", self.pregrasp(target, joints_deg), 0.01, 35.0, 0),
+                  ("target", target, max(self.config.tolerance_m, 0.002), self.config.orientation_tolerance_deg, 1))
+        for what, p, tol_m, tol_deg, guard_index in checks:
             res = solve_ik(p, joints_deg, self.kin, self.grasp, self.config, self.limits, start_deg=start,
                            tolerance_m=tol_m, orientation_tolerance_deg=tol_deg,
                            restarts=[{n: self._pref[i] for i, n in enumerate(ARM)}])
+            where = f"{what} ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m"
             if not res.converged:
-                return False, (f"{what} ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is out of the arm's reach (nominal "
-                               f"IK: {res.position_error_m * 1000:.0f} mm, {res.orientation_error_deg:.0f} deg off)")
+                return False, (f"{where} is out of the arm's reach (nominal IK: {res.position_error_m * 1000:.0f} mm, "
+                               f"{res.orientation_error_deg:.0f} deg off)")
             start = res.as_dict()
-        if self.guards is not None and self.placer is not None:
-            h = {n: float(v) for n, v in joints_deg.items() if n in HUMANOID_JOINT_NAMES}
-            h.update(start)
-            st = self.guards[1].watch(h, self._placer_now(self.clock.now()))
-            if st.stop:
-                return False, (f"target ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}) m: the guard would stop "
-                               f"the arm there ({st.pair[0]}-{st.pair[1]} at {st.distance_m * 1000:.0f} mm)")
+            if self.guards is not None and self.placer is not None:
+                h = {n: float(v) for n, v in joints_deg.items() if n in HUMANOID_JOINT_NAMES}
+                h.update(start)
+                st = self.guards[guard_index].watch(h, self._placer_now(self.clock.now()))
+                if st.stop:
+                    return False, (f"{where}: the guard would stop the arm there ({st.pair[0]}-{st.pair[1]} at "
+                                   f"{st.distance_m * 1000:.0f} mm)")
         return True, ""
 
     def _guard_check(self, guard: Any, h_meas: Mapping[str, float], q_stop: np.ndarray, placer: Mapping[str, float]):
@@ -1127,6 +1148,55 @@ class ReachController:
         self._brake(q_ref, v_ref)
         return ok
 
+    def _send(self, q_deg: np.ndarray) -> None:
+        self.arm.move_direct({n: float(v) for n, v in zip(ARM, q_deg, strict=True)})
+        if self._recording:
+            self.last_stream.append(np.array(q_deg, dtype=float))
+
+    def retrace(self, *, guard: Any | None = None, settle_timeout_s: float = 1.0) -> bool:
+        """Play the last reach's command stream backward: the arm goes back the way it came.
+
+        The stream was made under the velocity, acceleration and jerk limits, and so is its time
+        reversal; the path was clear of everything when the arm came in (the guard watched it),
+        so it is the natural way out. With a guard, a pair that gets closer than it was at the
+        start (and inside its margin) stops the retrace. Returns False if stopped or if there is
+        nothing to retrace from here.
+        """
+        raw = self.last_stream
+        stream = [q for i, q in enumerate(raw) if i == 0 or float(np.max(np.abs(q - raw[i - 1]))) > 1e-9]
+        if len(stream) < 2:
+            return False
+        self._set_direct()
+        t_end = self.clock.now() + settle_timeout_s
+        while True:  # let the servos settle on the last set point first
+            joints = self.read_joints()
+            q_meas = np.array([joints[n] for n in ARM])
+            if float(np.max(np.abs(q_meas - stream[-1]))) < 0.3 or self.clock.now() >= t_end:
+                break
+            self.clock.sleep(self.dt_s)
+        off = float(np.max(np.abs(q_meas - stream[-1])))
+        if off > 2.0:
+            log.info("retrace: the arm is %.1f deg from where the reach ended", off)
+            return False
+        start_d = None
+        if guard is not None and self.placer is not None:
+            start_d = guard.distances(joints, self._placer_now(self.clock.now()))[0] - guard.margins_m
+        self._placer_cache = None
+        t0 = self.clock.now()
+        for k, q in enumerate(reversed(stream)):
+            if start_d is not None and k % self.config.guard_every == 0:
+                h = {n: float(v) for n, v in self.read_joints().items() if n in HUMANOID_JOINT_NAMES}
+                h.update({n: float(v) for n, v in zip(ARM, q, strict=True)})
+                d = guard.distances(h, self._placer_now(self.clock.now()))[0] - guard.margins_m
+                bad = (d < 0.0) & (d < np.minimum(start_d, 0.0) - 0.002)
+                if np.any(bad):
+                    kk = int(np.argmin(np.where(bad, d, np.inf)))
+                    log.info("retrace stopped by the guard: %s-%s", *guard.pairs[kk])
+                    return False
+            self.arm.move_direct({n: float(v) for n, v in zip(ARM, q, strict=True)})
+            self.clock.sleep(max(0.0, t0 + (k + 1) * self.dt_s - self.clock.now()))
+        return True
+
     def _set_direct(self) -> None:
         setter = getattr(self.arm, "set_control_mode", None)
         if callable(setter):
@@ -1152,7 +1222,10 @@ class ReachController:
         q_ref = q_meas.copy()
         v_ref = np.zeros(n_arm)
         self._placer_cache = None
+        self.last_stream = [q_meas.copy()]
+        self._recording = True
         fixed_source = isinstance(source, FixedTarget)
+        set_phase = getattr(source, "set_phase", None)
         phase = Phase.LOOK
         t0 = clock.now()
         k = 0
@@ -1179,6 +1252,8 @@ class ReachController:
             now = clock.now()
             joints = self.read_joints()
             q_meas = np.array([joints[n] for n in ARM])
+            if set_phase is not None:
+                set_phase(phase)
             est = source.poll(now, joints)
             c0 = time.perf_counter()
             loc_s = 0.0
@@ -1209,7 +1284,7 @@ class ReachController:
                             ok, why = self.check_target(target, joints)
                     plan_s = time.perf_counter() - p0
                     if ok:
-                        phase = Phase.APPROACH
+                        phase = Phase.VIA
                         reach_started = now
                         log.info("reach: target (%.3f, %.3f, %.3f) m, approaching", *target)
                     else:
@@ -1239,15 +1314,20 @@ class ReachController:
             # the task -------------------------------------------------------------------------
             qdot = np.zeros(n_arm)
             g_meas = None
-            if phase in (Phase.APPROACH, Phase.CLOSE) and target is not None and outcome is None:
+            if phase in (Phase.VIA, Phase.APPROACH, Phase.CLOSE) and target is not None and outcome is None:
                 a_des = desired_axis(self.kin.frames(torso, q_ref)[5][:3, 3], target)
                 goal = target
                 if phase is Phase.APPROACH:
                     goal = target - cfg.pregrasp_back_m * a_des - cfg.pregrasp_below_m * _UP
+                elif phase is Phase.VIA:
+                    goal = target - cfg.via_back_m * a_des - cfg.via_below_m * _UP
+                    goal[2] = max(goal[2], cfg.via_min_z_m)
                 speed = cfg.close_speed_m_s if phase is Phase.CLOSE else cfg.approach_speed_m_s
                 qdot = self._cartesian_qdot(torso, q_ref, goal, a_des, speed)
                 g_meas, n_m, a_m, _, _ = self.kin.task(torso, q_meas, self.grasp)
-                if phase is Phase.APPROACH and float(np.linalg.norm(goal - g_meas)) < cfg.pregrasp_tolerance_m:
+                if phase is Phase.VIA and float(np.linalg.norm(goal - g_meas)) < cfg.via_tolerance_m:
+                    phase = Phase.APPROACH
+                elif phase is Phase.APPROACH and float(np.linalg.norm(goal - g_meas)) < cfg.pregrasp_tolerance_m:
                     phase = Phase.CLOSE
                     log.info("reach: at the pre-grasp point, closing in")
                 elif phase is Phase.CLOSE:
@@ -1274,7 +1354,7 @@ class ReachController:
                     guard_status = st
                     outcome, message = ReachOutcome.GUARD_STOP, f"guard: {st}"
             if outcome is None or outcome is ReachOutcome.REACHED:
-                self.arm.move_direct({n: float(v) for n, v in zip(ARM, q_new, strict=True)})
+                self._send(q_new)
                 q_ref, v_ref = q_new, v_new
             else:
                 # the step judged unsafe is not sent; brake from the state last commanded
@@ -1297,6 +1377,7 @@ class ReachController:
             if outcome is None:
                 clock.sleep(max(0.0, t0 + k * self.dt_s - clock.now()))
         self._brake(q_ref, v_ref)
+        self._recording = False
         joints = self.read_joints()
         g_end = self.grasp_point(joints)
         nominal_err = float(np.linalg.norm(g_end - target)) if target is not None else float("nan")
@@ -1323,7 +1404,7 @@ class ReachController:
                             self.limits.max_deg - 0.1)
             out.pass_to_input(inp)
             inp.current_position = q_new.tolist()
-            self.arm.move_direct({n: float(v) for n, v in zip(ARM, q_new, strict=True)})
+            self._send(q_new)
             if res == Result.Finished or float(np.max(np.abs(out.new_velocity))) < 1e-6:
                 break
             self.clock.sleep(max(0.0, t0 + k * self.dt_s - self.clock.now()))
@@ -1395,23 +1476,18 @@ class ReachController:
             return False
         return True
 
-    def retreat(self, rest_deg: Mapping[str, float], *, guard: Any | None = None,
-                via_m: Sequence[Sequence[float]] | None = None) -> bool:
-        """Back the hand out the way a reach came in, then move the arm to ``rest_deg``.
-
-        The grasp point goes straight back to where the reach's pre-grasp point was (down and back
-        from the object), then through ``via_m`` (default: straight toward where the rest pose
-        holds it), and a planned joint move ends at ``rest_deg``; all guarded.
-        """
-        joints = self.read_joints()
-        g = self.grasp_point(joints)
-        a = desired_axis(self.kin.shoulder(joints), g)
-        back = g - self.config.pregrasp_back_m * a - self.config.pregrasp_below_m * _UP
-        rest = dict(joints)
-        rest.update(rest_deg)
-        pts = [back, *(via_m if via_m is not None else [self.grasp_point(rest)])]
-        ok = self.move_hand(pts, guard=guard, tolerance_m=0.02)
-        return self.move_arm(rest_deg, guard=guard, allow_start_violation=True) and ok
+    def retreat(self, rest_deg: Mapping[str, float], *, guard: Any | None = None) -> bool:
+        """Back out the way the last reach came in (:meth:`retrace`), then a planned joint move to
+        ``rest_deg``; if the retrace cannot run, the hand first goes straight back to where the
+        reach's pre-grasp point was (down and back from the object). All guarded."""
+        ok = self.retrace(guard=guard)
+        if not ok:
+            joints = self.read_joints()
+            g = self.grasp_point(joints)
+            a = desired_axis(self.kin.shoulder(joints), g)
+            back = g - self.config.pregrasp_back_m * a - self.config.pregrasp_below_m * _UP
+            self.move_hand([back], guard=guard, tolerance_m=0.02)
+        return self.move_arm(rest_deg, guard=guard, allow_start_violation=True)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -152,7 +152,7 @@ class SamplerConfig:
     encoder_noise_ticks: float = 1.0  # normal noise before quantisation
     image_noise_std: float = 2.0  # renderer sensor noise (grey levels)
     max_attempts_per_sample: int = 20  # an RP that yields no sample in this many poses is replaced
-    parallel: bool = False  # render the right eye in a worker process (same pixels, faster on 2 cores)
+    parallel: bool = False  # render the right eye in a worker process (faster on 2 cores)
 
     def workspace(self, layout: kin.WorkcellLayout) -> tuple[np.ndarray, np.ndarray]:
         lo = np.asarray(self.workspace_min_m if self.workspace_min_m is not None else layout.block_workspace_min_m)

@@ -295,11 +295,20 @@ class ReachSession:
             base.update(REACH_TORSO_DEG)
             margins = grasp_pair_margins(self.model, base, config=self.config, seed=self.seed)
             margins[("hand", "table")] = 0.01
-            self.guard = CollisionGuard(self.model, margin_m=0.03, pair_margins=margins)
+            # the pelvis' capsule is 1.2 cm fatter than its box front and back: the forearm may pass
+            # closer to it than the body margin when the hand reaches low and near
+            margins[("forearm", "pelvis")] = -0.01
+            # the approach: the hand may not come nearer the block and the gripper than 3 cm inside
+            # the model's bodies (each over 2 cm fatter than the real ones face-on; the hand passes
+            # behind and below them); closing in: as near as a grasp needs
+            approach = {**margins, ("hand", "block"): -0.03, ("hand", "placer_gripper"): -0.03,
+                        ("forearm", "block"): 0.0, ("forearm", "placer_gripper"): 0.0}
+            self.guard = CollisionGuard(self.model, margin_m=0.03, pair_margins=margins, self_margin_m=0.0)
+            self.approach_guard = CollisionGuard(self.model, margin_m=0.03, pair_margins=approach, self_margin_m=0.0)
             self.pair_margins = {f"{a}-{b}": round(v, 4) for (a, b), v in margins.items()}
             self.controller = ReachController(
                 self.joints, self.arm_bus, self.clock, limits=self.limits, config=self.config,
-                guards=self.guard, placer=self.placer_deg, observer=self._observe,
+                guards=(self.approach_guard, self.guard), placer=self.placer_deg, observer=self._observe,
             )
             self.grasp = self.controller.grasp
             self.true_arm = ArmModel(self.instance.true_humanoid_geometry())
@@ -318,6 +327,7 @@ class ReachSession:
             raise
         self._obs: Callable[[float, Phase, dict], None] | None = None
         self.timing: dict[str, float] = {}
+        self.last_ticks: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0), np.zeros(0))
 
     def close(self) -> None:
         self.wc.close()
@@ -365,6 +375,13 @@ class ReachSession:
         self.joints.wait_until_done(list(GAZE_JOINTS), timeout_s=5.0)
         self.head_bus.set_control_mode(self._direct_mode, list(GAZE_JOINTS))
 
+    def teleport_ready(self) -> None:
+        """Put the arm back at the ready pose through the simulator (a benchmark's reset, not a motion)."""
+        self.world.set_humanoid_pose_deg(self.ready_deg)
+        self._recover_placer()
+        self.clock.sleep(0.6)  # the drivers then judge the next set point from the measured position
+        self.arm_bus.set_control_mode(self._direct_mode, list(ARM))
+
     def to_ready(self) -> bool:
         ok = self.controller.retreat(self.ready_deg, guard=self.guard)
         if not ok:
@@ -403,6 +420,7 @@ class ReachSession:
         moving_to: Sequence[float] | None = None,
         video: list | None = None,
         place: bool = True,
+        reset: str = "retreat",
     ) -> TrialRecord:
         from calibrationless.vision import RedBlockDetector
 
@@ -420,7 +438,8 @@ class ReachSession:
         source = VisualTarget(
             self.wc.stereo, RedBlockDetector(), localiser, reachability=reachability,
             reach_threshold=self.config.reach_probability, target_filter=TargetFilter(), gaze=gaze,
-            head=self.head_bus, vision_period_s=self.vision_period_s, on_frame=on_frame if video is not None else None,
+            head=self.head_bus, vision_period_s=self.vision_period_s,
+            far_vision_period_s=max(0.3, self.vision_period_s), on_frame=on_frame if video is not None else None,
         )
         series_t, series_true, series_est = [], [], []
         state = {"k": 0, "moving_started": False, "bad": set(), "palm": False, "table": 0, "events": 0,
@@ -429,7 +448,7 @@ class ReachSession:
 
         def observe(t_s: float, phase: Phase, joints: dict) -> None:
             state["k"] += 1
-            if moving_to is not None and not state["moving_started"] and phase is Phase.APPROACH:
+            if moving_to is not None and not state["moving_started"] and phase is not Phase.LOOK:
                 state["moving_started"] = True
                 self.place(moving_to, speed_deg_s=8.0, wait=False)
             events = self.world.contact_events[n_events0:]
@@ -443,7 +462,7 @@ class ReachSession:
                 state["bad"].update(bad)
                 state["palm"] = state["palm"] or palm
                 state["table"] += table
-            if state["k"] % 5 == 0:
+            if state["k"] % 3 == 0:
                 g = self.true_grasp_point()
                 b = self.world.true_block_position_root()
                 series_t.append(t_s)
@@ -503,13 +522,15 @@ class ReachSession:
             series_t_s=[t - series_t[0] for t in series_t] if series_t else [],
             series_true_mm=series_true, series_est_mm=series_est,
         )
-        self._tick_samples = (res.tick_ms, res.vision_tick_ms)
+        self.last_ticks = (res.tick_ms, res.vision_tick_ms, res.guard_ms)
         log.info("trial %d %s: %s, final %.1f mm (localiser %.1f, arm model %.1f, controller %.1f), contacts %d",
                  index, localiser_kind, rec.outcome, rec.final_mm, rec.localiser_mm, rec.arm_model_mm,
                  rec.controller_mm, rec.true_contacts)
         self.timing["reach"] += time.perf_counter() - t_wall
         t_phase = time.perf_counter()
-        if not self.to_ready():
+        if reset == "teleport":
+            self.teleport_ready()
+        elif not self.to_ready():
             log.warning("trial %d: the arm did not get back to the ready pose", index)
         self.timing["retreat"] = self.timing.get("retreat", 0.0) + time.perf_counter() - t_phase
         return rec

@@ -84,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--encoder-noise-ticks", type=float, default=1.0)
     ap.add_argument("--image-noise", type=float, default=2.0, help="sensor noise std, grey levels (default 2)")
     ap.add_argument("--parallel", action="store_true",
-                    help="render the right eye in a worker process (same pixels, faster on 2 cores)")
+                    help="render the right eye in a worker process (faster on 2 cores)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 

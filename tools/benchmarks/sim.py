@@ -77,9 +77,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _cache_key(config: SamplerConfig, instance: RobotInstance) -> str:
-    sampler = config.to_dict()
-    sampler.pop("parallel")  # the worker process renders the same pixels
-    blob = json.dumps({"sampler": sampler, "instance": instance.to_dict()}, sort_keys=True)
+    # every sampler setting is in the key, parallel rendering too (EGL in a worker process can differ
+    # from the main process in the last bits of a few edge pixels)
+    blob = json.dumps({"sampler": config.to_dict(), "instance": instance.to_dict()}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 

@@ -7,8 +7,8 @@ give the lines of the table: figure, our value, the side-by-side baseline, the r
 whether it is met. One figure is measured here: the geometric (triangulation) localiser's cost per
 estimate, the baseline of the learned runtime's latency.
 
-Goals are read from their text: each comma-separated clause ``<= 15``, ``>= 10``, ``== 0`` compares
-our value; a number followed by ``x`` (``<= 2.5x oracle``, ``>= 4x best``) compares the ratio to the
+Goals are read from their text: each comma-separated clause ``<= 15``, ``>= 10``, ``== 0`` (or a bare
+``0``) compares our value; a number followed by ``x`` (``<= 2.5x oracle``, ``>= 4x best``) compares the ratio to the
 baseline. A goal with no such clause (``Table III``) is shown for reference, without pass/fail. A
 benchmark that fails is reported in the table (and the exit status is 1); the others still run.
 """
@@ -32,6 +32,7 @@ QUICK: dict[str, dict[str, object]] = {
     "reach": {"trials": 10},
 }
 
+_BARE = re.compile(r"^\s*[-+]?\d+(\.\d+)?\s*$")
 _CLAUSE = re.compile(r"(<=|>=|==|<|>)\s*([-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)\s*(x\b)?")
 
 
@@ -42,6 +43,8 @@ def goal_met(goal: str, ours: object, baseline: object) -> bool | None:
     verdicts = []
     for clause in goal.split(","):
         m = _CLAUSE.search(clause)
+        if not m and _BARE.match(clause):  # a bare number ("0") is the value expected
+            m = _CLAUSE.search("== " + clause.strip())
         if not m:
             continue
         op, num, is_ratio = m.group(1), float(m.group(2)), bool(m.group(3))

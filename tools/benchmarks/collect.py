@@ -1,0 +1,244 @@
+"""``bench collect``: the reference-point collection through the drivers, timed and scored on the truth.
+
+Runs ``controller.collect`` on the built-in simulated workcell (lockstep clock, EGL where it loads,
+the right eye rendered in a worker process) for every ``--seeds`` entry (a collection seed: its RP
+plan and poses; one robot instance, ``--instance-seed``), ``--samples`` split between them, and
+writes ``collect.json`` with at least:
+
+* ``accepted_samples_per_s``: stored samples per second of wall time of the loop (set-up excluded;
+  also per second of this process's CPU time, the honest figure on a shared machine);
+* ``moves``: trajectory runs (either robot); ``true_contacts``: contacts between the robots, or a
+  robot and the table, seen on the TRUE geometry while the world stepped; ``guard_rejected_share``:
+  planned moves the collision guard refused; ``collisions_avoided``: moves it stopped;
+* ``time_split`` {moving, rendering, bus, detection, other} in seconds of wall time (and shares);
+* ``target_error_mm``: stored targets against the world's block position at the sample (max);
+* ``accuracy``: the best recipe trained on the collected samples of the training RPs (an RP split)
+  and tested on the other RPs, per-axis MAE in mm, beside the same recipe trained and tested the
+  same way on a dataset of the direct sampler (``sim_devices.sampler``, the ``bench sim`` data) of
+  the same size on the same robot instance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+NAME = "collect"
+HELP = "RP collection through the drivers: samples/s, time split, guard, true contacts, accuracy"
+
+GOALS = {
+    "accepted_samples_per_s": ">= 10",
+    "true_contacts": "0",
+    "target_error_mm": "<= 2",
+    "accuracy_ratio": "<= 1.25",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--samples", type=int, default=1000, help="samples over all seeds (default 1000)")
+    parser.add_argument("--seeds", default="1,2", help="collection seeds, comma-separated (default 1,2)")
+    parser.add_argument("--instance-seed", type=int, default=7, help="simulated robot instance (default 7)")
+    parser.add_argument("--poses-per-rp", type=int, default=10, help="humanoid poses per RP (default 10)")
+    parser.add_argument("--renderer", choices=("auto", "tiny", "egl"), default="auto")
+    parser.add_argument("--sequential-render", action="store_true", help="render both eyes in this process")
+    parser.add_argument("--no-accuracy", action="store_true", help="skip the training comparison")
+    parser.add_argument("--recipe", default="best", help="training recipe for the accuracy check (default best)")
+    parser.add_argument("--keep", type=Path, default=None, help="keep the collected datasets in this folder")
+
+
+def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path) -> dict:
+    from controller.collect import CollectConfig, CollectionDevices, Collector
+    from drivers.workcell import open_workcell
+    from tools.collect_rp import TruthScore, measured_placer_base, use_parallel_rendering
+
+    wc = open_workcell("sim", sim_options={"seed": args.instance_seed, "renderer": args.renderer})
+    renderer = None
+    try:
+        wc.activate()
+        wc.root_T_placer_base = measured_placer_base(wc)[0]
+        if not args.sequential_render:
+            renderer = use_parallel_rendering(wc)
+        score = TruthScore(wc.host.ground_truth)
+        cfg = CollectConfig(samples=samples, poses_per_rp=args.poses_per_rp, seed=seed)
+        collector = Collector(CollectionDevices.from_workcell(wc), cfg, folder, on_sample=score)
+        cpu0 = time.process_time()
+        rep = collector.run()
+        cpu_s = time.process_time() - cpu0
+        contacts = wc.host.ground_truth.contact_events
+        return {
+            "seed": seed,
+            "report": rep,
+            "cpu_s": cpu_s,
+            "score": score.summary(),
+            "contacts": [f"{c.body_a}/{c.link_a}-{c.body_b}/{c.link_b} at {c.distance_m * 1e3:.1f} mm"
+                         for c in contacts],
+            "renderer": getattr(wc.host.renderer, "renderer", "?"),
+            "parallel_render": renderer is not None,
+        }
+    finally:
+        if renderer is not None:
+            renderer.close()
+        wc.close()
+
+
+def _accuracy(datasets: list, recipe: str, instance_seed: int, samples: int, rps: int, workdir: Path,
+              renderer: str, parallel: bool) -> dict:
+    from calibrationless.dataset import load_folder, make_split
+    from calibrationless.features import ScalingLimits
+    from calibrationless.train import fit, mae_mm, predict
+    from sim_devices.instance import RobotInstance
+    from sim_devices.sampler import SamplerConfig, run_sampler
+
+    def score(features, targets, rp_id, scaling, label) -> dict:
+        split = make_split("rp", rp_id, seed=0)
+        t0 = time.perf_counter()
+        (model,) = fit(recipe, features[split.train], targets[split.train], scaling, seed=0)
+        mean, _ = predict(model, features[split.test])
+        return {"mae_mm": mae_mm(mean, targets[split.test]), "n_train": int(split.train.size),
+                "n_test": int(split.test.size), "test_rps": int(np.unique(rp_id[split.test]).size),
+                "train_s": time.perf_counter() - t0, "data": label}
+
+    feats = np.concatenate([d.features for d in datasets])
+    targets = np.concatenate([d.targets_m for d in datasets])
+    rp_id = np.concatenate([d.rp_id + 100_000 * i for i, d in enumerate(datasets)])
+    scaling = ScalingLimits.from_dict(datasets[0].meta["scaling"])
+    out = {"recipe": recipe, "collected": score(feats, targets, rp_id, scaling, "collected through the drivers")}
+    t0 = time.perf_counter()
+    cfg = SamplerConfig(samples=samples, rps=rps, seed=1, renderer=renderer, parallel=parallel)
+    run_sampler(cfg, RobotInstance.sample(instance_seed), workdir / "direct", progress=False)
+    ds = load_folder(workdir / "direct")
+    out["direct_sampler_s"] = time.perf_counter() - t0
+    out["direct"] = score(ds.features, ds.targets_m, ds.rp_id, scaling, "direct sampler (bench sim data)")
+    c, d = out["collected"]["mae_mm"], out["direct"]["mae_mm"]
+    out["ratio"] = {a: c[a] / d[a] if d[a] > 0 else float("inf") for a in c}
+    return out
+
+
+def run(args: argparse.Namespace) -> dict:
+    seeds = [int(s) for s in str(args.seeds).split(",") if s.strip()]
+    if not seeds or args.samples < len(seeds):
+        raise SystemExit("bench collect: need at least one seed and one sample per seed")
+    per = [args.samples // len(seeds) + (1 if i < args.samples % len(seeds) else 0) for i in range(len(seeds))]
+    work = Path(tempfile.mkdtemp(prefix="bench-collect-"))
+    runs = []
+    try:
+        for seed, n in zip(seeds, per, strict=True):
+            print(f"collecting {n} samples, seed {seed} ...", flush=True)
+            runs.append(_collect_one(seed, n, args, work / f"seed{seed}"))
+        from calibrationless.dataset import load_folder
+
+        datasets = [load_folder(work / f"seed{r['seed']}") for r in runs]
+        reps = [r["report"] for r in runs]
+        samples = sum(r.new_samples for r in reps)
+        wall = sum(r.wall_s for r in reps)
+        cpu = sum(r["cpu_s"] for r in runs)
+        split = {k: sum(r.time_split_s.get(k, 0.0) for r in reps) for k in ("moving", "rendering", "bus", "detection")}
+        split["other"] = max(0.0, wall - sum(split.values()))
+        counts = {k: sum(getattr(r.counts, k) for r in reps) for k in (
+            "attempts", "moves", "placer_moves", "plans_checked", "plans_rejected", "collisions_avoided", "retreats",
+            "device_faults")}
+        rejections: dict[str, int] = {}
+        for r in reps:
+            for k, v in r.rejections.items():
+                rejections[k] = rejections.get(k, 0) + v
+        contacts = [c for r in runs for c in r["contacts"]]
+        errors = [r["score"]["max_target_error_mm"] for r in runs if r["score"]["max_target_error_mm"] is not None]
+        result: dict = {
+            "samples": samples,
+            "reference_points": sum(r.reference_points for r in reps),
+            "seeds": seeds,
+            "instance_seed": args.instance_seed,
+            "renderer": runs[0]["renderer"],
+            "parallel_render": runs[0]["parallel_render"],
+            "wall_s": wall,
+            "cpu_s": cpu,
+            "clock_s": sum(r.clock_s for r in reps),
+            "accepted_samples_per_s": samples / wall if wall > 0 else 0.0,
+            "accepted_samples_per_cpu_s": samples / cpu if cpu > 0 else 0.0,
+            "moves": counts["moves"],
+            "placer_moves": counts["placer_moves"],
+            "true_contacts": len(contacts),
+            "contacts": contacts,
+            "guard_rejected_share": (counts["plans_rejected"] / counts["plans_checked"]
+                                     if counts["plans_checked"] else 0.0),
+            "collisions_avoided": counts["collisions_avoided"],
+            "retreats": counts["retreats"],
+            "acceptance": samples / counts["attempts"] if counts["attempts"] else 0.0,
+            "rejections": rejections,
+            "time_split": split,
+            "time_split_share": {k: v / wall for k, v in split.items()} if wall > 0 else {},
+            "clock_s_per_sample": sum(r.clock_s for r in reps) / samples if samples else 0.0,
+            "render_pair_ms": 1e3 * split["rendering"] / max(1, counts["attempts"]),
+            "target_error_mm": max(errors) if errors else None,
+        }
+        if not args.no_accuracy:
+            print("training on the collected data and on the direct sampler's ...", flush=True)
+            rps = max(1, round(samples / args.poses_per_rp))
+            result["accuracy"] = _accuracy(datasets, args.recipe, args.instance_seed, samples, rps, work,
+                                           args.renderer, not args.sequential_render)
+            result["accuracy_ratio"] = max(result["accuracy"]["ratio"].values())
+        if args.keep is not None:
+            args.keep.mkdir(parents=True, exist_ok=True)
+            for r in runs:
+                dst = args.keep / f"seed{r['seed']}"
+                if dst.exists():
+                    shutil.rmtree(dst)
+                shutil.copytree(work / f"seed{r['seed']}", dst)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    _print(result)
+    return json.loads(json.dumps(result, default=float))
+
+
+def _print(r: dict) -> None:
+    split = r["time_split"]
+    wall = r["wall_s"] or 1.0
+    rows = [
+        ("accepted samples / s (wall)", f"{r['accepted_samples_per_s']:.2f}", GOALS["accepted_samples_per_s"]),
+        ("accepted samples / s (CPU of this process)", f"{r['accepted_samples_per_cpu_s']:.2f}", ""),
+        ("samples, reference points", f"{r['samples']}, {r['reference_points']}", ""),
+        ("wall / clock time", f"{r['wall_s']:.1f} s / {r['clock_s']:.1f} s "
+                              f"({r['clock_s_per_sample']:.2f} clock s per sample)", ""),
+        ("time split", ", ".join(f"{k} {v:.1f} s ({v / wall:.0%})" for k, v in split.items()), ""),
+        ("render per stereo pair", f"{r['render_pair_ms']:.0f} ms ({r['renderer']}, "
+                                   f"{'parallel' if r['parallel_render'] else 'sequential'})", ""),
+        ("moves (with the placer)", f"{r['moves']} ({r['placer_moves']})", ">= 1000 (full run)"),
+        ("true contacts", str(r["true_contacts"]), GOALS["true_contacts"]),
+        ("guard-rejected share of planned moves", f"{r['guard_rejected_share']:.1%}", ""),
+        ("collisions avoided (guard stops)", str(r["collisions_avoided"]), ""),
+        ("acceptance", f"{r['acceptance']:.1%}  " + ", ".join(f"{k} {v}" for k, v in r["rejections"].items()), ""),
+        ("stored target vs truth (max)", f"{r['target_error_mm']:.4f} mm" if r["target_error_mm"] is not None
+         else "-", GOALS["target_error_mm"]),
+    ]
+    acc = r.get("accuracy")
+    if acc:
+        for key, label in (("collected", "MAE on held-out RPs, collected"), ("direct", "MAE, direct sampler")):
+            m = acc[key]["mae_mm"]
+            rows.append((label, f"x {m['x']:.1f}  y {m['y']:.1f}  z {m['z']:.1f} mm (n_train {acc[key]['n_train']})",
+                         ""))
+        rows.append(("collected / direct MAE (worst axis)", f"{r['accuracy_ratio']:.2f}", GOALS["accuracy_ratio"]))
+    width = max(len(a) for a, _, _ in rows)
+    print(f"{'figure':<{width}}  value  [goal]")
+    for a, b, g in rows:
+        print(f"{a:<{width}}  {b}" + (f"  [{g}]" if g else ""))
+
+
+def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
+    rows: list[tuple[str, object, object, str]] = [
+        ("collection: accepted samples / s", result.get("accepted_samples_per_s"), 10.0,
+         GOALS["accepted_samples_per_s"]),
+        ("collection: true contacts", result.get("true_contacts"), 0, GOALS["true_contacts"]),
+        ("collection: guard-rejected share", result.get("guard_rejected_share"), None, "reported"),
+        ("collection: stored target vs truth (mm, max)", result.get("target_error_mm"), 2.0,
+         GOALS["target_error_mm"]),
+    ]
+    if "accuracy_ratio" in result:
+        rows.append(("collection: MAE collected / direct (worst axis)", result["accuracy_ratio"], 1.0,
+                     GOALS["accuracy_ratio"]))
+    return rows

@@ -1,0 +1,368 @@
+"""``bench reach``: reaching for the block with the learned localiser, the triangulation and the oracle.
+
+One table and ``reach.json`` with, per localiser (``learned``, ``geometric_nominal``,
+``geometric_oracle``): ``trials``, ``success_rate_10mm``, ``median_final_mm``, ``p95_final_mm``,
+``true_contacts`` (and the split of the final error into localiser, arm model and controller
+parts); ``tick_ms`` (one control tick: localise + controller + trajectory step, median and p95
+over every tick of every trial, on the ticks with a new stereo pair); the reachability classifier
+trained on the paper's labels ("closer than 60 cm") and on the true arm's reach, each scored
+against both labellings; with ``--moving-trials``, the tracking error during the last second of
+reaches for a block that the placer moves; and how unreachable placements are handled.
+
+The robot instance is drawn from ``--seed``; the learned localiser is trained (best recipe) on a
+dataset rendered by the direct sampler on that same instance, cached under ``OUT/reach_cache``
+with the reachability classifiers (delete the folder to rebuild). Placements are random block
+positions the placer can reach and the TRUE arm can reach (simulation only), the same for every
+localiser. Between trials the arm is put back at its ready pose by the simulator (a reset, to
+save time; ``reach-demo`` retreats for real).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+NAME = "reach"
+HELP = "reach success (10 mm), final error, contacts, tick time; learned vs triangulation vs oracle"
+
+log = logging.getLogger("bench.reach")
+
+KINDS = ("learned", "geometric-nominal", "geometric-oracle")
+GOALS = {
+    "success_rate_10mm": ">= 0.95 (learned, reachable trials)",
+    "tick_ms": "<= 2",
+    "true_contacts": "0",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--trials", type=int, default=None, help="reachable placements per localiser (default 50; "
+                        "--quick 8)")
+    parser.add_argument("--seed", type=int, default=0, help="robot instance and placements (default 0)")
+    parser.add_argument("--samples", type=int, default=None, help="training samples (default 2000; --quick 800)")
+    parser.add_argument("--moving-trials", type=int, default=None, help="reaches for a moving block, learned "
+                        "localiser (default 10; --quick 2)")
+    parser.add_argument("--unreachable-trials", type=int, default=None, help="placements out of the true arm's "
+                        "reach, learned localiser (default 5; --quick 1)")
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    parser.add_argument("--vision-period", type=float, default=0.12, help="s between stereo pairs near the block")
+    parser.add_argument("--localisers", default=",".join(KINDS), help="comma-separated subset of " + ", ".join(KINDS))
+
+
+# --------------------------------------------------------------------------------------------------
+# the learned localiser and the reachability classifiers (cached)
+
+
+def _dataset(cache: Path, seed: int, samples: int) -> Path:
+    from sim_devices.instance import RobotInstance
+    from sim_devices.sampler import SamplerConfig, run_sampler
+
+    folder = cache / f"dataset-i{seed}-n{samples}"
+    if (folder / "samples.csv").is_file() and (folder / "meta.json").is_file():
+        meta = json.loads((folder / "meta.json").read_text())
+        if meta.get("samples") == samples:
+            return folder
+    if folder.exists():
+        import shutil
+
+        shutil.rmtree(folder)
+    log.info("rendering %d training samples on robot instance %d (cached in %s)", samples, seed, folder)
+    cfg = SamplerConfig(samples=samples, rps=max(1, samples // 10), seed=seed + 1, renderer="auto")
+    run_sampler(cfg, RobotInstance.sample(seed), folder, progress=False)
+    return folder
+
+
+def _model(cache: Path, data: Path, seed: int) -> tuple[Path, dict]:
+    from calibrationless.dataset import load_dataset
+    from calibrationless.modelfile import save_localiser
+    from calibrationless.train import BEST, fit
+    from tools.train_localiser import choose_scaling, robot_identity
+
+    path = cache / f"{data.name}-{BEST}.model.json"
+    info_path = path.with_suffix(".info.json")
+    if path.is_file() and info_path.is_file():
+        return path, json.loads(info_path.read_text())
+    ds = load_dataset(data, "folder")
+    scaling = choose_scaling(ds, None)
+    t0 = time.perf_counter()
+    (model,) = fit("best", ds.features, ds.targets_m, scaling, seed=seed)
+    model.meta = {**model.meta, "scaling_name": scaling.name, "frame": ds.meta.get("frame", ""),
+                  "robot": robot_identity(ds)}
+    save_localiser(path, model)
+    info = {"recipe": BEST, "n_train": len(ds), "train_s": time.perf_counter() - t0, "dataset": str(data)}
+    info_path.write_text(json.dumps(info, indent=2))
+    return path, info
+
+
+def _reachability(cache: Path, data: Path, seed: int, epochs: int) -> tuple[Path, dict]:
+    """The paper's classifier on two labellings: "closer than 60 cm" and the true arm's reach."""
+    from calibrationless.dataset import load_dataset, make_split
+    from calibrationless.reachability import (
+        DistanceLabeller,
+        Reachability,
+        classification_metrics,
+        combine,
+        save_reachability,
+        train_reachability,
+    )
+    from drivers import kinematics as kin
+    from sim_devices.instance import RobotInstance
+    from tools.reach_demo import REACH_TORSO_DEG, TrueReach
+    from tools.train_localiser import choose_scaling
+
+    path = cache / f"{data.name}-reach-true.json"
+    info_path = cache / f"{data.name}-reach-metrics.json"
+    if path.is_file() and info_path.is_file():
+        return path, json.loads(info_path.read_text())
+    ds = load_dataset(data, "folder")
+    scaling = choose_scaling(ds, None)
+    base = dict(kin.HUMANOID_HOME_DEG)
+    base.update(REACH_TORSO_DEG)
+    oracle = TrueReach(RobotInstance.sample(seed), base)
+    t0 = time.perf_counter()
+    try:
+        rps = {}
+        for rp in np.unique(ds.rp_id):
+            p = ds.targets_m[np.flatnonzero(ds.rp_id == rp)[0]]
+            rps[int(rp)] = bool(oracle(p))
+    finally:
+        oracle.close()
+    label_s = time.perf_counter() - t0
+    true = np.array([1.0 if rps[int(r)] else 0.0 for r in ds.rp_id])
+    paper_lab = DistanceLabeller((0.0, 0.0, 0.0), 0.60)
+    paper = paper_lab.labels_for_targets(ds.targets_m)
+    split = make_split("rp", ds.rp_id, seed)
+    tr, te = np.asarray(split.train), np.asarray(split.test)
+    out: dict = {"n_train": int(tr.size), "n_test": int(te.size), "true_positive_rate": float(true.mean()),
+                 "paper_positive_rate": float(paper.mean()), "label_s": label_s, "epochs": epochs,
+                 "true_labels": "the true arm reaches the block (grasp pose, no contact) with the torso at the reach "
+                                "posture",
+                 "paper_labels": "closer than 0.60 m to the root"}
+    models = {}
+    t0 = time.perf_counter()
+    for name, y, desc in (("true", true, {"kind": "true_arm_ik", "torso_deg": REACH_TORSO_DEG}),
+                          ("paper", paper, paper_lab.describe())):
+        ms = train_reachability(ds.features[tr], y[tr], scaling, runs=3, seed=seed, epochs=epochs, labeller=desc)
+        m = combine(ms)
+        models[name] = m
+        prob = Reachability(m).predict_proba(ds.features[te])
+        out[f"{name}_classifier"] = {
+            "vs_own_labels": classification_metrics(prob, y[te]),
+            "vs_true_reach": classification_metrics(prob, true[te]),
+        }
+    out["train_s"] = time.perf_counter() - t0
+    # the paper's rule itself (no network) against the true reach
+    out["paper_rule_vs_true_reach"] = classification_metrics(paper[te], true[te])
+    save_reachability(path, models["true"])
+    info_path.write_text(json.dumps(out, indent=2))
+    return path, out
+
+
+# --------------------------------------------------------------------------------------------------
+# trials (in worker processes)
+
+
+def _work(job: dict) -> dict:
+    """One worker: a simulated workcell, the given placements with the given localisers."""
+    from calibrationless.reachability import Reachability
+    from controller.reach import ReachConfig
+    from sim_devices.instance import RobotInstance
+    from tools.logsetup import init_logging
+    from tools.reach_demo import ReachSession, load_learned, make_localiser, resolve_profile
+
+    init_logging()
+    logging.getLogger("sim_devices.world").setLevel(logging.ERROR)
+    logging.getLogger("controller.reach").setLevel(logging.WARNING)
+    seed = job["seed"]
+    instance = RobotInstance.sample(seed)
+    model = load_learned(Path(job["model"]), instance)
+    reach = Reachability.load(job["reachability"])
+    cfg = replace(ReachConfig(), look_timeout_s=3.0)
+    session = ReachSession(resolve_profile("sim"), seed, config=cfg, vision_period_s=job["vision_period_s"])
+    records = []
+    ticks: list[np.ndarray] = []
+    t0 = time.perf_counter()
+    try:
+        locs = {k: make_localiser(k, session.world, model) for k in set(t["kind"] for t in job["trials"])}
+        for t in job["trials"]:
+            p = np.asarray(t["p"])
+            dest = None if t.get("dest") is None else np.asarray(t["dest"])
+            rec = session.trial(t["index"], p, t["kind"], locs[t["kind"]], reach, moving_to=dest,
+                                place=t.get("place", True), reset="teleport")
+            rec.message += "" if t["reachable"] else " [out of the true arm's reach]"
+            records.append((t.get("group", "main"), rec))
+            ticks.append(session.last_ticks)
+    finally:
+        session.close()
+    vt = np.concatenate([v for _, v, _ in ticks]) if ticks else np.zeros(0)
+    ct = np.concatenate([c for c, _, _ in ticks]) if ticks else np.zeros(0)
+    gt = np.concatenate([g for _, _, g in ticks]) if ticks else np.zeros(0)
+    return {"records": records, "vision_ticks": vt, "ticks": ct, "guard": gt, "wall_s": time.perf_counter() - t0,
+            "timing": session.timing}
+
+
+def _plan_trials(seed: int, n: int, n_moving: int, n_unreach: int, kinds: list[str]) -> list[dict]:
+    """The placements (same for every localiser) and who runs what."""
+    from drivers import kinematics as kin
+    from sim_devices.instance import RobotInstance
+    from tools.reach_demo import REACH_TORSO_DEG, TrueReach, moving_destination, random_placements
+
+    instance = RobotInstance.sample(seed)
+    base = dict(kin.HUMANOID_HOME_DEG)
+    base.update(REACH_TORSO_DEG)
+    oracle = TrueReach(instance, base)
+    rng = np.random.default_rng(seed + 1000)
+    try:
+        reach = random_placements(n, rng, oracle, instance.nominal_placer_base(), reachable=True)
+        moving = random_placements(n_moving, rng, oracle, instance.nominal_placer_base(), reachable=True)
+        dests = [moving_destination(p, rng, oracle) for p, _ in moving]
+        unreach = random_placements(n_unreach, rng, oracle, instance.nominal_placer_base(), reachable=False)
+    finally:
+        oracle.close()
+    trials = []
+    for i, (p, ok) in enumerate(reach):
+        for j, k in enumerate(kinds):
+            trials.append({"index": i, "p": p.tolist(), "kind": k, "reachable": ok, "place": j == 0, "group": "main"})
+    for i, ((p, ok), d) in enumerate(zip(moving, dests, strict=True)):
+        trials.append({"index": i, "p": p.tolist(), "dest": d.tolist(), "kind": "learned", "reachable": ok,
+                       "group": "moving"})
+    for i, (p, ok) in enumerate(unreach):
+        trials.append({"index": i, "p": p.tolist(), "kind": "learned", "reachable": ok, "group": "unreachable"})
+    return trials
+
+
+def _split(trials: list[dict], jobs: int) -> list[list[dict]]:
+    """Chunks for the workers; trials of one placement stay together (it is placed once)."""
+    groups: list[list[dict]] = []
+    for t in trials:
+        if t.get("place", True) or not groups:
+            groups.append([t])
+        else:
+            groups[-1].append(t)
+    chunks: list[list[dict]] = [[] for _ in range(max(1, jobs))]
+    for i, g in enumerate(groups):
+        chunks[i % len(chunks)].extend(g)
+    return [c for c in chunks if c]
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+def run(args: argparse.Namespace) -> dict:
+    from tools.reach_demo import summarise, table_rows
+
+    quick = bool(getattr(args, "quick", False))
+    n = args.trials if args.trials is not None else (8 if quick else 50)
+    samples = args.samples if args.samples is not None else (800 if quick else 2000)
+    n_moving = args.moving_trials if args.moving_trials is not None else (2 if quick else 10)
+    n_unreach = args.unreachable_trials if args.unreachable_trials is not None else (1 if quick else 5)
+    kinds = [k.strip() for k in args.localisers.split(",") if k.strip()]
+    bad = [k for k in kinds if k not in KINDS]
+    if bad or not kinds:
+        raise SystemExit(f"bench reach: --localisers: unknown {bad or kinds} (choose from {', '.join(KINDS)})")
+    if "learned" not in kinds:
+        n_moving = n_unreach = 0
+    t_start = time.perf_counter()
+    cache = Path(args.out) / "reach_cache"
+    cache.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    data = _dataset(cache, args.seed, samples)
+    model_path, model_info = _model(cache, data, args.seed)
+    reach_path, reach_info = _reachability(cache, data, args.seed, epochs=300 if quick else 800)
+    prep_s = time.perf_counter() - t0
+    trials = _plan_trials(args.seed, n, n_moving, n_unreach, kinds)
+    chunks = _split(trials, args.jobs)
+    jobs = [{"seed": args.seed, "model": str(model_path), "reachability": str(reach_path), "trials": c,
+             "vision_period_s": args.vision_period} for c in chunks]
+    t0 = time.perf_counter()
+    if len(jobs) == 1:
+        results = [_work(jobs[0])]
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=len(jobs), mp_context=mp.get_context("spawn")) as pool:
+            results = list(pool.map(_work, jobs))
+    trials_s = time.perf_counter() - t0
+    grouped: dict[str, list] = {"main": [], "moving": [], "unreachable": []}
+    for r in results:
+        for group, rec in r["records"]:
+            grouped[group].append(rec)
+    for g in grouped.values():
+        g.sort(key=lambda r: (r.localiser, r.index))
+    main = summarise(grouped["main"])
+    vt = np.concatenate([r["vision_ticks"] for r in results])
+    ct = np.concatenate([r["ticks"] for r in results])
+    gt = np.concatenate([r["guard"] for r in results])
+    result: dict = {k.replace("-", "_"): main.get(k.replace("-", "_"), {}) for k in kinds}
+    result["tick_ms"] = float(np.median(vt)) if vt.size else float("nan")
+    result["tick_ms_p95"] = float(np.percentile(vt, 95)) if vt.size else float("nan")
+    result["tick_ms_all_ticks_median"] = float(np.median(ct)) if ct.size else float("nan")
+    result["guard_ms_median"] = float(np.median(gt)) if gt.size else float("nan")
+    result["true_contacts"] = int(sum(s.get("true_contacts", 0) for s in main.values()))
+    if grouped["moving"]:
+        mv = summarise(grouped["moving"]).get("learned", {})
+        result["moving"] = {k: mv[k] for k in ("trials", "success_rate_10mm", "median_final_mm", "p95_final_mm",
+                                               "true_contacts", "tracking_last_s_mm_median", "tracking_last_s_mm_p95",
+                                               "outcomes") if k in mv}
+        result["true_contacts"] += int(mv.get("true_contacts", 0))
+    if grouped["unreachable"]:
+        ur = grouped["unreachable"]
+        result["unreachable"] = {
+            "trials": len(ur),
+            "not_attempted": int(sum(r.reach_s is None for r in ur)),
+            "outcomes": {o: sum(r.outcome == o for r in ur) for o in dict.fromkeys(r.outcome for r in ur)},
+            "true_contacts": int(sum(r.true_contacts for r in ur)),
+        }
+        result["true_contacts"] += result["unreachable"]["true_contacts"]
+    result["reachability"] = reach_info
+    result["model"] = {**model_info, "file": str(model_path)}
+    result["seed"] = args.seed
+    result["wall_s"] = {"prepare": prep_s, "trials": trials_s, "total": time.perf_counter() - t_start}
+    result["per_trial"] = {g: [r.brief() for r in recs] for g, recs in grouped.items() if recs}
+
+    print(f"bench reach: robot instance {args.seed}, {n} reachable placements, {model_info['recipe']} localiser "
+          f"on {model_info['n_train']} samples")
+    for line in table_rows(main):
+        print(line)
+    print(f"tick (localise + controller + trajectory step): median {result['tick_ms']:.3f} ms, p95 "
+          f"{result['tick_ms_p95']:.3f} ms; guard check {result['guard_ms_median']:.3f} ms")
+    if "moving" in result:
+        m = result["moving"]
+        print(f"moving block ({m['trials']} trials): tracking error in the last second median "
+              f"{m.get('tracking_last_s_mm_median', float('nan')):.1f} mm, p95 "
+              f"{m.get('tracking_last_s_mm_p95', float('nan')):.1f} mm; final median {m['median_final_mm']:.1f} mm")
+    if "unreachable" in result:
+        u = result["unreachable"]
+        print(f"unreachable placements: {u['not_attempted']} of {u['trials']} not attempted ({u['outcomes']})")
+    for name in ("true", "paper"):
+        c = reach_info[f"{name}_classifier"]
+        own, vs = c["vs_own_labels"], c["vs_true_reach"]
+        print(f"reachability, {name} labels: on its labels acc {own['accuracy']:.3f} prec {own['precision']:.3f} "
+              f"rec {own['recall']:.3f}; against the true reach acc {vs['accuracy']:.3f} prec {vs['precision']:.3f} "
+              f"rec {vs['recall']:.3f}")
+    print(f"arm-placer contacts (true geometry), all trials: {result['true_contacts']}")
+    print(f"wall: prepare {prep_s:.0f} s, trials {trials_s:.0f} s")
+    return result
+
+
+def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
+    rows = []
+    learned = result.get("learned", {})
+    nominal = result.get("geometric_nominal", {})
+    if learned:
+        rows.append(("reach within 10 mm (learned vs nominal triangulation)", learned.get("success_rate_10mm"),
+                     nominal.get("success_rate_10mm"), GOALS["success_rate_10mm"]))
+        rows.append(("reach median final distance, mm", learned.get("median_final_mm"), nominal.get("median_final_mm"),
+                     "-"))
+    if "tick_ms" in result:
+        rows.append(("reach control tick, ms", result["tick_ms"], None, GOALS["tick_ms"]))
+    if "true_contacts" in result:
+        rows.append(("reach arm-placer contacts", result["true_contacts"], 0, GOALS["true_contacts"]))
+    return rows
