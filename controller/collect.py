@@ -39,7 +39,6 @@ from typing import Any
 
 import numpy as np
 
-import calibrationless
 from calibrationless.dataset import DatasetWriter
 from calibrationless.dataset.format import DatasetError
 from calibrationless.features import FEATURE_NAMES, JOINT_NAMES, TARGET_NAMES, ScalingLimits, feature_vector
@@ -342,6 +341,7 @@ class CollectCounts:
     recoveries: int = 0
     rps_given_up: int = 0
     resumes: int = 0
+    brake_check_errors: int = 0  # look-ahead brakes ruckig could not plan (the tick's distances were clear)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -555,6 +555,7 @@ class Collector:
         self._p_cache: dict[str, float] | None = None
         self._placer_at: str | None = None  # the RP the placer holds the block at (None: unknown)
         self._placer_target: dict[str, float] | None = None
+        self._retreated = False
         self._stream_kwargs = {part: _accepts_verify(bus) for part, bus in dev.buses.items()}
         self._tour_key: tuple[int, int] | None = None
         self._tour: list[int] = []
@@ -599,7 +600,7 @@ class Collector:
                        "root_T_placer_base": np.asarray(dev.root_T_placer_base).tolist()},
             "scaling": scaling.to_dict(),
             "seed": cfg.seed,
-            "software_version": getattr(calibrationless, "__version__", "unknown"),
+            "software_version": _software_version(),
             "device_profile": {"name": dev.profile_name, "model": dev.model, "placer_model": dev.placer_model,
                                "limits": {n: _limit_dict(v) for n, v in dev.limits.items()}},
             "tolerances": {"max_skew_s": self.max_skew_s, "max_encoder_age_s": cfg.max_encoder_age_s,
@@ -673,7 +674,10 @@ class Collector:
                               for n in self.p_names},
             image_margin_px=cfg.pose.image_margin_px,
         )
-        start = self._placer_now() if self._placer_readable() else None
+        try:
+            start: dict[str, float] | None = self._placer_now()
+        except DeviceError:
+            start = None
         try:
             rps, _ = planner.plan(k + spares, cfg.placement, cfg.seed, start_motors_deg=start,
                                   speeds_deg_s=dict(zip(self.p_names, self.p_vmax, strict=True)))
@@ -683,13 +687,6 @@ class Collector:
         base, extra = divmod(cfg.samples, k)
         quotas = [base + (1 if i < extra else 0) for i in range(k)] + [0] * spares
         return rps, quotas
-
-    def _placer_readable(self) -> bool:
-        try:
-            self._placer_now()
-            return True
-        except DeviceError:
-            return False
 
     def _write_meta(self, prog: _Progress, report: CollectReport | None = None) -> None:
         coll = dict(self.writer.meta["collection"])
@@ -799,12 +796,20 @@ class Collector:
             return self._reject("no_view_pose")
         key = f"rp{rp.rp_id}"
         try:
-            if self._placer_at != key:
-                self._placer_at = None
-                self._show(rp, pose)
-                self._placer_at, self._placer_target = key, dict(rp.motors_deg)
+            # a retreat parks the placer: then show the block again (once) before measuring
+            for _ in range(2):
+                self._retreated = False
+                if self._placer_at != key:
+                    self._placer_at = None
+                    self._show(rp, pose)
+                    if not self._retreated:
+                        self._placer_at, self._placer_target = key, dict(rp.motors_deg)
+                else:
+                    self.move(pose, None)
+                if not self._retreated:
+                    break
             else:
-                self.move(pose, None)
+                return self._reject("guard_stop")
         except MoveRefused as exc:
             return self._reject(exc.reason)
         except DeviceError as exc:
@@ -920,8 +925,19 @@ class Collector:
 
         monitor = None
         if watch:
-            monitor = BrakingWatch(self.guard, [hm, pm], [self.h_limits, self.p_limits], tick_s=self.runner.dt_s,
+            braking = BrakingWatch(self.guard, [hm, pm], [self.h_limits, self.p_limits], tick_s=self.runner.dt_s,
                                    check_every=self.cfg.brake_check_every, measured=measured)
+
+            def monitor(t_s: float, setpoints: Sequence[Setpoint]):
+                try:
+                    return braking(t_s, setpoints)
+                except TrajectoryError as exc:
+                    # the measured distances of this tick were checked first and were clear; only the
+                    # look-ahead brake could not be planned: go on, the next check plans it again
+                    self.counts.brake_check_errors += 1
+                    log.warning("brake check not planned at t=%.3f s: %s", t_s, exc)
+                    return None
+
         with self._timer("moving"):
             try:
                 return self.runner.run([hm, pm], [h_sink, p_sink], monitor=monitor)
@@ -1012,16 +1028,28 @@ class Collector:
                 clock.sleep(0.01)
 
     def _brake_and_retreat(self, res: RunResult) -> None:
-        brakes = plan_stops(res.last_setpoints, [self.h_limits, self.p_limits])
         placer_moving = bool(np.any(np.abs(res.last_setpoints[1].velocity_deg_s) > 1e-9))
         if not placer_moving:
             # the placer was meant to hold: whatever moves it now, stop it where it is
             self.dev.placer.stop()
-        self._run(brakes[0], brakes[1], placer_moving, watch=False)
-        if placer_moving:
-            with self._timer("moving"):
+        try:
+            brakes = plan_stops(res.last_setpoints, [self.h_limits, self.p_limits])
+        except TrajectoryError as exc:
+            # no synchronised brake: every servo brakes on its own, within its own limits
+            log.warning("brake not planned (%s): stopping every joint where it is", exc)
+            self._stop_all()
+            brakes = None
+        if brakes is not None:
+            self._run(brakes[0], brakes[1], placer_moving, watch=False)
+        with self._timer("moving"):
+            if placer_moving:
                 self.dev.placer.wait_arrived(timeout_s=self.cfg.placer_timeout_s)
+            else:
+                self._wait_placer_still()
+            if brakes is None:
+                self.dev.joints.wait_until_done(timeout_s=self.cfg.settle_timeout_s)
         self._placer_at = None
+        self._retreated = True
         h_now = {**self.fixed_deg, **self._humanoid_now()}
         with self._timer("bus"):
             p_now = self._placer_now()
@@ -1037,6 +1065,13 @@ class Collector:
             if not res2.completed:
                 raise CollectError("retreat did not complete")
             self._settle(hm, pm if placer_moves else None)
+
+    def _wait_placer_still(self) -> None:
+        deadline = self.clock.now() + self.cfg.placer_timeout_s
+        while self.dev.placer.is_moving():
+            if self.clock.now() >= deadline:
+                raise MoveRefused("settle_timeout")
+            self.clock.sleep(0.04)
 
     # ------------------------------------------------------------------ faults
 
@@ -1193,6 +1228,15 @@ class Collector:
 
 # --------------------------------------------------------------------------------------------------
 # helpers
+
+
+def _software_version() -> str:
+    import importlib.metadata
+
+    try:
+        return importlib.metadata.version("calibrationless")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
 
 
 def _no_op(_sp: Setpoint) -> None:

@@ -412,6 +412,9 @@ def run_sampler(
     layout = instance.layout
     config.validate(layout)
     out_dir = Path(out_dir)
+    csv_path = out_dir / "samples.csv"
+    if csv_path.exists() and csv_path.stat().st_size > 0:
+        raise SamplerError(f"{csv_path}: already holds samples (choose another output folder)")
     detector = detector or RedBlockDetector()
     root_seq = np.random.SeedSequence(int(config.seed))
     rp_seq, pose_seq, enc_seq, render_seq = root_seq.spawn(4)

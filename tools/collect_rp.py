@@ -92,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "one bus-off period")
     ap.add_argument("--renderer", choices=("auto", "tiny", "egl"), default=None,
                     help="simulation: renderer (default: the profile's)")
+    ap.add_argument("--parallel-render", action="store_true",
+                    help="simulation: render the right eye in a worker process (faster with two free cores)")
     ap.add_argument("--realtime", action="store_true", help="pace a simulated run to the wall clock")
     ap.add_argument("--resume", action="store_true", help="continue the collection in --out")
     ap.add_argument("--control-rate", type=float, default=None, help="trajectory set points per second (default 20)")
@@ -341,20 +343,23 @@ def run(args: argparse.Namespace) -> int:
             samples = int(args.samples if args.samples is not None else stored.get("collection", {})
                           .get("config", {}).get("samples", 100))
             sim["faults"] = fault_options(samples)
-    elif faults or instance_seed is not None or renderer is not None:
-        raise UsageError(f"profile {profile.name!r} is not simulated: --faults, --instance-seed and --renderer "
-                         f"apply to simulated profiles only")
+    elif faults or instance_seed is not None or renderer is not None or args.parallel_render:
+        raise UsageError(f"profile {profile.name!r} is not simulated: --faults, --instance-seed, --renderer and "
+                         f"--parallel-render apply to simulated profiles only")
 
     t_setup = time.perf_counter()
     wc = open_devices(profile, sim)
+    parallel = None
     try:
+        if args.realtime and callable(getattr(wc.clock, "add_listener", None)):
+            wc.clock.add_listener(_pacer(wc.clock))
         wc.activate()
+        if args.parallel_render:
+            parallel = use_parallel_rendering(wc)
         base, base_source = measured_placer_base(wc)
         wc.root_T_placer_base = base
         devices = CollectionDevices.from_workcell(wc)
         score = TruthScore(wc.host.ground_truth) if wc.host is not None else None
-        if args.realtime and callable(getattr(wc.clock, "add_listener", None)):
-            wc.clock.add_listener(_pacer(wc.clock))
         meta: dict[str, Any] = {
             "placer_base_source": base_source,
             "collect_rp": {"profile": str(profile_arg), "instance_seed": instance_seed, "faults": faults,
@@ -396,6 +401,8 @@ def run(args: argparse.Namespace) -> int:
         print_summary(rep, extra, setup_s)
         return 0 if rep.complete else 1
     finally:
+        if parallel is not None:
+            parallel.close()
         wc.close()
 
 

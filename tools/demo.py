@@ -27,8 +27,9 @@ log = logging.getLogger("demo")
 # together as one batched model (about the cost of one), on the same split as the paper recipe.
 PAPER_RUNS = 10
 BEST_RUNS = 3
-# Fig. 4 with 500 epochs per net (the sweep trains 300 nets; 2,000 epochs would take minutes more)
-SWEEP_EPOCHS = 500
+# Fig. 4: 30 sizes x 10 runs = 300 nets trained online together; 200 epochs keeps the sweep near a
+# minute on 2 cores (the paper does not give the sweep's epochs; 2,000 would take several minutes).
+SWEEP_EPOCHS = 200
 # The original data is in the Katana frame, which does not record where the humanoid stands. The
 # demo puts the reachability centre 0.8 m out along the Katana's x axis, across the shared
 # workspace; the centre is a parameter (--reach-centre), not a fact of the dataset.

@@ -304,6 +304,9 @@ class ReachSession:
             approach = {**margins, ("hand", "block"): -0.03, ("hand", "placer_gripper"): -0.03,
                         ("forearm", "block"): 0.0, ("forearm", "placer_gripper"): 0.0}
             self.guard = CollisionGuard(self.model, margin_m=0.03, pair_margins=margins, self_margin_m=0.0)
+            # the placer's own moves keep every pair at the full margin (the hand is never waiting for it)
+            self.placer_guard = CollisionGuard(self.model, margin_m=0.03, pair_margins={
+                ("block", "table"): 0.01, ("placer_gripper", "table"): 0.01})
             self.approach_guard = CollisionGuard(self.model, margin_m=0.03, pair_margins=approach, self_margin_m=0.0)
             self.pair_margins = {f"{a}-{b}": round(v, 4) for (a, b), v in margins.items()}
             self.controller = ReachController(
@@ -349,14 +352,60 @@ class ReachSession:
         return pk.block_pose(self.placer_deg())[:3, 3]
 
     def place(self, p_root: Sequence[float], speed_deg_s: float | None = None, wait: bool = True) -> None:
-        """Command the placer (nominal IK through the profile's base transform) to put the block at ``p_root``."""
+        """Command the placer (nominal IK through the profile's base transform) to put the block at ``p_root``.
+
+        The move is checked with the collision guard first (as a synchronised joint move, the
+        nearest model of the controller's own profile); when it would come near the humanoid, the
+        placer goes through its park pose (upright over its base) instead.
+        """
         base_T_root = kin.invert_transform(self.wc.root_T_placer_base)
         p = np.asarray(p_root, dtype=float)
         motors = kin.katana_ik(kin.NOMINAL_KATANA, base_T_root[:3, :3] @ p + base_T_root[:3, 3])
         self._recover_placer()
-        self.wc.placer.move_to(motors, speed_deg_s)
-        if wait:
-            self.wc.placer.wait_arrived(timeout_s=30.0)
+        for leg in self._placer_route(motors):
+            self.wc.placer.move_to(leg, self._synchronised_speeds(leg, speed_deg_s))
+            if wait or leg is not motors:
+                self.wc.placer.wait_arrived(timeout_s=60.0)
+
+    def _synchronised_speeds(self, target: dict[str, float], speed_deg_s: float | None) -> dict[str, float]:
+        """Per-motor speeds that make every motor arrive together (the joint-space straight line the
+        guard checked), at most ``speed_deg_s`` (or 60 % of the profile's limit) on the longest move."""
+        now = self.placer_deg()
+        dur = 0.0
+        for m in kin.KATANA_MOTOR_NAMES:
+            cap = 0.6 * self.wc.limits[m].max_speed_deg_s if speed_deg_s is None else speed_deg_s
+            dur = max(dur, abs(target[m] - now[m]) / cap)
+        lowest = {m: 1.0 for m in kin.KATANA_MOTOR_NAMES}  # the controller's slowest useful speed, about
+        if dur <= 0.0:
+            return lowest
+        return {m: max(lowest[m], abs(target[m] - now[m]) / dur) for m in kin.KATANA_MOTOR_NAMES}
+
+    def _placer_route(self, motors: dict[str, float]) -> list[dict[str, float]]:
+        from controller.trajectory import MotionLimits, plan
+
+        names = list(kin.KATANA_MOTOR_NAMES)
+        lim = MotionLimits.from_profile(self.wc.limits, names)
+        h = {n: r.value for n, r in self.joints.positions().items()}
+        start = self.placer_deg()
+
+        def clear(a: dict[str, float], b: dict[str, float]) -> bool:
+            move = plan(lim, [a[n] for n in names], [b[n] for n in names], label="placer")
+            chk = self.placer_guard.check_plan(h, move, humanoid_pose=h, placer_pose=a)
+            log.debug("placer move check: %s, closest %s at %.1f mm", chk.ok, chk.min_pair, 1000 * chk.min_distance_m)
+            return chk.ok
+
+        if clear(start, motors):
+            return [motors]
+        park = dict(kin.KATANA_PARK_DEG)
+        if clear(start, park) and clear(park, motors):
+            return [park, motors]
+        raise ReachError(f"the placer cannot bring the block to {_fmt(self._block_of(motors))} without coming near "
+                         "the humanoid")
+
+    def _block_of(self, motors: dict[str, float]) -> np.ndarray:
+        from controller.kinematics import PlacerKinematics
+
+        return PlacerKinematics(kin.NOMINAL_KATANA, self.wc.root_T_placer_base).block_pose(motors)[:3, 3]
 
     def _recover_placer(self) -> None:
         from drivers.base import DeviceState
@@ -377,6 +426,7 @@ class ReachSession:
 
     def teleport_ready(self) -> None:
         """Put the arm back at the ready pose through the simulator (a benchmark's reset, not a motion)."""
+        self.clock.sleep(0.05)  # set points still on the bus reach the boards first
         self.world.set_humanoid_pose_deg(self.ready_deg)
         self._recover_placer()
         self.clock.sleep(0.6)  # the drivers then judge the next set point from the measured position
@@ -450,7 +500,7 @@ class ReachSession:
             state["k"] += 1
             if moving_to is not None and not state["moving_started"] and phase is not Phase.LOOK:
                 state["moving_started"] = True
-                self.place(moving_to, speed_deg_s=8.0, wait=False)
+                self.place(moving_to, speed_deg_s=4.0, wait=False)
             events = self.world.contact_events[n_events0:]
             if len(events) > state["events"]:
                 for c in events[state["events"]:]:
@@ -523,9 +573,9 @@ class ReachSession:
             series_true_mm=series_true, series_est_mm=series_est,
         )
         self.last_ticks = (res.tick_ms, res.vision_tick_ms, res.guard_ms)
-        log.info("trial %d %s: %s, final %.1f mm (localiser %.1f, arm model %.1f, controller %.1f), contacts %d",
+        log.info("trial %d %s: %s, final %.1f mm (localiser %.1f, arm model %.1f, controller %.1f), contacts %d%s",
                  index, localiser_kind, rec.outcome, rec.final_mm, rec.localiser_mm, rec.arm_model_mm,
-                 rec.controller_mm, rec.true_contacts)
+                 rec.controller_mm, rec.true_contacts, f" {rec.contact_links}" if rec.contact_links else "")
         self.timing["reach"] += time.perf_counter() - t_wall
         t_phase = time.perf_counter()
         if reset == "teleport":

@@ -177,6 +177,23 @@ def test_a_sample_id_beyond_int64_is_a_dataset_error(tmp_path):
         load_folder(ds)
 
 
+@reproduces("DS-6")
+def test_huge_targets_do_not_share_a_reference_point(tmp_path):
+    from calibrationless.dataset import DatasetError, load_original_csv
+
+    rows = []
+    for target in ("9" * 25, "8" * 25):
+        rows.append(",".join(["100"] * 21 + [target, "0", "0"]))
+    path = tmp_path / "orig.csv"
+    path.write_text("\n".join(rows) + "\n")
+    try:
+        with np.errstate(invalid="ignore"):
+            ds = load_original_csv(path)
+    except DatasetError:
+        return  # refused: also fine
+    assert ds.rp_id[0] != ds.rp_id[1]
+
+
 # ------------------------------------------------------------------ model file (MF-1)
 
 

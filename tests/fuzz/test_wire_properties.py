@@ -78,15 +78,18 @@ def test_katana_reply_round_trip(code, rnd):
 
 @FAST
 @given(st.sampled_from(sorted(kc.COMMANDS)), st.randoms(use_true_random=False), st.data())
-def test_katana_crc_catches_every_error_within_16_bits(code, rnd, data):
+def test_katana_crc_catches_every_burst_within_16_bits_of_the_payload(code, rnd, data):
     payload, _ = random_katana_reply(code, rnd)
     frame = bytearray(kc.encode_reply(payload))
-    n_bits = 8 * len(frame)
+    # within the payload (the CRC's high byte goes first, so a burst across that boundary is not covered)
+    n_bits = 8 * len(payload)
+    if n_bits < 16:
+        return
     start = data.draw(st.integers(0, n_bits - 16))
     mask = data.draw(st.integers(1, 0xFFFF))
-    for i in range(16):
+    for i in range(16):  # CRC-16/ARC is reflected: the window is contiguous least significant bit first
         if mask >> i & 1:
-            frame[(start + i) // 8] ^= 0x80 >> ((start + i) % 8)
+            frame[(start + i) // 8] ^= 1 << ((start + i) % 8)
     with pytest.raises(ProtocolError):
         kc.decode_reply(code, bytes(frame))
 
@@ -137,9 +140,10 @@ def test_dxl_decode_then_encode_is_the_identity(frame):
 
 @FAST
 @given(status_packets, st.data())
-def test_dxl_crc_catches_every_error_within_16_bits(pkt, data):
+def test_dxl_crc_catches_every_burst_within_16_bits_before_the_crc(pkt, data):
     frame = bytearray(p2.encode_status(pkt))
-    start = data.draw(st.integers(0, 8 * len(frame) - 16))
+    # within header and data (the CRC goes low byte first: a burst across that boundary is not covered)
+    start = data.draw(st.integers(0, 8 * (len(frame) - 2) - 16))
     mask = data.draw(st.integers(1, 0xFFFF))
     for i in range(16):
         if mask >> i & 1:

@@ -6,7 +6,8 @@ plan and poses; one robot instance, ``--instance-seed``), ``--samples`` split be
 writes ``collect.json`` with at least:
 
 * ``accepted_samples_per_s``: stored samples per second of wall time of the loop (set-up excluded;
-  also per second of this process's CPU time, the honest figure on a shared machine);
+  also per second of CPU time of this process and its render worker: the work per sample,
+  whatever else loads the machine);
 * ``moves``: trajectory runs (either robot); ``true_contacts``: contacts between the robots, or a
   robot and the table, seen on the TRUE geometry while the world stepped; ``guard_rejected_share``:
   planned moves the collision guard refused; ``collisions_avoided``: moves it stopped;
@@ -15,13 +16,14 @@ writes ``collect.json`` with at least:
 * ``accuracy``: the best recipe trained on the collected samples of the training RPs (an RP split)
   and tested on the other RPs, per-axis MAE in mm, beside the same recipe trained and tested the
   same way on a dataset of the direct sampler (``sim_devices.sampler``, the ``bench sim`` data) of
-  the same size on the same robot instance.
+  the same size on the same robot instance (skipped with ``--quick``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import shutil
 import tempfile
 import time
@@ -52,6 +54,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--keep", type=Path, default=None, help="keep the collected datasets in this folder")
 
 
+def _children_cpu_s() -> float:
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path) -> dict:
     from controller.collect import CollectConfig, CollectionDevices, Collector
     from drivers.workcell import open_workcell
@@ -59,6 +68,7 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
 
     wc = open_workcell("sim", sim_options={"seed": args.instance_seed, "renderer": args.renderer})
     renderer = None
+    children0 = _children_cpu_s()
     try:
         wc.activate()
         wc.root_T_placer_base = measured_placer_base(wc)[0]
@@ -71,10 +81,9 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
         rep = collector.run()
         cpu_s = time.process_time() - cpu0
         contacts = wc.host.ground_truth.contact_events
-        return {
+        result = {
             "seed": seed,
             "report": rep,
-            "cpu_s": cpu_s,
             "score": score.summary(),
             "contacts": [f"{c.body_a}/{c.link_a}-{c.body_b}/{c.link_b} at {c.distance_m * 1e3:.1f} mm"
                          for c in contacts],
@@ -85,6 +94,9 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
         if renderer is not None:
             renderer.close()
         wc.close()
+    # the render worker's CPU (its start-up included) counts too: it is a child, finished by now
+    result["cpu_s"] = cpu_s + (_children_cpu_s() - children0)
+    return result
 
 
 def _accuracy(datasets: list, recipe: str, instance_seed: int, samples: int, rps: int, workdir: Path,
@@ -120,7 +132,16 @@ def _accuracy(datasets: list, recipe: str, instance_seed: int, samples: int, rps
     return out
 
 
+def _quiet_logs() -> None:
+    # per-event messages (plans refused, faults recovered) are counted in the result instead
+    for name in ("controller", "drivers", "sim_devices"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+    # brake checks log overshoots that are not there for joints whose range excludes 0
+    logging.getLogger("controller.trajectory").setLevel(logging.ERROR)
+
+
 def run(args: argparse.Namespace) -> dict:
+    _quiet_logs()
     seeds = [int(s) for s in str(args.seeds).split(",") if s.strip()]
     if not seeds or args.samples < len(seeds):
         raise SystemExit("bench collect: need at least one seed and one sample per seed")
@@ -177,7 +198,10 @@ def run(args: argparse.Namespace) -> dict:
             "render_pair_ms": 1e3 * split["rendering"] / max(1, counts["attempts"]),
             "target_error_mm": max(errors) if errors else None,
         }
-        if not args.no_accuracy:
+        if getattr(args, "quick", False) and not args.no_accuracy:
+            result["accuracy"] = None
+            print("accuracy check skipped (--quick)")
+        elif not args.no_accuracy:
             print("training on the collected data and on the direct sampler's ...", flush=True)
             rps = max(1, round(samples / args.poses_per_rp))
             result["accuracy"] = _accuracy(datasets, args.recipe, args.instance_seed, samples, rps, work,
@@ -201,7 +225,7 @@ def _print(r: dict) -> None:
     wall = r["wall_s"] or 1.0
     rows = [
         ("accepted samples / s (wall)", f"{r['accepted_samples_per_s']:.2f}", GOALS["accepted_samples_per_s"]),
-        ("accepted samples / s (CPU of this process)", f"{r['accepted_samples_per_cpu_s']:.2f}", ""),
+        ("accepted samples / s of CPU (loop + render worker)", f"{r['accepted_samples_per_cpu_s']:.2f}", ""),
         ("samples, reference points", f"{r['samples']}, {r['reference_points']}", ""),
         ("wall / clock time", f"{r['wall_s']:.1f} s / {r['clock_s']:.1f} s "
                               f"({r['clock_s_per_sample']:.2f} clock s per sample)", ""),

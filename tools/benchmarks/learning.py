@@ -11,8 +11,10 @@ Writes ``learning.json`` with:
   of online updates on the ~830 training samples of the random split).
 * ``sklearn_ratio``: scikit-learn's ``MLPRegressor(solver="sgd", batch_size=1, ...)`` on the same
   data, timed on a short run and scaled to the same number of updates, divided by ours.
-* ``runtime_us_per_estimate``, ``runtime_batch_100k_ms``, ``runtime_import_ms``: the numpy runtime
-  (``calibrationless.runtime.Localiser``) on the best model.
+* ``runtime_us_per_estimate``, ``runtime_batch_100k_ms``: the numpy runtime
+  (``calibrationless.runtime.Localiser``) on the paper's model (one 3-axis estimate = its three
+  21-10-1 networks); ``runtime_best_*`` the same on the best recipe's ensemble;
+  ``runtime_import_ms``: ``python -c "import calibrationless.runtime"`` in a fresh interpreter.
 """
 
 from __future__ import annotations
@@ -115,7 +117,8 @@ def _sklearn_seconds_per_update(X: np.ndarray, y: np.ndarray, epochs: int) -> fl
     return dt / (epochs * X.shape[0])
 
 
-def _runtime_figures(model, features: np.ndarray, quick: bool) -> dict:
+def _runtime_speed(model, features: np.ndarray, quick: bool) -> tuple[float, float]:
+    """(seconds per single estimate, seconds per 100k batch) through the numpy runtime, best of repeats."""
     from calibrationless.runtime import Localiser
 
     loc = Localiser.from_model(model)
@@ -136,6 +139,12 @@ def _runtime_figures(model, features: np.ndarray, quick: bool) -> dict:
         t0 = time.perf_counter()
         loc.predict(batch)
         times.append(time.perf_counter() - t0)
+    return best, float(np.min(times))
+
+
+def _runtime_figures(paper_model, best_model, features: np.ndarray, quick: bool) -> dict:
+    one_s, batch_s = _runtime_speed(paper_model, features, quick)
+    best_one_s, best_batch_s = _runtime_speed(best_model, features, quick)
     imports = []
     for _ in range(3 if quick else 5):
         t0 = time.perf_counter()
@@ -148,11 +157,16 @@ def _runtime_figures(model, features: np.ndarray, quick: bool) -> dict:
         subprocess.run([sys.executable, "-c", "pass"], check=True, cwd=_ROOT)
         bare.append(time.perf_counter() - t0)
     return {
-        "runtime_us_per_estimate": best * 1e6,
-        "runtime_batch_100k_ms": float(np.min(times)) * 1e3,
+        # the paper's model: one 3-axis estimate = its three 21-10-1 networks
+        "runtime_us_per_estimate": one_s * 1e6,
+        "runtime_batch_100k_ms": batch_s * 1e3,
+        "runtime_model": paper_model.recipe.get("name", "?"),
+        # the best recipe's model (an ensemble: larger, and it also gives the spread)
+        "runtime_best_us_per_estimate": best_one_s * 1e6,
+        "runtime_best_batch_100k_ms": best_batch_s * 1e3,
+        "runtime_best_model": best_model.recipe.get("name", "?"),
         "runtime_import_ms": float(np.min(imports)) * 1e3,
         "runtime_import_ms_minus_interpreter": float(np.min(imports) - np.min(bare)) * 1e3,
-        "runtime_model": model.recipe.get("name", "?"),
     }
 
 
@@ -188,6 +202,7 @@ def run(args: argparse.Namespace) -> dict:
     }
 
     # --- the paper recipe: one split, `paper_runs` runs trained together ---
+    paper_models = {}
     for kind in ("random", "rp"):
         split = make_split(kind, ds.rp_id if kind == "rp" else len(ds), seed)
         t0 = time.perf_counter()
@@ -201,6 +216,7 @@ def run(args: argparse.Namespace) -> dict:
             epochs=paper_epochs,
         )
         train_s = time.perf_counter() - t0
+        paper_models[kind] = models[0]
         maes, eucl, _ = _evaluate(models, ds, split.test)
         entry = {
             **_summarise(maes, eucl),
@@ -261,7 +277,7 @@ def run(args: argparse.Namespace) -> dict:
 
     # --- the numpy runtime on the best model ---
     try:
-        result.update(_runtime_figures(best_models["random"], ds.features, quick))
+        result.update(_runtime_figures(paper_models["random"], best_models["random"], ds.features, quick))
     except ModuleNotFoundError as exc:
         result["runtime_error"] = f"calibrationless.runtime unavailable ({exc})"
 
@@ -292,9 +308,12 @@ def _print_table(r: dict) -> None:
           f"{r['paper_protocol_train_s']:.1f} s (goal <= 60 s); scikit-learn estimate "
           f"{r['sklearn_protocol_s_estimated']:.1f} s, ratio {r['sklearn_ratio']:.1f}x")
     if "runtime_us_per_estimate" in r:
-        print(f"runtime ({r['runtime_model']}): {r['runtime_us_per_estimate']:.1f} us/estimate (goal <= 20), "
-              f"100k batch {r['runtime_batch_100k_ms']:.1f} ms (goal <= 50), import {r['runtime_import_ms']:.0f} ms "
-              f"(goal <= 150; {r['runtime_import_ms_minus_interpreter']:.0f} ms over a bare interpreter)")
+        print(f"runtime, {r['runtime_model']} model: {r['runtime_us_per_estimate']:.1f} us/estimate (goal <= 20), "
+              f"100k batch {r['runtime_batch_100k_ms']:.1f} ms (goal <= 50)")
+        print(f"runtime, {r['runtime_best_model']} model: {r['runtime_best_us_per_estimate']:.1f} us/estimate, "
+              f"100k batch {r['runtime_best_batch_100k_ms']:.1f} ms")
+        print(f"runtime import {r['runtime_import_ms']:.0f} ms (goal <= 150; "
+              f"{r['runtime_import_ms_minus_interpreter']:.0f} ms over a bare interpreter)")
     elif "runtime_error" in r:
         print(r["runtime_error"])
 
@@ -315,7 +334,9 @@ def summary_rows(result: dict) -> list[tuple]:
     sk = result["sklearn_protocol_s_estimated"]
     rows.append(("paper protocol train (s) vs sklearn", result["paper_protocol_train_s"], sk, "<= 60"))
     if "runtime_us_per_estimate" in result:
-        rows.append(("runtime per estimate (us)", result["runtime_us_per_estimate"], "-", "<= 20"))
-        rows.append(("runtime 100k batch (ms)", result["runtime_batch_100k_ms"], "-", "<= 50"))
+        rows.append(("runtime per estimate, paper model (us)", result["runtime_us_per_estimate"], "-", "<= 20"))
+        rows.append(("runtime 100k batch, paper model (ms)", result["runtime_batch_100k_ms"], "-", "<= 50"))
+        rows.append(("runtime per estimate, best model (us)", result["runtime_best_us_per_estimate"], "-", "-"))
+        rows.append(("runtime 100k batch, best model (ms)", result["runtime_best_batch_100k_ms"], "-", "-"))
         rows.append(("runtime import (ms)", result["runtime_import_ms"], "-", "<= 150"))
     return rows

@@ -178,7 +178,6 @@ def _work(job: dict) -> dict:
     from tools.reach_demo import ReachSession, load_learned, make_localiser, resolve_profile
 
     init_logging()
-    logging.getLogger("sim_devices.world").setLevel(logging.ERROR)
     logging.getLogger("controller.reach").setLevel(logging.WARNING)
     seed = job["seed"]
     instance = RobotInstance.sample(seed)

@@ -25,11 +25,11 @@ from pathlib import Path
 
 # lighter settings of the slowest benchmarks for `bench all --quick` (applied when the option exists)
 QUICK: dict[str, dict[str, object]] = {
-    "sim": {"sizes": "250,500", "test_samples": 200, "render_pairs": 3, "paper_runs": 1},
-    "drivers": {"can_duration": 3.0, "pairs": 500},
     "learning": {"paper_runs": 3, "best_seeds": 1},
-    "collect": {"samples": 200},
-    "reach": {"trials": 10},
+    "sim": {"sizes": "250,500", "test_samples": 150, "render_pairs": 3, "paper_runs": 1},
+    "drivers": {"can_duration": 3.0, "pairs": 500},
+    "collect": {"samples": 100, "seeds": "1"},
+    "reach": {"trials": 4, "samples": 400, "moving_trials": 1, "unreachable_trials": 1},
 }
 
 _BARE = re.compile(r"^\s*[-+]?\d+(\.\d+)?\s*$")

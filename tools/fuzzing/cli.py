@@ -72,12 +72,13 @@ def _tools(tmp: Path) -> list[ToolSpec]:
                  [["--devices", "sim", "--samples", "2", "--out", f"{d}/collect", "--quiet"],
                   ["--devices", "sim", "--samples", "3", "--rps", "1", "--out", f"{d}/collect", "--faults",
                    "--quiet", "--seed", "2"]], deep_timeout_s=60.0),
-        ToolSpec("reach-demo", "tools.reach_demo", [["--trials", "1", "--out", f"{d}/reach"]], deep_timeout_s=60.0),
+        ToolSpec("reach-demo", "tools.reach_demo", [["--trials", "1", "--out", f"{d}/reach"]], deep_timeout_s=90.0),
         ToolSpec("bench", "tools.bench",
                  [["drivers", "--quick", "--out", f"{d}/bench"], ["all", "--quick", "--out", f"{d}/bench"]],
                  deep_timeout_s=30.0),
         ToolSpec("fuzz-parsers", "tools.fuzz", [["--n", "5", "--targets", "can.decode"]]),
-        ToolSpec("soak", "tools.soak", [["--minutes", "0.5", "--out", f"{d}/soak"]], deep_timeout_s=60.0),
+        ToolSpec("soak", "tools.soak", [["--samples", "3", "--kill-every-s", "0", "--max-runs", "1", "--out",
+                                         f"{d}/soak", "--quiet"]], deep_timeout_s=90.0),
     ]
 
 

@@ -140,6 +140,10 @@ class DatasetFolder(_TmpTarget):
         return f"{len(ds)} rows"
 
 
+class MergedReferencePoints(Violation):
+    """Samples with different targets were given the same reference-point id."""
+
+
 class LenientNumber(Violation):
     """A cell that is not a plain decimal number (e.g. '1_0', a non-ASCII digit) was read as a number."""
 
@@ -195,8 +199,14 @@ class DatasetOriginal(_TmpTarget):
         from calibrationless.dataset import load_original_csv
 
         _write_bytes(self.path, case[0])
-        ds = load_original_csv(self.path)
+        with np.errstate(invalid="ignore"):
+            ds = load_original_csv(self.path)
         _check_dataset(ds)
+        for rp in np.unique(ds.rp_id):  # one reference point id = one target
+            t = ds.targets_m[ds.rp_id == rp]
+            if np.ptp(t, axis=0).max() > 1e-5:
+                raise MergedReferencePoints(f"samples {np.flatnonzero(ds.rp_id == rp).tolist()} share reference point "
+                                            f"{rp} with targets {t.min(axis=0).tolist()} .. {t.max(axis=0).tolist()}")
         lax = _lenient_numbers(b"\n" + case[0])
         if lax:
             raise LenientNumber(f"cell {lax!r} is not a decimal number but was read as one")

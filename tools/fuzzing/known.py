@@ -112,6 +112,17 @@ ISSUES: tuple[KnownIssue, ...] = (
         "-2**63 <= v < 2**63: raise DatasetError(f'{csv_path}:{lineno}: field sample_id/rp_id out of range')`.",
     ),
     KnownIssue(
+        id="DS-6",
+        targets=("dataset.original",),
+        exc_types=("MergedReferencePoints",),
+        summary="load_original_csv: targets too large for rp_ids_from_targets' int64 keys (|x| > 9.2e12 m, e.g. a "
+        "cell of 25 nines) all get the same key, so different targets share one reference-point id",
+        fix="calibrationless/dataset/original.py load_original_csv(): refuse physically impossible targets, e.g. "
+        "`if abs(v) > 1e6 and col >= 21: raise DatasetError(f'{path}:{lineno}: column {col} target {v} mm is out "
+        "of range')`; and in calibrationless/dataset/splits.py rp_ids_from_targets(): raise ValueError when "
+        "`not np.all(np.abs(targets_m) / tol_m < 2**62)`.",
+    ),
+    KnownIssue(
         id="MF-1",
         targets=("model.structure",),
         exc_types=("TypeError",),

@@ -1,8 +1,9 @@
 """Seeded mutations of bytes and text: bit flips, CRC-bounded bursts, cuts, splices, odd tokens.
 
 Every mutator takes a ``random.Random`` and returns ``(new, description)``. ``burst16`` changes bits
-inside one 16-bit window only: a 16-bit CRC with an ``x + 1`` factor (CRC-16/ARC, CRC-16/BUYPASS)
-detects every such error, so a frame mutated that way and still accepted is a real defect.
+inside one 16-bit window only (counted in the CRC's own bit order): a 16-bit CRC (CRC-16/ARC,
+CRC-16/BUYPASS) detects every such error, so a frame mutated that way and still accepted is a real
+defect.
 """
 
 from __future__ import annotations
@@ -40,8 +41,13 @@ def bit_flips(data: bytes, rng: random.Random, k: int | None = None) -> tuple[by
     return bytes(out), f"flip bits {bits}"
 
 
-def burst16(data: bytes, rng: random.Random) -> tuple[bytes, str]:
-    """Flip a non-empty set of bits all within one 16-bit window (an error any CRC-16 must catch)."""
+def burst16(data: bytes, rng: random.Random, lsb_first: bool = False) -> tuple[bytes, str]:
+    """Flip a non-empty set of bits all within one 16-bit window (an error any CRC-16 must catch).
+
+    The window is contiguous in the order the CRC reads the bits: most significant bit first for a
+    plain CRC (CRC-16/BUYPASS), least significant first for a reflected one (CRC-16/ARC, which also
+    matches a UART's bit order on the wire). A window in the wrong order is up to 30 bits long.
+    """
     if not data:
         return data, "burst (empty)"
     n_bits = 8 * len(data)
@@ -54,8 +60,8 @@ def burst16(data: bytes, rng: random.Random) -> tuple[bytes, str]:
     for i in range(width):
         if mask >> i & 1:
             bit = start + i
-            out[bit // 8] ^= 0x80 >> (bit % 8)
-    return bytes(out), f"burst16 at bit {start} mask {mask:#x}"
+            out[bit // 8] ^= (1 << (bit % 8)) if lsb_first else (0x80 >> (bit % 8))
+    return bytes(out), f"burst16{' lsb-first' if lsb_first else ''} at bit {start} mask {mask:#x}"
 
 
 def replace_bytes(data: bytes, rng: random.Random) -> tuple[bytes, str]:

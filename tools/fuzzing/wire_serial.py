@@ -142,9 +142,15 @@ class KatanaReply(Target):
         r = rng.random()
         if r < 0.15:
             return KatanaReplyCase(code, variant, clean, clean, "valid", "")
+        if r < 0.35:
+            # within the payload: CRC-16/ARC (reflected, bits least significant first) detects every burst of
+            # up to 16 bits there. Not across the payload/CRC boundary: the Katana sends the CRC high byte first,
+            # which breaks the bit order the guarantee needs (such a burst is the "straddle" kind below).
+            body, note = mutate.burst16(payload, rng, lsb_first=True)
+            return KatanaReplyCase(code, variant, clean, body + clean[-2:], "burst16", note)
         if r < 0.4:
-            frame, note = mutate.burst16(clean, rng)
-            return KatanaReplyCase(code, variant, clean, frame, "burst16", note)
+            frame, note = mutate.burst16(clean[-4:], rng, lsb_first=True)
+            return KatanaReplyCase(code, variant, clean, clean[:-4] + frame, "straddle", note + " (last 4 bytes)")
         if r < 0.6:
             frame, note = mutate.replace_bytes(clean, rng)
             return KatanaReplyCase(code, variant, clean, frame, "wide", note)
@@ -164,6 +170,9 @@ class KatanaReply(Target):
         if corrupted:
             if case.kind == "burst16":
                 raise Violation(f"a corruption within 16 bits passed the CRC: {case.frame.hex()} ({case.note})")
+            if case.kind == "straddle":
+                raise Inherent("a burst across the payload/CRC boundary kept the CRC valid (the CRC's high byte "
+                               "goes first, so CRC-16/ARC's burst guarantee does not cover it)")
             raise Inherent("a corruption kept the CRC-16 valid (CRC collision, 1 in 65,536)")
         check_katana_canonical(case.code, case.variant, payload)
         return "valid reply" if case.kind == "valid" else "re-checksummed reply, read as written"
@@ -282,8 +291,9 @@ class KatanaWire(Wire):
             out = b""
         elif step == "cut":
             out = clean[: self.rng.randrange(len(clean))]
-        elif step == "corrupt":
-            out, _ = mutate.burst16(clean, self.rng)
+        elif step == "corrupt":  # a burst of up to 16 bits inside the payload: always detectable
+            body, _ = mutate.burst16(clean[:-2], self.rng, lsb_first=True)
+            out = body + clean[-2:]
         elif step == "wide":
             out, _ = mutate.replace_bytes(clean, self.rng)
         elif step == "split":  # the tail arrives late, within the driver's drain window
@@ -421,9 +431,14 @@ class DxlStatus(Target):
         r = rng.random()
         if r < 0.15:
             return DxlStatusCase(clean, clean, "valid", "")
+        if r < 0.35:
+            # within header and data: CRC-16/BUYPASS (bits most significant first) catches every burst of up to
+            # 16 bits. Not across the data/CRC boundary: the CRC goes low byte first (the "straddle" kind).
+            body, note = mutate.burst16(clean[:-2], rng)
+            return DxlStatusCase(clean, body + clean[-2:], "burst16", note)
         if r < 0.4:
-            frame, note = mutate.burst16(clean, rng)
-            return DxlStatusCase(clean, frame, "burst16", note)
+            tail, note = mutate.burst16(clean[-4:], rng)
+            return DxlStatusCase(clean, clean[:-4] + tail, "straddle", note + " (last 4 bytes)")
         if r < 0.55:
             frame, note = mutate.replace_bytes(clean, rng)
             return DxlStatusCase(clean, frame, "wide", note)
@@ -438,6 +453,9 @@ class DxlStatus(Target):
         if case.frame != case.clean and case.kind != "recrc":
             if case.kind == "burst16":
                 raise Violation(f"a corruption within 16 bits passed the CRC: {case.frame.hex()} ({case.note})")
+            if case.kind == "straddle":
+                raise Inherent("a burst across the data/CRC boundary kept the CRC valid (the CRC's low byte goes "
+                               "first, so CRC-16/BUYPASS's burst guarantee does not cover it)")
             raise Inherent("a corruption kept the CRC-16 valid (CRC collision, 1 in 65,536)")
         back = p2.encode_status(pkt)
         if back != case.frame:
@@ -535,8 +553,9 @@ class DxlInstruction(Target):
         if self._n % 300 == 0:  # factory resets and id writes wear the chain down: a fresh one now and then
             self.clock, self.bank, self.chain, _ = _dxl_chain(self.IDS)
         pkt = p2.decode_instruction(frame)
-        ids = set(self.chain.servo_ids())  # a status is built before an id change or reset takes effect
+        ids = set(self.chain.servo_ids())
         replies = self.chain.process(pkt)
+        ids |= set(self.chain.servo_ids())  # a write of the ID register answers from the old or the new id
         for servo, status in replies:
             del servo
             if status.id not in ids:
@@ -623,8 +642,9 @@ class DxlWire(Wire):
                 continue
             if step == "cut":
                 clean = clean[: self.rng.randrange(len(clean))]
-            elif step == "corrupt":
-                clean, _ = mutate.burst16(clean, self.rng)
+            elif step == "corrupt":  # a burst of up to 16 bits before the CRC: always detectable
+                body, _ = mutate.burst16(clean[:-2], self.rng)
+                clean = body + clean[-2:]
             elif step == "wide":
                 clean, _ = mutate.replace_bytes(clean, self.rng)
             elif step == "pad":
