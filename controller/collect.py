@@ -935,7 +935,7 @@ class Collector:
                     # the measured distances of this tick were checked first and were clear; only the
                     # look-ahead brake could not be planned: go on, the next check plans it again
                     self.counts.brake_check_errors += 1
-                    log.warning("brake check not planned at t=%.3f s: %s", t_s, exc)
+                    log.warning("brake check not planned at t=%.3f s: %s", t_s, str(exc)[:160])
                     return None
 
         with self._timer("moving"):

@@ -169,8 +169,10 @@ class GazeServo:
         tilt = float(joints_deg.get("eyes_tilt", 0.0))
         view_yaw = s["eyes_version"] * version * cfg.neck_share  # deg of view the neck should take
         view_pitch = s["eyes_tilt"] * tilt * cfg.neck_share
-        v_neck_yaw = float(np.clip(s["neck_yaw"] * cfg.neck_gain_per_s * view_yaw, -vn, vn))
-        v_neck_pitch = float(np.clip(s["neck_pitch"] * cfg.neck_gain_per_s * view_pitch, -vn, vn))
+        v_neck_yaw = self._room("neck_yaw", joints_deg, float(np.clip(s["neck_yaw"] * cfg.neck_gain_per_s * view_yaw,
+                                                                      -vn, vn)))
+        v_neck_pitch = self._room("neck_pitch", joints_deg,
+                                  float(np.clip(s["neck_pitch"] * cfg.neck_gain_per_s * view_pitch, -vn, vn)))
         v_version -= s["eyes_version"] * s["neck_yaw"] * v_neck_yaw
         v_tilt -= s["eyes_tilt"] * s["neck_pitch"] * v_neck_pitch
         self.velocity_deg_s = {
@@ -181,6 +183,15 @@ class GazeServo:
             "eyes_vergence": float(np.clip(v_verg, -ve, ve)),
         }
         self._t_detection = float(t_s)
+
+    def _room(self, name: str, joints_deg: Mapping[str, float], v: float) -> float:
+        """``v``, or 0 when the joint is at its limit and ``v`` pushes it further (the eyes must then
+        not counter-rotate for a neck motion that does not happen)."""
+        lo, hi = self.limits_deg[name]
+        q = float(joints_deg.get(name, 0.0))
+        if (v > 0 and q >= hi - 0.05) or (v < 0 and q <= lo + 0.05):
+            return 0.0
+        return v
 
     def reset(self, joints_deg: Mapping[str, float] | None = None) -> None:
         """Forget the velocities (and the set point, re-read from ``joints_deg`` at the next step)."""

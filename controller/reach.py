@@ -98,7 +98,7 @@ class GraspGeometry:
         cls,
         geom: HumanoidGeometry = NOMINAL_HUMANOID,
         block_size_m: float = NOMINAL_KATANA.block_size_m,
-        along_m: float = 0.025,
+        along_m: float = 0.035,
         standoff_m: float = 0.0,
         hand_half_thickness_m: float = HUMANOID_OUTLINE["hand_half_m"][1],
     ) -> GraspGeometry:
@@ -177,8 +177,6 @@ class ReachConfig:
     orientation_deadband_deg: float = 8.0  # closer than this to the wanted orientation is good enough
     settle_s: float = 0.2  # within tolerance and nearly still for this long
     settle_speed_deg_s: float = 2.0
-    reach_probability: float = 0.5  # the reachability classifier's threshold to start
-    abort_probability: float = 0.2  # ... and under which a started reach goes back to looking
     steady_frames: int = 3  # consecutive usable estimates needed before starting
     feasibility_check: bool = True  # nominal IK check of the target before starting
     guard_every: int = 1  # guard checks every this many ticks
@@ -204,8 +202,6 @@ class ReachConfig:
                 raise ReachError(f"ReachConfig.{name}: must be a finite number >= 0 (got {v!r})")
         if self.velocity_scale > 1 or self.acceleration_scale > 1:
             raise ReachError("ReachConfig.velocity_scale and acceleration_scale: must be <= 1")
-        if not 0.0 < self.abort_probability <= self.reach_probability < 1.0:
-            raise ReachError("ReachConfig: need 0 < abort_probability <= reach_probability < 1")
         if self.steady_frames < 1 or self.guard_every < 1:
             raise ReachError("ReachConfig: steady_frames and guard_every must be >= 1")
         unknown = set(self.preferred_deg) - set(ARM)
@@ -504,7 +500,7 @@ class TargetEstimate:
     ``status``: "ok" (``position_m`` usable), "not_seen", "extrapolation" (the localiser's input is
     outside its training range), "unsteady" (too few agreeing estimates yet). ``reachable``: the
     classifier's verdict (None: no classifier); ``probability``: its output; ``fresh``: a new
-    measurement came in this tick.
+    measurement came in this tick; ``out_of_reach``: the classifier is below its abort threshold.
     """
 
     status: str
@@ -513,6 +509,7 @@ class TargetEstimate:
     probability: float | None = None
     fresh: bool = False
     t_s: float = float("nan")
+    out_of_reach: bool = False  # the classifier is sure enough that it is out of reach to stop a reach
 
     @property
     def ok(self) -> bool:
@@ -541,8 +538,9 @@ class TargetFilter:
 
     Each measurement first passes an outlier gate (farther than ``gate_m`` from the prediction is
     rejected, unless ``reset_after`` such rejections come in a row: the object really moved, and
-    the filter restarts there); the median of the last ``window`` accepted measurements then feeds
-    an alpha-beta tracker (position and velocity), whose speed is capped at ``max_speed_m_s``.
+    the filter restarts there); the median of the last ``window`` accepted measurements, each moved
+    to the present with the tracked velocity (so that a moving object's median does not lag), then
+    feeds an alpha-beta tracker (position and velocity), whose speed is capped at ``max_speed_m_s``.
     ``estimate(t)`` predicts to time ``t``.
     """
 
@@ -566,7 +564,7 @@ class TargetFilter:
         self.reset()
 
     def reset(self) -> None:
-        self._recent: deque[np.ndarray] = deque(maxlen=self.window)
+        self._recent: deque[tuple[float, np.ndarray]] = deque(maxlen=self.window)
         self._rejected: list[tuple[float, np.ndarray]] = []
         self.x: np.ndarray | None = None
         self.v = np.zeros(3)
@@ -599,18 +597,18 @@ class TargetFilter:
             if len(self._rejected) < self.reset_after:
                 return False
             # several in a row agree elsewhere: restart from them
-            pts = np.array([r[1] for r in self._rejected])
+            rejected = list(self._rejected)
             self.reset()
-            for q in pts:
-                self._recent.append(q)
-            self.x = np.median(pts, axis=0)
+            for tq, q in rejected:
+                self._recent.append((tq, q))
+            self.x = np.median(np.array([q for _, q in rejected]), axis=0)
             self.t = t_s
-            self.accepted = len(pts)
+            self.accepted = len(rejected)
             return True
         self._rejected.clear()
-        self._recent.append(p)
+        self._recent.append((t_s, p))
         self.accepted += 1
-        med = np.median(np.array(self._recent), axis=0)
+        med = np.median(np.array([q + self.v * (t_s - tq) for tq, q in self._recent]), axis=0)
         if self.x is None or self.t is None:
             self.x, self.t = med, t_s
             return True
@@ -683,7 +681,8 @@ class VisualTarget:
         localiser: PointLocaliser,
         *,
         reachability: Classifier | None = None,
-        reach_threshold: float = 0.5,
+        reach_threshold: float | None = None,
+        abort_threshold: float | None = None,
         target_filter: TargetFilter | None = None,
         gaze: GazeServo | None = None,
         head: Any | None = None,
@@ -701,7 +700,11 @@ class VisualTarget:
         self.detector = detector
         self.localiser = localiser
         self.reachability = reachability
-        self.reach_threshold = float(reach_threshold)
+        default = float(getattr(reachability, "threshold", 0.5)) if reachability is not None else 0.5
+        self.reach_threshold = default if reach_threshold is None else float(reach_threshold)
+        self.abort_threshold = 0.4 * self.reach_threshold if abort_threshold is None else float(abort_threshold)
+        if not 0.0 <= self.abort_threshold <= self.reach_threshold < 1.0:
+            raise ReachError("VisualTarget: need 0 <= abort_threshold <= reach_threshold < 1")
         self.filter = target_filter or TargetFilter()
         self.gaze = gaze
         self.head = head
@@ -783,7 +786,7 @@ class VisualTarget:
                 self._status = "not_seen"
             else:
                 self._areas.append(area)
-                t1 = time.perf_counter()
+                t1 = time.thread_time()
                 f = feature_vector(dl.box, dr.box, {n: joints_deg[n] for n in JOINT_NAMES})
                 p, extra = self.locate(f)
                 if extra:
@@ -798,7 +801,7 @@ class VisualTarget:
                     self._status = "ok" if self.filter.steady else "unsteady"
                 if self.reachability is not None:
                     self._prob = float(self.reachability.predict_proba(f[None, :])[0])
-                self.stats.localise_s.append(time.perf_counter() - t1)
+                self.stats.localise_s.append(time.thread_time() - t1)
         est = self.filter.estimate(now_s)
         frame = VisionFrame(now_s, left_img if self.keep_frames else left_img[:0], dl, dr, measurement, est)
         self.last_frame = frame
@@ -830,6 +833,7 @@ class VisualTarget:
                 self.head.move_direct(cmd)
         est = self.filter.estimate(now_s)
         reachable = None if self._prob is None else self._prob >= self.reach_threshold
+        out_of_reach = self._prob is not None and self._prob < self.abort_threshold
         status = self._status
         if status == "ok" and est is None:
             status = "unsteady"
@@ -837,7 +841,7 @@ class VisualTarget:
             # a recent good estimate stays usable for a moment (a dropped frame, a passing occlusion)
             if now_s - self._t_seen <= 2.5 * self.vision_period_s:
                 status = "ok"
-        return TargetEstimate(status, est, reachable, self._prob, fresh, now_s)
+        return TargetEstimate(status, est, reachable, self._prob, fresh, now_s, out_of_reach)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -1255,7 +1259,7 @@ class ReachController:
             if set_phase is not None:
                 set_phase(phase)
             est = source.poll(now, joints)
-            c0 = time.perf_counter()
+            c0 = time.thread_time()
             loc_s = 0.0
             if est.fresh and not fixed_source:
                 stats = getattr(source, "stats", None)
@@ -1275,14 +1279,14 @@ class ReachController:
                 if est.fresh:
                     steady = steady + 1 if est.ok and est.reachable is not False else 0
                 if steady >= cfg.steady_frames and target is not None:
-                    p0 = time.perf_counter()
+                    p0 = time.thread_time()
                     ok, why = True, ""
                     if cfg.feasibility_check:
                         if last_refused is not None and float(np.linalg.norm(target - last_refused)) < 0.01:
                             ok = False  # refused a moment ago at (nearly) the same place
                         else:
                             ok, why = self.check_target(target, joints)
-                    plan_s = time.perf_counter() - p0
+                    plan_s = time.thread_time() - p0
                     if ok:
                         phase = Phase.VIA
                         reach_started = now
@@ -1306,7 +1310,7 @@ class ReachController:
                         outcome, message = ReachOutcome.NOT_SEEN, "the object was not seen"
                     else:
                         outcome, message = ReachOutcome.TIMEOUT, "no steady estimate"
-            elif est.fresh and est.probability is not None and est.probability < cfg.abort_probability:
+            elif est.fresh and est.out_of_reach:
                 log.info("reach: the classifier now says out of reach (p=%.2f): looking again", est.probability)
                 phase, steady, reach_started, settle_since = Phase.LOOK, 0, None, None
             elif last_ok is None or now - last_ok > cfg.lost_timeout_s:
@@ -1342,14 +1346,14 @@ class ReachController:
                         settle_since = None
             # trajectory step ------------------------------------------------------------------
             q_new, v_new = self._ruckig_step(qdot)
-            ctrl_s = time.perf_counter() - c0 - plan_s
+            ctrl_s = time.thread_time() - c0 - plan_s
             # guard ------------------------------------------------------------------------------
             if self.guards is not None and k % cfg.guard_every == 0:
-                g0 = time.perf_counter()
+                g0 = time.thread_time()
                 guard = self.guards[1] if phase is Phase.CLOSE else self.guards[0]
                 q_stop = q_new + np.sign(v_new) * v_new * v_new / (2.0 * self._amax)
                 st = self._guard_check(guard, joints, q_stop, self._placer_now(now))
-                guard_ms.append(1000.0 * (time.perf_counter() - g0))
+                guard_ms.append(1000.0 * (time.thread_time() - g0))
                 if st is not None:
                     guard_status = st
                     outcome, message = ReachOutcome.GUARD_STOP, f"guard: {st}"

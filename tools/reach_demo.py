@@ -304,9 +304,7 @@ class ReachSession:
             approach = {**margins, ("hand", "block"): -0.03, ("hand", "placer_gripper"): -0.03,
                         ("forearm", "block"): 0.0, ("forearm", "placer_gripper"): 0.0}
             self.guard = CollisionGuard(self.model, margin_m=0.03, pair_margins=margins, self_margin_m=0.0)
-            # the placer's own moves keep every pair at the full margin (the hand is never waiting for it)
-            self.placer_guard = CollisionGuard(self.model, margin_m=0.03, pair_margins={
-                ("block", "table"): 0.01, ("placer_gripper", "table"): 0.01})
+            self.placer_guard = placer_move_guard(CollisionGuard, self.model)
             self.approach_guard = CollisionGuard(self.model, margin_m=0.03, pair_margins=approach, self_margin_m=0.0)
             self.pair_margins = {f"{a}-{b}": round(v, 4) for (a, b), v in margins.items()}
             self.controller = ReachController(
@@ -487,7 +485,7 @@ class ReachSession:
 
         source = VisualTarget(
             self.wc.stereo, RedBlockDetector(), localiser, reachability=reachability,
-            reach_threshold=self.config.reach_probability, target_filter=TargetFilter(), gaze=gaze,
+            target_filter=TargetFilter(), gaze=gaze,
             head=self.head_bus, vision_period_s=self.vision_period_s,
             far_vision_period_s=max(0.3, self.vision_period_s), on_frame=on_frame if video is not None else None,
         )
@@ -500,7 +498,10 @@ class ReachSession:
             state["k"] += 1
             if moving_to is not None and not state["moving_started"] and phase is not Phase.LOOK:
                 state["moving_started"] = True
-                self.place(moving_to, speed_deg_s=4.0, wait=False)
+                try:
+                    self.place(moving_to, speed_deg_s=4.0, wait=False)
+                except ReachError as exc:
+                    log.warning("the block stays where it is: %s", exc)
             events = self.world.contact_events[n_events0:]
             if len(events) > state["events"]:
                 for c in events[state["events"]:]:
@@ -628,6 +629,47 @@ class ReachSession:
 # placements
 
 
+class PlacerClearance:
+    """Whether the placer can bring the block to a point from its park pose while the humanoid waits
+    at its ready pose, as the collision guard judges a synchronised joint move (nominal models)."""
+
+    def __init__(self, root_T_placer_base: np.ndarray, humanoid_deg: dict[str, float]) -> None:
+        from controller.kinematics import CollisionModel
+        from controller.safety import CollisionGuard
+
+        model = CollisionModel.from_layout(root_T_placer_base=np.asarray(root_T_placer_base, dtype=float))
+        self.guard = placer_move_guard(CollisionGuard, model)
+        self.base_T_root = kin.invert_transform(np.asarray(root_T_placer_base, dtype=float))
+        self.humanoid = {n: float(v) for n, v in humanoid_deg.items() if n in kin.HUMANOID_JOINT_NAMES}
+
+    def motors(self, p_root: Sequence[float]) -> dict[str, float]:
+        p = np.asarray(p_root, dtype=float)
+        return kin.katana_ik(kin.NOMINAL_KATANA, self.base_T_root[:3, :3] @ p + self.base_T_root[:3, 3])
+
+    def clear(self, a: dict[str, float], b: dict[str, float]) -> bool:
+        from controller.trajectory import MotionLimits, plan
+
+        names = list(kin.KATANA_MOTOR_NAMES)
+        lim = MotionLimits.from_tables(names, kin.KATANA_MOTOR_LIMITS_DEG, kin.KATANA_MAX_SPEED_DEG_S,
+                                       kin.KATANA_MAX_ACCEL_DEG_S2, {n: 10.0 * v for n, v in
+                                                                    kin.KATANA_MAX_ACCEL_DEG_S2.items()})
+        move = plan(lim, [a[n] for n in names], [b[n] for n in names], label="placer")
+        return self.guard.check_plan(self.humanoid, move, humanoid_pose=self.humanoid, placer_pose=a).ok
+
+    def __call__(self, p_root: Sequence[float]) -> bool:
+        try:
+            m = self.motors(p_root)
+        except kin.UnreachableError:
+            return False
+        return self.clear(dict(kin.KATANA_PARK_DEG), m)
+
+
+def placer_move_guard(guard_cls: Any, model: Any) -> Any:
+    """The guard for the placer's own moves: every pair at the full margin (the block and the gripper
+    may come nearer the table, which they must to reach the lowest points)."""
+    return guard_cls(model, margin_m=0.03, pair_margins={("block", "table"): 0.01, ("placer_gripper", "table"): 0.01})
+
+
 def random_placements(
     n: int,
     rng: np.random.Generator,
@@ -635,9 +677,11 @@ def random_placements(
     root_T_placer_base: np.ndarray,
     reachable: bool | None = True,
     max_tries: int = 4000,
+    placer_ok: Callable[[np.ndarray], bool] | None = None,
 ) -> list[tuple[np.ndarray, bool]]:
-    """``n`` block positions in the layout's workspace that the placer can reach (nominal IK), with
-    the true arm's verdict; ``reachable`` True/False keeps only those, None keeps both."""
+    """``n`` block positions in the layout's workspace that the placer can reach (nominal IK; and
+    ``placer_ok``, e.g. a :class:`PlacerClearance`), with the true arm's verdict; ``reachable``
+    True/False keeps only those, None keeps both."""
     lo = np.asarray(kin.NOMINAL_LAYOUT.block_workspace_min_m)
     hi = np.asarray(kin.NOMINAL_LAYOUT.block_workspace_max_m)
     base_T_root = kin.invert_transform(root_T_placer_base)
@@ -652,20 +696,22 @@ def random_placements(
             kin.katana_ik(kin.NOMINAL_KATANA, base_T_root[:3, :3] @ p + base_T_root[:3, 3])
         except kin.UnreachableError:
             continue
+        if placer_ok is not None and not placer_ok(p):
+            continue
         ok = true_reach(p)
         if reachable is None or ok == reachable:
             out.append((p, ok))
     return out
 
 
-def moving_destination(p: np.ndarray, rng: np.random.Generator, true_reach: TrueReach, offset_m: float = 0.04
-                       ) -> np.ndarray:
+def moving_destination(p: np.ndarray, rng: np.random.Generator, true_reach: TrueReach, offset_m: float = 0.04,
+                       placer_ok: Callable[[np.ndarray], bool] | None = None) -> np.ndarray:
     """A reachable point ``offset_m`` away from ``p`` (for the block to be carried to)."""
     for _ in range(200):
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
         q = p + offset_m * d
-        if kin.NOMINAL_LAYOUT.in_block_workspace(q) and true_reach(q):
+        if kin.NOMINAL_LAYOUT.in_block_workspace(q) and (placer_ok is None or placer_ok(q)) and true_reach(q):
             return q
     return p.copy()
 
@@ -695,8 +741,9 @@ def summarise(records: Sequence[TrialRecord]) -> dict:
             "median_controller_mm": float(np.nanmedian([r.controller_mm for r in rs])) if rs else float("nan"),
             "median_tick_ms": float(np.nanmedian([r.tick_ms_median for r in rs])) if rs else float("nan"),
         }
-        track = [r.tracking_last_s_mm for r in rs if r.tracking_last_s_mm is not None]
+        track = [r.tracking_last_s_mm for r in rs if r.tracking_last_s_mm is not None and r.reach_s is not None]
         if track:
+            part["tracking_trials"] = len(track)
             part["tracking_last_s_mm_median"] = float(np.median(track))
             part["tracking_last_s_mm_p95"] = float(np.percentile(track, 95))
         out[kind.replace("-", "_")] = part
@@ -894,9 +941,11 @@ def run(args: argparse.Namespace) -> dict:
         true_reach = TrueReach(session.instance, session.base, session.config)
         rng = np.random.default_rng(args.seed + 1000)
         want = True if args.placements == "reachable" else None
-        placements = random_placements(args.trials, rng, true_reach, session.wc.root_T_placer_base, reachable=want)
+        clearance = PlacerClearance(session.wc.root_T_placer_base, {**session.base, **session.ready_deg})
+        placements = random_placements(args.trials, rng, true_reach, session.wc.root_T_placer_base, reachable=want,
+                                       placer_ok=clearance)
         for i, (p, ok) in enumerate(placements):
-            dest = moving_destination(p, rng, true_reach) if args.moving else None
+            dest = moving_destination(p, rng, true_reach, placer_ok=clearance) if args.moving else None
             rec = session.trial(i, p, args.localiser, loc, reachability, moving_to=dest,
                                 video=frames if (args.video and i == 0) else None)
             rec.message += "" if ok else " [placement out of the true arm's reach]"

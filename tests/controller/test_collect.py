@@ -267,6 +267,39 @@ def test_a_placer_driving_at_the_head_stops_the_move_which_retreats_and_replans(
     assert wc.host.ground_truth.contact_events == []
 
 
+def test_a_look_ahead_brake_ruckig_cannot_plan_does_not_end_the_move(guard_rig, monkeypatch):
+    wc, c, rp = guard_rig
+    import controller.safety as safety
+
+    def refuse(*args, **kwargs):
+        raise collect_mod.TrajectoryError("brake check: ruckig refused the input")
+
+    monkeypatch.setattr(safety, "plan_stop", refuse)
+    look = c.gaze.look_at({**c.arm_pose, "torso_yaw": 15.0}, rp)
+    pose = {n: look[n] for n in c.h_names}
+    c.move(pose, None)
+    assert c.counts.brake_check_errors > 0 and c.counts.collisions_avoided == 0
+    now = c._humanoid_now()
+    assert max(abs(now[n] - pose[n]) for n in pose) < 0.2
+
+
+def test_without_a_planned_brake_the_servos_stop_on_their_own_and_the_loop_retreats(guard_rig, monkeypatch):
+    wc, c, rp = guard_rig
+
+    def refuse(*args, **kwargs):
+        raise collect_mod.TrajectoryError("stop 0: ruckig refused the input")
+
+    monkeypatch.setattr(collect_mod, "plan_stops", refuse)
+    look = c.gaze.look_at({**c.arm_pose, "torso_yaw": -20.0}, rp)
+    pose = {n: look[n] for n in c.h_names}
+    head = c.gaze.head_frame({**c.fixed_deg, **pose})[:3, 3]
+    wc.placer.move_to(_ik(wc, head + np.array([-0.08, 0.0, -0.02])))
+    wc.clock.sleep(0.4)
+    c.move(pose, None)
+    assert c.counts.collisions_avoided == 1 and c.counts.retreats == 1
+    assert wc.host.ground_truth.contact_events == []
+
+
 # --------------------------------------------------------------------------------------------------
 # faults
 

@@ -9,7 +9,7 @@ anything new does, with the failing input in the message.
 from __future__ import annotations
 
 import pytest
-from conftest import explain, run_ci
+from fuzz_helpers import explain, run_ci
 
 from tools.fuzzing import cli, files, known, wire_can, wire_serial
 

@@ -15,9 +15,12 @@ from pathlib import Path
 
 import pytest
 
-_DRIVER_TESTS = str(Path(__file__).resolve().parents[1] / "drivers")
-if _DRIVER_TESTS not in sys.path:
-    sys.path.insert(0, _DRIVER_TESTS)
+_HERE = Path(__file__).resolve().parent
+for _p in (str(_HERE.parent / "drivers"), str(_HERE)):
+    if _p not in sys.path:
+        sys.path.insert(0, _p)
+
+from hw_profile import profile_option  # noqa: E402
 
 
 def pytest_addoption(parser):
@@ -27,13 +30,6 @@ def pytest_addoption(parser):
         parser.addoption("--profile", default=None, help="device profile (built-in name or .toml) to test")
     except ValueError:
         pass
-
-
-def profile_option(config) -> str | None:
-    try:
-        return config.getoption("--profile")
-    except ValueError:
-        return None
 
 
 @pytest.fixture(scope="session")

@@ -16,7 +16,7 @@ import pytest
 from conformance_camera import CameraBackend, CameraConformance
 from conformance_joints import JointsConformance, JointsHarness
 from conformance_placer import PlacerConformance, PlacerHarness
-from conftest import profile_option
+from hw_profile import profile_option
 
 pytestmark = pytest.mark.hardware
 

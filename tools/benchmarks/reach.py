@@ -101,6 +101,17 @@ def _model(cache: Path, data: Path, seed: int) -> tuple[Path, dict]:
     return path, info
 
 
+def recall_threshold(prob: np.ndarray, labels: np.ndarray, recall: float = 0.95) -> float:
+    """The classifier's threshold that keeps ``recall`` of the reachable training samples: a missed
+    reachable object is a reach not made, while an unreachable one let through is still refused
+    by the controller's own check of the nominal arm."""
+    pos = np.sort(prob[labels >= 0.5])
+    if pos.size == 0:
+        return 0.5
+    t = float(pos[int(np.floor((1.0 - recall) * pos.size))])
+    return float(np.clip(t, 0.02, 0.5))
+
+
 def _reachability(cache: Path, data: Path, seed: int, epochs: int) -> tuple[Path, dict]:
     """The paper's classifier on two labellings: "closer than 60 cm" and the true arm's reach."""
     from calibrationless.dataset import load_dataset, make_split
@@ -149,13 +160,16 @@ def _reachability(cache: Path, data: Path, seed: int, epochs: int) -> tuple[Path
     t0 = time.perf_counter()
     for name, y, desc in (("true", true, {"kind": "true_arm_ik", "torso_deg": REACH_TORSO_DEG}),
                           ("paper", paper, paper_lab.describe())):
-        ms = train_reachability(ds.features[tr], y[tr], scaling, runs=3, seed=seed, epochs=epochs, labeller=desc)
+        ms = train_reachability(ds.features[tr], y[tr], scaling, runs=2, seed=seed, epochs=epochs, labeller=desc)
         m = combine(ms)
+        m.threshold = recall_threshold(Reachability(m).predict_proba(ds.features[tr]), y[tr])
         models[name] = m
         prob = Reachability(m).predict_proba(ds.features[te])
         out[f"{name}_classifier"] = {
-            "vs_own_labels": classification_metrics(prob, y[te]),
-            "vs_true_reach": classification_metrics(prob, true[te]),
+            "threshold": m.threshold,
+            "vs_own_labels": classification_metrics(prob, y[te], m.threshold),
+            "vs_true_reach": classification_metrics(prob, true[te], m.threshold),
+            "vs_true_reach_at_0.5": classification_metrics(prob, true[te], 0.5),
         }
     out["train_s"] = time.perf_counter() - t0
     # the paper's rule itself (no network) against the true reach
@@ -172,7 +186,7 @@ def _reachability(cache: Path, data: Path, seed: int, epochs: int) -> tuple[Path
 def _work(job: dict) -> dict:
     """One worker: a simulated workcell, the given placements with the given localisers."""
     from calibrationless.reachability import Reachability
-    from controller.reach import ReachConfig
+    from controller.reach import ReachConfig, ReachError
     from sim_devices.instance import RobotInstance
     from tools.logsetup import init_logging
     from tools.reach_demo import ReachSession, load_learned, make_localiser, resolve_profile
@@ -186,15 +200,27 @@ def _work(job: dict) -> dict:
     cfg = replace(ReachConfig(), look_timeout_s=3.0)
     session = ReachSession(resolve_profile("sim"), seed, config=cfg, vision_period_s=job["vision_period_s"])
     records = []
-    ticks: list[np.ndarray] = []
+    skipped: list[dict] = []
+    ticks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     t0 = time.perf_counter()
     try:
         locs = {k: make_localiser(k, session.world, model) for k in set(t["kind"] for t in job["trials"])}
+        skip_placement = None
         for t in job["trials"]:
             p = np.asarray(t["p"])
             dest = None if t.get("dest") is None else np.asarray(t["dest"])
-            rec = session.trial(t["index"], p, t["kind"], locs[t["kind"]], reach, moving_to=dest,
-                                place=t.get("place", True), reset="teleport")
+            if not t.get("place", True) and skip_placement == (t["group"], t["index"]):
+                skipped.append({**t, "why": "placement refused"})
+                continue
+            try:
+                rec = session.trial(t["index"], p, t["kind"], locs[t["kind"]], reach, moving_to=dest,
+                                    place=t.get("place", True), reset="teleport")
+            except ReachError as exc:  # the placer could not bring the block there safely
+                log.warning("trial %s %d %s skipped: %s", t["group"], t["index"], t["kind"], exc)
+                skipped.append({**t, "why": str(exc)})
+                skip_placement = (t["group"], t["index"])
+                session.teleport_ready()
+                continue
             rec.message += "" if t["reachable"] else " [out of the true arm's reach]"
             records.append((t.get("group", "main"), rec))
             ticks.append(session.last_ticks)
@@ -204,25 +230,29 @@ def _work(job: dict) -> dict:
     ct = np.concatenate([c for c, _, _ in ticks]) if ticks else np.zeros(0)
     gt = np.concatenate([g for _, _, g in ticks]) if ticks else np.zeros(0)
     return {"records": records, "vision_ticks": vt, "ticks": ct, "guard": gt, "wall_s": time.perf_counter() - t0,
-            "timing": session.timing}
+            "timing": session.timing, "skipped": skipped}
 
 
 def _plan_trials(seed: int, n: int, n_moving: int, n_unreach: int, kinds: list[str]) -> list[dict]:
     """The placements (same for every localiser) and who runs what."""
+    from controller.safety import DEFAULT_SAFE_POSES
     from drivers import kinematics as kin
     from sim_devices.instance import RobotInstance
-    from tools.reach_demo import REACH_TORSO_DEG, TrueReach, moving_destination, random_placements
+    from tools.reach_demo import REACH_TORSO_DEG, PlacerClearance, TrueReach, moving_destination, random_placements
 
     instance = RobotInstance.sample(seed)
     base = dict(kin.HUMANOID_HOME_DEG)
     base.update(REACH_TORSO_DEG)
     oracle = TrueReach(instance, base)
+    ready = {**base, **{n: v for n, v in DEFAULT_SAFE_POSES.humanoid_deg.items() if n.startswith("l_")}}
+    clear = PlacerClearance(instance.nominal_placer_base(), ready)
     rng = np.random.default_rng(seed + 1000)
+    root_T_base = instance.nominal_placer_base()
     try:
-        reach = random_placements(n, rng, oracle, instance.nominal_placer_base(), reachable=True)
-        moving = random_placements(n_moving, rng, oracle, instance.nominal_placer_base(), reachable=True)
-        dests = [moving_destination(p, rng, oracle) for p, _ in moving]
-        unreach = random_placements(n_unreach, rng, oracle, instance.nominal_placer_base(), reachable=False)
+        reach = random_placements(n, rng, oracle, root_T_base, reachable=True, placer_ok=clear)
+        moving = random_placements(n_moving, rng, oracle, root_T_base, reachable=True, placer_ok=clear)
+        dests = [moving_destination(p, rng, oracle, placer_ok=clear) for p, _ in moving]
+        unreach = random_placements(n_unreach, rng, oracle, root_T_base, reachable=False, placer_ok=clear)
     finally:
         oracle.close()
     trials = []
@@ -274,7 +304,7 @@ def run(args: argparse.Namespace) -> dict:
     t0 = time.perf_counter()
     data = _dataset(cache, args.seed, samples)
     model_path, model_info = _model(cache, data, args.seed)
-    reach_path, reach_info = _reachability(cache, data, args.seed, epochs=300 if quick else 800)
+    reach_path, reach_info = _reachability(cache, data, args.seed, epochs=300 if quick else 600)
     prep_s = time.perf_counter() - t0
     trials = _plan_trials(args.seed, n, n_moving, n_unreach, kinds)
     chunks = _split(trials, args.jobs)
@@ -320,6 +350,7 @@ def run(args: argparse.Namespace) -> dict:
             "true_contacts": int(sum(r.true_contacts for r in ur)),
         }
         result["true_contacts"] += result["unreachable"]["true_contacts"]
+    result["skipped"] = [sk for r in results for sk in r["skipped"]]
     result["reachability"] = reach_info
     result["model"] = {**model_info, "file": str(model_path)}
     result["seed"] = args.seed

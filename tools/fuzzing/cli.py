@@ -52,6 +52,7 @@ class ToolSpec:
     module: str
     base: list[list[str]]  # valid commands ({tmp} is the scratch folder)
     deep_timeout_s: float = 20.0
+    heavy: bool = False  # a whole run opens a simulated workcell or renders: fewer whole runs
 
 
 def _tools(tmp: Path) -> list[ToolSpec]:
@@ -67,18 +68,19 @@ def _tools(tmp: Path) -> list[ToolSpec]:
         ToolSpec("sim-dataset", "tools.sim_dataset",
                  [["--samples", "2", "--rps", "1", "--out", f"{d}/sim", "--quiet", "--renderer", "tiny"],
                   ["--samples", "3", "--out", f"{d}/sim", "--quiet", "--workspace", "-0.5", "-0.2", "-0.05", "-0.3",
-                   "0.1", "0.1", "--torso-pitch", "0", "5"]], deep_timeout_s=60.0),
+                   "0.1", "0.1", "--torso-pitch", "0", "5"]], deep_timeout_s=60.0, heavy=True),
         ToolSpec("collect-rp", "tools.collect_rp",
                  [["--devices", "sim", "--samples", "2", "--out", f"{d}/collect", "--quiet"],
                   ["--devices", "sim", "--samples", "3", "--rps", "1", "--out", f"{d}/collect", "--faults",
-                   "--quiet", "--seed", "2"]], deep_timeout_s=60.0),
-        ToolSpec("reach-demo", "tools.reach_demo", [["--trials", "1", "--out", f"{d}/reach"]], deep_timeout_s=90.0),
+                   "--quiet", "--seed", "2"]], deep_timeout_s=60.0, heavy=True),
+        ToolSpec("reach-demo", "tools.reach_demo", [["--trials", "1", "--out", f"{d}/reach"]], deep_timeout_s=90.0,
+                 heavy=True),
         ToolSpec("bench", "tools.bench",
                  [["drivers", "--quick", "--out", f"{d}/bench"], ["all", "--quick", "--out", f"{d}/bench"]],
-                 deep_timeout_s=30.0),
+                 deep_timeout_s=30.0, heavy=True),
         ToolSpec("fuzz-parsers", "tools.fuzz", [["--n", "5", "--targets", "can.decode"]]),
         ToolSpec("soak", "tools.soak", [["--samples", "3", "--kill-every-s", "0", "--max-runs", "1", "--out",
-                                         f"{d}/soak", "--quiet"]], deep_timeout_s=90.0),
+                                         f"{d}/soak", "--quiet"]], deep_timeout_s=90.0, heavy=True),
     ]
 
 
@@ -108,7 +110,8 @@ class CliTarget(Target):
     group = "cli"
     allowed = ()
     spec_name = ""
-    deep_runs = 25  # the program's default; tests lower it
+    deep_runs = 25  # whole runs of a light tool (the program's default; tests lower it)
+    heavy_deep_runs = 4  # whole runs of a heavy one
 
     def __init__(self) -> None:
         self.tmp = Path(tempfile.mkdtemp(prefix=f"fuzz-{self.spec_name}-"))
@@ -117,7 +120,7 @@ class CliTarget(Target):
         self.module = importlib.import_module(self.spec.module)
         self.options = self._option_strings()
         self.odd = _odd_values(self.tmp)
-        self._deep_left = self.deep_runs
+        self._deep_left = min(self.deep_runs, self.heavy_deep_runs) if self.spec.heavy else self.deep_runs
         self._pick = random.Random(f"deep/{self.spec_name}")
         self._memo: dict[tuple[str, ...], str] = {}
 

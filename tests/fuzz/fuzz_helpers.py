@@ -1,10 +1,10 @@
-"""Helpers for the fuzz tests: run a target at CI size and report what went wrong in one message."""
+"""Helpers for the fuzz tests: run a target at CI size and report what went wrong in one message.
+
+(A plain module, not a conftest: ``from conftest import ...`` would be ambiguous with the suite's own.)"""
 
 from __future__ import annotations
 
 import logging
-
-import pytest
 
 from tools.fuzzing import engine
 
@@ -29,8 +29,3 @@ def explain(r: engine.TargetResult) -> str:
     for f in r.failures:
         lines.append(f"{f.outcome}\n  input: {f.case}\n  {f.detail}")
     return "\n".join(lines)
-
-
-@pytest.fixture
-def ci_run():
-    return run_ci

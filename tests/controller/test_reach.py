@@ -1,0 +1,364 @@
+"""The reach controller on a kinematic arm: convergence on targets given directly, joint limits,
+refusal of unreachable targets, the guard stopping it; and its parts (the arm model, the damped
+least squares with limits, inverse kinematics, the target filter, the configuration checks)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controller.kinematics import CollisionModel, HumanoidKinematics
+from controller.reach import (
+    ARM,
+    ArmLimits,
+    ArmModel,
+    FixedTarget,
+    GraspGeometry,
+    ReachConfig,
+    ReachController,
+    ReachError,
+    ReachOutcome,
+    TargetFilter,
+    dls_solve,
+    grasp_pair_margins,
+    grasp_point_root,
+    solve_ik,
+)
+from controller.safety import CollisionGuard
+from drivers import kinematics as kin
+from drivers.base import LimitError, ManualClock, Reading
+from sim_devices.instance import RobotInstance
+from sim_devices.plant import ServoBank
+
+TORSO = {"torso_pitch": 15.0, "torso_roll": 0.0, "torso_yaw": 0.0}
+READY = {"l_shoulder_pitch": -60.0, "l_shoulder_roll": 90.0, "l_shoulder_yaw": 0.0, "l_elbow": 60.0,
+         "l_wrist_prosup": 0.0, "l_wrist_pitch": 0.0, "l_wrist_yaw": 0.0}
+REACHABLE = [(-0.36, -0.20, 0.05), (-0.36, -0.12, 0.12), (-0.37, -0.19, 0.145)]
+
+
+class FakeArm:
+    """Kinematic servos behind a position-direct interface that checks set points as a driver does."""
+
+    def __init__(self, clock: ManualClock, start: dict[str, float]) -> None:
+        self.clock = clock
+        self.bank = ServoBank()
+        for n in kin.HUMANOID_JOINT_NAMES:
+            lo, hi = kin.HUMANOID_JOINT_LIMITS_DEG[n]
+            self.bank.add_joint(n, start.get(n, 0.0), kin.HUMANOID_MAX_SPEED_DEG_S[n],
+                                kin.HUMANOID_MAX_ACCEL_DEG_S2[n], lo, hi)
+        self._t = clock.now()
+        self._last: dict[str, tuple[float, float]] = {}
+        self.commands = 0
+        self.sent: list[dict[str, float]] = []
+        clock.add_listener(self._tick)
+
+    def _tick(self, t: float) -> None:
+        self.bank.step(t - self._t)
+        self._t = t
+
+    def positions(self, names=None):
+        now = self.clock.now()
+        return {n: Reading(self.bank.joint_position_deg(n), now, 0) for n in kin.HUMANOID_JOINT_NAMES}
+
+    def move_direct(self, targets: dict[str, float]) -> None:
+        now = self.clock.now()
+        for n, v in targets.items():
+            lo, hi = kin.HUMANOID_JOINT_LIMITS_DEG[n]
+            if not lo <= v <= hi:
+                raise LimitError(f"{n}: {v} outside [{lo}, {hi}]")
+            prev = self._last.get(n)
+            ref, dt = (self.bank.joint_position_deg(n), 0.01) if prev is None else (prev[0], max(now - prev[1], 0.01))
+            if abs(v - ref) > kin.HUMANOID_MAX_SPEED_DEG_S[n] * dt * 1.05 + 1e-6:
+                raise LimitError(f"{n}: step {v - ref:+.3f} deg in {dt * 1000:.0f} ms is too fast")
+            self._last[n] = (v, now)
+            self.bank.set_joint_target_deg(n, v)
+        self.commands += 1
+        self.sent.append(dict(targets))
+
+    def joints(self) -> dict[str, float]:
+        return {n: self.bank.joint_position_deg(n) for n in kin.HUMANOID_JOINT_NAMES}
+
+
+def _start(arm_deg=READY) -> dict[str, float]:
+    j = dict(kin.HUMANOID_HOME_DEG)
+    j.update(TORSO)
+    j.update(arm_deg)
+    return j
+
+
+@pytest.fixture
+def rig():
+    clock = ManualClock()
+    arm = FakeArm(clock, _start())
+    return clock, arm, ReachController(arm, arm, clock)
+
+
+# ------------------------------------------------------------------------------------ the arm model
+
+
+def test_arm_model_matches_the_control_kinematics_and_finite_differences():
+    geom = RobotInstance.sample(3).true_humanoid_geometry()
+    am, hk = ArmModel(geom), HumanoidKinematics(geom)
+    rng = np.random.default_rng(0)
+    grasp = GraspGeometry.for_block()
+    for _ in range(5):
+        j = {n: float(rng.uniform(*kin.HUMANOID_JOINT_LIMITS_DEG[n])) for n in kin.HUMANOID_JOINT_NAMES}
+        palm, jac = hk.palm_pose_and_jacobian(j)
+        assert np.allclose(am.palm_pose(j), palm, atol=1e-12)
+        torso, q = am.torso_deg(j), np.array([j[n] for n in ARM])
+        g, nrm, ax, jg, _ = am.task(torso, q, grasp)
+        assert np.allclose(jg[3:], jac[3:], atol=1e-12)
+        assert np.allclose(g, grasp_point_root(palm, grasp), atol=1e-12)
+        h = 1e-6
+        for k in range(7):
+            dq = q.copy()
+            dq[k] += math.degrees(h)
+            g2 = am.task(torso, dq, grasp)[0]
+            assert np.allclose((g2 - g) / h, jg[:3, k], atol=1e-6)
+
+
+def test_grasp_point_sits_half_a_block_above_the_palm_surface():
+    grasp = GraspGeometry.for_block(standoff_m=0.0)
+    g = np.array(grasp.grasp_point_m)
+    n = np.array(grasp.normal)
+    axis = np.array(grasp.axis)
+    last = kin.NOMINAL_HUMANOID.left_arm_links[-1]
+    wrist = np.array([-last.a_m, 0.0, -last.d_m])
+    centre = wrist / 2
+    off = g - centre
+    assert abs(np.dot(n, axis)) < 1e-12
+    assert np.dot(off, n) == pytest.approx(0.015 + 0.02)
+    assert np.dot(off, axis) == pytest.approx(0.035)
+
+
+# ------------------------------------------------------------------------------- least squares
+
+
+def test_dls_solves_the_task_and_keeps_within_bounds():
+    rng = np.random.default_rng(1)
+    jac = rng.normal(size=(6, 7))
+    x_true = rng.normal(size=7) * 0.1
+    task = jac @ x_true
+    w = np.ones(6)
+    free = dls_solve(jac, task, w, np.full(7, -10.0), np.full(7, 10.0), 1e-6)
+    assert np.allclose(jac @ free, task, atol=1e-6)
+    lo, hi = np.full(7, -0.05), np.full(7, 0.05)
+    x = dls_solve(jac, task, w, lo, hi, 1e-3)
+    assert np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12)
+    # the saturated solution is still as good as clipping the free one, or better
+    assert np.linalg.norm(jac @ x - task) <= np.linalg.norm(jac @ np.clip(free, lo, hi) - task) + 1e-9
+
+
+def test_dls_null_space_term_leaves_the_task_alone():
+    rng = np.random.default_rng(2)
+    jac = rng.normal(size=(3, 7))
+    task = rng.normal(size=3)
+    big = np.full(7, 10.0)
+    a = dls_solve(jac, task, np.ones(3), -big, big, 1e-6)
+    b = dls_solve(jac, task, np.ones(3), -big, big, 1e-6, null=rng.normal(size=7))
+    assert np.allclose(jac @ a, jac @ b, atol=1e-6)
+    assert not np.allclose(a, b)
+
+
+def test_ik_reaches_reachable_points_and_refuses_far_ones():
+    base = _start()
+    for p in REACHABLE:
+        r = solve_ik(p, base, restarts=[dict(kin.HUMANOID_HOME_DEG)])
+        assert r.converged, (p, r)
+        lim = ArmLimits.nominal()
+        assert np.all(r.q_deg >= lim.min_deg) and np.all(r.q_deg <= lim.max_deg)
+        j = dict(base)
+        j.update(r.as_dict())
+        g = grasp_point_root(ArmModel().palm_pose(j), GraspGeometry.for_block())
+        assert np.linalg.norm(g - np.array(p)) < 0.002
+    far = solve_ik((-0.70, -0.20, 0.10), base)
+    assert not far.converged and far.position_error_m > 0.05
+
+
+# --------------------------------------------------------------------------------- the controller
+
+
+@pytest.mark.parametrize("p", REACHABLE[:2])
+def test_controller_converges_on_a_given_target(rig, p):
+    clock, arm, ctl = rig
+    res = ctl.reach(FixedTarget(p))
+    assert res.outcome is ReachOutcome.REACHED, res.message
+    # the fake arm moves with the nominal geometry, so the real grasp point is where the model says
+    clock.sleep(0.3)
+    g = grasp_point_root(ArmModel().palm_pose(arm.joints()), ctl.grasp)
+    assert np.linalg.norm(g - np.array(p)) < 0.004
+    n = ArmModel().palm_pose(arm.joints())[:3, :3] @ np.array(ctl.grasp.normal)
+    assert n[2] > math.cos(math.radians(ctl.config.orientation_tolerance_deg))  # the palm faces up
+    assert res.duration_s < ctl.config.timeout_s
+    # the controller's own timings are recorded
+    assert res.tick_ms.size == res.ticks and np.all(res.tick_ms >= 0)
+
+
+def test_controller_keeps_every_command_within_the_joint_limits():
+    clock = ManualClock()
+    arm = FakeArm(clock, _start())
+    nominal = ArmLimits.nominal()
+    # narrow ranges for the elbow and the shoulder roll that the reach would otherwise leave
+    lo, hi = nominal.min_deg.copy(), nominal.max_deg.copy()
+    i_elbow, i_roll = ARM.index("l_elbow"), ARM.index("l_shoulder_roll")
+    lo[i_elbow], hi[i_elbow] = 45.0, 70.0
+    lo[i_roll], hi[i_roll] = 40.0, 95.0
+    limits = ArmLimits(lo, hi, nominal.velocity_deg_s, nominal.acceleration_deg_s2, nominal.jerk_deg_s3)
+    cfg = ReachConfig(feasibility_check=False, timeout_s=4.0)
+    ctl = ReachController(arm, arm, clock, limits=limits, config=cfg)
+    res = ctl.reach(FixedTarget(REACHABLE[0]))
+    assert res.outcome is not ReachOutcome.REACHED  # the narrowed arm cannot get there
+    sent = np.array([[c[n] for n in ARM] for c in arm.sent])
+    assert sent.shape[0] > 50
+    assert np.all(sent >= lo - 1e-9) and np.all(sent <= hi + 1e-9)
+    # the limits were really in the way: a joint came to within the margin of one
+    near = np.minimum(sent - lo, hi - sent).min(axis=0)
+    assert near[i_elbow] < cfg.joint_margin_deg + 0.5 or near[i_roll] < cfg.joint_margin_deg + 0.5
+    # and the stream is smooth: steps never exceed the speed limit (the fake bus would have raised)
+    steps = np.abs(np.diff(sent, axis=0)).max(axis=0)
+    assert np.all(steps <= nominal.velocity_deg_s / cfg.rate_hz * 1.05)
+
+
+def test_controller_refuses_an_unreachable_target_without_moving(rig):
+    clock, arm, ctl = rig
+    before = arm.joints()
+    res = ctl.reach(FixedTarget((-0.75, 0.30, 0.20)))
+    assert res.outcome is ReachOutcome.UNREACHABLE
+    assert "out of the arm's reach" in res.message
+    after = arm.joints()
+    assert max(abs(after[n] - before[n]) for n in ARM) < 1e-9
+
+
+def test_bad_target_is_refused():
+    with pytest.raises(ReachError, match="3 finite"):
+        FixedTarget((0.1, float("nan"), 0.0))
+    with pytest.raises(ReachError, match="3 finite"):
+        FixedTarget((0.1, 0.2))
+
+
+class TripwireGuard(CollisionGuard):
+    """A real guard whose distances drop under every margin after a number of queries."""
+
+    def __init__(self, *args, trip_after: int, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.trip_after = trip_after
+        self.calls = 0
+
+    def distances(self, humanoid_deg, placer_deg):
+        self.calls += 1
+        d = super().distances(humanoid_deg, placer_deg)
+        return d - 1.0 if self.calls > self.trip_after else d
+
+
+def test_controller_stops_when_the_guard_fires():
+    clock = ManualClock()
+    arm = FakeArm(clock, _start())
+    model = CollisionModel.from_layout()
+    guard = TripwireGuard(model, margin_m=0.03, pair_margins={("hand", "block"): None,
+                                                             ("hand", "placer_gripper"): None,
+                                                             ("forearm", "block"): None}, trip_after=40)
+    park = dict(kin.KATANA_PARK_DEG)
+    ctl = ReachController(arm, arm, clock, guards=guard, placer=lambda: park)
+    res = ctl.reach(FixedTarget(REACHABLE[0]))
+    assert res.outcome is ReachOutcome.GUARD_STOP
+    assert res.guard is not None and res.guard.stop
+    n_cmd = arm.commands
+    clock.sleep(1.0)
+    assert arm.commands == n_cmd  # nothing more is sent after the stop and the brake
+    assert all(abs(arm.bank.joint_velocity_deg_s(n)) < 1e-6 for n in ARM)  # braked to rest
+    # the guard's own stop counter saw it
+    assert guard.stats.stops >= 1
+
+
+def test_controller_needs_a_placer_reading_with_a_guard_and_a_streaming_bus():
+    clock = ManualClock()
+    arm = FakeArm(clock, _start())
+    guard = CollisionGuard(CollisionModel.from_layout())
+    with pytest.raises(ReachError, match="placer"):
+        ReachController(arm, arm, clock, guards=guard)
+
+    class NoStream:
+        def move_to(self, targets):
+            pass
+
+    with pytest.raises(ReachError, match="move_direct"):
+        ReachController(arm, NoStream(), clock)
+
+
+def test_retrace_goes_back_the_way_it_came(rig):
+    clock, arm, ctl = rig
+    start = arm.joints()
+    res = ctl.reach(FixedTarget(REACHABLE[1]))
+    assert res.reached
+    assert ctl.retrace()
+    clock.sleep(0.5)
+    end = arm.joints()
+    assert max(abs(end[n] - start[n]) for n in ARM) < 0.05
+
+
+@pytest.mark.parametrize("field,value", [("rate_hz", 0.0), ("tolerance_m", -1.0), ("velocity_scale", 1.5),
+                                         ("steady_frames", 0), ("approach_speed_m_s", float("inf"))])
+def test_bad_config_is_refused_naming_the_field(field, value):
+    with pytest.raises(ReachError, match=field if field != "velocity_scale" else "velocity_scale"):
+        ReachConfig(**{field: value}).validate()
+
+
+def test_bad_preferred_posture_is_refused():
+    with pytest.raises(ReachError, match="preferred_deg"):
+        ReachConfig(preferred_deg={"neck_pitch": 0.0}).validate()
+
+
+# ----------------------------------------------------------------------------------- the filter
+
+
+def test_filter_rejects_an_outlier_and_follows_a_real_jump():
+    f = TargetFilter(window=5, gate_m=0.03, reset_after=3)
+    rng = np.random.default_rng(0)
+    p = np.array([-0.35, -0.2, 0.05])
+    t = 0.0
+    for _ in range(10):
+        f.update(p + rng.normal(0, 0.001, 3), t)
+        t += 0.1
+    assert f.steady
+    assert not f.update(p + np.array([0.2, 0.0, 0.0]), t)  # one wild estimate is gated out
+    assert np.linalg.norm(f.estimate(t) - p) < 0.003
+    q = p + np.array([0.0, 0.08, 0.0])  # the object really moved
+    for _ in range(4):
+        t += 0.1
+        f.update(q, t)
+    assert np.linalg.norm(f.estimate(t) - q) < 0.01
+
+
+def test_filter_smooths_noise_and_tracks_slow_motion():
+    f = TargetFilter()
+    rng = np.random.default_rng(1)
+    v = np.array([0.0, 0.02, 0.0])  # 2 cm/s
+    p0 = np.array([-0.35, -0.2, 0.05])
+    errs = []
+    for k in range(60):
+        t = 0.1 * k
+        f.update(p0 + v * t + rng.normal(0, 0.002, 3), t)
+        if k > 20:
+            errs.append(np.linalg.norm(f.estimate(t) - (p0 + v * t)))
+    assert np.mean(errs) < 0.002  # better than one raw estimate (3.5 mm rms)
+
+
+def test_filter_config_is_checked():
+    with pytest.raises(ReachError):
+        TargetFilter(window=0)
+    with pytest.raises(ReachError):
+        TargetFilter(alpha=0.0)
+
+
+# ------------------------------------------------------------------------------------ the guard
+
+
+def test_grasp_margins_are_no_larger_than_the_default_and_let_the_hand_under_the_block():
+    base = _start(kin.HUMANOID_HOME_DEG)
+    margins = grasp_pair_margins(CollisionModel.from_layout(), base, samples=6, seed=1)
+    assert set(margins) == {("hand", "block"), ("hand", "placer_gripper"), ("forearm", "block"),
+                            ("forearm", "placer_gripper")}
+    assert all(v <= 0.03 for v in margins.values())
+    assert margins[("hand", "block")] < -0.03  # the model's hand and block overlap at a grasp
