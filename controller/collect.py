@@ -108,6 +108,7 @@ REJECTION_REASONS: tuple[str, ...] = (
 )
 TIME_KEYS = ("moving", "rendering", "bus", "detection", "planning", "io")
 _STALE_RETRIES = 10  # 5 ms waits for a fresh joint reading before a stale one counts as a fault
+_FRESH_RETRIES = 3  # 5 ms waits for joint readings newer than the stereo frame
 
 
 class CollectError(RuntimeError):
@@ -1160,15 +1161,22 @@ class Collector:
             except DeviceError as exc:
                 log.info("no stereo pair: %s", exc)
                 return self._reject("camera_timeout")
+        t_frame = float(pair.left.timestamp)
         with self._timer("bus"):
             try:
                 h1 = self._positions()
+                # a lost broadcast leaves a reading older than the frame: the robot is still, so a
+                # reading a few milliseconds later stands for the frame's time
+                for _ in range(_FRESH_RETRIES):
+                    if min(float(r.timestamp) for r in h1.values()) >= t_frame - 1e-9:
+                        break
+                    self.clock.sleep(0.005)
+                    h1 = self._positions()
             except DeviceError as exc:
                 if _is_stale(exc):
                     return self._reject("encoder_stale")
                 raise
             p1 = self._placer_now()
-        t_frame = float(pair.left.timestamp)
         h_motion = max(abs(float(h1[n].value) - float(h0[n].value)) for n in self.h_names)
         p_motion = max(abs(p1[n] - p0[n]) for n in self.p_names)
         p_err = max(abs(p1[n] - rp.motors_deg[n]) for n in self.p_names)

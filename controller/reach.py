@@ -21,19 +21,21 @@ estimated centre, with the palm facing up under the object:
   gate, alpha-beta tracker), asks the reachability classifier and drives the gaze. Nothing in this
   module knows the true position of anything.
 * **Phases.** ``look`` (hold the arm, keep looking, until the estimate is steady, not an
-  extrapolation, classified reachable and feasible for the nominal arm) -> ``approach`` (to a
-  pre-grasp point behind and below the target) -> ``close`` (slowly in to the target) ->
+  extrapolation, classified reachable and feasible for the nominal arm, its pre-grasp and final
+  poses clear for the guard) -> ``via`` (to a point well behind and below the target) ->
+  ``approach`` (to a pre-grasp point behind and below it) -> ``close`` (slowly in to the target) ->
   ``reached`` when the nominal grasp point stays within tolerance of the estimate; or ``timeout``,
   ``guard_stop`` (the collision guard, on the measured and braking-ahead positions),
   ``unreachable``, ``not_seen``, ``extrapolation``.
 
 Palm-to-block distance (how a reach is scored): the distance between the grasp point (a point fixed
 in the palm frame, see :class:`GraspGeometry`) and the block's centre. The grasp point lies above
-the palm's surface by half the block's size (plus a stand-off, 0 by default), so a grasp point at
-the block's centre means the palm touches the block's bottom face without entering it. Touching
-the block with the palm is the goal; the guard gives that pair (and the hand against the gripper
-right behind the block) margins of their own, sized from the nominal capsules at the grasp, and
-keeps every other pair (the arm against the placer's links, base and the table) at its margin.
+the palm's surface by half the block's size plus a stand-off of 5 mm: a grasp point at the block's
+centre leaves the palm just under the block's bottom face, so the palm touches the block as soon as
+the hand errs a little upward and enters it only by what it errs beyond that. Touching the block
+with the palm is the goal; the guard gives that pair (and the hand against the gripper right behind
+the block) margins of their own, sized from the nominal capsules at the grasp, and keeps every other
+pair (the arm against the placer's links, base and the table) at its margin.
 """
 
 from __future__ import annotations
@@ -48,8 +50,10 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
 
+from calibrationless.features import JOINT_NAMES, feature_vector
+from calibrationless.vision import DetectionStatus
 from controller.gaze import GazeServo
 from controller.kinematics import HUMANOID_OUTLINE
 from drivers.base import Clock, DeviceError
@@ -99,7 +103,7 @@ class GraspGeometry:
         geom: HumanoidGeometry = NOMINAL_HUMANOID,
         block_size_m: float = NOMINAL_KATANA.block_size_m,
         along_m: float = 0.035,
-        standoff_m: float = 0.0,
+        standoff_m: float = 0.005,
         hand_half_thickness_m: float = HUMANOID_OUTLINE["hand_half_m"][1],
     ) -> GraspGeometry:
         """The hand of an iCub-like model (a box from the wrist to just past the palm frame, 3 cm
@@ -108,7 +112,8 @@ class GraspGeometry:
 
         The object's centre sits ``along_m`` from the middle of the hand toward the fingertips
         (so the hand does not reach under whatever holds the object from behind), half the block
-        plus ``standoff_m`` above the palm's surface.
+        plus ``standoff_m`` above the palm's surface: a hand placed exactly leaves the palm that far
+        under the block, and one that errs upward touches it before anything else.
         """
         last = geom.left_arm_links[-1]
         wrist = np.array([-last.a_m, 0.0, -last.d_m])  # wrist centre in the palm frame (last DH link)
@@ -152,7 +157,7 @@ class ReachConfig:
     timeout_s: float = 15.0  # the whole reach, looking included
     look_timeout_s: float = 6.0  # give up if no usable estimate came in this long
     lost_timeout_s: float = 1.5  # after starting, give up when the object is not seen this long
-    approach_speed_m_s: float = 0.25
+    approach_speed_m_s: float = 0.3
     close_speed_m_s: float = 0.08
     position_gain_per_s: float = 4.0
     rotation_gain_per_s: float = 3.0
@@ -175,7 +180,7 @@ class ReachConfig:
     tolerance_m: float = 0.003  # nominal grasp point to the estimate, to call the reach done
     orientation_tolerance_deg: float = 25.0
     orientation_deadband_deg: float = 8.0  # closer than this to the wanted orientation is good enough
-    settle_s: float = 0.2  # within tolerance and nearly still for this long
+    settle_s: float = 0.15  # within tolerance and nearly still for this long
     settle_speed_deg_s: float = 2.0
     steady_frames: int = 3  # consecutive usable estimates needed before starting
     feasibility_check: bool = True  # nominal IK check of the target before starting
@@ -639,7 +644,7 @@ class VisionFrame:
     """The last stereo pair the visual source used (for videos and reports)."""
 
     t_s: float
-    left_bgr: np.ndarray
+    left_bgr: np.ndarray | None  # kept only with ``keep_frames`` (or handed to ``on_frame``)
     left_detection: Any
     right_detection: Any
     measurement_m: np.ndarray | None
@@ -692,8 +697,6 @@ class VisualTarget:
         keep_frames: bool = False,
         on_frame: Callable[[VisionFrame], None] | None = None,
     ) -> None:
-        from calibrationless.features import feature_vector  # noqa: F401  (fail early if missing)
-
         if not (math.isfinite(vision_period_s) and vision_period_s > 0):
             raise ReachError(f"VisualTarget: vision_period_s must be > 0 (got {vision_period_s})")
         self.stereo = stereo
@@ -753,8 +756,6 @@ class VisualTarget:
         return p, extra or not bool(np.all(np.isfinite(p)))
 
     def _process(self, now_s: float, joints_deg: Mapping[str, float]) -> bool:
-        from calibrationless.features import JOINT_NAMES, feature_vector
-
         pair = self.stereo.grab_pair(timeout_s=0.2, not_before_s=self._t_last, latest=True)
         try:
             left_img = pair.left.image
@@ -767,17 +768,17 @@ class VisualTarget:
         dr = self.detector.detect(right_img)
         self.stats.detect_s += time.perf_counter() - t0
         measurement = None
-        centres = (None if dl.status.value == "not_found" else (dl.cx_px, dl.cy_px),
-                   None if dr.status.value == "not_found" else (dr.cx_px, dr.cy_px))
+        # a truncated blob still says which way to look
+        centres = (None if dl.status is DetectionStatus.NOT_FOUND else (dl.cx_px, dl.cy_px),
+                   None if dr.status is DetectionStatus.NOT_FOUND else (dr.cx_px, dr.cy_px))
         if self.gaze is not None:
             self.gaze.update(centres[0], centres[1], joints_deg, now_s)
         if not (dl.found and dr.found):
-            if dl.status.value == "not_found" or dr.status.value == "not_found":
+            if DetectionStatus.NOT_FOUND in (dl.status, dr.status):
                 self.stats.not_seen += 1
-                self._status = "not_seen"
             else:
                 self.stats.truncated += 1
-                self._status = "not_seen"
+            self._status = "not_seen"
         else:
             area = 0.5 * (dl.area_px + dr.area_px)
             med = float(np.median(self._areas)) if len(self._areas) >= 3 else None
@@ -803,8 +804,7 @@ class VisualTarget:
                     self._prob = float(self.reachability.predict_proba(f[None, :])[0])
                 self.stats.localise_s.append(time.thread_time() - t1)
         est = self.filter.estimate(now_s)
-        frame = VisionFrame(now_s, left_img if self.keep_frames else left_img[:0], dl, dr, measurement, est)
-        self.last_frame = frame
+        self.last_frame = VisionFrame(now_s, left_img if self.keep_frames else None, dl, dr, measurement, est)
         if self.on_frame is not None:
             self.on_frame(VisionFrame(now_s, left_img, dl, dr, measurement, est))
         return True
@@ -863,7 +863,6 @@ class Phase(enum.IntEnum):
     VIA = 1  # to a point well behind and below the target, so the hand comes at it from below
     APPROACH = 2  # to the pre-grasp point
     CLOSE = 3
-    DONE = 4
 
 
 @dataclass
@@ -967,6 +966,9 @@ class ReachController:
         self._inp = InputParameter(len(ARM))
         self._out = OutputParameter(len(ARM))
         self._inp.control_interface = ControlInterface.Velocity
+        # each joint follows its own velocity: synchronising the velocity interface gains nothing here
+        # (the least squares re-aims every tick) and can fail to find a common time
+        self._inp.synchronization = Synchronization.No
         self._inp.max_velocity = self._vmax.tolist()
         self._inp.max_acceleration = self._amax.tolist()
         self._inp.max_jerk = self._jmax.tolist()
@@ -1225,6 +1227,7 @@ class ReachController:
         self._start_stream(q_meas)
         q_ref = q_meas.copy()
         v_ref = np.zeros(n_arm)
+        a_ref = np.zeros(n_arm)
         self._placer_cache = None
         self.last_stream = [q_meas.copy()]
         self._recording = True
@@ -1359,11 +1362,12 @@ class ReachController:
                     outcome, message = ReachOutcome.GUARD_STOP, f"guard: {st}"
             if outcome is None or outcome is ReachOutcome.REACHED:
                 self._send(q_new)
-                q_ref, v_ref = q_new, v_new
+                q_ref, v_ref, a_ref = q_new, v_new, np.asarray(inp.current_acceleration, dtype=float)
             else:
                 # the step judged unsafe is not sent; brake from the state last commanded
                 inp.current_position = q_ref.tolist()
                 inp.current_velocity = v_ref.tolist()
+                inp.current_acceleration = a_ref.tolist()
             tick_ms.append(1000.0 * ctrl_s)
             if est.fresh and not fixed_source:
                 vision_ms.append(1000.0 * (ctrl_s + loc_s))
@@ -1403,7 +1407,11 @@ class ReachController:
         inp.target_velocity = [0.0] * len(ARM)
         t0 = self.clock.now()
         for k in range(1, max_ticks + 1):
-            res = self._otg.update(inp, out)
+            try:
+                res = self._otg.update(inp, out)
+            except RuckigError as exc:  # cannot happen with consistent states; hold where it is then
+                log.warning("reach: braking trajectory failed (%s); holding the last set point", exc)
+                return
             q_new = np.clip(np.asarray(out.new_position, dtype=float), self.limits.min_deg + 0.1,
                             self.limits.max_deg - 0.1)
             out.pass_to_input(inp)

@@ -68,9 +68,9 @@ SUCCESS_MM = 10.0
 # learned localiser sees familiar poses), the rest of the body upright.
 REACH_TORSO_DEG = {"torso_pitch": 15.0, "torso_roll": 0.0, "torso_yaw": 0.0}
 
-# The left arm on its own CAN bus (as on the iCub, one bus per limb): addresses and axes of its
-# boards, for a simulated profile that lacks the arm.
-ARM_BUS_ADDRESSES = ((1, 0), (1, 1), (2, 0), (2, 1), (3, 0), (3, 1), (4, 0))
+# The left arm's motor boards (addresses 6 to 9, as in the hardware example profile) on a CAN bus of
+# their own, for a simulated profile that lacks the arm.
+ARM_BUS_ADDRESSES = ((6, 0), (6, 1), (7, 0), (7, 1), (8, 0), (8, 1), (9, 0))
 
 
 class UsageError(ValueError):
@@ -427,7 +427,9 @@ class ReachSession:
         self.clock.sleep(0.05)  # set points still on the bus reach the boards first
         self.world.set_humanoid_pose_deg(self.ready_deg)
         self._recover_placer()
-        self.clock.sleep(0.6)  # the drivers then judge the next set point from the measured position
+        self.clock.sleep(0.05)
+        # a fresh control mode: the driver judges the next set point from the measured position
+        self.arm_bus.set_control_mode(self._position_mode, list(ARM))
         self.arm_bus.set_control_mode(self._direct_mode, list(ARM))
 
     def to_ready(self) -> bool:
@@ -487,7 +489,7 @@ class ReachSession:
             self.wc.stereo, RedBlockDetector(), localiser, reachability=reachability,
             target_filter=TargetFilter(), gaze=gaze,
             head=self.head_bus, vision_period_s=self.vision_period_s,
-            far_vision_period_s=max(0.3, self.vision_period_s), on_frame=on_frame if video is not None else None,
+            far_vision_period_s=max(0.4, self.vision_period_s), on_frame=on_frame if video is not None else None,
         )
         series_t, series_true, series_est = [], [], []
         state = {"k": 0, "moving_started": False, "bad": set(), "palm": False, "table": 0, "events": 0,
@@ -612,7 +614,7 @@ class ReachSession:
         from calibrationless.vision import draw_detection
 
         side = self.external_view()
-        if frame is not None and frame.left_bgr.size:
+        if frame is not None and frame.left_bgr is not None:
             eye = draw_detection(frame.left_bgr, frame.left_detection)
         else:
             eye = np.full((480, 640, 3), 255, dtype=np.uint8)

@@ -307,3 +307,23 @@ def test_best_recipe_on_original_data_short(original_csv):
     assert all(got[a] < 60.0 for a in "xyz"), got
     cov = coverage(mean, std, ds.targets_m[split.test])
     assert all(0.0 <= cov["1sigma"][a] <= cov["2sigma"][a] <= 1.0 for a in "xyz")
+
+
+def test_standardised_training_is_folded_into_the_heads():
+    f, t = _toy_dataset(n=300, seed=5)
+    f[:, 13] = 0.0  # a joint that never moved
+    rec = dataclasses.replace(
+        RECIPES[BEST], ensemble=1, standardize=True, drop_constant_inputs=True, input_noise=0.01, loss="mse",
+        input_transform="scaled21",
+    )
+    (m,) = fit(rec, f[:240], t[:240], AUTHORS_SCRIPT, seed=0, epochs=400)
+    (head,) = m.members[0]
+    np.testing.assert_array_equal(head.weights[0][13], 0.0)
+    moved = f[240:].copy()
+    moved[:, 13] = 7.0  # noise on the still joint changes nothing
+    np.testing.assert_allclose(predict(m, moved)[0], predict(m, f[240:])[0], atol=1e-12)
+    base = mae_mm(np.broadcast_to(t[:240].mean(0), t[240:].shape), t[240:])
+    got = mae_mm(predict(m, f[240:])[0], t[240:])
+    # a wrong fold of the standardisation would put the estimates far off the targets (x and z are
+    # the smooth single-input targets of the toy set; y is a product the short run does not learn)
+    assert all(got[a] < 0.4 * base[a] for a in "xz"), (got, base)

@@ -52,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--unreachable-trials", type=int, default=None, help="placements out of the true arm's "
                         "reach, learned localiser (default 5; --quick 1)")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
-    parser.add_argument("--vision-period", type=float, default=0.12, help="s between stereo pairs near the block")
+    parser.add_argument("--vision-period", type=float, default=0.15, help="s between stereo pairs near the block")
     parser.add_argument("--localisers", default=",".join(KINDS), help="comma-separated subset of " + ", ".join(KINDS))
 
 
@@ -101,7 +101,7 @@ def _model(cache: Path, data: Path, seed: int) -> tuple[Path, dict]:
     return path, info
 
 
-def recall_threshold(prob: np.ndarray, labels: np.ndarray, recall: float = 0.95) -> float:
+def recall_threshold(prob: np.ndarray, labels: np.ndarray, recall: float = 0.98) -> float:
     """The classifier's threshold that keeps ``recall`` of the reachable training samples: a missed
     reachable object is a reach not made, while an unreachable one let through is still refused
     by the controller's own check of the nominal arm."""
