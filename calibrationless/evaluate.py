@@ -191,6 +191,8 @@ def run_experiment(
     rec = resolve_recipe(recipe)
     if keep not in ("best-train", "ensemble"):
         raise ValueError(f"keep must be 'best-train' or 'ensemble', not {keep!r}")
+    if not seeds:
+        raise ValueError("run_experiment: at least one split seed")
     per_mae, per_euc, per_cov = [], [], []
     train_s = 0.0
     chosen: LocaliserModel | None = None
@@ -235,8 +237,10 @@ def run_experiment(
                 "dataset_fingerprint": dataset.fingerprint(),
                 "dataset_source": dataset.source,
             }
-    assert chosen is not None and first_eval is not None
+    if chosen is None or first_eval is None:  # unreachable: seeds is not empty
+        raise RuntimeError("run_experiment: no model trained")
     est = first_eval["_estimate"]
+    saved = {k: v for k, v in first_eval.items() if not k.startswith("_")}
     result = ExperimentResult(
         label=label or rec.name,
         recipe=rec.name,
@@ -254,7 +258,11 @@ def run_experiment(
         truth_m=first_truth,
         pred_m=est.position_m,
         std_m=est.std_m,
-        extra={"epochs": int(epochs if epochs is not None else rec.epochs), "ensemble_members": len(chosen.members)},
+        extra={
+            "epochs": int(epochs if epochs is not None else rec.epochs),
+            "ensemble_members": len(chosen.members),
+            "saved_model_test": saved,  # the model written to the model file, on its test set
+        },
     )
     return result, chosen
 

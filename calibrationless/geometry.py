@@ -145,8 +145,22 @@ class GeometricLocaliser:
             eye_pose(self.geometry, joints_deg, "right"),
         )
 
+    def predict_one(self, features: np.ndarray) -> np.ndarray:
+        """One (21,) vector -> (3,) metres (the control-loop call of the learned runtime)."""
+        x = np.asarray(features, dtype=np.float64)
+        if x.shape != (N_FEATURES,):
+            raise ValueError(f"GeometricLocaliser.predict_one: expected shape ({N_FEATURES},), got {x.shape}")
+        return self.predict(x)[0]
+
+    def extrapolated(self, features: np.ndarray) -> np.ndarray:
+        """(N,) bool: rows the model cannot triangulate (a value not finite). A kinematic model has
+        no training range, so nothing else counts as extrapolation."""
+        f = np.atleast_2d(np.asarray(features, dtype=np.float64))
+        return ~np.all(np.isfinite(f), axis=1)
+
     def predict(self, features: np.ndarray) -> np.ndarray:
-        """(N, 21) raw features -> (N, 3) root-frame positions in metres (NaN where a row is not finite)."""
+        """(N, 21) or (21,) raw features -> (N, 3) root-frame positions in metres (NaN where a row is
+        not finite)."""
         f = np.atleast_2d(np.asarray(features, dtype=np.float64))
         if f.ndim != 2 or f.shape[1] != N_FEATURES:
             raise ValueError(f"GeometricLocaliser.predict: features must be (N, {N_FEATURES}), got {f.shape}")

@@ -108,8 +108,11 @@ def encode_document(kind: str, header: dict, arrays: dict[str, np.ndarray]) -> b
         "header": plain_header,
         "arrays": enc,
     }
-    doc["sha256"] = hashlib.sha256(_canonical(doc)).hexdigest()
-    return (json.dumps(doc, sort_keys=True, indent=1, allow_nan=False) + "\n").encode("utf-8")
+    digest = hashlib.sha256(_canonical(doc)).hexdigest()
+    # written with the header first and the bulky arrays last, for a reader opening the file
+    ordered = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "kind": kind, "sha256": digest,
+               "header": plain_header, "arrays": enc}
+    return (json.dumps(ordered, indent=1, allow_nan=False) + "\n").encode("utf-8")
 
 
 def write_document(path: str | os.PathLike, kind: str, header: dict, arrays: dict[str, np.ndarray]) -> Path:

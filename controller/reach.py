@@ -173,9 +173,12 @@ class ReachConfig:
     pregrasp_back_m: float = 0.05  # pre-grasp: this far back along the hand axis ...
     pregrasp_below_m: float = 0.035  # ... and this far below the target
     pregrasp_tolerance_m: float = 0.012
-    via_back_m: float = 0.08  # the first waypoint: this far back along the hand axis from the target ...
-    via_below_m: float = 0.06  # ... this far below it ...
-    via_min_z_m: float = -0.03  # ... but not lower than this (root z; the table top is 10 cm below root)
+    # The way in: first down beside the workspace (at root y = side_y_m, left of it for the left arm;
+    # None: straight to the next waypoint), then to a point via_below_m under the pre-grasp point (not
+    # lower than via_min_z_m; the table top is 10 cm below root), then to the pre-grasp point.
+    side_y_m: float | None = -0.40
+    via_below_m: float = 0.03
+    via_min_z_m: float = -0.03
     via_tolerance_m: float = 0.03
     tolerance_m: float = 0.003  # nominal grasp point to the estimate, to call the reach done
     orientation_tolerance_deg: float = 25.0
@@ -200,13 +203,15 @@ class ReachConfig:
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ReachError(f"ReachConfig.{name}: must be a finite number > 0 (got {v!r})")
         for name in ("rotation_weight_m", "null_gain_per_s", "joint_margin_deg", "pregrasp_back_m",
-                     "orientation_deadband_deg", "pregrasp_below_m", "settle_s", "settle_speed_deg_s", "via_back_m",
+                     "orientation_deadband_deg", "pregrasp_below_m", "settle_s", "settle_speed_deg_s",
                      "via_below_m", "via_tolerance_m"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise ReachError(f"ReachConfig.{name}: must be a finite number >= 0 (got {v!r})")
         if self.velocity_scale > 1 or self.acceleration_scale > 1:
             raise ReachError("ReachConfig.velocity_scale and acceleration_scale: must be <= 1")
+        if self.side_y_m is not None and not math.isfinite(self.side_y_m):
+            raise ReachError(f"ReachConfig.side_y_m: must be finite or None (got {self.side_y_m!r})")
         if self.steady_frames < 1 or self.guard_every < 1:
             raise ReachError("ReachConfig: steady_frames and guard_every must be >= 1")
         unknown = set(self.preferred_deg) - set(ARM)
@@ -810,13 +815,13 @@ class VisualTarget:
         return True
 
     def set_phase(self, phase: Any) -> None:
-        """The reach's phase: while the hand is on its way (``VIA``, ``APPROACH``) a static estimate
+        """The reach's phase: while the hand is on its way (``SIDE``, ``VIA``, ``APPROACH``) a static estimate
         needs fewer looks, so pairs come every ``far_vision_period_s`` then."""
         self.phase = phase
 
     def poll(self, now_s: float, joints_deg: Mapping[str, float]) -> TargetEstimate:
         fresh = False
-        far = self.phase is not None and getattr(self.phase, "name", "") in ("VIA", "APPROACH")
+        far = self.phase is not None and getattr(self.phase, "name", "") in ("SIDE", "VIA", "APPROACH")
         period = self.far_vision_period_s if far else self.vision_period_s
         if self._t_last is None or now_s - self._t_last >= period - 1e-9:
             try:
@@ -860,9 +865,10 @@ class ReachOutcome(enum.StrEnum):
 
 class Phase(enum.IntEnum):
     LOOK = 0
-    VIA = 1  # to a point well behind and below the target, so the hand comes at it from below
-    APPROACH = 2  # to the pre-grasp point
-    CLOSE = 3
+    SIDE = 1  # down beside the workspace, clear of whatever is in it
+    VIA = 2  # across, under the pre-grasp point, so the hand comes at the object from below
+    APPROACH = 3  # to the pre-grasp point
+    CLOSE = 4
 
 
 @dataclass
@@ -1291,7 +1297,7 @@ class ReachController:
                             ok, why = self.check_target(target, joints)
                     plan_s = time.thread_time() - p0
                     if ok:
-                        phase = Phase.VIA
+                        phase = Phase.SIDE
                         reach_started = now
                         log.info("reach: target (%.3f, %.3f, %.3f) m, approaching", *target)
                     else:
@@ -1321,18 +1327,25 @@ class ReachController:
             # the task -------------------------------------------------------------------------
             qdot = np.zeros(n_arm)
             g_meas = None
-            if phase in (Phase.VIA, Phase.APPROACH, Phase.CLOSE) and target is not None and outcome is None:
+            if phase is not Phase.LOOK and target is not None and outcome is None:
                 a_des = desired_axis(self.kin.frames(torso, q_ref)[5][:3, 3], target)
                 goal = target
-                if phase is Phase.APPROACH:
+                if phase is not Phase.CLOSE:
                     goal = target - cfg.pregrasp_back_m * a_des - cfg.pregrasp_below_m * _UP
-                elif phase is Phase.VIA:
-                    goal = target - cfg.via_back_m * a_des - cfg.via_below_m * _UP
+                if phase in (Phase.SIDE, Phase.VIA):
+                    goal = goal - cfg.via_below_m * _UP
                     goal[2] = max(goal[2], cfg.via_min_z_m)
+                if phase is Phase.SIDE:
+                    if cfg.side_y_m is None or goal[1] <= cfg.side_y_m:
+                        phase = Phase.VIA
+                    else:
+                        goal[1] = cfg.side_y_m
                 speed = cfg.close_speed_m_s if phase is Phase.CLOSE else cfg.approach_speed_m_s
                 qdot = self._cartesian_qdot(torso, q_ref, goal, a_des, speed)
                 g_meas, n_m, a_m, _, _ = self.kin.task(torso, q_meas, self.grasp)
-                if phase is Phase.VIA and float(np.linalg.norm(goal - g_meas)) < cfg.via_tolerance_m:
+                if phase is Phase.SIDE and float(np.linalg.norm(goal - g_meas)) < 1.5 * cfg.via_tolerance_m:
+                    phase = Phase.VIA
+                elif phase is Phase.VIA and float(np.linalg.norm(goal - g_meas)) < cfg.via_tolerance_m:
                     phase = Phase.APPROACH
                 elif phase is Phase.APPROACH and float(np.linalg.norm(goal - g_meas)) < cfg.pregrasp_tolerance_m:
                     phase = Phase.CLOSE

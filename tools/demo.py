@@ -5,13 +5,16 @@
 With ``--data`` (the authors' original CSV, or any dataset folder) it reproduces the paper's
 experiment: the paper's recipe on the random split (10 runs) and on the reference-point split, the
 best recipe on both splits (3 training seeds each), the hidden-layer sweep of Fig. 4 and the reachability
-classifier; one report with Table III beside the paper, Fig. 4, 5 and 7. Without ``--data`` the
-demo runs on a simulated collection, when the toolkit has one.
+classifier; one report with Table III beside the paper, Fig. 4, 5 and 7. Without ``--data`` it
+runs the simulated pipeline: ``collect-rp --devices sim`` (training and test collections at
+different reference points), ``train-localiser`` with the best recipe, ``evaluate-localiser`` on
+the unseen reference points, and ``reach-demo`` with the learned localiser.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 import time
@@ -118,6 +121,64 @@ def run_original_experiment(data: Path, out: Path, *, quick: bool = False, reach
     )
 
 
+# The simulated pipeline: a training collection, a test collection at other reference points (another
+# placement seed), the best recipe, and a few reach trials, on one robot instance.
+SIM_TRAIN_SAMPLES = 1000
+SIM_TEST_SAMPLES = 200
+SIM_REACH_TRIALS = 5
+SIM_INSTANCE_SEED = 0
+
+
+def _run_step(name: str, main_fn, argv: list[str]) -> None:
+    log.info("%s %s", name, " ".join(argv))
+    code = main_fn(argv)
+    if code:
+        raise RuntimeError(f"{name} exited with {code}")
+
+
+def _collect(out: Path, samples: int, seed: int, quick: bool) -> Path:
+    from tools import collect_rp
+
+    argv = ["--devices", "sim", "--samples", str(samples), "--seed", str(seed), "--instance-seed",
+            str(SIM_INSTANCE_SEED), "--out", str(out), "--parallel-render", "--quiet"]
+    if (out / "samples.csv").is_file():
+        argv.append("--resume")  # a rerun continues (or finds complete) what an earlier one stored
+    _run_step("collect-rp", collect_rp.main, argv)
+    return out
+
+
+def run_sim_pipeline(out: Path, *, quick: bool = False) -> Path:
+    """Collect through the simulated devices, train the best recipe, evaluate it on unseen reference
+    points, then reach for the block with it; returns the folder holding the reports."""
+    from tools import evaluate_localiser, reach_demo, train_localiser
+
+    out.mkdir(parents=True, exist_ok=True)
+    train_n, test_n, trials = (120, 40, 2) if quick else (SIM_TRAIN_SAMPLES, SIM_TEST_SAMPLES, SIM_REACH_TRIALS)
+    t0 = time.perf_counter()
+    train_data = _collect(out / "collected-train", train_n, 0, quick)
+    test_data = _collect(out / "collected-test", test_n, 1, quick)
+    print(f"collected {train_n} + {test_n} samples through the drivers ({time.perf_counter() - t0:.0f} s)", flush=True)
+
+    t0 = time.perf_counter()
+    _run_step("train-localiser", train_localiser.main,
+              [str(train_data), "--recipe", "best", "--split", "rp", "--seed", "0", "--out", str(out / "model"),
+               "--scaling", "meta", "--no-progress"] + (["--epochs", "100"] if quick else []))
+    print(f"trained the best recipe ({time.perf_counter() - t0:.0f} s)", flush=True)
+    model = out / "model" / "model.json"
+    _run_step("evaluate-localiser", evaluate_localiser.main, [str(model), str(test_data), "--out", str(out / "eval")])
+    metrics = json.loads((out / "eval" / "metrics.json").read_text())
+    mae = metrics.get("mae_mm", {})
+    if mae:
+        print(f"unseen reference points: MAE X {mae['x']:.1f}  Y {mae['y']:.1f}  Z {mae['z']:.1f} mm", flush=True)
+
+    t0 = time.perf_counter()
+    _run_step("reach-demo", reach_demo.main,
+              ["--devices", "sim", "--model", str(model), "--trials", str(trials), "--seed", str(SIM_INSTANCE_SEED),
+               "--out", str(out / "reach")])
+    print(f"reach demo: {trials} trials ({time.perf_counter() - t0:.0f} s)", flush=True)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     init_logging()
     p = argparse.ArgumentParser(prog="demo", description=__doc__.splitlines()[0])
@@ -136,10 +197,10 @@ def main(argv: list[str] | None = None) -> int:
             report = run_original_experiment(args.data, args.out, quick=args.quick, reach_centre=centre,
                                              progress=sys.stderr.isatty())
         else:
-            print("demo: needs --data PATH (make demo DATA=path/to/thingtolearn.csv, the authors' iCub + Katana "
-                  "dataset) until the simulated collection (collect-rp) is available", file=sys.stderr)
-            return 2
-    except (DatasetError, ModelFileError, ValueError, OSError) as exc:
+            report = run_sim_pipeline(args.out, quick=args.quick)
+            print(f"reports: {report / 'model' / 'report.md'}, {report / 'eval'}, {report / 'reach' / 'report.md'}")
+            return 0
+    except (DatasetError, ModelFileError, ValueError, OSError, RuntimeError) as exc:
         print(f"demo: {exc}", file=sys.stderr)
         return 2
     print(f"report: {report}")

@@ -58,8 +58,15 @@ def robot_identity(dataset) -> dict:
         ident["profile"] = meta["profile"]
     if "instance_seed" in meta:
         ident["instance_seed"] = meta["instance_seed"]
-    if isinstance(meta.get("robot_instance"), dict):
-        blob = json.dumps(meta["robot_instance"], sort_keys=True).encode()
+    instance = meta.get("robot_instance")
+    if isinstance(instance, dict) and "file" in instance and dataset.source:
+        # a collection stores the instance beside its samples and names the file in meta.json
+        if "seed" in instance:
+            ident.setdefault("instance_seed", instance["seed"])
+        path = Path(dataset.source) / str(instance["file"])
+        instance = json.loads(path.read_text()) if path.is_file() else None
+    if isinstance(instance, dict):
+        blob = json.dumps(instance, sort_keys=True).encode()
         ident["instance_fingerprint"] = hashlib.sha256(blob).hexdigest()[:16]
     return ident
 
@@ -87,9 +94,11 @@ def parse_centre(text: str) -> tuple[float, float, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from calibrationless.train import BEST, RECIPES  # numpy only at import
+
     p = argparse.ArgumentParser(prog="train-localiser", description=__doc__.splitlines()[0])
     p.add_argument("data", type=Path, help="dataset folder or original-layout CSV")
-    p.add_argument("--recipe", default="best", help="paper, paper-sigmoid-out, best, or another recipe name")
+    p.add_argument("--recipe", default="best", help=f"best (= {BEST}), {', '.join(RECIPES)} (default best)")
     p.add_argument("--split", default="random", choices=("random", "rp"), help="random (by sample) or rp (whole RPs)")
     p.add_argument("--runs", type=int, default=1, help="training runs per split seed (default 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the split and the training (default 0)")

@@ -177,3 +177,14 @@ def test_cli_demo_without_data_says_what_it_needs(tmp_path):
     assert res.returncode != 0
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "--data" in lines[0]
+
+
+def test_cli_keep_ensemble_merges_the_runs(folder, tmp_path):
+    out = tmp_path / "ens"
+    assert _main("tools.train_localiser", [folder, "--recipe", "paper", "--runs", "3", "--epochs", "2",
+                                           "--keep", "ensemble", "--out", out, "--no-report"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["saved_members"] == 3
+    assert "coverage_1sigma" in m["saved_model_test"]
+    loc = Localiser.load(out / "model.json")
+    assert loc.is_ensemble and loc.n_members == 3

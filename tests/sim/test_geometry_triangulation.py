@@ -136,6 +136,13 @@ def test_bad_shapes_raise() -> None:
 
 def test_same_interface_for_a_single_row(instance, scene) -> None:
     feats, pts = scene
-    est = _oracle(instance).predict(feats[0])
+    loc = _oracle(instance)
+    est = loc.predict(feats[0])
     assert est.shape == (1, 3)
     np.testing.assert_allclose(est[0], pts[0], atol=1e-6)
+    np.testing.assert_allclose(loc.predict_one(feats[0]), pts[0], atol=1e-6)
+    bad = feats[:2].copy()
+    bad[1, 3] = np.nan
+    assert loc.extrapolated(bad).tolist() == [False, True]
+    with pytest.raises(ValueError, match="expected shape"):
+        loc.predict_one(feats[:2])

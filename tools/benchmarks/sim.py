@@ -37,10 +37,12 @@ from calibrationless.dataset import Dataset, DatasetError, load_folder
 from calibrationless.features import AXES, ScalingLimits
 from calibrationless.geometry import GeometricLocaliser
 from calibrationless.runtime import Localiser
+from calibrationless.vision import RedBlockDetector
 from drivers import kinematics as kin
 from sim_devices.instance import RobotInstance
-from sim_devices.render import RenderError, measure_render_pair_ms
+from sim_devices.render import RenderError, StereoRenderer, measure_render_pair_ms
 from sim_devices.sampler import SamplerConfig, run_sampler
+from sim_devices.world import World
 
 NAME = "sim"
 HELP = "simulated robot: learned localiser vs oracle and nominal triangulation, learning curves, render speed"
@@ -123,6 +125,22 @@ def measure_renderers(pairs: int, seed: int) -> dict[str, dict]:
             best = min(runs, key=lambda r: r["median_ms"])
             out[renderer] = {"best": best, "runs": runs}
     return out
+
+
+def measure_detect_ms(renderer: str, seed: int, repeats: int = 50) -> dict[str, float]:
+    """Time of the red-block detector on one rendered 640x480 image of each eye (median of repeats)."""
+    with World(RobotInstance.sample(seed)) as world, StereoRenderer(world, renderer=renderer, seed=seed) as r:
+        world.place_block_root((-0.36, -0.08, 0.04))
+        world.set_humanoid_pose_deg({"neck_pitch": -25.0, "eyes_tilt": -18.0, "eyes_vergence": 12.0})
+        pair = r.render_pair()
+    det = RedBlockDetector()
+    times = []
+    for _ in range(repeats):
+        for eye in ("left", "right"):
+            t0 = time.perf_counter()
+            d = det.detect(pair[eye])
+            times.append((time.perf_counter() - t0) * 1000.0)
+    return {"median_ms": float(np.median(times)), "p90_ms": float(np.percentile(times, 90)), "status": d.status.value}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -236,6 +254,7 @@ def run(args: argparse.Namespace) -> dict:
         "render_pair_ms": {r: t["best"]["median_ms"] for r, t in timings.items()},
         "render_pair_cpu_ms": {r: t["best"]["cpu_ms"] for r, t in timings.items()},
         "render_detail": timings,
+        "detect_ms": measure_detect_ms(renderer, seed),
         "dataset_seconds": data_s,
     }
     recipes = {"paper": (train.resolve_recipe("paper"), paper_runs), "best": (train.resolve_recipe("best"),
@@ -266,6 +285,7 @@ def _print_table(result: dict, sizes: tuple[int, ...], keys: list[str]) -> None:
         b = result["render_detail"][r]["best"]
         print(f"render pair {r:5s}: {ms:6.1f} ms median (parallel={b['parallel']}, cpu {b['cpu_ms']:.1f} ms), "
               f"goal <= {GOAL_RENDER_MS[r]:g} ms")
+    print(f"detector: {result['detect_ms']['median_ms']:.2f} ms per 640x480 image (median)")
     g = result["goals"]
     ratio = " ".join(f"{a} {v:.2f}" for a, v in g["oracle_ratio"].items())
     factor = " ".join(f"{a} {v:.1f}" for a, v in g["nominal_factor"].items())
@@ -286,4 +306,5 @@ def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
               f">= {GOAL_NOMINAL_FACTOR:g}x best") for a in AXES]
     rows += [(f"sim render pair {r} ms", ms, None, f"<= {GOAL_RENDER_MS[r]:g} ms")
              for r, ms in result["render_pair_ms"].items()]
+    rows.append(("sim red-block detection ms per image", result["detect_ms"]["median_ms"], None, "a few ms"))
     return rows
