@@ -79,9 +79,6 @@ class Recipe:
     standardize: bool = False  # torch engine: train on standardised inputs/targets, folded back into the heads
     input_noise: float = 0.0  # torch engine: std of Gaussian noise on standardised inputs while training
     drop_constant_inputs: bool = False  # torch engine: pin the weights of inputs that never vary to zero
-    # torch engine, > 0: a tanh output squashed onto the training targets' range widened by this
-    # fraction on each side, then a fixed linear layer; bounds the estimate for inputs unlike any seen
-    bounded_output: float = 0.0
     notes: str = ""
 
     def to_dict(self) -> dict:
@@ -376,11 +373,6 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
     torch.manual_seed(seed)
     sizes = [d, *recipe.hidden, n_out]
     acts = [recipe.activation] * len(recipe.hidden) + [recipe.output_activation]
-    bounded = recipe.bounded_output > 0
-    if bounded:
-        if recipe.output_activation != "linear":
-            raise ValueError(f"recipe {recipe.name}: bounded_output needs output_activation 'linear'")
-        acts[-1] = "tanh"
     # Standardising inputs and targets (statistics of this training set) conditions the problem and
     # makes one weight decay fit every input; the affine maps are folded into the first and last
     # layers afterwards, so the heads read the transform's output and write the target scaling.
@@ -395,10 +387,6 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
         x_mu[flat], x_sd[flat] = 0.0, 1.0
         if recipe.output_activation == "linear":
             t_mu, t_sd = T.mean(axis=0), np.maximum(T.std(axis=0), 1e-6)
-    if bounded:
-        lo, hi = T.min(axis=0), T.max(axis=0)
-        t_mu = 0.5 * (lo + hi)
-        t_sd = np.maximum(0.5 * (hi - lo) * (1.0 + 2.0 * recipe.bounded_output), 1e-6)
     # float32 is twice as fast here and ample for training; the heads are handed over as float64
     dtype = torch.float32
     net = BatchedMLP(n_nets, sizes, acts, init=recipe.init, seed=seed, dtype=dtype)
@@ -466,14 +454,8 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
         gain = keep / x_sd
         h.biases[0] = h.biases[0] - (x_mu * gain) @ h.weights[0]
         h.weights[0] = h.weights[0] * gain[:, None]
-        if bounded:
-            # tanh in (-1, 1) -> the widened target range, as a last fixed linear layer
-            h.weights.append(np.diag(t_sd[cols]))
-            h.biases.append(t_mu[cols].copy())
-            h.activations.append("linear")
-        else:
-            h.weights[-1] = h.weights[-1] * t_sd[cols][None, :]
-            h.biases[-1] = h.biases[-1] * t_sd[cols] + t_mu[cols]
+        h.weights[-1] = h.weights[-1] * t_sd[cols][None, :]
+        h.biases[-1] = h.biases[-1] * t_sd[cols] + t_mu[cols]
     for m in range(n_models):
         mem = []
         for e in range(recipe.ensemble):

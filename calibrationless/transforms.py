@@ -12,6 +12,12 @@ itself from few reference points:
 - ``stereo``: ``scaled21`` plus the stereo disparity of the object's centre, horizontal and vertical
   (left minus right, in quarter half-images: 80 px and 60 px per unit). Depth lives in that small
   difference of two large numbers; handing it over saves the network from cancelling them itself.
+- ``stereo_edge``: ``stereo`` computed from centres corrected for boxes cut by the image border,
+  plus how much each box was cut. About a sixth of the authors' samples have a box touching a
+  border; its centre then sits up to half a box inwards of the object's, which through the
+  disparity costs centimetres of depth. The edge away from the border is still the object's edge,
+  and the other eye's box (the larger of the two) gives the object's size: the corrected centre is
+  that edge plus or minus half the larger width (height). Boxes cut on both sides stay as they are.
 - ``gaze``: per eye, the horizontal and vertical image offsets of the object from the image centre
   (x and y, [-1, 1] over the half image) next to the angles that turn the eyes (version, tilt, neck
   pitch, torso yaw/roll/pitch, scaled by their limits); the stereo disparity (left minus right centre
@@ -108,6 +114,70 @@ def stereo(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
     return np.concatenate([scaling.scale_features(f), np.stack(_disparity_columns(f), axis=1)], axis=1)
 
 
+_EDGE_MARGIN_PX = 2.0  # a box edge this close to the image border counts as cut by it
+_N_EDGE = len(FEATURE_NAMES) + 2 + 4
+
+
+def _edge_fix_1d(c: float, lo: float, size: float, ref: float, limit: float) -> float:
+    """One centre coordinate: box [lo, lo + size] in an image [0, limit], object size ``ref``."""
+    cut_lo = lo <= _EDGE_MARGIN_PX
+    cut_hi = lo + size >= limit - _EDGE_MARGIN_PX
+    if cut_lo and not cut_hi:
+        return lo + size - 0.5 * ref
+    if cut_hi and not cut_lo:
+        return lo + 0.5 * ref
+    return c
+
+
+def _stereo_edge_row(f: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
+    # a single estimate (a control loop): plain floats are several times faster than array ops here
+    v = f.tolist()
+    out = np.empty(_N_EDGE)
+    fixed = list(v)
+    tail = []
+    for b, o in ((0, 6), (6, 0)):
+        cx, cy, x, y, w, h = v[b : b + 6]
+        w_ref = max(w, v[o + 4])
+        h_ref = max(h, v[o + 5])
+        fixed[b] = _edge_fix_1d(cx, x, w, w_ref, IMAGE_WIDTH_PX)
+        fixed[b + 1] = _edge_fix_1d(cy, y, h, h_ref, IMAGE_HEIGHT_PX)
+        tail.append((w_ref - w) / (IMAGE_WIDTH_PX / 8.0))
+        tail.append((h_ref - h) / (IMAGE_HEIGHT_PX / 8.0))
+    n = len(FEATURE_NAMES)
+    out[:n] = scaling.scale_features(np.asarray(fixed))
+    out[n] = (fixed[0] - fixed[6]) / (IMAGE_WIDTH_PX / 2.0) * 4.0
+    out[n + 1] = (fixed[1] - fixed[7]) / (IMAGE_HEIGHT_PX / 2.0) * 4.0
+    out[n + 2 :] = tail
+    return out
+
+
+def stereo_edge(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
+    f = _check(features_raw)
+    if f.shape[0] == 1:
+        return _stereo_edge_row(f[0], scaling)[None, :]
+    n_rows = f.shape[0]
+    boxes = f[:, :12].reshape(n_rows, 2, 6)  # (rows, eye, [cx, cy, x, y, w, h])
+    x, y, w, h = boxes[:, :, 2], boxes[:, :, 3], boxes[:, :, 4], boxes[:, :, 5]
+    w_ref = np.maximum(w, w[:, ::-1])  # the other eye's box may show the whole object
+    h_ref = np.maximum(h, h[:, ::-1])
+    fixed = f.copy()
+    centres = fixed[:, :12].reshape(n_rows, 2, 6)
+    for lo, size, ref, limit, k in ((x, w, w_ref, IMAGE_WIDTH_PX, 0), (y, h, h_ref, IMAGE_HEIGHT_PX, 1)):
+        cut_lo = lo <= _EDGE_MARGIN_PX
+        cut_hi = lo + size >= limit - _EDGE_MARGIN_PX
+        c = centres[:, :, k]
+        np.copyto(c, lo + size - 0.5 * ref, where=cut_lo & ~cut_hi)
+        np.copyto(c, lo + 0.5 * ref, where=cut_hi & ~cut_lo)
+    n = len(FEATURE_NAMES)
+    out = np.empty((n_rows, _N_EDGE))
+    out[:, :n] = scaling.scale_features(fixed)
+    out[:, n : n + 2] = np.stack(_disparity_columns(fixed), axis=1)
+    missing = out[:, n + 2 :].reshape(n_rows, 2, 2)
+    missing[:, :, 0] = (w_ref - w) / (IMAGE_WIDTH_PX / 8.0)
+    missing[:, :, 1] = (h_ref - h) / (IMAGE_HEIGHT_PX / 8.0)
+    return out
+
+
 def gaze(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
     f = _check(features_raw)
     return np.stack(_gaze_columns(f, scaling), axis=1)
@@ -134,6 +204,7 @@ def gaze_sum(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
 INPUT_TRANSFORMS: dict[str, Callable[[np.ndarray, ScalingLimits], np.ndarray]] = {
     "scaled21": scaled21,
     "stereo": stereo,
+    "stereo_edge": stereo_edge,
     "gaze": gaze,
     "gaze_sum": gaze_sum,
 }

@@ -497,11 +497,20 @@ def plan_stop(
     inp.max_velocity = limits.max_velocity_deg_s.tolist()
     inp.max_acceleration = limits.max_acceleration_deg_s2.tolist()
     inp.max_jerk = limits.max_jerk_deg_s3.tolist()
-    traj = _run_ruckig(inp, n, label, limits.names)
+    try:
+        traj = _run_ruckig(inp, n, label, limits.names)
+    except TrajectoryError:
+        # ruckig's velocity interface can fail to time-synchronise many joints ("step 2 ... t sync");
+        # a brake need not be synchronised, so fall back to each joint braking on its own.
+        inp.synchronization = Synchronization.No
+        traj = _run_ruckig(inp, n, label, limits.names)
     move = PlannedMove(limits, pos, pos.copy(), float(traj.duration), "stop", label, traj, None)
     end = move.end_deg
     move.target_deg = end
-    lo, hi = move.position_extrema_deg()
+    # ruckig's position_extrema is unreliable for velocity-interface brakes (it reports 0 for a joint
+    # at rest away from 0); sampled positions are exact enough for a warning
+    path = move.positions_at(np.linspace(0.0, move.duration_s, 64))
+    lo, hi = path.min(axis=0), path.max(axis=0)
     out = np.flatnonzero((lo < np.minimum(limits.min_deg, pos)) | (hi > np.maximum(limits.max_deg, pos)))
     if out.size:
         i = int(out[0])

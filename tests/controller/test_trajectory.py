@@ -336,3 +336,28 @@ def test_runner_bad_arguments():
     move = plan(limits5(), np.zeros(5), np.ones(5))
     with pytest.raises(TrajectoryError, match="2 moves for 1 sinks"):
         runner.run([move, move], [lambda sp: None])
+
+
+def test_a_brake_that_ruckig_cannot_time_synchronise_still_brakes():
+    """A 16-joint state met during collection, for which ruckig's velocity interface fails to
+    synchronise the joints: the stop falls back to unsynchronised braking, within the limits."""
+    from drivers import kinematics as kin
+    from drivers.profile import load_profile
+
+    names = [
+        "neck_pitch", "neck_roll", "neck_yaw", "eyes_tilt", "eyes_version", "eyes_vergence",
+        "torso_yaw", "torso_roll", "torso_pitch", *kin.ARM_JOINT_NAMES,
+    ]
+    lim = MotionLimits.from_profile(load_profile("sim").limits, names).scaled(0.9)
+    pos = [-25.73944449935272, 0, 1.365328643476007, -22.63256120044386, -0.6174503326502121, 10.62508576303663,
+           -17.00746317629374, -7.584900363354905, 3.256607264980346, -60.0001815046891, 90.00002037922459, 0,
+           60.0001815046891, 0, 0, 0]
+    vel = [5.322138669562333, 0, -8.322351658672234, 10.44268907662091, -0.9335976937740273, -2.915344174667883,
+           -2.08058791466806, 1.998472087157815, -2.080587914668066, 0.002999252550288536, -0.0003324624993277297,
+           0, -0.002999252550288536, 0, 0, 0]
+    acc = [-40.71130853514068, 0, 269.8220382216114, -1.289966749327643, 0, 0, 67.45550955540287,
+           -48.50360649713922, 67.45550955540298, 0, 0, 0, 0, 0, 0, 0]
+    move = plan_stop(pos, vel, acc, lim)
+    end_pos, end_vel, _ = move.at_time(move.duration_s)
+    assert np.allclose(end_vel, 0.0, atol=1e-6)
+    assert np.all(np.abs(np.asarray(end_pos) - np.asarray(pos)) < 5.0)
