@@ -223,6 +223,14 @@ def _online_core(
         e_col = e[:, None]
     te = np.empty_like(T)
 
+    # A momentum entry whose gradient is exactly zero (a saturated unit, a zero input) decays by
+    # `momentum` every step and soon passes through the subnormal range, where every arithmetic
+    # operation on it is many times slower. Entries below 1e-200 are set to zero every 64 steps:
+    # from there they cannot reach the subnormals (1e-308) before the next check, and at that size
+    # they no longer change any weight (|w| >> 1e-184), so the trained weights are the same.
+    mv_abs = np.empty_like(mv)
+    mv_tiny = np.empty(mv.shape, dtype=bool)
+
     # dger must update the momentum buffer in place (it does for a Fortran-ordered float64 array)
     probe = dger(0.0, s, xa[0], a=mv_w1_t, overwrite_a=1)
     if not np.shares_memory(probe, mv):
@@ -269,6 +277,10 @@ def _online_core(
             np.add(mv_w2, tmp, out=mv_w2)
             np.add(mv_b2, e, out=mv_b2)
             np.add(params, mv, out=params)
+            if t & 63 == 63:
+                np.abs(mv, out=mv_abs)
+                np.less(mv_abs, 1e-200, out=mv_tiny)
+                np.copyto(mv, 0.0, where=mv_tiny)
         if not np.all(np.isfinite(params[:: max(1, params.size // 64)])):
             raise FloatingPointError("online backprop diverged (non-finite weights)")
 
@@ -276,6 +288,53 @@ def _online_core(
     for j in range(n_nets):
         sl = slice(starts[j], starts[j] + hs[j])
         out.append((W1[:d, sl].copy(), W1[d, sl].copy(), W2[sl].copy()[:, None], b2[j : j + 1].copy()))
+    return out
+
+
+# Hidden units per engine call. Up to here one step's rank-1 update stays a single-threaded BLAS
+# call of a few microseconds; far above it (4650 units, the whole hidden-size sweep) BLAS hands
+# the update to its thread pool and a step cost milliseconds on a busy machine. More networks are
+# trained in consecutive calls; each call replays the same per-epoch sample orders (a fresh order
+# stream from the seed), so a network's weights do not depend on how the calls are cut.
+_CHUNK_UNITS = 320
+
+
+def _online_chunked(
+    X: np.ndarray,
+    T: np.ndarray,
+    hidden_sizes: Sequence[int],
+    init_params: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+    output_sigmoid: bool,
+    seed: int,
+    epochs: int,
+    lr: float,
+    momentum: float,
+    progress: bool = False,
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    chunks: list[list[int]] = [[]]
+    units = 0
+    for j, h in enumerate(hidden_sizes):
+        if chunks[-1] and units + h > _CHUNK_UNITS:
+            chunks.append([])
+            units = 0
+        chunks[-1].append(j)
+        units += h
+    out: list = [None] * len(hidden_sizes)
+    for idx in chunks:
+        trained = _online_core(
+            X,
+            T[:, idx],
+            [hidden_sizes[j] for j in idx],
+            [init_params[j] for j in idx],
+            output_sigmoid=output_sigmoid,
+            order_rng=_order_rng(seed),
+            epochs=epochs,
+            lr=lr,
+            momentum=momentum,
+            progress=progress,
+        )
+        for j, p in zip(idx, trained, strict=True):
+            out[j] = p
     return out
 
 
@@ -326,13 +385,13 @@ def train_online_backprop(
         for c in range(k):
             inits.append(_pybrain_init(_net_rng(seed, r, c), d, hidden, init))
             cols.append(c)
-    trained = _online_core(
+    trained = _online_chunked(
         X,
         Y[:, cols],
         [hidden] * len(cols),
         inits,
         output_sigmoid=output_activation == "sigmoid",
-        order_rng=_order_rng(seed),
+        seed=seed,
         epochs=epochs,
         lr=lr,
         momentum=momentum,
@@ -641,8 +700,8 @@ def hidden_sweep(
 ) -> dict:
     """The paper's Fig. 4: test MAE (mm) on one axis against the hidden-layer size.
 
-    All ``len(sizes) * runs`` networks train together in one online-backprop call (paper's rule,
-    lr 0.35, momentum 0.1, PyBrain init). ``split`` is a ``calibrationless.dataset.Split``.
+    All ``len(sizes) * runs`` networks train side by side in a few online-backprop calls (paper's
+    rule, lr 0.35, momentum 0.1, PyBrain init), every one seeing the same sample orders. ``split`` is a ``calibrationless.dataset.Split``.
     """
     f, t = _check_xy(features_raw, targets_m)
     sizes = [int(s) for s in sizes]
@@ -660,13 +719,13 @@ def hidden_sweep(
             hs.append(s)
             inits.append(_pybrain_init(_net_rng(seed, r, 1000 + s), d, s, "pybrain"))
     t0 = time.perf_counter()
-    trained = _online_core(
+    trained = _online_chunked(
         X[tr],
         np.repeat(T[tr, axis : axis + 1], len(hs), axis=1),
         hs,
         inits,
         output_sigmoid=False,
-        order_rng=_order_rng(seed),
+        seed=seed,
         epochs=epochs,
         lr=PAPER.lr,
         momentum=PAPER.momentum,

@@ -132,7 +132,6 @@ def _edge_fix_1d(c: float, lo: float, size: float, ref: float, limit: float) -> 
 def _stereo_edge_row(f: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
     # a single estimate (a control loop): plain floats are several times faster than array ops here
     v = f.tolist()
-    out = np.empty(_N_EDGE)
     fixed = list(v)
     tail = []
     for b, o in ((0, 6), (6, 0)):
@@ -143,12 +142,14 @@ def _stereo_edge_row(f: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
         fixed[b + 1] = _edge_fix_1d(cy, y, h, h_ref, IMAGE_HEIGHT_PX)
         tail.append((w_ref - w) / (IMAGE_WIDTH_PX / 8.0))
         tail.append((h_ref - h) / (IMAGE_HEIGHT_PX / 8.0))
-    n = len(FEATURE_NAMES)
-    out[:n] = scaling.scale_features(np.asarray(fixed))
-    out[n] = (fixed[0] - fixed[6]) / (IMAGE_WIDTH_PX / 2.0) * 4.0
-    out[n + 1] = (fixed[1] - fixed[7]) / (IMAGE_HEIGHT_PX / 2.0) * 4.0
-    out[n + 2 :] = tail
-    return out
+    row = [
+        2.0 * (val - lo) / (hi - lo) - 1.0
+        for val, lo, hi in zip(fixed, scaling.feature_min, scaling.feature_max, strict=True)
+    ]
+    row.append((fixed[0] - fixed[6]) / (IMAGE_WIDTH_PX / 2.0) * 4.0)
+    row.append((fixed[1] - fixed[7]) / (IMAGE_HEIGHT_PX / 2.0) * 4.0)
+    row.extend(tail)
+    return np.array(row)
 
 
 def stereo_edge(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:

@@ -173,12 +173,13 @@ class ReachConfig:
     pregrasp_back_m: float = 0.05  # pre-grasp: this far back along the hand axis ...
     pregrasp_below_m: float = 0.035  # ... and this far below the target
     pregrasp_tolerance_m: float = 0.012
-    # The way in: first down beside the workspace (at root y = side_y_m, left of it for the left arm;
-    # None: straight to the next waypoint), then to a point via_below_m under the pre-grasp point (not
-    # lower than via_min_z_m; the table top is 10 cm below root), then to the pre-grasp point.
+    # The way in: first down beside the workspace (toward root y = side_y_m, left of it for the left
+    # arm; None: straight to the next waypoint), then to a point via_below_m under the pre-grasp point,
+    # then to the pre-grasp point; neither lower than via_min_z_m (the grasp point's height: the hand
+    # is 3.5 cm under it and the table top 10 cm below root).
     side_y_m: float | None = -0.40
     via_below_m: float = 0.03
-    via_min_z_m: float = -0.03
+    via_min_z_m: float = 0.01
     via_tolerance_m: float = 0.03
     tolerance_m: float = 0.003  # nominal grasp point to the estimate, to call the reach done
     orientation_tolerance_deg: float = 25.0
@@ -1000,8 +1001,15 @@ class ReachController:
         return grasp_point_root(self.kin.palm_pose(joints_deg), self.grasp)
 
     def pregrasp(self, target_m: np.ndarray, joints_deg: Mapping[str, float]) -> np.ndarray:
-        a = desired_axis(self.kin.shoulder(joints_deg), target_m)
-        return target_m - self.config.pregrasp_back_m * a - self.config.pregrasp_below_m * _UP
+        """The pre-grasp point for ``target_m``: behind and below it, not lower than ``via_min_z_m``."""
+        return self._pregrasp_from(np.asarray(target_m, dtype=float), desired_axis(self.kin.shoulder(joints_deg),
+                                                                                    target_m))
+
+    def _pregrasp_from(self, target_m: np.ndarray, axis: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        p = target_m - cfg.pregrasp_back_m * axis - cfg.pregrasp_below_m * _UP
+        p[2] = max(p[2], min(cfg.via_min_z_m, target_m[2]))
+        return p
 
     def check_target(self, target_m: np.ndarray, joints_deg: Mapping[str, float]) -> tuple[bool, str]:
         """Whether the nominal arm can reach ``target_m`` (and its pre-grasp) from here."""
@@ -1009,7 +1017,7 @@ class ReachController:
         if not np.all(np.isfinite(target)):
             return False, "target is not finite"
         start = {n: float(joints_deg[n]) for n in ARM}
-        checks = (("pre-grasp", self.pregrasp(target, joints_deg), 0.01, 35.0, 0),
+        checks = (("pre-grasp", self.pregrasp(target, joints_deg), 0.02, 35.0, 0),
                   ("target", target, max(self.config.tolerance_m, 0.002), self.config.orientation_tolerance_deg, 1))
         for what, p, tol_m, tol_deg, guard_index in checks:
             res = solve_ik(p, joints_deg, self.kin, self.grasp, self.config, self.limits, start_deg=start,
@@ -1246,6 +1254,7 @@ class ReachController:
         refusals: list[str] = []
         last_refused: np.ndarray | None = None
         settle_since: float | None = None
+        way_best: tuple[float, float] | None = None
         reach_started: float | None = None
         last_ok: float | None = None
         seen_any = extrapolated_any = unreachable_any = False
@@ -1321,7 +1330,7 @@ class ReachController:
                         outcome, message = ReachOutcome.TIMEOUT, "no steady estimate"
             elif est.fresh and est.out_of_reach:
                 log.info("reach: the classifier now says out of reach (p=%.2f): looking again", est.probability)
-                phase, steady, reach_started, settle_since = Phase.LOOK, 0, None, None
+                phase, steady, reach_started, settle_since, way_best = Phase.LOOK, 0, None, None, None
             elif last_ok is None or now - last_ok > cfg.lost_timeout_s:
                 outcome, message = ReachOutcome.LOST, "the object was lost from view"
             # the task -------------------------------------------------------------------------
@@ -1329,12 +1338,10 @@ class ReachController:
             g_meas = None
             if phase is not Phase.LOOK and target is not None and outcome is None:
                 a_des = desired_axis(self.kin.frames(torso, q_ref)[5][:3, 3], target)
-                goal = target
-                if phase is not Phase.CLOSE:
-                    goal = target - cfg.pregrasp_back_m * a_des - cfg.pregrasp_below_m * _UP
+                goal = target if phase is Phase.CLOSE else self._pregrasp_from(target, a_des)
                 if phase in (Phase.SIDE, Phase.VIA):
                     goal = goal - cfg.via_below_m * _UP
-                    goal[2] = max(goal[2], cfg.via_min_z_m)
+                    goal[2] = max(goal[2], min(cfg.via_min_z_m, target[2]))
                 if phase is Phase.SIDE:
                     if cfg.side_y_m is None or goal[1] <= cfg.side_y_m:
                         phase = Phase.VIA
@@ -1343,12 +1350,19 @@ class ReachController:
                 speed = cfg.close_speed_m_s if phase is Phase.CLOSE else cfg.approach_speed_m_s
                 qdot = self._cartesian_qdot(torso, q_ref, goal, a_des, speed)
                 g_meas, n_m, a_m, _, _ = self.kin.task(torso, q_meas, self.grasp)
-                if phase is Phase.SIDE and float(np.linalg.norm(goal - g_meas)) < 1.5 * cfg.via_tolerance_m:
-                    phase = Phase.VIA
-                elif phase is Phase.VIA and float(np.linalg.norm(goal - g_meas)) < cfg.via_tolerance_m:
-                    phase = Phase.APPROACH
-                elif phase is Phase.APPROACH and float(np.linalg.norm(goal - g_meas)) < cfg.pregrasp_tolerance_m:
-                    phase = Phase.CLOSE
+                dist = float(np.linalg.norm(goal - g_meas))
+                # a waypoint is passed when the hand is near it, or as near as the arm gets (no progress)
+                if phase is not Phase.CLOSE and (way_best is None or dist < way_best[0] - 0.003):
+                    way_best = (dist, now)
+                stalled = phase is not Phase.CLOSE and now - way_best[1] > 0.4
+                if phase is Phase.SIDE:
+                    beside = g_meas[1] <= cfg.side_y_m + 0.07 and abs(g_meas[2] - goal[2]) < cfg.via_tolerance_m
+                    if beside or dist < cfg.via_tolerance_m or stalled:
+                        phase, way_best = Phase.VIA, None
+                elif phase is Phase.VIA and (dist < cfg.via_tolerance_m or stalled):
+                    phase, way_best = Phase.APPROACH, None
+                elif phase is Phase.APPROACH and (dist < cfg.pregrasp_tolerance_m or (stalled and dist < 0.03)):
+                    phase, way_best = Phase.CLOSE, None
                     log.info("reach: at the pre-grasp point, closing in")
                 elif phase is Phase.CLOSE:
                     err = float(np.linalg.norm(target - g_meas))

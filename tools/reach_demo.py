@@ -294,7 +294,7 @@ class ReachSession:
             base = {n: r.value for n, r in self.joints.positions().items()}
             base.update(REACH_TORSO_DEG)
             margins = grasp_pair_margins(self.model, base, config=self.config, seed=self.seed)
-            margins[("hand", "table")] = 0.01
+            margins[("hand", "table")] = 0.005  # the hand is 3 cm thick, its capsule 7.5 cm
             margins[("forearm", "table")] = 0.015  # its capsule is 4 mm fatter than the forearm
             # the pelvis' capsule is 1.2 cm fatter than its box front and back: the forearm may pass
             # closer to it than the body margin when the hand reaches low and near

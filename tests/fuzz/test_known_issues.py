@@ -194,6 +194,28 @@ def test_huge_targets_do_not_share_a_reference_point(tmp_path):
     assert ds.rp_id[0] != ds.rp_id[1]
 
 
+@reproduces("DS-7")
+def test_meta_json_with_a_5000_digit_integer_is_a_dataset_error(tmp_path):
+    from calibrationless.dataset import DatasetError, load_folder
+
+    ds = _dataset(tmp_path)
+    (ds / "meta.json").write_text('{"schema_version": 1' + "0" * 5000 + "}")
+    with pytest.raises(DatasetError):
+        load_folder(ds)
+
+
+@reproduces("MF-2")
+def test_model_file_with_a_5000_digit_integer_is_a_model_file_error(tmp_path):
+    from calibrationless.modelfile import ModelFileError
+    from calibrationless.runtime import Localiser
+    from tools.fuzzing.files import _model_bytes
+
+    path = tmp_path / "m.json"
+    path.write_bytes(_model_bytes().replace(b'"version": 1', b'"version": 1' + b"0" * 5000, 1))
+    with pytest.raises(ModelFileError):
+        Localiser.load(path)
+
+
 # ------------------------------------------------------------------ model file (MF-1)
 
 

@@ -327,3 +327,15 @@ def test_standardised_training_is_folded_into_the_heads():
     # a wrong fold of the standardisation would put the estimates far off the targets (x and z are
     # the smooth single-input targets of the toy set; y is a product the short run does not learn)
     assert all(got[a] < 0.4 * base[a] for a in "xz"), (got, base)
+
+
+def test_online_backprop_does_not_depend_on_how_nets_are_grouped(monkeypatch):
+    import calibrationless.train as train
+
+    X, Y = _synthetic(n=25)
+    whole = train_online_backprop(X, Y, 4, runs=3, seed=2, epochs=3)
+    monkeypatch.setattr(train, "_CHUNK_UNITS", 5)  # one or two nets per engine call
+    parts = train_online_backprop(X, Y, 4, runs=3, seed=2, epochs=3)
+    for a, b in zip(whole, parts, strict=True):
+        for wa, wb in zip(a.weights + a.biases, b.weights + b.biases, strict=True):
+            np.testing.assert_array_equal(wa, wb)

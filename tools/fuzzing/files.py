@@ -278,7 +278,8 @@ class ModelBytes(_ModelTarget):
         if r < 0.9:
             return mutate.mutate_bytes(self.base, rng)
         return rng.choice((b"", b"{}", b"[]", b"\xff\xfe", self.base[: len(self.base) // 2], b"{" * 100000,
-                           b"[" * 5000 + b"]" * 5000)), "whole-file edit"
+                           b"[" * 5000 + b"]" * 5000,
+                           self.base.replace(b'"version": 1', b'"version": 1' + b"0" * 5000, 1))), "whole-file edit"
 
     def run(self, case: tuple[bytes, str]) -> str:
         data, note = case

@@ -123,6 +123,27 @@ ISSUES: tuple[KnownIssue, ...] = (
         "`not np.all(np.abs(targets_m) / tol_m < 2**62)`.",
     ),
     KnownIssue(
+        id="DS-7",
+        targets=("dataset.folder",),
+        exc_types=("ValueError",),
+        where="json/decoder.py",
+        summary="load_folder: a meta.json holding an integer of more than 4,300 digits makes json raise a plain "
+        "ValueError (Python's int/str conversion limit), not DatasetError",
+        fix="calibrationless/dataset/format.py load_folder() and DatasetWriter.resume(): catch ValueError (the "
+        "parent of json.JSONDecodeError) around json.loads: `except ValueError as exc: raise "
+        "DatasetError(f'{meta_path}: not valid JSON ({exc})') from None`.",
+    ),
+    KnownIssue(
+        id="MF-2",
+        targets=("model.bytes", "model.structure"),
+        exc_types=("ValueError",),
+        where="json/decoder.py",
+        summary="model file: an integer of more than 4,300 digits makes json raise a plain ValueError (Python's "
+        "int/str conversion limit), which escapes decode_document instead of ModelFileError",
+        fix="calibrationless/modelfile.py decode_document(): after the JSONDecodeError handler add `except "
+        "ValueError as exc: raise ModelFileError(f'{source}: not a model file ({exc})') from None`.",
+    ),
+    KnownIssue(
         id="MF-1",
         targets=("model.structure",),
         exc_types=("TypeError",),
