@@ -27,6 +27,7 @@ from drivers.dynamixel import control_table as ct  # noqa: E402
 from drivers.dynamixel import protocol as p2  # noqa: E402
 from sim_devices.dxl_servos import DxlFaults, DxlServoChain, DxlServoSpec  # noqa: E402
 
+
 @pytest.fixture(autouse=True)
 def _patient_sdk(monkeypatch):
     """The SDK's packet timeout is ~34 ms (2 x its 16 ms USB latency timer): a loaded CI machine can
