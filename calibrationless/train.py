@@ -103,29 +103,55 @@ PAPER_SIGMOID_OUT = dataclasses.replace(
     output_activation="sigmoid",
 )
 
+_TORCH_BASE = Recipe(
+    name="mlp-adam",
+    description="one 21-64-64-3 tanh net for all three axes, Adam full batch (cosine lr 1e-2 -> 1e-4), "
+    "3000 steps, L2 1e-5, squared error",
+    engine="torch",
+    per_axis=False,
+    hidden=(64, 64),
+    activation="tanh",
+    init="xavier",
+    epochs=3000,
+    lr=1e-2,
+    optimizer="adam",
+    weight_decay=1e-5,
+)
+
 RECIPES: dict[str, Recipe] = {
     r.name: r
     for r in (
         PAPER,
         PAPER_SIGMOID_OUT,
-        Recipe(
-            name="mlp-adam",
-            description="one 3-output net per member, 2 tanh layers of 64, Adam full batch, L2, 5-member ensemble",
-            engine="torch",
-            per_axis=False,
-            hidden=(64, 64),
-            activation="tanh",
-            init="xavier",
-            epochs=3000,
-            lr=1e-2,
-            optimizer="adam",
-            weight_decay=1e-5,
+        _TORCH_BASE,
+        dataclasses.replace(
+            _TORCH_BASE,
+            name="stereo-ensemble",
+            description="5 members of 23-64-64-3 tanh on the 21 values plus the stereo disparity, Huber "
+            "loss (delta 0.04 of the half target range, 10-17 mm), L2 1e-5, still joints pinned, Adam 3000 steps",
+            input_transform="stereo",
+            loss="huber",
+            huber_delta=0.04,
+            drop_constant_inputs=True,
             ensemble=5,
+        ),
+        dataclasses.replace(
+            _TORCH_BASE,
+            name="edge-ensemble",
+            description="8 members of 27-64-64-3 tanh on the 21 values, disparity and border-cut "
+            "corrections (transform stereo_edge), Huber loss (delta 10-17 mm), L2 1e-5, still joints pinned, "
+            "Adam 6000 steps",
+            input_transform="stereo_edge",
+            loss="huber",
+            huber_delta=0.04,
+            drop_constant_inputs=True,
+            ensemble=8,
+            epochs=6000,
         ),
     )
 }
 
-BEST = "mlp-adam"
+BEST = "edge-ensemble"
 
 
 def resolve_recipe(name: str | Recipe) -> Recipe:
@@ -701,7 +727,8 @@ def hidden_sweep(
     """The paper's Fig. 4: test MAE (mm) on one axis against the hidden-layer size.
 
     All ``len(sizes) * runs`` networks train side by side in a few online-backprop calls (paper's
-    rule, lr 0.35, momentum 0.1, PyBrain init), every one seeing the same sample orders. ``split`` is a ``calibrationless.dataset.Split``.
+    rule, lr 0.35, momentum 0.1, PyBrain init), every one seeing the same sample orders.
+    ``split`` is a ``calibrationless.dataset.Split``.
     """
     f, t = _check_xy(features_raw, targets_m)
     sizes = [int(s) for s in sizes]
