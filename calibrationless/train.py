@@ -79,6 +79,7 @@ class Recipe:
     standardize: bool = False  # torch engine: train on standardised inputs/targets, folded back into the heads
     input_noise: float = 0.0  # torch engine: std of Gaussian noise on standardised inputs while training
     drop_constant_inputs: bool = False  # torch engine: pin the weights of inputs that never vary to zero
+    bootstrap: bool = False  # torch engine: each member weighs the samples by its own Exp(1) draws
     notes: str = ""
 
     def to_dict(self) -> dict:
@@ -484,6 +485,13 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
     else:
         target = tt.unsqueeze(0).expand(n_nets, -1, -1)
     gen = torch.Generator().manual_seed(int(seed))
+    sample_w = None
+    if recipe.bootstrap:
+        # Bayesian bootstrap: every member (all of its nets) sees the samples with its own random
+        # weights, so the members differ by data as well as by initial weights
+        draws = torch.empty((members, n), dtype=dtype).exponential_(1.0, generator=gen)
+        draws = draws / draws.mean(dim=1, keepdim=True)
+        sample_w = draws.repeat_interleave(n_nets // members, dim=0).unsqueeze(-1)
 
     def loss_fn() -> torch.Tensor:
         x_in = xt
@@ -495,6 +503,8 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
             per = torch.where(a <= delta, 0.5 * r * r, delta * (a - 0.5 * delta))
         else:
             per = r.pow(2)
+        if sample_w is not None:
+            per = per * sample_w
         data = per.mean(dim=(1, 2))
         return (data + recipe.weight_decay * net.l2_penalty()).sum()
 

@@ -30,7 +30,7 @@ estimated centre, with the palm facing up under the object:
 
 Palm-to-block distance (how a reach is scored): the distance between the grasp point (a point fixed
 in the palm frame, see :class:`GraspGeometry`) and the block's centre. The grasp point lies above
-the palm's surface by half the block's size plus a stand-off of 5 mm: a grasp point at the block's
+the palm's surface by half the block's size plus a stand-off of 8 mm: a grasp point at the block's
 centre leaves the palm just under the block's bottom face, so the palm touches the block as soon as
 the hand errs a little upward and enters it only by what it errs beyond that. Touching the block
 with the palm is the goal; the guard gives that pair (and the hand against the gripper right behind
@@ -102,8 +102,8 @@ class GraspGeometry:
         cls,
         geom: HumanoidGeometry = NOMINAL_HUMANOID,
         block_size_m: float = NOMINAL_KATANA.block_size_m,
-        along_m: float = 0.035,
-        standoff_m: float = 0.005,
+        along_m: float = 0.045,
+        standoff_m: float = 0.008,
         hand_half_thickness_m: float = HUMANOID_OUTLINE["hand_half_m"][1],
     ) -> GraspGeometry:
         """The hand of an iCub-like model (a box from the wrist to just past the palm frame, 3 cm
@@ -183,7 +183,7 @@ class ReachConfig:
     via_tolerance_m: float = 0.03
     tolerance_m: float = 0.003  # nominal grasp point to the estimate, to call the reach done
     orientation_tolerance_deg: float = 25.0
-    orientation_deadband_deg: float = 8.0  # closer than this to the wanted orientation is good enough
+    orientation_deadband_deg: float = 5.0  # closer than this to the wanted orientation is good enough
     settle_s: float = 0.15  # within tolerance and nearly still for this long
     settle_speed_deg_s: float = 2.0
     steady_frames: int = 3  # consecutive usable estimates needed before starting

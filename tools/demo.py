@@ -4,7 +4,7 @@
 
 With ``--data`` (the authors' original CSV, or any dataset folder) it reproduces the paper's
 experiment: the paper's recipe on the random split (10 runs) and on the reference-point split, the
-best recipe on both splits (3 training seeds each), the hidden-layer sweep of Fig. 4 and the reachability
+best recipe on both splits, the hidden-layer sweep of Fig. 4 and the reachability
 classifier; one report with Table III beside the paper, Fig. 4, 5 and 7. Without ``--data`` it
 runs the simulated pipeline: ``collect-rp --devices sim`` (training and test collections at
 different reference points), ``train-localiser`` with the best recipe, ``evaluate-localiser`` on
@@ -26,10 +26,10 @@ from tools.logsetup import init_logging
 
 log = logging.getLogger("demo")
 
-# The paper's protocol: 10 runs of the paper recipe. The best recipe: 3 training seeds, trained
-# together as one batched model (about the cost of one), on the same split as the paper recipe.
+# The paper's protocol: 10 runs of the paper recipe. The best recipe: one run per split (it is an
+# ensemble itself; `bench learning` repeats it over 3 seeds), which keeps the demo within minutes.
 PAPER_RUNS = 10
-BEST_RUNS = 3
+BEST_RUNS = 1
 # Fig. 4: 30 sizes x 10 runs = 300 nets trained online together; 200 epochs keeps the sweep near a
 # minute on 2 cores (the paper does not give the sweep's epochs; 2,000 would take several minutes).
 SWEEP_EPOCHS = 200

@@ -130,8 +130,8 @@ def test_grasp_point_sits_half_a_block_above_the_palm_surface():
     off = g - centre
     assert abs(np.dot(n, axis)) < 1e-12
     assert np.dot(off, n) == pytest.approx(0.015 + 0.02)
-    assert np.dot(np.array(GraspGeometry.for_block().grasp_point_m) - centre, n) == pytest.approx(0.015 + 0.02 + 0.005)
-    assert np.dot(off, axis) == pytest.approx(0.035)
+    assert np.dot(np.array(GraspGeometry.for_block().grasp_point_m) - centre, n) == pytest.approx(0.015 + 0.02 + 0.008)
+    assert np.dot(off, axis) == pytest.approx(0.045)
 
 
 # ------------------------------------------------------------------------------- least squares

@@ -234,6 +234,46 @@ def test_model_file_with_a_list_as_dtype_is_a_model_file_error(tmp_path):
         Localiser.load(path)
 
 
+def _resigned_model(tmp_path, edit) -> Path:
+    from tools.fuzzing.files import _model_bytes, _resign
+
+    doc = json.loads(_model_bytes())
+    edit(doc["header"]["scaling"])
+    path = tmp_path / "m.json"
+    path.write_bytes(_resign(doc))
+    return path
+
+
+@reproduces("MF-3")
+def test_model_file_with_two_target_axes_is_a_model_file_error(tmp_path):
+    from calibrationless.modelfile import ModelFileError
+    from calibrationless.runtime import Localiser
+
+    def two_axes(scaling):
+        scaling["target_min_m"].pop()
+        scaling["target_max_m"].pop()
+
+    with pytest.raises(ModelFileError):
+        Localiser.load(_resigned_model(tmp_path, two_axes))
+
+
+@reproduces("MF-4")
+def test_model_file_with_absurd_limits_is_refused_or_predicts_finite(tmp_path):
+    from calibrationless.modelfile import ModelFileError
+    from calibrationless.runtime import Localiser
+    from tools.fuzzing.files import _probe_features
+
+    def absurd(scaling):
+        scaling["target_max_m"][2] = "9" * 5000  # a string: float() reads it as infinity
+
+    try:
+        loc = Localiser.load(_resigned_model(tmp_path, absurd))
+    except ModelFileError:
+        return
+    with np.errstate(all="ignore"):
+        assert np.all(np.isfinite(loc.predict(_probe_features())))
+
+
 # ------------------------------------------------------------------ profiles (PR-*)
 
 

@@ -172,11 +172,10 @@ def test_cli_bad_arguments_are_one_line(folder, tmp_path):
     assert res.returncode != 0 and "records no scaling limits" in res.stderr
 
 
-def test_cli_demo_without_data_says_what_it_needs(tmp_path):
-    res = _run("tools.demo", "--out", tmp_path / "demo")
+def test_cli_demo_bad_argument_is_one_line(tmp_path):
+    res = _run("tools.demo", "--out", tmp_path / "demo", "--reach-centre", "1,2")
     assert res.returncode != 0
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--data" in lines[0]
+    assert res.stderr.strip().splitlines() == ["demo: --reach-centre must be three numbers X,Y,Z in metres, got '1,2'"]
 
 
 def test_cli_keep_ensemble_merges_the_runs(folder, tmp_path):

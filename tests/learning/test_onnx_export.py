@@ -69,3 +69,23 @@ def test_onnx_trained_model(tmp_path):
     ex = export_onnx(model, tmp_path / "t.onnx")
     np.testing.assert_allclose(_run(ex.path, ex.input_name, ds.features)["position_m"],
                                Localiser.from_model(model).predict(ds.features), atol=1e-12)
+
+
+def test_onnx_piecewise_transform_starts_from_the_transformed_input(tmp_path):
+    from calibrationless.onnx_export import export_onnx
+    from calibrationless.runtime import _affine_fit, _resolve_transform
+    from calibrationless.transforms import INPUT_TRANSFORMS
+
+    name = "stereo_edge"
+    if name not in INPUT_TRANSFORMS or _affine_fit(_resolve_transform(name), SCALING) is not None:
+        pytest.skip("no piecewise input transform registered")
+    fn = INPUT_TRANSFORMS[name]
+    x = inside_features(200)
+    x[:20, 2] = 0.0  # left boxes cut by the image border
+    n_in = fn(x[:1], SCALING).shape[1]
+    model = paper_like_model(3, members=3, transform=name, n_in=n_in)
+    ex = export_onnx(model, tmp_path / "p.onnx")
+    assert ex.input_name == "transformed_features" and ex.n_inputs == n_in
+    out = _run(ex.path, ex.input_name, fn(x, SCALING))
+    assert "extrapolated" not in out
+    np.testing.assert_allclose(out["position_m"], Localiser.from_model(model).predict(x), atol=1e-12)

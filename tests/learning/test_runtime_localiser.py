@@ -41,12 +41,29 @@ def test_runtime_equals_torch(trained, recipe):
     ds, models = trained
     model = models[recipe]
     loc = Localiser.from_model(model)
-    want = predict_torch(model, ds.features)
-    np.testing.assert_allclose(loc.predict(ds.features), want, rtol=0, atol=1e-6)
+    x = _with_border_cut_boxes(ds.features)
+    want = predict_torch(model, x)
+    np.testing.assert_allclose(loc.predict(x), want, rtol=0, atol=1e-6)
     # and far tighter than that: the runtime only refolds the same float64 arithmetic
-    assert np.abs(loc.predict(ds.features) - want).max() < 1e-12
-    single = np.stack([loc.predict_one(x) for x in ds.features[:20]])
+    assert np.abs(loc.predict(x) - want).max() < 1e-12
+    single = np.stack([loc.predict_one(v) for v in x[:20]])
     np.testing.assert_allclose(single, want[:20], rtol=0, atol=1e-12)
+
+
+def _with_border_cut_boxes(features: np.ndarray) -> np.ndarray:
+    """The features plus rows whose boxes touch the image borders (where input transforms may be
+    piecewise, e.g. correcting a cut box's centre)."""
+    extra = features[:8].copy()
+    for k, row in enumerate(extra):
+        b = 6 * (k % 2)  # left or right image
+        if k < 4:
+            row[b + 2] = 0.0  # box starts at the left border
+            row[b + 4] *= 0.5
+        else:
+            row[b + 3] = 480.0 - row[b + 5]  # box ends at the bottom border
+        row[b] = row[b + 2] + row[b + 4] / 2
+        row[b + 1] = row[b + 3] + row[b + 5] / 2
+    return np.vstack([features, extra])
 
 
 def test_runtime_ensemble_spread_matches_training_reference(trained):

@@ -228,7 +228,8 @@ def test_torch_forward_equals_numpy_heads(name):
 
 def test_torch_recipe_learns_a_smooth_function():
     f, t = _toy_dataset(n=300, seed=3)
-    rec = dataclasses.replace(RECIPES[BEST], ensemble=2)
+    # the toy boxes are not geometric (centre != corner + size / 2), so use plain scaled inputs
+    rec = dataclasses.replace(RECIPES["mlp-adam"], ensemble=2)
     (m,) = fit(rec, f[:240], t[:240], AUTHORS_SCRIPT, seed=0, epochs=400)
     mean, std = predict(m, f[240:])
     base = mae_mm(np.broadcast_to(t[:240].mean(0), t[240:].shape), t[240:])
@@ -339,3 +340,16 @@ def test_online_backprop_does_not_depend_on_how_nets_are_grouped(monkeypatch):
     for a, b in zip(whole, parts, strict=True):
         for wa, wb in zip(a.weights + a.biases, b.weights + b.biases, strict=True):
             np.testing.assert_array_equal(wa, wb)
+
+
+def test_bootstrap_members_differ_and_repeat_for_a_seed():
+    f, t = _toy_dataset(n=60)
+    rec = dataclasses.replace(RECIPES["mlp-adam"], ensemble=2, bootstrap=True, per_axis=True, hidden=(8,))
+    a = fit(rec, f, t, AUTHORS_SCRIPT, seed=3, epochs=30)[0]
+    b = fit(rec, f, t, AUTHORS_SCRIPT, seed=3, epochs=30)[0]
+    assert [[h.axes for h in m] for m in a.members] == [[(0,), (1,), (2,)]] * 2
+    for ma, mb in zip(a.members, b.members, strict=True):
+        for ha, hb in zip(ma, mb, strict=True):
+            np.testing.assert_array_equal(ha.weights[0], hb.weights[0])
+    spread = predict(a, f)[1]
+    assert np.all(spread > 0)

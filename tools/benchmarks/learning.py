@@ -80,12 +80,17 @@ def _evaluate(models, ds, test_idx) -> tuple[list[dict], list[float], list[dict]
         maes.append(mae_mm(mean, truth))
         eucl.append(float(np.mean(np.linalg.norm(mean - truth, axis=1)) * 1000.0))
         if len(m.members) > 1:
-            covs.append(coverage(mean, std, truth))
+            c = coverage(mean, std, truth)
+            # the factor the spread would need for 68.3 % of the errors to fall inside 1 sigma
+            ratio = np.abs(mean - truth) / np.maximum(std, 1e-12)
+            c["sigma_scale_68"] = {a: float(np.quantile(ratio[:, i], 0.683)) for i, a in enumerate("xyz")}
+            covs.append(c)
     return maes, eucl, covs
 
 
 def _mean_coverage(covs: list[dict]) -> dict:
-    return {k: {a: float(np.mean([c[k][a] for c in covs])) for a in "xyz"} for k in ("1sigma", "2sigma")}
+    keys = ("1sigma", "2sigma", "sigma_scale_68")
+    return {k: {a: float(np.mean([c[k][a] for c in covs])) for a in "xyz"} for k in keys}
 
 
 def _sklearn_seconds_per_update(X: np.ndarray, y: np.ndarray, epochs: int) -> float:
@@ -301,7 +306,8 @@ def _print_table(r: dict) -> None:
         cov = best[kind].get("coverage")
         if cov:
             print(f"best {kind:6s} coverage 1 sigma " + " ".join(f"{cov['1sigma'][a]:.2f}" for a in "xyz")
-                  + "   2 sigma " + " ".join(f"{cov['2sigma'][a]:.2f}" for a in "xyz") + "   (Gaussian: 0.68 / 0.95)")
+                  + "   2 sigma " + " ".join(f"{cov['2sigma'][a]:.2f}" for a in "xyz") + "   (Gaussian: 0.68 / 0.95); "
+                  + "sigma x " + "/".join(f"{cov['sigma_scale_68'][a]:.1f}" for a in "xyz") + " would cover 68 %")
     p = r["paper_protocol"]
     print()
     print(f"paper protocol ({p['axes']} axes x {p['runs']} runs x {p['epochs']} epochs x {p['n_train']} samples): "

@@ -101,7 +101,7 @@ def _model(cache: Path, data: Path, seed: int) -> tuple[Path, dict]:
     return path, info
 
 
-def recall_threshold(prob: np.ndarray, labels: np.ndarray, recall: float = 0.98) -> float:
+def recall_threshold(prob: np.ndarray, labels: np.ndarray, recall: float = 0.995) -> float:
     """The classifier's threshold that keeps ``recall`` of the reachable training samples: a missed
     reachable object is a reach not made, while an unreachable one let through is still refused
     by the controller's own check of the nominal arm."""

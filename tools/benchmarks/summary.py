@@ -26,10 +26,10 @@ from pathlib import Path
 # lighter settings of the slowest benchmarks for `bench all --quick` (applied when the option exists)
 QUICK: dict[str, dict[str, object]] = {
     "learning": {"paper_runs": 3, "best_seeds": 1},
-    "sim": {"sizes": "250,500", "test_samples": 150, "render_pairs": 3, "paper_runs": 1},
+    "sim": {"sizes": "250", "test_samples": 100, "render_pairs": 2, "paper_runs": 1},
     "drivers": {"can_duration": 3.0, "pairs": 500},
-    "collect": {"samples": 100, "seeds": "1"},
-    "reach": {"trials": 4, "samples": 400, "moving_trials": 1, "unreachable_trials": 1},
+    "collect": {"samples": 60, "seeds": "1"},
+    "reach": {"trials": 2, "samples": 250, "moving_trials": 0, "unreachable_trials": 0},
 }
 
 _BARE = re.compile(r"^\s*[-+]?\d+(\.\d+)?\s*$")
@@ -102,14 +102,15 @@ def geometric_latency_us(reps: int = 300) -> dict:
 
 
 def _rows_for(name: str, mod, result: dict, extra: dict) -> list[tuple]:
-    rows = list(getattr(mod, "summary_rows", lambda r: [])(result)) if "skipped" not in result else [
-        (f"{name}", "skipped", "-", str(result["skipped"]))]
+    if isinstance(result.get("skipped"), str):  # the benchmark could not run here (e.g. no dataset)
+        return [(f"{name}", "skipped", "-", result["skipped"])]
+    rows = list(getattr(mod, "summary_rows", lambda r: [])(result))
     if name == "learning" and "geometric_us_per_estimate" in extra:
         out = []
         for row in rows:
             fig, ours, base, goal = row[:4]
             if fig.startswith("runtime per estimate"):
-                fig = "runtime per estimate (us) vs triangulation"
+                fig = f"{fig} vs triangulation"
                 base = extra["geometric_us_per_estimate"]
             out.append((fig, ours, base, goal))
         rows = out

@@ -349,7 +349,10 @@ def _mutate_doc(doc: dict, rng: random.Random) -> str:
         parent[key] = new
         return f"{where}: {value} -> {new}"
     if isinstance(value, str) and path[-1] == "data" and r < 0.6:
-        raw = base64.b64decode(value)
+        try:
+            raw = base64.b64decode(value)
+        except ValueError:  # an earlier edit of this input already broke it
+            raw = b""
         if rng.random() < 0.5 and raw:
             raw = raw[: rng.randrange(len(raw))]
         else:
@@ -366,6 +369,10 @@ def _mutate_doc(doc: dict, rng: random.Random) -> str:
     new = copy.deepcopy(rng.choice(_ODD_JSON))
     parent[key] = new
     return f"{where}: replaced by {str(new)[:20]!r}"
+
+
+class NonFinitePrediction(Violation):
+    """A model file was accepted, and its localiser answers NaN or infinity for ordinary features."""
 
 
 class ModelStructure(_ModelTarget):
@@ -389,7 +396,7 @@ class ModelStructure(_ModelTarget):
         if pred.shape != (2, 3) or est.position_m.shape != (2, 3):
             raise Violation(f"accepted ({note}); predictions have shape {pred.shape}")
         if not np.all(np.isfinite(pred)):
-            raise Violation(f"accepted ({note}); predicts {pred.tolist()} for features inside its limits")
+            raise NonFinitePrediction(f"accepted ({note}); predicts {pred.tolist()} for features inside its limits")
         return "valid model (an honest writer's edit)"
 
 

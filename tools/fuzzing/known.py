@@ -154,6 +154,28 @@ ISSUES: tuple[KnownIssue, ...] = (
         "isinstance(dt, str) else None`.",
     ),
     KnownIssue(
+        id="MF-3",
+        targets=("model.structure",),
+        exc_types=("IndexError",),
+        where="calibrationless/runtime.py",
+        summary="model file: scaling limits with two target axes instead of three (target_min_m/target_max_m of "
+        "length 2) pass the loader and make Localiser() fail with IndexError",
+        fix="calibrationless/features.py ScalingLimits.__post_init__(): `if len(self.target_min_m) != 3 or "
+        "len(self.target_max_m) != 3: raise ValueError(f\"scaling '{self.name}': need 3 target limits\")` (the "
+        "loader turns that ValueError into ModelFileError).",
+    ),
+    KnownIssue(
+        id="MF-4",
+        targets=("model.structure",),
+        exc_types=("NonFinitePrediction",),
+        summary="model file: scaling limits that are strings or not finite load (ScalingLimits.from_dict applies "
+        "float() to anything: a string of 5,000 nines becomes infinity), and the localiser answers NaN",
+        fix="calibrationless/features.py ScalingLimits.from_dict(): accept only numbers (`isinstance(v, (int, "
+        "float)) and not isinstance(v, bool)`) and ScalingLimits.__post_init__(): `if not all(math.isfinite(v) for "
+        "v in (*self.feature_min, *self.feature_max, *self.target_min_m, *self.target_max_m)): raise "
+        "ValueError(f\"scaling '{self.name}': limits must be finite numbers\")`; the loader reports ModelFileError.",
+    ),
+    KnownIssue(
         id="PR-1",
         targets=("profile.toml",),
         exc_types=("UnicodeDecodeError",),
