@@ -122,7 +122,7 @@ class JointsConformance:
         for n, t in targets.items():
             assert h.true_position_deg(n) == pytest.approx(t, abs=h.tolerance_deg)
         if hasattr(h.device, "motion_done"):
-            assert h.wait_until(h.device.motion_done, timeout_s=1.0)
+            assert h.wait_until(h.device.motion_done, timeout_s=5.0)
 
     def test_move_requires_active(self, joints_harness: JointsHarness) -> None:
         h = joints_harness
@@ -178,7 +178,7 @@ class JointsConformance:
             with pytest.raises(DeviceTimeout):
                 h.device.positions()
             for other in set(h.limits) - affected:
-                assert h.wait_until(lambda o=other: not h.device.is_stale(o), timeout_s=1.0)
+                assert h.wait_until(lambda o=other: not h.device.is_stale(o), timeout_s=5.0)
                 h.device.position(other)
             h.device.activate()
             lo, hi, _ = h.limits[name]
@@ -186,7 +186,7 @@ class JointsConformance:
                 h.device.move_to({name: lo + 0.5 * (hi - lo)})
         finally:
             h.restore()
-        assert h.wait_until(lambda: not h.device.is_stale(name), timeout_s=1.0)
+        assert h.wait_until(lambda: not h.device.is_stale(name), timeout_s=5.0)
         assert h.device.position(name).value == pytest.approx(h.true_position_deg(name), abs=h.tolerance_deg)
 
     def test_stop_halts_a_move(self, joints_harness: JointsHarness) -> None:

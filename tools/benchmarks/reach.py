@@ -44,11 +44,12 @@ GOALS = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=int, default=None, help="reachable placements per localiser (default 50; "
-                        "--quick 8)")
+                        "--quick 4)")
     parser.add_argument("--seed", type=int, default=0, help="robot instance and placements (default 0)")
-    parser.add_argument("--samples", type=int, default=None, help="training samples (default 2000; --quick 800)")
+    parser.add_argument("--samples", type=int, default=None, help="training samples (default 2000; --quick 500, "
+                        "trained for fewer epochs)")
     parser.add_argument("--moving-trials", type=int, default=None, help="reaches for a moving block, learned "
-                        "localiser (default 10; --quick 2)")
+                        "localiser (default 10; --quick 1)")
     parser.add_argument("--unreachable-trials", type=int, default=None, help="placements out of the true arm's "
                         "reach, learned localiser (default 5; --quick 1)")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
@@ -79,24 +80,25 @@ def _dataset(cache: Path, seed: int, samples: int) -> Path:
     return folder
 
 
-def _model(cache: Path, data: Path, seed: int) -> tuple[Path, dict]:
+def _model(cache: Path, data: Path, seed: int, epochs: int | None = None) -> tuple[Path, dict]:
     from calibrationless.dataset import load_dataset
     from calibrationless.modelfile import save_localiser
     from calibrationless.train import BEST, fit
     from tools.train_localiser import choose_scaling, robot_identity
 
-    path = cache / f"{data.name}-{BEST}.model.json"
+    path = cache / f"{data.name}-{BEST}{'' if epochs is None else f'-e{epochs}'}.model.json"
     info_path = path.with_suffix(".info.json")
     if path.is_file() and info_path.is_file():
         return path, json.loads(info_path.read_text())
     ds = load_dataset(data, "folder")
     scaling = choose_scaling(ds, None)
     t0 = time.perf_counter()
-    (model,) = fit("best", ds.features, ds.targets_m, scaling, seed=seed)
+    (model,) = fit("best", ds.features, ds.targets_m, scaling, seed=seed, epochs=epochs)
     model.meta = {**model.meta, "scaling_name": scaling.name, "frame": ds.meta.get("frame", ""),
                   "robot": robot_identity(ds)}
     save_localiser(path, model)
-    info = {"recipe": BEST, "n_train": len(ds), "train_s": time.perf_counter() - t0, "dataset": str(data)}
+    info = {"recipe": BEST, "n_train": len(ds), "train_s": time.perf_counter() - t0, "dataset": str(data),
+            "epochs": model.recipe.get("epochs")}
     info_path.write_text(json.dumps(info, indent=2))
     return path, info
 
@@ -288,9 +290,9 @@ def run(args: argparse.Namespace) -> dict:
     from tools.reach_demo import summarise, table_rows
 
     quick = bool(getattr(args, "quick", False))
-    n = args.trials if args.trials is not None else (8 if quick else 50)
-    samples = args.samples if args.samples is not None else (800 if quick else 2000)
-    n_moving = args.moving_trials if args.moving_trials is not None else (2 if quick else 10)
+    n = args.trials if args.trials is not None else (4 if quick else 50)
+    samples = args.samples if args.samples is not None else (500 if quick else 2000)
+    n_moving = args.moving_trials if args.moving_trials is not None else (1 if quick else 10)
     n_unreach = args.unreachable_trials if args.unreachable_trials is not None else (1 if quick else 5)
     kinds = [k.strip() for k in args.localisers.split(",") if k.strip()]
     bad = [k for k in kinds if k not in KINDS]
@@ -303,7 +305,7 @@ def run(args: argparse.Namespace) -> dict:
     cache.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     data = _dataset(cache, args.seed, samples)
-    model_path, model_info = _model(cache, data, args.seed)
+    model_path, model_info = _model(cache, data, args.seed, epochs=300 if quick else None)
     reach_path, reach_info = _reachability(cache, data, args.seed, epochs=300 if quick else 600)
     prep_s = time.perf_counter() - t0
     trials = _plan_trials(args.seed, n, n_moving, n_unreach, kinds)
