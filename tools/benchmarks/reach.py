@@ -340,8 +340,8 @@ def run(args: argparse.Namespace) -> dict:
     if grouped["moving"]:
         mv = summarise(grouped["moving"]).get("learned", {})
         result["moving"] = {k: mv[k] for k in ("trials", "success_rate_10mm", "median_final_mm", "p95_final_mm",
-                                               "true_contacts", "tracking_last_s_mm_median", "tracking_last_s_mm_p95",
-                                               "outcomes") if k in mv}
+                                               "true_contacts", "tracking_trials", "tracking_last_s_mm_median",
+                                               "tracking_last_s_mm_p95", "outcomes") if k in mv}
         result["true_contacts"] += int(mv.get("true_contacts", 0))
     if grouped["unreachable"]:
         ur = grouped["unreachable"]
@@ -367,9 +367,12 @@ def run(args: argparse.Namespace) -> dict:
           f"{result['tick_ms_p95']:.3f} ms; guard check {result['guard_ms_median']:.3f} ms")
     if "moving" in result:
         m = result["moving"]
-        print(f"moving block ({m['trials']} trials): tracking error in the last second median "
-              f"{m.get('tracking_last_s_mm_median', float('nan')):.1f} mm, p95 "
-              f"{m.get('tracking_last_s_mm_p95', float('nan')):.1f} mm; final median {m['median_final_mm']:.1f} mm")
+        if "tracking_last_s_mm_median" in m:
+            print(f"moving block ({m['trials']} trials, {m.get('tracking_trials', 0)} reached for): tracking error "
+                  f"in the last second median {m['tracking_last_s_mm_median']:.1f} mm, p95 "
+                  f"{m['tracking_last_s_mm_p95']:.1f} mm; final median {m['median_final_mm']:.1f} mm")
+        else:
+            print(f"moving block ({m['trials']} trials): no reach was started ({m.get('outcomes')})")
     if "unreachable" in result:
         u = result["unreachable"]
         print(f"unreachable placements: {u['not_attempted']} of {u['trials']} not attempted ({u['outcomes']})")
