@@ -10,7 +10,22 @@ Recipes (``RECIPES``; ``resolve_recipe('best')`` names the best one, see ``BEST`
 - ``paper-sigmoid-out``: the same with the sigmoid output unit that the paper's text describes. A
   sigmoid cannot reach the negative half of [-1, 1], so targets are mapped to [0, 1] for training
   and the head gets a final fixed linear layer (y -> 2y - 1) back to [-1, 1].
-- better recipes: batched torch models trained full-batch (see each recipe's ``description``).
+- ``mlp-adam``: one 21-64-64-3 tanh network for all three axes, trained full-batch with Adam.
+- ``stereo-ensemble``: 5 such networks on the ``stereo`` inputs (the 21 values plus the disparity),
+  Huber loss, joints that never moved pinned to zero weight.
+- ``edge-ensemble`` (``BEST``): 12 networks on ``stereo_edge`` inputs (disparity computed from
+  centres corrected for boxes cut by the image border, plus how much was cut), Huber loss with
+  delta 0.05 of the half target range (12-21 mm), L2 1e-5, 6000 Adam steps.
+
+Why ``edge-ensemble`` is best (authors' data, 3 seeds per split): about 7 % of the samples have a
+box of a few pixels in one eye, almost all of them cut by the image border; these dominate the
+error of every model (MAE ~100 mm on them against ~12 mm on the rest). Correcting the cut centre
+from the box edge away from the border and the other eye's box size removed most of that; the
+disparity input gives depth directly; the Huber loss keeps the remaining bad samples from bending
+the fit; averaging many members removes the variance that held-out reference points expose.
+The Huber delta trades the two splits against each other: a smaller delta (more outlier-tolerant)
+helps held-out reference points, a larger one helps the random split, where a test sample often
+has a near-duplicate (the same reference point, almost the same pose) in the training set.
 
 Weight initialisation of the paper recipes (``init='pybrain'``): the authors built their nets with
 PyBrain's ``buildNetwork(21, 10, 1, bias=True, hiddenclass=SigmoidLayer)``, whose connections call
@@ -139,14 +154,14 @@ RECIPES: dict[str, Recipe] = {
         dataclasses.replace(
             _TORCH_BASE,
             name="edge-ensemble",
-            description="8 members of 27-64-64-3 tanh on the 21 values, disparity and border-cut "
-            "corrections (transform stereo_edge), Huber loss (delta 10-17 mm), L2 1e-5, still joints pinned, "
+            description="12 members of 27-64-64-3 tanh on the 21 values, disparity and border-cut "
+            "corrections (transform stereo_edge), Huber loss (delta 12-21 mm), L2 1e-5, still joints pinned, "
             "Adam 6000 steps",
             input_transform="stereo_edge",
             loss="huber",
-            huber_delta=0.04,
+            huber_delta=0.05,
             drop_constant_inputs=True,
-            ensemble=8,
+            ensemble=12,
             epochs=6000,
         ),
     )

@@ -140,8 +140,14 @@ def test_faults_set_in_the_profile_reach_every_emulator_and_the_drivers_notice()
     assert all(d.state is DeviceState.DISCONNECTED for d in wc.devices().values())
 
 
-def test_sim_dxl_moves_the_head_on_dynamixel():
+def test_sim_dxl_moves_the_head_on_dynamixel(monkeypatch):
+    import dynamixel_sdk.port_handler as port_handler
+
     from drivers.dynamixel import DynamixelJoints
+
+    # the SDK's ~34 ms packet timeout is shorter than the scheduling pauses of a loaded 2-core machine;
+    # this test checks behaviour, not latency
+    monkeypatch.setattr(port_handler, "LATENCY_TIMER", 50)
 
     wc = open_workcell("sim-dxl", sim_options={"renderer": "tiny", "katana_calibrated": True})
     try:
