@@ -18,9 +18,9 @@ Recipes (``RECIPES``; ``resolve_recipe('best')`` names the best one, see ``BEST`
   delta 0.05 of the half target range (12-21 mm), L2 1e-5, 6000 Adam steps.
 
 Why ``edge-ensemble`` is best (authors' data, 3 seeds per split): about 7 % of the samples have a
-box of a few pixels in one eye, almost all of them cut by the image border; these dominate the
+box of a few pixels in one eye, two thirds of them cut by the image border; these dominate the
 error of every model (MAE ~100 mm on them against ~12 mm on the rest). Correcting the cut centre
-from the box edge away from the border and the other eye's box size removed most of that; the
+from the box edge away from the border and the other eye's box size removed much of that; the
 disparity input gives depth directly; the Huber loss keeps the remaining bad samples from bending
 the fit; averaging many members removes the variance that held-out reference points expose.
 The Huber delta trades the two splits against each other: a smaller delta (more outlier-tolerant)

@@ -293,13 +293,13 @@ def run(args: argparse.Namespace) -> dict:
 def _print_table(r: dict) -> None:
     paper, best = r["results"]["paper"], r["results"]["best"]
     print()
-    print(f"{'MAE per axis (mm)':34s} {'x':>7s} {'y':>7s} {'z':>7s}")
-    print(f"{'paper Table III (their split)':34s} " + " ".join(f"{PAPER_TABLE_III_MM[a]:7.1f}" for a in "xyz"))
+    print(f"{'MAE per axis (mm)':40s} {'x':>7s} {'y':>7s} {'z':>7s}")
+    print(f"{'paper Table III (their split)':40s} " + " ".join(f"{PAPER_TABLE_III_MM[a]:7.1f}" for a in "xyz"))
     for name, res in (("paper recipe", paper), (f"best ({r['best_recipe']})", best)):
         for kind in ("random", "rp"):
             e = res[kind]
             label = f"{name}, {kind} ({e['runs']} {'runs' if name.startswith('paper') else 'seeds'})"
-            print(f"{label:34s} " + " ".join(f"{e['mae_mm'][a]:7.1f}" for a in "xyz")
+            print(f"{label:40s} " + " ".join(f"{e['mae_mm'][a]:7.1f}" for a in "xyz")
                   + "   [min " + "/".join(f"{e['mae_mm_min'][a]:.1f}" for a in "xyz")
                   + ", max " + "/".join(f"{e['mae_mm_max'][a]:.1f}" for a in "xyz") + "]")
     for kind in ("random", "rp"):
