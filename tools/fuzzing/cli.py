@@ -117,6 +117,7 @@ class CliTarget(Target):
         self.tmp = Path(tempfile.mkdtemp(prefix=f"fuzz-{self.spec_name}-"))
         _prepare(self.tmp)
         self.spec = next(s for s in _tools(self.tmp) if s.prog == self.spec_name)
+        self.min_timeout_s = self.spec.deep_timeout_s + 30.0  # a whole run is bounded by its own limit
         self.module = importlib.import_module(self.spec.module)
         self.options = self._option_strings()
         self.odd = _odd_values(self.tmp)

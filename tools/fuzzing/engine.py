@@ -56,6 +56,7 @@ class Target:
     group: str = "wire"
     description: str = ""
     allowed: tuple[type[BaseException], ...] = ()
+    min_timeout_s: float = 0.0  # the per-input time limit is at least this (for inputs that run long on purpose)
 
     def generate(self, rng: random.Random) -> Any:
         raise NotImplementedError
@@ -144,6 +145,8 @@ def run_target(
     """Feed ``n`` inputs (fewer if ``max_seconds`` runs out) to ``target``; classify each outcome."""
     res = TargetResult(target.name, target.group, target.description)
     rng = random.Random(f"{target.name}/{seed}")
+    # a target whose inputs may legitimately run long (a whole command in a subprocess) says so
+    timeout_s = max(timeout_s, float(getattr(target, "min_timeout_s", 0.0))) if timeout_s > 0 else timeout_s
     use_alarm = threading.current_thread() is threading.main_thread() and timeout_s > 0
     old_handler = None
     old_timer = (0.0, 0.0)
