@@ -10,6 +10,7 @@ any value outside them is reported as extrapolation rather than silently clipped
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -59,9 +60,18 @@ class ScalingLimits:
         for i, (lo, hi) in enumerate(zip(self.feature_min, self.feature_max, strict=True)):
             if not hi > lo:
                 raise ValueError(f"scaling '{self.name}': feature {self.feature_names[i]} has max <= min")
+        if len(self.target_min_m) != 3 or len(self.target_max_m) != 3:
+            raise ValueError(f"scaling '{self.name}': need 3 target limits")
+        limits = (*self.feature_min, *self.feature_max, *self.target_min_m, *self.target_max_m)
+        if not all(math.isfinite(v) for v in limits):
+            raise ValueError(f"scaling '{self.name}': limits must be finite numbers")
         for lo, hi in zip(self.target_min_m, self.target_max_m, strict=True):
             if not hi > lo:
                 raise ValueError(f"scaling '{self.name}': a target axis has max <= min")
+        # scaling computes 2 * (value - min): a span whose double overflows turns values into infinity
+        lows, highs = (*self.feature_min, *self.target_min_m), (*self.feature_max, *self.target_max_m)
+        if not all(math.isfinite(2.0 * (hi - lo)) for lo, hi in zip(lows, highs, strict=True)):
+            raise ValueError(f"scaling '{self.name}': a limit span is not finite")
 
     # numpy views, cached lazily (frozen dataclass: set through object.__setattr__)
     def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -105,16 +115,23 @@ class ScalingLimits:
 
     @classmethod
     def from_dict(cls, d: dict) -> ScalingLimits:
+        def numbers(key: str) -> tuple[float, ...]:
+            values = d[key]
+            if not isinstance(values, (list, tuple)) or not all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+                raise ValueError(f"'{key}' must be a list of numbers")
+            return tuple(float(v) for v in values)
+
         try:
             return cls(
                 name=str(d["name"]),
-                feature_min=tuple(float(v) for v in d["feature_min"]),
-                feature_max=tuple(float(v) for v in d["feature_max"]),
-                target_min_m=tuple(float(v) for v in d["target_min_m"]),  # type: ignore[arg-type]
-                target_max_m=tuple(float(v) for v in d["target_max_m"]),  # type: ignore[arg-type]
+                feature_min=numbers("feature_min"),
+                feature_max=numbers("feature_max"),
+                target_min_m=numbers("target_min_m"),  # type: ignore[arg-type]
+                target_max_m=numbers("target_max_m"),  # type: ignore[arg-type]
                 feature_names=tuple(str(n) for n in d.get("feature_names", FEATURE_NAMES)),
             )
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise ValueError(f"scaling limits: bad or missing field ({exc})") from exc
 
 

@@ -142,6 +142,8 @@ def decode_document(data: bytes, source: str = "<bytes>", expect_kind: str | Non
         raise ModelFileError(f"{source}: not a model file (invalid JSON at line {exc.lineno}: {exc.msg})") from None
     except RecursionError:
         raise ModelFileError(f"{source}: not a model file (JSON nested too deeply)") from None
+    except ValueError as exc:  # e.g. an integer beyond Python's int/str conversion limit
+        raise ModelFileError(f"{source}: not a model file ({exc})") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT_NAME:
         found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise ModelFileError(f"{source}: not a {FORMAT_NAME} file (format {found!r})")
@@ -180,7 +182,8 @@ def decode_document(data: bytes, source: str = "<bytes>", expect_kind: str | Non
 def _decode_array(source: str, name: str, spec) -> np.ndarray:
     if not isinstance(spec, dict):
         raise ModelFileError(f"{source}: array '{name}' is not an object")
-    dtype = _DTYPES.get(spec.get("dtype"))  # type: ignore[arg-type]
+    dt = spec.get("dtype")
+    dtype = _DTYPES.get(dt) if isinstance(dt, str) else None  # a list or object is not hashable
     if dtype is None:
         raise ModelFileError(f"{source}: array '{name}' has unsupported dtype {spec.get('dtype')!r}")
     shape = spec.get("shape")

@@ -16,6 +16,10 @@ matrix products whatever the number of heads and ensemble members:
 
 Features outside the model's scaling limits are never clipped: the row is answered and flagged as
 extrapolated (``predict_full``), and so is any row holding a NaN or an infinite value.
+
+Batches are split over the runtime's own threads (``threads``), never over BLAS threads: a control
+process may start with ``OPENBLAS_NUM_THREADS=1``, which also takes the BLAS thread-pool start-up
+(about 50 ms on 2 cores) out of the import.
 """
 
 from __future__ import annotations

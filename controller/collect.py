@@ -1051,21 +1051,50 @@ class Collector:
                 self.dev.joints.wait_until_done(timeout_s=self.cfg.settle_timeout_s)
         self._placer_at = None
         self._retreated = True
-        h_now = {**self.fixed_deg, **self._humanoid_now()}
-        with self._timer("bus"):
-            p_now = self._placer_now()
+        # The guard has tripped: every motion driver refuses moves (and holds) until the retreat is
+        # done; each retreat stage frees only the robot it moves. After a CollectError (no safe
+        # retreat) they stay inhibited.
+        stuck = True
         try:
-            with self._timer("planning"):
-                retreat = self.guard.retreat_plan(h_now, p_now, self.h_limits, self.p_limits)
-        except GuardError as exc:
-            raise CollectError(f"the guard stopped a move and finds no safe retreat: {exc}") from None
-        self.counts.retreats += 1
-        for hm, pm in retreat.stages:
-            placer_moves = _moves(pm)
-            res2 = self._run(hm, pm, placer_moves, watch=False)
-            if not res2.completed:
-                raise CollectError("retreat did not complete")
-            self._settle(hm, pm if placer_moves else None)
+            self._inhibit_all(f"guard stop ({res.stopped_by})")
+            h_now = {**self.fixed_deg, **self._humanoid_now()}
+            with self._timer("bus"):
+                p_now = self._placer_now()
+            try:
+                with self._timer("planning"):
+                    retreat = self.guard.retreat_plan(h_now, p_now, self.h_limits, self.p_limits)
+            except GuardError as exc:
+                raise CollectError(f"the guard stopped a move and finds no safe retreat: {exc}") from None
+            self.counts.retreats += 1
+            for hm, pm in retreat.stages:
+                placer_moves = _moves(pm)
+                if _moves(hm):
+                    for bus in self.dev.buses.values():
+                        bus.release_motion()
+                if placer_moves:
+                    self.dev.placer.release_motion()
+                res2 = self._run(hm, pm, placer_moves, watch=False)
+                if not res2.completed:
+                    raise CollectError("retreat did not complete")
+                self._settle(hm, pm if placer_moves else None)
+            stuck = False
+        except CollectError:
+            raise
+        except BaseException:
+            stuck = False  # a device error or a refused move: the loop's fault handling takes over
+            raise
+        finally:
+            if not stuck:
+                self._release_all()
+
+    def _inhibit_all(self, reason: str) -> None:
+        """The guard's interlock at the drivers: every motion driver refuses moves and holds."""
+        for dev in self.dev.devices():
+            dev.inhibit_motion(reason, stop=True)
+
+    def _release_all(self) -> None:
+        for dev in self.dev.devices():
+            dev.release_motion()
 
     def _wait_placer_still(self) -> None:
         deadline = self.clock.now() + self.cfg.placer_timeout_s

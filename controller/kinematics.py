@@ -32,6 +32,7 @@ from drivers.kinematics import (
     HUMANOID_JOINT_NAMES,
     KATANA_GRIPPER_NAME,
     KATANA_MOTOR_NAMES,
+    NOMINAL_HAND_MARKER,
     NOMINAL_HUMANOID,
     NOMINAL_KATANA,
     NOMINAL_LAYOUT,
@@ -365,7 +366,8 @@ def humanoid_capsules(
     Each part of :data:`HUMANOID_OUTLINE` is laid out in the root frame at the zero pose and fixed to
     the frame of the link that carries it: pelvis and support column (root), waist (after torso
     pitch), chest (two capsules, after torso yaw), neck (from the chest to after the neck roll),
-    head with the eyes (after the neck yaw), shoulder, upper arm with the elbow, forearm and hand.
+    head with the eyes (after the neck yaw), shoulder, upper arm with the elbow, forearm, hand and
+    the marker cube on the hand (``drivers.kinematics.HandMarker``, in the hand's group).
     A box is enclosed by a capsule along one of its axes whose radius is the half diagonal of the
     other two.
     """
@@ -411,6 +413,11 @@ def humanoid_capsules(
     mid = 0.5 * (wrist + palm[:3, 3])
     bx, by, bz = o["hand_half_m"]
     cap("hand", "hand", hk.FRAME_PALM, mid - bx * ax, hk.FRAME_PALM, mid + bx * ax, math.hypot(by, bz))
+    # the marker cube on the palm (drivers.kinematics.HandMarker), along its x axis
+    mk = palm @ NOMINAL_HAND_MARKER.matrix()
+    half = 0.5 * NOMINAL_HAND_MARKER.size_m
+    cap("hand_marker", "hand", hk.FRAME_PALM, mk[:3, 3] - half * mk[:3, 0], hk.FRAME_PALM, mk[:3, 3] + half * mk[:3, 0],
+        math.hypot(half, half))
     return out
 
 

@@ -358,6 +358,9 @@ def stream_rng(seed: int, *keys: int) -> np.random.Generator:
     return np.random.default_rng([int(seed) & 0xFFFFFFFF, *[int(k) & 0xFFFFFFFF for k in keys]])
 
 
+_PROPOSALS_KEPT = 512  # proposals a PoseSampler remembers (a few RPs' worth)
+
+
 class PoseSampler:
     """Random humanoid poses (the joints the buses move) that look at a reference point.
 
@@ -381,6 +384,9 @@ class PoseSampler:
         self.gaze = gaze
         self.fixed = dict(fixed_deg or {})
         self.seed = int(seed)
+        # proposals are pure functions of (point, RP, attempt): the tour of an RP and its attempts
+        # ask for the same ones, and each costs many gaze solutions
+        self._proposed: dict[tuple, dict[str, float] | None] = {}
 
     def _inside(self, pose: Mapping[str, float]) -> bool:
         m = self.spec.limit_margin_deg
@@ -401,6 +407,15 @@ class PoseSampler:
 
     def propose(self, p_root: Sequence[float] | np.ndarray, rp_id: int, attempt: int) -> dict[str, float] | None:
         """The pose for attempt ``attempt`` at reference point ``rp_id`` (``None``: none found)."""
+        key = (tuple(float(v) for v in np.asarray(p_root, dtype=float).reshape(3)), int(rp_id), int(attempt))
+        if key not in self._proposed:
+            if len(self._proposed) >= _PROPOSALS_KEPT:
+                self._proposed.clear()
+            self._proposed[key] = self._propose(key[0], key[1], key[2])
+        pose = self._proposed[key]
+        return None if pose is None else dict(pose)
+
+    def _propose(self, p_root: Sequence[float], rp_id: int, attempt: int) -> dict[str, float] | None:
         s = self.spec
         rng = stream_rng(self.seed, 1, rp_id, attempt)
         # the torso has its own stream, shared by ``torso_hold`` consecutive attempts

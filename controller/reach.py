@@ -20,11 +20,23 @@ estimated centre, with the palm facing up under the object:
   on the features and the encoders, filters the estimates (:class:`TargetFilter`: median, outlier
   gate, alpha-beta tracker), asks the reachability classifier and drives the gaze. Nothing in this
   module knows the true position of anything.
+* **Hand correction.** The nominal arm model puts the hand a centimetre or so from where the real
+  arm has it, and no arm calibration is assumed. With a marker detector and a
+  :class:`HandCorrection`, :class:`VisualTarget` also finds the marker on the hand
+  (``drivers.kinematics.HandMarker``, a cube of the block's size), places it with the same
+  localiser, and measures the offset between that placement and the nominal forward kinematics of
+  the marker. The controller steers the nominal grasp point plus the offset onto the block's
+  estimate: the arm model's error cancels, and so does the part of the localiser's error that the
+  block and the nearby marker share. The offset is measured at the pre-grasp point (the hand is
+  held there until it is) and kept up to date while the marker is in view; when the block hides
+  it during the final close-in, the last offset is applied feed-forward.
 * **Phases.** ``look`` (hold the arm, keep looking, until the estimate is steady, not an
   extrapolation, classified reachable and feasible for the nominal arm, its pre-grasp and final
   poses clear for the guard) -> ``via`` (to a point well behind and below the target) ->
-  ``approach`` (to a pre-grasp point behind and below it) -> ``close`` (slowly in to the target) ->
-  ``reached`` when the nominal grasp point stays within tolerance of the estimate; or ``timeout``,
+  ``approach`` (to a pre-grasp point behind and below it) -> [``pregrasp``: held there until the
+  hand's offset is measured, with a hand correction] -> ``close`` (slowly in to the target) ->
+  ``reached`` when the (corrected) grasp point stays within tolerance of the estimate (with a hand
+  correction: and the hand has been seen where it settled, unless it stays hidden); or ``timeout``,
   ``guard_stop`` (the collision guard, on the measured and braking-ahead positions),
   ``unreachable``, ``not_seen``, ``extrapolation``.
 
@@ -64,9 +76,11 @@ from drivers.kinematics import (
     HUMANOID_JOINT_NAMES,
     HUMANOID_MAX_ACCEL_DEG_S2,
     HUMANOID_MAX_SPEED_DEG_S,
+    NOMINAL_HAND_MARKER,
     NOMINAL_HUMANOID,
     NOMINAL_KATANA,
     TORSO_JOINT_NAMES,
+    HandMarker,
     HumanoidGeometry,
 )
 
@@ -188,6 +202,10 @@ class ReachConfig:
     settle_speed_deg_s: float = 2.0
     steady_frames: int = 3  # consecutive usable estimates needed before starting
     feasibility_check: bool = True  # nominal IK check of the target before starting
+    # With a hand correction the nominal arm need only come this near the target (the arm model's
+    # error that the correction takes out), and waits at the pre-grasp point at most this long for it.
+    hand_error_allowance_m: float = 0.015
+    pregrasp_hold_s: float = 1.5
     guard_every: int = 1  # guard checks every this many ticks
     placer_period_s: float = 0.05  # how often the placer's measured position is refreshed
     preferred_deg: Mapping[str, float] = field(default_factory=lambda: {n: HUMANOID_HOME_DEG[n] for n in ARM})
@@ -205,7 +223,7 @@ class ReachConfig:
                 raise ReachError(f"ReachConfig.{name}: must be a finite number > 0 (got {v!r})")
         for name in ("rotation_weight_m", "null_gain_per_s", "joint_margin_deg", "pregrasp_back_m",
                      "orientation_deadband_deg", "pregrasp_below_m", "settle_s", "settle_speed_deg_s",
-                     "via_below_m", "via_tolerance_m"):
+                     "via_below_m", "via_tolerance_m", "hand_error_allowance_m", "pregrasp_hold_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise ReachError(f"ReachConfig.{name}: must be a finite number >= 0 (got {v!r})")
@@ -511,7 +529,9 @@ class TargetEstimate:
     ``status``: "ok" (``position_m`` usable), "not_seen", "extrapolation" (the localiser's input is
     outside its training range), "unsteady" (too few agreeing estimates yet). ``reachable``: the
     classifier's verdict (None: no classifier); ``probability``: its output; ``fresh``: a new
-    measurement came in this tick; ``out_of_reach``: the classifier is below its abort threshold.
+    measurement came in this tick; ``out_of_reach``: the classifier is below its abort threshold;
+    ``hand_offset_m``: where the cameras see the hand less where the nominal arm model puts it
+    (root frame, m; None until the hand has been seen steadily).
     """
 
     status: str
@@ -521,6 +541,7 @@ class TargetEstimate:
     fresh: bool = False
     t_s: float = float("nan")
     out_of_reach: bool = False  # the classifier is sure enough that it is out of reach to stop a reach
+    hand_offset_m: np.ndarray | None = None  # seen minus nominal hand position (HandCorrection), if known
 
     @property
     def ok(self) -> bool:
@@ -637,6 +658,127 @@ class TargetFilter:
         return True
 
 
+class HandCorrection:
+    """The nominal arm model's error at the hand, measured by the cameras (no arm calibration).
+
+    The hand carries a marker (:class:`drivers.kinematics.HandMarker`) that the localiser places
+    like the block. Each placement, less the nominal forward kinematics of the marker at the arm's
+    joint angles when the image was taken, is one sample of the model's error at the hand, the
+    *offset* (root frame). The samples are filtered (:class:`TargetFilter`, static: median,
+    outlier gate, restart when the error really changed); the controller then steers the nominal
+    grasp point plus the offset onto the block's estimate, so that the arm model's error, and the
+    part of the localiser's error that the block and the nearby marker share, cancel.
+
+    A sample is taken only while the marker moves slower than ``max_speed_m_s`` (the joint angles
+    of an image are interpolated from those recorded at the control ticks, but encoders and images
+    are not exactly simultaneous), and only if it is no larger than ``max_offset_m`` (a detection
+    of something else). ``record`` is called at every tick, ``update`` with each placement.
+    """
+
+    def __init__(
+        self,
+        kinematics: ArmModel | HumanoidGeometry | None = None,
+        marker: HandMarker = NOMINAL_HAND_MARKER,
+        *,
+        window: int = 3,
+        gate_m: float = 0.012,
+        reset_after: int = 3,
+        min_count: int = 2,
+        max_speed_m_s: float = 0.03,
+        max_offset_m: float = 0.05,
+        history_s: float = 1.0,
+    ) -> None:
+        if not (max_speed_m_s > 0 and max_offset_m > 0 and history_s > 0):
+            raise ReachError("HandCorrection: max_speed_m_s, max_offset_m and history_s must be > 0")
+        self.kin = _model(kinematics)
+        self.marker = marker
+        self._marker_palm = np.asarray(marker.centre_palm_m, dtype=float)
+        # a short window: the localiser's error drifts with where the hand is, and what counts is
+        # the offset where the hand ends, so the latest samples should rule
+        self.filter = TargetFilter(window=window, gate_m=gate_m, reset_after=reset_after, alpha=0.7, beta=0.0,
+                                   max_speed_m_s=0.0, min_count=min_count)
+        self.max_speed_m_s = float(max_speed_m_s)
+        self.max_offset_m = float(max_offset_m)
+        self.history_s = float(history_s)
+        self._names = (*TORSO_JOINT_NAMES, *ARM)
+        self.reset()
+
+    def reset(self) -> None:
+        self.filter.reset()
+        self._hist: deque[tuple[float, np.ndarray]] = deque()
+        self.samples = 0
+        self.rejected_moving = 0
+        self.rejected_large = 0
+        self.last_sample_m: np.ndarray | None = None
+        self.t_last: float | None = None
+
+    @property
+    def offset_m(self) -> np.ndarray | None:
+        """The filtered offset (root, m), or None until ``min_count`` samples agree."""
+        if not self.filter.steady or self.filter.x is None:
+            return None
+        return self.filter.x.copy()
+
+    def nominal_marker(self, joints_deg: Mapping[str, float] | np.ndarray) -> np.ndarray:
+        """The marker's centre (root, m) by the nominal model: a joint mapping, or an array of the
+        torso then the arm angles (deg)."""
+        if isinstance(joints_deg, np.ndarray):
+            torso, arm = joints_deg[:3], joints_deg[3:]
+        else:
+            torso = self.kin.torso_deg(joints_deg)
+            arm = [float(joints_deg[n]) for n in ARM]
+        palm = self.kin.frames(torso, arm)[-1]
+        return palm[:3, :3] @ self._marker_palm + palm[:3, 3]
+
+    def record(self, t_s: float, joints_deg: Mapping[str, float]) -> None:
+        """The joint angles measured at a control tick (for the images that come later)."""
+        q = np.array([float(joints_deg.get(n, 0.0)) for n in self._names])
+        self._hist.append((float(t_s), q))
+        while len(self._hist) > 2 and self._hist[0][0] < t_s - self.history_s:
+            self._hist.popleft()
+
+    def _joints_at(self, t_s: float) -> tuple[np.ndarray, float] | None:
+        """(torso + arm angles at ``t_s`` interpolated from the record, the nominal marker speed m/s)."""
+        h = self._hist
+        if not h:
+            return None
+        if t_s <= h[0][0] or len(h) == 1:
+            q = h[0][1]
+        elif t_s >= h[-1][0]:
+            q = h[-1][1]
+        else:
+            k = next(i for i in range(1, len(h)) if h[i][0] >= t_s)
+            (ta, qa), (tb, qb) = h[k - 1], h[k]
+            q = qa + (qb - qa) * ((t_s - ta) / max(tb - ta, 1e-9))
+        # the speed over the last ~0.1 s of the record around the image
+        t_b = min(max(t_s, h[0][0]), h[-1][0])
+        older = [e for e in h if e[0] <= t_b - 0.08]
+        ref = older[-1] if older else h[0]
+        if t_b - ref[0] < 1e-3:
+            return q, 0.0
+        after = next((e for e in h if e[0] >= t_b), h[-1])
+        d = float(np.linalg.norm(self.nominal_marker(after[1]) - self.nominal_marker(ref[1])))
+        return q, d / max(after[0] - ref[0], 1e-3)
+
+    def update(self, marker_root_m: np.ndarray, t_image_s: float) -> bool:
+        """A placement of the marker from an image taken at ``t_image_s``; True if it was used."""
+        jq = self._joints_at(t_image_s)
+        if jq is None:
+            return False
+        q, speed = jq
+        if speed > self.max_speed_m_s:
+            self.rejected_moving += 1
+            return False
+        off = np.asarray(marker_root_m, dtype=float).reshape(3) - self.nominal_marker(q)
+        if not np.all(np.isfinite(off)) or float(np.linalg.norm(off)) > self.max_offset_m:
+            self.rejected_large += 1
+            return False
+        self.samples += 1
+        self.last_sample_m = off
+        self.t_last = float(t_image_s)
+        return self.filter.update(off, t_image_s)
+
+
 class PointLocaliser(Protocol):
     def predict(self, features: np.ndarray) -> np.ndarray: ...
 
@@ -655,6 +797,9 @@ class VisionFrame:
     right_detection: Any
     measurement_m: np.ndarray | None
     estimate_m: np.ndarray | None
+    left_marker: Any = None  # the hand marker's detections (None without a marker detector)
+    right_marker: Any = None
+    marker_m: np.ndarray | None = None  # the marker's placement by the localiser
 
 
 @dataclass
@@ -666,8 +811,19 @@ class VisionStats:
     occluded: int = 0
     extrapolated: int = 0
     gated: int = 0
+    hidden_by_hand: int = 0  # pairs where the hand's marker meets the block in an image
+    marker_seen: int = 0  # pairs with the hand marker whole in both images
+    marker_used: int = 0  # ... whose placement went into the hand correction
     detect_s: float = 0.0
     localise_s: list[float] = field(default_factory=list)
+
+
+def _touching(a: Any, b: Any, gap_px: float = 2.0) -> bool:
+    """Whether two detections' boxes overlap or come within ``gap_px`` of each other."""
+    if a.status is DetectionStatus.NOT_FOUND or b.status is DetectionStatus.NOT_FOUND:
+        return False
+    return (a.x_px < b.x_px + b.w_px + gap_px and b.x_px < a.x_px + a.w_px + gap_px
+            and a.y_px < b.y_px + b.h_px + gap_px and b.y_px < a.y_px + a.h_px + gap_px)
 
 
 class VisualTarget:
@@ -683,6 +839,16 @@ class VisualTarget:
     A detection is used only when both eyes find the object whole (not touching the border) and
     its area has not shrunk well below the recent median (something in front of it). A new pair is
     processed every ``vision_period_s``.
+
+    With a ``marker_detector`` and a ``hand`` (:class:`HandCorrection`) the same pairs are searched
+    for the hand's marker; a marker whole in both eyes (and not shrunk, as the block is checked) is
+    placed by the same localiser and fed to the correction, whose offset every estimate carries.
+    When the block's blob meets the marker's in an image, the marker (nearer the eyes) hides part
+    of the block: that block detection is not used and the estimate is held (``hidden_hold_s``),
+    unless the object is moving or the detection, its blob as large as before, places it well away
+    from the held estimate.
+    The gaze then aims ``hand_gaze_weight`` of the way from the block toward the marker in each eye
+    that sees both, so that the hand stays in view too.
     """
 
     def __init__(
@@ -702,6 +868,9 @@ class VisualTarget:
         occlusion_ratio: float = 0.6,
         keep_frames: bool = False,
         on_frame: Callable[[VisionFrame], None] | None = None,
+        marker_detector: Any | None = None,
+        hand: HandCorrection | None = None,
+        hand_gaze_weight: float = 0.3,
     ) -> None:
         if not (math.isfinite(vision_period_s) and vision_period_s > 0):
             raise ReachError(f"VisualTarget: vision_period_s must be > 0 (got {vision_period_s})")
@@ -736,10 +905,31 @@ class VisualTarget:
         self._extrapolated = getattr(localiser, "extrapolated", None)
         self._dt_last = 0.01
         self._t_prev_poll: float | None = None
+        if (marker_detector is None) != (hand is None):
+            raise ReachError("VisualTarget: a marker detector and a hand correction go together")
+        if not 0.0 <= hand_gaze_weight < 1.0:
+            raise ReachError("VisualTarget: hand_gaze_weight must lie in [0, 1)")
+        self.marker_detector = marker_detector
+        self.hand = hand
+        self.hand_gaze_weight = float(hand_gaze_weight)
+        self._marker_areas: deque[float] = deque(maxlen=9)
+        self._t_hidden: float | None = None
+        self._last_boxes: tuple[Any, Any] = (None, None)  # the block's last detections used
+        self.hidden_hold_s = 8.0  # how long an estimate is held while the hand hides the block
+        # a hidden object's measurement is still used when the tracked object moves faster than
+        # this, or lands farther than this from the held estimate (it moved, more than the hand pulls)
+        self.hidden_speed_m_s = 0.005
+        self.hidden_gate_m = 0.015
+        self.hidden_area_ratio = 0.9  # ... and its blob has not shrunk below this share of the recent median
 
     def reset(self) -> None:
         self.filter.reset()
         self._areas.clear()
+        self._marker_areas.clear()
+        self._t_hidden = None
+        self._last_boxes = (None, None)
+        if self.hand is not None:
+            self.hand.reset()
         self._t_last = None
         self._t_seen = None
         self._status = "not_seen"
@@ -766,20 +956,67 @@ class VisualTarget:
         try:
             left_img = pair.left.image
             right_img = pair.right.image
+            t_image = 0.5 * (float(getattr(pair.left, "timestamp", now_s)) + float(getattr(pair.right, "timestamp",
+                                                                                             now_s)))
         finally:
             self.stereo.release(pair)
+        if not math.isfinite(t_image) or t_image > now_s:
+            t_image = now_s
         self.stats.frames += 1
         t0 = time.perf_counter()
         dl = self.detector.detect(left_img)
         dr = self.detector.detect(right_img)
+        ml = mr = None
+        if self.marker_detector is not None:
+            ml = self.marker_detector.detect(left_img)
+            mr = self.marker_detector.detect(right_img)
         self.stats.detect_s += time.perf_counter() - t0
         measurement = None
         # a truncated blob still says which way to look
         centres = (None if dl.status is DetectionStatus.NOT_FOUND else (dl.cx_px, dl.cy_px),
                    None if dr.status is DetectionStatus.NOT_FOUND else (dr.cx_px, dr.cy_px))
+        if ml is not None and mr is not None and self.hand_gaze_weight > 0.0:
+            w = self.hand_gaze_weight
+            centres = tuple(
+                c if c is None or m.status is DetectionStatus.NOT_FOUND else
+                (c[0] + w * (m.cx_px - c[0]), c[1] + w * (m.cy_px - c[1]))
+                for c, m in zip(centres, (ml, mr), strict=True)
+            )
+        marker_s, marker_m = 0.0, None
+        if ml is not None and mr is not None and ml.found and mr.found:
+            t1 = time.thread_time()
+            marker_m = self._marker(ml, mr, joints_deg, t_image)
+            marker_s = time.thread_time() - t1
         if self.gaze is not None:
             self.gaze.update(centres[0], centres[1], joints_deg, now_s)
-        if not (dl.found and dr.found):
+        # in an eye that no longer sees the block whole, where it was last seen whole counts
+        hidden = ml is not None and mr is not None and any(
+            _touching(d if d.found else last, m)
+            for d, last, m in zip((dl, dr), self._last_boxes, (ml, mr), strict=True) if last is not None or d.found
+        )
+        if hidden and dl.found and dr.found and self._t_seen is not None:
+            # ... unless the object moves: then a current, if pulled, measurement beats a stale one
+            held = self.filter.estimate(now_s)
+            moving = float(np.linalg.norm(self.filter.v)) > self.hidden_speed_m_s
+            if held is None or moving:
+                hidden = False
+            else:
+                t1 = time.thread_time()
+                f = feature_vector(dl.box, dr.box, {n: joints_deg[n] for n in JOINT_NAMES})
+                p, extra = self.locate(f)
+                # a blob that shrank is cut by the hand, not moved
+                med = float(np.median(self._areas)) if self._areas else 0.0
+                cut = 0.5 * (dl.area_px + dr.area_px) < self.hidden_area_ratio * med
+                hidden = extra or cut or float(np.linalg.norm(p - held)) <= self.hidden_gate_m
+                marker_s += time.thread_time() - t1  # localising, too: counted in the tick
+        if hidden and self._t_seen is not None:
+            # the block's blob meets the hand's marker: the marker (nearer the eyes, on the wrist side
+            # of the hand) hides part of the block and would pull its centre; the estimate is held
+            self.stats.hidden_by_hand += 1
+            self._status = "hidden"
+            self._t_hidden = now_s
+            self.stats.localise_s.append(marker_s)
+        elif not (dl.found and dr.found):
             if DetectionStatus.NOT_FOUND in (dl.status, dr.status):
                 self.stats.not_seen += 1
             else:
@@ -801,6 +1038,7 @@ class VisualTarget:
                     self._status = "extrapolation"
                 else:
                     measurement = p
+                    self._last_boxes = (dl, dr)
                     if not self.filter.update(p, now_s):
                         self.stats.gated += 1
                     self.stats.used += 1
@@ -808,12 +1046,31 @@ class VisualTarget:
                     self._status = "ok" if self.filter.steady else "unsteady"
                 if self.reachability is not None:
                     self._prob = float(self.reachability.predict_proba(f[None, :])[0])
-                self.stats.localise_s.append(time.thread_time() - t1)
+                # the marker's placement is part of this tick's localising
+                self.stats.localise_s.append(time.thread_time() - t1 + marker_s)
         est = self.filter.estimate(now_s)
-        self.last_frame = VisionFrame(now_s, left_img if self.keep_frames else None, dl, dr, measurement, est)
+        self.last_frame = VisionFrame(now_s, left_img if self.keep_frames else None, dl, dr, measurement, est,
+                                      ml, mr, marker_m)
         if self.on_frame is not None:
-            self.on_frame(VisionFrame(now_s, left_img, dl, dr, measurement, est))
+            self.on_frame(VisionFrame(now_s, left_img, dl, dr, measurement, est, ml, mr, marker_m))
         return True
+
+    def _marker(self, ml: Any, mr: Any, joints_deg: Mapping[str, float], t_image_s: float) -> np.ndarray | None:
+        """Place the hand marker seen whole in both eyes and feed the hand correction."""
+        assert self.hand is not None
+        self.stats.marker_seen += 1
+        area = 0.5 * (ml.area_px + mr.area_px)
+        med = float(np.median(self._marker_areas)) if len(self._marker_areas) >= 3 else None
+        self._marker_areas.append(area)
+        if med is not None and area < self.occlusion_ratio * med:
+            return None  # partly hidden (by the block, as the hand goes under it): its centre is off
+        f = feature_vector(ml.box, mr.box, {n: joints_deg[n] for n in JOINT_NAMES})
+        p, extra = self.locate(f)
+        if extra:
+            return None
+        if self.hand.update(p, t_image_s):
+            self.stats.marker_used += 1
+        return p
 
     def set_phase(self, phase: Any) -> None:
         """The reach's phase: while the hand is on its way (``SIDE``, ``VIA``, ``APPROACH``) a static estimate
@@ -822,6 +1079,8 @@ class VisualTarget:
 
     def poll(self, now_s: float, joints_deg: Mapping[str, float]) -> TargetEstimate:
         fresh = False
+        if self.hand is not None:
+            self.hand.record(now_s, joints_deg)
         far = self.phase is not None and getattr(self.phase, "name", "") in ("SIDE", "VIA", "APPROACH")
         period = self.far_vision_period_s if far else self.vision_period_s
         if self._t_last is None or now_s - self._t_last >= period - 1e-9:
@@ -843,11 +1102,17 @@ class VisualTarget:
         status = self._status
         if status == "ok" and est is None:
             status = "unsteady"
-        if status in ("not_seen", "extrapolation") and est is not None and self._t_seen is not None:
+        if status == "hidden":
+            # hidden by the robot's own hand: the last estimate stands (the object was there and the
+            # hand is what moved), for a while
+            held = est is not None and self._t_seen is not None and now_s - self._t_seen <= self.hidden_hold_s
+            status = "ok" if held else "not_seen"
+        elif status in ("not_seen", "extrapolation") and est is not None and self._t_seen is not None:
             # a recent good estimate stays usable for a moment (a dropped frame, a passing occlusion)
             if now_s - self._t_seen <= 2.5 * self.vision_period_s:
                 status = "ok"
-        return TargetEstimate(status, est, reachable, self._prob, fresh, now_s, out_of_reach)
+        offset = self.hand.offset_m if self.hand is not None else None
+        return TargetEstimate(status, est, reachable, self._prob, fresh, now_s, out_of_reach, offset)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -870,6 +1135,7 @@ class Phase(enum.IntEnum):
     VIA = 2  # across, under the pre-grasp point, so the hand comes at the object from below
     APPROACH = 3  # to the pre-grasp point
     CLOSE = 4
+    PREGRASP = 5  # held at the pre-grasp point until the cameras have measured the hand's offset
 
 
 @dataclass
@@ -894,6 +1160,8 @@ class ReachResult:
     vision_tick_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the same, on vision ticks
     guard_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     reach_started_s: float | None = None
+    hand_offset_m: np.ndarray | None = None  # the hand correction applied at the end (None: none)
+    hand_samples: int = 0  # marker placements that went into it
 
     @property
     def reached(self) -> bool:
@@ -1011,14 +1279,18 @@ class ReachController:
         p[2] = max(p[2], min(cfg.via_min_z_m, target_m[2]))
         return p
 
-    def check_target(self, target_m: np.ndarray, joints_deg: Mapping[str, float]) -> tuple[bool, str]:
-        """Whether the nominal arm can reach ``target_m`` (and its pre-grasp) from here."""
+    def check_target(
+        self, target_m: np.ndarray, joints_deg: Mapping[str, float], allowance_m: float = 0.0
+    ) -> tuple[bool, str]:
+        """Whether the nominal arm can reach ``target_m`` (and its pre-grasp) from here, to within
+        ``allowance_m`` more than the reach's tolerance (the error a hand correction will take out)."""
         target = np.asarray(target_m, dtype=float)
         if not np.all(np.isfinite(target)):
             return False, "target is not finite"
         start = {n: float(joints_deg[n]) for n in ARM}
-        checks = (("pre-grasp", self.pregrasp(target, joints_deg), 0.02, 35.0, 0),
-                  ("target", target, max(self.config.tolerance_m, 0.002), self.config.orientation_tolerance_deg, 1))
+        checks = (("pre-grasp", self.pregrasp(target, joints_deg), 0.02 + allowance_m, 35.0, 0),
+                  ("target", target, max(self.config.tolerance_m, 0.002) + allowance_m,
+                   self.config.orientation_tolerance_deg, 1))
         for what, p, tol_m, tol_deg, guard_index in checks:
             res = solve_ik(p, joints_deg, self.kin, self.grasp, self.config, self.limits, start_deg=start,
                            tolerance_m=tol_m, orientation_tolerance_deg=tol_deg,
@@ -1247,6 +1519,11 @@ class ReachController:
         self._recording = True
         fixed_source = isinstance(source, FixedTarget)
         set_phase = getattr(source, "set_phase", None)
+        corrected = getattr(source, "hand", None) is not None  # the source measures the hand's offset
+        allowance = cfg.hand_error_allowance_m if corrected else 0.0
+        offset = np.zeros(3)
+        offset_known = False
+        hold_since: float | None = None
         phase = Phase.LOOK
         t0 = clock.now()
         k = 0
@@ -1288,6 +1565,9 @@ class ReachController:
             if est.ok:
                 target = np.asarray(est.position_m, dtype=float)
                 last_ok = now
+            if est.hand_offset_m is not None:
+                offset = np.asarray(est.hand_offset_m, dtype=float)
+                offset_known = True
             torso = self.kin.torso_deg(joints)
             plan_s = 0.0
             # phases ---------------------------------------------------------------------------
@@ -1303,7 +1583,7 @@ class ReachController:
                         if last_refused is not None and float(np.linalg.norm(target - last_refused)) < 0.01:
                             ok = False  # refused a moment ago at (nearly) the same place
                         else:
-                            ok, why = self.check_target(target, joints)
+                            ok, why = self.check_target(target, joints, allowance)
                     plan_s = time.thread_time() - p0
                     if ok:
                         phase = Phase.SIDE
@@ -1328,7 +1608,9 @@ class ReachController:
                         outcome, message = ReachOutcome.NOT_SEEN, "the object was not seen"
                     else:
                         outcome, message = ReachOutcome.TIMEOUT, "no steady estimate"
-            elif est.fresh and est.out_of_reach:
+            elif est.fresh and est.out_of_reach and phase in (Phase.SIDE, Phase.VIA, Phase.APPROACH):
+                # (once at the object the hand is in the cameras' view next to it, and the classifier,
+                # which never saw a hand there, no longer judges the object alone)
                 log.info("reach: the classifier now says out of reach (p=%.2f): looking again", est.probability)
                 phase, steady, reach_started, settle_since, way_best = Phase.LOOK, 0, None, None, None
             elif last_ok is None or now - last_ok > cfg.lost_timeout_s:
@@ -1339,6 +1621,8 @@ class ReachController:
             if phase is not Phase.LOOK and target is not None and outcome is None:
                 a_des = desired_axis(self.kin.frames(torso, q_ref)[5][:3, 3], target)
                 goal = target if phase is Phase.CLOSE else self._pregrasp_from(target, a_des)
+                # the nominal grasp point goes where the seen hand should be, less the model's error
+                goal = goal - offset
                 if phase in (Phase.SIDE, Phase.VIA):
                     goal = goal - cfg.via_below_m * _UP
                     goal[2] = max(goal[2], min(cfg.via_min_z_m, target[2]))
@@ -1362,15 +1646,30 @@ class ReachController:
                 elif phase is Phase.VIA and (dist < cfg.via_tolerance_m or stalled):
                     phase, way_best = Phase.APPROACH, None
                 elif phase is Phase.APPROACH and (dist < cfg.pregrasp_tolerance_m or (stalled and dist < 0.03)):
+                    if corrected and not offset_known:
+                        phase, way_best, hold_since = Phase.PREGRASP, None, now
+                        log.info("reach: at the pre-grasp point, looking at the hand")
+                    else:
+                        phase, way_best = Phase.CLOSE, None
+                        log.info("reach: at the pre-grasp point, closing in")
+                elif phase is Phase.PREGRASP and (offset_known or now - hold_since >= cfg.pregrasp_hold_s):
                     phase, way_best = Phase.CLOSE, None
-                    log.info("reach: at the pre-grasp point, closing in")
+                    if offset_known:
+                        log.info("reach: hand offset (%.1f, %.1f, %.1f) mm, closing in", *(1000 * offset))
+                    else:
+                        log.info("reach: the hand was not seen at the pre-grasp point; closing in uncorrected")
                 elif phase is Phase.CLOSE:
-                    err = float(np.linalg.norm(target - g_meas))
+                    err = float(np.linalg.norm(target - offset - g_meas))
                     ang = max(_angle_deg(n_m, _UP), _angle_deg(a_m, a_des))
                     still = float(np.max(np.abs(v_ref))) < cfg.settle_speed_deg_s
                     if err < cfg.tolerance_m and ang < cfg.orientation_tolerance_deg and still:
                         settle_since = now if settle_since is None else settle_since
-                        if now - settle_since >= cfg.settle_s:
+                        # with a hand correction, done once the cameras have seen the hand where it
+                        # settled (or it stays hidden for a while)
+                        t_hand = getattr(source.hand, "t_last", None) if corrected else None  # type: ignore[attr-defined]
+                        seen_settled = not corrected or (t_hand is not None and t_hand >= settle_since) or (
+                            now - settle_since >= cfg.pregrasp_hold_s)
+                        if now - settle_since >= cfg.settle_s and seen_settled:
                             outcome, message = ReachOutcome.REACHED, f"within {err * 1000:.1f} mm of the estimate"
                     else:
                         settle_since = None
@@ -1424,6 +1723,8 @@ class ReachController:
             trace_target_m=np.array(tr_tg).reshape(-1, 3), trace_grasp_m=np.array(tr_g).reshape(-1, 3),
             tick_ms=np.array(tick_ms), vision_tick_ms=np.array(vision_ms), guard_ms=np.array(guard_ms),
             reach_started_s=None if reach_started is None else reach_started - t0,
+            hand_offset_m=offset.copy() if offset_known else None,
+            hand_samples=int(getattr(getattr(source, "hand", None), "samples", 0)),
         )
 
     def _brake(self, q_ref: np.ndarray, v_ref: np.ndarray, max_ticks: int = 200) -> None:
@@ -1533,10 +1834,12 @@ class ReachController:
 # the collision guard for reaching
 
 #: Pairs that meet at a grasp by design: the hand under the block (whose guard sphere also takes in
-#: the finger tips), the gripper right behind it, the forearm below it.
+#: the finger tips), the marker on the hand beside it, the gripper right behind it, the forearm below it.
 GRASP_PAIRS: tuple[tuple[str, str], ...] = (
     ("hand", "block"),
     ("hand", "placer_gripper"),
+    ("hand_marker", "block"),
+    ("hand_marker", "placer_gripper"),
     ("forearm", "block"),
     ("forearm", "placer_gripper"),
 )

@@ -219,3 +219,31 @@ class Device:
 
     def _recover(self) -> None:
         pass
+
+
+class MotionInterlock:
+    """The collision guard's interlock at a motion driver: while inhibited, every move is refused.
+
+    Mixed into a :class:`Device` that has ``stop()``; its move methods check ``_inhibit`` before
+    anything reaches the wire, so a tripped guard blocks the robot whatever the caller does.
+    """
+
+    name: str
+    _inhibit: str | None = None
+
+    @property
+    def motion_inhibited(self) -> str | None:
+        """Why every move is refused (``None``: motion allowed)."""
+        return self._inhibit
+
+    def inhibit_motion(self, reason: str, stop: bool = True) -> None:
+        """Refuse every move until :meth:`release_motion`; with ``stop`` the robot is held where it is."""
+        self._inhibit = str(reason) or "inhibited"
+        log.warning("%s: motion inhibited: %s", self.name, self._inhibit)
+        if stop and self.is_connected:  # type: ignore[attr-defined]
+            self.stop()  # type: ignore[attr-defined]
+
+    def release_motion(self) -> None:
+        if self._inhibit is not None:
+            log.info("%s: motion released (was: %s)", self.name, self._inhibit)
+        self._inhibit = None

@@ -435,6 +435,57 @@ def arm_jacobian(geom: HumanoidGeometry, joints_deg: Mapping[str, float]) -> np.
     return jac
 
 
+@dataclass(frozen=True)
+class HandMarker:
+    """A coloured cube fixed on the palm side of the left hand, for the cameras to find the hand.
+
+    It is the block's size, so that a localiser trained on block detections locates it as well;
+    it sits on the palm's surface toward the wrist, clear of where a held block goes.
+    ``palm_T_marker`` (4,4) is the cube's pose in the palm frame (the last arm DH frame): its x
+    along the hand (wrist -> fingertips), its y along the palm frame's y (the palm faces -y).
+    ``centre_palm_m`` is the point a localiser's estimate stands for.
+    """
+
+    palm_T_marker: tuple[tuple[float, ...], ...]
+    size_m: float
+
+    @property
+    def centre_palm_m(self) -> tuple[float, float, float]:
+        return (self.palm_T_marker[0][3], self.palm_T_marker[1][3], self.palm_T_marker[2][3])
+
+    def matrix(self) -> np.ndarray:
+        return np.array(self.palm_T_marker, dtype=float)
+
+    @classmethod
+    def on_palm(
+        cls,
+        geom: HumanoidGeometry | None = None,
+        size_m: float = 0.04,
+        along_m: float = -0.0175,
+        hand_half_length_m: float = 0.0375,
+        hand_half_thickness_m: float = 0.015,
+    ) -> HandMarker:
+        """The cube on the palm's surface, its centre ``along_m`` from the middle of the hand (a box
+        ``2 * hand_half_length_m`` long from the wrist to just past the palm frame) toward the
+        fingertips: the default puts its back face flush with the hand's back end."""
+        geom = geom or HumanoidGeometry()
+        last = geom.left_arm_links[-1]
+        wrist = np.array([-last.a_m, 0.0, -last.d_m])  # wrist centre in the palm frame
+        x = -wrist / np.linalg.norm(wrist)
+        y = np.array([0.0, 1.0, 0.0])
+        z = np.cross(x, y)
+        centre = 0.5 * wrist + along_m * x - (hand_half_thickness_m + 0.5 * size_m) * y
+        if along_m - 0.5 * size_m < -hand_half_length_m - 1e-9:
+            raise KinematicsError("HandMarker.on_palm: the cube would stick out behind the hand")
+        t = np.eye(4)
+        t[:3, :3] = np.column_stack([x, y, z])
+        t[:3, 3] = centre
+        return cls(tuple(tuple(float(v) for v in row) for row in t), float(size_m))
+
+
+NOMINAL_HAND_MARKER = HandMarker.on_palm()
+
+
 # --------------------------------------------------------------------------------------------------
 # Katana 450 (URDF geometry)
 

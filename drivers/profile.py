@@ -142,7 +142,14 @@ def convert_value(value: Any, tp: Any, path: str) -> Any:
         raise ValueError(f"{path}: expected an integer, got {_show(value)}")
     if tp is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value)
+            try:
+                value = float(value)
+            except OverflowError:  # an integer beyond the float range
+                raise ValueError(f"{path}: expected a finite number, got an integer of {len(str(value))} digits") \
+                    from None
+            if not math.isfinite(value):
+                raise ValueError(f"{path}: expected a finite number, got {value}")
+            return value
         raise ValueError(f"{path}: expected a number, got {_show(value)}")
     if tp is str:
         if isinstance(value, str):
@@ -506,6 +513,8 @@ def load_profile(name_or_path: str | Path | Profile) -> Profile:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ProfileError(f"{label}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ProfileError(f"{label}: not UTF-8 text (byte {exc.start})") from None
     return parse_profile(text, path=path)
 
 
@@ -514,7 +523,7 @@ def parse_profile(text: str, *, path: Path | None = None, label: str | None = No
     label = label or (f"profile {path.name}" if path is not None else "profile <text>")
     try:
         raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, ValueError) as exc:  # ValueError: e.g. Python's int/str digit limit
         raise ProfileError(f"{label}: {exc}") from None
     return _build(raw, path, label)
 
@@ -656,6 +665,8 @@ def _placer_base(table: dict, label: str) -> np.ndarray:
         rpy = convert_value(table.get("rpy_deg", [0.0, 0.0, 0.0]), tuple[float, float, float], f"{where} rpy_deg")
     except ValueError as exc:
         raise ProfileError(str(exc)) from None
+    if not all(math.isfinite(v) for v in (*xyz, *rpy)):
+        raise ProfileError(f"{where} xyz_m, rpy_deg: expected finite numbers, got {list(xyz)}, {list(rpy)}")
     return pose_from_xyz_rpy(xyz, rpy)
 
 

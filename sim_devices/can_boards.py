@@ -37,7 +37,7 @@ import can
 
 from drivers.base import Clock, LimitError, ProtocolError
 from drivers.can_joints import codec
-from drivers.can_joints.bus import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, CanJointsConfig, nothing_waiting
+from drivers.can_joints.bus import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, CanFrame, CanJointsConfig, nothing_waiting
 from drivers.can_joints.codec import Command, ControlMode, PollingReply, PollingRequest
 from drivers.can_joints.units import INT16_MAX, INT32_MAX, INT32_MIN, JointScale
 from sim_devices.plant import JointPlant
@@ -157,6 +157,10 @@ class _Board:
     silenced: bool = False
     silent_until: float = -math.inf
     position_id: int = 0
+    # the last POSITION frame and the ticks it carries: a board whose joints stand still sends the
+    # same frame again (the bus copies it for every receiver)
+    last_ticks: tuple[int, int] | None = None
+    last_frame: can.Message | None = None
 
     def __post_init__(self) -> None:
         self.position_id = codec.encode_id(codec.CLASS_PERIODIC_MC, self.address, codec.PeriodicType.POSITION)
@@ -289,7 +293,7 @@ class CanBoardsEmulator:
         self._bus_off_until = t + duration_s
         self.fault_counts["bus_off_periods"] += 1
         self._out.clear()
-        self._bus_send(can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, dlc=8, data=bytes(8)))
+        self._bus_send(CanFrame(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, dlc=8, data=bytes(8)))
         self._restart_pending = True
 
     def _update_faults(self, t: float) -> None:
@@ -315,7 +319,7 @@ class CanBoardsEmulator:
             self._next_random_silence = t + f.silent_duration_s + self._draw_interval(f.silent_mean_interval_s)
         if self._restart_pending and t >= self._bus_off_until:
             self._restart_pending = False
-            self._bus_send(can.Message(arbitration_id=CAN_ERR_RESTARTED, is_error_frame=True, dlc=8, data=bytes(8)))
+            self._bus_send(CanFrame(arbitration_id=CAN_ERR_RESTARTED, is_error_frame=True, dlc=8, data=bytes(8)))
 
     # ------------------------------------------------------------------ the firmware cycle
     def tick(self, t_s: float) -> None:
@@ -366,8 +370,13 @@ class CanBoardsEmulator:
             board.next_bcast_t += (missed + 1) * period
             if board.silenced or t < board.silent_until:
                 continue
-            data = codec.position_payload(self._ticks(board.axes.get(0)), self._ticks(board.axes.get(1)))
-            self._queue(board.position_id, data, t)
+            ticks = (self._ticks(board.axes.get(0)), self._ticks(board.axes.get(1)))
+            if ticks != board.last_ticks or board.last_frame is None:
+                data = codec.position_payload(*ticks)
+                board.last_ticks = ticks
+                board.last_frame = CanFrame(arbitration_id=board.position_id, data=data, is_extended_id=False,
+                                            check=False)
+            self._queue_frame(board.last_frame, t)
             self.counts["broadcasts_sent"] += 1
 
     def _ticks(self, ax: _Axis | None) -> int:
@@ -379,7 +388,9 @@ class CanBoardsEmulator:
             return INT32_MAX
 
     def _queue(self, arbitration_id: int, data: bytes, t: float) -> None:
-        msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=False)
+        self._queue_frame(CanFrame(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=False), t)
+
+    def _queue_frame(self, msg: can.Message, t: float) -> None:
         f = self.faults
         if f.frame_loss and self._rng.random() < f.frame_loss:
             self.fault_counts["frames_lost"] += 1

@@ -15,7 +15,11 @@ camera itself and no remap happens.
 Renderer: pybullet's TinyRenderer (CPU) by default, or the EGL plugin (OpenGL through Mesa or a
 GPU) where it loads; the renderer is fixed when the ``World`` is built (the plugin must see the
 bodies being loaded) and recorded in ``World.renderer`` / ``StereoRenderer.renderer``. Colours
-differ slightly between the two, so pin one per experiment.
+differ slightly between the two, so pin one per experiment. Neither draws shadows (the EGL plugin
+is driven in its single-pass projective-texture mode, see ``_camera_image``).
+
+``parallel=True`` draws the right eye in a worker process while this one draws the left; the image
+comes back through shared memory.
 """
 
 from __future__ import annotations
@@ -212,23 +216,22 @@ class StereoRenderer:
         world_T_eye = self.world.world_T_root @ self.world.true_eye_pose_root(eye)
         return canvas.width_px, canvas.height_px, opengl_view(world_T_eye), self._proj[eye]
 
-    def render_ideal(self, eye: str) -> np.ndarray:
-        """The undistorted canvas image (BGR) of one eye, before lens and noise."""
+    def _render_rgba(self, eye: str) -> np.ndarray:
         world = self.world
         world.sync()
         w, h, view, proj = self._request(eye)
         with world.lock:
-            rgba = _camera_image(world.client, w, h, view, proj, self._renderer_flag)
-        return cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR)
+            return _camera_image(world.client, w, h, view, proj, self._renderer_flag)
+
+    def render_ideal(self, eye: str) -> np.ndarray:
+        """The undistorted canvas image (BGR) of one eye, before lens and noise."""
+        return cv2.cvtColor(self._render_rgba(eye), cv2.COLOR_RGBA2BGR)
 
     def render_eye(self, eye: str) -> np.ndarray:
         """One camera image: BGR uint8 of the camera's size, distorted and noisy."""
         if eye not in EYES:
             raise ValueError(f"eye must be 'left' or 'right', not {eye!r}")
-        return self._finish(eye, self.render_ideal(eye))
-
-    def _finish(self, eye: str, img: np.ndarray) -> np.ndarray:
-        return self._add_noise(_apply_lens(img, self._maps[eye]))
+        return self._add_noise(_lens_to_bgr(self._render_rgba(eye), self._maps[eye]))
 
     def _add_noise(self, img: np.ndarray) -> np.ndarray:
         if self._noise_bank is not None:
@@ -237,7 +240,9 @@ class StereoRenderer:
             oy = int(self._rng.integers(self._noise_bank.shape[1] - h + 1))
             ox = int(self._rng.integers(self._noise_bank.shape[2] - w + 1))
             noise = self._noise_bank[k, oy : oy + h, ox : ox + w]
-            img = np.clip(img.astype(np.int16) + noise, 0, 255).astype(np.uint8)
+            noisy = np.add(img, noise, dtype=np.int16)  # one temporary, clipped in place
+            np.clip(noisy, 0, 255, out=noisy)
+            img = noisy.astype(np.uint8)
         return img
 
     def render_pair(self) -> StereoPair:
@@ -268,16 +273,37 @@ class StereoRenderer:
 
 
 def _camera_image(client, width: int, height: int, view, proj, renderer_flag: int) -> np.ndarray:
-    _, _, rgba, _, _ = client.getCameraImage(
-        width, height, view, proj, shadow=0, renderer=renderer_flag, flags=p.ER_NO_SEGMENTATION_MASK
-    )
+    if renderer_flag == p.ER_BULLET_HARDWARE_OPENGL:
+        # The EGL plugin ignores shadow=0: its normal mode draws a full shadow-map pass before every
+        # image (about half the cost of an image on a software GL). Its projective-texture mode is
+        # the same shading in one pass without shadows; with the camera's own view and projection
+        # as the texture projection, the untextured bodies of the workcell look as in the normal
+        # mode, minus the shadows that shadow=0 asks to leave out. The geometry is identical.
+        _, _, rgba, _, _ = client.getCameraImage(
+            width, height, view, proj, shadow=0, renderer=renderer_flag,
+            flags=p.ER_NO_SEGMENTATION_MASK | p.ER_USE_PROJECTIVE_TEXTURE,
+            projectiveTextureView=view, projectiveTextureProj=proj,
+        )
+    else:
+        _, _, rgba, _, _ = client.getCameraImage(
+            width, height, view, proj, shadow=0, renderer=renderer_flag, flags=p.ER_NO_SEGMENTATION_MASK
+        )
     return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
 
 
-def _apply_lens(img_bgr: np.ndarray, maps: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
-    if maps is None:
-        return img_bgr
-    return cv2.remap(img_bgr, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+def _lens_to_bgr(rgba: np.ndarray, maps: tuple[np.ndarray, np.ndarray] | None,
+                 out: np.ndarray | None = None) -> np.ndarray:
+    """The canvas bent through the lens (``maps``; ``None``: no lens), as BGR (into ``out`` if given).
+
+    The lens comes first, on the four channels: the remap treats every channel alike, so the
+    result is the same as converting the canvas first, and the conversion then works on the
+    smaller camera image.
+    """
+    if maps is not None:
+        rgba = cv2.remap(rgba, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    if out is None:
+        return cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR)
+    return cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR, dst=out)
 
 
 class _RenderWorker:
@@ -286,16 +312,36 @@ class _RenderWorker:
     Only joint states are mirrored (the scene is rebuilt from the same robot instance), so it
     shows what the world shows as long as nobody edits the pybullet bodies directly. It returns
     the image after the lens (without noise, which the caller's seeded generator adds).
+
+    The image comes back through a shared memory-mapped file, the pipe carrying only the request
+    and a one-line answer: a 640x480 image through a pipe is some fifteen hand-offs of its 64 KiB
+    buffer between the two processes, each a wait for the scheduler on a busy machine.
     """
 
     def __init__(self, world, cam: CameraIntrinsics, canvas: Canvas, proj: list[float], flag: int) -> None:
+        import mmap
         import multiprocessing as mp
+        import os
+        import tempfile
 
+        self._shape = (cam.height_px, cam.width_px, 3)
+        size = int(np.prod(self._shape))
+        shm_dir = "/dev/shm" if os.path.isdir("/dev/shm") else None
+        fd, self._path = tempfile.mkstemp(prefix="stereo-render-", suffix=".img", dir=shm_dir)
+        try:
+            os.ftruncate(fd, size)
+            self._mmap = mmap.mmap(fd, size)
+        except OSError:
+            self._unlink()
+            raise
+        finally:
+            os.close(fd)
+        self._image = np.frombuffer(self._mmap, dtype=np.uint8).reshape(self._shape)
         ctx = mp.get_context("spawn")  # a fresh interpreter: forking a live pybullet client is unsafe
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(
             target=_worker_main,
-            args=(child, world.instance.to_json(), world.renderer, cam, canvas, proj, flag),
+            args=(child, world.instance.to_json(), world.renderer, cam, canvas, proj, flag, self._path),
             daemon=True,
             name="stereo-render-worker",
         )
@@ -305,10 +351,18 @@ class _RenderWorker:
             status = self._conn.recv()
         except EOFError:
             status = "worker exited"
+        self._unlink()  # both processes have mapped it: nothing is left behind, however they end
         if status != "ready":
             self.close()
             raise RenderError(f"render worker failed to start: {status}")
-        self._shape = (cam.height_px, cam.width_px, 3)
+
+    def _unlink(self) -> None:
+        import os
+
+        try:
+            os.unlink(self._path)
+        except OSError:
+            pass
 
     def submit(self, world, view: list[float]) -> None:
         self._conn.send((world.humanoid_joints_deg(), world.placer_motors_deg(), view))
@@ -317,7 +371,7 @@ class _RenderWorker:
         data = self._conn.recv_bytes()
         if data[:6] == b"error:":
             raise RenderError(f"render worker: {data[6:].decode()}")
-        return np.frombuffer(data, dtype=np.uint8).reshape(self._shape)
+        return self._image.copy()  # the next request overwrites the shared image
 
     def close(self) -> None:
         try:
@@ -329,15 +383,30 @@ class _RenderWorker:
             self._proc.terminate()
             self._proc.join(timeout=5.0)
         self._conn.close()
+        self._image = None  # type: ignore[assignment]
+        try:
+            self._mmap.close()
+        except BufferError:  # a caller still holds a view; the mapping goes with the process
+            pass
+        self._unlink()
 
 
-def _worker_main(conn, instance_json: str, renderer: str, cam, canvas, proj, flag: int) -> None:
+def _worker_main(conn, instance_json: str, renderer: str, cam, canvas, proj, flag: int, image_path: str) -> None:
+    import mmap
+
     from sim_devices.instance import RobotInstance
     from sim_devices.world import World
 
+    # the worker draws while the parent draws the other eye: OpenCV's own threads would only take
+    # the parent's core
+    cv2.setNumThreads(1)
     try:
         world = World(RobotInstance.from_json(instance_json), renderer=renderer)
         maps = distortion_maps(cam, canvas) if cam.has_distortion else None
+        shape = (cam.height_px, cam.width_px, 3)
+        with open(image_path, "r+b") as fh:
+            buf = mmap.mmap(fh.fileno(), int(np.prod(shape)))
+        out = np.frombuffer(buf, dtype=np.uint8).reshape(shape)
     except Exception as e:  # reported to the parent, which raises
         conn.send(f"{type(e).__name__}: {e}")
         return
@@ -355,20 +424,29 @@ def _worker_main(conn, instance_json: str, renderer: str, cam, canvas, proj, fla
                     world.placer.set_joint_position_deg(name, value)
                 world.sync()
                 rgba = _camera_image(world.client, canvas.width_px, canvas.height_px, view, proj, flag)
-                img = _apply_lens(cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR), maps)
-                conn.send_bytes(img.tobytes())
+                _lens_to_bgr(rgba, maps, out)
+                conn.send_bytes(b"ok")
             except Exception as e:
                 conn.send_bytes(b"error:" + f"{type(e).__name__}: {e}".encode())
     except EOFError:
         pass
     finally:
+        del out
+        buf.close()
         world.close()
 
 
 def load_egl_plugin(client) -> int:
     """Load pybullet's EGL renderer plugin into ``client``; returns the plugin id (raises if it can't)."""
+    import os
     import pkgutil
 
+    # Mesa's software rasteriser (llvmpipe, where no GPU is there) starts one raster thread per
+    # core by default. The eyes are drawn by two processes at once (the right eye in a worker),
+    # and their raster threads then fight for the same cores: a pair takes the sum of both
+    # renders instead of the longer one. Drawing in the calling thread gives the same pixels.
+    # An explicit LP_NUM_THREADS is kept; a GPU driver ignores it.
+    os.environ.setdefault("LP_NUM_THREADS", "0")
     loader = pkgutil.get_loader("eglRenderer")
     if loader is None:
         raise RenderError("the pybullet EGL renderer plugin (eglRenderer) is not installed")

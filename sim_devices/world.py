@@ -10,8 +10,11 @@ stands at the instance's true base pose.
 Ground truth (``true_block_position_root``, ``true_eye_pose_root``, ``true_palm_position_root``)
 comes from the true forward kinematics; contacts and distances come from pybullet's
 ``getClosestPoints`` on the true geometry. While the robots move, the world checks for contacts
-every ``contact_check_period_s``; a placer that touches the humanoid or the table is frozen
-where it is and ``placer_collided`` is raised (what the Katana firmware reports as a crash).
+on every servo substep at which one could have happened (see ``World._check_contacts``): a pair
+of bodies is measured again as soon as the distance its links may have travelled since it was
+last measured reaches the clearance measured then, so no contact at any substep is missed; a
+placer that touches the humanoid or the table is frozen where it is and ``placer_collided`` is
+raised (what the Katana firmware reports as a crash).
 
 Everything is expressed in the humanoid's root frame (x backward, y right, z up). The pybullet
 world frame has the floor at z = 0 and the root ``layout.root_height_m`` above it, same axes.
@@ -44,6 +47,24 @@ log = logging.getLogger(__name__)
 ROOT_T_KATANA_BASE_NOMINAL: np.ndarray = kin.NOMINAL_LAYOUT.root_T_katana_base()
 KATANA_GRIPPER_SPEED_DEG_S = kin.KATANA_MAX_SPEED_DEG_S["katana_m5"]
 KATANA_GRIPPER_ACCEL_DEG_S2 = kin.KATANA_MAX_ACCEL_DEG_S2["katana_m5"]
+# Contact checks measure clearances up to this distance (m); a pair of bodies farther apart than
+# that is measured again once its links may have travelled this far. A longer query finds more
+# shape pairs to measure (getClosestPoints costs some 10% more at 0.1 m than at 0.05 m) but
+# halves the checks.
+CLEARANCE_QUERY_M = 0.1
+# A measured clearance below this (m) is asked again with pybullet's own contact query (distance
+# 0), so that what counts as a contact is exactly pybullet's verdict.
+CONTACT_QUERY_BELOW_M = 1e-3
+# Which URDF joints each encoder angle drives, with the factor (the eyes' version and vergence
+# drive both eye pans): the lever arms of the URDF joints become the encoder joints' travel weights.
+HUMANOID_URDF_SOURCES: dict[str, tuple[tuple[str, float], ...]] = {
+    **{n: ((n, 1.0),) for n in ("torso_pitch", "torso_roll", "torso_yaw", "neck_pitch", "neck_roll", "neck_yaw")},
+    "left_eye_tilt": (("eyes_tilt", 1.0),),
+    "left_eye_pan": (("eyes_version", 1.0), ("eyes_vergence", 0.5)),
+    "right_eye_tilt": (("eyes_tilt", 1.0),),
+    "right_eye_pan": (("eyes_version", 1.0), ("eyes_vergence", -0.5)),
+    **{n: ((n, 1.0),) for n in kin.ARM_JOINT_NAMES},
+}
 
 
 class WorldError(ValueError):
@@ -89,10 +110,8 @@ class SimClock(ManualClock):
             self._carry_s += dt_s
             n = int(math.floor(self._carry_s / self.substep_s + 1e-9))
             self._carry_s = max(0.0, self._carry_s - n * self.substep_s)
-            t0 = self._t
             self._t += dt_s
-            for i in range(n):
-                self._world._substep(self.substep_s, t0 + (i + 1) * self.substep_s)
+            self._world._substeps(self.substep_s, n)
             t = self._t
         for fn in list(self._listeners):
             fn(t)
@@ -106,7 +125,6 @@ class World:
         instance: RobotInstance | None = None,
         *,
         substep_s: float = 0.002,
-        contact_check_period_s: float = 0.01,
         stop_placer_on_collision: bool = True,
         humanoid_pose_deg: Mapping[str, float] | None = None,
         placer_motors_deg: Mapping[str, float] | None = None,
@@ -118,7 +136,6 @@ class World:
         self.true_katana = self.instance.true_katana_geometry()
         self.root_T_placer_base = self.instance.true_placer_base()
         self.world_T_root = kin.translation(0.0, 0.0, self.layout.root_height_m)
-        self.contact_check_period_s = float(contact_check_period_s)
         self.stop_placer_on_collision = stop_placer_on_collision
         self.lock = threading.RLock()  # pybullet is not thread-safe; every client call holds this
 
@@ -154,8 +171,6 @@ class World:
         self.contact_events: list[Contact] = []
         self._touching: set[tuple[str, str]] = set()
         self._last_contacts: dict[tuple[str, str], list[Contact]] = {}
-        self._since_check_s = 0.0
-        self._moved = {"humanoid": True, "placer": True}  # since the last contact check
         if humanoid_pose_deg:
             self.set_humanoid_pose_deg(humanoid_pose_deg)
         if placer_motors_deg:
@@ -243,6 +258,66 @@ class World:
         self._humanoid_urdf_joints = [hj[n] for n in build.HUMANOID_URDF_JOINTS]
         pj = self._joint_index[self.body_placer]
         self._placer_urdf_joints = [pj[n] for n in build.KATANA_URDF_JOINTS]
+        self._set_travel_weights()
+        # per pair of bodies: the clearance at its last check (m, capped at CLEARANCE_QUERY_M; < 0
+        # when touching) and how far its links may have travelled since (m; inf: not checked yet)
+        self._clearance_m: dict[tuple[int, int], float] = dict.fromkeys(self._pairs(), 0.0)
+        self._travel_m: dict[tuple[int, int], float] = dict.fromkeys(self._pairs(), math.inf)
+        self._check_pending = True
+
+    def _lever_arms_m(self, body: int) -> dict[int, float]:
+        """For every joint of ``body``: the farthest any collision shape downstream of it can be from
+        its origin (m), in any configuration.
+
+        Revolute and fixed joints keep the distance from a link's frame origin to its parent's
+        invariant, and a link's shapes stay inside a sphere about its frame origin (reaching the
+        farthest corner of their bounding box), so the chain of those distances plus the sphere
+        bounds every point of the subtree. A point turning about the joint's axis by d(theta)
+        moves at most that far times d(theta). A joint of another kind gets an infinite lever
+        arm (its body is then checked at every substep it moves).
+        """
+        c = self.client
+        n = c.getNumJoints(body)
+        base_pos = np.asarray(c.getBasePositionAndOrientation(body)[0])
+        parent, origin, radius, kind = {}, {}, {}, {}
+        for k in range(n):
+            info = c.getJointInfo(body, k)
+            parent[k], kind[k] = int(info[16]), int(info[2])
+            origin[k] = np.asarray(c.getLinkState(body, k, computeForwardKinematics=True)[4])
+            if c.getCollisionShapeData(body, k):
+                lo, hi = (np.asarray(v) for v in c.getAABB(body, k))
+                corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+                radius[k] = float(np.max(np.linalg.norm(corners - origin[k], axis=1)))
+        seg = {k: float(np.linalg.norm(origin[k] - (origin[parent[k]] if parent[k] >= 0 else base_pos)))
+               for k in range(n)}
+        if any(v not in (p.JOINT_REVOLUTE, p.JOINT_FIXED) for v in kind.values()):
+            return dict.fromkeys(range(n), math.inf)
+        out = dict.fromkeys(range(n), 0.0)
+        for k, r in radius.items():
+            # walk up from link k: every joint met has k downstream, at most the chain walked so far
+            chain, i = 0.0, k
+            while i >= 0:
+                out[i] = max(out[i], chain + r)
+                chain += seg[i]
+                i = parent[i]
+        return out
+
+    def _set_travel_weights(self) -> None:
+        """Each servo's weight in ``ServoBank.step``'s path length: metres per degree that a point of its
+        robot can move at most (from the URDF joints it drives and their lever arms)."""
+        per_deg = math.pi / 180.0
+        lever = self._lever_arms_m(self.body_humanoid)
+        hj = self._joint_index[self.body_humanoid]
+        weights: dict[str, float] = dict.fromkeys(kin.HUMANOID_JOINT_NAMES, 0.0)
+        for urdf_name, sources in HUMANOID_URDF_SOURCES.items():
+            for name, factor in sources:
+                weights[name] += abs(factor) * lever[hj[urdf_name]] * per_deg
+        for name, w in weights.items():
+            self.humanoid.set_travel_weight(name, w)
+        lever = self._lever_arms_m(self.body_placer)
+        pj = self._joint_index[self.body_placer]
+        for name in build.KATANA_URDF_JOINTS:  # the gripper is not part of the pybullet body
+            self.placer.set_travel_weight(name, lever[pj[name]] * per_deg)
 
     # pose setting ---------------------------------------------------------------------------------
 
@@ -255,7 +330,7 @@ class World:
         with self.lock:
             for name, value in joints_deg.items():
                 self.humanoid.set_joint_position_deg(name, float(value))
-            self._moved["humanoid"] = True
+            self._teleported(self.body_humanoid)
 
     def set_placer_motors_deg(self, motors_deg: Mapping[str, float]) -> None:
         """Teleport placer motors (Katana motor angles, deg); the others keep their positions."""
@@ -267,7 +342,7 @@ class World:
         with self.lock:
             for name, value in motors_deg.items():
                 self.placer.set_joint_position_deg(name, float(value))
-            self._moved["placer"] = True
+            self._teleported(self.body_placer)
 
     def place_block_root(
         self, p_root: np.ndarray | tuple[float, float, float], gripper_pitch_deg: float | None = None,
@@ -296,6 +371,13 @@ class World:
         self.set_placer_motors_deg(motors)
         return motors
 
+    def _teleported(self, body: int) -> None:
+        # a jump has no path to bound: the pairs of this body are checked at the next substep
+        for pair in self._travel_m:
+            if body in pair:
+                self._travel_m[pair] = math.inf
+        self._check_pending = True
+
     def humanoid_joints_deg(self) -> dict[str, float]:
         return {n: self.humanoid.joint_position_deg(n) for n in kin.HUMANOID_JOINT_NAMES}
 
@@ -303,7 +385,7 @@ class World:
         return {n: self.placer.joint_position_deg(n) for n in (*kin.KATANA_MOTOR_NAMES, kin.KATANA_GRIPPER_NAME)}
 
     def is_moving(self) -> bool:
-        return _bank_moving(self.humanoid) or _bank_moving(self.placer)
+        return self.humanoid.moving or self.placer.moving
 
     # ground truth ---------------------------------------------------------------------------------
 
@@ -344,10 +426,11 @@ class World:
             if state == self._synced:
                 return
             cid = self.client._client  # direct calls: BulletClient's wrapper costs more than the call
-            for idx, v in zip(self._humanoid_urdf_joints, urdf_values, strict=True):
-                p.resetJointState(self.body_humanoid, idx, math.radians(v), physicsClientId=cid)
-            for idx, v in zip(self._placer_urdf_joints, m, strict=True):
-                p.resetJointState(self.body_placer, idx, math.radians(v), physicsClientId=cid)
+            # one batch call per body (one forward-kinematics update instead of one per joint)
+            p.resetJointStatesMultiDof(self.body_humanoid, self._humanoid_urdf_joints,
+                                       [[math.radians(v)] for v in urdf_values], physicsClientId=cid)
+            p.resetJointStatesMultiDof(self.body_placer, self._placer_urdf_joints,
+                                       [[math.radians(v)] for v in m], physicsClientId=cid)
             self._synced = state
 
     def link_pose_root(self, body: str, link: str) -> np.ndarray:
@@ -392,6 +475,16 @@ class World:
             )
         return out
 
+    def _min_distance(self, a: int, b: int, max_distance_m: float) -> float:
+        """The smallest distance between bodies ``a`` and ``b`` (``max_distance_m`` when none is closer),
+        with the same exclusions as :meth:`_closest`."""
+        with self.lock:
+            pts = p.getClosestPoints(a, b, max_distance_m, physicsClientId=self.client._client)
+        if not pts:
+            return max_distance_m
+        skip = self._link_index[a]["katana_pan_link"] if a == self.body_placer and b == self.body_mount else None
+        return min((float(pt[8]) for pt in pts if skip is None or pt[3] != skip), default=max_distance_m)
+
     def true_min_distances(self, max_distance_m: float = 2.0) -> dict[str, float]:
         """Smallest true-geometry distances (m; negative = penetration; ``inf`` beyond max)."""
         self.sync()
@@ -428,31 +521,97 @@ class World:
 
     # stepping -------------------------------------------------------------------------------------
 
-    def _substep(self, dt_s: float, t_s: float) -> None:
-        with self.lock:
-            for name, bank in (("humanoid", self.humanoid), ("placer", self.placer)):
-                if _bank_moving(bank):
-                    bank.step(dt_s)
-                    self._moved[name] = True
-            self._since_check_s += dt_s
-            if self._since_check_s + 1e-12 >= self.contact_check_period_s:
-                self._since_check_s = 0.0
-                if self._moved["humanoid"] or self._moved["placer"]:
-                    self._check_contacts(dict(self._moved))
-                    self._moved = {"humanoid": False, "placer": False}
+    def _substeps(self, dt_s: float, n: int) -> None:
+        """``n`` servo substeps of ``dt_s``, with the contact checks they call for.
 
-    def _check_contacts(self, moved: dict[str, bool]) -> None:
+        Stretches of substeps during which no pair can come within its last clearance (the
+        servos' travel bound says so, and no check is pending) are stepped joint by joint without
+        the per-substep bookkeeping; the substep at which a check may be due is stepped alone.
+        """
+        with self.lock:
+            remaining = n
+            while remaining > 0:
+                m = remaining
+                while m > 0 and not self._clear_for(m * dt_s):
+                    m //= 2
+                if m == 0:
+                    self._substep(dt_s)
+                    remaining -= 1
+                    continue
+                travel_h = self.humanoid.step_n(dt_s, m)
+                travel_p = self.placer.step_n(dt_s, m)
+                h, pl = self.body_humanoid, self.body_placer
+                for pair in self._travel_m:
+                    self._travel_m[pair] += (travel_h if h in pair else 0.0) + (travel_p if pl in pair else 0.0)
+                remaining -= m
+
+    def _clear_for(self, duration_s: float) -> bool:
+        """No pair can be due for a check during the next ``duration_s`` of stepping."""
+        if self._check_pending:
+            return False
+        bound_h = self.humanoid.travel_bound(duration_s)
+        bound_p = self.placer.travel_bound(duration_s)
+        if not (bound_h or bound_p):
+            return True
+        h, pl = self.body_humanoid, self.body_placer
+        for pair, t in self._travel_m.items():
+            reach = t + (bound_h if h in pair else 0.0) + (bound_p if pl in pair else 0.0)
+            if reach > t and reach >= self._clearance_m[pair]:
+                return False
+        return True
+
+    def _substep(self, dt_s: float) -> None:
+        with self.lock:
+            travel_h = self.humanoid.step(dt_s)
+            travel_p = self.placer.step(dt_s)
+            if not (travel_h or travel_p or self._check_pending):
+                return
+            self._check_pending = False
+            due = False
+            h, pl = self.body_humanoid, self.body_placer
+            for pair, t in self._travel_m.items():
+                if travel_h and h in pair:
+                    t += travel_h
+                if travel_p and pl in pair:
+                    t += travel_p
+                self._travel_m[pair] = t
+                # touching pairs (clearance < 0) are checked again whenever they move at all
+                due = due or (t > 0.0 and t >= self._clearance_m[pair])
+            if due:
+                self._check_contacts()
+
+    def _check_contacts(self) -> None:
+        """Measure every pair whose links may have closed its last clearance, then raise new contacts.
+
+        The travel of a robot is bounded by ``ServoBank.step``'s weighted path length: each joint's
+        weight is the farthest any collision shape downstream of it can be from its axis (see
+        ``_lever_arms_m``), so no point of the robot moves farther than that sum. While the travel
+        since a pair's last check stays below the clearance measured then, the pair cannot touch;
+        at the first substep where it could, it is measured again. Pairs not measured keep their
+        state: clear, or the contacts they had (neither body moved).
+        """
         self.sync()
-        contacts = []
-        for a, b in self._pairs():
+        checked = False
+        for pair in self._travel_m:
+            t = self._travel_m[pair]
+            if not (t > 0.0 and t >= self._clearance_m[pair]):
+                continue
+            checked = True
+            a, b = pair
+            d_min = self._min_distance(a, b, CLEARANCE_QUERY_M)
+            if d_min < CONTACT_QUERY_BELOW_M:
+                found = self._closest(a, b, 0.0)
+                d_min = min(d_min, *(ct.distance_m for ct in found)) if found else max(d_min, 0.0)
+            else:
+                found = []
             names = (self.body_names[a], self.body_names[b])
-            if any(moved.get(n, False) for n in names):
-                contacts.extend(self._closest(a, b, 0.0))
-            else:  # neither body moved: whatever touched before still touches
-                contacts.extend(self._last_contacts.get(names, []))
-        self._last_contacts = {}
-        for ct in contacts:
-            self._last_contacts.setdefault((ct.body_a, ct.body_b), []).append(ct)
+            self._last_contacts[names] = found
+            self._clearance_m[pair] = -1.0 if found else min(d_min, CLEARANCE_QUERY_M)
+            self._travel_m[pair] = 0.0
+        if checked:
+            self._raise_contacts([ct for cs in self._last_contacts.values() for ct in cs])
+
+    def _raise_contacts(self, contacts: list[Contact]) -> None:
         touching = set()
         freeze = False
         for ct in contacts:
@@ -504,14 +663,6 @@ class World:
             self.close()
         except Exception:
             pass
-
-
-def _bank_moving(bank: ServoBank) -> bool:
-    """``any(bank.joint_moving(n))`` without the per-name lookups (this runs every substep)."""
-    for s in bank._servos.values():
-        if abs(s.velocity_deg_s) > 1e-9 or abs(s.target_deg - s.position_deg) > 1e-9:
-            return True
-    return False
 
 
 def _pose_to_pybullet(t: np.ndarray) -> tuple[list[float], list[float]]:

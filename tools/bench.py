@@ -1,5 +1,7 @@
 """``bench``: every benchmark of the toolkit, one subcommand each, printing a table and writing JSON.
 
+``bench all`` runs them all and prints one table; ``bench --quick`` is ``bench all --quick``.
+
 Each benchmark is a module in ``tools.benchmarks`` exposing ``NAME``, ``HELP``,
 ``add_arguments(parser)`` and ``run(args) -> dict``; the dict is written to ``OUT/<NAME>.json``.
 """
@@ -55,6 +57,9 @@ def main(argv: list[str] | None = None) -> int:
         p = sub.add_parser("all", help="every benchmark, one table")
         p.add_argument("--out", type=Path, default=Path("out/bench"))
         p.add_argument("--quick", action="store_true")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and (argv[0] in ("--quick", "--out") or argv[0].startswith("--out=")):
+        argv = ["all", *argv]  # `bench --quick`: every benchmark, shortened
     args = parser.parse_args(argv)
     if args.command == "all":
         from tools.benchmarks import summary

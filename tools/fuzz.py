@@ -1,8 +1,8 @@
-"""``fuzz-parsers``: bad input tried in bulk on every parser, with the count of inputs and a table of outcomes.
+"""``fuzz``: bad input tried in bulk on every parser, with the count of inputs and a table of outcomes.
 
-    fuzz-parsers --n 100000                 # every target, 100,000 inputs each
-    fuzz-parsers --n 2000 --targets slcan,katana --seed 3
-    fuzz-parsers --list
+    fuzz --n 100000                 # every target, 100,000 inputs each
+    fuzz --n 2000 --targets slcan,katana --seed 3
+    fuzz --list
 
 Targets cover the wire protocols (CAN frames, SLCAN lines on both sides, Katana replies and requests,
 Dynamixel status and instruction packets, and the drivers' receive paths over in-memory serial
@@ -25,7 +25,7 @@ from tools.logsetup import init_logging
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="fuzz-parsers", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="fuzz", description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=10_000, help="inputs per target (default 10000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the input streams (default 0)")
     p.add_argument("--targets", default=None, help="comma-separated target names or group prefixes (default all)")
@@ -42,10 +42,10 @@ def main(argv: list[str] | None = None) -> int:
     init_logging()
     args = build_parser().parse_args(argv)
     if args.n < 1:
-        print("fuzz-parsers: --n must be >= 1", file=sys.stderr)
+        print("fuzz: --n must be >= 1", file=sys.stderr)
         return 2
     if args.timeout_s <= 0:
-        print("fuzz-parsers: --timeout-s must be > 0", file=sys.stderr)
+        print("fuzz: --timeout-s must be > 0", file=sys.stderr)
         return 2
     import logging
 
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         chosen = registry.select([t.strip() for t in args.targets.split(",") if t.strip()] if args.targets else None)
     except KeyError as exc:
-        print(f"fuzz-parsers: {exc.args[0]}", file=sys.stderr)
+        print(f"fuzz: {exc.args[0]}", file=sys.stderr)
         return 2
     if args.list:
         for name, cls in chosen.items():

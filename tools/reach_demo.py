@@ -8,14 +8,18 @@ The simulated workcell (``--devices``: a profile name or file) is opened on the 
 reach (``--placements any`` also draws ones it cannot: they must be refused), the humanoid glances
 at where the placer says the block is, and the reach controller (``controller.reach``) takes over:
 stereo detections + encoders -> localiser -> filtered target -> damped least squares -> ruckig ->
-the arm's CAN bus, with the gaze servo keeping the block in view and the collision guard watching.
+the arm's CAN bus, with the gaze servo keeping the block (and the hand) in view and the collision
+guard watching. The marker on the hand is found and placed by the same localiser, and the offset
+between where it is seen and where the nominal arm model puts it corrects the model's error
+(``--no-hand-correction`` reaches on the nominal model alone).
 With ``--moving`` the placer carries the block slowly to a nearby point while the arm reaches.
 
 Scored on the simulator's ground truth (never used to control): the final distance between the
 hand's grasp point and the block's centre (``controller.reach``: "palm-to-block distance"), split
-into what the localiser got wrong, what the nominal arm model gets wrong, and what the controller
-left; contacts between the arm and the placer (the palm touching the block is the goal, every
-other contact counts); with ``--moving``, the error during the last second of each trial.
+into what the localiser got wrong, what the (hand-corrected) arm model gets wrong, and what the
+controller left (the uncorrected nominal model's error is recorded too); contacts between the arm
+and the placer (the palm touching the block is the goal, every other contact counts); with
+``--moving``, the error during the last second of each trial.
 
 Writes ``DIR/metrics.json``, ``DIR/report.md`` (a table per localiser), ``DIR/final_error_hist.png``,
 ``DIR/error_over_time.png`` and ``DIR/reach.mp4`` (one trial: a side view of both robots beside
@@ -39,11 +43,12 @@ from typing import Any
 
 import numpy as np
 
-from controller.gaze import GAZE_JOINTS, GazeServo, look_at
+from controller.gaze import GAZE_JOINTS, GazeConfig, GazeServo, look_at
 from controller.reach import (
     ARM,
     ArmLimits,
     ArmModel,
+    HandCorrection,
     Phase,
     ReachConfig,
     ReachController,
@@ -67,6 +72,12 @@ SUCCESS_MM = 10.0
 # The reach posture: the torso leant 15 deg forward (inside the sampler's torso range, so the
 # learned localiser sees familiar poses), the rest of the body upright.
 REACH_TORSO_DEG = {"torso_pitch": 15.0, "torso_roll": 0.0, "torso_yaw": 0.0}
+
+# The gaze during a reach keeps the block and the hand in view rather than centred: the eyes move
+# only when the aim point strays this far from the image centre, and the neck stays where the
+# glance put it. A still head keeps the localiser's input, and so its error, the same while the
+# hand comes in (the learned localiser's error changes with the head's pose by a few mm).
+REACH_GAZE = GazeConfig(deadband_px=40.0, neck_share=0.0)
 
 # The left arm's motor boards (addresses 6 to 9, as in the hardware example profile) on a CAN bus of
 # their own, for a simulated profile that lacks the arm.
@@ -225,8 +236,8 @@ class TrialRecord:
     reach_s: float | None
     final_mm: float  # true grasp point to true block centre
     localiser_mm: float  # final estimate to true block centre
-    arm_model_mm: float  # true grasp point to the nominal model's, at the final pose
-    controller_mm: float  # nominal grasp point to the final estimate
+    arm_model_mm: float  # true grasp point to the (hand-corrected) model's, at the final pose
+    controller_mm: float  # the (hand-corrected) model's grasp point to the final estimate
     true_contacts: int  # arm-placer contacts other than the palm on the block
     contact_links: list[str]
     palm_touched_block: bool
@@ -238,6 +249,9 @@ class TrialRecord:
     tick_ms_p95: float
     vision_tick_ms_median: float
     guard_ms_median: float
+    nominal_arm_mm: float = float("nan")  # true grasp point to the uncorrected nominal model's
+    hand_offset_mm: float | None = None  # size of the hand correction applied (None: none)
+    hand_samples: int = 0
     series_t_s: list[float] = field(default_factory=list)
     series_true_mm: list[float] = field(default_factory=list)
     series_est_mm: list[float] = field(default_factory=list)
@@ -264,6 +278,7 @@ class ReachSession:
         renderer: str = "auto",
         config: ReachConfig | None = None,
         vision_period_s: float = 0.1,
+        hand_correction: bool = True,
     ) -> None:
         from controller.kinematics import CollisionModel
         from controller.safety import DEFAULT_SAFE_POSES, CollisionGuard
@@ -273,6 +288,7 @@ class ReachSession:
         self.seed = int(seed)
         self.config = config or ReachConfig()
         self.vision_period_s = float(vision_period_s)
+        self.hand_correction = bool(hand_correction)
         self.wc = open_workcell(profile, sim_options={"seed": self.seed, "katana_calibrated": True,
                                                       "renderer": renderer})
         try:
@@ -294,6 +310,12 @@ class ReachSession:
             base = {n: r.value for n, r in self.joints.positions().items()}
             base.update(REACH_TORSO_DEG)
             margins = grasp_pair_margins(self.model, base, config=self.config, seed=self.seed)
+            if self.hand_correction:
+                # the nominal hand may end up to the allowance deeper in the model's block than a
+                # nominal grasp puts it (the model's hand is where it is off); the gripper keeps its margin
+                for pair in (("hand", "block"), ("hand_marker", "block")):
+                    if pair in margins:
+                        margins[pair] -= self.config.hand_error_allowance_m
             margins[("hand", "table")] = 0.005  # the hand is 3 cm thick, its capsule 7.5 cm
             margins[("forearm", "table")] = 0.015  # its capsule is 4 mm fatter than the forearm
             # the pelvis' capsule is 1.2 cm fatter than its box front and back: the forearm may pass
@@ -473,14 +495,15 @@ class ReachSession:
         place: bool = True,
         reset: str = "retreat",
     ) -> TrialRecord:
-        from calibrationless.vision import RedBlockDetector
+        from calibrationless.vision import MarkerDetector, RedBlockDetector
 
         t_phase = time.perf_counter()
         if place:
             self.place(placement)
         self.glance()
         self.timing["place+glance"] = self.timing.get("place+glance", 0.0) + time.perf_counter() - t_phase
-        gaze = GazeServo(limits_deg={n: (self.wc.limits[n].min_deg, self.wc.limits[n].max_deg) for n in GAZE_JOINTS})
+        gaze = GazeServo(REACH_GAZE,
+                         limits_deg={n: (self.wc.limits[n].min_deg, self.wc.limits[n].max_deg) for n in GAZE_JOINTS})
         frames: dict[str, Any] = {}
 
         def on_frame(fr) -> None:
@@ -491,6 +514,8 @@ class ReachSession:
             target_filter=TargetFilter(), gaze=gaze,
             head=self.head_bus, vision_period_s=self.vision_period_s,
             far_vision_period_s=max(0.4, self.vision_period_s), on_frame=on_frame if video is not None else None,
+            marker_detector=MarkerDetector() if self.hand_correction else None,
+            hand=HandCorrection(self.controller.kin) if self.hand_correction else None,
         )
         series_t, series_true, series_est = [], [], []
         state = {"k": 0, "moving_started": False, "bad": set(), "palm": False, "table": 0, "events": 0,
@@ -539,6 +564,7 @@ class ReachSession:
         block = self.world.true_block_position_root()
         joints = {n: r.value for n, r in self.joints.positions().items()}
         g_nom = self.controller.grasp_point(joints)
+        g_model = g_nom + (res.hand_offset_m if res.hand_offset_m is not None else 0.0)
         est = res.target_m
         bad, palm, table = self.classify_contacts()
         state["bad"].update(bad)
@@ -561,13 +587,17 @@ class ReachSession:
             outcome=res.outcome.value, message=res.message, duration_s=res.duration_s, reach_s=res.reach_started_s,
             final_mm=1000.0 * float(np.linalg.norm(g_true - block)),
             localiser_mm=1000.0 * float(np.linalg.norm(est - block)) if est is not None else float("nan"),
-            arm_model_mm=1000.0 * float(np.linalg.norm(g_true - g_nom)),
-            controller_mm=1000.0 * float(np.linalg.norm(g_nom - est)) if est is not None else float("nan"),
+            arm_model_mm=1000.0 * float(np.linalg.norm(g_true - g_model)),
+            controller_mm=1000.0 * float(np.linalg.norm(g_model - est)) if est is not None else float("nan"),
+            nominal_arm_mm=1000.0 * float(np.linalg.norm(g_true - g_nom)),
+            hand_offset_mm=None if res.hand_offset_m is None else 1000.0 * float(np.linalg.norm(res.hand_offset_m)),
+            hand_samples=res.hand_samples,
             true_contacts=len(state["bad"]), contact_links=sorted(state["bad"]),
             palm_touched_block=bool(palm or state["palm"]), table_contacts=int(table + state["table"]),
             moving=moving_to is not None, tracking_last_s_mm=tracking,
             vision={"frames": vs.frames, "used": vs.used, "not_seen": vs.not_seen, "truncated": vs.truncated,
                     "occluded": vs.occluded, "extrapolated": vs.extrapolated, "gated": vs.gated,
+                    "marker_seen": vs.marker_seen, "marker_used": vs.marker_used, "hidden_by_hand": vs.hidden_by_hand,
                     "wall_s": time.perf_counter() - t_wall},
             tick_ms_median=float(np.median(res.tick_ms)) if res.tick_ms.size else float("nan"),
             tick_ms_p95=float(np.percentile(res.tick_ms, 95)) if res.tick_ms.size else float("nan"),
@@ -617,6 +647,8 @@ class ReachSession:
         side = self.external_view()
         if frame is not None and frame.left_bgr is not None:
             eye = draw_detection(frame.left_bgr, frame.left_detection)
+            if frame.left_marker is not None:
+                eye = draw_detection(eye, frame.left_marker, color=(255, 0, 255))  # the hand's marker
         else:
             eye = np.full((480, 640, 3), 255, dtype=np.uint8)
         out = np.concatenate([side, eye], axis=1)
@@ -723,6 +755,12 @@ def moving_destination(p: np.ndarray, rng: np.random.Generator, true_reach: True
 # results
 
 
+def _nanmedian(values: Sequence[float]) -> float:
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else float("nan")
+
+
 def summarise(records: Sequence[TrialRecord]) -> dict:
     """Per localiser: trials, success within 10 mm, median / p95 final distance, contacts, ..."""
     out: dict = {}
@@ -742,6 +780,8 @@ def summarise(records: Sequence[TrialRecord]) -> dict:
             "median_localiser_mm": float(np.nanmedian([r.localiser_mm for r in rs])) if rs else float("nan"),
             "median_arm_model_mm": float(np.nanmedian([r.arm_model_mm for r in rs])) if rs else float("nan"),
             "median_controller_mm": float(np.nanmedian([r.controller_mm for r in rs])) if rs else float("nan"),
+            "median_nominal_arm_mm": _nanmedian([r.nominal_arm_mm for r in rs]),
+            "hand_corrected_trials": int(sum(r.hand_offset_mm is not None for r in rs)),
             "median_tick_ms": float(np.nanmedian([r.tick_ms_median for r in rs])) if rs else float("nan"),
         }
         track = [r.tracking_last_s_mm for r in rs if r.tracking_last_s_mm is not None and r.reach_s is not None]
@@ -844,9 +884,12 @@ def write_report(out_dir: Path, summary: dict, records: Sequence[TrialRecord], m
         "",
         "Palm-to-block distance: the hand's grasp point (half a block above the palm's centre) to the block's",
         "centre, in the simulator's true world. It is split into the localiser's error (final estimate to the",
-        "true block), the nominal arm model's error (true grasp point to the nominal one, same joints) and what",
-        "the controller left (nominal grasp point to the estimate). Contacts: arm against placer (the palm on",
-        "the block is the goal and is counted apart).",
+        "true block), the arm model's error (true grasp point to the model's, same joints; the model is the",
+        "nominal one plus the hand correction, the offset between the hand's marker as the cameras place it and",
+        "as the nominal model puts it) and what the controller left (the model's grasp point to the estimate).",
+        "Contacts: arm against placer (the palm on the block is the goal and is counted apart).",
+        "",
+        f"Hand correction: {'on' if meta.get('hand_correction', True) else 'off'}.",
         "",
         *table_rows(summary),
         "",
@@ -893,6 +936,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="reachable: only placements the true arm can reach; any: unreachable ones too")
     ap.add_argument("--vision-period", type=float, default=0.1, help="s between processed stereo pairs (default 0.1)")
     ap.add_argument("--renderer", choices=("auto", "tiny", "egl"), default="auto")
+    ap.add_argument("--hand-correction", action=argparse.BooleanOptionalAction, default=True,
+                    help="find the marker on the hand and correct the arm model's error with it (default on)")
     ap.add_argument("--video", action=argparse.BooleanOptionalAction, default=True, help="write reach.mp4")
     ap.add_argument("--plots", action=argparse.BooleanOptionalAction, default=True, help="write the PNG figures")
     return ap
@@ -933,7 +978,8 @@ def run(args: argparse.Namespace) -> dict:
     reachability = Reachability.load(reach_path) if reach_path is not None else None
     if reachability is None:
         log.info("no reachability classifier: the nominal arm's own feasibility check gates the reach")
-    session = ReachSession(profile, args.seed, renderer=args.renderer, vision_period_s=args.vision_period)
+    session = ReachSession(profile, args.seed, renderer=args.renderer, vision_period_s=args.vision_period,
+                           hand_correction=args.hand_correction)
     true_reach = None
     records: list[TrialRecord] = []
     frames: list[np.ndarray] = []
@@ -965,6 +1011,7 @@ def run(args: argparse.Namespace) -> dict:
     figures = plot_results(out, records) if args.plots else []
     video = write_video(out / "reach.mp4", frames) if frames else None
     meta = {"seed": args.seed, "trials": args.trials, "moving": args.moving, "localiser": args.localiser,
+            "hand_correction": args.hand_correction,
             "model": str(args.model) if args.model else None, "reachability_model": str(reach_path) if reach_path
             else None, "pair_margins_m": session.pair_margins, "profile": getattr(profile, "label", str(profile))}
     metrics = {"summary": summary, "meta": meta, "trials": [r.brief() for r in records]}

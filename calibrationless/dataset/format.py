@@ -18,6 +18,7 @@ import io
 import json
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -73,6 +74,44 @@ class Dataset:
         return h.hexdigest()
 
 
+# Python's float()/int() also read '1_0' (as 10), non-ASCII digits and 'infinity'; a CSV of numbers
+# holds plain decimal numbers only
+FLOAT_RE = re.compile(r"\s*[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?\s*", re.ASCII)
+NONFINITE_RE = re.compile(r"\s*[+-]?(inf|infinity|nan)\s*", re.ASCII | re.IGNORECASE)
+_INT_RE = re.compile(r"\s*[+-]?\d+\s*", re.ASCII)
+# diagnostics may be infinite or NaN (repr() writes them as 'inf' / 'nan')
+_DIAG_RE = re.compile(r"\s*[+-]?((\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?|inf|nan)\s*", re.ASCII)
+_INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
+
+
+def _parse_int(path: Path, line: int, name: str, text: str) -> int:
+    if not _INT_RE.fullmatch(text):
+        raise DatasetError(f"{path}:{line}: field '{name}' must be an integer ({text[:40]!r})")
+    if len(text.strip().lstrip("+-").lstrip("0")) > 19:  # beyond int64, and maybe beyond int()'s digit limit
+        raise DatasetError(f"{path}:{line}: field '{name}' out of range ({text[:40]!r})")
+    value = int(text)
+    if not _INT64_MIN <= value <= _INT64_MAX:
+        raise DatasetError(f"{path}:{line}: field '{name}' out of range ({text[:40]!r})")
+    return value
+
+
+def _read_meta(meta_path: Path) -> dict:
+    """``meta.json`` as a dict; DatasetError naming the file when it is not UTF-8 JSON holding an object."""
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise DatasetError(f"{meta_path}: not UTF-8 text (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{meta_path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+    except ValueError as exc:  # e.g. an integer beyond Python's int/str conversion limit
+        raise DatasetError(f"{meta_path}: not valid JSON ({exc})") from None
+    except OSError as exc:
+        raise DatasetError(f"{meta_path}: cannot read ({exc.strerror})") from None
+    if not isinstance(meta, dict):
+        raise DatasetError(f"{meta_path}: expected a JSON object, got {type(meta).__name__}")
+    return meta
+
+
 def _check_finite(path: Path, line: int, name: str, value: float) -> float:
     if not math.isfinite(value):
         raise DatasetError(f"{path}:{line}: field '{name}' is not finite ({value})")
@@ -80,11 +119,47 @@ def _check_finite(path: Path, line: int, name: str, value: float) -> float:
 
 
 def _parse_float(path: Path, line: int, name: str, text: str) -> float:
+    if not FLOAT_RE.fullmatch(text):
+        if NONFINITE_RE.fullmatch(text):
+            raise DatasetError(f"{path}:{line}: field '{name}' is not finite ({text.strip()})")
+        raise DatasetError(f"{path}:{line}: field '{name}' is not a number ({text[:40]!r})")
+    return _check_finite(path, line, name, float(text))
+
+
+def _read_rows(csv_path: Path, reader) -> tuple:
+    """Header and checked columns of ``samples.csv`` (``reader``: a ``csv.reader`` over it)."""
     try:
-        value = float(text)
-    except ValueError:
-        raise DatasetError(f"{path}:{line}: field '{name}' is not a number ({text!r})") from None
-    return _check_finite(path, line, name, value)
+        header = next(reader)
+    except StopIteration:
+        raise DatasetError(f"{csv_path}:1: empty file, expected a header row") from None
+    missing = [c for c in CORE_COLUMNS if c not in header]
+    if missing:
+        raise DatasetError(f"{csv_path}:1: header lacks columns {missing}")
+    col = {name: i for i, name in enumerate(header)}
+    extra = [c for c in header if c not in CORE_COLUMNS]
+    feats, targets, rp, sid, ts, reach = [], [], [], [], [], []
+    diag: dict[str, list[float]] = {c: [] for c in extra}
+    for lineno, row in enumerate(reader, start=2):
+        if not row:
+            continue
+        if len(row) != len(header):
+            raise DatasetError(f"{csv_path}:{lineno}: {len(row)} fields, header has {len(header)}")
+        sid.append(_parse_int(csv_path, lineno, "sample_id", row[col["sample_id"]]))
+        rp.append(_parse_int(csv_path, lineno, "rp_id", row[col["rp_id"]]))
+        t_text = row[col["t_s"]]
+        ts.append(_parse_float(csv_path, lineno, "t_s", t_text) if t_text else math.nan)
+        feats.append([_parse_float(csv_path, lineno, n, row[col[n]]) for n in FEATURE_NAMES])
+        targets.append([_parse_float(csv_path, lineno, n, row[col[n]]) for n in TARGET_NAMES])
+        r_text = row[col["reachable"]]
+        if r_text not in ("", "0", "1"):
+            raise DatasetError(f"{csv_path}:{lineno}: field 'reachable' must be 0, 1 or empty ({r_text[:40]!r})")
+        reach.append(float(r_text) if r_text else math.nan)
+        for c in extra:
+            text = row[col[c]]
+            if text and not _DIAG_RE.fullmatch(text):
+                raise DatasetError(f"{csv_path}:{lineno}: field '{c}' is not a number ({text[:40]!r})")
+            diag[c].append(float(text) if text else math.nan)
+    return header, feats, targets, rp, sid, ts, reach, diag
 
 
 def load_folder(folder: str | os.PathLike) -> Dataset:
@@ -96,50 +171,22 @@ def load_folder(folder: str | os.PathLike) -> Dataset:
         raise DatasetError(f"{csv_path}: missing file")
     meta: dict = {}
     if meta_path.is_file():
-        try:
-            meta = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as exc:
-            raise DatasetError(f"{meta_path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+        meta = _read_meta(meta_path)
         version = meta.get("schema_version")
         if version != SCHEMA_VERSION:
-            raise DatasetError(f"{meta_path}: schema_version {version!r}, this toolkit reads {SCHEMA_VERSION}")
-    with csv_path.open(newline="") as fh:
-        reader = csv.reader(fh)
-        try:
-            header = next(reader)
-        except StopIteration:
-            raise DatasetError(f"{csv_path}:1: empty file, expected a header row") from None
-        missing = [c for c in CORE_COLUMNS if c not in header]
-        if missing:
-            raise DatasetError(f"{csv_path}:1: header lacks columns {missing}")
-        col = {name: i for i, name in enumerate(header)}
-        extra = [c for c in header if c not in CORE_COLUMNS]
-        feats, targets, rp, sid, ts, reach = [], [], [], [], [], []
-        diag: dict[str, list[float]] = {c: [] for c in extra}
-        for lineno, row in enumerate(reader, start=2):
-            if not row:
-                continue
-            if len(row) != len(header):
-                raise DatasetError(f"{csv_path}:{lineno}: {len(row)} fields, header has {len(header)}")
+            raise DatasetError(f"{meta_path}: schema_version {version!r:.40}, this toolkit reads {SCHEMA_VERSION}")
+    try:
+        with csv_path.open(newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
             try:
-                sid.append(int(row[col["sample_id"]]))
-                rp.append(int(row[col["rp_id"]]))
-            except ValueError:
-                raise DatasetError(f"{csv_path}:{lineno}: sample_id and rp_id must be integers") from None
-            t_text = row[col["t_s"]]
-            ts.append(_parse_float(csv_path, lineno, "t_s", t_text) if t_text else math.nan)
-            feats.append([_parse_float(csv_path, lineno, n, row[col[n]]) for n in FEATURE_NAMES])
-            targets.append([_parse_float(csv_path, lineno, n, row[col[n]]) for n in TARGET_NAMES])
-            r_text = row[col["reachable"]]
-            if r_text not in ("", "0", "1"):
-                raise DatasetError(f"{csv_path}:{lineno}: field 'reachable' must be 0, 1 or empty ({r_text!r})")
-            reach.append(float(r_text) if r_text else math.nan)
-            for c in extra:
-                text = row[col[c]]
-                try:
-                    diag[c].append(float(text) if text else math.nan)
-                except ValueError:
-                    raise DatasetError(f"{csv_path}:{lineno}: field '{c}' is not a number ({text!r})") from None
+                header, feats, targets, rp, sid, ts, reach, diag = _read_rows(csv_path, reader)
+            except csv.Error as exc:  # e.g. a field over the csv module's size limit
+                raise DatasetError(f"{csv_path}:{reader.line_num}: {exc}") from None
+            except UnicodeDecodeError as exc:
+                raise DatasetError(f"{csv_path}:{reader.line_num + 1}: not UTF-8 text (byte {exc.start} of the "
+                                   "block read)") from None
+    except OSError as exc:
+        raise DatasetError(f"{csv_path}: cannot read ({exc.strerror})") from None
     if not feats:
         raise DatasetError(f"{csv_path}: no samples")
     sample_id = np.asarray(sid, dtype=np.int64)
@@ -240,10 +287,7 @@ class DatasetWriter:
         meta_path = folder / "meta.json"
         if not csv_path.is_file() or not meta_path.is_file():
             raise DatasetError(f"{folder}: nothing to resume (samples.csv and meta.json needed)")
-        try:
-            meta = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as exc:
-            raise DatasetError(f"{meta_path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+        meta = _read_meta(meta_path)
         if meta.get("schema_version") != SCHEMA_VERSION:
             raise DatasetError(
                 f"{meta_path}: schema_version {meta.get('schema_version')!r}, this toolkit writes {SCHEMA_VERSION}"
@@ -257,7 +301,10 @@ class DatasetWriter:
                 fh.flush()
                 os.fsync(fh.fileno())
             data = data[:cut]
-        lines = data.decode().splitlines()
+        try:
+            lines = data.decode("utf-8").splitlines()
+        except UnicodeDecodeError as exc:
+            raise DatasetError(f"{csv_path}: not UTF-8 text (byte {exc.start})") from None
         if not lines:
             raise DatasetError(f"{csv_path}:1: empty file, expected a header row")
         header = next(csv.reader([lines[0]]))
@@ -265,10 +312,10 @@ class DatasetWriter:
             raise DatasetError(f"{csv_path}:1: header does not match meta.json columns")
         next_id = 0
         rows = 0
-        for row in csv.reader(lines[1:]):
+        for lineno, row in enumerate(csv.reader(lines[1:]), start=2):
             if row:
                 rows += 1
-                next_id = max(next_id, int(row[0]) + 1)
+                next_id = max(next_id, _parse_int(csv_path, lineno, header[0], row[0]) + 1)
         return cls(folder, header, meta, next_sample_id=next_id, rows=rows)
 
     def append(self, row: dict) -> int:

@@ -15,12 +15,36 @@ from pathlib import Path
 
 import numpy as np
 
-from calibrationless.dataset.format import Dataset, DatasetError
+from calibrationless.dataset.format import FLOAT_RE, NONFINITE_RE, Dataset, DatasetError
 from calibrationless.dataset.splits import rp_ids_from_targets
 
 N_COLUMNS = 24
 # original column of each of the paper's 21 features
 _FEATURE_COLUMNS = (4, 5, 0, 1, 2, 3, 10, 11, 6, 7, 8, 9, 12, 13, 14, 15, 16, 17, 18, 19, 20)
+# a target farther than 1 km is no reference point a Katana placed
+MAX_TARGET_MM = 1e6
+
+
+def _parse_row(path: Path, lineno: int, row: list[str]) -> list[float] | None:
+    """The 24 numbers of one row (``None`` for a blank row); DatasetError naming line and column."""
+    if not row or all(not c.strip() for c in row):
+        return None
+    if len(row) != N_COLUMNS:
+        raise DatasetError(f"{path}:{lineno}: {len(row)} columns, the original layout has {N_COLUMNS}")
+    values = []
+    for col, text in enumerate(row):
+        if not FLOAT_RE.fullmatch(text):
+            if NONFINITE_RE.fullmatch(text):
+                raise DatasetError(f"{path}:{lineno}: column {col} is not finite ({text.strip()})")
+            raise DatasetError(f"{path}:{lineno}: column {col} is not a number ({text.strip()[:40]!r})")
+        v = float(text)
+        if not math.isfinite(v):
+            raise DatasetError(f"{path}:{lineno}: column {col} is not finite ({text.strip()[:40]})")
+        if col >= 21 and abs(v) > MAX_TARGET_MM:
+            raise DatasetError(f"{path}:{lineno}: column {col} target {v:g} mm is out of range "
+                               f"(|value| <= {MAX_TARGET_MM:g} mm)")
+        values.append(v)
+    return values
 
 
 def load_original_csv(path: str | os.PathLike) -> Dataset:
@@ -28,22 +52,21 @@ def load_original_csv(path: str | os.PathLike) -> Dataset:
     if not path.is_file():
         raise DatasetError(f"{path}: missing file")
     rows: list[list[float]] = []
-    with path.open(newline="") as fh:
-        for lineno, row in enumerate(csv.reader(fh), start=1):
-            if not row or all(not c.strip() for c in row):
-                continue
-            if len(row) != N_COLUMNS:
-                raise DatasetError(f"{path}:{lineno}: {len(row)} columns, the original layout has {N_COLUMNS}")
-            values = []
-            for col, text in enumerate(row):
-                try:
-                    v = float(text)
-                except ValueError:
-                    raise DatasetError(f"{path}:{lineno}: column {col} is not a number ({text.strip()!r})") from None
-                if not math.isfinite(v):
-                    raise DatasetError(f"{path}:{lineno}: column {col} is not finite ({text.strip()})")
-                values.append(v)
-            rows.append(values)
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            try:
+                for lineno, row in enumerate(reader, start=1):
+                    values = _parse_row(path, lineno, row)
+                    if values is not None:
+                        rows.append(values)
+            except csv.Error as exc:  # e.g. a field over the csv module's size limit
+                raise DatasetError(f"{path}:{reader.line_num}: {exc}") from None
+            except UnicodeDecodeError as exc:
+                raise DatasetError(f"{path}:{reader.line_num + 1}: not UTF-8 text (byte {exc.start} of the "
+                                   "block read)") from None
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read ({exc.strerror})") from None
     if not rows:
         raise DatasetError(f"{path}: no samples")
     arr = np.asarray(rows, dtype=np.float64)

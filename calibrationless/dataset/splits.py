@@ -19,7 +19,10 @@ class Split:
 
 def rp_ids_from_targets(targets_m: np.ndarray, tol_m: float = 1e-6) -> np.ndarray:
     """Reference-point id per sample: samples with identical targets share an id (first-seen order)."""
-    keys = np.round(np.asarray(targets_m, dtype=np.float64) / tol_m).astype(np.int64)
+    scaled = np.asarray(targets_m, dtype=np.float64) / tol_m
+    if not np.all(np.abs(scaled) < 2.0**62):  # beyond int64 keys (or not finite): ids would merge
+        raise ValueError(f"rp_ids_from_targets: targets must be finite and below {tol_m * 2.0**62:g} m")
+    keys = np.round(scaled).astype(np.int64)
     ids: dict[tuple[int, ...], int] = {}
     out = np.empty(keys.shape[0], dtype=np.int64)
     for i, k in enumerate(map(tuple, keys)):

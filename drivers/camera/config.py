@@ -7,6 +7,7 @@ under a node name (see ``virtual.py``). ``[stereo]`` names the two cameras and t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -25,8 +26,8 @@ class CameraConfig(StreamSettings):
             raise ValueError(f"pixelformat: expected a 4-character FourCC such as 'YUYV', got {self.pixelformat!r}")
         if self.pixelformat not in BYTES_PER_PIXEL:
             raise ValueError(f"pixelformat: expected one of {', '.join(BYTES_PER_PIXEL)}, got {self.pixelformat!r}")
-        if not self.fps > 0:
-            raise ValueError(f"fps: expected > 0, got {self.fps}")
+        if not (math.isfinite(self.fps) and self.fps > 0):
+            raise ValueError(f"fps: expected a finite number > 0, got {self.fps}")
         if not 1 <= self.buffers <= 32:
             raise ValueError(f"buffers: expected 1..32, got {self.buffers}")
 

@@ -12,10 +12,12 @@ receipt, and a per-joint sequence number. Two receive modes, chosen by ``CanJoin
   the interface's own receive timestamp, so a backlog in the queue does not make old data look new
   (interfaces that stamp on parsing, such as ``slcan``, give no such correction).
 * ``"poll"``: no thread; the driver drains the bus with ``bus.recv(0)`` at the start of every public
-  call, while it waits for a reply, and on every tick of the clock (it registers a listener on
-  clocks that have ``add_listener``, such as ``ManualClock``). In a lockstep simulation, where time
-  only moves through ``Clock.sleep``, everything then happens in the caller's thread in a fixed
-  order, so a seeded run is reproducible.
+  call, while it waits for a reply, and on every tick of the clock (it registers a listener on the
+  clock, so it needs one with ``add_listener``, such as ``ManualClock``: on a free-running clock
+  frames waiting between calls would be stamped when drained, old data looking new, so
+  ``JointBus`` refuses ``"poll"`` there with a ``ValueError``). In a lockstep simulation, where
+  time only moves through ``Clock.sleep``, everything then happens in the caller's thread in a
+  fixed order, so a seeded run is reproducible.
 
 ``"auto"`` (the default) picks ``"poll"`` for clocks with ``add_listener`` and ``"thread"`` otherwise.
 
@@ -53,6 +55,7 @@ from drivers.base import (
     DeviceTimeout,
     LimitError,
     MonotonicClock,
+    MotionInterlock,
     NotConnectedError,
     ProtocolError,
     Reading,
@@ -85,6 +88,34 @@ def nothing_waiting(bus: can.BusABC) -> bool:
     """
     q = getattr(bus, "queue", None)
     return isinstance(q, queue.Queue) and q.empty()
+
+
+class CanFrame(can.Message):
+    """A ``can.Message`` whose copy is a flat copy of its fields (the data bytes copied).
+
+    In-process interfaces (python-can's ``virtual`` bus) deep-copy every frame for every receiver;
+    ``copy.deepcopy``'s generic path through ``Message.__deepcopy__`` and the data bytearray costs
+    ten times more than the frame itself. The copy is a plain ``can.Message`` equal to the
+    original; on other interfaces the class is just a ``can.Message``.
+    """
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo: dict | None) -> can.Message:
+        new = can.Message.__new__(can.Message)
+        new.timestamp = self.timestamp
+        new.arbitration_id = self.arbitration_id
+        new.is_extended_id = self.is_extended_id
+        new.is_remote_frame = self.is_remote_frame
+        new.is_error_frame = self.is_error_frame
+        new.channel = self.channel
+        new.dlc = self.dlc
+        new.data = bytearray(self.data)
+        new.is_fd = self.is_fd
+        new.is_rx = self.is_rx
+        new.bitrate_switch = self.bitrate_switch
+        new.error_state_indicator = self.error_state_indicator
+        return new
 
 
 class ConfigError(ValueError):
@@ -408,7 +439,7 @@ class _NotifierListener(can.Listener):
 Listener = Callable[[str, Reading], None]
 
 
-class JointBus(Device):
+class JointBus(MotionInterlock, Device):
     """Joints on iCub-style CAN boards: latest timestamped positions, limit-checked moves, polling."""
 
     def __init__(self, config: CanJointsConfig, clock: Clock | None = None, *, name: str = "can_joints") -> None:
@@ -426,6 +457,11 @@ class JointBus(Device):
             self._mode = "poll" if callable(getattr(self.clock, "add_listener", None)) else "thread"
         else:
             self._mode = config.receive
+        if self._mode == "poll" and not callable(getattr(self.clock, "add_listener", None)):
+            raise ValueError(
+                f"{self.name}: receive='poll' needs a lockstep clock with add_listener (such as ManualClock); "
+                f"{type(self.clock).__name__} runs free: use receive='thread' (or 'auto')"
+            )
         self._lock = threading.RLock()
         self._latest: dict[str, Reading[float]] = {}
         self._seq: dict[str, int] = dict.fromkeys(self._specs, 0)
@@ -435,6 +471,8 @@ class JointBus(Device):
         self._bus: can.BusABC | None = None
         self._notifier: can.Notifier | None = None
         self._tick_registered = False
+        self._receive_errors_at_open = 0  # stats["receive_errors"] when the python-can bus was opened
+        self._reopen_pending = False  # a reopen in recover() failed: the next recover() tries again
         self._listeners: list[Listener] = []
         self._inhibit: str | None = None
         self._modes: dict[str, ControlMode] = {}
@@ -450,9 +488,6 @@ class JointBus(Device):
     def receive_mode(self) -> str:
         return self._mode
 
-    @property
-    def motion_inhibited(self) -> str | None:
-        return self._inhibit
 
     def spec(self, name: str) -> JointSpec:
         try:
@@ -472,7 +507,8 @@ class JointBus(Device):
         self._listeners.append(fn)
 
     # ------------------------------------------------------------------ lifecycle hooks
-    def _open(self) -> None:
+    def _start_bus(self) -> None:
+        """Open the python-can bus (and its Notifier thread in ``"thread"`` mode)."""
         cfg = self.config
         try:
             bus = can.Bus(interface=cfg.interface, channel=cfg.channel, bitrate=cfg.bitrate, **dict(cfg.bus_kwargs))
@@ -480,17 +516,26 @@ class JointBus(Device):
             raise DeviceError(
                 f"{self.name}: cannot open CAN interface {cfg.interface!r} channel {cfg.channel!r}: {exc}"
             ) from exc
+        self._bus = bus
+        self._receive_errors_at_open = self.stats["receive_errors"]
+        try:
+            if self._mode == "thread":
+                self._notifier = can.Notifier(bus, [_NotifierListener(self)], timeout=0.05)
+        except BaseException:
+            self._shutdown_bus()
+            raise
+
+    def _open(self) -> None:
+        cfg = self.config
         with self._lock:
             self._latest.clear()
             self._replies.clear()
             self._seq = dict.fromkeys(self._specs, 0)
             self._modes.clear()
             self._direct_last.clear()
-        self._bus = bus
+        self._start_bus()
         try:
-            if self._mode == "thread":
-                self._notifier = can.Notifier(bus, [_NotifierListener(self)], timeout=0.05)
-            elif not self._tick_registered:
+            if self._mode == "poll" and not self._tick_registered:
                 self.clock.add_listener(self._on_tick)  # type: ignore[attr-defined]
                 self._tick_registered = True
             self._send_bcast_policy()
@@ -507,6 +552,7 @@ class JointBus(Device):
             raise
 
     def _close(self) -> None:
+        self._reopen_pending = False
         self._shutdown_bus()
 
     def _shutdown_bus(self) -> None:
@@ -532,8 +578,21 @@ class JointBus(Device):
             log.warning("%s: stop on deactivate failed: %s", self.name, exc)
 
     def _recover(self) -> None:
-        if self._bus is None:
+        reopen = self._reopen_pending or self.stats["receive_errors"] > self._receive_errors_at_open
+        if self._bus is None and not reopen:
             raise NotConnectedError(f"{self.name}: not connected")
+        if reopen:
+            # the receive path failed: an interface may stay wedged after that (python-can's slcan
+            # keeps an undecodable byte in its buffer for good), so open it afresh
+            log.warning("%s: receive errors since the bus was opened: reopening it", self.name)
+            self._reopen_pending = True  # until a reopen succeeds
+            self._shutdown_bus()
+            try:
+                self._start_bus()
+            except DeviceError as exc:
+                raise DeviceFault(f"{self.name}: cannot reopen the CAN interface: {exc}") from None
+            self._reopen_pending = False
+            self.stats["reopened"] += 1
         with self._lock:
             since = dict(self._seq)
         self._send_bcast_policy()
@@ -638,7 +697,7 @@ class JointBus(Device):
         bus = self._bus
         if bus is None:
             raise NotConnectedError(f"{self.name}: not connected")
-        msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False)
+        msg = CanFrame(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False)
         try:
             bus.send(msg, timeout=SEND_TIMEOUT_S)
         except can.CanError as exc:
@@ -1019,14 +1078,4 @@ class JointBus(Device):
                 f"{self.name}: joint '{name}' reports unknown control mode 0x{rep.args[0]:02X}"
             ) from None
 
-    def inhibit_motion(self, reason: str, stop: bool = True) -> None:
-        """Refuse every move until :meth:`release_motion` (the collision guard's interlock)."""
-        self._inhibit = str(reason) or "inhibited"
-        log.warning("%s: motion inhibited: %s", self.name, self._inhibit)
-        if stop and self.is_connected:
-            self.stop()
 
-    def release_motion(self) -> None:
-        if self._inhibit is not None:
-            log.info("%s: motion released (was: %s)", self.name, self._inhibit)
-        self._inhibit = None

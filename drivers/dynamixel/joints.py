@@ -45,6 +45,7 @@ from drivers.base import (
     DeviceTimeout,
     LimitError,
     MonotonicClock,
+    MotionInterlock,
     NotConnectedError,
     ProtocolError,
     Reading,
@@ -229,7 +230,7 @@ class _SyncResult:
     failed: set[int] = field(default_factory=set)  # ids without a valid status packet
 
 
-class DynamixelJoints(Device):
+class DynamixelJoints(MotionInterlock, Device):
     """Joints on a Dynamixel Protocol 2.0 chain. See the module docstring."""
 
     def __init__(
@@ -271,9 +272,6 @@ class DynamixelJoints(Device):
     def joint_names(self) -> tuple[str, ...]:
         return tuple(self._specs)
 
-    @property
-    def motion_inhibited(self) -> str | None:
-        return self._inhibit
 
     def spec(self, name: str) -> DxlJointSpec:
         try:
@@ -905,12 +903,4 @@ class DynamixelJoints(Device):
         mode = self._mode.get(name, ControlMode.POSITION)
         return ControlMode.POSITION if mode is ControlMode.IDLE else mode
 
-    def inhibit_motion(self, reason: str, stop: bool = True) -> None:
-        """Refuse every move until :meth:`release_motion` (the collision guard's interlock)."""
-        self._inhibit = str(reason) or "inhibited"
-        log.warning("%s: motion inhibited: %s", self.name, self._inhibit)
-        if stop and self.is_connected:
-            self.stop()
 
-    def release_motion(self) -> None:
-        self._inhibit = None

@@ -33,6 +33,7 @@ from drivers.base import (
     DeviceState,
     DeviceTimeout,
     LimitError,
+    MotionInterlock,
     ProtocolError,
     Reading,
 )
@@ -67,6 +68,7 @@ class LinkStats:
     protocol_errors: int = 0  # wrong size / letter / firmware error flag
     failures: int = 0  # exchanges that failed after all retries
     late_bytes_dropped: int = 0  # reads that found bytes after a timeout (a late reply, discarded)
+    inhibited_refusals: int = 0  # moves refused while motion was inhibited
 
 
 @runtime_checkable
@@ -241,7 +243,7 @@ def _typed(value: Any, kind: str, where: str) -> Any:
     return value
 
 
-class KatanaArm(Device):
+class KatanaArm(MotionInterlock, Device):
     """A Katana arm controller on a serial port. See the module docstring."""
 
     def __init__(self, config: KatanaConfig, clock: Clock) -> None:
@@ -261,6 +263,7 @@ class KatanaArm(Device):
         self._limits.update({k: (float(v[0]), float(v[1])) for k, v in config.limits_deg.items()})
         self._speeds: dict[int, int] = {}  # speed limit last sent per motor index
         self._targets: dict[int, int] = {}  # encoder targets of the current move
+        self._inhibit: str | None = None  # why motion is refused (the collision guard's interlock)
 
     # ------------------------------------------------------------ lifecycle hooks
 
@@ -347,6 +350,17 @@ class KatanaArm(Device):
                     )
                     continue
                 try:
+                    pending = self._ser.in_waiting
+                except (serial.SerialException, OSError):
+                    pending = 0
+                if pending:
+                    # more than one reply queued: the first may be a late answer to an earlier
+                    # request (no sequence numbers), so neither can be trusted; resend
+                    self.stats.protocol_errors += 1
+                    self._drain()
+                    last = ProtocolError(f"{self.name}: more bytes than one reply (a late reply?)")
+                    continue
+                try:
                     return codec.decode_reply(code, data)
                 except ProtocolError as exc:
                     if "CRC" in str(exc):
@@ -403,6 +417,9 @@ class KatanaArm(Device):
     def calibrate(self) -> None:
         """K4xx self calibration: ``'C' 0,4,32000``, then poll ``'D' 1`` until its status is no longer 4."""
         self.require_connected()
+        if self._inhibit is not None:  # calibration drives every motor to its stop
+            self.stats.inhibited_refusals += 1
+            raise LimitError(f"{self.name}: motion is inhibited ({self._inhibit})")
         if self._state is DeviceState.ACTIVE:
             self.deactivate()
         ack = codec.CommandAck.decode(self._transact(codec.req_set_motor(0, codec.FLAG_CALIBRATE,
@@ -519,10 +536,16 @@ class KatanaArm(Device):
     ) -> None:
         """Start a move of the named motors. Everything is checked before anything is sent."""
         self.require_active()
+        if self._inhibit is not None:
+            self.stats.inhibited_refusals += 1
+            raise LimitError(f"{self.name}: motion is inhibited ({self._inhibit})")
         plan: list[tuple[int, int, int]] = []
         for name, deg in targets_deg.items():
             i = self._index(name)
-            deg = float(deg)
+            try:
+                deg = float(deg)
+            except (TypeError, ValueError):
+                raise LimitError(f"{self.name}: target of {name} is not a number: {deg!r}") from None
             lo, hi = self._limits[name]
             if not (math.isfinite(deg) and lo - 1e-9 <= deg <= hi + 1e-9):
                 raise LimitError(
@@ -596,6 +619,9 @@ class KatanaArm(Device):
             if flags[i] != codec.STATUS_CRASHED:
                 self._hold(i)
         self._targets.clear()
+
+
+
 
     def _hold(self, i: int) -> None:
         st = codec.MotorState.decode(self._transact(codec.req_read_motor(i + 1)))

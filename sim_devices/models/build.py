@@ -6,7 +6,9 @@ part ``Tz(d) Tx(a) Rx(alpha)`` followed by ``Rz(offset + zero offset)``, and the
 about its z axis by the ENCODER angle. A robot instance's true geometry (perturbed links, joint
 zero offsets) therefore becomes a URDF whose joint values are what the encoders read. The Katana
 follows its URDF chain (see ``drivers.kinematics.KatanaGeometry``) and holds a 4 cm red block; its
-static base column is a separate body (``katana_mount``).
+static base column is a separate body (``katana_mount``). The humanoid's hand carries a green cube
+of the block's size on its palm (``drivers.kinematics.HandMarker``, fixed in the palm frame), for
+the cameras to find the hand.
 
 Shapes (boxes, capsules, spheres) are laid out in the root frame at the zero pose, then expressed
 in the frame of the link they belong to, so they follow the true link lengths.
@@ -30,6 +32,8 @@ from drivers.kinematics import HumanoidGeometry, KatanaGeometry, WorkcellLayout
 MODELS_DIR = Path(__file__).resolve().parent
 
 RED_BLOCK_RGBA = (0.85, 0.05, 0.05, 1.0)
+# The hand marker: a saturated green that the red-block detector never takes for the block.
+HAND_MARKER_RGBA = (0.08, 0.65, 0.12, 1.0)
 HUMANOID_WHITE = (0.88, 0.88, 0.85, 1.0)
 HUMANOID_DARK = (0.22, 0.22, 0.25, 1.0)
 EYE_WHITE = (0.95, 0.95, 0.95, 1.0)
@@ -291,7 +295,14 @@ def _humanoid_shapes(tree: _Tree, geom: HumanoidGeometry) -> None:
     # hand: a box from the wrist to just past the palm frame, oriented with the palm frame
     hsz = s["hand_size"]
     centre = (wrist + palm[:3, 3]) / 2
-    tree.shapes["l_hand"] = [_box(centre, hsz, w, rot=_hand_rotation(wrist, palm))]
+    tree.shapes["l_hand"] = [_box(centre, hsz, w, rot=_hand_rotation(wrist, palm)), _hand_marker(palm)]
+
+
+def _hand_marker(root_T_palm: np.ndarray, marker: kin.HandMarker = kin.NOMINAL_HAND_MARKER) -> _Shape:
+    """The coloured cube on the palm (``drivers.kinematics.HandMarker``), fixed in the palm frame of
+    this geometry: the nominal hand description, carried by the true links."""
+    pose = root_T_palm @ marker.matrix()
+    return _box(pose[:3, 3], (marker.size_m,) * 3, HAND_MARKER_RGBA, rot=pose.copy())
 
 
 def _hand_rotation(wrist: np.ndarray, palm: np.ndarray) -> np.ndarray:

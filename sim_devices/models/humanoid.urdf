@@ -85,6 +85,8 @@
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.1"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>
     <visual><origin xyz="0.03125 -3.469446951953614e-18 -0.012990000000000002" rpy="3.710761233163206e-33 0.3939501152384187 1.311008164382044e-17"/><geometry><box size="0.075 0.03 0.06"/></geometry><material name="l_hand_0"><color rgba="0.88 0.88 0.85 1.0"/></material></visual>
     <collision><origin xyz="0.03125 -3.469446951953614e-18 -0.012990000000000002" rpy="3.710761233163206e-33 0.3939501152384187 1.311008164382044e-17"/><geometry><box size="0.075 0.03 0.06"/></geometry></collision>
+    <visual><origin xyz="0.01509049895258427 -0.035 -0.006272818604610236" rpy="-7.615944134496482e-18 0.3939501152384187 2.9232958999181407e-18"/><geometry><box size="0.04 0.04 0.04"/></geometry><material name="l_hand_1"><color rgba="0.08 0.65 0.12 1.0"/></material></visual>
+    <collision><origin xyz="0.01509049895258427 -0.035 -0.006272818604610236" rpy="-7.615944134496482e-18 0.3939501152384187 2.9232958999181407e-18"/><geometry><box size="0.04 0.04 0.04"/></geometry></collision>
   </link>
   <link name="l_palm">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.1"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>

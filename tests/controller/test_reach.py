@@ -1,6 +1,7 @@
 """The reach controller on a kinematic arm: convergence on targets given directly, joint limits,
 refusal of unreachable targets, the guard stopping it; and its parts (the arm model, the damped
-least squares with limits, inverse kinematics, the target filter, the configuration checks)."""
+least squares with limits, inverse kinematics, the target filter, the configuration checks); the
+hand correction, that takes out the arm model's error seen at the hand's marker."""
 
 from __future__ import annotations
 
@@ -16,11 +17,14 @@ from controller.reach import (
     ArmModel,
     FixedTarget,
     GraspGeometry,
+    HandCorrection,
     ReachConfig,
     ReachController,
     ReachError,
     ReachOutcome,
+    TargetEstimate,
     TargetFilter,
+    VisualTarget,
     dls_solve,
     grasp_pair_margins,
     grasp_point_root,
@@ -359,7 +363,163 @@ def test_filter_config_is_checked():
 def test_grasp_margins_are_no_larger_than_the_default_and_let_the_hand_under_the_block():
     base = _start(kin.HUMANOID_HOME_DEG)
     margins = grasp_pair_margins(CollisionModel.from_layout(), base, samples=6, seed=1)
-    assert set(margins) == {("hand", "block"), ("hand", "placer_gripper"), ("forearm", "block"),
-                            ("forearm", "placer_gripper")}
+    assert set(margins) == {("hand", "block"), ("hand", "placer_gripper"), ("hand_marker", "block"),
+                            ("hand_marker", "placer_gripper"), ("forearm", "block"), ("forearm", "placer_gripper")}
     assert all(v <= 0.03 for v in margins.values())
     assert margins[("hand", "block")] < -0.03  # the model's hand and block overlap at a grasp
+
+
+# --------------------------------------------------------------------------- the hand correction
+
+
+class SeenHand:
+    """A target source for an arm whose true geometry differs from the nominal one: it sees the
+    block where it truly is and, every ``period_s``, the hand's marker where the TRUE arm carries
+    it (as a localiser would place both), and feeds a :class:`HandCorrection`."""
+
+    def __init__(self, block_m, true_arm: ArmModel, hand: HandCorrection | None, period_s: float = 0.1) -> None:
+        self.block = np.asarray(block_m, dtype=float)
+        self.true_arm = true_arm
+        self.hand = hand
+        self.period_s = period_s
+        self._t_last: float | None = None
+
+    def poll(self, now_s, joints_deg) -> TargetEstimate:
+        fresh = self._t_last is None or now_s - self._t_last >= self.period_s - 1e-9
+        if self.hand is not None:
+            self.hand.record(now_s, joints_deg)
+            if fresh:
+                palm = self.true_arm.palm_pose(joints_deg)
+                self.hand.update(palm[:3, :3] @ np.asarray(kin.NOMINAL_HAND_MARKER.centre_palm_m) + palm[:3, 3], now_s)
+        if fresh:
+            self._t_last = now_s
+        offset = None if self.hand is None else self.hand.offset_m
+        return TargetEstimate("ok", self.block.copy(), None, None, fresh, now_s, False, offset)
+
+
+def test_hand_correction_measures_the_arm_models_error_at_the_marker():
+    true_arm = ArmModel(RobotInstance.sample(0).true_humanoid_geometry())
+    hand = HandCorrection()
+    j = _start()
+    palm = true_arm.palm_pose(j)
+    seen = palm[:3, :3] @ np.asarray(kin.NOMINAL_HAND_MARKER.centre_palm_m) + palm[:3, 3]
+    for k in range(5):
+        hand.record(0.1 * k, j)
+    assert hand.offset_m is None
+    assert hand.update(seen, 0.35) and hand.update(seen, 0.4)
+    expected = seen - hand.nominal_marker(j)
+    assert np.linalg.norm(expected) > 0.004  # the instance's arm really is off
+    assert np.allclose(hand.offset_m, expected, atol=1e-9)
+    # a hand seen while it moves fast is not used (encoders and images are not simultaneous)
+    moved = dict(j, l_shoulder_pitch=j["l_shoulder_pitch"] + 5.0)
+    hand.record(0.5, j)
+    hand.record(0.55, moved)
+    hand.record(0.6, moved)
+    assert not hand.update(seen, 0.55)
+    assert hand.rejected_moving == 1
+    # nor one far from the model (something else)
+    hand.record(1.0, j)
+    hand.record(1.1, j)
+    assert not hand.update(seen + 0.2, 1.1)
+    assert hand.rejected_large == 1
+
+
+def test_corrected_reach_ends_closer_on_a_perturbed_arm_than_the_uncorrected_one():
+    true_arm = ArmModel(RobotInstance.sample(0).true_humanoid_geometry())
+    block = np.array(REACHABLE[1])
+    finals = {}
+    for corrected in (False, True):
+        clock = ManualClock()
+        arm = FakeArm(clock, _start())
+        ctl = ReachController(arm, arm, clock)
+        hand = HandCorrection(ctl.kin) if corrected else None
+        res = ctl.reach(SeenHand(block, true_arm, hand))
+        assert res.outcome is ReachOutcome.REACHED, res.message
+        clock.sleep(0.3)
+        g_true = grasp_point_root(true_arm.palm_pose(arm.joints()), ctl.grasp)
+        finals[corrected] = float(np.linalg.norm(g_true - block))
+        assert (res.hand_offset_m is not None) == corrected
+    assert finals[False] > 0.008  # the nominal model's error at the hand
+    assert finals[True] < 0.003
+    assert finals[True] < 0.3 * finals[False]
+
+
+def test_visual_target_needs_both_marker_detector_and_hand_correction():
+    with pytest.raises(ReachError, match="marker detector and a hand correction"):
+        VisualTarget(None, None, FixedTarget((0.0, 0.0, 0.0)), hand=HandCorrection())
+
+
+class _Pair:
+    def __init__(self, t_s: float) -> None:
+        img = np.zeros((4, 4, 3), dtype=np.uint8)
+        self.left = type("F", (), {"image": img, "timestamp": t_s})()
+        self.right = type("F", (), {"image": img, "timestamp": t_s})()
+
+
+class _Stereo:
+    def __init__(self, clock: ManualClock) -> None:
+        self.clock = clock
+
+    def grab_pair(self, timeout_s, not_before_s=None, latest=True):
+        return _Pair(self.clock.now())
+
+    def release(self, pair) -> None:
+        pass
+
+
+class _Scripted:
+    """A detector that returns the detection its script holds for now (one for both eyes)."""
+
+    def __init__(self, det) -> None:
+        self.det = det
+
+    def detect(self, image):
+        return self.det
+
+
+class _ByCentre:
+    """A localiser that tells the block and the marker apart by the left-eye centre column."""
+
+    def __init__(self, block_m, marker_m) -> None:
+        self.block_m, self.marker_m = np.asarray(block_m), np.asarray(marker_m)
+
+    def predict(self, features):
+        return np.array([self.block_m if f[0] < 100 else self.marker_m for f in np.atleast_2d(features)])
+
+
+def test_visual_target_feeds_the_hand_correction_and_holds_the_block_when_the_hand_hides_it():
+    from calibrationless.vision import Detection, DetectionStatus
+
+    clock = ManualClock()
+    joints = _start()
+    hand = HandCorrection()
+    m_nom = hand.nominal_marker(joints)
+    block_m, marker_m = np.array([-0.36, -0.12, 0.12]), m_nom + np.array([0.01, -0.005, 0.004])
+    block = _Scripted(Detection(DetectionStatus.FOUND, 50.0, 50.0, 40.0, 40.0, 20.0, 20.0, 400.0))
+    apart = Detection(DetectionStatus.FOUND, 150.0, 150.0, 140.0, 140.0, 20.0, 20.0, 400.0)
+    marker = _Scripted(apart)
+    src = VisualTarget(_Stereo(clock), block, _ByCentre(block_m, marker_m), marker_detector=marker, hand=hand,
+                       vision_period_s=0.1)
+    est = None
+    for _ in range(10):
+        est = src.poll(clock.now(), joints)
+        clock.advance(0.1)
+    assert est.ok and np.allclose(est.position_m, block_m)
+    assert np.allclose(est.hand_offset_m, marker_m - m_nom, atol=1e-9)
+    assert src.stats.marker_used >= 2 and src.stats.hidden_by_hand == 0
+    # the marker's box now meets the block's: the block's centre would be pulled, the estimate is held
+    marker.det = Detection(DetectionStatus.FOUND, 65.0, 65.0, 55.0, 55.0, 20.0, 20.0, 400.0)
+    src.localiser = _ByCentre(block_m + np.array([0.0, 0.0, 0.008]), marker_m)  # what a cut blob would give
+    used = src.stats.used
+    for _ in range(10):
+        est = src.poll(clock.now(), joints)
+        clock.advance(0.1)
+    assert src.stats.hidden_by_hand >= 9 and src.stats.used == used
+    assert est.ok and np.allclose(est.position_m, block_m)
+    # a hidden block that lands well away from the held estimate has moved: it is followed
+    src.localiser = _ByCentre(block_m + np.array([0.03, 0.0, 0.0]), marker_m)
+    for _ in range(10):
+        est = src.poll(clock.now(), joints)
+        clock.advance(0.1)
+    assert src.stats.used > used
+    assert est.ok and np.linalg.norm(est.position_m - (block_m + np.array([0.03, 0.0, 0.0]))) < 0.005

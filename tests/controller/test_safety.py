@@ -42,7 +42,7 @@ COVER = {
     "l_upper_arm": ("upper_arm",),
     "l_forearm_link": ("upper_arm",),
     "l_forearm": ("forearm",),
-    "l_hand": ("hand",),
+    "l_hand": ("hand", "hand_marker"),
     "katana_pan_link": ("placer_base",),
     "katana_upper_arm": ("placer_link2",),
     "katana_forearm": ("placer_link3",),
@@ -223,7 +223,7 @@ def test_guard_bodies_enclose_the_true_bodies(world, model):
                 assert ct.distance_m >= mine - 1e-6, (ct, mine)
                 tight.append(ct.distance_m - mine)
         true_self = world.true_min_distances(max_distance_m=0.25)["arm-body"]
-        mine_self = _guard_min(guard, dist[k], ("forearm", "hand"),
+        mine_self = _guard_min(guard, dist[k], ("forearm", "hand", "hand_marker"),
                                ("pelvis", "pole", "waist", "chest_l", "chest_r", "neck", "head"))
         if mine_self > 0.0 and math.isfinite(true_self):
             assert true_self >= mine_self - 1e-6
@@ -299,7 +299,8 @@ def test_watch_trips_when_measured_positions_come_within_margin(model):
     stop = statuses[first_stop]
     # the watchdog stops exactly when the closest pair crosses its margin, and names that pair
     assert stop.distance_m < 0.03 <= statuses[first_stop - 1].distance_m
-    assert stop.pair[0] in ("hand", "forearm") and stop.pair[1] in ("block", "placer_gripper", "placer_link4")
+    assert stop.pair[0] in ("hand", "hand_marker", "forearm")
+    assert stop.pair[1] in ("block", "placer_gripper", "placer_link4")
     assert np.all(np.diff(hand_block) < 0)
     assert "stop" in str(stop) and "mm" in str(statuses[0])
     assert guard.stats.stops == sum(s.stop for s in statuses) and guard.stats.watch_calls == len(poses)
@@ -485,7 +486,8 @@ def test_braking_watch_lets_a_checked_move_run(model):
 def test_retreat_may_leave_but_not_deepen_a_violation(model):
     guard = CollisionGuard(model, margin_m=0.03)
     hl, pl = humanoid_limits(), placer_limits()
-    close, deepest = _approach_block(model, APPROACH, [0.07, 0.04])
+    # the marker on the palm meets the block first, 10 cm out: from there the placer can back away
+    close, deepest = _approach_block(model, APPROACH, [0.10, 0.05])
     assert guard.watch(kin.HUMANOID_HOME_DEG, close).stop
     retreat = guard.retreat_plan(kin.HUMANOID_HOME_DEG, close, hl, pl)
     assert retreat.strategy in ("together", "placer first", "humanoid first")

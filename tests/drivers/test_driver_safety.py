@@ -193,18 +193,8 @@ def test_target_outside_limits_is_refused_and_nothing_moves(rig, bad):
         assert rig.truth(n) == pytest.approx(v, abs=1e-9), n
 
 
-KATANA_TYPES = pytest.mark.xfail(
-    condition=True, strict=True,
-    reason="KatanaArm.move_to does float(deg) before its checks: a target that is not a number raises "
-           "ValueError/TypeError, not LimitError (fix: wrap the float() in try/except (TypeError, ValueError) -> "
-           "LimitError, as JointBus._resolve_target does)",
-)
-
-
 @pytest.mark.parametrize("bad", ["abc", None, [1.0]])
-def test_target_that_is_not_a_number_is_refused(rig, bad, request):
-    if rig.kind == "katana":
-        request.applymarker(KATANA_TYPES)
+def test_target_that_is_not_a_number_is_refused(rig, bad):
     before = rig.positions()
     sent = rig.wire()
     with pytest.raises(LimitError):
@@ -310,17 +300,7 @@ def test_clamp_policy_stops_at_the_limit_never_beyond(kind):
 # ------------------------------------------------------------------ the guard's interlock
 
 
-def _inhibit_or_xfail(rig: Rig, request) -> None:
-    if not hasattr(rig.device, "inhibit_motion"):
-        request.applymarker(pytest.mark.xfail(
-            strict=True,
-            reason=f"{type(rig.device).__name__} has no inhibit_motion()/release_motion(): a tripped guard cannot "
-                   "block it at the driver",
-        ))
-
-
-def test_move_while_the_guard_is_tripped_is_refused(rig, request):
-    _inhibit_or_xfail(rig, request)
+def test_move_while_the_guard_is_tripped_is_refused(rig):
     before = rig.positions()
     rig.device.inhibit_motion("guard tripped: 0.01 m < margin 0.03 m")
     assert rig.device.motion_inhibited
@@ -338,8 +318,7 @@ def test_move_while_the_guard_is_tripped_is_refused(rig, request):
     assert any(abs(rig.truth(n) - before[n]) > 0.5 for n in rig.names)
 
 
-def test_tripping_the_guard_stops_a_running_move(rig, request):
-    _inhibit_or_xfail(rig, request)
+def test_tripping_the_guard_stops_a_running_move(rig):
     name = rig.names[0]
     lim = rig.limits[name]
     start = rig.truth(name)
@@ -368,6 +347,20 @@ def test_direct_streaming_while_the_guard_is_tripped_is_refused():
             r.close()
 
 
+def test_katana_calibration_while_the_guard_is_tripped_is_refused():
+    """Calibration drives every motor to its mechanical stop: a motion like any other."""
+    r = _katana_rig()
+    try:
+        r.device.inhibit_motion("guard tripped")
+        sent = r.wire()
+        with pytest.raises(LimitError, match="inhibited"):
+            r.device.calibrate()
+        assert r.wire() == sent
+        assert r.device.calibrated
+    finally:
+        r.close()
+
+
 def test_move_in_fault_is_refused(rig):
     sent = rig.wire()
     before = rig.positions()
@@ -377,3 +370,57 @@ def test_move_in_fault_is_refused(rig):
     assert rig.wire() == sent
     rig.advance(0.3)
     assert rig.positions() == pytest.approx(before, abs=1e-9)
+
+
+# ------------------------------------------------------------------ the collection loop trips the interlock
+
+
+def test_a_guard_stop_inhibits_every_motion_driver_until_the_retreat_is_done(tmp_path):
+    """The placer is driven at the head while the humanoid turns: the guard stops the move. From then
+    on, until the retreat is over, every motion driver refuses a stray command; afterwards all of
+    them move again."""
+    import numpy as np
+
+    from controller.collect import CollectConfig, CollectionDevices, Collector
+    from drivers import kinematics as kin
+    from drivers.workcell import open_workcell
+    from tools.collect_rp import measured_placer_base
+
+    wc = open_workcell("sim", sim_options={"seed": 11, "renderer": "auto", "katana_calibrated": True})
+    try:
+        wc.activate()
+        wc.root_T_placer_base = measured_placer_base(wc)[0]
+        c = Collector(CollectionDevices.from_workcell(wc), CollectConfig(samples=1), tmp_path / "unused")
+
+        def ik(p_root):
+            b = kin.invert_transform(wc.root_T_placer_base)
+            return kin.katana_ik(kin.NOMINAL_KATANA, b[:3, :3] @ np.asarray(p_root) + b[:3, 3])
+
+        rp = np.array([-0.36, -0.06, 0.05])
+        look = c.gaze.look_at(dict(c.arm_pose), rp)
+        c.move({n: look[n] for n in c.h_names}, ik(rp))
+        look = c.gaze.look_at({**c.arm_pose, "torso_yaw": -20.0}, rp)
+        pose = {n: look[n] for n in c.h_names}
+        head = c.gaze.head_frame({**c.fixed_deg, **pose})[:3, 3]
+        devices = c.dev.devices()
+        seen = []
+        plan = c.guard.retreat_plan
+
+        def retreat_plan(*args, **kwargs):
+            seen.append([d.motion_inhibited for d in devices])
+            for d in devices:  # a stray command to any robot, with the guard tripped
+                name = d.joint_names[0] if hasattr(d, "joint_names") else "katana_m1"
+                with pytest.raises(LimitError, match="inhibited"):
+                    d.move_to({name: 0.0})
+            return plan(*args, **kwargs)
+
+        c.guard.retreat_plan = retreat_plan
+        wc.placer.move_to(ik(head + np.array([-0.08, 0.0, -0.02])))  # something else drives it at the face
+        wc.clock.sleep(0.4)
+        c.move(pose, None)
+        assert c.counts.collisions_avoided == 1 and c.counts.retreats == 1
+        assert seen and all(seen[0]), seen  # every driver was inhibited when the retreat was planned
+        assert all(d.motion_inhibited is None for d in devices)  # released after the retreat
+        assert wc.host.ground_truth.contact_events == []
+    finally:
+        wc.close()

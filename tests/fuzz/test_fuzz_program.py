@@ -1,4 +1,4 @@
-"""The fuzz engine and the ``fuzz-parsers`` program: outcomes are classified right, failures are caught,
+"""The fuzz engine and the ``fuzz`` program: outcomes are classified right, failures are caught,
 counts and tables are printed, bad arguments are usage errors."""
 
 from __future__ import annotations
@@ -98,4 +98,4 @@ def test_program_bad_arguments_are_usage_errors(argv, capsys):
         rc = exc.code
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err and err[-1].startswith("fuzz-parsers")
+    assert err and err[-1].startswith("fuzz")

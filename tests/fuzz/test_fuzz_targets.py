@@ -1,6 +1,6 @@
 """Every fuzz target at CI size: only documented errors, no crash, no hang, no wrong value.
 
-The long run is ``fuzz-parsers --n 100000``; here each target gets a few hundred to a few thousand
+The long run is ``fuzz --n 100000``; here each target gets a few hundred to a few thousand
 inputs (the whole file stays well under a minute). Defects already reported are counted as
 ``known`` (see ``tools/fuzzing/known.py`` and ``test_known_issues.py``) and do not fail these tests;
 anything new does, with the failing input in the message.
@@ -80,7 +80,7 @@ def test_single_bit_flips_of_a_model_file_are_all_refused_or_harmless():
     assert r.count("refused") >= 390, explain(r)
 
 
-CLI_DEEP = {"train-localiser": 1, "evaluate-localiser": 1, "fuzz-parsers": 1}
+CLI_DEEP = {"train-localiser": 1, "evaluate-localiser": 1, "fuzz": 1}
 CLI = [c for c in cli.TARGETS]
 
 

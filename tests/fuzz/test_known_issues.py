@@ -1,9 +1,10 @@
-"""One reproduction per defect in ``tools/fuzzing/known.py``, each marked ``xfail(strict=True)``.
+"""One reproduction per defect the fuzz targets found (``tools/fuzzing/known.py``).
 
-Every test states the contract as it should hold. While the defect is there the test fails (an
-expected failure); once the fix named in the registry lands, the test passes, strict xfail turns
-that into a failure, and both the marker and the registry entry must go. The last test checks that
-registry and reproductions stay in step.
+Every test states the contract as it should hold. While a defect is open, its test is marked
+``@reproduces(ID)`` (a strict xfail naming the registry entry); once the fix lands, the test passes,
+strict xfail turns that into a failure, and both the marker and the registry entry go: the test
+stays as a regression test, marked ``@fixed(ID)``. The last test checks that registry and
+reproductions stay in step.
 """
 
 from __future__ import annotations
@@ -29,17 +30,31 @@ def xfail(issue_id: str):
 
 
 REPRODUCED = set()
+FIXED = set()
 
 
 def reproduces(issue_id: str):
+    """An open defect: the registry holds ``issue_id``, the test fails until the fix lands."""
     REPRODUCED.add(issue_id)
     return xfail(issue_id)
+
+
+def fixed(issue_id: str):
+    """A fixed defect: the registry entry is gone, the reproduction is a regression test."""
+    FIXED.add(issue_id)
+
+    def keep(fn):
+        return fn
+
+    return keep
 
 
 # ------------------------------------------------------------------ python-can slcan (PC-1)
 
 
-@reproduces("PC-1")
+@pytest.mark.xfail(strict=True, reason="python-can 4.6.1 slcanBus._read() keeps a byte that is not UTF-8 in its "
+                   "buffer: every later recv raises CanOperationError (upstream; JointBus.recover() reopens the bus, "
+                   "see the next test). Fixed upstream when this passes.")
 def test_python_can_slcan_reads_a_good_line_after_a_corrupted_byte():
     import can
 
@@ -59,7 +74,7 @@ def test_python_can_slcan_reads_a_good_line_after_a_corrupted_byte():
         protocol_fuzz.unregister(wire)
 
 
-@xfail("PC-1")
+@fixed("PC-1")
 def test_jointbus_over_slcan_recovers_after_a_corrupted_byte():
     """The adapter sends one byte that is not ASCII (line noise); the bus faults, then must recover."""
     from can_rig import make_rig
@@ -84,7 +99,7 @@ def test_jointbus_over_slcan_recovers_after_a_corrupted_byte():
 # ------------------------------------------------------------------ Katana (KT-1)
 
 
-@reproduces("KT-1")
+@fixed("KT-1")
 def test_katana_reply_after_its_timeout_is_not_taken_for_the_next_answer():
     from tools.fuzzing.wire_serial import KatanaDriver, KatanaDriverCase
 
@@ -96,9 +111,11 @@ def test_katana_reply_after_its_timeout_is_not_taken_for_the_next_answer():
         pose_b = {n: rng.uniform(lo + 1, hi - 1) for n, (lo, hi) in lo_hi.items()}
         from drivers.base import DeviceTimeout
 
-        # the reply to the first read comes too late (after the timeout and the drain), every retry is lost
+        # every reply to the first read is lost, the last one comes too late (after the timeout and the
+        # drain): it lands in the middle of the next request's exchange, beside that request's own reply
         with pytest.raises(DeviceTimeout):
-            target.run(KatanaDriverCase("positions", pose_a, ["late", "drop", "drop", "drop"]))
+            target.run(KatanaDriverCase("positions", pose_a, ["drop", "drop", "drop", "late"]))
+        assert target.wire.very_late
         # the arm has moved; the next read must return where it is now, or fail
         target.run(KatanaDriverCase("positions", pose_b, ["ok"]))
     finally:
@@ -115,7 +132,7 @@ def _dataset(tmp_path: Path) -> Path:
     return tmp_path / "ds"
 
 
-@reproduces("DS-1")
+@fixed("DS-1")
 def test_dataset_folder_not_utf8_is_a_dataset_error(tmp_path):
     from calibrationless.dataset import DatasetError, load_folder, load_original_csv
 
@@ -130,7 +147,7 @@ def test_dataset_folder_not_utf8_is_a_dataset_error(tmp_path):
         load_original_csv(orig)
 
 
-@reproduces("DS-2")
+@fixed("DS-2")
 def test_meta_json_that_is_not_an_object_is_a_dataset_error(tmp_path):
     from calibrationless.dataset import DatasetError, load_folder
 
@@ -140,7 +157,7 @@ def test_meta_json_that_is_not_an_object_is_a_dataset_error(tmp_path):
         load_folder(ds)
 
 
-@reproduces("DS-3")
+@fixed("DS-3")
 def test_numbers_with_underscores_are_refused(tmp_path):
     from calibrationless.dataset import DatasetError, load_folder
 
@@ -154,7 +171,7 @@ def test_numbers_with_underscores_are_refused(tmp_path):
         load_folder(ds)
 
 
-@reproduces("DS-4")
+@fixed("DS-4")
 def test_a_huge_cell_is_a_dataset_error(tmp_path):
     from calibrationless.dataset import DatasetError, load_folder
 
@@ -165,7 +182,7 @@ def test_a_huge_cell_is_a_dataset_error(tmp_path):
         load_folder(ds)
 
 
-@reproduces("DS-5")
+@fixed("DS-5")
 def test_a_sample_id_beyond_int64_is_a_dataset_error(tmp_path):
     from calibrationless.dataset import DatasetError, load_folder
 
@@ -177,7 +194,20 @@ def test_a_sample_id_beyond_int64_is_a_dataset_error(tmp_path):
         load_folder(ds)
 
 
-@reproduces("DS-6")
+@fixed("DS-8")
+def test_a_sample_id_of_5000_digits_is_a_dataset_error(tmp_path):
+    """Found by the long run: int() of more than 4,300 digits raises a plain ValueError."""
+    from calibrationless.dataset import DatasetError, load_folder
+
+    ds = _dataset(tmp_path)
+    lines = (ds / "samples.csv").read_text().splitlines()
+    lines[1] = "1" * 5000 + lines[1][lines[1].index(","):]
+    (ds / "samples.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=r"samples.csv:2: field 'sample_id' out of range"):
+        load_folder(ds)
+
+
+@fixed("DS-6")
 def test_huge_targets_do_not_share_a_reference_point(tmp_path):
     from calibrationless.dataset import DatasetError, load_original_csv
 
@@ -194,7 +224,7 @@ def test_huge_targets_do_not_share_a_reference_point(tmp_path):
     assert ds.rp_id[0] != ds.rp_id[1]
 
 
-@reproduces("DS-7")
+@fixed("DS-7")
 def test_meta_json_with_a_5000_digit_integer_is_a_dataset_error(tmp_path):
     from calibrationless.dataset import DatasetError, load_folder
 
@@ -204,7 +234,7 @@ def test_meta_json_with_a_5000_digit_integer_is_a_dataset_error(tmp_path):
         load_folder(ds)
 
 
-@reproduces("MF-2")
+@fixed("MF-2")
 def test_model_file_with_a_5000_digit_integer_is_a_model_file_error(tmp_path):
     from calibrationless.modelfile import ModelFileError
     from calibrationless.runtime import Localiser
@@ -219,7 +249,7 @@ def test_model_file_with_a_5000_digit_integer_is_a_model_file_error(tmp_path):
 # ------------------------------------------------------------------ model file (MF-1)
 
 
-@reproduces("MF-1")
+@fixed("MF-1")
 def test_model_file_with_a_list_as_dtype_is_a_model_file_error(tmp_path):
     from calibrationless.modelfile import ModelFileError
     from calibrationless.runtime import Localiser
@@ -244,7 +274,7 @@ def _resigned_model(tmp_path, edit) -> Path:
     return path
 
 
-@reproduces("MF-3")
+@fixed("MF-3")
 def test_model_file_with_two_target_axes_is_a_model_file_error(tmp_path):
     from calibrationless.modelfile import ModelFileError
     from calibrationless.runtime import Localiser
@@ -257,7 +287,7 @@ def test_model_file_with_two_target_axes_is_a_model_file_error(tmp_path):
         Localiser.load(_resigned_model(tmp_path, two_axes))
 
 
-@reproduces("MF-4")
+@fixed("MF-4")
 def test_model_file_with_absurd_limits_is_refused_or_predicts_finite(tmp_path):
     from calibrationless.modelfile import ModelFileError
     from calibrationless.runtime import Localiser
@@ -274,6 +304,19 @@ def test_model_file_with_absurd_limits_is_refused_or_predicts_finite(tmp_path):
         assert np.all(np.isfinite(loc.predict(_probe_features())))
 
 
+@fixed("MF-5")
+def test_model_file_with_a_limit_span_that_overflows_is_a_model_file_error(tmp_path):
+    """Found by the long run: feature_min -1e308 passes as finite, but 2 * (x - min) overflows to infinity."""
+    from calibrationless.modelfile import ModelFileError
+    from calibrationless.runtime import Localiser
+
+    def huge_span(scaling):
+        scaling["feature_min"][17] = -1e308
+
+    with pytest.raises(ModelFileError):
+        Localiser.load(_resigned_model(tmp_path, huge_span))
+
+
 # ------------------------------------------------------------------ profiles (PR-*)
 
 
@@ -283,7 +326,7 @@ def _profile_text(name: str = "sim") -> str:
     return builtin_profiles()[name].read_text()
 
 
-@reproduces("PR-1")
+@fixed("PR-1")
 def test_profile_not_utf8_is_a_profile_error(tmp_path):
     from drivers.profile import ProfileError, load_profile
 
@@ -293,7 +336,7 @@ def test_profile_not_utf8_is_a_profile_error(tmp_path):
         load_profile(p)
 
 
-@reproduces("PR-2")
+@fixed("PR-2")
 def test_profile_with_a_5000_digit_integer_is_a_profile_error(tmp_path):
     from drivers.profile import ProfileError, parse_profile
 
@@ -301,7 +344,7 @@ def test_profile_with_a_5000_digit_integer_is_a_profile_error(tmp_path):
         parse_profile(_profile_text() + "\n[limits.x]\nmin_deg = " + "1" * 5000 + "\n")
 
 
-@reproduces("PR-3")
+@fixed("PR-3")
 def test_placer_base_with_infinity_is_a_profile_error(tmp_path):
     from drivers.profile import ProfileError, parse_profile
 
@@ -310,7 +353,7 @@ def test_placer_base_with_infinity_is_a_profile_error(tmp_path):
         parse_profile(text)
 
 
-@reproduces("PR-4")
+@fixed("PR-4")
 def test_non_finite_settings_are_refused():
     from drivers.profile import ProfileError, parse_profile
 
@@ -325,22 +368,21 @@ def test_non_finite_settings_are_refused():
 # ------------------------------------------------------------------ not found by a fuzz target
 
 
-@pytest.mark.xfail(strict=True, reason="JointBus(receive='poll') on a clock without add_listener fails at connect "
-                   "with AttributeError instead of a configuration error")
 def test_poll_mode_without_a_lockstep_clock_is_refused_clearly():
+    """Poll mode drains the bus on the clock's ticks; a free-running clock has none, and frames drained
+    late would be stamped as fresh. Refused when the bus is made, with a message that says so."""
     from can_rig import TEST_JOINTS, new_channel
 
-    from drivers.base import DeviceError, MonotonicClock
+    from drivers.base import MonotonicClock
     from drivers.can_joints import CanJointsConfig, JointBus
 
     cfg = CanJointsConfig(joints=dict(TEST_JOINTS), channel=new_channel(), receive="poll", connect_timeout_s=0.05)
-    with pytest.raises((ValueError, DeviceError)):
-        bus = JointBus(cfg, MonotonicClock())
-        try:
-            bus.connect()
-        finally:
-            bus.close()
+    with pytest.raises(ValueError, match=r"receive='poll' needs a lockstep clock with add_listener.*'thread'"):
+        JointBus(cfg, MonotonicClock())
+    auto = JointBus(CanJointsConfig(joints=dict(TEST_JOINTS), channel=new_channel(), receive="auto"), MonotonicClock())
+    assert auto.receive_mode == "thread"
 
 
 def test_every_known_issue_has_a_reproduction():
     assert {i.id for i in known.ISSUES} == REPRODUCED
+    assert not FIXED & REPRODUCED  # a fixed defect leaves the registry

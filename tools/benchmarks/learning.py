@@ -155,6 +155,14 @@ def _runtime_figures(paper_model, best_model, features: np.ndarray, quick: bool)
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-c", "import calibrationless.runtime"], check=True, cwd=_ROOT)
         imports.append(time.perf_counter() - t0)
+    # numpy starts its BLAS thread pool at import (about 50 ms for 2 threads here); the runtime never
+    # needs it (it parallelises batches over its own threads), so a control process may switch it off
+    env_1 = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    imports_1 = []
+    for _ in range(3 if quick else 5):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import calibrationless.runtime"], check=True, cwd=_ROOT, env=env_1)
+        imports_1.append(time.perf_counter() - t0)
     # the bare interpreter start, to report what the import itself costs
     bare = []
     for _ in range(3):
@@ -172,6 +180,7 @@ def _runtime_figures(paper_model, best_model, features: np.ndarray, quick: bool)
         "runtime_best_model": best_model.recipe.get("name", "?"),
         "runtime_import_ms": float(np.min(imports)) * 1e3,
         "runtime_import_ms_minus_interpreter": float(np.min(imports) - np.min(bare)) * 1e3,
+        "runtime_import_ms_blas_1_thread": float(np.min(imports_1)) * 1e3,
     }
 
 
@@ -319,7 +328,8 @@ def _print_table(r: dict) -> None:
         print(f"runtime, {r['runtime_best_model']} model: {r['runtime_best_us_per_estimate']:.1f} us/estimate, "
               f"100k batch {r['runtime_best_batch_100k_ms']:.1f} ms")
         print(f"runtime import {r['runtime_import_ms']:.0f} ms (goal <= 150; "
-              f"{r['runtime_import_ms_minus_interpreter']:.0f} ms over a bare interpreter)")
+              f"{r['runtime_import_ms_minus_interpreter']:.0f} ms over a bare interpreter); "
+              f"{r.get('runtime_import_ms_blas_1_thread', float('nan')):.0f} ms with OPENBLAS_NUM_THREADS=1")
     elif "runtime_error" in r:
         print(r["runtime_error"])
 

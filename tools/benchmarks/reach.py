@@ -10,11 +10,14 @@ against both labellings; with ``--moving-trials``, the tracking error during the
 reaches for a block that the placer moves; and how unreachable placements are handled.
 
 The robot instance is drawn from ``--seed``; the learned localiser is trained (best recipe) on a
-dataset rendered by the direct sampler on that same instance, cached under ``OUT/reach_cache``
-with the reachability classifiers (delete the folder to rebuild). Placements are random block
-positions the placer can reach and the TRUE arm can reach (simulation only), the same for every
-localiser. Between trials the arm is put back at its ready pose by the simulator (a reset, to
-save time; ``reach-demo`` retreats for real).
+dataset rendered by the direct sampler on that same instance over the whole block workspace, plus
+``--near-samples`` more rendered in the part of it where reaches end (:data:`NEAR_BOX_M`: the
+placements the arm reaches and the hand's marker beside them), so that the localiser is densest
+where the reach needs it; both are cached under ``OUT/reach_cache`` with the reachability
+classifiers, which learn from the whole-workspace dataset only (delete the folder to rebuild).
+Placements are random block positions the placer can reach and the TRUE arm can reach
+(simulation only), the same for every localiser. Between trials the arm is put back at its ready
+pose by the simulator (a reset, to save time; ``reach-demo`` retreats for real).
 """
 
 from __future__ import annotations
@@ -35,6 +38,10 @@ HELP = "reach success (10 mm), final error, contacts, tick time; learned vs tria
 log = logging.getLogger("bench.reach")
 
 KINDS = ("learned", "geometric-nominal", "geometric-oracle")
+
+#: The part of the block workspace where reaches end (root frame, m): the reachable placements
+#: (x -0.45..-0.33 for the left arm) and the hand's marker, 5-6 cm nearer the body than the block.
+NEAR_BOX_M = ((-0.46, -0.30, -0.03), (-0.26, 0.10, 0.22))
 GOALS = {
     "success_rate_10mm": ">= 0.95 (learned, reachable trials)",
     "tick_ms": "<= 2",
@@ -48,12 +55,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="robot instance and placements (default 0)")
     parser.add_argument("--samples", type=int, default=None, help="training samples (default 2000; --quick 500, "
                         "trained for fewer epochs)")
+    parser.add_argument("--near-samples", type=int, default=None, help="extra training samples where reaches end "
+                        "(default 1500; --quick 0)")
     parser.add_argument("--moving-trials", type=int, default=None, help="reaches for a moving block, learned "
                         "localiser (default 10; --quick 1)")
     parser.add_argument("--unreachable-trials", type=int, default=None, help="placements out of the true arm's "
                         "reach, learned localiser (default 5; --quick 1)")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--vision-period", type=float, default=0.15, help="s between stereo pairs near the block")
+    parser.add_argument("--hand-correction", action=argparse.BooleanOptionalAction, default=True,
+                        help="correct the arm model's error with the marker on the hand (default on)")
     parser.add_argument("--localisers", default=",".join(KINDS), help="comma-separated subset of " + ", ".join(KINDS))
 
 
@@ -61,11 +72,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 # the learned localiser and the reachability classifiers (cached)
 
 
-def _dataset(cache: Path, seed: int, samples: int) -> Path:
+def _dataset(cache: Path, seed: int, samples: int, near: bool = False) -> Path:
     from sim_devices.instance import RobotInstance
     from sim_devices.sampler import SamplerConfig, run_sampler
 
-    folder = cache / f"dataset-i{seed}-n{samples}"
+    folder = cache / f"dataset-i{seed}-n{samples}{'-near' if near else ''}"
     if (folder / "samples.csv").is_file() and (folder / "meta.json").is_file():
         meta = json.loads((folder / "meta.json").read_text())
         if meta.get("samples") == samples:
@@ -75,29 +86,42 @@ def _dataset(cache: Path, seed: int, samples: int) -> Path:
 
         shutil.rmtree(folder)
     log.info("rendering %d training samples on robot instance %d (cached in %s)", samples, seed, folder)
-    cfg = SamplerConfig(samples=samples, rps=max(1, samples // 10), seed=seed + 1, renderer="auto")
+    box = {"workspace_min_m": NEAR_BOX_M[0], "workspace_max_m": NEAR_BOX_M[1]} if near else {}
+    cfg = SamplerConfig(samples=samples, rps=max(1, samples // 10), seed=seed + (2 if near else 1), renderer="auto",
+                        **box)
     run_sampler(cfg, RobotInstance.sample(seed), folder, progress=False)
     return folder
 
 
-def _model(cache: Path, data: Path, seed: int, epochs: int | None = None) -> tuple[Path, dict]:
+def _model(
+    cache: Path, data: Path, seed: int, epochs: int | None = None, near: Path | None = None
+) -> tuple[Path, dict]:
+    """The best recipe on ``data`` (and the ``near`` samples, if any), its scaling from ``data``."""
     from calibrationless.dataset import load_dataset
     from calibrationless.modelfile import save_localiser
     from calibrationless.train import BEST, fit
     from tools.train_localiser import choose_scaling, robot_identity
 
-    path = cache / f"{data.name}-{BEST}{'' if epochs is None else f'-e{epochs}'}.model.json"
+    extra = "" if near is None else f"+{near.name.rsplit('-', 1)[0].rsplit('-', 1)[-1]}near"
+    path = cache / f"{data.name}{extra}-{BEST}{'' if epochs is None else f'-e{epochs}'}.model.json"
     info_path = path.with_suffix(".info.json")
     if path.is_file() and info_path.is_file():
         return path, json.loads(info_path.read_text())
     ds = load_dataset(data, "folder")
     scaling = choose_scaling(ds, None)
+    x, y = ds.features, ds.targets_m
+    n_near = 0
+    if near is not None:
+        dn = load_dataset(near, "folder")
+        x, y = np.concatenate([x, dn.features]), np.concatenate([y, dn.targets_m])
+        n_near = len(dn)
     t0 = time.perf_counter()
-    (model,) = fit("best", ds.features, ds.targets_m, scaling, seed=seed, epochs=epochs)
+    (model,) = fit("best", x, y, scaling, seed=seed, epochs=epochs)
     model.meta = {**model.meta, "scaling_name": scaling.name, "frame": ds.meta.get("frame", ""),
                   "robot": robot_identity(ds)}
     save_localiser(path, model)
-    info = {"recipe": BEST, "n_train": len(ds), "train_s": time.perf_counter() - t0, "dataset": str(data),
+    info = {"recipe": BEST, "n_train": len(ds) + n_near, "n_near": n_near, "train_s": time.perf_counter() - t0,
+            "dataset": str(data), "near_dataset": None if near is None else str(near),
             "epochs": model.recipe.get("epochs")}
     info_path.write_text(json.dumps(info, indent=2))
     return path, info
@@ -200,7 +224,8 @@ def _work(job: dict) -> dict:
     model = load_learned(Path(job["model"]), instance)
     reach = Reachability.load(job["reachability"])
     cfg = replace(ReachConfig(), look_timeout_s=3.0)
-    session = ReachSession(resolve_profile("sim"), seed, config=cfg, vision_period_s=job["vision_period_s"])
+    session = ReachSession(resolve_profile("sim"), seed, config=cfg, vision_period_s=job["vision_period_s"],
+                           hand_correction=job["hand_correction"])
     records = []
     skipped: list[dict] = []
     ticks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
@@ -292,6 +317,7 @@ def run(args: argparse.Namespace) -> dict:
     quick = bool(getattr(args, "quick", False))
     n = args.trials if args.trials is not None else (4 if quick else 50)
     samples = args.samples if args.samples is not None else (500 if quick else 2000)
+    n_near = args.near_samples if args.near_samples is not None else (0 if quick else 1500)
     n_moving = args.moving_trials if args.moving_trials is not None else (1 if quick else 10)
     n_unreach = args.unreachable_trials if args.unreachable_trials is not None else (1 if quick else 5)
     kinds = [k.strip() for k in args.localisers.split(",") if k.strip()]
@@ -305,13 +331,14 @@ def run(args: argparse.Namespace) -> dict:
     cache.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     data = _dataset(cache, args.seed, samples)
-    model_path, model_info = _model(cache, data, args.seed, epochs=300 if quick else None)
+    near = _dataset(cache, args.seed, n_near, near=True) if n_near > 0 else None
+    model_path, model_info = _model(cache, data, args.seed, epochs=300 if quick else None, near=near)
     reach_path, reach_info = _reachability(cache, data, args.seed, epochs=300 if quick else 600)
     prep_s = time.perf_counter() - t0
     trials = _plan_trials(args.seed, n, n_moving, n_unreach, kinds)
     chunks = _split(trials, args.jobs)
     jobs = [{"seed": args.seed, "model": str(model_path), "reachability": str(reach_path), "trials": c,
-             "vision_period_s": args.vision_period} for c in chunks]
+             "vision_period_s": args.vision_period, "hand_correction": args.hand_correction} for c in chunks]
     t0 = time.perf_counter()
     if len(jobs) == 1:
         results = [_work(jobs[0])]
@@ -356,11 +383,13 @@ def run(args: argparse.Namespace) -> dict:
     result["reachability"] = reach_info
     result["model"] = {**model_info, "file": str(model_path)}
     result["seed"] = args.seed
+    result["hand_correction"] = args.hand_correction
     result["wall_s"] = {"prepare": prep_s, "trials": trials_s, "total": time.perf_counter() - t_start}
     result["per_trial"] = {g: [r.brief() for r in recs] for g, recs in grouped.items() if recs}
 
     print(f"bench reach: robot instance {args.seed}, {n} reachable placements, {model_info['recipe']} localiser "
-          f"on {model_info['n_train']} samples")
+          f"on {model_info['n_train']} samples ({model_info.get('n_near', 0)} of them where reaches end), hand "
+          f"correction {'on' if args.hand_correction else 'off'}")
     for line in table_rows(main):
         print(line)
     print(f"tick (localise + controller + trajectory step): median {result['tick_ms']:.3f} ms, p95 "

@@ -78,7 +78,7 @@ def _tools(tmp: Path) -> list[ToolSpec]:
         ToolSpec("bench", "tools.bench",
                  [["drivers", "--quick", "--out", f"{d}/bench"], ["all", "--quick", "--out", f"{d}/bench"]],
                  deep_timeout_s=30.0, heavy=True),
-        ToolSpec("fuzz-parsers", "tools.fuzz", [["--n", "5", "--targets", "can.decode"]]),
+        ToolSpec("fuzz", "tools.fuzz", [["--n", "5", "--targets", "can.decode"]]),
         ToolSpec("soak", "tools.soak", [["--samples", "3", "--kill-every-s", "0", "--max-runs", "1", "--out",
                                          f"{d}/soak", "--quiet"]], deep_timeout_s=90.0, heavy=True),
     ]
@@ -266,4 +266,4 @@ def _make(prog: str) -> type[CliTarget]:
 
 
 TARGETS = tuple(_make(p) for p in ("train-localiser", "evaluate-localiser", "sim-dataset", "collect-rp", "reach-demo",
-                                   "bench", "fuzz-parsers", "soak"))
+                                   "bench", "fuzz", "soak"))

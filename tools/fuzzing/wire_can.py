@@ -406,17 +406,20 @@ class SlcanHost(Target):
                 continue
             if m is not None:
                 msgs.append(m)
-        self._check_alive()
+        wedged = self._check_alive()
         if errors and not msgs:
+            if wedged:  # JointBus: the receive error faults the bus, recover() reopens it
+                return f"{type(errors[0]).__name__}, python-can wedged: good after a reopen"
             raise errors[0]
         if note == "valid":
             if len(msgs) != 1 or not _same(msgs[0], frame):
                 raise Violation(f"{line!r} (a valid adapter line) gave {msgs}")
             return "valid line"
+        suffix = ", python-can wedged: good after a reopen" if wedged else ""
         if not msgs:
-            return "no frame"
+            return "no frame" + suffix
         if any(_same(m, frame) for m in msgs):
-            return "frame intact"
+            return "frame intact" + suffix
         # what JointBus._handle does with each frame: ignore extended/remote, decode the rest
         taken = False
         for m in msgs:
@@ -428,21 +431,34 @@ class SlcanHost(Target):
                 continue
             taken = True
         if not taken:
-            return "corrupted frame, dropped by the driver's codec"
+            return "corrupted frame, dropped by the driver's codec" + suffix
         raise Inherent("a mutated line stayed well formed: another frame (SLCAN lines carry no checksum)")
 
-    def _check_alive(self) -> None:
-        """After each case: a good line must still decode, or python-can's parser is wedged."""
-        probe = b"t1118FFFFFFFF00000100\r"
-        self.wire.rx += probe
+    def _probe(self) -> str | None:
+        """A good line through the bus: ``None`` when it decodes, else what went wrong."""
+        self.wire.rx += b"t1118FFFFFFFF00000100\r"
         try:
             m = self.bus.recv(0)
         except (can.CanError, ValueError, IndexError) as exc:
-            self._open()
-            raise SlcanWedged(f"a good line after this input still fails: {exc}") from None
+            self.wire.rx.clear()
+            return f"{type(exc).__name__}: {exc}"
         if m is None or m.arbitration_id != 0x111:
-            self._open()
-            raise SlcanWedged(f"a good line after this input gave {m}")
+            self.wire.rx.clear()
+            return f"gave {m}"
+        return None
+
+    def _check_alive(self) -> bool:
+        """After each case a good line must decode. python-can 4.6's slcan parser stays wedged after a
+        byte that is not UTF-8 (every later recv fails); JointBus counts the receive error, faults,
+        and its recover() reopens the bus. The same here: True when a reopen was needed, and a
+        :class:`Violation` when even the reopened bus fails on a good line."""
+        if self._probe() is None:
+            return False
+        self._open()
+        failed = self._probe()
+        if failed is not None:
+            raise Violation(f"a good line still fails after reopening the bus: {failed}")
+        return True
 
     def close(self) -> None:
         from tools.fuzzing import protocol_fuzz
@@ -450,10 +466,6 @@ class SlcanHost(Target):
         if self.bus is not None:
             self.bus.shutdown()
         protocol_fuzz.unregister(self.wire)
-
-
-class SlcanWedged(Exception):
-    """python-can's slcan parser kept failing on good input after a bad line."""
 
 
 def _same(m: can.Message, f) -> bool:

@@ -270,13 +270,17 @@ class KatanaWire(Wire):
         self.held = bytearray()  # bytes of a late reply, released at the next read
         self.very_late = bytearray()  # a whole reply that arrives only after the next request went out
         self.stale_delivered = False
+        # the last request got a late reply to an earlier one and none of its own bytes at once
+        self.stale_alone = False
         self.log: list[tuple[bytes, bytes, str]] = []  # (request payload, clean reply frame, what was done)
 
     def on_write(self, data: bytes) -> None:
+        stale = bool(self.very_late)
         if self.very_late:
             self.rx += self.very_late
             self.very_late.clear()
             self.stale_delivered = True
+        self.stale_alone = stale
         try:
             _, payload = kc.decode_request(data)
         except ProtocolError:
@@ -304,6 +308,7 @@ class KatanaWire(Wire):
         elif step == "late":  # later than the read timeout and the drain: lands after the next request
             out, self.very_late = b"", bytearray(clean)
         self.log.append((payload, clean, step))
+        self.stale_alone = stale and not out
         self.rx += out
 
     def before_read(self) -> None:
@@ -363,6 +368,7 @@ class KatanaDriver(Target):
         self.wire.held.clear()
         self.wire.log.clear()
         self.wire.stale_delivered = False
+        self.wire.stale_alone = False
         if case.op == "positions":
             truth = kc.AllPositions.decode(self.fw.handle(kc.req_all(kc.N_POSITIONS))).positions_enc
             got = self.arm.read_positions_enc().value
@@ -380,6 +386,11 @@ class KatanaDriver(Target):
             accepted = [s for _, _, s in self.wire.log if s != "drop"][-1:] or ["?"]
             if accepted[0] == "wide":
                 raise Inherent("a multi-byte corruption kept the CRC-16 valid (1 in 65,536)")
+            if self.wire.stale_alone:
+                # the request's own reply was lost and a late reply to an earlier one of the same
+                # kind stood alone in its window: without sequence numbers no driver can tell
+                raise Inherent("a late reply to an earlier request alone in the window of a lost reply "
+                               "(the protocol has no sequence numbers)")
             if self.wire.stale_delivered:
                 raise StaleReply(f"{case.op}: the arm returned {got} from a reply to an earlier request that "
                                  f"arrived after its timeout; the controller now holds {truth}")
