@@ -1156,7 +1156,9 @@ class ReachResult:
     trace_phase: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     trace_target_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     trace_grasp_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    tick_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))  # localise + control + trajectory
+    # localise + control + trajectory step, CPU time of the control thread (ms; not the time slices
+    # other processes take from it)
+    tick_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     vision_tick_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the same, on vision ticks
     guard_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     reach_started_s: float | None = None

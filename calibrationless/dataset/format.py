@@ -76,8 +76,8 @@ class Dataset:
 
 # Python's float()/int() also read '1_0' (as 10), non-ASCII digits and 'infinity'; a CSV of numbers
 # holds plain decimal numbers only
-FLOAT_RE = re.compile(r"\s*[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?\s*", re.ASCII)
-NONFINITE_RE = re.compile(r"\s*[+-]?(inf|infinity|nan)\s*", re.ASCII | re.IGNORECASE)
+_FLOAT_RE = re.compile(r"\s*[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?\s*", re.ASCII)
+_NONFINITE_RE = re.compile(r"\s*[+-]?(inf|infinity|nan)\s*", re.ASCII | re.IGNORECASE)
 _INT_RE = re.compile(r"\s*[+-]?\d+\s*", re.ASCII)
 # diagnostics may be infinite or NaN (repr() writes them as 'inf' / 'nan')
 _DIAG_RE = re.compile(r"\s*[+-]?((\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?|inf|nan)\s*", re.ASCII)
@@ -112,18 +112,20 @@ def _read_meta(meta_path: Path) -> dict:
     return meta
 
 
-def _check_finite(path: Path, line: int, name: str, value: float) -> float:
-    if not math.isfinite(value):
-        raise DatasetError(f"{path}:{line}: field '{name}' is not finite ({value})")
+def parse_decimal(path: Path, line: int, what: str, text: str) -> float:
+    """A plain finite decimal number; DatasetError naming file, line and ``what`` (the field or column)."""
+    if not _FLOAT_RE.fullmatch(text):
+        if _NONFINITE_RE.fullmatch(text):
+            raise DatasetError(f"{path}:{line}: {what} is not finite ({text.strip()})")
+        raise DatasetError(f"{path}:{line}: {what} is not a number ({text.strip()[:40]!r})")
+    value = float(text)
+    if not math.isfinite(value):  # a decimal beyond the float range (1e999)
+        raise DatasetError(f"{path}:{line}: {what} is not finite ({text.strip()[:40]})")
     return value
 
 
 def _parse_float(path: Path, line: int, name: str, text: str) -> float:
-    if not FLOAT_RE.fullmatch(text):
-        if NONFINITE_RE.fullmatch(text):
-            raise DatasetError(f"{path}:{line}: field '{name}' is not finite ({text.strip()})")
-        raise DatasetError(f"{path}:{line}: field '{name}' is not a number ({text[:40]!r})")
-    return _check_finite(path, line, name, float(text))
+    return parse_decimal(path, line, f"field '{name}'", text)
 
 
 def _read_rows(csv_path: Path, reader) -> tuple:

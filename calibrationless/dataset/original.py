@@ -9,13 +9,12 @@ The features are reordered to the paper's layout (centre first) and targets conv
 from __future__ import annotations
 
 import csv
-import math
 import os
 from pathlib import Path
 
 import numpy as np
 
-from calibrationless.dataset.format import FLOAT_RE, NONFINITE_RE, Dataset, DatasetError
+from calibrationless.dataset.format import Dataset, DatasetError, parse_decimal
 from calibrationless.dataset.splits import rp_ids_from_targets
 
 N_COLUMNS = 24
@@ -33,13 +32,7 @@ def _parse_row(path: Path, lineno: int, row: list[str]) -> list[float] | None:
         raise DatasetError(f"{path}:{lineno}: {len(row)} columns, the original layout has {N_COLUMNS}")
     values = []
     for col, text in enumerate(row):
-        if not FLOAT_RE.fullmatch(text):
-            if NONFINITE_RE.fullmatch(text):
-                raise DatasetError(f"{path}:{lineno}: column {col} is not finite ({text.strip()})")
-            raise DatasetError(f"{path}:{lineno}: column {col} is not a number ({text.strip()[:40]!r})")
-        v = float(text)
-        if not math.isfinite(v):
-            raise DatasetError(f"{path}:{lineno}: column {col} is not finite ({text.strip()[:40]})")
+        v = parse_decimal(path, lineno, f"column {col}", text)
         if col >= 21 and abs(v) > MAX_TARGET_MM:
             raise DatasetError(f"{path}:{lineno}: column {col} target {v:g} mm is out of range "
                                f"(|value| <= {MAX_TARGET_MM:g} mm)")

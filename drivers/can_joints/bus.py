@@ -488,7 +488,6 @@ class JointBus(MotionInterlock, Device):
     def receive_mode(self) -> str:
         return self._mode
 
-
     def spec(self, name: str) -> JointSpec:
         try:
             return self._specs[name]
@@ -1077,5 +1076,3 @@ class JointBus(MotionInterlock, Device):
             raise ProtocolError(
                 f"{self.name}: joint '{name}' reports unknown control mode 0x{rep.args[0]:02X}"
             ) from None
-
-

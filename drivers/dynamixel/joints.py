@@ -272,7 +272,6 @@ class DynamixelJoints(MotionInterlock, Device):
     def joint_names(self) -> tuple[str, ...]:
         return tuple(self._specs)
 
-
     def spec(self, name: str) -> DxlJointSpec:
         try:
             return self._specs[name]
@@ -902,5 +901,3 @@ class DynamixelJoints(MotionInterlock, Device):
             return ControlMode.IDLE
         mode = self._mode.get(name, ControlMode.POSITION)
         return ControlMode.POSITION if mode is ControlMode.IDLE else mode
-
-

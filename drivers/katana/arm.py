@@ -620,9 +620,6 @@ class KatanaArm(MotionInterlock, Device):
                 self._hold(i)
         self._targets.clear()
 
-
-
-
     def _hold(self, i: int) -> None:
         st = codec.MotorState.decode(self._transact(codec.req_read_motor(i + 1)))
         ack = codec.CommandAck.decode(self._transact(codec.req_set_motor(i + 1, codec.FLAG_FREEZE, st.position_enc)))

@@ -4,7 +4,9 @@ One table and ``reach.json`` with, per localiser (``learned``, ``geometric_nomin
 ``geometric_oracle``): ``trials``, ``success_rate_10mm``, ``median_final_mm``, ``p95_final_mm``,
 ``true_contacts`` (and the split of the final error into localiser, arm model and controller
 parts); ``tick_ms`` (one control tick: localise + controller + trajectory step, median and p95
-over every tick of every trial, on the ticks with a new stereo pair); the reachability classifier
+over every tick of every trial, on the ticks with a new stereo pair; CPU time of the control
+thread, ``time.thread_time``, so that trials run side by side on a busy machine do not count each
+other's time slices); the reachability classifier
 trained on the paper's labels ("closer than 60 cm") and on the true arm's reach, each scored
 against both labellings; with ``--moving-trials``, the tracking error during the last second of
 reaches for a block that the placer moves; and how unreachable placements are handled.
@@ -392,7 +394,8 @@ def run(args: argparse.Namespace) -> dict:
           f"correction {'on' if args.hand_correction else 'off'}")
     for line in table_rows(main):
         print(line)
-    print(f"tick (localise + controller + trajectory step): median {result['tick_ms']:.3f} ms, p95 "
+    print(f"tick (localise + controller + trajectory step, control-thread CPU time): median "
+          f"{result['tick_ms']:.3f} ms, p95 "
           f"{result['tick_ms_p95']:.3f} ms; guard check {result['guard_ms_median']:.3f} ms")
     if "moving" in result:
         m = result["moving"]
