@@ -31,3 +31,53 @@ def pytest_addoption(parser):
         default=None,
         help="device profile (built-in name or .toml) whose real devices the conformance suites test",
     )
+
+
+# The numerics tests: the ones whose results come from BLAS, libm or torch kernels. `.ci/run` runs
+# them again under other OpenBLAS kernels and thread counts, so a test that holds only with this
+# machine's kernels fails on the submitting machine too.
+NUMERICS_PATHS = (
+    "learning/",
+    "dataset/",
+    "sim/test_kinematics.py",
+    "sim/test_geometry_triangulation.py",
+    "sim/test_instance.py",
+    "sim/test_world.py",
+    "sim/test_sampler_dataset.py",
+    "controller/test_kinematics_ctrl.py",
+    "controller/test_gaze.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    tests_dir = Path(__file__).resolve().parent
+    for item in items:
+        try:
+            rel = Path(str(item.fspath)).resolve().relative_to(tests_dir).as_posix()
+        except ValueError:
+            continue
+        if rel.startswith(NUMERICS_PATHS):
+            item.add_marker(pytest.mark.numerics)
+
+
+def _blas_kernels() -> list[dict]:
+    import numpy  # noqa: F401  (loads numpy's OpenBLAS so threadpoolctl sees it)
+    import threadpoolctl
+
+    return threadpoolctl.threadpool_info()
+
+
+def pytest_report_header(config):
+    rows = [f"{i.get('internal_api')} {i.get('architecture', '?')} threads={i.get('num_threads')}"
+            for i in _blas_kernels()]
+    return "blas: " + "; ".join(rows)
+
+
+def pytest_configure(config):
+    # EXPECT_OPENBLAS_ARCH names the kernel a forced run must use (threadpoolctl's name for it): a
+    # run that silently fell back to the machine's own kernel would prove nothing
+    want = os.environ.get("EXPECT_OPENBLAS_ARCH")
+    if want:
+        got = {i.get("architecture") for i in _blas_kernels() if i.get("internal_api") == "openblas"}
+        if got != {want}:
+            raise pytest.UsageError(f"EXPECT_OPENBLAS_ARCH={want} but OpenBLAS runs {sorted(map(str, got))}")

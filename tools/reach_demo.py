@@ -30,7 +30,6 @@ another robot is refused with one line.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import logging
 import math
@@ -62,6 +61,7 @@ from controller.reach import (
 )
 from drivers import kinematics as kin
 from tools.logsetup import init_logging
+from tools.train_localiser import instance_fingerprint
 
 log = logging.getLogger("reach-demo")
 
@@ -140,17 +140,12 @@ def resolve_profile(spec: str | Path):
 # localisers
 
 
-def instance_fingerprint(instance: Any) -> str:
-    blob = json.dumps(instance.to_dict(), sort_keys=True).encode()
-    return hashlib.sha256(blob).hexdigest()[:16]
-
-
 def load_learned(path: Path, instance: Any, profile_name: str | None = None):
     """The numpy runtime for ``path``; refuses another feature layout and another robot (one line)."""
     from calibrationless.runtime import Localiser
 
     loc = Localiser.load(path)
-    loc.check_robot(instance_seed=instance.seed, instance_fingerprint=instance_fingerprint(instance),
+    loc.check_robot(instance_seed=instance.seed, instance_fingerprint=instance_fingerprint(instance.to_dict()),
                     profile=profile_name)
     return loc
 

@@ -19,6 +19,7 @@ import logging
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from calibrationless.dataset import DatasetError, load_dataset
 from calibrationless.features import PRESETS, ScalingLimits, preset
@@ -66,9 +67,28 @@ def robot_identity(dataset) -> dict:
         path = Path(dataset.source) / str(instance["file"])
         instance = json.loads(path.read_text()) if path.is_file() else None
     if isinstance(instance, dict):
-        blob = json.dumps(instance, sort_keys=True).encode()
-        ident["instance_fingerprint"] = hashlib.sha256(blob).hexdigest()[:16]
+        ident["instance_fingerprint"] = instance_fingerprint(instance)
     return ident
+
+
+def _rounded(value: Any) -> Any:
+    if isinstance(value, float):
+        return float(f"{value:.10g}") + 0.0  # + 0.0: -0.0 and 0.0 hash alike
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_rounded(v) for v in value]
+    return value
+
+
+def instance_fingerprint(instance: dict) -> str:
+    """A robot instance's identity, the same on every machine.
+
+    An instance drawn from its seed on another CPU may differ in the last ulp of its trig-derived
+    values, so the hash is taken over values rounded to 10 significant digits.
+    """
+    blob = json.dumps(_rounded(instance), sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
 
 
 def parse_seeds(text: str | None, seed: int) -> list[int]:

@@ -204,6 +204,7 @@ def test_same_seed_gives_the_same_dataset(run12, tmp_path):
     finally:
         wc.close()
     assert rep.complete
+    # same machine, same process: byte identity is guaranteed here, not across CPUs (see the README)
     assert (tmp_path / "again" / "samples.csv").read_bytes() == (run12["out"] / "samples.csv").read_bytes()
 
 

@@ -10,6 +10,7 @@ import textwrap
 
 import numpy as np
 import pytest
+from portable import assert_close_across_kernels
 from runtime_fixtures import (
     SCALING,
     inside_features,
@@ -194,7 +195,8 @@ def test_runtime_threaded_batches_equal_serial():
     one = Localiser.from_model(model, threads=1)
     two = Localiser.from_model(model, threads=2)
     assert one._chunk_rows * 8 <= len(x)  # enough chunks for the threaded path
-    assert np.array_equal(one.predict_members(x), two.predict_members(x))
+    # threads may hand BLAS other chunk shapes: equal to a few ulp, not bit for bit
+    assert_close_across_kernels(two.predict_members(x), one.predict_members(x))
     np.testing.assert_allclose(two.predict(x), reference_members(model, x).mean(axis=1), atol=1e-12)
 
 

@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from portable import assert_close_across_kernels
 
 from calibrationless.features import AUTHORS_SCRIPT, PAPER_TABLE_I
 from calibrationless.model import LocaliserModel
@@ -203,9 +204,12 @@ def test_same_seed_same_model_other_seed_other_model():
         for wa, wb in zip(ha.weights + ha.biases, hb.weights + hb.biases, strict=True):
             np.testing.assert_array_equal(wa, wb)
     assert not np.allclose(a.members[0][0].weights[0], c.members[0][0].weights[0])
-    # the first run does not depend on how many runs were trained alongside it
+    # the first run does not depend on how many runs were trained alongside it; the engine's
+    # matrices are wider with 3 runs, so BLAS may sum in another order: equal to a few ulp
     d = fit("paper", f, t, AUTHORS_SCRIPT, seed=7, runs=3, epochs=3)[0]
-    np.testing.assert_array_equal(a.members[0][1].weights[0], d.members[0][1].weights[0])
+    for ha, hd in zip(a.members[0], d.members[0], strict=True):
+        for wa, wd in zip(ha.weights + ha.biases, hd.weights + hd.biases, strict=True):
+            assert_close_across_kernels(wd, wa)
 
 
 def test_same_seed_same_model_torch_recipe():
@@ -337,9 +341,10 @@ def test_online_backprop_does_not_depend_on_how_nets_are_grouped(monkeypatch):
     whole = train_online_backprop(X, Y, 4, runs=3, seed=2, epochs=3)
     monkeypatch.setattr(train, "_CHUNK_UNITS", 5)  # one or two nets per engine call
     parts = train_online_backprop(X, Y, 4, runs=3, seed=2, epochs=3)
+    # other groupings give BLAS other shapes (and summation orders): equal to a few ulp, not bit for bit
     for a, b in zip(whole, parts, strict=True):
         for wa, wb in zip(a.weights + a.biases, b.weights + b.biases, strict=True):
-            np.testing.assert_array_equal(wa, wb)
+            assert_close_across_kernels(wb, wa)
 
 
 def test_bootstrap_members_differ_and_repeat_for_a_seed():

@@ -93,6 +93,8 @@ def test_same_seed_same_dataset_other_seed_other_dataset(tmp_path) -> None:
     run_sampler(cfg, INSTANCE, tmp_path / "a", progress=False)
     run_sampler(cfg, INSTANCE, tmp_path / "b", progress=False)
     run_sampler(SamplerConfig(samples=6, rps=2, seed=10), INSTANCE, tmp_path / "c", progress=False)
+    # byte identity holds within one machine and process (the same kernels run the same calls); across
+    # machines the numbers agree only to a few ulp, which the README says
     a = (tmp_path / "a" / "samples.csv").read_bytes()
     assert a == (tmp_path / "b" / "samples.csv").read_bytes()
     assert a != (tmp_path / "c" / "samples.csv").read_bytes()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 
 import numpy as np
@@ -17,6 +16,7 @@ from drivers import kinematics as kin
 from sim_devices.instance import RobotInstance
 from sim_devices.sampler import sim_scaling
 from tools import reach_demo
+from tools.train_localiser import instance_fingerprint
 
 _CUBE = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float) * 0.02
 
@@ -49,8 +49,18 @@ def _synthetic_dataset(instance, n, seed):
 
 
 def _identity(instance):
-    blob = json.dumps(instance.to_dict(), sort_keys=True).encode()
-    return {"instance_seed": instance.seed, "instance_fingerprint": hashlib.sha256(blob).hexdigest()[:16]}
+    return {"instance_seed": instance.seed, "instance_fingerprint": instance_fingerprint(instance.to_dict())}
+
+
+def test_instance_fingerprint_is_the_same_on_every_cpu_but_not_for_another_robot():
+    d = RobotInstance.sample(3).to_dict()
+    cx = d["cameras"]["left"]["cx_px"]
+    ulp_off = json.loads(json.dumps(d))
+    ulp_off["cameras"]["left"]["cx_px"] = float(np.nextafter(cx, np.inf))  # another libm's last digit
+    other = json.loads(json.dumps(d))
+    other["cameras"]["left"]["cx_px"] = cx + 1e-6
+    assert instance_fingerprint(ulp_off) == instance_fingerprint(d)
+    assert instance_fingerprint(other) != instance_fingerprint(d)
 
 
 @pytest.fixture(scope="module")
