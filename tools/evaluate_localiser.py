@@ -20,6 +20,7 @@ from pathlib import Path
 from calibrationless.dataset import DatasetError, load_dataset, make_split
 from calibrationless.modelfile import ModelFileError
 from tools.logsetup import init_logging
+from tools.train_localiser import report_extrapolation
 
 log = logging.getLogger("evaluate-localiser")
 
@@ -71,6 +72,7 @@ def evaluate(args: argparse.Namespace) -> dict:
     ds = select_subset(load_dataset(args.data, args.format), loc, args.subset)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
+    extrapolation = report_extrapolation(ds, loc.scaling, trained=True, logger=log)
     ev = evaluate_model(loc, ds.features, ds.targets_m)
     est = ev.pop("_estimate")
     name = loc.recipe.get("name", "model")
@@ -84,6 +86,7 @@ def evaluate(args: argparse.Namespace) -> dict:
         "data_fingerprint": ds.fingerprint(),
         "data_is_training_data": ds.fingerprint() == loc.data_fingerprint,
         "extrapolated_share": ev["n_extrapolated"] / max(1, ev["n"]),
+        "extrapolation": extrapolation,
     }
     metrics["predictions_file"] = str(write_predictions(out / "predictions.csv", ds, est))
     write_metrics(out / "metrics.json", metrics)

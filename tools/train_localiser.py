@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from calibrationless.dataset import DatasetError, load_dataset
+from calibrationless.extrapolation import extrapolation_report
 from calibrationless.features import PRESETS, ScalingLimits, preset
 from calibrationless.modelfile import ModelFileError
 from tools.logsetup import init_logging
@@ -49,6 +50,27 @@ def choose_scaling(dataset, name: str | None) -> ScalingLimits:
     if dataset.meta.get("format") == "original":
         return preset("authors")
     return preset("paper")
+
+
+def scaling_candidates(dataset) -> list[tuple[str, ScalingLimits]]:
+    """Every limit set ``--scaling`` can name for ``dataset``: the presets, and ``meta`` where recorded."""
+    out = list(PRESETS.items())
+    recorded = dataset.meta.get("scaling") if isinstance(dataset.meta, dict) else None
+    if recorded:
+        try:
+            out.append(("meta", ScalingLimits.from_dict(recorded)))
+        except ValueError:
+            pass  # choose_scaling reports a broken record where it is asked for
+    return out
+
+
+def report_extrapolation(dataset, scaling: ScalingLimits, *, trained: bool = False,
+                         logger: logging.Logger = log) -> dict:
+    """Say on the console how many rows lie outside the scaling limits, by how much, and what fits."""
+    rep = extrapolation_report(scaling, dataset.features, scaling_candidates(dataset))
+    for line in rep.lines("samples", trained=trained):
+        logger.warning(line)
+    return rep.to_dict()
 
 
 def robot_identity(dataset) -> dict:
@@ -152,6 +174,7 @@ def train(args: argparse.Namespace) -> dict:
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     ds = load_dataset(args.data, args.format)
     scaling = choose_scaling(ds, args.scaling)
+    extrapolation = report_extrapolation(ds, scaling)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     label = f"best ({rec.name})" if args.recipe == "best" else rec.name
@@ -172,6 +195,7 @@ def train(args: argparse.Namespace) -> dict:
             "n_samples": len(ds),
             "n_reference_points": ds.n_reference_points,
             "scaling": scaling.name,
+            "extrapolation": extrapolation,
             "model_file": str(model_path),
             "saved_members": len(model.members),
             "wall_seconds": time.perf_counter() - t0,

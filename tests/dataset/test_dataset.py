@@ -135,3 +135,43 @@ def test_original_dataset(original_csv):
     np.testing.assert_allclose(ds.features[0, :6], [277, 32, 250, 9, 55, 46])
     np.testing.assert_allclose(ds.targets_m[0], [0.405411750078201, 0.00372043834067881, 0.143696308135986])
     assert ds.targets_m[:, 0].min() > 0.13 and ds.targets_m[:, 0].max() < 0.531
+
+
+def _original_row(x=250.0, y=9.0, w=55.0, h=46.0, joints=(-20.0, 0, 0, -10.0, -20.0, 0, 0, -10.0, 20.0),
+                  target=(405.4, 3.7, 143.7)) -> list[float]:
+    left = [x, y, w, h, x + w / 2, y + h / 2]
+    right = [x - 10, y + 2, w, h, x - 10 + w / 2, y + 2 + h / 2]
+    return [*left, *right, *joints, *target]
+
+
+def _write_rows(path, rows) -> None:
+    path.write_text("".join(",".join(f"{v:g}" for v in r) + "\n" for r in rows))
+
+
+def test_original_layout_checks_content_not_just_width(tmp_path):
+    good = [_original_row(target=(400 + 30 * k, -100 + 40 * k, 50 - 25 * k)) for k in range(4)]
+    path = tmp_path / "good.csv"
+    _write_rows(path, good)
+    assert len(load_original_csv(path)) == 4
+
+    def refused(rows, pattern):
+        p = tmp_path / "bad.csv"
+        _write_rows(p, rows)
+        with pytest.raises(DatasetError, match=pattern) as info:
+            load_original_csv(p)
+        assert "\n" not in str(info.value)
+
+    # commanded joints where the image values belong: the first offending row and column are named
+    joints_file = [list(good[0]), [-25.0, 3.0] + list(good[1][2:])]
+    refused(joints_file, r"bad.csv:2: column 0 \(left box x\) value -25 lies outside the 640x480 image")
+    centre_off = [list(r) for r in good]
+    centre_off[2][10] += 4.0
+    refused(centre_off, r"bad.csv:3: column 10 \(right centre x\) value .* is not the box's centre")
+    joint_off = [list(r) for r in good]
+    joint_off[1][20] = 95.0
+    refused(joint_off, r"bad.csv:2: column 20 \(torso pitch\) value 95 is outside the joint's range")
+    # targets in metres, or table grid cells, do not vary by millimetres in 3-D
+    metres = [r[:21] + [v / 1000 for v in r[21:]] for r in good]
+    refused(metres, r"column 21 \(target X\) spans only 0.09 over 4 rows")
+    cells = [r[:21] + [k % 3, k // 3, 0.0] for k, r in enumerate(good)]
+    refused(cells, r"column 21 \(target X\) spans only 2 over 4 rows")

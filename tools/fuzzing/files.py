@@ -171,10 +171,15 @@ def _lenient_numbers(data: bytes) -> str | None:
 
 def _original_csv_text(rng: random.Random, n: int = 8) -> bytes:
     rows = []
+    def image() -> list[float]:
+        # a box inside the 640x480 image and its centre, in the file's column order
+        w, h = rng.uniform(10, 80), rng.uniform(10, 60)
+        x, y = rng.uniform(0, 640 - w), rng.uniform(0, 480 - h)
+        return [x, y, w, h, x + w / 2, y + h / 2]
+
     for _ in range(n):
-        left = [rng.uniform(0, 600) for _ in range(6)]
-        right = [rng.uniform(0, 600) for _ in range(6)]
-        joints = [rng.uniform(-30, 30) for _ in range(9)]
+        left, right = image(), image()
+        joints = [rng.uniform(-8, 8) for _ in range(9)]  # inside every joint range with its margin
         target = [rng.uniform(-600, 600) for _ in range(3)]
         rows.append(",".join(f"{v:.4f}" for v in left + right + joints + target))
     return ("\n".join(rows) + "\n").encode()
