@@ -4,10 +4,14 @@ Each board address drives two joints of a :class:`~sim_devices.plant.JointPlant`
 the DSP firmware, a board
 
 * broadcasts a POSITION frame (two little-endian int32 ticks) every 5 ms once SET_BCAST_POLICY has
-  enabled it, converting the plant's joint angle with the joint's encoder factor and zero;
-* answers the polling commands of :mod:`drivers.can_joints.codec`: position move (only in POSITION
-  mode), position-direct set points (only in DIRECT mode), encoder / desired position / control mode
-  / motion-done queries, stop, min/max position and max velocity limits (moves are clamped to them);
+  enabled it, converting the plant's joint angle with the joint's encoder factor and zero; STATUS
+  (faults and control mode of both axes) on change or every 5 s, and VELOCITY every 5 ms, when enabled;
+* answers the polling commands (decoded by :mod:`sim_devices.icub_can_wire`, written from the facts):
+  position move (only in POSITION mode), position-direct set points (only in DIRECT mode), encoder /
+  desired position / control mode / motion-done queries, stop, min/max position and max velocity
+  limits (moves are clamped to them), PID error, calibration / error status, encoder velocity, PID
+  gains, interaction mode, motor parameters, desired velocity and board id;
+* faults an axis on :meth:`CanBoardsEmulator.inject_fault` (hwFault mode, fault bits in STATUS);
 * starts in IDLE control mode, so nothing moves until the host selects position control.
 
 Time comes from the :class:`~drivers.base.Clock`: on a clock with ``add_listener`` (``ManualClock``,
@@ -35,17 +39,41 @@ from typing import Any
 
 import can
 
-from drivers.base import Clock, LimitError, ProtocolError
-from drivers.can_joints import codec
-from drivers.can_joints.bus import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, CanFrame, CanJointsConfig, nothing_waiting
-from drivers.can_joints.codec import Command, ControlMode, PollingReply, PollingRequest
-from drivers.can_joints.units import INT16_MAX, INT32_MAX, INT32_MIN, JointScale
+from drivers.base import Clock, ProtocolError
+from drivers.can_transport import CanFrame, nothing_waiting
+from sim_devices import icub_can_wire as w
+from sim_devices.icub_can_wire import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED
 from sim_devices.plant import JointPlant
 
 log = logging.getLogger(__name__)
 
 BROADCAST_PERIOD_S = 0.005
 FIRMWARE_VERSION = (1, 3, 0)  # board type (MC4), major, minor
+INT16_MAX, INT32_MIN, INT32_MAX = 2**15 - 1, -(2**31), 2**31 - 1
+WIRE_SPEED_TICKS_PER_S = 10.0  # unit of the POSITION_MOVE / MAX_VELOCITY speed field (the host divides by 10)
+DEFAULT_VEL_SHIFT = 4  # VELOCITY broadcasts carry ticks/ms scaled by 2**shift (SET_VEL_SHIFT)
+
+
+@dataclass(frozen=True, slots=True)
+class _Scale:
+    """YARP ControlBoardHelper's conversion (robot-facts 2.4): ticks = (deg + zero) * encoder."""
+
+    encoder: float
+    zero_deg: float
+
+    def ticks(self, deg: float) -> int:
+        if not math.isfinite(deg):
+            return INT32_MAX
+        return max(INT32_MIN, min(INT32_MAX, round((deg + self.zero_deg) * self.encoder)))
+
+    def deg(self, ticks: int) -> float:
+        return ticks / self.encoder - self.zero_deg
+
+    def deg_s(self, wire_speed: int) -> float:
+        return abs(wire_speed) * WIRE_SPEED_TICKS_PER_S / abs(self.encoder)
+
+    def ticks_per_ms(self, deg_s: float) -> float:
+        return deg_s * self.encoder / 1000.0
 
 
 class FaultConfigError(ValueError):
@@ -140,12 +168,18 @@ def _check_faults(f: CanFaultConfig, where: str) -> None:
 class _Axis:
     name: str
     plant_name: str
-    scale: JointScale
-    mode: ControlMode = ControlMode.IDLE
+    scale: _Scale
+    mode: int = w.IDLE
     desired_ticks: int | None = None
     min_ticks: int = INT32_MIN
     max_ticks: int = INT32_MAX
     max_speed_wire: int = INT16_MAX
+    faults: int = 0  # STATUS fault bits; non-zero puts the axis in hwFault mode
+    interaction: int = 0  # 0 stiff, 1 compliant
+    desired_speed_wire: int = 0
+    motor_params: dict[int, int] = field(default_factory=dict)
+    pids: dict[int, tuple[int, int, int]] = field(default_factory=dict)
+    last_speed: float = 0.0
 
 
 @dataclass
@@ -161,18 +195,26 @@ class _Board:
     # same frame again (the bus copies it for every receiver)
     last_ticks: tuple[int, int] | None = None
     last_frame: can.Message | None = None
+    last_status: bytes | None = None
+    next_status_t: float = 0.0
+    vel_shift: int = DEFAULT_VEL_SHIFT
+    rx_errors: int = 0
 
     def __post_init__(self) -> None:
-        self.position_id = codec.encode_id(codec.CLASS_PERIODIC_MC, self.address, codec.PeriodicType.POSITION)
+        self.position_id = w.periodic_id(self.address, w.POSITION)
 
 
 class CanBoardsEmulator:
-    """The boards of a :class:`CanJointsConfig` joint map, emulated behind a python-can bus."""
+    """The boards of a joint map, emulated behind a python-can bus.
+
+    ``config`` is any record with ``host_address``, ``channel`` and ``joints`` (name -> ``address``,
+    ``axis``, ``scale.encoder_ticks_per_deg``, ``scale.zero_deg``): the wiring and the boards' EEPROM.
+    """
 
     def __init__(
         self,
         plant: JointPlant,
-        config: CanJointsConfig,
+        config: Any,
         clock: Clock,
         *,
         channel: str | None = None,
@@ -201,7 +243,8 @@ class CanBoardsEmulator:
             if pname not in names_in_plant:
                 raise KeyError(f"CAN joint '{name}' has no plant joint '{pname}'")
             board = self._boards.setdefault(spec.address, _Board(spec.address))
-            board.axes[spec.axis] = _Axis(name, pname, spec.scale)
+            scale = _Scale(float(spec.scale.encoder_ticks_per_deg), float(spec.scale.zero_deg))
+            board.axes[spec.axis] = _Axis(name, pname, scale)
         self._own_bus = bus is None
         self._bus = bus if bus is not None else can.Bus(interface="virtual", channel=channel or config.channel)
         self._rng = random.Random(self.faults.seed)
@@ -363,29 +406,62 @@ class CanBoardsEmulator:
     def _broadcast(self, t: float) -> None:
         period = self.broadcast_period_s
         for board in self._boards.values():
-            if not board.bcast_mask & codec.BCAST_POSITION or t < board.next_bcast_t:
+            if not board.bcast_mask or t < board.next_bcast_t:
                 continue
             # keep the 5 ms grid; a long clock step yields one frame with the newest positions
             missed = math.floor((t - board.next_bcast_t) / period + 1e-9)
             board.next_bcast_t += (missed + 1) * period
             if board.silenced or t < board.silent_until:
                 continue
-            ticks = (self._ticks(board.axes.get(0)), self._ticks(board.axes.get(1)))
-            if ticks != board.last_ticks or board.last_frame is None:
-                data = codec.position_payload(*ticks)
-                board.last_ticks = ticks
-                board.last_frame = CanFrame(arbitration_id=board.position_id, data=data, is_extended_id=False,
-                                            check=False)
-            self._queue_frame(board.last_frame, t)
-            self.counts["broadcasts_sent"] += 1
+            if board.bcast_mask & w.bcast_bit(w.POSITION):
+                self._send_position(board, t)
+            if board.bcast_mask & w.bcast_bit(w.STATUS):
+                self._send_status(board, t)
+            if board.bcast_mask & w.bcast_bit(w.VELOCITY):
+                self._send_velocity(board, t)
+
+    def _send_position(self, board: _Board, t: float) -> None:
+        ticks = (self._ticks(board.axes.get(0)), self._ticks(board.axes.get(1)))
+        if ticks != board.last_ticks or board.last_frame is None:
+            board.last_ticks = ticks
+            board.last_frame = CanFrame(arbitration_id=board.position_id, data=w.position_payload(*ticks),
+                                        is_extended_id=False, check=False)
+        self._queue_frame(board.last_frame, t)
+        self.counts["broadcasts_sent"] += 1
+
+    def _status_payload(self, board: _Board) -> bytes:
+        axes = (board.axes.get(0), board.axes.get(1))
+        faults = tuple(ax.faults if ax else 0 for ax in axes)
+        modes = tuple((w.HW_FAULT if ax.faults else ax.mode) if ax else w.IDLE for ax in axes)
+        return w.status_payload(faults, modes, rx_errors=board.rx_errors)  # type: ignore[arg-type]
+
+    def _send_status(self, board: _Board, t: float) -> None:
+        """STATUS on change or every BOARDSTATUSTIME (5 s), like the DSP firmware."""
+        data = self._status_payload(board)
+        if data == board.last_status and t < board.next_status_t:
+            return
+        board.last_status = data
+        board.next_status_t = t + w.STATUS_PERIOD_S
+        self._queue(w.periodic_id(board.address, w.STATUS), data, t)
+        self.counts["status_sent"] += 1
+
+    def _send_velocity(self, board: _Board, t: float) -> None:
+        speeds, accels = [0, 0], [0, 0]
+        for k in (0, 1):
+            ax = board.axes.get(k)
+            if ax is None:
+                continue
+            v = ax.scale.ticks_per_ms(self.plant.joint_velocity_deg_s(ax.plant_name))
+            speeds[k] = round(v * 2**board.vel_shift)
+            accels[k] = round((v - ax.last_speed) / self.broadcast_period_s * 2**board.vel_shift / 1000.0)
+            ax.last_speed = v
+        self._queue(w.periodic_id(board.address, w.VELOCITY), w.velocity_payload(tuple(speeds), tuple(accels)), t)
+        self.counts["velocity_sent"] += 1
 
     def _ticks(self, ax: _Axis | None) -> int:
         if ax is None:
             return 0
-        try:
-            return ax.scale.deg_to_ticks(self.plant.joint_position_deg(ax.plant_name))
-        except LimitError:
-            return INT32_MAX
+        return ax.scale.ticks(self.plant.joint_position_deg(ax.plant_name))
 
     def _queue(self, arbitration_id: int, data: bytes, t: float) -> None:
         self._queue_frame(CanFrame(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=False), t)
@@ -419,27 +495,55 @@ class CanBoardsEmulator:
             self.counts["send_errors"] += 1
             log.debug("CAN board emulator could not send: %s", exc)
 
+    # ------------------------------------------------------------------ board faults
+    def inject_fault(self, name: str, bits: int = w.FAULT_OVERLOAD) -> None:
+        """Put joint ``name``'s axis in hwFault with STATUS fault ``bits`` (0 clears): it brakes and
+        ignores moves until the host sets a control mode again after the fault is cleared."""
+        with self._lock:
+            for board in self._boards.values():
+                for ax in board.axes.values():
+                    if ax.name == name:
+                        ax.faults = int(bits) & 0xFF
+                        if ax.faults:
+                            self.plant.stop_joint(ax.plant_name)
+                            ax.mode = w.HW_FAULT
+                            self.fault_counts["axis_faults"] += 1
+                        elif ax.mode == w.HW_FAULT:
+                            ax.mode = w.IDLE
+                        return
+            raise KeyError(f"no CAN joint named {name!r}")
+
     # ------------------------------------------------------------------ commands
     def _on_frame(self, msg: can.Message, t: float) -> None:
         try:
-            m = codec.decode_frame(msg.arbitration_id, msg.data, host_address=self._host)
+            m = w.parse_poll(msg.arbitration_id, bytes(msg.data))
         except ProtocolError:
             self.counts["malformed_received"] += 1
+            board = self._boards.get(msg.arbitration_id & 0xF)
+            if board is not None:
+                board.rx_errors += 1
             return
-        if not isinstance(m, PollingRequest) or m.sender != self._host:
+        if m is None or m.sender != self._host:
             return
-        board = self._boards.get(m.address)
+        board = self._boards.get(m.board)
         if board is None:
             return
         self.counts["requests"] += 1
         cmd = m.command
-        if cmd == Command.SET_BCAST_POLICY:
-            if not board.bcast_mask & codec.BCAST_POSITION:
+        if cmd == w.SET_BCAST_POLICY:
+            if not board.bcast_mask:
                 board.next_bcast_t = t
             board.bcast_mask = m.args[0]
+            board.last_status = None  # a newly enabled STATUS goes out at once
             return
-        if cmd == Command.GET_FIRMWARE_VERSION:
-            self._reply(board, m, FIRMWARE_VERSION, t)
+        if cmd == w.GET_FIRMWARE_VERSION:
+            self._reply(board, msg.data[0], FIRMWARE_VERSION, t)
+            return
+        if cmd == w.GET_BOARD_ID:
+            self._reply(board, msg.data[0], (board.address,), t)
+            return
+        if cmd == w.SET_VEL_SHIFT:
+            board.vel_shift = max(0, min(15, m.args[0]))
             return
         ax = board.axes.get(m.axis)
         if ax is None:
@@ -451,38 +555,38 @@ class CanBoardsEmulator:
             return
         reply = handler(self, ax, m.args)
         if reply is not None:
-            self._reply(board, m, reply, t)
+            self._reply(board, msg.data[0], reply, t)
 
-    def _reply(self, board: _Board, req: PollingRequest, args: tuple[int, ...], t: float) -> None:
-        rep = PollingReply(board.address, req.axis, req.command, tuple(args), recipient=self._host)
-        frame = codec.encode_reply(rep)
-        self._queue(frame.arbitration_id, frame.data, t)
+    def _reply(self, board: _Board, first_byte: int, args: tuple[int, ...], t: float) -> None:
+        self._queue(w.polling_id(board.address, self._host), w.reply_payload(first_byte, tuple(args)), t)
         self.counts["replies_sent"] += 1
 
     def _current_ticks(self, ax: _Axis) -> int:
         return self._ticks(ax)
 
     def _h_set_mode(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        try:
-            mode = ControlMode(args[0])
-        except ValueError:
+        mode = args[0]
+        if mode not in w.KNOWN_MODES:
             self.counts["bad_control_mode"] += 1
             return None
+        if ax.faults:
+            self.counts["moves_ignored_fault"] += 1
+            return None
         if mode != ax.mode:
-            if mode in (ControlMode.IDLE, ControlMode.FORCE_IDLE):
+            if mode in (w.IDLE, w.FORCE_IDLE):
                 self.plant.stop_joint(ax.plant_name)
             ax.desired_ticks = self._current_ticks(ax)
         ax.mode = mode
         return None
 
     def _h_get_mode(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (int(ax.mode),)
+        return (w.HW_FAULT if ax.faults else ax.mode,)
 
     def _clamp(self, ax: _Axis, ticks: int) -> int:
         return min(max(ticks, ax.min_ticks), ax.max_ticks)
 
     def _h_position_move(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        if ax.mode != ControlMode.POSITION:
+        if ax.mode != w.POSITION_MODE:
             self.counts["moves_ignored_mode"] += 1
             return None
         ticks, speed = self._clamp(ax, args[0]), min(abs(args[1]), ax.max_speed_wire)
@@ -490,17 +594,17 @@ class CanBoardsEmulator:
             self.counts["moves_ignored_speed"] += 1
             return None
         ax.desired_ticks = ticks
-        self.plant.set_joint_target_deg(ax.plant_name, ax.scale.ticks_to_deg(ticks), ax.scale.speed_from_wire(speed))
+        self.plant.set_joint_target_deg(ax.plant_name, ax.scale.deg(ticks), ax.scale.deg_s(speed))
         return None
 
     def _h_command_position(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        if ax.mode != ControlMode.DIRECT:
+        if ax.mode != w.DIRECT_MODE:
             self.counts["moves_ignored_mode"] += 1
             return None
         ticks = self._clamp(ax, args[0])
         ax.desired_ticks = ticks
-        speed = None if ax.max_speed_wire >= INT16_MAX else ax.scale.speed_from_wire(ax.max_speed_wire)
-        self.plant.set_joint_target_deg(ax.plant_name, ax.scale.ticks_to_deg(ticks), speed)
+        speed = None if ax.max_speed_wire >= INT16_MAX else ax.scale.deg_s(ax.max_speed_wire)
+        self.plant.set_joint_target_deg(ax.plant_name, ax.scale.deg(ticks), speed)
         return None
 
     def _h_stop(self, ax: _Axis, args: tuple[int, ...]) -> None:
@@ -508,9 +612,12 @@ class CanBoardsEmulator:
         ax.desired_ticks = self._current_ticks(ax)
         return None
 
+    def _speed_ticks_per_ms(self, ax: _Axis) -> int:
+        v = round(ax.scale.ticks_per_ms(self.plant.joint_velocity_deg_s(ax.plant_name)))
+        return max(-INT16_MAX - 1, min(INT16_MAX, v))
+
     def _h_get_encoder(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        rate = ax.scale.deg_s_to_tick_rate(self.plant.joint_velocity_deg_s(ax.plant_name))
-        return (self._current_ticks(ax), rate)
+        return (self._current_ticks(ax), self._speed_ticks_per_ms(ax))
 
     def _h_get_desired(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
         return (self._current_ticks(ax) if ax.desired_ticks is None else ax.desired_ticks,)
@@ -536,20 +643,74 @@ class CanBoardsEmulator:
     def _h_get_max_vel(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
         return (ax.max_speed_wire,)
 
+    def _h_get_pid_error(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        if ax.desired_ticks is None or ax.mode in (w.IDLE, w.FORCE_IDLE, w.HW_FAULT):
+            return (0,)
+        err = ax.desired_ticks - self._current_ticks(ax)
+        return (max(-INT16_MAX - 1, min(INT16_MAX, err)),)
+
+    def _h_get_calibration_status(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        return (1,)  # absolute encoders: calibrated from power-up
+
+    def _h_get_error_status(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        return (ax.faults,)
+
+    def _h_get_encoder_velocity(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        v = ax.scale.ticks_per_ms(self.plant.joint_velocity_deg_s(ax.plant_name))
+        return (self._speed_ticks_per_ms(ax), max(-INT16_MAX - 1, min(INT16_MAX, round(v - ax.last_speed))))
+
+    def _h_set_desired_velocity(self, ax: _Axis, args: tuple[int, ...]) -> None:
+        ax.desired_speed_wire = args[0]
+
+    def _h_get_desired_velocity(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        return (ax.desired_speed_wire,)
+
+    def _h_set_interaction(self, ax: _Axis, args: tuple[int, ...]) -> None:
+        if args[0] in (0, 1):
+            ax.interaction = args[0]
+
+    def _h_get_interaction(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        return (ax.interaction,)
+
+    def _h_set_motor_param(self, ax: _Axis, args: tuple[int, ...]) -> None:
+        ax.motor_params[args[0]] = args[1]
+
+    def _h_get_motor_param(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        return (args[0], ax.motor_params.get(args[0], 0))
+
+    def _h_set_pid(self, ax: _Axis, args: tuple[int, ...]) -> None:
+        ax.pids[args[0]] = (args[1], args[2], args[3])
+
+    def _h_get_pid(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
+        # MC4 position-loop defaults (kp, kd, ki) until the host sets them
+        return (args[0], *ax.pids.get(args[0], (32, 50, 0)))
+
 
 _HANDLERS = {
-    Command.SET_CONTROL_MODE: CanBoardsEmulator._h_set_mode,
-    Command.GET_CONTROL_MODE: CanBoardsEmulator._h_get_mode,
-    Command.POSITION_MOVE: CanBoardsEmulator._h_position_move,
-    Command.SET_COMMAND_POSITION: CanBoardsEmulator._h_command_position,
-    Command.STOP_TRAJECTORY: CanBoardsEmulator._h_stop,
-    Command.GET_ENCODER_POSITION: CanBoardsEmulator._h_get_encoder,
-    Command.GET_DESIRED_POSITION: CanBoardsEmulator._h_get_desired,
-    Command.MOTION_DONE: CanBoardsEmulator._h_motion_done,
-    Command.SET_MIN_POSITION: CanBoardsEmulator._h_set_min,
-    Command.SET_MAX_POSITION: CanBoardsEmulator._h_set_max,
-    Command.SET_MAX_VELOCITY: CanBoardsEmulator._h_set_max_vel,
-    Command.GET_MIN_POSITION: CanBoardsEmulator._h_get_min,
-    Command.GET_MAX_POSITION: CanBoardsEmulator._h_get_max,
-    Command.GET_MAX_VELOCITY: CanBoardsEmulator._h_get_max_vel,
+    w.SET_CONTROL_MODE: CanBoardsEmulator._h_set_mode,
+    w.GET_CONTROL_MODE: CanBoardsEmulator._h_get_mode,
+    w.POSITION_MOVE: CanBoardsEmulator._h_position_move,
+    w.SET_COMMAND_POSITION: CanBoardsEmulator._h_command_position,
+    w.STOP_TRAJECTORY: CanBoardsEmulator._h_stop,
+    w.GET_ENCODER_POSITION: CanBoardsEmulator._h_get_encoder,
+    w.GET_DESIRED_POSITION: CanBoardsEmulator._h_get_desired,
+    w.MOTION_DONE: CanBoardsEmulator._h_motion_done,
+    w.SET_MIN_POSITION: CanBoardsEmulator._h_set_min,
+    w.SET_MAX_POSITION: CanBoardsEmulator._h_set_max,
+    w.SET_MAX_VELOCITY: CanBoardsEmulator._h_set_max_vel,
+    w.GET_MIN_POSITION: CanBoardsEmulator._h_get_min,
+    w.GET_MAX_POSITION: CanBoardsEmulator._h_get_max,
+    w.GET_MAX_VELOCITY: CanBoardsEmulator._h_get_max_vel,
+    w.GET_PID_ERROR: CanBoardsEmulator._h_get_pid_error,
+    w.GET_CALIBRATION_STATUS: CanBoardsEmulator._h_get_calibration_status,
+    w.GET_ERROR_STATUS: CanBoardsEmulator._h_get_error_status,
+    w.GET_ENCODER_VELOCITY: CanBoardsEmulator._h_get_encoder_velocity,
+    w.SET_DESIRED_VELOCITY: CanBoardsEmulator._h_set_desired_velocity,
+    w.GET_DESIRED_VELOCITY: CanBoardsEmulator._h_get_desired_velocity,
+    w.SET_INTERACTION_MODE: CanBoardsEmulator._h_set_interaction,
+    w.GET_INTERACTION_MODE: CanBoardsEmulator._h_get_interaction,
+    w.SET_MOTOR_PARAM: CanBoardsEmulator._h_set_motor_param,
+    w.GET_MOTOR_PARAM: CanBoardsEmulator._h_get_motor_param,
+    w.SET_PID: CanBoardsEmulator._h_set_pid,
+    w.GET_PID: CanBoardsEmulator._h_get_pid,
 }

@@ -1,18 +1,24 @@
 """Emulated chain of XM430-like Dynamixel servos on a pseudo-terminal, speaking Protocol 2.0 exactly.
 
-Each servo owns an XM430-W350 control table (``drivers.dynamixel.control_table``) and drives one joint
-of a ``JointPlant``. The chain answers what dynamixel-sdk (or any Protocol 2.0 host) sends on the pty:
+Each servo owns an XM430-W350 control table (:mod:`sim_devices.xm430`, all of 0..661 with the 56
+indirect address/data pairs) and drives one joint of a ``JointPlant``. The chain answers what
+dynamixel-sdk (or any Protocol 2.0 host) sends on the pty:
 
 * PING (always answered; broadcast ping answered by every servo in id order), READ, WRITE, REG_WRITE /
   ACTION, FACTORY_RESET, REBOOT, CLEAR, SYNC_READ and BULK_READ (one status packet per listed servo, in
-  the listed order), SYNC_WRITE and BULK_WRITE (no status). FAST_SYNC_READ / FAST_BULK_READ are not
-  implemented (no answer); an unknown instruction to one servo gets an instruction error.
+  the listed order), FAST_SYNC_READ (one packet for all), SYNC_WRITE and BULK_WRITE (no status).
+  FAST_BULK_READ is not implemented (no answer); an unknown instruction to one servo gets an
+  instruction error. A rebooting servo is deaf for ``REBOOT_TIME_S`` (wall clock).
 * Status packets carry the error number (data range, data length, data limit = Goal Position outside
   the Min/Max Position Limit, access = read-only or undefined address or EEPROM written while torque
   is on, CRC = a packet to this servo with a bad checksum, instruction) and the alert bit while the
   Hardware Error Status is non-zero (cleared by REBOOT; torque cannot be enabled meanwhile).
 * Status Return Level (68) and Return Delay Time (9, units of 2 us) are honoured. Byte stuffing and
-  CRC-16/BUYPASS come from ``drivers.dynamixel.protocol``.
+  CRC-16/BUYPASS are the emulator's own (:mod:`sim_devices.dxl_wire`, from the facts).
+* Present Current, PWM, Input Voltage and Temperature are live: the position loop's effort (and an
+  external load, :meth:`DxlServoChain.apply_load`) draws current, the supply sags, the winding heats
+  with a first-order thermal model, and at the Temperature Limit the servo sets its overheating
+  error and (per its Shutdown mask) drops torque. Velocity mode (1) turns the joint at Goal Velocity.
 * Writing Torque Enable = 1 sets Goal Position to the present position; with torque on, a Goal Position
   write moves the joint at the Profile Velocity (0 = the plant's maximum, capped by Velocity Limit).
   Baud Rate writes are stored; the pty keeps the chain's pacing rate.
@@ -28,6 +34,7 @@ hardware errors.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import random
 import select
@@ -38,8 +45,8 @@ import tty
 from dataclasses import dataclass
 
 from drivers.base import Clock, ProtocolError
-from drivers.dynamixel import control_table as ct
-from drivers.dynamixel import protocol as p2
+from sim_devices import dxl_wire as dw
+from sim_devices import xm430 as x
 from sim_devices.katana_fw import fault_kwargs
 from sim_devices.plant import JointPlant
 
@@ -54,23 +61,23 @@ class DxlServoSpec:
 
     id: int
     joint: str
-    zero_pulse: int = ct.CENTRE_PULSE  # pulse at joint angle 0
+    zero_pulse: int = x.CENTRE_PULSE  # pulse at joint angle 0
     direction: int = 1  # +1: pulses grow with the joint angle
-    model_number: int = ct.XM430_W350_MODEL
+    model_number: int = x.MODEL_XM430_W350
     firmware_version: int = 46
     return_delay_time: int = 250  # EEPROM default (x 2 us)
 
     def __post_init__(self) -> None:
-        if not 0 <= self.id <= p2.MAX_ID:
+        if not 0 <= self.id <= dw.LAST_ID:
             raise ValueError(f"DxlServoSpec.id must be 0..252, got {self.id}")
         if self.direction not in (1, -1):
             raise ValueError(f"DxlServoSpec.direction must be +1 or -1, got {self.direction}")
 
     def deg_to_pulse(self, deg: float) -> float:
-        return self.zero_pulse + self.direction * deg / ct.DEG_PER_PULSE
+        return self.zero_pulse + self.direction * deg / x.DEG_PER_PULSE
 
     def pulse_to_deg(self, pulse: float) -> float:
-        return self.direction * (pulse - self.zero_pulse) * ct.DEG_PER_PULSE
+        return self.direction * (pulse - self.zero_pulse) * x.DEG_PER_PULSE
 
 
 def servo_specs_from_config(config, return_delay_time: int = 250) -> list[DxlServoSpec]:
@@ -100,43 +107,65 @@ class DxlFaults:
         return cls(**fault_kwargs(cls, table, where))
 
 
+REBOOT_TIME_S = 0.35  # a rebooting servo is deaf this long (wall clock: the servo's boot, not the world)
+AMBIENT_C = 30.0
+THERMAL_TAU_S = 150.0  # winding-to-case time constant
+HEAT_C_PER_A2 = 35.0  # steady-state temperature rise per A^2 of motor current
+STALL_CURRENT_A = 2.3  # at 12 V
+IDLE_CURRENT_A = 0.05
+SUPPLY_V = 12.0
+SUPPLY_OHM = 0.25  # cable and supply resistance: the input voltage sags under load
+A_ID, A_BAUD, A_DELAY, A_MODE = 7, 8, 9, 11
+A_TORQUE, A_SRL, A_REGISTERED, A_HW_ERROR = 64, 68, 69, 70
+A_GOAL_VELOCITY, A_GOAL_POSITION = 104, 116
+
+
 class _Servo:
     def __init__(self, spec: DxlServoSpec, plant: JointPlant, baudrate: int, clock: Clock) -> None:
         self.spec = spec
         self.plant = plant
         self.clock = clock
-        self.baud_index = next((k for k, v in ct.BAUD_RATES.items() if v == baudrate), 3)
+        self.baud_index = next((k for k, v in x.BAUD_RATES.items() if v == baudrate), 3)
         self.registered: tuple[int, bytes] | None = None
+        self.temperature_c = AMBIENT_C
+        self.current_a = 0.0
+        self.external_load = 0.0  # fraction of stall torque a load puts on the horn
+        self.booting_until = 0.0  # wall clock
         self._factory(keep_id=False, keep_baud=False)
-        self.table[ct.ADDR_ID] = spec.id
-        self.table[ct.ADDR_BAUD_RATE] = self.baud_index
-        self.table[ct.ADDR_RETURN_DELAY_TIME] = spec.return_delay_time
+        self.table[A_ID] = spec.id
+        self.table[A_BAUD] = self.baud_index
+        self.table[A_DELAY] = spec.return_delay_time
         self._reset_ram()
 
     @property
     def id(self) -> int:
-        return self.table[ct.ADDR_ID]
+        return self.table[A_ID]
 
     def _factory(self, keep_id: bool, keep_baud: bool) -> None:
         old = getattr(self, "table", None)
-        self.table = ct.default_table(self.spec.model_number, self.spec.firmware_version)
+        self.table = x.fresh_table(self.spec.model_number, self.spec.firmware_version)
         if old is not None:
             if keep_id:
-                self.table[ct.ADDR_ID] = old[ct.ADDR_ID]
+                self.table[A_ID] = old[A_ID]
             if keep_baud:
-                self.table[ct.ADDR_BAUD_RATE] = old[ct.ADDR_BAUD_RATE]
+                self.table[A_BAUD] = old[A_BAUD]
 
     def _reset_ram(self) -> None:
-        fresh = ct.default_table(self.spec.model_number, self.spec.firmware_version)
-        for f in ct.XM430_FIELDS:
-            if not f.eeprom:
-                self.table[f.addr : f.addr + f.size] = fresh[f.addr : f.addr + f.size]
+        fresh = x.fresh_table(self.spec.model_number, self.spec.firmware_version)
+        for e in x.ENTRIES:
+            if not e.eeprom:
+                self.table[e.addr : e.addr + e.size] = fresh[e.addr : e.addr + e.size]
         self.registered = None
         self.plant.stop_joint(self.spec.joint)
-        ct.put(self.table, ct.FIELDS_BY_NAME["goal_position"], self._present_pulse())
+        x.store(self.table, x.BY_NAME["goal_position"], self._present_pulse())
 
     def reboot(self) -> None:
         self._reset_ram()
+        self.booting_until = time.monotonic() + REBOOT_TIME_S
+
+    @property
+    def booting(self) -> bool:
+        return time.monotonic() < self.booting_until
 
     def factory_reset(self, option: int) -> None:
         self._factory(keep_id=option in (0x01, 0x02), keep_baud=option == 0x02)
@@ -144,108 +173,186 @@ class _Servo:
 
     @property
     def torque_on(self) -> bool:
-        return self.table[ct.ADDR_TORQUE_ENABLE] == 1
+        return self.table[A_TORQUE] == 1
 
     @property
     def status_return_level(self) -> int:
-        return self.table[ct.ADDR_STATUS_RETURN_LEVEL]
+        return self.table[A_SRL]
 
     @property
     def return_delay_s(self) -> float:
-        return self.table[ct.ADDR_RETURN_DELAY_TIME] * ct.RETURN_DELAY_UNIT_S
+        return self.table[A_DELAY] * x.RETURN_DELAY_UNIT_S
 
     def error_byte(self, err: int) -> int:
-        return err | (p2.ERRBIT_ALERT if self.table[ct.ADDR_HARDWARE_ERROR_STATUS] else 0)
+        return err | (dw.ALERT if self.table[A_HW_ERROR] else 0)
 
     def set_hardware_error(self, bits: int) -> None:
-        self.table[ct.ADDR_HARDWARE_ERROR_STATUS] |= bits
-        self.table[ct.ADDR_TORQUE_ENABLE] = 0  # shutdown
-        self.plant.stop_joint(self.spec.joint)
+        self.table[A_HW_ERROR] |= bits
+        if self.table[x.BY_NAME["shutdown"].addr] & bits:
+            self.table[A_TORQUE] = 0  # shutdown
+            self.plant.stop_joint(self.spec.joint)
 
     def _present_pulse(self) -> int:
         return round(self.spec.deg_to_pulse(self.plant.joint_position_deg(self.spec.joint)))
 
+    def _pwm(self) -> float:
+        """Present PWM (units of 0.113 %): the position loop's P term on the position error, plus what an
+        external load needs, clipped at the PWM limit."""
+        if not self.torque_on:
+            return 0.0
+        limit = x.load(self.table, x.BY_NAME["pwm_limit"])
+        pwm = self.external_load * 885.0
+        if self.table[A_MODE] != x.VELOCITY_MODE:
+            err = x.load(self.table, x.BY_NAME["goal_position"]) - self._present_pulse()
+            pwm += x.load(self.table, x.BY_NAME["position_p_gain"]) / 128.0 * err
+        elif x.load(self.table, x.BY_NAME["goal_velocity"]) and not self.plant.joint_moving(self.spec.joint):
+            pwm += math.copysign(limit, x.load(self.table, x.BY_NAME["goal_velocity"]))  # stalled at the stop
+        return max(-limit, min(limit, pwm))
+
+    def physics(self, dt_s: float) -> None:
+        """Motor current, input voltage and winding temperature over ``dt_s``; overheating trips."""
+        pwm = self._pwm()
+        amps = (IDLE_CURRENT_A if self.torque_on else 0.0) + STALL_CURRENT_A * abs(pwm) / 885.0
+        cap = x.load(self.table, x.BY_NAME["current_limit"]) * x.MA_PER_CURRENT_UNIT / 1000.0
+        self.current_a = math.copysign(min(amps, cap), pwm if pwm else 1.0)
+        t_eq = AMBIENT_C + HEAT_C_PER_A2 * self.current_a**2
+        self.temperature_c = t_eq + (self.temperature_c - t_eq) * math.exp(-dt_s / THERMAL_TAU_S)
+        if self.temperature_c >= self.table[x.BY_NAME["temperature_limit"].addr]:
+            if not self.table[A_HW_ERROR] & x.HW_OVERHEATING:
+                log.info("dxl servo %d overheated (%.1f C)", self.id, self.temperature_c)
+            self.set_hardware_error(x.HW_OVERHEATING)
+
     def refresh(self) -> None:
-        """Update the read-only state fields from the plant."""
-        f = ct.FIELDS_BY_NAME
+        """Update the read-only state fields from the plant and the electrical state."""
+        e = x.BY_NAME
         j = self.spec.joint
-        vel_units = round(self.spec.direction * self.plant.joint_velocity_deg_s(j) / ct.DEG_S_PER_VELOCITY_UNIT)
+        vel_units = round(self.spec.direction * self.plant.joint_velocity_deg_s(j) / x.DEG_S_PER_VELOCITY_UNIT)
         moving = self.plant.joint_moving(j)
-        ct.put(self.table, f["present_position"], self._present_pulse())
-        ct.put(self.table, f["present_velocity"], vel_units)
-        ct.put(self.table, f["velocity_trajectory"], vel_units)
-        ct.put(self.table, f["position_trajectory"], ct.get(self.table, f["goal_position"]))
-        ct.put(self.table, f["moving"], 1 if moving else 0)
-        ct.put(self.table, f["moving_status"], 0x02 if moving else 0x01)
-        ct.put(self.table, f["realtime_tick"], int(self.clock.now() * 1000.0) % 32768)
-        ct.put(self.table, f["present_input_voltage"], 120)
-        ct.put(self.table, f["present_temperature"], 36)
-        ct.put(self.table, f["present_pwm"], 0)
-        ct.put(self.table, f["present_current"], 0)
+        x.store(self.table, e["present_position"], self._present_pulse())
+        x.store(self.table, e["present_velocity"], vel_units)
+        x.store(self.table, e["velocity_trajectory"], vel_units)
+        x.store(self.table, e["position_trajectory"], x.load(self.table, e["goal_position"]))
+        x.store(self.table, e["moving"], 1 if moving else 0)
+        x.store(self.table, e["moving_status"], 0x02 if moving else 0x01)
+        x.store(self.table, e["realtime_tick"], int(self.clock.now() * 1000.0) % 32768)
+        volts = SUPPLY_V - SUPPLY_OHM * abs(self.current_a)
+        x.store(self.table, e["present_input_voltage"], round(volts * 10.0))
+        x.store(self.table, e["present_temperature"], min(255, round(self.temperature_c)))
+        x.store(self.table, e["present_pwm"], round(self._pwm()))
+        x.store(self.table, e["present_current"], round(self.current_a * 1000.0 / x.MA_PER_CURRENT_UNIT))
+
+    def _resolve(self, addr: int) -> int:
+        """The address an access to ``addr`` reaches (Indirect Data n reaches Indirect Address n)."""
+        a = x.INDIRECT_DATA.get(addr)
+        return addr if a is None else self.table[a] | self.table[a + 1] << 8
 
     def read(self, addr: int, length: int) -> tuple[int, bytes]:
-        if length < 1 or addr + length > ct.TABLE_SIZE:
-            return p2.ERR_ACCESS, b""
+        if length < 1 or addr + length > x.SIZE:
+            return dw.ACCESS, b""
         self.refresh()
-        return p2.ERR_NONE, bytes(self.table[addr : addr + length])
+        return 0, bytes(self.table[self._resolve(a)] for a in range(addr, addr + length))
 
     def check_write(self, addr: int, data: bytes) -> int:
         """The error number a write would produce (0 = it may be applied)."""
         end = addr + len(data)
-        if not data or end > ct.TABLE_SIZE:
-            return p2.ERR_ACCESS
+        if not data or end > x.SIZE:
+            return dw.ACCESS
+        for target, chunk in self._targets(addr, data):
+            err = self._check_direct(target, chunk)
+            if err:
+                return err
+        return 0
+
+    def _targets(self, addr: int, data: bytes) -> list[tuple[int, bytes]]:
+        """The direct writes a write at ``addr`` amounts to (indirect data bytes go to their targets)."""
+        if not any(a in x.INDIRECT_DATA for a in range(addr, addr + len(data))):
+            return [(addr, bytes(data))]
+        out: list[tuple[int, bytearray]] = []
+        for k, a in enumerate(range(addr, addr + len(data))):
+            t = self._resolve(a)
+            if out and out[-1][0] + len(out[-1][1]) == t:
+                out[-1][1].append(data[k])
+            else:
+                out.append((t, bytearray((data[k],))))
+        return [(t, bytes(b)) for t, b in out]
+
+    def _check_direct(self, addr: int, data: bytes) -> int:
+        end = addr + len(data)
         pos = addr
         while pos < end:
-            f = ct.field_at(pos)
-            if f is None:
-                return p2.ERR_ACCESS
-            if pos + f.size > end:
-                return p2.ERR_DATA_LENGTH
-            if not f.writable or (f.eeprom and self.torque_on):
-                return p2.ERR_ACCESS
-            v = int.from_bytes(data[pos - addr : pos - addr + f.size], "little", signed=f.signed)
-            if not f.lo <= v <= f.hi:
-                return p2.ERR_DATA_RANGE
-            if f.addr == ct.ADDR_OPERATING_MODE and v not in ct.OPERATING_MODES:
-                return p2.ERR_DATA_RANGE
-            if f.addr == ct.ADDR_GOAL_POSITION and self.table[ct.ADDR_OPERATING_MODE] == ct.POSITION_MODE:
-                lo = ct.get(self.table, ct.FIELDS_BY_NAME["min_position_limit"])
-                hi = ct.get(self.table, ct.FIELDS_BY_NAME["max_position_limit"])
+            e = x.BY_ADDR.get(pos)
+            if e is None or pos in x.INDIRECT_DATA and addr != pos:
+                return dw.ACCESS
+            if pos + e.size > end:
+                return dw.DATA_LENGTH
+            if not e.writable or (e.eeprom and self.torque_on):
+                return dw.ACCESS
+            v = int.from_bytes(data[pos - addr : pos - addr + e.size], "little", signed=e.signed)
+            if not e.lo <= v <= e.hi:
+                return dw.DATA_RANGE
+            if e.addr == A_MODE and v not in x.OPERATING_MODES:
+                return dw.DATA_RANGE
+            if e.addr == A_GOAL_POSITION and self.table[A_MODE] == x.POSITION_MODE:
+                lo = x.load(self.table, x.BY_NAME["min_position_limit"])
+                hi = x.load(self.table, x.BY_NAME["max_position_limit"])
                 if not lo <= v <= hi:
-                    return p2.ERR_DATA_LIMIT
-            if f.addr == ct.ADDR_TORQUE_ENABLE and v == 1 and self.table[ct.ADDR_HARDWARE_ERROR_STATUS]:
-                return p2.ERR_RESULT_FAIL
-            pos += f.size
-        return p2.ERR_NONE
+                    return dw.DATA_LIMIT
+            if e.addr == A_GOAL_VELOCITY and abs(v) > x.load(self.table, x.BY_NAME["velocity_limit"]):
+                return dw.DATA_LIMIT
+            if e.addr == A_TORQUE and v == 1 and self.table[A_HW_ERROR]:
+                return dw.RESULT_FAIL
+            pos += e.size
+        return 0
 
     def write(self, addr: int, data: bytes) -> int:
         err = self.check_write(addr, data)
         if err:
             return err
+        for target, chunk in self._targets(addr, data):
+            self._apply(target, chunk)
+        return 0
+
+    def _apply(self, addr: int, data: bytes) -> None:
         was_on = self.torque_on
         self.table[addr : addr + len(data)] = data
         end = addr + len(data)
         touched = lambda a: addr <= a < end  # noqa: E731
-        if touched(ct.ADDR_TORQUE_ENABLE):
+        if touched(A_TORQUE):
             if self.torque_on and not was_on:
                 # hold where the horn is (Goal Position reads the present pulse; no sub-pulse jump)
-                ct.put(self.table, ct.FIELDS_BY_NAME["goal_position"], self._present_pulse())
+                x.store(self.table, x.BY_NAME["goal_position"], self._present_pulse())
                 j = self.spec.joint
                 self.plant.set_joint_target_deg(j, self.plant.joint_position_deg(j))
+                if self.table[A_MODE] == x.VELOCITY_MODE:
+                    self._command_velocity()
             elif was_on and not self.torque_on:
                 self.plant.stop_joint(self.spec.joint)
-        if touched(ct.ADDR_GOAL_POSITION) and self.torque_on:
+        if not self.torque_on:
+            return
+        if self.table[A_MODE] == x.VELOCITY_MODE:
+            if touched(A_GOAL_VELOCITY):
+                self._command_velocity()
+        elif touched(A_GOAL_POSITION):
             self._command()
-        return p2.ERR_NONE
 
     def _command(self) -> None:
-        f = ct.FIELDS_BY_NAME
-        goal = ct.get(self.table, f["goal_position"])
-        profile = ct.get(self.table, f["profile_velocity"])
-        vlimit = ct.get(self.table, f["velocity_limit"])
+        e = x.BY_NAME
+        goal = x.load(self.table, e["goal_position"])
+        profile = x.load(self.table, e["profile_velocity"])
+        vlimit = x.load(self.table, e["velocity_limit"])
         units = min(profile, vlimit) if profile > 0 else vlimit
-        speed = ct.velocity_units_to_deg_s(units) if units > 0 else None
+        speed = units * x.DEG_S_PER_VELOCITY_UNIT if units > 0 else None
         self.plant.set_joint_target_deg(self.spec.joint, self.spec.pulse_to_deg(goal), speed)
+
+    def _command_velocity(self) -> None:
+        """Velocity mode: turn at Goal Velocity towards the end of the joint's travel (0 = hold)."""
+        v = x.load(self.table, x.BY_NAME["goal_velocity"]) * self.spec.direction
+        j = self.spec.joint
+        if v == 0:
+            self.plant.stop_joint(j)
+            return
+        far = 1e6 if v > 0 else -1e6  # the plant stops the joint at its mechanical limit
+        self.plant.set_joint_target_deg(j, far, abs(v) * x.DEG_S_PER_VELOCITY_UNIT)
 
 
 class DxlServoChain:
@@ -354,7 +461,7 @@ class DxlServoChain:
             else:
                 self._silent.discard(s.id)
 
-    def inject_hardware_error(self, dxl_id: int, bits: int = ct.HW_OVERLOAD) -> None:
+    def inject_hardware_error(self, dxl_id: int, bits: int = x.HW_OVERLOAD) -> None:
         with self._lock:
             self._servo(dxl_id).set_hardware_error(bits)
             self.counters["hardware_errors"] += 1
@@ -367,7 +474,7 @@ class DxlServoChain:
 
     def _find(self, dxl_id: int) -> _Servo | None:
         for s in self._servos:
-            if s.id == dxl_id and s.id not in self._silent:
+            if s.id == dxl_id and s.id not in self._silent and not s.booting:
                 return s
         return None
 
@@ -405,43 +512,45 @@ class DxlServoChain:
             self._last_t = t
             if self._step_plant and hasattr(self._plant, "step"):
                 self._plant.step(dt)
+            for s in self._servos:
+                s.physics(dt)
         while self._hw_errors and t >= self._hw_errors[0][0]:
             _, dxl_id = self._hw_errors.pop(0)
             s = self._find(dxl_id)
             if s is not None:
-                s.set_hardware_error(ct.HW_OVERLOAD)
+                s.set_hardware_error(x.HW_OVERLOAD)
                 self.counters["hardware_errors"] += 1
 
     # ------------------------------------------------------------ instructions
 
-    def process(self, pkt: p2.InstructionPacket) -> list[tuple[_Servo, p2.StatusPacket]]:
+    def process(self, pkt: dw.Instruction) -> list[tuple[_Servo, dw.Status]]:
         """The status packets (in wire order) that answer one instruction; applies its effects."""
         with self._lock:
             self._update(self._clock.now())
             return self._process(pkt)
 
     def _targets(self, dxl_id: int) -> list[_Servo]:
-        if dxl_id == p2.BROADCAST_ID:
-            return sorted((s for s in self._servos if s.id not in self._silent), key=lambda s: s.id)
+        if dxl_id == dw.BROADCAST:
+            return sorted((s for s in self._servos if s.id not in self._silent and not s.booting), key=lambda s: s.id)
         s = self._find(dxl_id)
         return [s] if s is not None else []
 
     @staticmethod
-    def _status(s: _Servo, err: int, params: bytes = b"") -> tuple[_Servo, p2.StatusPacket]:
-        return s, p2.StatusPacket(s.id, s.error_byte(err), params)
+    def _status(s: _Servo, err: int, params: bytes = b"") -> tuple[_Servo, dw.Status]:
+        return s, dw.Status(s.id, s.error_byte(err), params)
 
-    def _process(self, pkt: p2.InstructionPacket) -> list[tuple[_Servo, p2.StatusPacket]]:
-        inst, prm, bcast = pkt.instruction, pkt.params, pkt.id == p2.BROADCAST_ID
-        out: list[tuple[_Servo, p2.StatusPacket]] = []
-        if inst == p2.INST_PING:
-            for s in self._targets(pkt.id):
+    def _process(self, pkt: dw.Instruction) -> list[tuple[_Servo, dw.Status]]:
+        inst, prm, bcast = pkt.code, pkt.params, pkt.dxl_id == dw.BROADCAST
+        out: list[tuple[_Servo, dw.Status]] = []
+        if inst == dw.PING:
+            for s in self._targets(pkt.dxl_id):
                 out.append(self._status(s, 0, struct.pack("<HB", s.spec.model_number, s.spec.firmware_version)))
             return out
-        if inst in (p2.INST_SYNC_READ, p2.INST_SYNC_WRITE, p2.INST_BULK_READ, p2.INST_BULK_WRITE):
+        if inst in (dw.SYNC_READ, dw.SYNC_WRITE, dw.BULK_READ, dw.BULK_WRITE, dw.FAST_SYNC_READ):
             if bcast:
                 return self._group(inst, prm)
-            return [self._status(s, p2.ERR_INSTRUCTION) for s in self._targets(pkt.id)]
-        targets = self._targets(pkt.id)
+            return [self._status(s, dw.BAD_INSTRUCTION) for s in self._targets(pkt.dxl_id)]
+        targets = self._targets(pkt.dxl_id)
         for s in targets:
             level_before = s.status_return_level  # a write of the level itself answers at the old level
             reply = self._single(s, inst, prm)
@@ -451,10 +560,10 @@ class DxlServoChain:
             if level_before >= level:
                 out.append(self._status(s, err, params))
         # REBOOT / FACTORY_RESET take effect after the status packet has been built
-        if inst == p2.INST_REBOOT:
+        if inst == dw.REBOOT:
             for s in targets:
                 s.reboot()
-        elif inst == p2.INST_FACTORY_RESET and prm and prm[0] in (0x01, 0x02, 0xFF):
+        elif inst == dw.FACTORY_RESET and prm and prm[0] in (0x01, 0x02, 0xFF):
             for s in targets:
                 if not s.torque_on:
                     s.factory_reset(prm[0])
@@ -462,50 +571,52 @@ class DxlServoChain:
 
     def _single(self, s: _Servo, inst: int, prm: bytes) -> tuple[int, bytes, int] | None:
         """(error, params, minimum status return level) of one servo's answer."""
-        if inst == p2.INST_READ:
+        if inst == dw.READ:
             if len(prm) != 4:
-                return p2.ERR_DATA_LENGTH, b"", 1
+                return dw.DATA_LENGTH, b"", 1
             addr, length = struct.unpack("<HH", prm)
             err, data = s.read(addr, length)
             return err, data, 1
-        if inst == p2.INST_WRITE:
+        if inst == dw.WRITE:
             if len(prm) < 3:
-                return p2.ERR_DATA_LENGTH, b"", 2
+                return dw.DATA_LENGTH, b"", 2
             return s.write(prm[0] | prm[1] << 8, prm[2:]), b"", 2
-        if inst == p2.INST_REG_WRITE:
+        if inst == dw.REG_WRITE:
             if len(prm) < 3:
-                return p2.ERR_DATA_LENGTH, b"", 2
+                return dw.DATA_LENGTH, b"", 2
             addr = prm[0] | prm[1] << 8
             err = s.check_write(addr, prm[2:])
             if not err:
                 s.registered = (addr, prm[2:])
-                s.table[69] = 1
+                s.table[A_REGISTERED] = 1
             return err, b"", 2
-        if inst == p2.INST_ACTION:
+        if inst == dw.ACTION:
             if s.registered is None:
-                return p2.ERR_RESULT_FAIL, b"", 2
+                return dw.RESULT_FAIL, b"", 2
             addr, data = s.registered
             s.registered = None
-            s.table[69] = 0
+            s.table[A_REGISTERED] = 0
             return s.write(addr, data), b"", 2
-        if inst == p2.INST_REBOOT:
-            return p2.ERR_NONE, b"", 2
-        if inst == p2.INST_FACTORY_RESET:
+        if inst == dw.REBOOT:
+            return 0, b"", 2
+        if inst == dw.FACTORY_RESET:
             if len(prm) != 1 or prm[0] not in (0x01, 0x02, 0xFF):
-                return p2.ERR_DATA_RANGE, b"", 2
-            return (p2.ERR_ACCESS if s.torque_on else p2.ERR_NONE), b"", 2
-        if inst == p2.INST_CLEAR:
-            return (p2.ERR_NONE if prm == _CLEAR_MULTI_TURN else p2.ERR_DATA_RANGE), b"", 2
-        return p2.ERR_INSTRUCTION, b"", 2
+                return dw.DATA_RANGE, b"", 2
+            return (dw.ACCESS if s.torque_on else 0), b"", 2
+        if inst == dw.CLEAR:
+            return (0 if prm == _CLEAR_MULTI_TURN else dw.DATA_RANGE), b"", 2
+        return dw.BAD_INSTRUCTION, b"", 2
 
-    def _group(self, inst: int, prm: bytes) -> list[tuple[_Servo, p2.StatusPacket]]:
-        out: list[tuple[_Servo, p2.StatusPacket]] = []
-        if inst in (p2.INST_SYNC_READ, p2.INST_SYNC_WRITE):
+    def _group(self, inst: int, prm: bytes) -> list[tuple[_Servo, dw.Status]]:
+        out: list[tuple[_Servo, dw.Status]] = []
+        if inst == dw.FAST_SYNC_READ:
+            return self._fast_sync_read(prm)
+        if inst in (dw.SYNC_READ, dw.SYNC_WRITE):
             if len(prm) < 4:
                 return out
             addr, length = struct.unpack("<HH", prm[:4])
             rest = prm[4:]
-            if inst == p2.INST_SYNC_READ:
+            if inst == dw.SYNC_READ:
                 for dxl_id in rest:
                     s = self._find(dxl_id)
                     if s is not None and s.status_return_level >= 1:
@@ -520,7 +631,7 @@ class DxlServoChain:
                 if s is not None:
                     s.write(addr, rest[k + 1 : k + block])
             return out
-        if inst == p2.INST_BULK_READ:
+        if inst == dw.BULK_READ:
             if len(prm) % 5:
                 return out
             for k in range(0, len(prm), 5):
@@ -546,6 +657,32 @@ class DxlServoChain:
             if s is not None:
                 s.write(addr, data)
         return out
+
+    def _fast_sync_read(self, prm: bytes) -> list[tuple[_Servo, dw.Status]]:
+        """FAST_SYNC_READ: one status packet (id 0xFE) carrying [ERR, ID, data, CRC] per listed servo."""
+        if len(prm) < 5:
+            return []
+        addr, length = struct.unpack("<HH", prm[:4])
+        parts = []
+        for dxl_id in prm[4:]:
+            s = self._find(dxl_id)
+            if s is None or s.status_return_level < 1:
+                continue
+            err, data = s.read(addr, length)
+            parts.append((s, s.error_byte(err), data if not err else bytes(length)))
+        if not parts:
+            return []
+        return [(parts[0][0], dw.Status(dw.BROADCAST, parts[0][1], b"",
+                                        dw.fast_status_packet([(s.id, e, d) for s, e, d in parts])))]
+
+    def apply_load(self, dxl_id: int, stall_fraction: float) -> None:
+        """An external load on a servo's horn, as a fraction of its stall torque (a pushed head)."""
+        with self._lock:
+            self._servo(dxl_id).external_load = max(-1.0, min(1.0, float(stall_fraction)))
+
+    def temperature_c(self, dxl_id: int) -> float:
+        with self._lock:
+            return self._servo(dxl_id).temperature_c
 
     # ------------------------------------------------------------ the wire
 
@@ -587,7 +724,7 @@ class DxlServoChain:
                 with self._lock:
                     self._update(self._clock.now())
             while buf:
-                frame, drop = p2.find_packet(buf)
+                frame, drop = dw.next_packet(buf)
                 if frame is None:
                     if drop:
                         del buf[:drop]
@@ -601,7 +738,7 @@ class DxlServoChain:
         self.counters["packets"] += 1
         req_end = first_t + len(frame) * self._byte_time_s
         try:
-            pkt = p2.decode_instruction(frame)
+            pkt = dw.parse_instruction(frame)
         except ProtocolError as exc:
             if "CRC" not in str(exc):
                 return
@@ -610,7 +747,7 @@ class DxlServoChain:
                 s = self._find(frame[4])
                 if s is None:
                     return
-                replies = [self._status(s, p2.ERR_CRC)]
+                replies = [self._status(s, dw.CRC_ERROR)]
         else:
             replies = self.process(pkt)
         if self.pace:
@@ -620,7 +757,7 @@ class DxlServoChain:
             if self.faults.drop_status_rate > 0 and self._rng.random() < self.faults.drop_status_rate:
                 self.counters["dropped_status"] += 1
                 continue
-            wire = self._corrupt(p2.encode_status(status))
+            wire = self._corrupt(status.wire())
             if self.pace:
                 t += s.return_delay_s + len(wire) * self._byte_time_s
                 _sleep_until(t)

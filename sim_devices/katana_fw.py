@@ -47,14 +47,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 
 from drivers.base import Clock, ProtocolError
-from drivers.katana import codec
-from drivers.katana.units import (
-    CALIBRATION_ORDER,
-    DEFAULT_ACCEL_ENC_PER_10MS2,
-    KATANA_450_MOTORS,
+from sim_devices import katana_wire as kw
+from sim_devices.katana_motors import (
+    K450_CALIBRATION_ORDER,
+    K450_MOTOR_NAMES,
+    K450_MOTORS,
+    KATANA_TICK_S,
+    MAX_ACCEL_ENC_PER_10MS2,
     MAX_SPEED_ENC_PER_10MS,
-    MOTOR_NAMES,
-    MotorCalibration,
+    KatanaMotor,
 )
 from sim_devices.plant import JointPlant, ServoBank
 
@@ -78,7 +79,7 @@ class SerialFaults:
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"SerialFaults.{name} must be within [0, 1], got {v}")
-        if self.crash_motor is not None and not 1 <= self.crash_motor <= codec.N_MOTORS:
+        if self.crash_motor is not None and not 1 <= self.crash_motor <= kw.N_MOTORS:
             raise ValueError(f"SerialFaults.crash_motor must be 1..6 or None, got {self.crash_motor}")
 
     @classmethod
@@ -119,36 +120,39 @@ def fault_kwargs(cls, table: dict, where: str) -> dict:
 
 @dataclass(frozen=True)
 class KatanaFirmwareConfig:
-    address: int = codec.DEFAULT_ADDRESS
+    address: int = kw.JUMPER_ADDRESS
     baudrate: int = 57600
     pace: bool = True  # pace bytes at the baud rate on the wall clock
     firmware_version: int = 3
     revision: int = 29
     identification: str = "Katana 6M90A_F (K-450) controller"
-    motors: tuple[MotorCalibration, ...] = KATANA_450_MOTORS
+    motors: tuple[KatanaMotor, ...] = K450_MOTORS
     # plant joint of each motor; None (or a name the plant lacks) = the motor is modelled internally
-    motor_joints: tuple[str | None, ...] = MOTOR_NAMES
+    motor_joints: tuple[str | None, ...] = K450_MOTOR_NAMES
     calibrated: bool = False  # start already calibrated (encoders absolute, motors holding)
     crash_limits_enabled: bool = True
     inter_byte_timeout_s: float = 0.01  # a partial request followed by this much silence is dropped
 
     def __post_init__(self) -> None:
-        if len(self.motors) != codec.N_MOTORS or len(self.motor_joints) != codec.N_MOTORS:
+        # the EEPROM data may come from any record with the fields (a profile); the emulator computes with its own
+        object.__setattr__(self, "motors", tuple(m if isinstance(m, KatanaMotor) else KatanaMotor.like(m)
+                                                 for m in self.motors))
+        if len(self.motors) != kw.N_MOTORS or len(self.motor_joints) != kw.N_MOTORS:
             raise ValueError("KatanaFirmwareConfig needs 6 motors and 6 motor_joints entries")
         if self.baudrate <= 0:
             raise ValueError(f"KatanaFirmwareConfig.baudrate must be positive, got {self.baudrate}")
 
 
 def katana_joint_dynamics(
-    motors: tuple[MotorCalibration, ...] = KATANA_450_MOTORS,
+    motors: tuple[KatanaMotor, ...] = K450_MOTORS,
 ) -> dict[str, dict[str, float]]:
     """Per-motor plant limits from the facts: max speed, acceleration (deg/s, deg/s^2) and range (deg)."""
     out = {}
     for m in motors:
-        lo, hi = m.limits_deg
+        lo, hi = m.range_deg
         out[m.name] = {
-            "max_speed_deg_s": m.speed_deg_s(MAX_SPEED_ENC_PER_10MS),
-            "max_accel_deg_s2": m.accel_deg_s2(DEFAULT_ACCEL_ENC_PER_10MS2),
+            "max_speed_deg_s": m.deg_s_of(MAX_SPEED_ENC_PER_10MS),
+            "max_accel_deg_s2": m.deg_s2_of(MAX_ACCEL_ENC_PER_10MS2),
             "lower_deg": lo,
             "upper_deg": hi,
         }
@@ -156,12 +160,12 @@ def katana_joint_dynamics(
 
 
 def katana_servo_bank(
-    initial_deg: dict[str, float] | None = None, motors: tuple[MotorCalibration, ...] = KATANA_450_MOTORS
+    initial_deg: dict[str, float] | None = None, motors: tuple[KatanaMotor, ...] = K450_MOTORS
 ) -> ServoBank:
     """A ``ServoBank`` with the six Katana motors; they start at the post-calibration (parking) pose."""
     bank = ServoBank()
     for m, (name, d) in zip(motors, katana_joint_dynamics(motors).items(), strict=True):
-        start = m.enc_to_deg(m.enc_after_calibration)
+        start = m.deg_of_enc(m.enc_after_calibration)
         if initial_deg and name in initial_deg:
             start = initial_deg[name]
         bank.add_joint(name, start, d["max_speed_deg_s"], d["max_accel_deg_s2"], d["lower_deg"], d["upper_deg"])
@@ -172,9 +176,26 @@ def _wrap_i16(v: int) -> int:
     return (v + 32768) % 65536 - 32768
 
 
+SPLINE_BUFFER_SEGMENTS = 16  # move-buffer depth per motor (the facts do not give it; KNI sends at most 0.4 s ahead)
+SPLINE_UNITS = (1.0, 64.0, 1024.0, 32768.0)  # p1..p4 scaling used by KNI / katana_driver (vendor source)
+
+
+@dataclass(frozen=True)
+class _Segment:
+    """One 'G' spline segment: counter target, duration [10 ms], p1..p4 of
+    ``pos(tau) = p1 + p2/64 tau + p3/1024 tau^2 + p4/32768 tau^3`` with tau in 10 ms units."""
+
+    target: int
+    duration: int
+    coeffs: tuple[int, ...]
+
+    def position(self, tau: float) -> float:
+        return sum(c / u * tau**k for k, (c, u) in enumerate(zip(self.coeffs, SPLINE_UNITS, strict=True)))
+
+
 @dataclass
 class _Motor:
-    cal: MotorCalibration
+    cal: KatanaMotor
     plant: JointPlant
     joint: str
     offset_enc: float = 0.0  # true encoder (calibrated frame) minus the counter value
@@ -184,18 +205,22 @@ class _Motor:
     target_enc: float = 0.0  # calibrated frame
     speed_pos: int = MAX_SPEED_ENC_PER_10MS
     speed_neg: int = MAX_SPEED_ENC_PER_10MS
-    accel: int = DEFAULT_ACCEL_ENC_PER_10MS2
+    accel: int = MAX_ACCEL_ENC_PER_10MS2
     params: dict[int, tuple[int, int, int]] = field(default_factory=dict)
+    loaded: list[_Segment] = field(default_factory=list)  # 'G' segments not yet started
+    running: list[_Segment] = field(default_factory=list)  # started segments, the first one in progress
+    spline_t0: float = 0.0
+    spline_exact: bool = False
+    spline_done: bool = False  # the last spline move finished without the exact flag (status 88)
 
     def true_enc(self) -> float:
-        return self.cal.deg_to_enc_float(self.plant.joint_position_deg(self.joint))
+        return self.cal.enc_of_deg(self.plant.joint_position_deg(self.joint))
 
     def counter(self) -> int:
         return _wrap_i16(round(self.true_enc() - self.offset_enc))
 
     def velocity_enc_per_10ms(self) -> int:
-        # d enc / d deg = -epc * rotDir / 360
-        v = -self.plant.joint_velocity_deg_s(self.joint) * self.cal.ticks_per_deg * self.cal.rot_dir * 0.01
+        v = self.cal.enc_per_10ms_of(self.plant.joint_velocity_deg_s(self.joint))
         return max(-32768, min(32767, round(v)))
 
     def moving(self) -> bool:
@@ -204,10 +229,35 @@ class _Motor:
     def command(self, target_true_enc: float) -> None:
         self.target_enc = target_true_enc
         speed = self.speed_pos if target_true_enc >= self.true_enc() else self.speed_neg
-        self.plant.set_joint_target_deg(self.joint, self.cal.enc_to_deg(target_true_enc), self.cal.speed_deg_s(speed))
+        self.plant.set_joint_target_deg(self.joint, self.cal.deg_of_enc(target_true_enc), self.cal.deg_s_of(speed))
 
     def brake(self) -> None:
         self.plant.stop_joint(self.joint)
+
+    def end_spline(self) -> None:
+        self.running.clear()
+        self.spline_done = False
+
+    def follow_spline(self, t: float) -> None:
+        """Drive the plant along the running segments (the firmware's 10 ms interpolation)."""
+        tau = (t - self.spline_t0) / KATANA_TICK_S
+        while self.running and tau >= self.running[0].duration:
+            seg = self.running.pop(0)
+            tau -= seg.duration
+            self.spline_t0 += seg.duration * KATANA_TICK_S
+            if not self.running:
+                self.target_enc = seg.target + self.offset_enc
+                speed = max(self.speed_pos, self.speed_neg)
+                self.plant.set_joint_target_deg(self.joint, self.cal.deg_of_enc(self.target_enc),
+                                                self.cal.deg_s_of(speed))
+                self.spline_done = not self.spline_exact
+                return
+        if self.running:
+            seg = self.running[0]
+            enc = seg.position(max(0.0, tau)) + self.offset_enc
+            self.target_enc = enc
+            self.plant.set_joint_target_deg(self.joint, self.cal.deg_of_enc(enc),
+                                            self.cal.deg_s_of(MAX_SPEED_ENC_PER_10MS))
 
 
 class KatanaFirmware:
@@ -242,7 +292,7 @@ class KatanaFirmware:
             if joint is None or joint not in names:
                 d = dyn[cal.name]
                 self._internal.add_joint(
-                    cal.name, cal.enc_to_deg(cal.enc_after_calibration), d["max_speed_deg_s"], d["max_accel_deg_s2"],
+                    cal.name, cal.deg_of_enc(cal.enc_after_calibration), d["max_speed_deg_s"], d["max_accel_deg_s2"],
                     d["lower_deg"], d["upper_deg"],
                 )
                 self._motors.append(_Motor(cal, self._internal, cal.name))
@@ -262,7 +312,7 @@ class KatanaFirmware:
         self._last_t = clock.now()
         self.counters: dict[str, int] = {
             "requests": 0, "replies": 0, "bad_frames": 0, "corrupted_bytes": 0, "dropped_replies": 0,
-            "refused": 0, "crashes": 0, "calibrations": 0, "late_replies": 0,
+            "refused": 0, "crashes": 0, "calibrations": 0, "late_replies": 0, "splines": 0,
         }
         self._master: int | None = None
         self._slave: int | None = None
@@ -320,7 +370,7 @@ class KatanaFirmware:
     def status_flags(self) -> tuple[int, ...]:
         with self._lock:
             self._update(self._clock.now())
-            return tuple(self._status(i) for i in range(codec.N_MOTORS))
+            return tuple(self._status(i) for i in range(kw.N_MOTORS))
 
     def inject_crash(self, motor: int | None = None) -> None:
         """Crash one motor (1..6) or, with ``None``, every motor that is on."""
@@ -351,15 +401,18 @@ class KatanaFirmware:
                 self._crash(None)
             self._was_colliding = colliding
         self._advance_calibration()
+        self._advance_splines(t)
 
     def _crash(self, motor: int | None) -> None:
-        targets = range(codec.N_MOTORS) if motor is None else [motor - 1]
+        targets = range(kw.N_MOTORS) if motor is None else [motor - 1]
         hit = False
         for i in targets:
             m = self._motors[i]
             if motor is None and not m.on and not self._cal_queue:
                 continue
             m.crashed, m.on = True, False
+            m.end_spline()
+            m.loaded.clear()
             m.brake()
             hit = True
         if hit:
@@ -376,7 +429,7 @@ class KatanaFirmware:
         for m in self._motors:
             m.crashed = False
             m.calibrated = False
-        self._cal_queue = list(CALIBRATION_ORDER)
+        self._cal_queue = list(K450_CALIBRATION_ORDER)
         self._begin_stop_search()
 
     def _begin_stop_search(self) -> None:
@@ -405,12 +458,18 @@ class KatanaFirmware:
     def _status(self, i: int) -> int:
         m = self._motors[i]
         if m.crashed:
-            return codec.STATUS_CRASHED
+            return kw.ST_CRASHED
         if i in self._cal_queue:
-            return codec.STATUS_CALIBRATING
+            return kw.ST_CALIBRATING
         if not m.on:
-            return codec.STATUS_OFF
-        return codec.STATUS_MOVING if m.moving() else codec.STATUS_HOLDING
+            return kw.ST_OFF
+        if m.running:
+            return kw.ST_MOVING
+        if len(m.loaded) >= SPLINE_BUFFER_SEGMENTS:
+            return kw.ST_SPLINE_BUFFER_FULL
+        if m.moving():
+            return kw.ST_MOVING
+        return kw.ST_SPLINE_DONE if m.spline_done else kw.ST_HOLDING
 
     # ------------------------------------------------------------ command handling
 
@@ -423,117 +482,226 @@ class KatanaFirmware:
     def _dispatch(self, p: bytes) -> bytes | None:
         c = p[0]
         if c == ord("B"):
-            return codec.FirmwareVersion(self.config.firmware_version, self.config.revision).encode()
+            return kw.reply(c, bytes((self.config.firmware_version, self.config.revision)))
         if c == ord("Y"):
-            return codec.Identification(self.config.identification).encode()
+            return kw.reply(c, self.config.identification.encode("ascii")[:83])
         if c == ord("Z"):
             return b"z"
+        if c == ord("X"):
+            return kw.command_table()
         if c == ord("C"):
-            return self._cmd_set_motor(p[1], p[2], int.from_bytes(p[3:5], "big", signed=True)).encode()
+            return self._cmd_set_motor(p[1], p[2], int.from_bytes(p[3:5], "big", signed=True))
         if c == ord("D"):
-            return self._cmd_read_motor(p[1]).encode()
+            return self._cmd_read_motor(p[1])
+        if c == ord("E"):
+            return self._cmd_sensors(p[1])
         if c == ord("V"):
-            ok = 1 <= p[1] <= codec.N_MOTORS
-            return codec.MotorVersion(ok, 1 if ok else 0, 0, 2 if ok else 0, 0, 0).encode()
+            ok = 1 <= p[1] <= kw.N_MOTORS
+            # byte 2 reserved; version, subversion, revision, controller type 0 (position), subtype
+            return kw.reply(c, bytes((1 if ok else 0, 0, 1 if ok else 0, 0, 2 if ok else 0, 0, 0)))
         if c == ord("N"):
-            if p[1] == codec.N_STATUS:
-                return codec.AllStatus(tuple(self._status(i) for i in range(codec.N_MOTORS))).encode()
-            if p[1] == codec.N_POSITIONS:
-                return codec.AllPositions(tuple(m.counter() for m in self._motors)).encode()
+            if p[1] == 1:
+                return kw.reply(c, bytes(self._status(i) for i in range(kw.N_MOTORS)))
+            if p[1] == 3:
+                return kw.reply(c, b"".join(kw.i16(m.counter()) for m in self._motors))
             return None
         if c == ord("S"):
-            return self._cmd_param(p[1], p[2], p[3], p[4], p[5]).encode()
+            return self._cmd_param(p[1], p[2], p[3], p[4], p[5])
         if c == ord("A"):
             self._crash_limits = p[2] != 0
-            return codec.SimpleAck(c, True).encode()
-        self.counters["refused"] += 1
-        return codec.SimpleAck(c, False).encode()
+            return kw.ok_reply(c, True)
+        if c == ord("G"):
+            return self._cmd_load_spline(p[1], kw.u16_words(p[2:14]))
+        if c == ord("G") + 128:
+            return self._cmd_start_spline(p[1], p[2])
+        self.counters["refused"] += 1  # 'H', 'I', 'M', 'T': no polynomial engine, Modbus or digital I/O here
+        return kw.ok_reply(c, False)
 
-    def _refuse(self, sid: int) -> codec.CommandAck:
+    def _refuse(self, sid: int) -> bytes:
         self.counters["refused"] += 1
-        return codec.CommandAck(False, sid)
+        return kw.ok_reply(ord("C"), False, sid)
 
-    def _cmd_set_motor(self, sid: int, flag: int, pos: int) -> codec.CommandAck:
+    def _ack(self, sid: int) -> bytes:
+        return kw.ok_reply(ord("C"), True, sid)
+
+    def _cmd_set_motor(self, sid: int, flag: int, pos: int) -> bytes:
         if sid == 0:
-            if flag == codec.FLAG_CALIBRATE and pos == codec.CALIBRATION_TARGET:
+            if flag == kw.CALIBRATE and pos == kw.SELF_CALIBRATION_TARGET:
                 self._start_calibration()
-                return codec.CommandAck(True, sid)
-            if flag == codec.FLAG_CLEAR_BUFFER:
-                return codec.CommandAck(True, sid)
-            if flag == codec.FLAG_OFF:
+                return self._ack(sid)
+            if flag == kw.CLEAR_MOVE_BUFFER:
                 for m in self._motors:
-                    m.on = False
-                    m.brake()
-                return codec.CommandAck(True, sid)
-            if flag == codec.FLAG_FREEZE:
+                    m.loaded.clear()
+                return self._ack(sid)
+            if flag == kw.OFF:
+                for m in self._motors:
+                    self._switch_off(m)
+                return self._ack(sid)
+            if flag == kw.FREEZE:
                 for m in self._motors:
                     self._freeze(m, m.true_enc())
-                return codec.CommandAck(True, sid)
+                return self._ack(sid)
             return self._refuse(sid)
-        if not 1 <= sid <= codec.N_MOTORS:
-            return self._refuse(sid)  # includes sid+128 (set actual encoder value, K300 calibration)
+        if kw.SET_ACTUAL_POSITION < sid <= kw.SET_ACTUAL_POSITION + kw.N_MOTORS:
+            # APS: the counter is set to ``pos`` where the motor stands (K300 host-side calibration)
+            i = sid - kw.SET_ACTUAL_POSITION - 1
+            if i in self._cal_queue:
+                return self._refuse(sid)
+            m = self._motors[i]
+            m.offset_enc = m.true_enc() - pos
+            m.calibrated = True
+            return self._ack(sid)
+        if not 1 <= sid <= kw.N_MOTORS:
+            return self._refuse(sid)
         i = sid - 1
         m = self._motors[i]
         true_target = pos + m.offset_enc
-        if flag == codec.FLAG_ON:
+        if flag == kw.ON:
             if not m.calibrated or m.crashed or i in self._cal_queue:
                 return self._refuse(sid)
             if not m.cal.enc_min <= pos <= m.cal.enc_max:
                 return self._refuse(sid)
             m.on = True
+            m.end_spline()
             m.command(true_target)
-            return codec.CommandAck(True, sid)
-        if flag == codec.FLAG_FREEZE:
+            return self._ack(sid)
+        if flag == kw.FREEZE:
             if i in self._cal_queue:
                 return self._refuse(sid)
             self._freeze(m, true_target)
-            return codec.CommandAck(True, sid)
-        if flag == codec.FLAG_OFF:
-            m.on = False
-            m.brake()
-            return codec.CommandAck(True, sid)
-        if flag == codec.FLAG_CLEAR_BUFFER:
-            return codec.CommandAck(True, sid)
+            return self._ack(sid)
+        if flag == kw.OFF:
+            self._switch_off(m)
+            return self._ack(sid)
+        if flag == kw.CLEAR_MOVE_BUFFER:
+            m.loaded.clear()
+            return self._ack(sid)
         return self._refuse(sid)
+
+    def _switch_off(self, m: _Motor) -> None:
+        # switching a crashed motor off leaves collision mode: it reports 0 (off), not 40
+        was_crashed = m.crashed
+        m.crashed = m.on = False
+        m.end_spline()
+        m.brake()
+        if was_crashed:
+            self._crash_consumed()
 
     def _freeze(self, m: _Motor, true_target: float) -> None:
         if m.crashed:
             m.crashed = False
-            if self._clear_collided is not None and not any(x.crashed for x in self._motors):
-                # a sticky collision flag of the world is consumed by the crash it caused
-                self._clear_collided()
-                self._was_colliding = False
+            self._crash_consumed()
         m.on = True
+        m.end_spline()
         m.command(true_target)
 
-    def _cmd_read_motor(self, sid: int) -> codec.MotorState:
-        if not 1 <= sid <= codec.N_MOTORS:
-            return codec.MotorState(False, 0, 0, 0, 0)
+    def _crash_consumed(self) -> None:
+        if self._clear_collided is not None and not any(x.crashed for x in self._motors):
+            # a sticky collision flag of the world is consumed by the crash it caused
+            self._clear_collided()
+            self._was_colliding = False
+
+    def _cmd_read_motor(self, sid: int) -> bytes:
+        if not 1 <= sid <= kw.N_MOTORS:
+            return kw.ok_reply(ord("D"), False)
         m = self._motors[sid - 1]
         v = m.velocity_enc_per_10ms()
         pwm = max(-127, min(127, round(127 * v / MAX_SPEED_ENC_PER_10MS)))
-        return codec.MotorState(True, self._status(sid - 1), m.counter(), v, pwm)
+        body = bytes((1, self._status(sid - 1))) + kw.i16(m.counter()) + kw.i16(v) + bytes((pwm & 0xFF,))
+        return kw.reply(ord("D"), body)
 
-    def _cmd_param(self, sid: int, sub: int, b1: int, b2: int, b3: int) -> codec.ParamReply:
-        if not 1 <= sid <= codec.N_MOTORS or sub >= 240:
+    def _cmd_sensors(self, controller: int) -> bytes:
+        if controller != kw.SENSOR_CONTROLLER_ID:
             self.counters["refused"] += 1
-            return codec.ParamReply(False, sub, 0, 0, 0)
+            return kw.ok_reply(ord("E"), False)
+        return kw.ok_reply(ord("E"), True, *self._gripper_sensors())
+
+    def _gripper_sensors(self) -> tuple[int, ...]:
+        """16 sensor bytes of the gripper board: 4 force readings (rising with the gripper's effort) and
+        8 infrared proximity readings (rising as the fingers close), with a little ADC noise."""
+        g = self._motors[-1]
+        lo, hi = g.cal.range_deg
+        closed = 1.0 - (g.plant.joint_position_deg(g.joint) - lo) / max(hi - lo, 1e-9)
+        effort = min(1.0, abs(g.velocity_enc_per_10ms()) / MAX_SPEED_ENC_PER_10MS)
+        force = [round(40 + 150 * effort) for _ in range(4)]
+        ir = [round(20 + 200 * max(0.0, min(1.0, closed))) for _ in range(8)]
+        raw = force + ir + [0, 0, 0, 0]
+        return tuple(max(0, min(255, v + self._rng.randint(-2, 2))) if k < 12 else v for k, v in enumerate(raw))
+
+    def _cmd_load_spline(self, sid: int, words: tuple[int, ...]) -> bytes:
+        """'G': append one segment (target, duration in 10 ms, p1..p4) to a motor's move buffer."""
+        code = ord("G")
+        if not 1 <= sid <= kw.N_MOTORS:
+            return self._refuse_code(code)
+        i = sid - 1
+        m = self._motors[i]
+        target, duration, *coeffs = words
+        if not m.calibrated or m.crashed or i in self._cal_queue or duration <= 0:
+            return self._refuse_code(code)
+        if len(m.loaded) >= SPLINE_BUFFER_SEGMENTS:
+            return self._refuse_code(code)
+        if not m.cal.enc_min <= target <= m.cal.enc_max:
+            return self._refuse_code(code)
+        m.loaded.append(_Segment(target, duration, tuple(coeffs)))
+        return kw.ok_reply(code, True)
+
+    def _cmd_start_spline(self, moreflag: int, exactflag: int) -> bytes:
+        """0xC7: start the loaded segments on all motors at once (moreflag 2 = keep loading)."""
+        code = ord("G") + 128
+        if moreflag not in (0, 1, 2):
+            return self._refuse_code(code)
+        if moreflag == 2:
+            return kw.ok_reply(code, True)
+        t = self._clock.now()
+        with_gripper = not exactflag & 2
+        started = False
+        for k, m in enumerate(self._motors):
+            if not m.loaded or (k == kw.N_MOTORS - 1 and not with_gripper):
+                continue
+            if m.crashed:
+                m.loaded.clear()
+                continue
+            if not m.running:
+                m.spline_t0 = t
+            m.running.extend(m.loaded)
+            m.loaded.clear()
+            m.on, m.spline_done, m.spline_exact = True, False, bool(exactflag & 1)
+            started = True
+        if started:
+            self.counters["splines"] += 1
+            self._advance_splines(t)
+        return kw.ok_reply(code, started)
+
+    def _advance_splines(self, t: float) -> None:
+        for m in self._motors:
+            if m.running:
+                m.follow_spline(t)
+
+    def _refuse_code(self, code: int) -> bytes:
+        self.counters["refused"] += 1
+        return kw.ok_reply(code, False)
+
+    def _cmd_param(self, sid: int, sub: int, b1: int, b2: int, b3: int) -> bytes:
+        code = ord("S")
+        if not 1 <= sid <= kw.N_MOTORS or sub >= 240:
+            self.counters["refused"] += 1
+            return kw.ok_reply(code, False, sub)
         m = self._motors[sid - 1]
-        if sub == codec.S_SPEED_LIMITS:
+        if sub == kw.SPEED_LIMITS:
             if not (1 <= b1 <= MAX_SPEED_ENC_PER_10MS and 1 <= b2 <= MAX_SPEED_ENC_PER_10MS):
                 self.counters["refused"] += 1
-                return codec.ParamReply(False, sub, 0, 0, 0)
+                return kw.ok_reply(code, False, sub)
             m.speed_pos, m.speed_neg = b1, b2
-        elif sub == codec.S_ACCEL_LIMIT:
-            if not 1 <= b1 <= DEFAULT_ACCEL_ENC_PER_10MS2:
+        elif sub == kw.ACCEL_LIMIT:
+            if not 1 <= b1 <= MAX_ACCEL_ENC_PER_10MS2:
                 self.counters["refused"] += 1
-                return codec.ParamReply(False, sub, 0, 0, 0)
+                return kw.ok_reply(code, False, sub)
             m.accel = b1
             setter = getattr(m.plant, "set_joint_max_accel_deg_s2", None)
             if setter is not None:
-                setter(m.joint, m.cal.accel_deg_s2(b1))
+                setter(m.joint, m.cal.deg_s2_of(b1))
         m.params[sub] = (b1, b2, b3)
-        return codec.ParamReply(True, sub, b1, b2, b3)
+        return kw.ok_reply(code, True, sub, b1, b2, b3)
 
     # ------------------------------------------------------------ the wire
 
@@ -584,7 +752,7 @@ class KatanaFirmware:
     def _take_frame(self, buf: bytearray) -> bytes | None:
         """Remove and return the next valid request frame from ``buf``; ``None`` = need more bytes."""
         while buf:
-            if buf[0] != codec.START_BYTE:
+            if buf[0] != kw.START:
                 del buf[0]
                 continue
             if len(buf) < 3:
@@ -604,7 +772,7 @@ class KatanaFirmware:
                 continue
             frame = bytes(buf[: n + 5])
             try:
-                address, _ = codec.decode_request(frame)
+                address, _ = kw.parse_request(frame)
             except ProtocolError:
                 self.counters["bad_frames"] += 1
                 del buf[0]
@@ -618,31 +786,31 @@ class KatanaFirmware:
     @staticmethod
     def _later_frame(buf: bytearray) -> int | None:
         """Offset of a complete valid request after position 0, if the buffer holds one."""
-        k = buf.find(codec.START_BYTE, 1)
+        k = buf.find(kw.START, 1)
         while k != -1:
             if k + 3 <= len(buf):
                 n = buf[k + 2]
                 if 0 < n <= 75 and k + n + 5 <= len(buf):
                     try:
-                        codec.decode_request(bytes(buf[k : k + n + 5]))
+                        kw.parse_request(bytes(buf[k : k + n + 5]))
                         return k
                     except ProtocolError:
                         pass
-            k = buf.find(codec.START_BYTE, k + 1)
+            k = buf.find(kw.START, k + 1)
         return None
 
     def _answer(self, frame: bytes, first_byte_t: float) -> None:
         self.counters["requests"] += 1
         if self.config.pace:
             _sleep_until(first_byte_t + len(frame) * self._byte_time_s)
-        _, payload = codec.decode_request(frame)
+        _, payload = kw.parse_request(frame)
         reply = self.handle(payload)
         if reply is None:
             return
         if self.faults.drop_reply_rate > 0 and self._rng.random() < self.faults.drop_reply_rate:
             self.counters["dropped_replies"] += 1
             return
-        wire = self._corrupt(codec.encode_reply(reply))
+        wire = self._corrupt(kw.reply_frame(reply))
         if self.faults.late_reply_rate > 0 and self._rng.random() < self.faults.late_reply_rate:
             self.counters["late_replies"] += 1
             _sleep_until(time.monotonic() + self.faults.late_reply_s)

@@ -103,6 +103,10 @@ ADDR_GOAL_POSITION = 116
 ADDR_MOVING = 122
 ADDR_PRESENT_VELOCITY = 128
 ADDR_PRESENT_POSITION = 132
+ADDR_PRESENT_CURRENT = 126
+ADDR_PRESENT_INPUT_VOLTAGE = 144
+ADDR_PRESENT_TEMPERATURE = 146
+HEALTH_BLOCK = (ADDR_PRESENT_CURRENT, ADDR_PRESENT_TEMPERATURE + 1 - ADDR_PRESENT_CURRENT)  # 126..146 in one read
 
 OPERATING_MODES = frozenset({0, 1, 3, 4, 5, 16})
 POSITION_MODE = 3
@@ -115,6 +119,8 @@ CENTRE_PULSE = 2048
 RPM_PER_VELOCITY_UNIT = 0.229
 DEG_S_PER_VELOCITY_UNIT = RPM_PER_VELOCITY_UNIT * 6.0  # 1.374 deg/s
 RETURN_DELAY_UNIT_S = 2e-6
+CURRENT_UNIT_A = 2.69e-3
+VOLTAGE_UNIT_V = 0.1
 
 # Hardware Error Status bits
 HW_INPUT_VOLTAGE = 0x01
@@ -122,6 +128,15 @@ HW_OVERHEATING = 0x04
 HW_ENCODER = 0x08
 HW_ELECTRICAL_SHOCK = 0x10
 HW_OVERLOAD = 0x20
+HW_ERROR_NAMES = {HW_INPUT_VOLTAGE: "input voltage", HW_OVERHEATING: "overheating", HW_ENCODER: "motor encoder",
+                  HW_ELECTRICAL_SHOCK: "electrical shock", HW_OVERLOAD: "overload"}
+
+
+def describe_hardware_error(bits: int) -> str:
+    if bits < 0:
+        return "alert (code not read yet)"
+    names = [n for b, n in HW_ERROR_NAMES.items() if bits & b]
+    return ", ".join(names) or "none"
 
 
 def field_at(addr: int) -> Field | None:

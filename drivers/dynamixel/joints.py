@@ -86,6 +86,16 @@ _JOINT_FIELD_TYPES = {"id": int, "min_deg": float, "max_deg": float, "max_speed_
 _JOINT_REQUIRED = ("id", "min_deg", "max_deg", "max_speed_deg_s")
 
 
+@dataclass(frozen=True)
+class ServoHealth:
+    """What a servo reports about itself: motor current, supply voltage, winding temperature, error bits."""
+
+    current_a: float
+    input_voltage_v: float
+    temperature_c: float
+    hardware_error: int  # Hardware Error Status bits (0 = none)
+
+
 @dataclass
 class DynamixelConfig:
     """A Dynamixel chain: port, baud rate, joints (name -> spec; insertion order = joint order)."""
@@ -103,6 +113,7 @@ class DynamixelConfig:
     verify_commands: bool = True
     set_position_limits: bool = True  # write the joint limits into Min/Max Position Limit (EEPROM)
     torque_off_on_close: bool = False  # a head without torque falls: keep holding by default
+    boot_pings: int = 40  # after a REBOOT, pings (each waits one SDK packet timeout) until the servo answers
     name: str = "dynamixel"
 
     @property
@@ -555,6 +566,7 @@ class DynamixelJoints(MotionInterlock, Device):
                                   f"{self._ph.getTxRxResult(result)}")
             self.stats["reboots"] += 1
             self._mode[name] = ControlMode.IDLE
+            self._wait_booted(s.id, name)
         self._hw_error.clear()
         still = [n for n, s in self._specs.items()
                  if self._read(s.id, ct.ADDR_HARDWARE_ERROR_STATUS, 1, "read hardware error status")]
@@ -567,6 +579,41 @@ class DynamixelJoints(MotionInterlock, Device):
         stale = [n for n in self._specs if not self._age_ok(n, self.clock.now())]
         if stale:
             raise DeviceFault(f"{self.name}: still no position data from joint(s) {', '.join(stale)}")
+
+    def _wait_booted(self, dxl_id: int, name: str) -> None:
+        """A rebooted servo is deaf while it boots (hundreds of ms): ping until it answers."""
+        for _ in range(self.config.boot_pings):
+            with self._io:
+                _, result, _ = self._ph.ping(self._require_port(), dxl_id)
+            if result == COMM_SUCCESS:
+                return
+        raise DeviceFault(f"{self.name}: servo {dxl_id} ({name}) did not answer after its reboot")
+
+    def read_health(self, names: Iterable[str] | None = None) -> dict[str, ServoHealth]:
+        """Present Current, Input Voltage and Temperature (one sync read of 126..146) and the Hardware
+        Error Status of each named joint's servo. A servo reporting an error puts the device in FAULT."""
+        wanted = self._check_names(names)
+        ids = [self._specs[n].id for n in wanted]
+        addr, length = ct.HEALTH_BLOCK
+        block = self._sync_read(addr, length, ids)
+        errors = self._sync_read(ct.ADDR_HARDWARE_ERROR_STATUS, 1, ids)
+        out: dict[str, ServoHealth] = {}
+        for n in wanted:
+            i = self._specs[n].id
+            data = block.data.get(i)
+            if data is None:
+                continue
+            current = struct.unpack_from("<h", data, 0)[0]
+            volts = struct.unpack_from("<H", data, ct.ADDR_PRESENT_INPUT_VOLTAGE - addr)[0]
+            hw = errors.data[i][0] if i in errors.data else self._hw_error.get(n, 0)
+            out[n] = ServoHealth(current * ct.CURRENT_UNIT_A, volts * ct.VOLTAGE_UNIT_V,
+                                 float(data[ct.ADDR_PRESENT_TEMPERATURE - addr]), hw)
+            if hw:
+                if self._hw_error.get(n, 0) <= 0:
+                    self.stats["hardware_alerts"] += n not in self._hw_error
+                    self._hw_error[n] = hw
+                    self.fault(f"hardware error on servo {i} ({n}): {ct.describe_hardware_error(hw)}")
+        return out
 
     # ------------------------------------------------------------ readings
 
@@ -706,6 +753,14 @@ class DynamixelJoints(MotionInterlock, Device):
         return t
 
     def _check_can_move(self, names: Iterable[str]) -> None:
+        names = list(names)
+        broken = [n for n in names if n in self._hw_error]
+        if broken:
+            self.stats["hardware_error_refusals"] += 1
+            what = ", ".join(f"{n} (servo {self._specs[n].id}: {ct.describe_hardware_error(self._hw_error[n])})"
+                             for n in broken)
+            raise DeviceFault(f"{self.name}: refusing to move joint(s) in hardware-error state: {what}; "
+                              f"recover() reboots them")
         self.require_active()
         if self._inhibit is not None:
             self.stats["inhibited_refusals"] += 1

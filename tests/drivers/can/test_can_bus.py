@@ -144,7 +144,7 @@ def test_connect_enables_broadcasts_and_limits(rig):
         ax = rig.emu._boards[spec.address].axes[spec.axis]
         lo, hi = sorted((spec.scale.deg_to_ticks(spec.min_deg), spec.scale.deg_to_ticks(spec.max_deg)))
         assert (ax.min_ticks, ax.max_ticks) == (lo, hi), name
-        assert ax.mode is ControlMode.IDLE
+        assert ax.mode == ControlMode.IDLE
     rig.bus.activate()
     assert all(rig.bus.control_mode(n) is ControlMode.POSITION for n in TEST_JOINTS)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import struct
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,7 @@ from dxl_rig import head_bank  # noqa: E402
 from drivers.base import ManualClock  # noqa: E402
 from drivers.dynamixel import control_table as ct  # noqa: E402
 from drivers.dynamixel import protocol as p2  # noqa: E402
+from sim_devices import dxl_wire as dw  # noqa: E402
 from sim_devices.dxl_servos import DxlFaults, DxlServoChain, DxlServoSpec  # noqa: E402
 
 NAMES = ("neck_pitch", "neck_roll", "neck_yaw")
@@ -26,10 +28,22 @@ def _chain():
     return chain, clock, bank
 
 
+def _process(chain, dxl_id, inst, params=b""):
+    """The chain's answers as the driver's protocol module reads them back from the wire."""
+    return [(s, p2.decode_status(st.wire())) for s, st in chain.process(dw.Instruction(dxl_id, inst, params))]
+
+
 def _one(chain, dxl_id, inst, params=b""):
-    out = chain.process(p2.InstructionPacket(dxl_id, inst, params))
+    out = _process(chain, dxl_id, inst, params)
     assert len(out) <= 1
     return out[0][1] if out else None
+
+
+def _wait_booted(chain, dxl_id, limit_s: float = 3.0) -> None:
+    deadline = time.monotonic() + limit_s
+    while _one(chain, dxl_id, p2.INST_PING) is None:
+        assert time.monotonic() < deadline, f"servo {dxl_id} did not come back from its reboot"
+        time.sleep(0.02)
 
 
 def _write(chain, dxl_id, addr, data: bytes):
@@ -45,7 +59,7 @@ def test_ping_and_control_table_defaults() -> None:
     st = _one(chain, 2, p2.INST_PING)
     assert st == p2.StatusPacket(2, 0, struct.pack("<HB", ct.XM430_W350_MODEL, 46))
     assert _one(chain, 9, p2.INST_PING) is None  # no such servo
-    broadcast = chain.process(p2.InstructionPacket(p2.BROADCAST_ID, p2.INST_PING))
+    broadcast = _process(chain, p2.BROADCAST_ID, p2.INST_PING)
     assert [s.id for _, s in broadcast] == [1, 2, 3]
     assert _read(chain, 1, ct.ADDR_RETURN_DELAY_TIME, 1).params == bytes((250,))
     assert _read(chain, 1, ct.ADDR_OPERATING_MODE, 1).params == bytes((3,))
@@ -72,7 +86,7 @@ def test_status_error_numbers() -> None:
     assert _write(chain, 1, ct.ADDR_OPERATING_MODE, b"\x02").error == p2.ERR_DATA_RANGE
     assert _write(chain, 1, ct.ADDR_GOAL_POSITION, struct.pack("<i", 3500)).error == p2.ERR_DATA_LIMIT
     assert _one(chain, 1, 0x77).error == p2.ERR_INSTRUCTION
-    assert _read(chain, 1, 250, 10).error == p2.ERR_ACCESS
+    assert _read(chain, 1, 660, 10).error == p2.ERR_ACCESS
 
 
 def test_torque_on_holds_and_goal_moves_at_the_profile_velocity() -> None:
@@ -97,18 +111,18 @@ def test_torque_on_holds_and_goal_moves_at_the_profile_velocity() -> None:
 
 def test_sync_read_answers_in_the_listed_order_and_sync_write_applies() -> None:
     chain, clock, bank = _chain()
-    out = chain.process(p2.InstructionPacket(p2.BROADCAST_ID, p2.INST_SYNC_WRITE,
+    out = _process(chain, *(p2.BROADCAST_ID, p2.INST_SYNC_WRITE,
                                              struct.pack("<HH", ct.ADDR_TORQUE_ENABLE, 1) + bytes((1, 1, 3, 1, 2, 1))))
     assert out == []
     assert all(chain.read_table(i, ct.ADDR_TORQUE_ENABLE, 1) == 1 for i in (1, 2, 3))
-    out = chain.process(p2.InstructionPacket(p2.BROADCAST_ID, p2.INST_SYNC_READ,
+    out = _process(chain, *(p2.BROADCAST_ID, p2.INST_SYNC_READ,
                                              struct.pack("<HH", ct.ADDR_PRESENT_POSITION, 4) + bytes((3, 9, 1))))
     assert [s.id for _, s in out] == [3, 1]  # listed order; the missing id 9 does not answer
     bulk = struct.pack("<BHH", 2, ct.ADDR_PRESENT_POSITION, 4) + struct.pack("<BHH", 1, ct.ADDR_MOVING, 1)
-    out = chain.process(p2.InstructionPacket(p2.BROADCAST_ID, p2.INST_BULK_READ, bulk))
+    out = _process(chain, p2.BROADCAST_ID, p2.INST_BULK_READ, bulk)
     assert [(s.id, len(s.params)) for _, s in out] == [(2, 4), (1, 1)]
     # a broadcast write or read gets no status
-    assert chain.process(p2.InstructionPacket(p2.BROADCAST_ID, p2.INST_WRITE, struct.pack("<HB", 65, 1))) == []
+    assert _process(chain, p2.BROADCAST_ID, p2.INST_WRITE, struct.pack("<HB", 65, 1)) == []
     assert chain.read_table(2, 65, 1) == 1
 
 
@@ -136,6 +150,8 @@ def test_hardware_error_sets_the_alert_bit_until_reboot() -> None:
     assert chain.read_table(3, ct.ADDR_TORQUE_ENABLE, 1) == 0  # shut down
     assert _write(chain, 3, ct.ADDR_TORQUE_ENABLE, b"\x01").error == p2.ERRBIT_ALERT | p2.ERR_RESULT_FAIL
     assert _one(chain, 3, p2.INST_REBOOT).error == p2.ERRBIT_ALERT  # the answer still carries the alert
+    assert _one(chain, 3, p2.INST_PING) is None  # booting: a real servo is deaf for hundreds of ms
+    _wait_booted(chain, 3)
     assert _read(chain, 3, ct.ADDR_HARDWARE_ERROR_STATUS, 1) == p2.StatusPacket(3, 0, b"\x00")
 
 

@@ -153,13 +153,12 @@ def test_scheduled_single_motor_crash() -> None:
     assert _status(fw) == (8, 8, 40, 8, 8, 8)
 
 
-def test_unsupported_commands_answer_not_ok_with_the_right_size() -> None:
+def test_unsupported_or_invalid_commands_answer_not_ok_with_the_right_size() -> None:
     fw, _, _ = _fw(calibrated=True)
-    for payload in (b"G" + bytes(13), bytes((ord("G") + 128, 0, 0)), b"E\x0f", b"T" + bytes(4)):
+    for payload in (b"H" + bytes(74), b"I\x00", b"M" + bytes(4), b"T" + bytes(4), b"E\x03", b"G" + bytes(13)):
         reply = fw.handle(payload)
         assert len(reply) == codec.COMMANDS[payload[0]].read_size
         assert reply[0] == codec.reply_letter(payload[0]) and reply[1] == 0
-    assert not _ack(fw, codec.req_set_motor(129, codec.FLAG_FREEZE, 0))  # set actual position (K300 only)
     assert fw.handle(codec.req_all(2)) is None  # unknown 'N' subcommand: no reply
 
 
