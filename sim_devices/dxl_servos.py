@@ -669,8 +669,10 @@ class DxlServoChain:
             if s is None or s.status_return_level < 1:
                 continue
             err, data = s.read(addr, length)
-            parts.append((s, s.error_byte(err), data if not err else bytes(length)))
-        if not parts:
+            if err:
+                continue  # a servo that cannot supply the block leaves its slot out
+            parts.append((s, s.error_byte(err), data))
+        if not parts or 10 + len(parts) * (length + 4) > dw.LONGEST_PACKET:
             return []
         return [(parts[0][0], dw.Status(dw.BROADCAST, parts[0][1], b"",
                                         dw.fast_status_packet([(s.id, e, d) for s, e, d in parts])))]

@@ -32,6 +32,9 @@ to the host as ``tiiiLdd..`` / ``Tiiiiiiiil..`` / ``riiiL`` lines while the chan
 frames on the bus are not forwarded (the protocol has none); a bus-off sets the bus-error and
 error-passive status flags, and frames the host does not read in time are dropped with the
 data-overrun flag, as a real adapter's buffer overflows.
+
+Line noise (``noise_rate``, seeded, or :meth:`SlcanAdapter.inject_noise`): a damaged line before a
+frame, either with a non-ASCII byte or cut short, as USB-serial links deliver now and then.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from __future__ import annotations
 import errno
 import logging
 import os
+import random
 import select
 import threading
 import tty
@@ -78,6 +82,7 @@ FLAG_ARBITRATION_LOST = 0x40
 FLAG_BUS_ERROR = 0x80
 
 CAN_ERR_BUSOFF = 0x040
+NOISE_KINDS = ("non_ascii", "truncated")
 
 _HEX = frozenset(b"0123456789abcdefABCDEF")
 
@@ -194,7 +199,14 @@ class SlcanAdapter:
         clock: Clock | None = None,
         version: str = "1013",
         serial_number: str = "SIM0",
+        noise_rate: float = 0.0,
+        seed: int = 0,
     ) -> None:
+        if not 0.0 <= noise_rate <= 1.0:
+            raise ValueError(f"SlcanAdapter noise_rate must be within [0, 1], got {noise_rate}")
+        self.noise_rate = float(noise_rate)
+        self._rng = random.Random(seed)
+        self._noise_queue: list[str] = []
         if bus is None and channel is None:
             raise ValueError("SlcanAdapter needs a virtual channel name or a python-can bus")
         self._own_bus = bus is None
@@ -317,10 +329,27 @@ class SlcanAdapter:
                 self.status_flags |= FLAG_DATA_OVERRUN
                 self.counts["overruns"] += 1
                 continue
+            self._maybe_noise()
             ts = int((self.clock.now() - self._t0) * 1000) if self.timestamps else None
             frame = SlcanFrame(msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame, msg.dlc)
             self._tx.extend(format_frame(frame, ts))
             self.counts["frames_to_host"] += 1
+
+    # ------------------------------------------------------------------ line noise
+    def inject_noise(self, kind: str = "non_ascii") -> None:
+        """Send the host one damaged line before the next frame: ``non_ascii`` (a byte >= 0x80, as a
+        USB-serial glitch or a baud mismatch produces) or ``truncated`` (a frame line cut short)."""
+        if kind not in NOISE_KINDS:
+            raise ValueError(f"noise kind must be one of {', '.join(NOISE_KINDS)}, got {kind!r}")
+        self._noise_queue.append(kind)
+
+    def _maybe_noise(self) -> None:
+        if self.noise_rate and self._rng.random() < self.noise_rate:
+            self._noise_queue.append(NOISE_KINDS[self._rng.randrange(len(NOISE_KINDS))])
+        while self._noise_queue:
+            kind = self._noise_queue.pop(0)
+            self._tx.extend(b"t1\xa53\r" if kind == "non_ascii" else b"t12\r")
+            self.counts[f"noise_{kind}"] += 1
 
     # ------------------------------------------------------------------ commands
     def handle_line(self, line: bytes) -> bytes:

@@ -61,7 +61,15 @@ from drivers.base import (
     StaleReadingError,
 )
 from drivers.can_joints import codec
-from drivers.can_joints.codec import Command, ControlMode, PollingReply, PollingRequest, PositionBroadcast
+from drivers.can_joints.codec import (
+    Command,
+    ControlMode,
+    PeriodicMessage,
+    PeriodicType,
+    PollingReply,
+    PollingRequest,
+    PositionBroadcast,
+)
 from drivers.can_joints.units import DEFAULT_TICKS_PER_DEG, JointScale
 from drivers.can_transport import CanFrame, nothing_waiting  # noqa: F401 (part of this module's interface)
 
@@ -75,9 +83,23 @@ MAX_TIMESTAMP_AGE_S = 5.0  # an older interface timestamp is taken as a clock mi
 DIRECT_MIN_PERIOD_S = 0.01  # the shortest interval a position-direct step is judged over
 DIRECT_SPEED_TOLERANCE = 1.05
 
+FLUSHES_BEFORE_REOPEN = 3  # consecutive undecodable frames cured by a flush before the bus is reopened
+# what an interface raises for a line it cannot decode (python-can's slcan: index, hex and UTF-8 errors)
+RECEIVE_ERRORS = (can.CanError, ValueError, IndexError)
+
 # SocketCAN error classes (the arbitration id of an error frame)
 CAN_ERR_BUSOFF = 0x040
 CAN_ERR_RESTARTED = 0x100
+
+
+@dataclass(frozen=True)
+class BoardHealth:
+    """What the driver knows of one board address from its broadcasts."""
+
+    address: int
+    status_age_s: float | None  # None: no STATUS received since connect
+    silent: bool
+    faults: Mapping[str, int]  # joint -> STATUS fault bits (-1: hwFault mode without bits)
 
 
 class ConfigError(ValueError):
@@ -120,7 +142,9 @@ class CanJointsConfig:
     host_address: int = codec.HOST_ADDRESS
     stale_after_s: float = 0.05
     limit_policy: str = "refuse"
-    broadcast_mask: int = codec.BCAST_POSITION
+    # positions and STATUS, as the standard iCub configs (broadcast_pos, broadcast_fault)
+    broadcast_mask: int = codec.BCAST_POSITION | codec.bcast_bit(codec.PeriodicType.STATUS)
+    status_timeout_s: float = 6.0  # BCAST_STATUS_TIMEOUT: a board's STATUS older than this is reported
     reply_timeout_s: float = 0.02
     retries: int = 5
     poll_step_s: float = 0.001
@@ -173,7 +197,7 @@ def _validate(cfg: CanJointsConfig, where: str = _DEFAULT_WHERE) -> None:
         raise _err(where, "bus_kwargs", "must be a table of python-can keyword arguments")
     if not _is_int(cfg.host_address) or not 0 <= cfg.host_address <= codec.MAX_ADDRESS:
         raise _err(where, "host_address", f"must be 0..15, got {cfg.host_address!r}")
-    for fld in ("stale_after_s", "reply_timeout_s", "poll_step_s", "connect_timeout_s"):
+    for fld in ("stale_after_s", "reply_timeout_s", "poll_step_s", "connect_timeout_s", "status_timeout_s"):
         v = getattr(cfg, fld)
         if not _is_num(v) or v <= 0:
             raise _err(where, fld, f"must be a positive number of seconds, got {v!r}")
@@ -244,6 +268,7 @@ _TOP_FIELDS = {
     "verify_commands": bool,
     "send_limits_on_connect": bool,
     "stop_repeats": int,
+    "status_timeout_s": float,
 }
 _JOINT_FIELD_TYPES = {
     "address": int,
@@ -391,8 +416,9 @@ class _NotifierListener(can.Listener):
             now -= age
         self._owner._handle(msg, now)
 
-    def on_error(self, exc: Exception) -> None:
-        self._owner._on_receive_error(exc)
+    def on_error(self, exc: Exception) -> bool:
+        # True: handled (the adapter's buffer flushed), python-can's Notifier keeps receiving
+        return self._owner._on_receive_error(exc)
 
     def stop(self) -> None:
         pass
@@ -433,12 +459,17 @@ class JointBus(MotionInterlock, Device):
         self._bus: can.BusABC | None = None
         self._notifier: can.Notifier | None = None
         self._tick_registered = False
-        self._receive_errors_at_open = 0  # stats["receive_errors"] when the python-can bus was opened
         self._reopen_pending = False  # a reopen in recover() failed: the next recover() tries again
+        self._needs_reopen = False  # receive errors that a flush did not cure
+        self._errors_in_row = 0
         self._listeners: list[Listener] = []
         self._inhibit: str | None = None
         self._modes: dict[str, ControlMode] = {}
         self._direct_last: dict[str, tuple[float, float]] = {}
+        self._board_status: dict[int, tuple[float, bytes]] = {}  # address -> (receipt time, STATUS payload)
+        self._status_since = 0.0  # when the STATUS broadcasts were (re)enabled
+        self._faulted: dict[str, int] = {}  # joint -> STATUS fault bits of its axis
+        self._reported_silent: set[int] = set()
         self.stats: Counter[str] = Counter()
 
     # ------------------------------------------------------------------ properties
@@ -478,7 +509,8 @@ class JointBus(MotionInterlock, Device):
                 f"{self.name}: cannot open CAN interface {cfg.interface!r} channel {cfg.channel!r}: {exc}"
             ) from exc
         self._bus = bus
-        self._receive_errors_at_open = self.stats["receive_errors"]
+        self._needs_reopen = False
+        self._errors_in_row = 0
         try:
             if self._mode == "thread":
                 self._notifier = can.Notifier(bus, [_NotifierListener(self)], timeout=0.05)
@@ -494,6 +526,10 @@ class JointBus(MotionInterlock, Device):
             self._seq = dict.fromkeys(self._specs, 0)
             self._modes.clear()
             self._direct_last.clear()
+            self._board_status.clear()
+            self._faulted.clear()
+            self._reported_silent.clear()
+            self._status_since = self.clock.now()
         self._start_bus()
         try:
             if self._mode == "poll" and not self._tick_registered:
@@ -539,7 +575,7 @@ class JointBus(MotionInterlock, Device):
             log.warning("%s: stop on deactivate failed: %s", self.name, exc)
 
     def _recover(self) -> None:
-        reopen = self._reopen_pending or self.stats["receive_errors"] > self._receive_errors_at_open
+        reopen = self._reopen_pending or self._needs_reopen
         if self._bus is None and not reopen:
             raise NotConnectedError(f"{self.name}: not connected")
         if reopen:
@@ -552,7 +588,7 @@ class JointBus(MotionInterlock, Device):
                 self._start_bus()
             except DeviceError as exc:
                 raise DeviceFault(f"{self.name}: cannot reopen the CAN interface: {exc}") from None
-            self._reopen_pending = False
+            self._reopen_pending = self._needs_reopen = False
             self.stats["reopened"] += 1
         with self._lock:
             since = dict(self._seq)
@@ -560,6 +596,10 @@ class JointBus(MotionInterlock, Device):
         missing = self._wait_fresh(since, self.config.connect_timeout_s)
         if missing:
             raise DeviceFault(f"{self.name}: still no position data from joint(s) {', '.join(missing)}")
+        with self._lock:
+            faulted = sorted(self._faulted)
+        if faulted:
+            raise DeviceFault(f"{self.name}: board fault persists on {', '.join(faulted)}")
         log.info("%s: recovered, every joint is broadcasting again", self.name)
 
     # ------------------------------------------------------------------ receive path
@@ -588,7 +628,7 @@ class JointBus(MotionInterlock, Device):
                 break
             try:
                 msg = bus.recv(0)
-            except can.CanError as exc:
+            except RECEIVE_ERRORS as exc:
                 self._on_receive_error(exc)
                 break
             if msg is None:
@@ -597,14 +637,32 @@ class JointBus(MotionInterlock, Device):
             n += 1
         return n
 
-    def _on_receive_error(self, exc: Exception) -> None:
+    def _on_receive_error(self, exc: Exception) -> bool:
+        """A frame the interface could not decode (adapter noise). First flush the interface's input
+        (python-can's slcan keeps an undecodable byte in its buffer for good until ``flush()``); only
+        when that fails, or errors keep coming with no good frame between, fault for a reopen."""
         self.stats["receive_errors"] += 1
-        if self._bus is not None:
-            self.fault(f"CAN receive failed: {exc}")
+        self._errors_in_row += 1
+        bus = self._bus
+        if bus is None:
+            return False
+        if self._errors_in_row <= FLUSHES_BEFORE_REOPEN:
+            try:
+                bus.flush() if hasattr(bus, "flush") else bus.flush_tx_buffer()  # type: ignore[attr-defined]
+            except Exception as flush_exc:  # noqa: BLE001 (any failure of the interface: reopen)
+                log.warning("%s: flushing the CAN interface failed (%s)", self.name, flush_exc)
+            else:
+                self.stats["flushes"] += 1
+                log.info("%s: CAN receive error (%s): interface input flushed", self.name, exc)
+                return True
+        self._needs_reopen = True
+        self.fault(f"CAN receive failed: {exc}")
+        return False
 
     def _handle(self, msg: can.Message, now: float) -> None:
         stats = self.stats
         stats["frames_received"] += 1
+        self._errors_in_row = 0
         if msg.is_error_frame:
             self._on_error_frame(msg)
             return
@@ -636,6 +694,9 @@ class JointBus(MotionInterlock, Device):
             for fn in self._listeners:
                 for name, r in updates:
                     fn(name, r)
+        elif isinstance(m, PeriodicMessage) and m.msg_type == PeriodicType.STATUS and len(m.payload) == 8:
+            stats["status_broadcasts"] += 1
+            self._on_status(m.address, m.payload, now)
         elif isinstance(m, PollingReply):
             stats["replies"] += 1
             key = (m.address, int(m.command) | (codec.ODD_AXIS_BIT if m.axis else 0))
@@ -644,6 +705,54 @@ class JointBus(MotionInterlock, Device):
                 self._replies[key] = (self._reply_counter, m)
         else:
             stats["frames_ignored"] += 1
+
+    def _on_status(self, address: int, payload: bytes, now: float) -> None:
+        """A board's STATUS: fault bits and control mode of both axes (robot-facts 2.3)."""
+        newly = []
+        with self._lock:
+            self._board_status[address] = (now, bytes(payload))
+            self._reported_silent.discard(address)
+            for axis in (0, 1):
+                name = self._slot_to_name.get((address, axis))
+                if name is None:
+                    continue
+                bits = payload[2 * axis]
+                if payload[2 * axis + 1] == ControlMode.HW_FAULT:
+                    bits = bits or -1
+                if bits and name not in self._faulted:
+                    newly.append(name)
+                if bits:
+                    self._faulted[name] = bits
+                else:
+                    self._faulted.pop(name, None)
+        if newly:
+            self.stats["board_faults"] += len(newly)
+            self.fault("board fault on " + ", ".join(
+                f"{n} (address {self._specs[n].address}, fault bits 0x{self._faulted[n] & 0xFF:02X})" for n in newly))
+
+    def _status_enabled(self) -> bool:
+        return bool(self.config.broadcast_mask & codec.bcast_bit(PeriodicType.STATUS))
+
+    def board_health(self) -> dict[int, BoardHealth]:
+        """Per board address: age of its last STATUS, whether it is silent (no STATUS for
+        ``status_timeout_s``, or no position broadcast for ``stale_after_s``) and its axes' faults."""
+        self._service()
+        now = self.clock.now()
+        out: dict[int, BoardHealth] = {}
+        with self._lock:
+            for addr in self.config.addresses:
+                got = self._board_status.get(addr)
+                age = now - (got[0] if got else self._status_since)
+                joints = [n for n, sp in self._specs.items() if sp.address == addr]
+                no_positions = all(not self._age_ok(n, now) for n in joints)
+                status_silent = self._status_enabled() and age > self.config.status_timeout_s
+                faults = {n: self._faulted[n] for n in joints if n in self._faulted}
+                out[addr] = BoardHealth(addr, age if got else None, status_silent or no_positions, faults)
+                if status_silent and addr not in self._reported_silent:
+                    self._reported_silent.add(addr)
+                    self.stats["status_timeouts"] += 1
+                    log.warning("%s: board %d sent no STATUS for %.1f s", self.name, addr, age)
+        return out
 
     def _on_error_frame(self, msg: can.Message) -> None:
         self.stats["error_frames"] += 1
@@ -849,6 +958,13 @@ class JointBus(MotionInterlock, Device):
         return t
 
     def _check_can_move(self, names: Iterable[str]) -> None:
+        names = list(names)
+        with self._lock:
+            broken = [n for n in names if n in self._faulted]
+        if broken:
+            self.stats["fault_refusals"] += 1
+            raise DeviceFault(f"{self.name}: refusing to move joint(s) whose board reports a fault: "
+                              f"{', '.join(broken)}")
         self.require_active()
         if self._inhibit is not None:
             self.stats["inhibited_refusals"] += 1

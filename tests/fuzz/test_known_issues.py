@@ -53,7 +53,7 @@ def fixed(issue_id: str):
 
 
 @pytest.mark.xfail(strict=True, reason="python-can 4.6.1 slcanBus._read() keeps a byte that is not UTF-8 in its "
-                   "buffer: every later recv raises CanOperationError (upstream; JointBus.recover() reopens the bus, "
+                   "buffer: every later recv raises CanOperationError (upstream; JointBus flushes the interface, "
                    "see the next test). Fixed upstream when this passes.")
 def test_python_can_slcan_reads_a_good_line_after_a_corrupted_byte():
     import can
@@ -76,7 +76,8 @@ def test_python_can_slcan_reads_a_good_line_after_a_corrupted_byte():
 
 @fixed("PC-1")
 def test_jointbus_over_slcan_recovers_after_a_corrupted_byte():
-    """The adapter sends one byte that is not ASCII (line noise); the bus faults, then must recover."""
+    """The adapter sends one byte that is not ASCII (line noise); the driver flushes the interface and
+    keeps receiving, without a fault or a reopen."""
     from can_rig import make_rig
 
     from drivers.base import DeviceState
@@ -87,11 +88,12 @@ def test_jointbus_over_slcan_recovers_after_a_corrupted_byte():
         # the emulated adapter's pty: writing to its master side is what the adapter sends the host
         os.write(rig.adapter._master, b"t11\xff8\r")
         deadline = time.monotonic() + 2.0
-        while rig.bus.state is not DeviceState.FAULT and time.monotonic() < deadline:
+        while rig.bus.stats["flushes"] == 0 and time.monotonic() < deadline:
             time.sleep(0.01)
-        assert rig.bus.state is DeviceState.FAULT
-        rig.bus.recover()
+        assert rig.bus.stats["flushes"] == 1
+        time.sleep(0.3)  # longer than stale_after_s: the positions are fresh only if frames kept coming
         assert rig.bus.positions()
+        assert rig.bus.state is not DeviceState.FAULT and rig.bus.stats["reopened"] == 0
     finally:
         rig.close()
 

@@ -160,6 +160,9 @@ def _normal(msg: codec.Message) -> tuple:
 # the emulated boards
 
 
+PERIODIC_SENT = (1, 3, 7)  # POSITION, STATUS, VELOCITY: what the emulated boards broadcast
+
+
 class CanBoards(Target):
     """The emulated boards on a virtual bus, fed mutated requests; their output must stay valid."""
 
@@ -202,30 +205,28 @@ class CanBoards(Target):
         return frames
 
     def run(self, frames: list[tuple[int, bytes]]) -> str:
-        asked: list[tuple[int, int]] = []
+        # any class-0 frame from the host may be a command the boards know (more than the driver uses)
+        asked = {(ident & 0xF, data[0]) for ident, data in frames if ident & 0x7F0 == 0 and data}
         for ident, data in frames:
             self.host.send(can.Message(arbitration_id=ident, data=data, is_extended_id=False))
-            try:
-                m = codec.decode_frame(ident, data)
-            except ProtocolError:
-                continue
-            if isinstance(m, PollingRequest) and m.command in REPLY_LAYOUT:
-                asked.append((m.address, int(m.command) | (codec.ODD_AXIS_BIT if m.axis else 0)))
         self.clock.advance(0.001)
         replies = 0
         while (msg := self.host.recv(0)) is not None:
-            try:
-                out = codec.decode_frame(msg.arbitration_id, bytes(msg.data))
-            except ProtocolError as exc:
-                raise Violation(f"the boards sent a malformed frame 0x{msg.arbitration_id:03X} {msg.data.hex()}: "
-                                f"{exc}") from None
-            if isinstance(out, PollingReply):
-                key = (out.address, int(out.command) | (codec.ODD_AXIS_BIT if out.axis else 0))
-                if key not in asked:
-                    raise Violation(f"the boards sent an unrequested reply {out}")
-                replies += 1
-            elif not isinstance(out, PositionBroadcast):
-                raise Violation(f"the boards sent {out}")
+            ident, data = msg.arbitration_id, bytes(msg.data)
+            if ident & 0x700 == 0x100:
+                if (ident & 0xF) not in PERIODIC_SENT or len(data) != 8:
+                    raise Violation(f"the boards sent periodic frame 0x{ident:03X} {data.hex()}")
+                continue
+            if ident & 0x70F != 0 or not data or ((ident >> 4) & 0xF, data[0]) not in asked:
+                raise Violation(f"the boards sent an unrequested frame 0x{ident:03X} {data.hex()}")
+            if (data[0] & 0x7F) in {int(c) for c in REPLY_LAYOUT}:
+                try:
+                    out = codec.decode_frame(ident, data)
+                except ProtocolError as exc:
+                    raise Violation(f"the boards sent a malformed frame 0x{ident:03X} {data.hex()}: {exc}") from None
+                if not isinstance(out, PollingReply):
+                    raise Violation(f"the boards sent {out}")
+            replies += 1
         return "replied" if replies else "no reply"
 
     def close(self) -> None:

@@ -563,19 +563,27 @@ class DxlInstruction(Target):
             self.bank.step(0.05)
         if self._n % 300 == 0:  # factory resets and id writes wear the chain down: a fresh one now and then
             self.clock, self.bank, self.chain, _ = _dxl_chain(self.IDS)
+        from sim_devices import dxl_wire
+
         pkt = p2.decode_instruction(frame)
         ids = set(self.chain.servo_ids())
-        replies = self.chain.process(pkt)
+        replies = self.chain.process(dxl_wire.parse_instruction(frame))
         ids |= set(self.chain.servo_ids())  # a write of the ID register answers from the old or the new id
         for servo, status in replies:
             del servo
-            if status.id not in ids:
-                raise Violation(f"the chain answered {pkt} with a status from id {status.id}")
+            wire = status.wire()
+            if status.dxl_id == p2.BROADCAST_ID and pkt.instruction == p2.INST_FAST_SYNC_READ:
+                # one packet for all servos; the driver's codec does not read it, its CRC must hold
+                if p2.crc16_buypass(wire[:-2]) != wire[-2] | wire[-1] << 8:
+                    raise Violation(f"the chain's FAST_SYNC_READ answer to {pkt} has a bad CRC")
+                continue
+            if status.dxl_id not in ids:
+                raise Violation(f"the chain answered {pkt} with a status from id {status.dxl_id}")
             try:
-                wire = p2.encode_status(status)
+                decoded = p2.decode_status(wire)
             except ProtocolError as exc:
-                raise Violation(f"the chain's status to {pkt} cannot be sent: {exc}") from None
-            if p2.decode_status(wire) != status:
+                raise Violation(f"the chain's status to {pkt} is not a valid packet: {exc}") from None
+            if (decoded.id, decoded.error, decoded.params) != (status.dxl_id, status.error, status.params):
                 raise Violation(f"the chain's status {status} does not survive the wire")
         return f"inst 0x{pkt.instruction:02X}: {len(replies)} status"
 
@@ -639,14 +647,16 @@ class DxlWire(Wire):
         self.steps_done: list[str] = []
 
     def on_write(self, data: bytes) -> None:
+        from sim_devices import dxl_wire
+
         try:
-            pkt = p2.decode_instruction(data)
+            pkt = dxl_wire.parse_instruction(data)  # the servos' own decoder, as on the pty
         except ProtocolError:
             return
         out = []
         swap = False
         for _, status in self.chain.process(pkt):
-            clean = p2.encode_status(status)
+            clean = status.wire()
             step = self.plan.next()
             self.steps_done.append(step)
             if step == "drop":

@@ -443,7 +443,8 @@ def test_receive_path_takes_any_frame():
         feed()
         s = r.bus.stats
         assert s["frames_received"] == (
-            s["broadcasts"] + s["replies"] + s["malformed"] + s["frames_ignored"] + s["error_frames"]
+            s["broadcasts"] + s["status_broadcasts"] + s["replies"] + s["malformed"] + s["frames_ignored"]
+            + s["error_frames"]
         )
         assert s["malformed"] > 0 and s["error_frames"] > 0
     finally:
