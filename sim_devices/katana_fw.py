@@ -620,8 +620,8 @@ class KatanaFirmware:
         """16 sensor bytes of the gripper board: 4 force readings (rising with the gripper's effort) and
         8 infrared proximity readings (rising as the fingers close), with a little ADC noise."""
         g = self._motors[-1]
-        lo, hi = g.cal.range_deg
-        closed = 1.0 - (g.plant.joint_position_deg(g.joint) - lo) / max(hi - lo, 1e-9)
+        # the fingers close as the gripper encoder falls (open 30770, closed 12240 on a K4xx)
+        closed = (g.cal.enc_max - g.true_enc()) / max(g.cal.enc_max - g.cal.enc_min, 1)
         effort = min(1.0, abs(g.velocity_enc_per_10ms()) / MAX_SPEED_ENC_PER_10MS)
         force = [round(40 + 150 * effort) for _ in range(4)]
         ir = [round(20 + 200 * max(0.0, min(1.0, closed))) for _ in range(8)]

@@ -37,7 +37,7 @@ from drivers.base import (
     ProtocolError,
     Reading,
 )
-from drivers.katana import codec
+from drivers.katana import codec, spline
 from drivers.katana.units import (
     DEFAULT_ACCEL_ENC_PER_10MS2,
     KATANA_450_MOTORS,
@@ -69,6 +69,7 @@ class LinkStats:
     failures: int = 0  # exchanges that failed after all retries
     late_bytes_dropped: int = 0  # reads that found bytes after a timeout (a late reply, discarded)
     inhibited_refusals: int = 0  # moves refused while motion was inhibited
+    splines: int = 0  # spline moves started (0xC7)
 
 
 @runtime_checkable
@@ -535,6 +536,52 @@ class KatanaArm(MotionInterlock, Device):
         self, targets_deg: Mapping[str, float], speeds_deg_s: Mapping[str, float] | float | None = None
     ) -> None:
         """Start a move of the named motors. Everything is checked before anything is sent."""
+        plan = self._checked_plan(targets_deg, speeds_deg_s)
+        for i, _, speed in plan:
+            self._set_speed(i, speed)
+        for i, enc, _ in plan:
+            ack = codec.CommandAck.decode(self._transact(codec.req_set_motor(i + 1, codec.FLAG_ON, enc)))
+            if not ack.ok:
+                self._check_crash(self.read_status().value)
+                raise DeviceFault(f"{self.name}: controller refused the move of {self.motor_names[i]} to {enc}")
+            self._targets[i] = enc
+
+    def move_spline(
+        self, targets_deg: Mapping[str, float], speeds_deg_s: Mapping[str, float] | float | None = None
+    ) -> float:
+        """Move the named motors along one time-synchronised, jerk-limited trajectory (ruckig), sent as
+        'G' spline segments and started on all motors at once with 0xC7, as KNI's trajectory runtime
+        does. Returns the planned duration in seconds; :meth:`wait_arrived` waits for it."""
+        plan = self._checked_plan(targets_deg, speeds_deg_s)
+        if not plan:
+            return 0.0
+        start = self.read_positions_enc().value
+        segments, duration_s = spline.plan_segments(
+            [start[i] for i, _, _ in plan], [enc for _, enc, _ in plan], [speed for _, _, speed in plan],
+            [self.config.accel_enc_per_10ms2] * len(plan))
+        for (i, _, _), segs in zip(plan, segments, strict=True):
+            for seg in segs:
+                if not self.config.motors[i].enc_min <= seg.target_enc <= self.config.motors[i].enc_max:
+                    raise LimitError(f"{self.name}: spline of {self.motor_names[i]} leaves the encoder range")
+        for (i, _, _), segs in zip(plan, segments, strict=True):
+            for seg in segs:
+                reply = self._transact(codec.req_load_spline(i + 1, seg.target_enc, seg.duration_10ms, *seg.coeffs))
+                if not codec.SimpleAck.decode(ord("G"), reply).ok:
+                    self._check_crash(self.read_status().value)
+                    raise DeviceFault(f"{self.name}: controller refused a spline segment of {self.motor_names[i]}")
+        gripper = codec.N_MOTORS - 1
+        exact = 1 | (0 if any(i == gripper for i, _, _ in plan) else 2)
+        reply = self._transact(codec.req_start_spline(1, exact))
+        self._expect_ok(codec.SimpleAck.decode(ord("G") + 128, reply).ok, "spline start")
+        for i, enc, _ in plan:
+            self._targets[i] = enc
+        self.stats.splines += 1
+        return duration_s
+
+    def _checked_plan(
+        self, targets_deg: Mapping[str, float], speeds_deg_s: Mapping[str, float] | float | None
+    ) -> list[tuple[int, int, int]]:
+        """(motor index, target encoder, speed enc/10 ms) per named motor, every limit checked."""
         self.require_active()
         if self._inhibit is not None:
             self.stats.inhibited_refusals += 1
@@ -564,14 +611,7 @@ class KatanaArm(MotionInterlock, Device):
             except (TypeError, ValueError):
                 raise LimitError(f"{self.name}: speed of {name} is not a number: {v!r}") from None
             plan.append((i, enc, speed))
-        for i, _, speed in plan:
-            self._set_speed(i, speed)
-        for i, enc, _ in plan:
-            ack = codec.CommandAck.decode(self._transact(codec.req_set_motor(i + 1, codec.FLAG_ON, enc)))
-            if not ack.ok:
-                self._check_crash(self.read_status().value)
-                raise DeviceFault(f"{self.name}: controller refused the move of {self.motor_names[i]} to {enc}")
-            self._targets[i] = enc
+        return plan
 
     def move_to_enc(
         self, targets_enc: Mapping[str, int], speeds_deg_s: Mapping[str, float] | float | None = None

@@ -252,6 +252,20 @@ def req_set_param(sid: int, sub: int, b1: int, b2: int = 0, b3: int = 0) -> byte
     )
 
 
+def req_load_spline(sid: int, target_enc: int, duration_10ms: int, p1: int, p2: int, p3: int, p4: int) -> bytes:
+    """'G': one spline segment into motor ``sid``'s move buffer (KNI ``sendSpline``): target, duration in
+    10 ms units and the coefficients of ``p1 + p2/64 t + p3/1024 t^2 + p4/32768 t^3`` (t in 10 ms)."""
+    words = (target_enc, duration_10ms, p1, p2, p3, p4)
+    names = ("target encoder", "spline duration", "p1", "p2", "p3", "p4")
+    return bytes((ord("G"), _u8(sid, "motor id"))) + b"".join(_i16(w, n) for w, n in zip(words, names, strict=True))
+
+
+def req_start_spline(moreflag: int, exactflag: int) -> bytes:
+    """'G'+128 (0xC7): start the loaded segments on all motors. moreflag 0 = start, more follow; 1 = last
+    (start); 2 = keep loading. exactflag bit 0: hold the target after; bit 1: without the gripper."""
+    return bytes((ord("G") + 128, _u8(moreflag, "moreflag"), _u8(exactflag, "exactflag")))
+
+
 def req_crash_limits(motor: int, enable: bool) -> bytes:
     return bytes((ord("A"), _u8(motor, "motor"), 1 if enable else 0))
 
