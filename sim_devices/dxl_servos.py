@@ -281,12 +281,10 @@ class _Servo:
         pos = addr
         while pos < end:
             e = x.BY_ADDR.get(pos)
-            if e is None or pos in x.INDIRECT_DATA and addr != pos:
+            if e is None or not e.writable or (e.eeprom and self.torque_on):
                 return dw.ACCESS
             if pos + e.size > end:
                 return dw.DATA_LENGTH
-            if not e.writable or (e.eeprom and self.torque_on):
-                return dw.ACCESS
             v = int.from_bytes(data[pos - addr : pos - addr + e.size], "little", signed=e.signed)
             if not e.lo <= v <= e.hi:
                 return dw.DATA_RANGE

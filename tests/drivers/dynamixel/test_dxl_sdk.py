@@ -92,7 +92,11 @@ def test_ping_read_write_with_the_sdk(chain, sdk) -> None:
     assert (value, result, error) == (2560, COMM_SUCCESS, 0)
     assert chain.bank.joint_position_deg("neck_yaw") == pytest.approx(45.0)
     assert ph.reboot(port, 3) == (COMM_SUCCESS, 0)
-    assert ph.read1ByteTxRx(port, 3, ct.ADDR_TORQUE_ENABLE)[0] == 0  # RAM back to defaults
+    assert ph.ping(port, 3)[1] == COMM_RX_TIMEOUT  # booting: deaf for hundreds of ms, as a real servo
+    for _ in range(60):
+        if ph.ping(port, 3)[1] == COMM_SUCCESS:
+            break
+    assert ph.read1ByteTxRx(port, 3, ct.ADDR_TORQUE_ENABLE) == (0, COMM_SUCCESS, 0)  # RAM back to defaults
 
 
 def test_group_sync_write_and_read(chain, sdk) -> None:
