@@ -360,6 +360,8 @@ register_device_type("v4l2", "drivers.camera.config:V4L2CameraConfig", kind="cam
                      build="drivers.camera.config:open_v4l2_camera")
 register_device_type("virtual", "drivers.camera.config:VirtualCameraConfig", kind="camera",
                      build="drivers.camera.config:open_virtual_camera")
+register_device_type("network", "drivers.camera.config:NetworkCameraConfig", kind="camera",
+                     build="drivers.camera.config:open_network_camera")
 
 
 # --------------------------------------------------------------------------------------------------

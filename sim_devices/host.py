@@ -9,11 +9,14 @@ side of its transport:
   with a channel name of its own,
 * ``dynamixel`` -> a chain of emulated servos (``DxlServoChain``) on a pseudo-terminal,
 * ``katana`` -> the Katana controller firmware (``KatanaFirmware``) on a pseudo-terminal,
+* ``network`` cameras -> the same ``SimCamera`` served as MJPEG over HTTP on the loopback
+  (:mod:`sim_devices.camera_stream`), the profile's ``url`` placeholder standing for the stream;
 * ``virtual`` cameras -> ``SimCamera`` devices rendered from the world, published as video nodes,
 
 and returns the endpoints (channel names, pty paths, node names) under the keys the profile's
-``"${sim.<key>}"`` strings use. The devices' own tables configure both sides (encoder factors,
-addresses and servo ids are read from them), so driver and emulator always agree.
+``"${sim.<key>}"`` strings use. The devices' own tables give both sides the same wiring (encoder
+factors, addresses and servo ids), as a workcell's configuration does; each side encodes and decodes
+the protocol itself, so a byte-level mistake on one side shows.
 
 ``SimHost.ground_truth`` is the sim-only view of the truth (block position, true eye poses,
 contacts) used to score demos and tests; it is never used to control anything.
@@ -279,7 +282,7 @@ def _start_emulators(host: SimHost, profile: Profile, opts: HostOptions) -> None
     if profile.stereo is not None:
         eyes = {profile.stereo.left: "left", profile.stereo.right: "right"}
     for name, s in profile.cameras.items():
-        if s.type != "virtual":
+        if s.type not in ("virtual", "network"):
             raise ProfileError(f"{s.where} type: the simulated host has no emulator for {s.type!r}")
         eye = eyes.get(name)
         if eye is None:
@@ -292,10 +295,24 @@ def _start_emulators(host: SimHost, profile: Profile, opts: HostOptions) -> None
         cam = SimCamera(name, _frame_source(host.renderer, eye, native), clock,
                         sizes=((native[0] // 2, native[1] // 2), native),
                         phase_s=opts.camera_phase_s[0 if eye == "left" else 1], faults=faults, render=opts.render)
+        host.emulators[f"cameras.{name}"] = cam
+        if s.type == "network":  # the camera behind a real transport: MJPEG over HTTP on the loopback
+            from drivers.base import MonotonicClock
+            from sim_devices.camera_stream import MjpegStreamServer
+
+            # a network camera free-runs on its own time, as an IP camera does (not in lockstep)
+            cam = SimCamera(name, _frame_source(host.renderer, eye, native), MonotonicClock(),
+                            sizes=((native[0] // 2, native[1] // 2), native), faults=faults, render="eager")
+            host.emulators[f"cameras.{name}"] = cam
+
+            want = s.config(_provisional(s, "http://127.0.0.1/pending"))
+            server = MjpegStreamServer(cam, width_px=want.width_px, height_px=want.height_px, fps=want.fps).start()
+            host.emulators[f"cameras.{name}.stream"] = server
+            host.endpoints.update(_provisional(s, server.url))
+            continue
         node = f"{prefix}-video-{name}"
         video_nodes.register_node(node, cam)
         host._nodes.append(node)
-        host.emulators[f"cameras.{name}"] = cam
         host.endpoints.update(_provisional(s, node))
 
 

@@ -1,8 +1,9 @@
 """Camera settings as a device profile states them, and how each camera type is opened.
 
 ``[cameras.<name>]`` tables in a profile become one of these dataclasses (chosen by ``type``):
-``v4l2`` is a real ``/dev/video*`` through OpenCV, ``virtual`` a camera registered in this process
-under a node name (see ``virtual.py``). ``[stereo]`` names the two cameras and the pairing skew.
+``v4l2`` is a real ``/dev/video*`` through OpenCV, ``network`` an MJPEG-over-HTTP stream through
+OpenCV, ``virtual`` a camera registered in this process under a node name (see ``virtual.py``).
+``[stereo]`` names the two cameras and the pairing skew.
 """
 
 from __future__ import annotations
@@ -53,6 +54,19 @@ class VirtualCameraConfig(CameraConfig):
 
 
 @dataclass
+class NetworkCameraConfig(CameraConfig):
+    """A network camera streaming MJPEG over HTTP (an IP camera, YARP's mjpeg carrier): ``url`` is the
+    stream, opened with OpenCV's FFmpeg backend. Frames are stamped on arrival (the clock)."""
+
+    url: str = ""
+
+    def validate(self) -> None:
+        super().validate()
+        if not self.url.startswith(("http://", "https://", "rtsp://", "${")):  # "${sim.x}": filled in by the host
+            raise ValueError(f"url: expected an http://, https:// or rtsp:// stream address, got {self.url!r}")
+
+
+@dataclass
 class StereoConfig:
     """Which cameras form the stereo pair and how far apart (s) their timestamps may be."""
 
@@ -74,6 +88,14 @@ def open_v4l2_camera(config: V4L2CameraConfig, *, name: str, clock: Clock) -> Ca
     from drivers.camera.opencv import OpenCVCamera
 
     return OpenCVCamera(config.device, name=name, clock=clock, timestamps=config.timestamps)
+
+
+def open_network_camera(config: NetworkCameraConfig, *, name: str, clock: Clock) -> Camera:
+    import cv2
+
+    from drivers.camera.opencv import OpenCVCamera
+
+    return OpenCVCamera(config.url, name=name, clock=clock, api=cv2.CAP_FFMPEG, timestamps="clock")
 
 
 def open_virtual_camera(config: VirtualCameraConfig, *, name: str, clock: Clock) -> Camera:
