@@ -118,6 +118,8 @@ SUPPLY_OHM = 0.25  # cable and supply resistance: the input voltage sags under l
 A_ID, A_BAUD, A_DELAY, A_MODE = 7, 8, 9, 11
 A_TORQUE, A_SRL, A_REGISTERED, A_HW_ERROR = 64, 68, 69, 70
 A_GOAL_VELOCITY, A_GOAL_POSITION = 104, 116
+INDIRECT_DATA_1, INDIRECT_DATA_28_END, INDIRECT_DATA_29 = 224, 252, 634
+LIVE_START, LIVE_END = 120, 147  # Realtime Tick .. Present Temperature: computed on every read
 
 
 class _Servo:
@@ -238,7 +240,7 @@ class _Servo:
         volts = SUPPLY_V - SUPPLY_OHM * abs(self.current_a)
         x.store(self.table, e["present_input_voltage"], round(volts * 10.0))
         x.store(self.table, e["present_temperature"], min(255, round(self.temperature_c)))
-        x.store(self.table, e["present_pwm"], round(self._pwm()))
+        x.store(self.table, e["present_pwm"], round(self._pwm()) if self.torque_on else 0)
         x.store(self.table, e["present_current"], round(self.current_a * 1000.0 / x.MA_PER_CURRENT_UNIT))
 
     def _resolve(self, addr: int) -> int:
@@ -249,8 +251,13 @@ class _Servo:
     def read(self, addr: int, length: int) -> tuple[int, bytes]:
         if length < 1 or addr + length > x.SIZE:
             return dw.ACCESS, b""
+        end = addr + length
+        if end <= INDIRECT_DATA_1 or INDIRECT_DATA_28_END <= addr and end <= INDIRECT_DATA_29:
+            if addr < LIVE_END and end > LIVE_START:
+                self.refresh()  # the block holds state the servo computes
+            return 0, bytes(self.table[addr:end])  # no indirect data in the block
         self.refresh()
-        return 0, bytes(self.table[self._resolve(a)] for a in range(addr, addr + length))
+        return 0, bytes(self.table[self._resolve(a)] for a in range(addr, end))
 
     def check_write(self, addr: int, data: bytes) -> int:
         """The error number a write would produce (0 = it may be applied)."""

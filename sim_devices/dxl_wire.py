@@ -25,12 +25,22 @@ RESULT_FAIL, BAD_INSTRUCTION, CRC_ERROR, DATA_RANGE, DATA_LENGTH, DATA_LIMIT, AC
 ALERT = 0x80
 
 
+def _crc_bytewise(byte: int) -> int:
+    """CRC-16/BUYPASS of one byte from a zero register, bit by bit (poly 0x8005, MSB first)."""
+    crc = byte << 8
+    for _ in range(8):
+        crc = ((crc << 1) ^ 0x8005) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+_CRC_TABLE = tuple(_crc_bytewise(b) for b in range(256))
+
+
 def crc16_buypass(data: bytes, crc: int = 0) -> int:
-    """CRC-16/BUYPASS, bit by bit (poly 0x8005, not reflected, init 0, no final XOR)."""
+    """CRC-16/BUYPASS (poly 0x8005, not reflected, init 0, no final XOR): "123456789" -> 0xFEE8."""
+    table = _CRC_TABLE
     for byte in data:
-        crc ^= byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x8005) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
     return crc
 
 

@@ -7,6 +7,10 @@ One table and ``drivers.json`` with, at least:
 * ``katana_read_rtt_ratio``: a Katana position read round trip over the pty, relative to its wire
   time at 57600 baud, and ``dxl_sync_read_6_ms``: a sync read of 6 Dynamixel servos at 1 Mbaud
   (``drivers_serial.bench_katana`` / ``bench_dxl``);
+* ``dxl_sync_read_6_ms_delay_500us`` / ``_delay_0`` (with wire time and ratio) and
+  ``katana_spline_start_ratio``: the servos' return delay, and a spline upload + start over its wire
+  time (``drivers_serial``); ``camera_stream_latency_ms``, ``camera_stream_fps``: a simulated camera
+  served as MJPEG over HTTP, read by the OpenCV backend (``drivers_stream``);
 * ``stereo_pairing_ms``: what ``StereoCamera.grab_pair`` adds per pair on top of rendering: two
   simulated 30 fps cameras on a lockstep clock, dequeue + pairing + queueing back, images never
   read, so no rendering is included. Also the same with camera faults on, and the cost of the
@@ -32,13 +36,18 @@ GOALS = {
     "katana_read_rtt_ratio": "<= 1.5",
     "dxl_sync_read_6_ms": "<= 2 (median)",
     "stereo_pairing_ms": "<= 1",
+    "dxl_sync_read_6_ms_delay_0": "ratio <= 2",
+    "dxl_sync_read_6_ms_delay_500us": "ratio <= 1.5",
+    "katana_spline_start_ratio": "<= 1.5",
+    "camera_stream_latency_ms": "<= 33 (one frame)",
+    "camera_stream_fps": ">= 29 (of 30)",
 }
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--can-duration", type=float, default=10.0, help="saturated CAN run, s (default 10)")
     parser.add_argument("--pairs", type=int, default=3000, help="stereo pairs to time (default 3000)")
-    parser.add_argument("--only", choices=("can", "serial", "stereo"), action="append",
+    parser.add_argument("--only", choices=("can", "serial", "stereo", "stream"), action="append",
                         help="run only these parts (repeatable)")
 
 
@@ -121,6 +130,16 @@ ROWS = [
     ("CAN: frames lost", "can_frames_lost", "{:d}"),
     ("Katana: position read RTT / wire time", "katana_read_rtt_ratio", "{:.3f}"),
     ("Dynamixel: sync read of 6 servos, median (ms)", "dxl_sync_read_6_ms", "{:.3f}"),
+    ("Dynamixel: sync read 6, return delay 500 us (ms)", "dxl_sync_read_6_ms_delay_500us", "{:.3f}"),
+    ("  wire time incl. 6 x 500 us (ms)", "dxl_sync_read_6_wire_ms_delay_500us", "{:.3f}"),
+    ("  ratio", "dxl_sync_read_6_ratio_delay_500us", "{:.3f}"),
+    ("Dynamixel: sync read 6, return delay 0 (ms)", "dxl_sync_read_6_ms_delay_0", "{:.3f}"),
+    ("  wire time (ms)", "dxl_sync_read_6_wire_ms_delay_0", "{:.3f}"),
+    ("  ratio", "dxl_sync_read_6_ratio_delay_0", "{:.3f}"),
+    ("Katana: spline upload + start / wire time", "katana_spline_start_ratio", "{:.3f}"),
+    ("  segments per five-motor move", "katana_spline_segments_per_move", "{:.0f}"),
+    ("camera over MJPEG/HTTP: latency, median (ms)", "camera_stream_latency_ms", "{:.1f}"),
+    ("camera over MJPEG/HTTP: frames / s", "camera_stream_fps", "{:.2f}"),
     ("stereo: pairing per pair, median (ms)", "stereo_pairing_ms", "{:.4f}"),
     ("stereo: pairing per pair, p99 (ms)", "stereo_pairing_p99_ms", "{:.4f}"),
     ("stereo: pairing with camera faults, median (ms)", "stereo_pairing_faults_ms", "{:.4f}"),
@@ -142,7 +161,7 @@ def print_table(result: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> dict:
-    parts = set(getattr(args, "only", None) or ("can", "serial", "stereo"))
+    parts = set(getattr(args, "only", None) or ("can", "serial", "stereo", "stream"))
     quick = bool(getattr(args, "quick", False))
     result: dict = {}
     if "can" in parts:
@@ -150,10 +169,21 @@ def run(args: argparse.Namespace) -> dict:
 
         result.update(bench_can(getattr(args, "can_duration", 10.0), quick=quick))
     if "serial" in parts:
-        from tools.benchmarks.drivers_serial import bench_dxl, bench_katana
+        from tools.benchmarks.drivers_serial import (
+            bench_dxl,
+            bench_dxl_return_delay,
+            bench_katana,
+            bench_katana_spline,
+        )
 
         result.update(bench_katana(quick=quick))
         result.update(bench_dxl(quick=quick))
+        result.update(bench_dxl_return_delay(quick=quick))
+        result.update(bench_katana_spline(quick=quick))
+    if "stream" in parts:
+        from tools.benchmarks.drivers_stream import bench_camera_stream
+
+        result.update(bench_camera_stream(quick=quick))
     if "stereo" in parts:
         pairs = getattr(args, "pairs", 3000)
         result.update(bench_stereo(min(pairs, 500) if quick else pairs))
@@ -169,6 +199,8 @@ def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
         ("katana_read_rtt_ratio", "Katana read RTT / wire time", 1.5),
         ("dxl_sync_read_6_ms", "Dynamixel sync read 6 servos (ms)", 2.0),
         ("stereo_pairing_ms", "stereo pairing per pair (ms)", 1.0),
+        ("katana_spline_start_ratio", "Katana spline upload + start / wire time", 1.5),
+        ("camera_stream_latency_ms", "camera MJPEG/HTTP latency (ms)", 33.0),
     ):
         if key in result:
             rows.append((label, result[key], baseline, GOALS[key]))

@@ -10,6 +10,10 @@ the emulator's reaction time).
 * ``dxl_sync_read_6_ms``: median time of one sync read of Present Position from 6 servos through
   ``DynamixelJoints.poll`` (request 20 bytes, 6 status packets of 15 bytes: 1.1 ms on the wire).
   The same read through the SDK's own ``GroupSyncRead`` and stock ``PortHandler`` is the baseline.
+* ``dxl_sync_read_6_ms_delay_500us`` / ``_delay_0``: the same read with the servos' Return Delay Time
+  at its 500 us default and at 0, each with its wire time (bytes plus six return delays) and ratio.
+* ``katana_spline_start_ratio``: ``KatanaArm.move_spline`` of five motors (one 'N' 3 read, the 'G'
+  segments, the 0xC7 start) over the wire time of those exchanges at 57600 baud.
 """
 
 from __future__ import annotations
@@ -65,6 +69,101 @@ def bench_katana(quick: bool = False) -> dict:
         "katana_reads": n,
         "katana_retries": retries,
     }
+
+
+KATANA_SEGMENT_BYTES = (14 + 5) + (2 + 2)  # 'G' request + reply
+KATANA_START_BYTES = (3 + 5) + (2 + 2)  # 0xC7 request + reply
+
+
+def bench_katana_spline(quick: bool = False) -> dict:
+    """Spline upload + start of a five-motor move through the driver, over its wire time."""
+    from drivers.katana.units import KATANA_450_MOTORS
+
+    moves = 3 if quick else 10
+    clock = ManualClock()
+    fw = KatanaFirmware(katana_servo_bank(), clock, config=KatanaFirmwareConfig(calibrated=True, pace=True),
+                        step_plant=True)
+    fw.start()
+    arm = KatanaArm(KatanaConfig(port=fw.port, assume_calibrated=True), clock)
+    park = {m.name: m.enc_to_deg(m.enc_after_calibration) for m in KATANA_450_MOTORS[:5]}
+    offsets = {"katana_m1": 30.0, "katana_m2": -20.0, "katana_m3": 20.0, "katana_m4": 25.0, "katana_m5": 40.0}
+    ratios, elapsed, segments = [], [], 0
+    try:
+        arm.connect()
+        arm.activate()
+        for k in range(moves):
+            sign = 1.0 if k % 2 == 0 else 0.0
+            targets = {n: park[n] + sign * offsets[n] for n in park}
+            before = fw.counters["requests"]
+            t0 = time.perf_counter()
+            duration = arm.move_spline(targets)
+            dt = time.perf_counter() - t0
+            sent = fw.counters["requests"] - before
+            n_seg = sent - 2  # every request but the position read and the start is a segment
+            wire_s = (KATANA_READ_BYTES + n_seg * KATANA_SEGMENT_BYTES + KATANA_START_BYTES) * 10 / KATANA_BAUD
+            ratios.append(dt / wire_s)
+            elapsed.append(dt)
+            segments += n_seg
+            for _ in range(round((duration + 0.5) / 0.01)):
+                clock.advance(0.01)
+            arm.wait_arrived(timeout_s=5.0)
+        retries = arm.stats.retries
+    finally:
+        arm.close()
+        fw.close()
+    return {
+        "katana_spline_start_ratio": statistics.median(ratios),
+        "katana_spline_start_ms": statistics.median(elapsed) * 1e3,
+        "katana_spline_segments_per_move": segments / moves,
+        "katana_spline_moves": moves,
+        "katana_spline_retries": retries,
+    }
+
+
+def _dxl_poll_ms(chain: DxlServoChain, clock: ManualClock, cfg: DynamixelConfig, n: int) -> tuple[float, int]:
+    bus = DynamixelJoints(cfg, clock)
+    try:
+        bus.connect()  # writes the configured Return Delay Time to every servo
+        for _ in range(20):
+            bus.poll()
+        samples = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            bus.poll()
+            samples.append(time.perf_counter() - t0)
+        return _stats_ms(samples)[0], int(bus.stats["lost_readings"])
+    finally:
+        bus.close()
+
+
+def bench_dxl_return_delay(quick: bool = False) -> dict:
+    """The 6-servo sync read with Return Delay Time 500 us (the servos' default) and 0."""
+    import dataclasses
+
+    n = 200 if quick else 1000
+    clock = ManualClock()
+    bank = ServoBank()
+    for name in HEAD:
+        bank.add_joint(name, 0.0, 276.0, 3000.0, -180.0, 180.0)
+    cfg = DynamixelConfig(
+        port="-", baudrate=DXL_BAUD,
+        joints={name: DxlJointSpec(i + 1, -40.0, 40.0, 150.0) for i, name in enumerate(HEAD)},
+    )
+    chain = DxlServoChain(bank, clock, servo_specs_from_config(cfg), baudrate=DXL_BAUD, pace=True).start()
+    out: dict = {}
+    bytes_wire_ms = (14 + 6 + 6 * 15) * 10 / DXL_BAUD * 1e3
+    try:
+        for label, delay_us in (("delay_500us", 500), ("delay_0", 0)):
+            median_ms, lost = _dxl_poll_ms(chain, clock, dataclasses.replace(cfg, port=chain.port,
+                                                                              return_delay_time_us=delay_us), n)
+            wire_ms = bytes_wire_ms + 6 * delay_us / 1000.0
+            out[f"dxl_sync_read_6_ms_{label}"] = median_ms
+            out[f"dxl_sync_read_6_wire_ms_{label}"] = wire_ms
+            out[f"dxl_sync_read_6_ratio_{label}"] = median_ms / wire_ms
+            out[f"dxl_lost_readings_{label}"] = lost
+    finally:
+        chain.close()
+    return out
 
 
 def bench_dxl(quick: bool = False) -> dict:
@@ -123,6 +222,6 @@ if __name__ == "__main__":
     import sys
 
     quick = "--quick" in sys.argv
-    res = {**bench_katana(quick), **bench_dxl(quick)}
+    res = {**bench_katana(quick), **bench_dxl(quick), **bench_katana_spline(quick), **bench_dxl_return_delay(quick)}
     for key, value in res.items():
         print(f"{key:36s} {value:10.3f}" if isinstance(value, float) else f"{key:36s} {value:10d}")
