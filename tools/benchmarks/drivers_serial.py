@@ -18,6 +18,7 @@ the emulator's reaction time).
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 
@@ -31,6 +32,7 @@ from sim_devices.plant import ServoBank
 KATANA_BAUD = 57600
 KATANA_READ_BYTES = 8 + 15  # 'N' 3 request + reply (with CRC)
 DXL_BAUD = 1_000_000
+DXL_SYNC_READ_WIRE_MS = (14 + 6 + 6 * 15) * 10 / DXL_BAUD * 1e3  # request + 6 status packets
 HEAD = ("neck_pitch", "neck_roll", "neck_yaw", "eyes_tilt", "eyes_version", "eyes_vergence")
 
 
@@ -120,7 +122,21 @@ def bench_katana_spline(quick: bool = False) -> dict:
     }
 
 
-def _dxl_poll_ms(chain: DxlServoChain, clock: ManualClock, cfg: DynamixelConfig, n: int) -> tuple[float, int]:
+def _dxl_chain(clock: ManualClock) -> tuple[DxlServoChain, DynamixelConfig]:
+    """Six emulated servos on a paced pty at 1 Mbaud, and the driver configuration for them."""
+    bank = ServoBank()
+    for name in HEAD:
+        bank.add_joint(name, 0.0, 276.0, 3000.0, -180.0, 180.0)
+    cfg = DynamixelConfig(
+        port="-", baudrate=DXL_BAUD,
+        joints={name: DxlJointSpec(i + 1, -40.0, 40.0, 150.0) for i, name in enumerate(HEAD)},
+    )
+    chain = DxlServoChain(bank, clock, servo_specs_from_config(cfg), baudrate=DXL_BAUD, pace=True).start()
+    return chain, dataclasses.replace(cfg, port=chain.port)
+
+
+def _dxl_poll_ms(clock: ManualClock, cfg: DynamixelConfig, n: int) -> tuple[float, float, int]:
+    """Median and p90 of ``DynamixelJoints.poll`` (one sync read of 6 servos), and readings lost."""
     bus = DynamixelJoints(cfg, clock)
     try:
         bus.connect()  # writes the configured Return Delay Time to every servo
@@ -131,32 +147,21 @@ def _dxl_poll_ms(chain: DxlServoChain, clock: ManualClock, cfg: DynamixelConfig,
             t0 = time.perf_counter()
             bus.poll()
             samples.append(time.perf_counter() - t0)
-        return _stats_ms(samples)[0], int(bus.stats["lost_readings"])
+        return (*_stats_ms(samples), int(bus.stats["lost_readings"]))
     finally:
         bus.close()
 
 
 def bench_dxl_return_delay(quick: bool = False) -> dict:
     """The 6-servo sync read with Return Delay Time 500 us (the servos' default) and 0."""
-    import dataclasses
-
     n = 200 if quick else 1000
     clock = ManualClock()
-    bank = ServoBank()
-    for name in HEAD:
-        bank.add_joint(name, 0.0, 276.0, 3000.0, -180.0, 180.0)
-    cfg = DynamixelConfig(
-        port="-", baudrate=DXL_BAUD,
-        joints={name: DxlJointSpec(i + 1, -40.0, 40.0, 150.0) for i, name in enumerate(HEAD)},
-    )
-    chain = DxlServoChain(bank, clock, servo_specs_from_config(cfg), baudrate=DXL_BAUD, pace=True).start()
+    chain, cfg = _dxl_chain(clock)
     out: dict = {}
-    bytes_wire_ms = (14 + 6 + 6 * 15) * 10 / DXL_BAUD * 1e3
     try:
         for label, delay_us in (("delay_500us", 500), ("delay_0", 0)):
-            median_ms, lost = _dxl_poll_ms(chain, clock, dataclasses.replace(cfg, port=chain.port,
-                                                                              return_delay_time_us=delay_us), n)
-            wire_ms = bytes_wire_ms + 6 * delay_us / 1000.0
+            median_ms, _, lost = _dxl_poll_ms(clock, dataclasses.replace(cfg, return_delay_time_us=delay_us), n)
+            wire_ms = DXL_SYNC_READ_WIRE_MS + 6 * delay_us / 1000.0
             out[f"dxl_sync_read_6_ms_{label}"] = median_ms
             out[f"dxl_sync_read_6_wire_ms_{label}"] = wire_ms
             out[f"dxl_sync_read_6_ratio_{label}"] = median_ms / wire_ms
@@ -172,30 +177,12 @@ def bench_dxl(quick: bool = False) -> dict:
 
     n = 300 if quick else 2000
     clock = ManualClock()
-    bank = ServoBank()
-    for name in HEAD:
-        bank.add_joint(name, 0.0, 276.0, 3000.0, -180.0, 180.0)
-    cfg = DynamixelConfig(
-        port="-", baudrate=DXL_BAUD,
-        joints={name: DxlJointSpec(i + 1, -40.0, 40.0, 150.0) for i, name in enumerate(HEAD)},
-    )
-    chain = DxlServoChain(bank, clock, servo_specs_from_config(cfg), baudrate=DXL_BAUD, pace=True).start()
-    cfg.port = chain.port
-    bus = DynamixelJoints(cfg, clock)
+    chain, cfg = _dxl_chain(clock)
     out: dict = {}
     try:
-        bus.connect()  # writes Return Delay Time 0 to every servo
-        for _ in range(20):
-            bus.poll()
-        samples = []
-        for _ in range(n):
-            t0 = time.perf_counter()
-            bus.poll()
-            samples.append(time.perf_counter() - t0)
-        median_ms, p90_ms = _stats_ms(samples)
+        median_ms, p90_ms, lost = _dxl_poll_ms(clock, cfg, n)  # Return Delay Time 0 (the config's default)
         out.update(dxl_sync_read_6_ms=median_ms, dxl_sync_read_6_p90_ms=p90_ms, dxl_sync_reads=n,
-                   dxl_lost_readings=int(bus.stats["lost_readings"]))
-        bus.close()
+                   dxl_lost_readings=lost)
         # baseline: the SDK's own GroupSyncRead on its stock (spinning) PortHandler
         port = PortHandler(chain.port)
         port.openPort()
@@ -212,9 +199,8 @@ def bench_dxl(quick: bool = False) -> dict:
         port.closePort()
         out.update(dxl_sdk_group_sync_read_6_ms=_stats_ms(samples)[0], dxl_sdk_group_failures=failures)
     finally:
-        bus.close()
         chain.close()
-    out["dxl_sync_read_6_wire_ms"] = (14 + 6 + 6 * 15) * 10 / DXL_BAUD * 1e3
+    out["dxl_sync_read_6_wire_ms"] = DXL_SYNC_READ_WIRE_MS
     return out
 
 
