@@ -140,3 +140,47 @@ def test_set_actual_position_and_crashed_motor_switched_off() -> None:
     _run(clock, 0.1)
     assert _status(fw)[3] == codec.STATUS_HOLDING
     assert struct.unpack(">h", fw.handle(codec.req_read_motor(4))[3:5])[0] == pos
+
+
+def _crc_arc(data: bytes) -> int:
+    """CRC-16/ARC written out here (poly 0xA001 reflected, init 0), as a KNI-less client would."""
+    crc = 0
+    for b in data:
+        crc ^= b
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
+    return crc
+
+
+def _frame(payload: bytes) -> bytes:
+    crc = _crc_arc(payload)
+    return bytes((0x01, 24, len(payload))) + payload + bytes((crc >> 8, crc & 0xFF))
+
+
+def test_raw_serial_client_loads_and_starts_a_spline() -> None:
+    """A hand-written client on the pty (pyserial, its own CRC): 'D', 'G', 0xC7, as KNI sends them."""
+    import serial
+
+    clock = ManualClock()
+    bank = katana_servo_bank()
+    fw = KatanaFirmware(bank, clock, config=KatanaFirmwareConfig(calibrated=True, pace=False), step_plant=True)
+    fw.start()
+    try:
+        with serial.Serial(fw.port, 57600, timeout=0.3) as s:
+            s.write(_frame(b"D\x02"))
+            d = s.read(10)
+            assert d[0] == ord("d") and (d[8] << 8 | d[9]) == _crc_arc(d[:8])
+            pos = struct.unpack(">h", d[3:5])[0]
+            seg = struct.pack(">BBhhhhhh", ord("G"), 2, pos + 3000, 150, pos, 64 * 20, 0, 0)
+            s.write(_frame(seg))
+            g = s.read(4)
+            assert g[:2] == b"g\x01" and (g[2] << 8 | g[3]) == _crc_arc(g[:2])
+            s.write(_frame(bytes((0xC7, 1, 1))))
+            start = s.read(4)
+            assert start[:2] == bytes((0xE7, 1))
+            _run(clock, 2.0)
+            s.write(_frame(b"D\x02"))
+            d = s.read(10)
+            assert abs(struct.unpack(">h", d[3:5])[0] - (pos + 3000)) <= 2 and d[2] == codec.STATUS_HOLDING
+    finally:
+        fw.close()
