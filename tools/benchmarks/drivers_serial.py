@@ -10,10 +10,15 @@ the emulator's reaction time).
 * ``dxl_sync_read_6_ms``: median time of one sync read of Present Position from 6 servos through
   ``DynamixelJoints.poll`` (request 20 bytes, 6 status packets of 15 bytes: 1.1 ms on the wire).
   The same read through the SDK's own ``GroupSyncRead`` and stock ``PortHandler`` is the baseline.
+* ``dxl_sync_read_6_ms_delay_500us`` / ``_delay_0``: the same read with the servos' Return Delay Time
+  at its 500 us default and at 0, each with its wire time (bytes plus six return delays) and ratio.
+* ``katana_spline_start_ratio``: ``KatanaArm.move_spline`` of five motors (one 'N' 3 read, the 'G'
+  segments, the 0xC7 start) over the wire time of those exchanges at 57600 baud.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 
@@ -27,6 +32,7 @@ from sim_devices.plant import ServoBank
 KATANA_BAUD = 57600
 KATANA_READ_BYTES = 8 + 15  # 'N' 3 request + reply (with CRC)
 DXL_BAUD = 1_000_000
+DXL_SYNC_READ_WIRE_MS = (14 + 6 + 6 * 15) * 10 / DXL_BAUD * 1e3  # request + 6 status packets
 HEAD = ("neck_pitch", "neck_roll", "neck_yaw", "eyes_tilt", "eyes_version", "eyes_vergence")
 
 
@@ -67,12 +73,57 @@ def bench_katana(quick: bool = False) -> dict:
     }
 
 
-def bench_dxl(quick: bool = False) -> dict:
-    """Median sync read of 6 emulated servos at 1 Mbaud through the driver, and through the bare SDK."""
-    from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, PacketHandler, PortHandler
+KATANA_SEGMENT_BYTES = (14 + 5) + (2 + 2)  # 'G' request + reply
+KATANA_START_BYTES = (3 + 5) + (2 + 2)  # 0xC7 request + reply
 
-    n = 300 if quick else 2000
+
+def bench_katana_spline(quick: bool = False) -> dict:
+    """Spline upload + start of a five-motor move through the driver, over its wire time."""
+    from drivers.katana.units import KATANA_450_MOTORS
+
+    moves = 3 if quick else 10
     clock = ManualClock()
+    fw = KatanaFirmware(katana_servo_bank(), clock, config=KatanaFirmwareConfig(calibrated=True, pace=True),
+                        step_plant=True)
+    fw.start()
+    arm = KatanaArm(KatanaConfig(port=fw.port, assume_calibrated=True), clock)
+    park = {m.name: m.enc_to_deg(m.enc_after_calibration) for m in KATANA_450_MOTORS[:5]}
+    offsets = {"katana_m1": 30.0, "katana_m2": -20.0, "katana_m3": 20.0, "katana_m4": 25.0, "katana_m5": 40.0}
+    ratios, elapsed, segments = [], [], 0
+    try:
+        arm.connect()
+        arm.activate()
+        for k in range(moves):
+            sign = 1.0 if k % 2 == 0 else 0.0
+            targets = {n: park[n] + sign * offsets[n] for n in park}
+            before = fw.counters["requests"]
+            t0 = time.perf_counter()
+            duration = arm.move_spline(targets)
+            dt = time.perf_counter() - t0
+            sent = fw.counters["requests"] - before
+            n_seg = sent - 2  # every request but the position read and the start is a segment
+            wire_s = (KATANA_READ_BYTES + n_seg * KATANA_SEGMENT_BYTES + KATANA_START_BYTES) * 10 / KATANA_BAUD
+            ratios.append(dt / wire_s)
+            elapsed.append(dt)
+            segments += n_seg
+            for _ in range(round((duration + 0.5) / 0.01)):
+                clock.advance(0.01)
+            arm.wait_arrived(timeout_s=5.0)
+        retries = arm.stats.retries
+    finally:
+        arm.close()
+        fw.close()
+    return {
+        "katana_spline_start_ratio": statistics.median(ratios),
+        "katana_spline_start_ms": statistics.median(elapsed) * 1e3,
+        "katana_spline_segments_per_move": segments / moves,
+        "katana_spline_moves": moves,
+        "katana_spline_retries": retries,
+    }
+
+
+def _dxl_chain(clock: ManualClock) -> tuple[DxlServoChain, DynamixelConfig]:
+    """Six emulated servos on a paced pty at 1 Mbaud, and the driver configuration for them."""
     bank = ServoBank()
     for name in HEAD:
         bank.add_joint(name, 0.0, 276.0, 3000.0, -180.0, 180.0)
@@ -81,11 +132,14 @@ def bench_dxl(quick: bool = False) -> dict:
         joints={name: DxlJointSpec(i + 1, -40.0, 40.0, 150.0) for i, name in enumerate(HEAD)},
     )
     chain = DxlServoChain(bank, clock, servo_specs_from_config(cfg), baudrate=DXL_BAUD, pace=True).start()
-    cfg.port = chain.port
+    return chain, dataclasses.replace(cfg, port=chain.port)
+
+
+def _dxl_poll_ms(clock: ManualClock, cfg: DynamixelConfig, n: int) -> tuple[float, float, int]:
+    """Median and p90 of ``DynamixelJoints.poll`` (one sync read of 6 servos), and readings lost."""
     bus = DynamixelJoints(cfg, clock)
-    out: dict = {}
     try:
-        bus.connect()  # writes Return Delay Time 0 to every servo
+        bus.connect()  # writes the configured Return Delay Time to every servo
         for _ in range(20):
             bus.poll()
         samples = []
@@ -93,10 +147,42 @@ def bench_dxl(quick: bool = False) -> dict:
             t0 = time.perf_counter()
             bus.poll()
             samples.append(time.perf_counter() - t0)
-        median_ms, p90_ms = _stats_ms(samples)
-        out.update(dxl_sync_read_6_ms=median_ms, dxl_sync_read_6_p90_ms=p90_ms, dxl_sync_reads=n,
-                   dxl_lost_readings=int(bus.stats["lost_readings"]))
+        return (*_stats_ms(samples), int(bus.stats["lost_readings"]))
+    finally:
         bus.close()
+
+
+def bench_dxl_return_delay(quick: bool = False) -> dict:
+    """The 6-servo sync read with Return Delay Time 500 us (the servos' default) and 0."""
+    n = 200 if quick else 1000
+    clock = ManualClock()
+    chain, cfg = _dxl_chain(clock)
+    out: dict = {}
+    try:
+        for label, delay_us in (("delay_500us", 500), ("delay_0", 0)):
+            median_ms, _, lost = _dxl_poll_ms(clock, dataclasses.replace(cfg, return_delay_time_us=delay_us), n)
+            wire_ms = DXL_SYNC_READ_WIRE_MS + 6 * delay_us / 1000.0
+            out[f"dxl_sync_read_6_ms_{label}"] = median_ms
+            out[f"dxl_sync_read_6_wire_ms_{label}"] = wire_ms
+            out[f"dxl_sync_read_6_ratio_{label}"] = median_ms / wire_ms
+            out[f"dxl_lost_readings_{label}"] = lost
+    finally:
+        chain.close()
+    return out
+
+
+def bench_dxl(quick: bool = False) -> dict:
+    """Median sync read of 6 emulated servos at 1 Mbaud through the driver, and through the bare SDK."""
+    from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, PacketHandler, PortHandler
+
+    n = 300 if quick else 2000
+    clock = ManualClock()
+    chain, cfg = _dxl_chain(clock)
+    out: dict = {}
+    try:
+        median_ms, p90_ms, lost = _dxl_poll_ms(clock, cfg, n)  # Return Delay Time 0 (the config's default)
+        out.update(dxl_sync_read_6_ms=median_ms, dxl_sync_read_6_p90_ms=p90_ms, dxl_sync_reads=n,
+                   dxl_lost_readings=lost)
         # baseline: the SDK's own GroupSyncRead on its stock (spinning) PortHandler
         port = PortHandler(chain.port)
         port.openPort()
@@ -113,9 +199,8 @@ def bench_dxl(quick: bool = False) -> dict:
         port.closePort()
         out.update(dxl_sdk_group_sync_read_6_ms=_stats_ms(samples)[0], dxl_sdk_group_failures=failures)
     finally:
-        bus.close()
         chain.close()
-    out["dxl_sync_read_6_wire_ms"] = (14 + 6 + 6 * 15) * 10 / DXL_BAUD * 1e3
+    out["dxl_sync_read_6_wire_ms"] = DXL_SYNC_READ_WIRE_MS
     return out
 
 
@@ -123,6 +208,6 @@ if __name__ == "__main__":
     import sys
 
     quick = "--quick" in sys.argv
-    res = {**bench_katana(quick), **bench_dxl(quick)}
+    res = {**bench_katana(quick), **bench_dxl(quick), **bench_katana_spline(quick), **bench_dxl_return_delay(quick)}
     for key, value in res.items():
         print(f"{key:36s} {value:10.3f}" if isinstance(value, float) else f"{key:36s} {value:10d}")
