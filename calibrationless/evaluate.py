@@ -62,6 +62,24 @@ def coverage(pred_mean: np.ndarray, pred_std: np.ndarray, truth: np.ndarray) -> 
     }
 
 
+# nominal two-sided Gaussian levels of the reliability curve and their k (level = erf(k / sqrt 2))
+RELIABILITY_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.6827, 0.8, 0.9, 0.9545, 0.99)
+
+
+def reliability(pred_mean: np.ndarray, pred_sigma: np.ndarray, truth: np.ndarray) -> dict:
+    """Observed fraction of errors inside the nominal Gaussian interval, per level and axis."""
+    from scipy.special import erfinv
+
+    err = np.abs(np.asarray(pred_mean, dtype=np.float64) - np.asarray(truth, dtype=np.float64))
+    sig = np.asarray(pred_sigma, dtype=np.float64)
+    levels = list(RELIABILITY_LEVELS)
+    ks = [float(np.sqrt(2.0) * erfinv(p)) for p in levels]
+    return {
+        "levels": levels,
+        "observed": {a: [float((err[:, i] <= k * sig[:, i]).mean()) for k in ks] for i, a in enumerate(AXES)},
+    }
+
+
 def _axis_stats(per_run: list[dict[str, float]]) -> tuple[dict, dict, dict]:
     mean = {a: float(np.mean([r[a] for r in per_run])) for a in AXES}
     lo = {a: float(np.min([r[a] for r in per_run])) for a in AXES}
@@ -141,10 +159,23 @@ def evaluate_model(model: LocaliserModel | Localiser, features: np.ndarray, trut
         "n_extrapolated": int(np.count_nonzero(est.extrapolated)),
     }
     if est.std_m is not None:
-        cov = coverage(est.position_m, est.std_m, truth_m)
+        out["mean_std_mm"] = {a: float(est.std_m[:, i].mean() * 1000.0) for i, a in enumerate(AXES)}
+    # coverage of the calibrated sigma where the model has one, else of the raw ensemble spread
+    sigma = est.sigma_m if est.sigma_m is not None else est.std_m
+    if sigma is not None:
+        cov = coverage(est.position_m, sigma, truth_m)
         out["coverage_1sigma"] = cov["1sigma"]
         out["coverage_2sigma"] = cov["2sigma"]
-        out["mean_std_mm"] = {a: float(est.std_m[:, i].mean() * 1000.0) for i, a in enumerate(AXES)}
+        out["coverage_of"] = "calibrated sigma" if est.sigma_m is not None else "ensemble spread"
+        out["reliability"] = reliability(est.position_m, sigma, truth_m)
+        if est.std_m is not None and est.sigma_m is not None:
+            raw = coverage(est.position_m, est.std_m, truth_m)
+            out["coverage_1sigma_raw_spread"] = raw["1sigma"]
+            out["coverage_2sigma_raw_spread"] = raw["2sigma"]
+        if est.radius_m is not None:
+            inside = np.linalg.norm(est.position_m - truth_m, axis=1) <= est.radius_m
+            out["coverage_radius"] = float(inside.mean()) if len(inside) else float("nan")
+            out["mean_sigma_mm"] = {a: float(est.sigma_m[:, i].mean() * 1000.0) for i, a in enumerate(AXES)}
     if len(truth_m) and (~est.extrapolated).any() and est.extrapolated.any():
         inside = ~est.extrapolated
         out["mae_mm_inside_limits"] = mae_mm(est.position_m[inside], truth_m[inside])
@@ -163,6 +194,7 @@ def merge_runs(models: Sequence[LocaliserModel]) -> LocaliserModel:
         recipe={**first.recipe, "run": "all", "runs_merged": len(models)},
         data_fingerprint=first.data_fingerprint,
         meta=dict(first.meta),
+        calibration=first.calibration,
     )
 
 
@@ -178,12 +210,15 @@ def run_experiment(
     label: str | None = None,
     keep: str = "best-train",
     progress: bool = False,
+    calibration_folds: int = 0,
 ) -> tuple[ExperimentResult, LocaliserModel]:
     """Train ``recipe`` on each split seed (``runs`` runs each) and evaluate on the held-out part.
 
     Returns the result and the model to save: ``keep='best-train'`` the run with the lowest
     training error of the first seed (chosen without looking at the test set), ``'ensemble'``
-    that seed's runs merged into one ensemble.
+    that seed's runs merged into one ensemble. ``calibration_folds > 0``: every seed's models get a
+    sigma calibration fitted by that many folds of cross-validation over the seed's training
+    reference points (``calibrationless.uncertainty``), before anything is evaluated.
     """
     from calibrationless.dataset import make_split
     from calibrationless.train import fit, resolve_recipe
@@ -211,6 +246,17 @@ def run_experiment(
         models = fit(
             rec, tr.features, tr.targets_m, scaling, seed=int(seed), runs=runs, progress=progress, epochs=epochs
         )
+        n_folds = min(int(calibration_folds), int(np.unique(tr.rp_id).size))
+        if calibration_folds > 0 and n_folds < 3:
+            log.warning("split seed %s: %d training reference points, too few to calibrate sigma", seed, n_folds)
+        elif calibration_folds > 0:
+            from calibrationless.uncertainty import calibrate_cv
+
+            cal = calibrate_cv(
+                models[0], rec, tr.features, tr.targets_m, tr.rp_id, scaling, int(seed), n_folds, epochs
+            )
+            for m in models[1:]:
+                m.calibration = cal
         train_s += time.perf_counter() - t0
         evals = [evaluate_model(m, te.features, te.targets_m) for m in models]
         for ev in evals:
@@ -315,6 +361,29 @@ def location_order(truth_m: np.ndarray) -> np.ndarray:
     """Samples sorted by location (x, then y, then z), so samples of one reference point sit together."""
     t = np.round(np.asarray(truth_m) * 1e6)
     return np.lexsort((t[:, 2], t[:, 1], t[:, 0]))
+
+
+def plot_reliability(curves: dict[str, dict], path: Path) -> Path:
+    """Observed against nominal coverage of the Gaussian intervals, per axis and curve (label -> the
+    ``reliability`` dict of ``evaluate_model``); the diagonal is a calibrated sigma."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.8), sharey=True)
+    for i, a in enumerate(AXES):
+        ax = axes[i]
+        ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls="--", label="calibrated")
+        for label, rel in curves.items():
+            ax.plot(rel["levels"], rel["observed"][a], marker="o", ms=3, label=label)
+        ax.set_title(f"axis {a.upper()}")
+        ax.set_xlabel("nominal coverage (Gaussian interval)")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("observed coverage (test errors)")
+    axes[0].legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def plot_per_sample(truth_m: np.ndarray, pred_m: np.ndarray, path: Path, title: str, std_m=None) -> Path:
@@ -451,11 +520,30 @@ def write_report(
                 "| result | 1σ X | 1σ Y | 1σ Z | 2σ X | 2σ Y | 2σ Z |",
                 "|---|---|---|---|---|---|---|",
             ]
+            curves: dict[str, dict] = {}
             for r, m in ens:
                 c1, c2 = m["coverage_1sigma"], m["coverage_2sigma"]
                 vals = [_fmt(c1[a], 3) for a in AXES] + [_fmt(c2[a], 3) for a in AXES]
-                lines.append(f"| {r.label}, {r.split} | " + " | ".join(vals) + " |")
+                saved = m.get("saved_model_test", {})
+                what = saved.get("coverage_of", "ensemble spread")
+                lines.append(f"| {r.label}, {r.split} ({what}) | " + " | ".join(vals) + " |")
+                if "coverage_1sigma_raw_spread" in saved:
+                    raw1, raw2 = saved["coverage_1sigma_raw_spread"], saved["coverage_2sigma_raw_spread"]
+                    vals = [_fmt(raw1[a], 3) for a in AXES] + [_fmt(raw2[a], 3) for a in AXES]
+                    label = f"{r.label}, {r.split} (raw ensemble spread, saved model)"
+                    lines.append(f"| {label} | " + " | ".join(vals) + " |")
+                if "reliability" in saved:
+                    curves[f"{r.label}, {r.split}"] = saved["reliability"]
             lines.append("")
+            cal_notes = [m["saved_model_test"].get("coverage_radius") for _, m in ens if "saved_model_test" in m]
+            if any(c is not None for c in cal_notes):
+                lines += ["The calibrated sigma was fitted on held-out reference-point folds of each training set "
+                          "(never on the test set); the 3-D radius aims at 95 % of the error vectors: observed "
+                          + ", ".join(_fmt(c, 3) for c in cal_notes if c is not None) + ".", ""]
+            if curves and figures:
+                fig = plot_reliability(curves, out / "reliability.png")
+                lines += ["Reliability: observed share of test errors inside the nominal Gaussian interval.", "",
+                          f"![reliability]({fig.name})", ""]
 
     if evaluation is not None:
         lines += ["## Evaluation", "", "| metric | value |", "|---|---|"]
@@ -464,10 +552,17 @@ def write_report(
         lines.append(f"| Euclidean mean (mm) | {_fmt(evaluation['euclidean_mm'])} |")
         lines.append(f"| samples | {evaluation['n']} |")
         lines.append(f"| extrapolated (outside the scaling limits) | {evaluation['n_extrapolated']} |")
-        for key in ("coverage_1sigma", "coverage_2sigma"):
+        for key in ("coverage_1sigma", "coverage_2sigma", "coverage_1sigma_raw_spread", "coverage_2sigma_raw_spread"):
             if key in evaluation:
                 lines.append(f"| {key} X/Y/Z | " + " / ".join(_fmt(evaluation[key][a], 3) for a in AXES) + " |")
+        if "coverage_radius" in evaluation:
+            lines.append(f"| errors inside the 3-D radius | {_fmt(evaluation['coverage_radius'], 3)} |")
         lines.append("")
+        if "reliability" in evaluation and figures:
+            fig = plot_reliability({evaluation.get("coverage_of", "sigma"): evaluation["reliability"]},
+                                   out / "reliability.png")
+            lines += ["Reliability: observed share of errors inside the nominal Gaussian interval "
+                      f"({evaluation.get('coverage_of', 'sigma')}).", "", f"![reliability]({fig.name})", ""]
 
     if sweep is not None and figures:
         fig4 = plot_hidden_sweep(sweep, out / "fig4_hidden_sweep.png")

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from calibrationless.features import FEATURE_NAMES, ScalingLimits
-from calibrationless.model import LocaliserModel, MLPHead
+from calibrationless.model import LocaliserModel, MLPHead, SigmaCalibration
 
 FORMAT_NAME = "calibrationless-model"
 FORMAT_VERSION = 1
@@ -331,6 +331,8 @@ def localiser_document(model: LocaliserModel) -> tuple[dict, dict[str, np.ndarra
         "meta": model.meta,
         "members": layout,
     }
+    if model.calibration is not None:
+        header["uncertainty"] = model.calibration.to_dict()
     return header, arrays
 
 
@@ -347,6 +349,14 @@ def localiser_from_document(doc: ModelDocument, expected_features: tuple[str, ..
     if not members_layout:
         raise ModelFileError(f"{src}: no ensemble members")
     members = [decode_heads(src, m, doc.arrays, 3) for m in members_layout]
+    calibration = None
+    if "uncertainty" in h:
+        try:
+            calibration = SigmaCalibration.from_dict(require(src, h, "uncertainty", dict))
+        except ValueError as exc:
+            if isinstance(exc, ModelFileError):
+                raise
+            raise ModelFileError(f"{src}: header field 'uncertainty': {exc}") from None
     try:
         return LocaliserModel(
             members=members,
@@ -355,6 +365,7 @@ def localiser_from_document(doc: ModelDocument, expected_features: tuple[str, ..
             recipe=require(src, h, "recipe", dict),
             data_fingerprint=require(src, h, "data_fingerprint", str),
             meta=require(src, h, "meta", dict),
+            calibration=calibration,
         )
     except ValueError as exc:
         if isinstance(exc, ModelFileError):

@@ -59,11 +59,16 @@ _SINGLE_BLOCK_SMALL = 16384
 @dataclass
 class Estimate:
     """Positions (N, 3) in metres, their ensemble spread (None for a single network), and a flag per
-    row that is True where any feature lies outside the model's scaling limits (or is not finite)."""
+    row that is True where any feature lies outside the model's scaling limits (or is not finite).
+
+    ``sigma_m`` (N, 3) is the calibrated per-axis standard error and ``radius_m`` (N,) the sphere
+    holding the model's ``radius_level`` of errors, for a model with a calibration (else None)."""
 
     position_m: np.ndarray
     std_m: np.ndarray | None
     extrapolated: np.ndarray
+    sigma_m: np.ndarray | None = None
+    radius_m: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -468,6 +473,16 @@ class Localiser:
         g0 = self._groups1[0]
         foldable = len(self._groups1) == 1 and g0.acts[-1] == "linear" and g0.post_scale is None
         self._mean1 = _MeanPath(g0, avg) if foldable else None
+        # single estimate with its sigma: one (columns, 3 + columns) map gives the mean and every
+        # column's deviation from its axis mean; the squared deviations, summed per axis and
+        # scaled by the calibration (scale^2 / (members - 1)), give sigma^2 less its floor^2
+        axis_of = np.zeros((3, n_cols))
+        axis_of[np.arange(n_cols) % 3, order] = 1.0
+        self._mean_dev1 = np.ascontiguousarray(np.hstack([avg, np.eye(n_cols) - avg @ axis_of]))
+        cal = model.calibration
+        scale2 = np.ones(3) if cal is None else cal.scale * cal.scale
+        self._var1 = np.ascontiguousarray(axis_of.T * (scale2 / max(1, self.n_members - STD_DDOF)))
+        self._floor2 = np.zeros(3) if cal is None else cal.floor_m * cal.floor_m
         widest = max(g.macs_per_row() for g in self._groups)
         self._chunk_rows = int(np.clip(_CHUNK_MAC // widest, _CHUNK_ROWS_MIN, _CHUNK_ROWS_MAX))
 
@@ -598,6 +613,27 @@ class Localiser:
         cols = groups[0].forward_one(x) if len(groups) == 1 else np.concatenate([g.forward_one(x) for g in groups])
         return cols @ self._avg1
 
+    def estimate_one(self, features) -> tuple[np.ndarray, np.ndarray | None]:
+        """One (21,) vector -> position (3,) and calibrated sigma (3,) in metres, the control loop's
+        fast path (sigma None for a model without a calibration)."""
+        x = np.asarray(features, dtype=np.float64)
+        if x.shape != (self.n_features,):
+            raise ValueError(f"features: expected shape ({self.n_features},), got {x.shape}")
+        if self.model.calibration is None:
+            return self.predict_one(x), None
+        if self._transform is not None:
+            x = np.asarray(self._transform(x.reshape(1, -1), self.model.scaling), dtype=np.float64)[0]
+        groups = self._groups1
+        cols = groups[0].forward_one(x) if len(groups) == 1 else np.concatenate([g.forward_one(x) for g in groups])
+        if self.n_members == 1:
+            return cols @ self._avg1, np.sqrt(self._floor2)
+        md = cols @ self._mean_dev1
+        dev = md[3:]
+        dev *= dev
+        var = dev @ self._var1
+        var += self._floor2
+        return md[:3], np.sqrt(var, out=var)
+
     def predict_with_uncertainty(self, features) -> tuple[np.ndarray, np.ndarray]:
         """Ensemble mean and spread (standard deviation over members), both (N, 3) metres."""
         if self.n_members < 2:
@@ -626,7 +662,26 @@ class Localiser:
             pos, std = y[:, 0, :], None
         else:
             pos, std = y.mean(axis=1), y.std(axis=1, ddof=STD_DDOF)
-        return Estimate(position_m=pos, std_m=std, extrapolated=self.extrapolated(x))
+        sigma = radius = None
+        cal = self.model.calibration
+        if cal is not None:
+            sigma = cal.sigma_m(std, x.shape[0])
+            radius = cal.radius_m(sigma)
+        return Estimate(position_m=pos, std_m=std, extrapolated=self.extrapolated(x), sigma_m=sigma, radius_m=radius)
+
+    @property
+    def is_calibrated(self) -> bool:
+        return self.model.calibration is not None
+
+    def predict_with_sigma(self, features) -> tuple[np.ndarray, np.ndarray]:
+        """Position and calibrated per-axis sigma, both (N, 3) metres (the model must be calibrated)."""
+        if self.model.calibration is None:
+            raise ValueError(
+                f"{self.source or 'model'}: no uncertainty calibration in this model "
+                "(train with calibration folds, e.g. train-localiser --calibration-folds 5)"
+            )
+        est = self.predict_full(features)
+        return est.position_m, est.sigma_m  # type: ignore[return-value]
 
     def __repr__(self) -> str:
         name = self.recipe.get("name", "?")

@@ -54,11 +54,15 @@ def write_predictions(path: Path, ds, est) -> Path:
         head = ["sample_id", "rp_id", "x_m", "y_m", "z_m", "est_x_m", "est_y_m", "est_z_m"]
         if est.std_m is not None:
             head += ["std_x_m", "std_y_m", "std_z_m"]
+        if est.sigma_m is not None:
+            head += ["sigma_x_m", "sigma_y_m", "sigma_z_m", "radius_m"]
         w.writerow([*head, "extrapolated"])
         for i in range(len(ds)):
             row = [int(ds.sample_id[i]), int(ds.rp_id[i]), *ds.targets_m[i].tolist(), *est.position_m[i].tolist()]
             if est.std_m is not None:
                 row += est.std_m[i].tolist()
+            if est.sigma_m is not None:
+                row += [*est.sigma_m[i].tolist(), float(est.radius_m[i])]
             w.writerow([*row, int(est.extrapolated[i])])
     return path
 
@@ -91,7 +95,7 @@ def evaluate(args: argparse.Namespace) -> dict:
         res = ExperimentResult(
             label=name, recipe=name, split=args.subset, seeds=[], runs=1, n_train=0, n_test=len(ds),
             per_run_mae_mm=[ev["mae_mm"]], per_run_euclidean_mm=[ev["euclidean_mm"]], train_seconds=float("nan"),
-            truth_m=ds.targets_m, pred_m=est.position_m, std_m=est.std_m,
+            truth_m=ds.targets_m, pred_m=est.position_m, std_m=est.sigma_m if est.sigma_m is not None else est.std_m,
         )
         original = ds.meta.get("format") == "original"
         notes = []
@@ -119,8 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{m['recipe']} on {m['n']} samples ({m['subset']}): MAE X {mae['x']:.1f}  Y {mae['y']:.1f}  "
           f"Z {mae['z']:.1f} mm, Euclidean {m['euclidean_mm']:.1f} mm, {m['n_extrapolated']} extrapolated")
     if "coverage_1sigma" in m:
-        c1 = m["coverage_1sigma"]
-        print("  coverage 1σ " + " ".join(f"{c1[a]:.2f}" for a in "xyz"))
+        c1, c2 = m["coverage_1sigma"], m["coverage_2sigma"]
+        print(f"  coverage ({m['coverage_of']}) 1σ " + " ".join(f"{c1[a]:.2f}" for a in "xyz")
+              + "   2σ " + " ".join(f"{c2[a]:.2f}" for a in "xyz"))
     print(f"  metrics: {args.out / 'metrics.json'}")
     if "report" in m:
         print(f"  report: {m['report']}")

@@ -110,6 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep", default="best-train", choices=("best-train", "ensemble"), help="which model to save")
     p.add_argument("--report", action=argparse.BooleanOptionalAction, default=True, help="write report.md + PNGs")
     p.add_argument("--onnx", action="store_true", help="also export DIR/model.onnx")
+    p.add_argument("--calibration-folds", type=int, default=5,
+                   help="calibrate sigma by this many folds of cross-validation over the training reference "
+                        "points (0: no calibration; default 5)")
     p.add_argument("--reach-centre", default=None, help="also train the reachability classifier: centre X,Y,Z (m)")
     p.add_argument("--reach-radius", type=float, default=0.60, help="reachability radius (m, default 0.60)")
     p.add_argument("--reach-labels", default="distance", choices=("distance", "column"),
@@ -125,6 +128,8 @@ def train(args: argparse.Namespace) -> dict:
 
     if args.runs < 1:
         raise ValueError(f"--runs must be >= 1, got {args.runs}")
+    if args.calibration_folds < 0:
+        raise ValueError(f"--calibration-folds must be >= 0, got {args.calibration_folds}")
     if args.epochs is not None and args.epochs < 1:
         raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
     rec = resolve_recipe(args.recipe)
@@ -138,7 +143,7 @@ def train(args: argparse.Namespace) -> dict:
     t0 = time.perf_counter()
     result, model = run_experiment(
         ds, rec.name, args.split, seeds, args.runs, scaling, epochs=args.epochs, label=label,
-        keep=args.keep, progress=progress,
+        keep=args.keep, progress=progress, calibration_folds=args.calibration_folds,
     )
     model.meta = {
         **model.meta, "scaling_name": scaling.name, "frame": ds.meta.get("frame", ""), "robot": robot_identity(ds)

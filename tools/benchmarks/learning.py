@@ -40,6 +40,8 @@ GOALS = {
     "runtime_us_per_estimate": "<= 20",
     "runtime_batch_100k_ms": "<= 50",
     "runtime_import_ms": "<= 150",
+    "coverage_1sigma.rp": "0.683 +- 0.05 every axis",
+    "coverage_2sigma.rp": "0.955 +- 0.03 every axis",
 }
 _ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CSV = Path(
@@ -71,25 +73,35 @@ def _summarise(per_run: list[dict], euclid: list[float]) -> dict:
 
 
 def _evaluate(models, ds, test_idx) -> tuple[list[dict], list[float], list[dict]]:
-    from calibrationless.train import coverage, mae_mm, predict
+    from calibrationless.runtime import Localiser
+    from calibrationless.train import coverage, mae_mm
 
     maes, eucl, covs = [], [], []
     for m in models:
-        mean, std = predict(m, ds.features[test_idx])
+        est = Localiser.from_model(m).predict_full(ds.features[test_idx])
+        mean = est.position_m
         truth = ds.targets_m[test_idx]
         maes.append(mae_mm(mean, truth))
         eucl.append(float(np.mean(np.linalg.norm(mean - truth, axis=1)) * 1000.0))
-        if len(m.members) > 1:
-            c = coverage(mean, std, truth)
-            # the factor the spread would need for 68.3 % of the errors to fall inside 1 sigma
-            ratio = np.abs(mean - truth) / np.maximum(std, 1e-12)
-            c["sigma_scale_68"] = {a: float(np.quantile(ratio[:, i], 0.683)) for i, a in enumerate("xyz")}
+        if est.std_m is not None or est.sigma_m is not None:
+            c: dict = {}
+            if est.std_m is not None:
+                raw = coverage(mean, est.std_m, truth)
+                c["raw_1sigma"], c["raw_2sigma"] = raw["1sigma"], raw["2sigma"]
+                # the factor the raw spread would need for 68.3 % of the errors to fall inside 1 sigma
+                ratio = np.abs(mean - truth) / np.maximum(est.std_m, 1e-12)
+                c["sigma_scale_68"] = {a: float(np.quantile(ratio[:, i], 0.683)) for i, a in enumerate("xyz")}
+            if est.sigma_m is not None:
+                cal = coverage(mean, est.sigma_m, truth)
+                c["1sigma"], c["2sigma"] = cal["1sigma"], cal["2sigma"]
+                inside = np.linalg.norm(mean - truth, axis=1) <= est.radius_m
+                c["radius_95"] = {a: float(inside.mean()) for a in "xyz"}
             covs.append(c)
     return maes, eucl, covs
 
 
 def _mean_coverage(covs: list[dict]) -> dict:
-    keys = ("1sigma", "2sigma", "sigma_scale_68")
+    keys = [k for k in ("1sigma", "2sigma", "raw_1sigma", "raw_2sigma", "sigma_scale_68", "radius_95") if k in covs[0]]
     return {k: {a: float(np.mean([c[k][a] for c in covs])) for a in "xyz"} for k in keys}
 
 
@@ -188,6 +200,7 @@ def run(args: argparse.Namespace) -> dict:
     from calibrationless.dataset import load_dataset, make_split
     from calibrationless.features import preset
     from calibrationless.train import BEST, PAPER, fit, resolve_recipe
+    from calibrationless.uncertainty import DEFAULT_FOLDS, calibrate_cv
 
     data = Path(args.data)
     if not data.exists():
@@ -202,6 +215,7 @@ def run(args: argparse.Namespace) -> dict:
     best = resolve_recipe("best")
     best_seeds = 1 if quick else int(args.best_seeds)
     best_epochs = max(50, best.epochs // 10) if quick else None
+    cal_folds = 3 if quick else DEFAULT_FOLDS
     result: dict = {
         "data": str(data),
         "n_samples": len(ds),
@@ -212,6 +226,9 @@ def run(args: argparse.Namespace) -> dict:
         "best_recipe_params": best.to_dict(),
         "paper_table_iii_mm": PAPER_TABLE_III_MM,
         "results": {"paper": {}, "best": {}},
+        "uncertainty_protocol": f"sigma = sqrt((scale * ensemble spread)^2 + floor^2) per axis, scale and floor "
+        f"fitted on {cal_folds}-fold cross-validation over the training reference points of each split seed "
+        "(held-out RPs inside the training set; the test set never seen)",
         "goals": GOALS,
     }
 
@@ -267,12 +284,18 @@ def run(args: argparse.Namespace) -> dict:
     # --- the best recipe: each seed its own split ---
     best_models = {}
     for kind in ("random", "rp"):
-        maes, eucl, covs, times = [], [], [], []
+        maes, eucl, covs, times, cal_times = [], [], [], [], []
         for s in range(seed, seed + best_seeds):
             split = make_split(kind, ds.rp_id if kind == "rp" else len(ds), s)
             t0 = time.perf_counter()
-            (m,) = fit(best, ds.features[split.train], ds.targets_m[split.train], scaling, seed=s, epochs=best_epochs)
+            tr = split.train
+            (m,) = fit(best, ds.features[tr], ds.targets_m[tr], scaling, seed=s, epochs=best_epochs)
             times.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            # sigma calibrated on reference-point folds of this split's training samples only
+            calibrate_cv(m, best, ds.features[tr], ds.targets_m[tr], ds.rp_id[tr], scaling, seed=s,
+                         folds=cal_folds, epochs=best_epochs)
+            cal_times.append(time.perf_counter() - t0)
             a, e, c = _evaluate([m], ds, split.test)
             maes += a
             eucl += e
@@ -282,9 +305,12 @@ def run(args: argparse.Namespace) -> dict:
             **_summarise(maes, eucl),
             "seeds": list(range(seed, seed + best_seeds)),
             "train_s_mean": float(np.mean(times)),
+            "calibration_s_mean": float(np.mean(cal_times)),
         }
         if covs:
             entry["coverage"] = _mean_coverage(covs)
+            for level in ("1sigma", "2sigma"):
+                result.setdefault(f"coverage_{level}", {})[kind] = entry["coverage"][level]
         result["results"]["best"][kind] = entry
         line = f"best   {kind:6s} {best_seeds:2d} seeds {_axes(entry['mae_mm'])}  ({np.mean(times):.1f} s/model)"
         print(line, flush=True)
@@ -311,12 +337,25 @@ def _print_table(r: dict) -> None:
             print(f"{label:40s} " + " ".join(f"{e['mae_mm'][a]:7.1f}" for a in "xyz")
                   + "   [min " + "/".join(f"{e['mae_mm_min'][a]:.1f}" for a in "xyz")
                   + ", max " + "/".join(f"{e['mae_mm_max'][a]:.1f}" for a in "xyz") + "]")
+    print()
+    print(f"uncertainty: {r['uncertainty_protocol']}")
     for kind in ("random", "rp"):
         cov = best[kind].get("coverage")
-        if cov:
-            print(f"best {kind:6s} coverage 1 sigma " + " ".join(f"{cov['1sigma'][a]:.2f}" for a in "xyz")
-                  + "   2 sigma " + " ".join(f"{cov['2sigma'][a]:.2f}" for a in "xyz") + "   (Gaussian: 0.68 / 0.95); "
-                  + "sigma x " + "/".join(f"{cov['sigma_scale_68'][a]:.1f}" for a in "xyz") + " would cover 68 %")
+        if cov and "raw_1sigma" in cov:
+            print(f"best {kind:6s} raw ensemble spread: 1 sigma "
+                  + " ".join(f"{cov['raw_1sigma'][a]:.2f}" for a in "xyz")
+                  + "   2 sigma " + " ".join(f"{cov['raw_2sigma'][a]:.2f}" for a in "xyz") + "   (spread x "
+                  + "/".join(f"{cov['sigma_scale_68'][a]:.1f}" for a in "xyz") + " would cover 68 %)")
+    for level, goal in (("1sigma", "0.683 +- 0.05"), ("2sigma", "0.955 +- 0.03")):
+        for kind in ("random", "rp"):
+            vals = r.get(f"coverage_{level}", {}).get(kind)
+            if vals:
+                print("   ".join(f"coverage_{level}.{kind}.{a} = {vals[a]:.3f}" for a in "xyz")
+                      + (f"   (goal {goal})" if kind == "rp" else ""))
+    for kind in ("random", "rp"):
+        cov = best[kind].get("coverage", {})
+        if "radius_95" in cov:
+            print(f"coverage_radius_95.{kind} = {cov['radius_95']['x']:.3f}   (aim 0.95)")
     p = r["paper_protocol"]
     print()
     print(f"paper protocol ({p['axes']} axes x {p['runs']} runs x {p['epochs']} epochs x {p['n_train']} samples): "

@@ -1,0 +1,156 @@
+"""Calibrated uncertainty: fitting the factors that turn an ensemble's spread into an honest sigma.
+
+The spread of an ensemble's members measures only how much the members disagree, not how wrong
+they all are together; at a reference point the training never saw it is several times too small.
+``calibrate_cv`` measures that on the training data itself: it splits the training reference points
+into folds, trains the recipe on all but one fold, and records the errors and spreads on the
+held-out fold's samples (whole reference points the fold's model never saw, as at deployment).
+``fit_calibration`` then picks per axis a scale on the spread and a floor, ``sigma^2 = (scale *
+spread)^2 + floor^2``, so that those held-out errors fall inside +-1 sigma 68.3 % of the time and
+inside +-2 sigma 95.4 % of the time (two conditions, two free numbers per axis), and a factor on
+``|sigma|`` for a 3-D radius holding 95 % of the error vectors. A test set is never looked at.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from calibrationless.features import AXES, ScalingLimits
+from calibrationless.model import LocaliserModel, SigmaCalibration
+
+log = logging.getLogger(__name__)
+
+GAUSSIAN_1SIGMA = 0.6827
+GAUSSIAN_2SIGMA = 0.9545
+DEFAULT_FOLDS = 5
+# floors tried, as fractions of the held-out errors' 68.3 % quantile (0: scale alone)
+_FLOOR_FRACTIONS = np.concatenate([[0.0], np.geomspace(0.02, 1.2, 60)])
+
+
+def coverage_at(err_abs: np.ndarray, sigma: np.ndarray, k: float) -> np.ndarray:
+    """Per-axis fraction of ``|error| <= k sigma`` ((N, 3) inputs)."""
+    return (err_abs <= k * sigma).mean(axis=0)
+
+
+def _scale_for_1sigma(err: np.ndarray, spread: np.ndarray, floor: float) -> float:
+    """The scale at which ``sqrt((scale spread)^2 + floor^2)`` covers 68.3 % of ``err`` (one axis)."""
+    need = err * err - floor * floor  # inside when scale^2 spread^2 >= need
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio2 = np.where(need <= 0, 0.0, np.where(spread > 0, need / (spread * spread), np.inf))
+    return float(np.sqrt(np.quantile(ratio2, GAUSSIAN_1SIGMA, method="higher")))
+
+
+def fit_calibration(
+    err_m: np.ndarray, spread_m: np.ndarray | None, fitted_on: dict | None = None, radius_level: float = 0.95
+) -> SigmaCalibration:
+    """Scale and floor per axis from held-out errors ``err_m`` (N, 3) and spreads (N, 3) or None."""
+    err = np.abs(np.asarray(err_m, dtype=np.float64))
+    if err.ndim != 2 or err.shape[1] != 3 or err.shape[0] < 10:
+        raise ValueError(f"fit_calibration: need at least 10 held-out errors of shape (N, 3), got {err.shape}")
+    spread = np.zeros_like(err) if spread_m is None else np.asarray(spread_m, dtype=np.float64)
+    scale, floor = np.ones(3), np.zeros(3)
+    for a in range(3):
+        e, s = err[:, a], spread[:, a]
+        q68 = float(np.quantile(e, GAUSSIAN_1SIGMA))
+        if not np.any(s > 0):
+            scale[a], floor[a] = 1.0, max(q68, 1e-9)
+            continue
+        best = (np.inf, 1.0, 0.0)
+        for frac in _FLOOR_FRACTIONS:
+            b = frac * q68
+            k = _scale_for_1sigma(e, s, b)
+            if not np.isfinite(k):
+                continue
+            sig = np.sqrt((k * s) ** 2 + b * b)
+            c1 = float((e <= sig).mean())
+            c2 = float((e <= 2.0 * sig).mean())
+            miss = (c1 - GAUSSIAN_1SIGMA) ** 2 + (c2 - GAUSSIAN_2SIGMA) ** 2
+            if miss < best[0] - 1e-12:
+                best = (miss, k, b)
+        scale[a], floor[a] = best[1], max(best[2], 1e-9)
+    cal = SigmaCalibration(scale=scale, floor_m=floor, radius_factor=1.0, radius_level=radius_level)
+    sigma = cal.sigma_m(spread, err.shape[0])
+    norm = np.sqrt((sigma * sigma).sum(axis=1))
+    ratio = np.linalg.norm(err, axis=1) / norm
+    cal.radius_factor = float(np.quantile(ratio, radius_level))
+    c1, c2 = coverage_at(err, sigma, 1.0), coverage_at(err, sigma, 2.0)
+    cal.fitted_on = {
+        **(fitted_on or {}),
+        "n_heldout": int(err.shape[0]),
+        "coverage_1sigma": {ax: float(c1[i]) for i, ax in enumerate(AXES)},
+        "coverage_2sigma": {ax: float(c2[i]) for i, ax in enumerate(AXES)},
+    }
+    return cal
+
+
+def rp_folds(rp_id: np.ndarray, folds: int, seed: int) -> list[np.ndarray]:
+    """Sample indices of ``folds`` groups of whole reference points (shuffled by ``seed``)."""
+    rp = np.asarray(rp_id)
+    ids = np.unique(rp)
+    if ids.size < folds:
+        raise ValueError(f"calibration: {ids.size} reference points, cannot make {folds} folds of them")
+    order = np.random.default_rng([int(seed), 0xCA1]).permutation(ids)
+    return [np.flatnonzero(np.isin(rp, part)) for part in np.array_split(order, folds)]
+
+
+def heldout_errors(
+    recipe,
+    features_raw: np.ndarray,
+    targets_m: np.ndarray,
+    rp_id: np.ndarray,
+    scaling: ScalingLimits,
+    seed: int,
+    folds: int = DEFAULT_FOLDS,
+    epochs: int | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Errors (N, 3) and spreads (N, 3; None for single networks) of every training sample, each
+    predicted by a model trained without that sample's reference point."""
+    from calibrationless.runtime import Localiser
+    from calibrationless.train import fit
+
+    f = np.asarray(features_raw, dtype=np.float64)
+    t = np.asarray(targets_m, dtype=np.float64)
+    err = np.empty_like(t)
+    spread: np.ndarray | None = None
+    for k, held in enumerate(rp_folds(rp_id, folds, seed)):
+        train = np.setdiff1d(np.arange(len(t)), held)
+        (m,) = fit(recipe, f[train], t[train], scaling, seed=int(seed) * 1000 + 17 + k, epochs=epochs)
+        est = Localiser.from_model(m).predict_full(f[held])
+        err[held] = est.position_m - t[held]
+        if est.std_m is not None:
+            if spread is None:
+                spread = np.zeros_like(t)
+            spread[held] = est.std_m
+    return err, spread
+
+
+def calibrate_cv(
+    model: LocaliserModel,
+    recipe,
+    features_raw: np.ndarray,
+    targets_m: np.ndarray,
+    rp_id: np.ndarray,
+    scaling: ScalingLimits,
+    seed: int,
+    folds: int = DEFAULT_FOLDS,
+    epochs: int | None = None,
+) -> SigmaCalibration:
+    """Fit ``model``'s calibration by ``folds``-fold cross-validation over its training reference
+    points (the same recipe and epochs), store it in ``model.calibration`` and return it."""
+    t0 = time.perf_counter()
+    err, spread = heldout_errors(recipe, features_raw, targets_m, rp_id, scaling, seed, folds, epochs)
+    info = {
+        "protocol": f"{folds}-fold cross-validation over the training reference points",
+        "folds": int(folds),
+        "n_reference_points": int(np.unique(rp_id).size),
+        "data_fingerprint": model.data_fingerprint,
+        "seed": int(seed),
+    }
+    cal = fit_calibration(err, spread, info)
+    model.calibration = cal
+    log.info("uncertainty calibrated in %.1f s: scale %s, floor %s mm", time.perf_counter() - t0,
+             np.round(cal.scale, 2), np.round(cal.floor_m * 1000, 1))
+    return cal
