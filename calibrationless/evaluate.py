@@ -211,6 +211,8 @@ def run_experiment(
     keep: str = "best-train",
     progress: bool = False,
     calibration_folds: int = 0,
+    init_model: LocaliserModel | None = None,
+    lr: float | None = None,
 ) -> tuple[ExperimentResult, LocaliserModel]:
     """Train ``recipe`` on each split seed (``runs`` runs each) and evaluate on the held-out part.
 
@@ -219,6 +221,7 @@ def run_experiment(
     that seed's runs merged into one ensemble. ``calibration_folds > 0``: every seed's models get a
     sigma calibration fitted by that many folds of cross-validation over the seed's training
     reference points (``calibrationless.uncertainty``), before anything is evaluated.
+    ``init_model``/``lr``: continue training that model (``calibrationless.train.fit``).
     """
     from calibrationless.dataset import make_split
     from calibrationless.train import fit, resolve_recipe
@@ -244,7 +247,8 @@ def run_experiment(
         overlaps.append(rp_overlap(tr.rp_id, te.rp_id))
         t0 = time.perf_counter()
         models = fit(
-            rec, tr.features, tr.targets_m, scaling, seed=int(seed), runs=runs, progress=progress, epochs=epochs
+            rec, tr.features, tr.targets_m, scaling, seed=int(seed), runs=runs, progress=progress, epochs=epochs,
+            init_model=init_model, lr=lr,
         )
         n_folds = min(int(calibration_folds), int(np.unique(tr.rp_id).size))
         if calibration_folds > 0 and n_folds < 3:

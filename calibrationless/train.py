@@ -459,8 +459,13 @@ def _torch_threads() -> None:
         torch.set_num_threads(1)
 
 
-def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, seed: int, epochs: int, progress: bool):
-    """Train ``n_models * ensemble`` members (x3 nets when per axis) at once; returns heads per model."""
+def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, seed: int, epochs: int, progress: bool,
+                 init_heads: list[MLPHead] | None = None):
+    """Train ``n_models * ensemble`` members (x3 nets when per axis) at once; returns heads per model.
+
+    ``init_heads`` (one per net, in training order): continue from these weights instead of a fresh
+    initialisation (no standardisation then: the heads already read the transform's output; inputs
+    whose first-layer weights are all zero stay pinned)."""
     import torch
 
     from calibrationless.nets import BatchedMLP
@@ -480,9 +485,11 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
     # An input that does not vary over the training set (a joint held still while collecting)
     # carries no information; its weights stay zero so that noise on it later changes nothing.
     keep = X.std(axis=0) > 1e-3 if recipe.drop_constant_inputs else np.ones(d, dtype=bool)
+    if init_heads is not None:
+        keep = np.any(np.stack([h.weights[0] for h in init_heads]) != 0.0, axis=(0, 2))
     x_mu, x_sd = np.zeros(d), np.ones(d)
     t_mu, t_sd = np.zeros(k), np.ones(k)
-    if recipe.standardize:
+    if recipe.standardize and init_heads is None:
         x_mu, x_sd = X.mean(axis=0), X.std(axis=0)
         flat = x_sd < 1e-3  # (nearly) constant inputs: leave them as they are
         x_mu[flat], x_sd[flat] = 0.0, 1.0
@@ -490,7 +497,12 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
             t_mu, t_sd = T.mean(axis=0), np.maximum(T.std(axis=0), 1e-6)
     # float32 is twice as fast here and ample for training; the heads are handed over as float64
     dtype = torch.float32
-    net = BatchedMLP(n_nets, sizes, acts, init=recipe.init, seed=seed, dtype=dtype)
+    if init_heads is not None:
+        if len(init_heads) != n_nets:
+            raise ValueError(f"recipe {recipe.name}: resuming needs {n_nets} networks, the model has {len(init_heads)}")
+        net = BatchedMLP.from_heads(init_heads, dtype=dtype)
+    else:
+        net = BatchedMLP(n_nets, sizes, acts, init=recipe.init, seed=seed, dtype=dtype)
     xt = torch.as_tensor((X - x_mu) / x_sd * keep, dtype=dtype)
     tt = torch.as_tensor((T - t_mu) / t_sd, dtype=dtype)
     delta = torch.as_tensor(recipe.huber_delta / t_sd, dtype=dtype)  # per axis, in the training units
@@ -614,9 +626,18 @@ def fit(
     runs: int = 1,
     progress: bool = False,
     epochs: int | None = None,
+    init_model: LocaliserModel | None = None,
+    lr: float | None = None,
 ) -> list[LocaliserModel]:
-    """Train ``runs`` models (run r uses seed stream (seed, r)); one ``LocaliserModel`` per run."""
+    """Train ``runs`` models (run r uses seed stream (seed, r)); one ``LocaliserModel`` per run.
+
+    ``init_model``: continue training that model (same recipe, torch engine, one run) on these
+    samples instead of starting afresh, with learning rate ``lr`` (default: the recipe's)."""
     rec = resolve_recipe(recipe)
+    if lr is not None:
+        rec = dataclasses.replace(rec, lr=float(lr), lr_final=min(rec.lr_final, float(lr)))
+    if init_model is not None and (rec.engine != "torch" or runs != 1):
+        raise ValueError(f"recipe {rec.name}: continuing from a model needs the torch engine and one run")
     f, t = _check_xy(features_raw, targets_m)
     if runs < 1:
         raise ValueError("fit: runs must be >= 1")
@@ -653,7 +674,13 @@ def fit(
             ]
         per_model = [[heads[r * 3 : (r + 1) * 3]] for r in range(runs)]
     elif rec.engine == "torch":
-        per_model = _train_torch(rec, X, T, runs, seed, n_epochs, progress)
+        init_heads = None
+        if init_model is not None:
+            if init_model.input_transform != rec.input_transform:
+                raise ValueError(f"recipe {rec.name}: the model to continue uses input transform "
+                                 f"'{init_model.input_transform}', the recipe '{rec.input_transform}'")
+            init_heads = [h for member in init_model.members for h in member]
+        per_model = _train_torch(rec, X, T, runs, seed, n_epochs, progress, init_heads)
     else:
         raise ValueError(f"recipe {rec.name}: unknown engine '{rec.engine}'")
     train_s = time.perf_counter() - t0

@@ -1,6 +1,7 @@
 """``train-localiser``: train a localiser recipe on a dataset, evaluate it, save the model and a report.
 
     train-localiser DATA --recipe best --split rp --runs 3 --seed 0 --out DIR
+    train-localiser --resume MODEL DATA --out DIR      # continue MODEL's training with DATA
 
 DATA is a dataset folder (``samples.csv`` + ``meta.json``) or a CSV in the authors' original layout
 (detected, or ``--format``). Writes ``DIR/model.json`` (the model file: the run with the lowest
@@ -110,6 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep", default="best-train", choices=("best-train", "ensemble"), help="which model to save")
     p.add_argument("--report", action=argparse.BooleanOptionalAction, default=True, help="write report.md + PNGs")
     p.add_argument("--onnx", action="store_true", help="also export DIR/model.onnx")
+    p.add_argument("--resume", type=Path, default=None, metavar="MODEL",
+                   help="continue training this model file (its recipe) on DATA instead of starting afresh")
+    p.add_argument("--resume-lr", type=float, default=1e-3, help="learning rate when resuming (default 1e-3)")
     p.add_argument("--calibration-folds", type=int, default=5,
                    help="calibrate sigma by this many folds of cross-validation over the training reference "
                         "points (0: no calibration; default 5)")
@@ -124,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
 def train(args: argparse.Namespace) -> dict:
     from calibrationless.evaluate import original_data_notes, run_experiment, write_metrics, write_report
     from calibrationless.modelfile import save_localiser
-    from calibrationless.train import resolve_recipe
+    from calibrationless.train import RECIPES, resolve_recipe
 
     if args.runs < 1:
         raise ValueError(f"--runs must be >= 1, got {args.runs}")
@@ -132,11 +136,23 @@ def train(args: argparse.Namespace) -> dict:
         raise ValueError(f"--calibration-folds must be >= 0, got {args.calibration_folds}")
     if args.epochs is not None and args.epochs < 1:
         raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
+    init_model = None
+    if args.resume is not None:
+        from calibrationless.modelfile import load_localiser
+
+        init_model = load_localiser(args.resume)
+        name = init_model.recipe.get("name") if isinstance(init_model.recipe, dict) else None
+        if name not in RECIPES:
+            raise ModelFileError(f"{args.resume}: the model records no known recipe ({name!r}); cannot resume it")
+        args.recipe = name
+        if args.epochs is None:
+            args.epochs = max(50, RECIPES[name].epochs // 5)
     rec = resolve_recipe(args.recipe)
     seeds = parse_seeds(args.seeds, args.seed)
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     ds = load_dataset(args.data, args.format)
-    scaling = choose_scaling(ds, args.scaling)
+    # a resumed model keeps its scaling: its networks read features scaled by those limits
+    scaling = init_model.scaling if init_model is not None else choose_scaling(ds, args.scaling)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     label = f"best ({rec.name})" if args.recipe == "best" else rec.name
@@ -144,7 +160,10 @@ def train(args: argparse.Namespace) -> dict:
     result, model = run_experiment(
         ds, rec.name, args.split, seeds, args.runs, scaling, epochs=args.epochs, label=label,
         keep=args.keep, progress=progress, calibration_folds=args.calibration_folds,
+        init_model=init_model, lr=args.resume_lr if init_model is not None else None,
     )
+    if init_model is not None:
+        model.meta["resumed_from"] = {"model_file": str(args.resume), "data_fingerprint": init_model.data_fingerprint}
     model.meta = {
         **model.meta, "scaling_name": scaling.name, "frame": ds.meta.get("frame", ""), "robot": robot_identity(ds)
     }

@@ -43,6 +43,9 @@ GOALS = {
     "coverage_1sigma.rp": "0.683 +- 0.05 every axis",
     "coverage_2sigma.rp": "0.955 +- 0.03 every axis",
 }
+# the recipes the honest (nested) selection chooses among, inside each split's training reference points
+DEFAULT_CANDIDATES = "edge-ensemble,stereo-ensemble"
+BEST_NAME = "edge-ensemble"  # calibrationless.train.BEST (not imported here: that module pulls in numpy/scipy)
 _ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CSV = Path(
     os.environ.get("ICUB_KATANA_CSV", _ROOT.parent / "shared" / "datasets" / "icub-katana-2012" / "thingtolearn.csv")
@@ -56,6 +59,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="split/seed base (default 0)")
     parser.add_argument("--paper-runs", type=int, default=10, help="runs of the paper recipe (default 10)")
     parser.add_argument("--best-seeds", type=int, default=3, help="seeds of the best recipe per split (default 3)")
+    parser.add_argument("--candidates", default=DEFAULT_CANDIDATES,
+                        help=f"recipes the nested selection chooses among (default {DEFAULT_CANDIDATES})")
+    parser.add_argument("--online-recipe", default=BEST_NAME, help=f"recipe learnt online (default {BEST_NAME})")
+    parser.add_argument("--no-online", action="store_true", help="skip the online-learning replay")
+    parser.add_argument("--best-epochs", type=int, default=None,
+                        help="override the best recipe's training steps (default: the recipe's; --quick: a tenth)")
 
 
 def _axes(d: dict) -> str:
@@ -159,9 +168,140 @@ def _runtime_speed(model, features: np.ndarray, quick: bool) -> tuple[float, flo
     return best, float(np.min(times))
 
 
+def _best_of(fn, reps: int, rounds: int = 5) -> float:
+    """Seconds per call of ``fn()``, best of ``rounds`` rounds of ``reps`` calls."""
+    fn()
+    best = float("inf")
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / reps)
+    return best
+
+
+def _estimate_with_sigma_speed(model, features: np.ndarray, quick: bool) -> tuple[float, float]:
+    """(seconds per single estimate with its calibrated sigma, seconds per 100k batch of both)."""
+    from calibrationless.runtime import Localiser
+
+    loc = Localiser.from_model(model)
+    one = features[0].copy()
+    one_s = _best_of(lambda: loc.estimate_one(one), 2000 if quick else 20000)
+    rng = np.random.default_rng(0)
+    batch = features[rng.integers(0, features.shape[0], 100_000)]
+    batch_s = _best_of(lambda: loc.predict_full(batch), 1, 3 if quick else 7)
+    return one_s, batch_s
+
+
+def _onnx_figures(models: dict, features: np.ndarray, quick: bool) -> dict:
+    """onnxruntime on the exported graphs (raw features in): time of one estimate of the best model,
+    and the largest difference from the numpy runtime over every model, dataset rows and a 100k batch."""
+    import tempfile
+
+    import onnxruntime as ort
+
+    from calibrationless.onnx_export import export_onnx
+    from calibrationless.runtime import Localiser
+
+    rng = np.random.default_rng(1)
+    batch = features[rng.integers(0, features.shape[0], 100_000)]
+    diffs: dict[str, float] = {}
+    one_s = float("nan")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, model in models.items():
+            ex = export_onnx(model, Path(tmp) / f"{name}.onnx")
+            opts = ort.SessionOptions()
+            opts.intra_op_num_threads = 1  # one estimate per control tick: no thread-pool wake-ups
+            sess = ort.InferenceSession(str(ex.path), opts, providers=["CPUExecutionProvider"])
+            loc = Localiser.from_model(model)
+            outs = ["position_m", "sigma_m"] if model.calibration is not None else ["position_m"]
+            worst = 0.0
+            for x in (features, batch):
+                got = sess.run(outs, {"features": x})
+                est = loc.predict_full(x)
+                want = [est.position_m, est.sigma_m]
+                worst = max(worst, *(float(np.abs(g - w).max()) for g, w in zip(got, want, strict=False)))
+            diffs[name] = worst
+            if name == "best":
+                one = np.ascontiguousarray(features[:1])
+                feed = {"features": one}
+                one_s = _best_of(lambda s=sess, o=outs, f=feed: s.run(o, f), 500 if quick else 5000)
+    return {
+        "onnx_runtime_us": one_s * 1e6,
+        "onnx_max_abs_diff_m": max(diffs.values()),
+        "onnx_max_abs_diff_m_per_model": diffs,
+    }
+
+
+def _online_figures(ds, scaling, seed: int, quick: bool, recipe_name: str, out_dir: Path | None) -> dict:
+    """Replay the data reference point by reference point through ``OnlineLearner`` (as
+    ``collect-rp --learn`` does live) and compare with a batch model on the same samples; both are
+    scored on the rp split's held-out reference points."""
+    from calibrationless.dataset import make_split
+    from calibrationless.online import OnlineLearner, plot_history, update_times_ms
+    from calibrationless.runtime import Localiser
+    from calibrationless.train import fit, resolve_recipe
+
+    rec = resolve_recipe(recipe_name)
+    split = make_split("rp", ds.rp_id, seed)
+    tr, te = split.train, split.test
+    heldout = (ds.features[te], ds.targets_m[te])
+    rps = np.unique(ds.rp_id[tr])
+    order = np.random.default_rng([seed, 0x0A1]).permutation(rps)
+    if quick:
+        order = order[: max(8, len(order) // 3)]
+    steps = 10
+    learner = OnlineLearner(rec.name, scaling, None, heldout=heldout, first_steps=300, steps=steps, seed=seed)
+    t_loop = []
+    used = []
+    try:
+        for rp in order:
+            idx = tr[ds.rp_id[tr] == rp]
+            used.append(idx)
+            t0 = time.perf_counter()
+            for i in idx:
+                learner.add_sample(ds.features[i], ds.targets_m[i], int(rp))
+            learner.reference_point_done()
+            t_loop.append(time.perf_counter() - t0)  # what the collection's loop spends on learning
+            # a robot takes seconds per reference point, longer than an update: the replay waits for it
+            learner.wait_idle()
+    finally:
+        learner.close(final_update=False)
+    if learner.errors:
+        raise RuntimeError(f"online learning failed: {learner.errors[0]}")
+    seen = np.concatenate(used)
+    batch_epochs = max(50, rec.epochs // 10) if quick else rec.epochs
+    (batch,) = fit(rec, ds.features[seen], ds.targets_m[seen], scaling, seed=seed, epochs=batch_epochs)
+    err = np.abs(Localiser.from_model(batch).predict(heldout[0]) - heldout[1]).mean(axis=0) * 1000.0
+    batch_mae = {a: float(err[i]) for i, a in enumerate("xyz")}
+    final = learner.history[-1].heldout_mae_mm
+    out = {
+        "recipe": rec.name,
+        "protocol": f"rp split seed {seed}: training RPs replayed one by one in random order ({len(order)} RPs, "
+        f"{seen.size} samples); first model {learner.first_steps} steps once {learner.min_rps} RPs are in, "
+        f"then {steps} steps per RP continued from the current model; batch: {batch_epochs} steps on the same "
+        "samples; both scored on the split's held-out RPs",
+        "final_mae_mm": max(final.values()),
+        "final_mae_mm_axes": final,
+        "batch_mae_mm": max(batch_mae.values()),
+        "batch_mae_mm_axes": batch_mae,
+        "update_ms": update_times_ms(learner.history),
+        "caller_ms_per_rp": {"median": float(np.median(t_loop) * 1e3), "max": float(np.max(t_loop) * 1e3)},
+        "updates": len(learner.history),
+        "curve": [{"n_samples": u.n_samples, "mae_mm": u.heldout_mae_mm} for u in learner.history],
+    }
+    if out_dir is not None:
+        try:
+            out["plot"] = str(plot_history(learner.history, Path(out_dir) / "online_mae.png", batch_mae))
+        except ModuleNotFoundError:
+            pass
+    return out
+
+
 def _runtime_figures(paper_model, best_model, features: np.ndarray, quick: bool) -> dict:
     one_s, batch_s = _runtime_speed(paper_model, features, quick)
     best_one_s, best_batch_s = _runtime_speed(best_model, features, quick)
+    sig_one_s, sig_batch_s = _estimate_with_sigma_speed(best_model, features, quick)
     imports = []
     for _ in range(3 if quick else 5):
         t0 = time.perf_counter()
@@ -188,8 +328,11 @@ def _runtime_figures(paper_model, best_model, features: np.ndarray, quick: bool)
         "runtime_model": paper_model.recipe.get("name", "?"),
         # the best recipe's model (an ensemble: larger, and it also gives the spread)
         "runtime_best_us_per_estimate": best_one_s * 1e6,
-        "runtime_best_batch_100k_ms": best_batch_s * 1e3,
+        "runtime_best_batch_100k_ms_positions": best_batch_s * 1e3,
         "runtime_best_model": best_model.recipe.get("name", "?"),
+        # the same model with its calibrated sigma: Localiser.estimate_one and predict_full
+        "runtime_best_us": sig_one_s * 1e6,
+        "runtime_best_batch_100k_ms": sig_batch_s * 1e3,
         "runtime_import_ms": float(np.min(imports)) * 1e3,
         "runtime_import_ms_minus_interpreter": float(np.min(imports) - np.min(bare)) * 1e3,
         "runtime_import_ms_blas_1_thread": float(np.min(imports_1)) * 1e3,
@@ -199,8 +342,9 @@ def _runtime_figures(paper_model, best_model, features: np.ndarray, quick: bool)
 def run(args: argparse.Namespace) -> dict:
     from calibrationless.dataset import load_dataset, make_split
     from calibrationless.features import preset
+    from calibrationless.selection import select_recipe
     from calibrationless.train import BEST, PAPER, fit, resolve_recipe
-    from calibrationless.uncertainty import DEFAULT_FOLDS, calibrate_cv
+    from calibrationless.uncertainty import DEFAULT_FOLDS, fit_calibration
 
     data = Path(args.data)
     if not data.exists():
@@ -215,6 +359,8 @@ def run(args: argparse.Namespace) -> dict:
     best = resolve_recipe("best")
     best_seeds = 1 if quick else int(args.best_seeds)
     best_epochs = max(50, best.epochs // 10) if quick else None
+    if getattr(args, "best_epochs", None):
+        best_epochs = int(args.best_epochs)
     cal_folds = 3 if quick else DEFAULT_FOLDS
     result: dict = {
         "data": str(data),
@@ -224,6 +370,7 @@ def run(args: argparse.Namespace) -> dict:
         "quick": quick,
         "best_recipe": BEST,
         "best_recipe_params": best.to_dict(),
+        "best_epochs": best_epochs or best.epochs,
         "paper_table_iii_mm": PAPER_TABLE_III_MM,
         "results": {"paper": {}, "best": {}},
         "uncertainty_protocol": f"sigma = sqrt((scale * ensemble spread)^2 + floor^2) per axis, scale and floor "
@@ -283,19 +430,35 @@ def run(args: argparse.Namespace) -> dict:
 
     # --- the best recipe: each seed its own split ---
     best_models = {}
+    candidates = [resolve_recipe(c).name for c in (getattr(args, "candidates", None) or DEFAULT_CANDIDATES).split(",")]
+
+    def epochs_of(name: str) -> int | None:
+        if getattr(args, "best_epochs", None):
+            return int(args.best_epochs)
+        return max(50, resolve_recipe(name).epochs // 10) if quick else None
+
+    result["selection_protocol"] = (
+        f"nested: per split seed, each candidate ({', '.join(candidates)}) is scored by {cal_folds}-fold "
+        "cross-validation over that split's training reference points (worst-axis MAE on the held-out folds); "
+        "the winner is trained on the whole training set, its sigma calibrated from the same held-out folds, "
+        "and only then scored on the split's test set"
+    )
     for kind in ("random", "rp"):
-        maes, eucl, covs, times, cal_times = [], [], [], [], []
+        maes, eucl, covs, times, sel_times, chosen = [], [], [], [], [], []
         for s in range(seed, seed + best_seeds):
             split = make_split(kind, ds.rp_id if kind == "rp" else len(ds), s)
-            t0 = time.perf_counter()
             tr = split.train
-            (m,) = fit(best, ds.features[tr], ds.targets_m[tr], scaling, seed=s, epochs=best_epochs)
-            times.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
-            # sigma calibrated on reference-point folds of this split's training samples only
-            calibrate_cv(m, best, ds.features[tr], ds.targets_m[tr], ds.rp_id[tr], scaling, seed=s,
-                         folds=cal_folds, epochs=best_epochs)
-            cal_times.append(time.perf_counter() - t0)
+            sel = select_recipe(candidates, ds.features[tr], ds.targets_m[tr], ds.rp_id[tr], scaling, seed=s,
+                                folds=cal_folds, epochs_for=epochs_of)
+            sel_times.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            (m,) = fit(sel.recipe, ds.features[tr], ds.targets_m[tr], scaling, seed=s, epochs=epochs_of(sel.recipe))
+            times.append(time.perf_counter() - t0)
+            # sigma calibrated on the held-out reference-point folds of this split's training samples
+            m.calibration = fit_calibration(sel.err_m, sel.spread_m, {**sel.protocol, "data_fingerprint":
+                                            m.data_fingerprint, "seed": s})
+            chosen.append(sel.to_dict())
             a, e, c = _evaluate([m], ds, split.test)
             maes += a
             eucl += e
@@ -305,14 +468,17 @@ def run(args: argparse.Namespace) -> dict:
             **_summarise(maes, eucl),
             "seeds": list(range(seed, seed + best_seeds)),
             "train_s_mean": float(np.mean(times)),
-            "calibration_s_mean": float(np.mean(cal_times)),
+            "selection_s_mean": float(np.mean(sel_times)),
+            "selection": chosen,
         }
         if covs:
             entry["coverage"] = _mean_coverage(covs)
             for level in ("1sigma", "2sigma"):
                 result.setdefault(f"coverage_{level}", {})[kind] = entry["coverage"][level]
         result["results"]["best"][kind] = entry
-        line = f"best   {kind:6s} {best_seeds:2d} seeds {_axes(entry['mae_mm'])}  ({np.mean(times):.1f} s/model)"
+        picks = ",".join(c["recipe"] for c in chosen)
+        line = (f"best   {kind:6s} {best_seeds:2d} seeds {_axes(entry['mae_mm'])}  ({np.mean(times):.1f} s/model, "
+                f"selection {np.mean(sel_times):.1f} s; chose {picks})")
         print(line, flush=True)
 
     # --- the numpy runtime on the best model ---
@@ -320,6 +486,18 @@ def run(args: argparse.Namespace) -> dict:
         result.update(_runtime_figures(paper_models["random"], best_models["random"], ds.features, quick))
     except ModuleNotFoundError as exc:
         result["runtime_error"] = f"calibrationless.runtime unavailable ({exc})"
+    try:
+        result.update(_onnx_figures({"paper": paper_models["random"], "best": best_models["random"]},
+                                    ds.features, quick))
+    except ModuleNotFoundError as exc:
+        result["onnx_error"] = f"onnxruntime unavailable ({exc})"
+
+    # --- online learning: the data replayed reference point by reference point ---
+    if not getattr(args, "no_online", False):
+        out_dir = Path(args.out) if getattr(args, "out", None) else None
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        result["online"] = _online_figures(ds, scaling, seed, quick, getattr(args, "online_recipe", BEST), out_dir)
 
     _print_table(result)
     return result
@@ -365,12 +543,31 @@ def _print_table(r: dict) -> None:
         print(f"runtime, {r['runtime_model']} model: {r['runtime_us_per_estimate']:.1f} us/estimate (goal <= 20), "
               f"100k batch {r['runtime_batch_100k_ms']:.1f} ms (goal <= 50)")
         print(f"runtime, {r['runtime_best_model']} model: {r['runtime_best_us_per_estimate']:.1f} us/estimate, "
-              f"100k batch {r['runtime_best_batch_100k_ms']:.1f} ms")
+              f"100k batch {r['runtime_best_batch_100k_ms_positions']:.1f} ms (positions only)")
+        print(f"runtime_best_us = {r['runtime_best_us']:.1f}   (best model, one estimate with its calibrated "
+              f"sigma, goal <= 20; old path without sigma {r['runtime_best_us_per_estimate']:.1f})")
+        print(f"runtime_best_batch_100k_ms = {r['runtime_best_batch_100k_ms']:.1f}   (with sigma and flags, "
+              f"goal <= 50; old path, positions only {r['runtime_best_batch_100k_ms_positions']:.1f})")
         print(f"runtime import {r['runtime_import_ms']:.0f} ms (goal <= 150; "
               f"{r['runtime_import_ms_minus_interpreter']:.0f} ms over a bare interpreter); "
               f"{r.get('runtime_import_ms_blas_1_thread', float('nan')):.0f} ms with OPENBLAS_NUM_THREADS=1")
     elif "runtime_error" in r:
         print(r["runtime_error"])
+    if "online" in r:
+        o = r["online"]
+        print()
+        print(f"online learning ({o['recipe']}): {o['protocol']}")
+        print(f"online.final_mae_mm = {o['final_mae_mm']:.1f}   online.batch_mae_mm = {o['batch_mae_mm']:.1f}   "
+              f"(worst axis; goal: online within 10 % of batch)")
+        u = o["update_ms"]
+        print(f"online.update_ms median = {u['median']:.1f}   p95 = {u['p95']:.1f}   (goal p95 < 50; first model "
+              f"{u['first']:.0f} ms; the collection loop spends {o['caller_ms_per_rp']['max']:.2f} ms per RP at most)")
+    if "onnx_runtime_us" in r:
+        print(f"onnx_runtime_us = {r['onnx_runtime_us']:.1f}   (onnxruntime, best model, raw features in, goal <= 50)")
+        print(f"onnx_max_abs_diff_m = {r['onnx_max_abs_diff_m']:.3g}   (against the numpy runtime, position and "
+              "sigma, paper and best models, dataset rows and a 100k batch; goal <= 1e-9)")
+    elif "onnx_error" in r:
+        print(r["onnx_error"])
 
 
 def summary_rows(result: dict) -> list[tuple]:
@@ -392,6 +589,19 @@ def summary_rows(result: dict) -> list[tuple]:
         rows.append(("runtime per estimate, paper model (us)", result["runtime_us_per_estimate"], "-", "<= 20"))
         rows.append(("runtime 100k batch, paper model (ms)", result["runtime_batch_100k_ms"], "-", "<= 50"))
         rows.append(("runtime per estimate, best model (us)", result["runtime_best_us_per_estimate"], "-", "-"))
-        rows.append(("runtime 100k batch, best model (ms)", result["runtime_best_batch_100k_ms"], "-", "-"))
+        rows.append(("runtime 100k batch, best model (ms)", result["runtime_best_batch_100k_ms_positions"], "-", "-"))
+        rows.append(("runtime best + sigma per estimate (us)", result["runtime_best_us"],
+                     result["runtime_best_us_per_estimate"], "<= 20"))
+        rows.append(("runtime best + sigma 100k batch (ms)", result["runtime_best_batch_100k_ms"],
+                     result["runtime_best_batch_100k_ms_positions"], "<= 50"))
+    if "onnx_runtime_us" in result:
+        rows.append(("onnx runtime per estimate (us)", result["onnx_runtime_us"], "-", "<= 50"))
+        rows.append(("onnx max abs diff vs numpy (m)", result["onnx_max_abs_diff_m"], "-", "<= 1e-9"))
+    for level, goal in (("1sigma", "0.683 +- 0.05"), ("2sigma", "0.955 +- 0.03")):
+        for a in "xyz":
+            cov = result.get(f"coverage_{level}", {}).get("rp")
+            if cov:
+                raw = best["rp"].get("coverage", {}).get(f"raw_{level}", {}).get(a, "-")
+                rows.append((f"best rp coverage {level} {a}", cov[a], raw, goal))
         rows.append(("runtime import (ms)", result["runtime_import_ms"], "-", "<= 150"))
     return rows
