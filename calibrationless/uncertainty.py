@@ -25,9 +25,12 @@ log = logging.getLogger(__name__)
 
 GAUSSIAN_1SIGMA = 0.6827
 GAUSSIAN_2SIGMA = 0.9545
+# how far the coverages may miss (the goals: 0.683 +- 0.05 and 0.955 +- 0.03): the fit's units
+COVERAGE_TOL_1SIGMA = 0.05
+COVERAGE_TOL_2SIGMA = 0.03
 DEFAULT_FOLDS = 5
 # floors tried, as fractions of the held-out errors' 68.3 % quantile (0: scale alone)
-_FLOOR_FRACTIONS = np.concatenate([[0.0], np.geomspace(0.02, 1.2, 60)])
+_FLOOR_FRACTIONS = np.concatenate([[0.0], np.geomspace(0.02, 1.5, 30)])
 
 
 def coverage_at(err_abs: np.ndarray, sigma: np.ndarray, k: float) -> np.ndarray:
@@ -35,18 +38,26 @@ def coverage_at(err_abs: np.ndarray, sigma: np.ndarray, k: float) -> np.ndarray:
     return (err_abs <= k * sigma).mean(axis=0)
 
 
-def _scale_for_1sigma(err: np.ndarray, spread: np.ndarray, floor: float) -> float:
-    """The scale at which ``sqrt((scale spread)^2 + floor^2)`` covers 68.3 % of ``err`` (one axis)."""
-    need = err * err - floor * floor  # inside when scale^2 spread^2 >= need
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio2 = np.where(need <= 0, 0.0, np.where(spread > 0, need / (spread * spread), np.inf))
-    return float(np.sqrt(np.quantile(ratio2, GAUSSIAN_1SIGMA, method="higher")))
+def _grid_best(e: np.ndarray, s: np.ndarray, scales: np.ndarray, floors: np.ndarray) -> tuple[float, float]:
+    """The (scale, floor) of the grid whose coverages miss least, in units of their tolerances."""
+    sig = np.sqrt((scales[:, None, None] * s[None, None, :]) ** 2 + floors[None, :, None] ** 2)  # (k, b, N)
+    c1 = (e <= sig).mean(axis=2)
+    c2 = (e <= 2.0 * sig).mean(axis=2)
+    miss = ((c1 - GAUSSIAN_1SIGMA) / COVERAGE_TOL_1SIGMA) ** 2 + ((c2 - GAUSSIAN_2SIGMA) / COVERAGE_TOL_2SIGMA) ** 2
+    i, j = np.unravel_index(int(np.argmin(miss)), miss.shape)
+    return float(scales[i]), float(floors[j])
 
 
 def fit_calibration(
     err_m: np.ndarray, spread_m: np.ndarray | None, fitted_on: dict | None = None, radius_level: float = 0.95
 ) -> SigmaCalibration:
-    """Scale and floor per axis from held-out errors ``err_m`` (N, 3) and spreads (N, 3) or None."""
+    """Scale and floor per axis from held-out errors ``err_m`` (N, 3) and spreads (N, 3) or None.
+
+    The errors are heavier-tailed than a Gaussian (a few samples with a tiny or cut box are off by
+    centimetres), so no sigma of this form puts exactly 68.3 % inside 1 sigma and 95.4 % inside 2;
+    the pair is chosen to minimise the two coverage misses, each measured in units of its
+    tolerance (0.05 at 1 sigma, 0.03 at 2 sigma), on a grid of floors and scales.
+    """
     err = np.abs(np.asarray(err_m, dtype=np.float64))
     if err.ndim != 2 or err.shape[1] != 3 or err.shape[0] < 10:
         raise ValueError(f"fit_calibration: need at least 10 held-out errors of shape (N, 3), got {err.shape}")
@@ -54,23 +65,24 @@ def fit_calibration(
     scale, floor = np.ones(3), np.zeros(3)
     for a in range(3):
         e, s = err[:, a], spread[:, a]
-        q68 = float(np.quantile(e, GAUSSIAN_1SIGMA))
-        if not np.any(s > 0):
-            scale[a], floor[a] = 1.0, max(q68, 1e-9)
-            continue
-        best = (np.inf, 1.0, 0.0)
-        for frac in _FLOOR_FRACTIONS:
-            b = frac * q68
-            k = _scale_for_1sigma(e, s, b)
-            if not np.isfinite(k):
-                continue
-            sig = np.sqrt((k * s) ** 2 + b * b)
-            c1 = float((e <= sig).mean())
-            c2 = float((e <= 2.0 * sig).mean())
-            miss = (c1 - GAUSSIAN_1SIGMA) ** 2 + (c2 - GAUSSIAN_2SIGMA) ** 2
-            if miss < best[0] - 1e-12:
-                best = (miss, k, b)
-        scale[a], floor[a] = best[1], max(best[2], 1e-9)
+        q68 = max(float(np.quantile(e, GAUSSIAN_1SIGMA)), 1e-9)
+        floors = _FLOOR_FRACTIONS * q68
+        if not np.any(s > 0):  # a single network: a constant sigma
+            floors = np.geomspace(0.3, 3.0, 60) * q68
+            scales = np.array([0.0])
+        else:
+            typical = max(float(np.median(s[s > 0])), 1e-12)
+            scales = np.concatenate([[0.0], np.geomspace(0.05, 50.0, 60) * q68 / typical])
+        k, b = _grid_best(e, s, scales, floors)
+        # a finer grid between the coarse neighbours of the best pair
+        fine_k = np.unique(np.clip(np.geomspace(max(k, 1e-12) / 1.2, max(k, 1e-12) * 1.2, 15), 0, None))
+        fine_b = np.unique(np.geomspace(max(b, 1e-12) / 1.2, max(b, 1e-12) * 1.2, 15))
+        if k == 0.0:
+            fine_k = np.array([0.0])
+        if b == 0.0:
+            fine_b = np.array([0.0])
+        k, b = _grid_best(e, s, np.concatenate([[k], fine_k]), np.concatenate([[b], fine_b]))
+        scale[a], floor[a] = k, max(b, 1e-9)
     cal = SigmaCalibration(scale=scale, floor_m=floor, radius_factor=1.0, radius_level=radius_level)
     sigma = cal.sigma_m(spread, err.shape[0])
     norm = np.sqrt((sigma * sigma).sum(axis=1))

@@ -97,6 +97,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--realtime", action="store_true", help="pace a simulated run to the wall clock")
     ap.add_argument("--resume", action="store_true", help="continue the collection in --out")
     ap.add_argument("--control-rate", type=float, default=None, help="trajectory set points per second (default 20)")
+    ap.add_argument("--learn", action="store_true",
+                    help="train the localiser while collecting (OUT/model.online.json, updated after every RP)")
+    ap.add_argument("--learn-recipe", default="edge-ensemble", help="recipe learnt online (default edge-ensemble)")
+    ap.add_argument("--learn-heldout", type=Path, default=None,
+                    help="a dataset folder scored after every update (held-out MAE curve, OUT/online_mae.png)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("-v", "--verbose", action="store_true")
     return ap
@@ -382,12 +387,22 @@ def run(args: argparse.Namespace) -> int:
         initial = int(stored.get("samples", 0)) if stored else 0
         bar = _Bar(args.samples or int(stored["collection"]["config"]["samples"]), initial, not args.quiet)
         setup_s = time.perf_counter() - t_setup
+        learn = None
+        if args.learn:
+            from calibrationless.dataset import load_dataset
+            from tools.learn_online import LearnWhileCollecting
+
+            held = load_dataset(args.learn_heldout) if args.learn_heldout is not None else None
+            learn = LearnWhileCollecting(args.out, args.learn_recipe, held)
         try:
+            from tools.learn_online import chain
+
             collector = Collector(devices, config, args.out, resume=args.resume, meta=meta, progress=bar,
-                                  on_sample=score)
+                                  on_sample=chain(score, learn))
             rep = collector.run()
         finally:
             bar.close()
+            learned = learn.close() if learn is not None else None
             if wc.host is not None and (args.out / "meta.json").is_file():
                 inst = wc.host.ground_truth.instance
                 (args.out / INSTANCE_FILE).write_text(inst.to_json())
@@ -398,6 +413,10 @@ def run(args: argparse.Namespace) -> int:
                                               if s.get("scored") else "no samples")
             extra["true contacts (sim)"] = true_contacts(wc.host)
             extra["faults injected (sim)"] = _fault_summary(wc.host.fault_counts())
+        if learned is not None:
+            from tools.learn_online import describe
+
+            extra["learnt online"] = describe(learned)
         print_summary(rep, extra, setup_s)
         return 0 if rep.complete else 1
     finally:

@@ -56,12 +56,14 @@ def test_cli_train_and_evaluate_paper_recipe(folder, tmp_path, capsys):
     for a in "xyz":
         assert m["mae_mm_min"][a] <= m["mae_mm"][a] <= m["mae_mm_max"][a]
     assert m["scaling"] == "paper"  # a folder without recorded limits: the paper's Table I
-    assert "coverage_1sigma" not in m  # not an ensemble
+    # a single network gets a calibrated sigma too (a constant per axis, from RP folds of the training set)
+    assert m["saved_model_test"]["coverage_of"] == "calibrated sigma"
     assert m["reachability"]["labels"] == {"kind": "dataset_column", "column": "reachable"}
     for name in ("model.json", "model.onnx", "reachability.json", "report.md", "fig5_paper_random.png",
                  "fig7_paper_random.png"):
         assert (out / name).is_file(), name
     loc = Localiser.load(out / "model.json")
+    assert loc.is_calibrated and loc.model.calibration.fitted_on["folds"] == 5
     assert loc.meta["split"] == {"kind": "random", "seed": 3, "test_fraction": 0.2}
     assert loc.meta["robot"]["instance_seed"] == 5 and len(loc.meta["robot"]["instance_fingerprint"]) == 16
     assert "paper, random split" in capsys.readouterr().out
@@ -187,3 +189,20 @@ def test_cli_keep_ensemble_merges_the_runs(folder, tmp_path):
     assert "coverage_1sigma" in m["saved_model_test"]
     loc = Localiser.load(out / "model.json")
     assert loc.is_ensemble and loc.n_members == 3
+
+
+def test_cli_resume_continues_a_model_with_new_data(folder, tmp_path, capsys):
+    first = tmp_path / "first"
+    assert _main("tools.train_localiser", [folder, "--recipe", "mlp-adam", "--epochs", "20", "--out", first,
+                                           "--no-report", "--calibration-folds", "0"]) == 0
+    again = tmp_path / "again"
+    assert _main("tools.train_localiser", ["--resume", first / "model.json", folder, "--epochs", "20",
+                                           "--out", again, "--no-report", "--calibration-folds", "3"]) == 0
+    loc = Localiser.load(again / "model.json")
+    assert loc.recipe["name"] == "mlp-adam" and loc.is_calibrated
+    assert loc.meta["resumed_from"]["model_file"] == str(first / "model.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    assert _main("tools.train_localiser", ["--resume", bad, folder, "--out", tmp_path / "x"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(bad) in err[0]

@@ -361,7 +361,7 @@ def run(args: argparse.Namespace) -> dict:
     best_epochs = max(50, best.epochs // 10) if quick else None
     if getattr(args, "best_epochs", None):
         best_epochs = int(args.best_epochs)
-    cal_folds = 3 if quick else DEFAULT_FOLDS
+    cal_folds = DEFAULT_FOLDS
     result: dict = {
         "data": str(data),
         "n_samples": len(ds),
@@ -508,7 +508,7 @@ def _print_table(r: dict) -> None:
     print()
     print(f"{'MAE per axis (mm)':40s} {'x':>7s} {'y':>7s} {'z':>7s}")
     print(f"{'paper Table III (their split)':40s} " + " ".join(f"{PAPER_TABLE_III_MM[a]:7.1f}" for a in "xyz"))
-    for name, res in (("paper recipe", paper), (f"best ({r['best_recipe']})", best)):
+    for name, res in (("paper recipe", paper), ("best (nested selection)", best)):
         for kind in ("random", "rp"):
             e = res[kind]
             label = f"{name}, {kind} ({e['runs']} {'runs' if name.startswith('paper') else 'seeds'})"
@@ -516,6 +516,7 @@ def _print_table(r: dict) -> None:
                   + "   [min " + "/".join(f"{e['mae_mm_min'][a]:.1f}" for a in "xyz")
                   + ", max " + "/".join(f"{e['mae_mm_max'][a]:.1f}" for a in "xyz") + "]")
     print()
+    print(f"selection: {r['selection_protocol']}")
     print(f"uncertainty: {r['uncertainty_protocol']}")
     for kind in ("random", "rp"):
         cov = best[kind].get("coverage")
