@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from calibrationless.features import IMAGE_HEIGHT_PX, IMAGE_WIDTH_PX
-from calibrationless.model import LocaliserModel
+from calibrationless.model import LocaliserModel, MLPHead
 from calibrationless.runtime import STD_DDOF, _affine_fit, _resolve_transform
 
 OPSET = 17
@@ -143,6 +143,29 @@ def _stereo_edge_nodes(g: _Graph, x: str, scaling) -> str:
     return g.op("Concat", [z, miss], "net_input", axis=1)
 
 
+def _fused_heads(g: _Graph, heads: list[tuple[int, MLPHead]], p: str) -> str:
+    """(N, n_in) ``net_input`` -> (N, heads * outputs), head after head, for heads of one shape."""
+    helper = g.helper
+    first = heads[0][1]
+    n = len(heads)
+    w0 = np.concatenate([h.weights[0] for _, h in heads], axis=1)
+    b0 = np.concatenate([h.biases[0] for _, h in heads])
+    z = g.op("Add", [g.op("MatMul", ["net_input", g.const(f"{p}_l0_W", w0)]), g.const(f"{p}_l0_b", b0)])
+    h = _act_nodes(helper, first.activations[0], z, f"{p}_l0", g.nodes)
+    if len(first.weights) == 1:
+        return h
+    width = first.weights[0].shape[1]
+    h = g.op("Reshape", [h, g.const(f"{p}_split", [-1, n, width], np.int64)])
+    h = g.op("Transpose", [h], perm=[1, 0, 2])  # (heads, N, width)
+    for k in range(1, len(first.weights)):
+        w = np.stack([hd.weights[k] for _, hd in heads])
+        b = np.stack([hd.biases[k] for _, hd in heads])[:, None, :]
+        z = g.op("Add", [g.op("MatMul", [h, g.const(f"{p}_l{k}_W", w)]), g.const(f"{p}_l{k}_b", b)])
+        h = _act_nodes(helper, first.activations[k], z, f"{p}_l{k}", g.nodes)
+    h = g.op("Transpose", [h], perm=[1, 0, 2])  # (N, heads, outputs)
+    return g.op("Reshape", [h, g.const(f"{p}_join", [-1, n * first.weights[-1].shape[1]], np.int64)])
+
+
 # transforms that are not affine in the raw features, written as ONNX nodes
 _PIECEWISE = {"stereo_edge": _stereo_edge_nodes}
 
@@ -186,19 +209,19 @@ def build_onnx(model: LocaliserModel):
     nodes.append(helper.make_node("ReduceMax", ["outside_i"], ["any_outside"], axes=[1], keepdims=0))
     nodes.append(helper.make_node("Cast", ["any_outside"], ["extrapolated"], to=TensorProto.BOOL))
 
-    # every head as its own chain; outputs concatenated, then reordered to (member, axis)
+    # heads of one shape and activations run fused: their first layers side by side as one MatMul,
+    # later layers as one batched MatMul over a (heads, in, out) stack; outputs concatenated, then
+    # reordered to (member, axis)
+    groups: dict[tuple, list[tuple[int, MLPHead]]] = {}
+    for i, member in enumerate(model.members):
+        for head in member:
+            key = (tuple(w.shape for w in head.weights), tuple(head.activations))
+            groups.setdefault(key, []).append((i, head))
     head_outputs: list[str] = []
     columns: list[tuple[int, int]] = []
-    for i, member in enumerate(model.members):
-        for j, head in enumerate(member):
-            h = "net_input"
-            for k, (w, b, act) in enumerate(zip(head.weights, head.biases, head.activations, strict=True)):
-                p = f"m{i}_h{j}_l{k}"
-                nodes.append(helper.make_node("MatMul", [h, const(f"{p}_W", w)], [f"{p}_mm"]))
-                nodes.append(helper.make_node("Add", [f"{p}_mm", const(f"{p}_b", b)], [f"{p}_z"]))
-                h = _act_nodes(helper, act, f"{p}_z", p, nodes)
-            head_outputs.append(h)
-            columns.extend((i, int(a)) for a in head.axes)
+    for gi, heads in enumerate(groups.values()):
+        head_outputs.append(_fused_heads(g, heads, f"g{gi}"))
+        columns.extend((i, int(a)) for i, head in heads for a in head.axes)
     n_members = len(model.members)
     position = {c: n for n, c in enumerate(columns)}
     perm = np.array([position[(i, a)] for i in range(n_members) for a in range(3)], dtype=np.int64)
