@@ -302,7 +302,7 @@ def onnx_metadata(model: LocaliserModel) -> dict[str, str]:
         "feature_min": json.dumps([float(v) for v in scaling.feature_min]),
         "feature_max": json.dumps([float(v) for v in scaling.feature_max]),
         "output_units": "metres",
-        "output_frame": frame or "the frame of the training targets (the reference arm's base frame)",
+        "output_frame": frame or "the frame of the training targets",
         "outputs": json.dumps(
             {"position_m": "(N, 3) x, y, z", "sigma_m": "(N, 3) calibrated per-axis standard error",
              "radius_m": "(N,) sphere holding radius_level of errors", "std_m": "(N, 3) raw ensemble spread",
