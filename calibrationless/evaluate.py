@@ -515,7 +515,7 @@ def write_report(
         ens = [(r, m) for r, m in zip(results, mets, strict=True) if "coverage_1sigma" in m]
         if ens:
             lines += [
-                "## Uncertainty calibration (ensembles)",
+                "## Uncertainty calibration",
                 "",
                 "Fraction of test errors inside the predicted ±1σ and ±2σ bands, per axis "
                 f"(a calibrated Gaussian gives {GAUSSIAN_COVERAGE['1sigma']:.3f} "
