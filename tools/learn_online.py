@@ -28,11 +28,12 @@ class LearnWhileCollecting:
     ``folder/meta.json`` (the same limits a batch model of this dataset gets).
     """
 
-    def __init__(self, folder: Path, recipe: str, heldout: Any = None, steps: int = 10) -> None:
+    def __init__(self, folder: Path, recipe: str, heldout: Any = None, steps: int = 10, first_steps: int = 300) -> None:
         self.folder = Path(folder)
         self.recipe = recipe
         self.heldout = heldout  # a calibrationless.dataset.Dataset or None
         self.steps = steps
+        self.first_steps = first_steps
         self.learner = None
         self._rp: int | None = None
 
@@ -43,7 +44,7 @@ class LearnWhileCollecting:
         scaling = ScalingLimits.from_dict(meta["scaling"])
         held = None if self.heldout is None else (self.heldout.features, self.heldout.targets_m)
         self.learner = OnlineLearner(self.recipe, scaling, self.folder / ONLINE_MODEL_FILE, heldout=held,
-                                     steps=self.steps)
+                                     steps=self.steps, first_steps=self.first_steps)
 
     def __call__(self, sample) -> None:
         if self.learner is None:
