@@ -604,6 +604,7 @@ def summary_rows(result: dict) -> list[tuple]:
                      result["runtime_best_us_per_estimate"], "<= 20"))
         rows.append(("runtime best + sigma 100k batch (ms)", result["runtime_best_batch_100k_ms"],
                      result["runtime_best_batch_100k_ms_positions"], "<= 50"))
+        rows.append(("runtime import (ms)", result["runtime_import_ms"], "-", "<= 150"))
     if "onnx_runtime_us" in result:
         rows.append(("onnx runtime per estimate (us)", result["onnx_runtime_us"], "-", "<= 50"))
         rows.append(("onnx max abs diff vs numpy (m)", result["onnx_max_abs_diff_m"], "-", "<= 1e-9"))
@@ -613,5 +614,8 @@ def summary_rows(result: dict) -> list[tuple]:
             if cov:
                 raw = best["rp"].get("coverage", {}).get(f"raw_{level}", {}).get(a, "-")
                 rows.append((f"best rp coverage {level} {a}", cov[a], raw, goal))
-        rows.append(("runtime import (ms)", result["runtime_import_ms"], "-", "<= 150"))
+    if "online" in result:
+        o = result["online"]
+        rows.append(("online final MAE, worst axis (mm)", o["final_mae_mm"], o["batch_mae_mm"], "<= 1.1 x batch"))
+        rows.append(("online update p95 (ms)", o["update_ms"]["p95"], "-", "< 50"))
     return rows
