@@ -17,6 +17,13 @@ Recipes (``RECIPES``; ``resolve_recipe('best')`` names the best one, see ``BEST`
   centres corrected for boxes cut by the image border, plus how much was cut), Huber loss with
   delta 0.05 of the half target range (12-21 mm), L2 1e-5, 6000 Adam steps.
 
+Offline choices and the data they were made on: the recipes' shapes, steps, Huber deltas and the
+default ``BEST`` were set by hand on the authors' dataset (random and rp splits, seeds 0-2), the
+same data ``bench learning`` reports; they are recorded here (``OFFLINE_CHOICES``) for that reason.
+``bench learning`` no longer reports ``BEST`` as given: per split seed it picks among candidate
+recipes by cross-validation inside that split's training reference points
+(``calibrationless.selection``); the candidates' own hyper-parameters remain the offline ones.
+
 Why ``edge-ensemble`` is best (authors' data, 3 seeds per split): about 7 % of the samples have a
 box of a few pixels in one eye, two thirds of them cut by the image border; these dominate the
 error of every model (MAE ~100 mm on them against ~12 mm on the rest). Correcting the cut centre
@@ -168,6 +175,13 @@ RECIPES: dict[str, Recipe] = {
 }
 
 BEST = "edge-ensemble"
+# hand-made choices behind the recipes, with the data they were made on (see the module docstring)
+OFFLINE_CHOICES = {
+    "choices": ["recipe shapes and steps", "huber_delta of stereo-ensemble (0.04) and edge-ensemble (0.05)",
+                "BEST = edge-ensemble"],
+    "made_on": "authors' dataset icub-katana-2012/thingtolearn.csv, random and rp splits, seeds 0-2",
+    "overlaps_reported_test_sets": True,
+}
 
 
 def resolve_recipe(name: str | Recipe) -> Recipe:

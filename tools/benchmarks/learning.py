@@ -352,7 +352,7 @@ def run(args: argparse.Namespace) -> dict:
     from calibrationless.dataset import load_dataset, make_split
     from calibrationless.features import preset
     from calibrationless.selection import select_recipe
-    from calibrationless.train import BEST, PAPER, fit, resolve_recipe
+    from calibrationless.train import BEST, OFFLINE_CHOICES, PAPER, fit, resolve_recipe
     from calibrationless.uncertainty import DEFAULT_FOLDS, fit_calibration
 
     data = Path(args.data)
@@ -382,6 +382,7 @@ def run(args: argparse.Namespace) -> dict:
         "best_epochs": best_epochs or best.epochs,
         "paper_table_iii_mm": PAPER_TABLE_III_MM,
         "results": {"paper": {}, "best": {}},
+        "offline_choices": OFFLINE_CHOICES,
         "uncertainty_protocol": f"sigma = sqrt((scale * ensemble spread)^2 + floor^2) per axis, scale and floor "
         f"fitted on {cal_folds}-fold cross-validation over the training reference points of each split seed "
         "(held-out RPs inside the training set; the test set never seen)",
@@ -526,6 +527,9 @@ def _print_table(r: dict) -> None:
                   + ", max " + "/".join(f"{e['mae_mm_max'][a]:.1f}" for a in "xyz") + "]")
     print()
     print(f"selection: {r['selection_protocol']}")
+    off = r.get("offline_choices")
+    if off:
+        print(f"offline choices ({'; '.join(off['choices'])}) were made on {off['made_on']}")
     print(f"uncertainty: {r['uncertainty_protocol']}")
     for kind in ("random", "rp"):
         cov = best[kind].get("coverage")
