@@ -126,14 +126,19 @@ def test_onnx_piecewise_transform_reads_the_raw_features(tmp_path):
 
 def _dataset_for_recipes():
     """The authors' data where present (a slice of it), else a synthetic robot's."""
-    from conftest import ORIGINAL_CSV
+    import os
+    from pathlib import Path
+
     from runtime_fixtures import synthetic_dataset
 
     from calibrationless.dataset import load_dataset
     from calibrationless.features import preset
 
-    if ORIGINAL_CSV.is_file():
-        ds = load_dataset(ORIGINAL_CSV)
+    root = Path(__file__).resolve().parents[2]
+    csv = Path(os.environ.get("ICUB_KATANA_CSV", root.parent / "shared" / "datasets" / "icub-katana-2012"
+                              / "thingtolearn.csv"))
+    if csv.is_file():
+        ds = load_dataset(csv)
         return ds.subset(np.arange(0, len(ds), 3)), preset("authors")
     return synthetic_dataset(n=160, n_rp=16), SCALING
 
