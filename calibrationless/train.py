@@ -17,6 +17,13 @@ Recipes (``RECIPES``; ``resolve_recipe('best')`` names the best one, see ``BEST`
   centres corrected for boxes cut by the image border, plus how much was cut), Huber loss with
   delta 0.05 of the half target range (12-21 mm), L2 1e-5, 6000 Adam steps.
 
+Offline choices and the data they were made on: the recipes' shapes, steps, Huber deltas and the
+default ``BEST`` were set by hand on the authors' dataset (random and rp splits, seeds 0-2), the
+same data ``bench learning`` reports; they are recorded here (``OFFLINE_CHOICES``) for that reason.
+``bench learning`` no longer reports ``BEST`` as given: per split seed it picks among candidate
+recipes by cross-validation inside that split's training reference points
+(``calibrationless.selection``); the candidates' own hyper-parameters remain the offline ones.
+
 Why ``edge-ensemble`` is best (authors' data, 3 seeds per split): about 7 % of the samples have a
 box of a few pixels in one eye, two thirds of them cut by the image border; these dominate the
 error of every model (MAE ~100 mm on them against ~12 mm on the rest). Correcting the cut centre
@@ -168,6 +175,13 @@ RECIPES: dict[str, Recipe] = {
 }
 
 BEST = "edge-ensemble"
+# hand-made choices behind the recipes, with the data they were made on (see the module docstring)
+OFFLINE_CHOICES = {
+    "choices": ["recipe shapes and steps", "huber_delta of stereo-ensemble (0.04) and edge-ensemble (0.05)",
+                "BEST = edge-ensemble"],
+    "made_on": "authors' dataset icub-katana-2012/thingtolearn.csv, random and rp splits, seeds 0-2",
+    "overlaps_reported_test_sets": True,
+}
 
 
 def resolve_recipe(name: str | Recipe) -> Recipe:
@@ -459,8 +473,13 @@ def _torch_threads() -> None:
         torch.set_num_threads(1)
 
 
-def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, seed: int, epochs: int, progress: bool):
-    """Train ``n_models * ensemble`` members (x3 nets when per axis) at once; returns heads per model."""
+def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, seed: int, epochs: int, progress: bool,
+                 init_heads: list[MLPHead] | None = None):
+    """Train ``n_models * ensemble`` members (x3 nets when per axis) at once; returns heads per model.
+
+    ``init_heads`` (one per net, in training order): continue from these weights instead of a fresh
+    initialisation (no standardisation then: the heads already read the transform's output; inputs
+    whose first-layer weights are all zero stay pinned)."""
     import torch
 
     from calibrationless.nets import BatchedMLP
@@ -480,9 +499,11 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
     # An input that does not vary over the training set (a joint held still while collecting)
     # carries no information; its weights stay zero so that noise on it later changes nothing.
     keep = X.std(axis=0) > 1e-3 if recipe.drop_constant_inputs else np.ones(d, dtype=bool)
+    if init_heads is not None:
+        keep = np.any(np.stack([h.weights[0] for h in init_heads]) != 0.0, axis=(0, 2))
     x_mu, x_sd = np.zeros(d), np.ones(d)
     t_mu, t_sd = np.zeros(k), np.ones(k)
-    if recipe.standardize:
+    if recipe.standardize and init_heads is None:
         x_mu, x_sd = X.mean(axis=0), X.std(axis=0)
         flat = x_sd < 1e-3  # (nearly) constant inputs: leave them as they are
         x_mu[flat], x_sd[flat] = 0.0, 1.0
@@ -490,7 +511,12 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
             t_mu, t_sd = T.mean(axis=0), np.maximum(T.std(axis=0), 1e-6)
     # float32 is twice as fast here and ample for training; the heads are handed over as float64
     dtype = torch.float32
-    net = BatchedMLP(n_nets, sizes, acts, init=recipe.init, seed=seed, dtype=dtype)
+    if init_heads is not None:
+        if len(init_heads) != n_nets:
+            raise ValueError(f"recipe {recipe.name}: resuming needs {n_nets} networks, the model has {len(init_heads)}")
+        net = BatchedMLP.from_heads(init_heads, dtype=dtype)
+    else:
+        net = BatchedMLP(n_nets, sizes, acts, init=recipe.init, seed=seed, dtype=dtype)
     xt = torch.as_tensor((X - x_mu) / x_sd * keep, dtype=dtype)
     tt = torch.as_tensor((T - t_mu) / t_sd, dtype=dtype)
     delta = torch.as_tensor(recipe.huber_delta / t_sd, dtype=dtype)  # per axis, in the training units
@@ -614,9 +640,18 @@ def fit(
     runs: int = 1,
     progress: bool = False,
     epochs: int | None = None,
+    init_model: LocaliserModel | None = None,
+    lr: float | None = None,
 ) -> list[LocaliserModel]:
-    """Train ``runs`` models (run r uses seed stream (seed, r)); one ``LocaliserModel`` per run."""
+    """Train ``runs`` models (run r uses seed stream (seed, r)); one ``LocaliserModel`` per run.
+
+    ``init_model``: continue training that model (same recipe, torch engine, one run) on these
+    samples instead of starting afresh, with learning rate ``lr`` (default: the recipe's)."""
     rec = resolve_recipe(recipe)
+    if lr is not None:
+        rec = dataclasses.replace(rec, lr=float(lr), lr_final=min(rec.lr_final, float(lr)))
+    if init_model is not None and (rec.engine != "torch" or runs != 1):
+        raise ValueError(f"recipe {rec.name}: continuing from a model needs the torch engine and one run")
     f, t = _check_xy(features_raw, targets_m)
     if runs < 1:
         raise ValueError("fit: runs must be >= 1")
@@ -653,7 +688,13 @@ def fit(
             ]
         per_model = [[heads[r * 3 : (r + 1) * 3]] for r in range(runs)]
     elif rec.engine == "torch":
-        per_model = _train_torch(rec, X, T, runs, seed, n_epochs, progress)
+        init_heads = None
+        if init_model is not None:
+            if init_model.input_transform != rec.input_transform:
+                raise ValueError(f"recipe {rec.name}: the model to continue uses input transform "
+                                 f"'{init_model.input_transform}', the recipe '{rec.input_transform}'")
+            init_heads = [h for member in init_model.members for h in member]
+        per_model = _train_torch(rec, X, T, runs, seed, n_epochs, progress, init_heads)
     else:
         raise ValueError(f"recipe {rec.name}: unknown engine '{rec.engine}'")
     train_s = time.perf_counter() - t0
