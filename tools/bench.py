@@ -17,7 +17,7 @@ from pathlib import Path
 
 from tools.logsetup import init_logging
 
-BENCHMARKS = ("learning", "sim", "drivers", "collect", "reach")
+BENCHMARKS = ("learning", "sim", "drivers", "collect", "reach", "peers")
 
 
 def _load(name: str):

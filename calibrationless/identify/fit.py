@@ -196,13 +196,15 @@ def identify(
     target_frame: str = "root",
     config: IdentifyConfig | None = None,
     root_T_target0: np.ndarray | None = None,
+    start: Identification | None = None,
 ) -> Identification:
     """Fit the robot model to samples (features (N, 21), targets (N, 3) m in ``target_frame``).
 
     ``target_frame`` "root": the targets are in the humanoid's root frame (through a registration
     that may be a little off: a small correction is fitted); any other name: the transform to
     the root frame is unknown and fitted from an initial estimate (``root_T_target0`` or nominal
-    triangulation).
+    triangulation). ``start``: begin at an earlier identification's values and transform (a
+    refit on part of its data), skipping the rough first stage.
     """
     cfg = config or IdentifyConfig()
     f = np.asarray(features, dtype=float)
@@ -219,7 +221,9 @@ def identify(
     if f.shape[0] < 8:
         raise IdentificationError(f"identify: {f.shape[0]} samples are too few (need at least 8)")
     vergence0 = 0.0
-    if root_T_target0 is not None:
+    if start is not None:
+        t0 = np.asarray(start.root_T_target0, dtype=float)
+    elif root_T_target0 is not None:
         t0 = np.asarray(root_T_target0, dtype=float)
     elif known:
         t0 = np.eye(4)
@@ -231,7 +235,9 @@ def identify(
     uv = pixels_from_features(f)
     x = model.nominal_vector()
     nfev = 0
-    if not known:
+    if start is not None:
+        x = np.array([start.values[n] for n in names])
+    elif not known:
         if "offset.eyes_vergence_deg" in free:
             x[names.index("offset.eyes_vergence_deg")] = vergence0
         # from a rough start: first the few parameters that move every point, on smooth ray residuals

@@ -171,9 +171,11 @@ def fit_hybrid(
     fold_preds: dict[str, np.ndarray] = {c: np.full_like(t, np.nan) for c in cands}
     folds = _rp_folds(rp, cfg.folds, cfg.seed)
     all_idx = np.arange(len(t))
+    full = ident_full if ident_full is not None else identify(f, t, target_frame, cfg.identify)
     for k, test in enumerate(folds):
         tr = np.setdiff1d(all_idx, test)
-        ident = identify(f[tr], t[tr], target_frame, cfg.identify)
+        # refit on the fold from the full fit's values (a start only: the fold's data decide the optimum)
+        ident = identify(f[tr], t[tr], target_frame, cfg.identify, start=full)
         loc = IdentifiedLocaliser(calibration_from(ident))
         res_model = fit_residual(loc.predict(f[tr]), f[tr], t[tr], scaling, cfg)
         ip = loc.predict(f[test])
@@ -189,8 +191,7 @@ def fit_hybrid(
         log.info("hybrid fold %d/%d done", k + 1, len(folds))
     cv = {c: _mae(p, t) for c, p in fold_preds.items()}
     choice = choose(cv)
-    ident = ident_full if ident_full is not None else identify(f, t, target_frame, cfg.identify)
-    loc = IdentifiedLocaliser(calibration_from(ident))
+    loc = IdentifiedLocaliser(calibration_from(full))
     residual = fit_residual(loc.predict(f), f, t, scaling, cfg) if choice in ("identified+residual", "mean") else None
     learned = None
     if choice in ("learned", "mean") or use_learned:

@@ -199,3 +199,28 @@ def test_hybrid_selection_rule():
     np.testing.assert_allclose(combine("mean", ident, res, learned), [[2.25] * 3, [3.0] * 3])
     with pytest.raises(ValueError, match="unknown hybrid choice"):
         combine("magic", ident, res, learned)
+
+
+def test_identify_robot_command(tmp_path, capsys):
+    from calibrationless.dataset import DatasetWriter
+    from calibrationless.features import TARGET_NAMES
+    from tools import identify_robot
+
+    f, t = synthetic(60, 9, TRUE)
+    folder = tmp_path / "ds"
+    with DatasetWriter.create(folder, {"frame": "root"}) as w:
+        for i in range(len(f)):
+            row = {"rp_id": i // 6, "t_s": float(i), "reachable": None}
+            row.update(zip(FEATURE_NAMES, f[i].tolist(), strict=True))
+            row.update(zip(TARGET_NAMES, t[i].tolist(), strict=True))
+            w.append(row)
+    out = tmp_path / "calib.json"
+    assert identify_robot.main([str(folder), "--out", str(out), "--free", ",".join(FREE), "--holdout-rps", "0.2"]) == 0
+    text = capsys.readouterr().out
+    assert "reprojection residual (test)" in text and "offset.eyes_vergence_deg" in text
+    assert Calibration.load(out).values["offset.eyes_vergence_deg"] == pytest.approx(5.0, abs=0.3)
+    assert identify_robot.main([str(tmp_path / "none"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("identify-robot: ") and "\n" not in err
+    assert identify_robot.main([str(folder), "--out", str(out), "--free", "nothing.*"]) == 2
+    assert "matches no parameter" in capsys.readouterr().err
