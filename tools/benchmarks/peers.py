@@ -69,6 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--renderer", choices=("tiny", "egl"), default="egl")
     parser.add_argument("--cache", type=Path, default=None, help="rendered dataset cache (default OUT/peers-cache)")
     parser.add_argument("--real", type=Path, default=None, help="the authors' CSV (default: the shared copy)")
+    parser.add_argument("--no-real", action="store_true", help="skip the authors' data")
     parser.add_argument("--real-seeds", type=str, default=None, help="split seeds on the authors' data (0,1,2)")
     parser.add_argument("--learned-epochs", type=int, default=None, help="steps of the learned recipe")
     parser.add_argument("--learned-members", type=int, default=None, help="ensemble members of the learned recipe")
@@ -158,8 +159,8 @@ def _mean(m: dict[str, float]) -> float:
 
 def learned_recipe(args, quick: bool) -> train.Recipe:
     rec = train.resolve_recipe("best")
-    members = args.learned_members or (3 if quick else rec.ensemble)
-    epochs = args.learned_epochs or (1500 if quick else rec.epochs)
+    members = args.learned_members or (2 if quick else rec.ensemble)
+    epochs = args.learned_epochs or (800 if quick else rec.epochs)
     if (members, epochs) != (rec.ensemble, rec.epochs):
         rec = dataclasses.replace(rec, name=f"{rec.name}[{members}x{epochs}]", ensemble=members, epochs=epochs)
     return rec
@@ -329,7 +330,7 @@ def run(args: argparse.Namespace) -> dict:
     result["sim"]["residual_patterns"] = _merge_patterns(sim_patterns)
 
     # real -----------------------------------------------------------------------------------------
-    path = _real_path(args)
+    path = None if args.no_real else _real_path(args)
     result["real"] = {"available": path is not None}
     real_ident = None
     if path is not None:
