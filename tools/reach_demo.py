@@ -1,7 +1,7 @@
 """``reach-demo``: the humanoid reaches for the block with its left arm, guided by a localiser.
 
     reach-demo --devices sim --model M --trials N --seed S --out DIR
-               [--localiser learned|geometric-nominal|geometric-oracle] [--moving] [--no-video]
+               [--localiser learned|geometric-nominal|geometric-oracle|geometric-identified] [--moving] [--no-video]
 
 The simulated workcell (``--devices``: a profile name or file) is opened on the robot instance of
 ``--seed``. For every trial the placer puts the block at a random placement that the TRUE arm can
@@ -66,7 +66,7 @@ from tools.logsetup import init_logging
 log = logging.getLogger("reach-demo")
 
 PROG = "reach-demo"
-LOCALISERS = ("learned", "geometric-nominal", "geometric-oracle")
+LOCALISERS = ("learned", "geometric-nominal", "geometric-oracle", "geometric-identified")
 SUCCESS_MM = 10.0
 
 # The reach posture: the torso leant 15 deg forward (inside the sampler's torso range, so the
@@ -164,6 +164,8 @@ def make_localiser(kind: str, world: Any, model: Any | None):
         return model
     if kind == "geometric-nominal":
         return GeometricLocaliser.nominal()
+    if kind == "geometric-identified":  # `model` is the identified localiser loaded from --calibration
+        return model
     if kind == "geometric-oracle":
         cams = world.true_cameras()
         return GeometricLocaliser(world.true_humanoid, cams["left"], cams["right"], name="geometric_oracle")
@@ -928,6 +930,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--reachability", type=Path,
                     help="reachability classifier file (default: reachability.json beside the model, if any)")
     ap.add_argument("--localiser", choices=LOCALISERS, default="learned")
+    ap.add_argument("--calibration", type=Path,
+                    help="calibration file of identify-robot (for --localiser geometric-identified)")
     ap.add_argument("--trials", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0, help="robot instance and placements (default 0)")
     ap.add_argument("--out", type=Path, required=True)
@@ -950,7 +954,9 @@ def check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--vision-period must lie in [0.02, 1] s (got {args.vision_period})")
     if args.localiser == "learned" and args.model is None:
         raise UsageError("--localiser learned needs --model FILE")
-    for opt in ("model", "reachability"):
+    if args.localiser == "geometric-identified" and args.calibration is None:
+        raise UsageError("--localiser geometric-identified needs --calibration FILE")
+    for opt in ("model", "reachability", "calibration"):
         p = getattr(args, opt)
         if p is not None and not p.is_file():
             raise UsageError(f"--{opt} {p}: no such file")
@@ -972,6 +978,13 @@ def run(args: argparse.Namespace) -> dict:
     # Refuse a mismatched model before opening anything.
     instance = RobotInstance.sample(args.seed)
     model = load_learned(args.model, instance) if args.model is not None and args.localiser == "learned" else None
+    if args.localiser == "geometric-identified":
+        from calibrationless.identify import CalibrationFileError, IdentifiedLocaliser
+
+        try:  # the root frame: where the identified eyes and the nominal arm chain both live
+            model = IdentifiedLocaliser.load(args.calibration, frame="root")
+        except CalibrationFileError as exc:
+            raise UsageError(str(exc)) from None
     reach_path = args.reachability
     if reach_path is None and args.model is not None and (args.model.parent / "reachability.json").is_file():
         reach_path = args.model.parent / "reachability.json"
