@@ -224,3 +224,16 @@ def test_identify_robot_command(tmp_path, capsys):
     assert err.startswith("identify-robot: ") and "\n" not in err
     assert identify_robot.main([str(folder), "--out", str(out), "--free", "nothing.*"]) == 2
     assert "matches no parameter" in capsys.readouterr().err
+
+
+def test_reach_demo_refuses_a_missing_or_bad_calibration(tmp_path, capsys):
+    from tools import reach_demo
+
+    assert reach_demo.main(["--localiser", "geometric-identified", "--out", str(tmp_path / "a")]) == 2
+    assert "needs --calibration" in capsys.readouterr().err
+    bad = tmp_path / "calib.json"
+    bad.write_text('{"format": "robot-calibration", "version": 7}')
+    assert reach_demo.main(["--localiser", "geometric-identified", "--calibration", str(bad),
+                            "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "field 'version' must be 1" in err and err.count("\n") == 0
