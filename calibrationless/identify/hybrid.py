@@ -4,8 +4,8 @@ The residual network learns what the rigid pinhole-and-joint-offset model cannot
 minus the identified estimate), trained on the same samples through ``calibrationless.train``.
 Which estimate the hybrid gives is chosen inside the training data by cross-validation over
 folds of whole reference points: identified alone, identified + residual, the learned model alone,
-or the mean of learned and identified + residual, whichever has the lowest held-out mean absolute
-error (mean of the three axes). So it is not worse than the better of its parts unless the folds
+or the mean of learned and identified + residual: the simplest whose held-out mean absolute error
+(mean of the three axes) is within 5 % of the lowest. So it is not worse than the better of its parts unless the folds
 mislead; the test data never takes part in the choice.
 """
 
@@ -105,14 +105,18 @@ def combine(choice: str, ident_pred: np.ndarray, residual_pred: np.ndarray | Non
     return out
 
 
-def choose(cv_mae_mm: dict[str, dict[str, float]]) -> str:
-    """The candidate with the lowest cross-validated MAE (mean of the axes); ties go to the earlier
-    (simpler) candidate in ``CANDIDATES`` order."""
-    scored = [(float(np.mean(list(m.values()))), CANDIDATES.index(c), c) for c, m in cv_mae_mm.items()
-              if all(np.isfinite(v) for v in m.values())]
+CHOICE_TOLERANCE = 0.05  # a simpler candidate within 5 % of the best CV error is preferred (folds are noisy)
+
+
+def choose(cv_mae_mm: dict[str, dict[str, float]], tolerance: float = CHOICE_TOLERANCE) -> str:
+    """The first candidate in ``CANDIDATES`` order (simplest first) whose cross-validated MAE (mean of
+    the axes) is within ``tolerance`` of the lowest; candidates without a finite error never win."""
+    scored = {c: float(np.mean(list(m.values()))) for c, m in cv_mae_mm.items()
+              if all(np.isfinite(v) for v in m.values())}
     if not scored:
         raise ValueError("choose: no candidate has a finite cross-validated error")
-    return min(scored)[2]
+    best = min(scored.values())
+    return next(c for c in CANDIDATES if c in scored and scored[c] <= best * (1.0 + tolerance))
 
 
 def _rp_folds(rp_id: np.ndarray, folds: int, seed: int) -> list[np.ndarray]:

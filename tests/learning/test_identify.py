@@ -185,6 +185,8 @@ def test_hybrid_selection_rule():
     cv = {"identified": {"x": 10.0, "y": 10.0, "z": 10.0}, "identified+residual": {"x": 6.0, "y": 7.0, "z": 5.0},
           "learned": {"x": 5.0, "y": 9.0, "z": 6.0}, "mean": {"x": 6.0, "y": 6.0, "z": 6.0}}
     assert choose(cv) == "identified+residual"  # a tie (6.0 and 6.0) goes to the simpler candidate
+    cv["mean"] = {"x": 5.8, "y": 5.8, "z": 5.8}
+    assert choose(cv) == "identified+residual"  # within 5 %: the simpler one
     cv["mean"] = {"x": 5.0, "y": 5.0, "z": 5.0}
     assert choose(cv) == "mean"
     cv["mean"] = {"x": 7.0, "y": 7.0, "z": 7.0}
