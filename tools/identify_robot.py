@@ -31,6 +31,7 @@ from calibrationless.identify import (
 )
 from calibrationless.identify.fit import joints_from_features, pixels_from_features, residual_stats
 from calibrationless.identify.model import RobotModel, parameter_specs
+from calibrationless.identify.patterns import format_patterns, residual_patterns
 from tools.logsetup import init_logging
 
 PROG = "identify-robot"
@@ -101,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             "correlations": [list(c) for c in ident.strongest_correlations()],
             "reprojection_px": {"train": ident.residual_stats()},
         }
+        report["residual_patterns"] = residual_patterns(ds.subset(train_idx), ident)
         if test_idx.size:
             held = held_out_errors(ident, ds.features[test_idx], ds.targets_m[test_idx])
             report["reprojection_px"]["test"] = held["reprojection_px"]
@@ -123,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     for part, st in report["reprojection_px"].items():
         print(f"reprojection residual ({part}): median {st['median']:.2f} px, mean {st['mean']:.2f} px, "
               f"p95 {st['p95']:.2f} px")
+    print("what the model cannot explain (training samples):")
+    for line in format_patterns(report["residual_patterns"]):
+        print(f"  {line}")
     if "test_mae_mm" in report:
         m, md = report["test_mae_mm"], report["test_median_mm"]
         print(f"held-out 3-D error (mean / median mm): x {m['x']:.1f} / {md['x']:.1f}, y {m['y']:.1f} / {md['y']:.1f}, "

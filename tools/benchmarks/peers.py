@@ -24,12 +24,13 @@ import numpy as np
 
 from calibrationless import train
 from calibrationless.dataset import Dataset, load_dataset, make_split
-from calibrationless.features import AXES, FEATURE_NAMES, JOINT_NAMES, ScalingLimits, feature_vector, preset
+from calibrationless.features import AXES, JOINT_NAMES, ScalingLimits, feature_vector, preset
 from calibrationless.geometry import GeometricLocaliser
 from calibrationless.identify import IdentifiedLocaliser, IdentifyConfig, calibration_from, identify
-from calibrationless.identify.fit import joints_from_features, pixels_from_features, residual_norms, residual_stats
+from calibrationless.identify.fit import joints_from_features, pixels_from_features, residual_stats
 from calibrationless.identify.hybrid import HybridConfig, fit_hybrid
 from calibrationless.identify.model import RobotModel, eye_poses_batch, parameter_specs
+from calibrationless.identify.patterns import format_patterns, residual_patterns
 from drivers import kinematics as kin
 from sim_devices.instance import RobotInstance
 from sim_devices.sampler import (
@@ -225,37 +226,6 @@ RECOMMEND = {"identified": "identified", "identified+residual": "hybrid", "mean"
 # residual patterns (what identification cannot explain)
 
 
-def residual_patterns(ds: Dataset, residual_px: np.ndarray) -> dict:
-    """Spearman correlation of the per-sample residual (mean of the eyes) with candidate causes, and the
-    median residual of the samples after the most and least head motion (previous row in the file)."""
-    from scipy.stats import spearmanr
-
-    e = np.nanmean(residual_norms(residual_px), axis=1)
-    f = ds.features
-    joints = f[:, [FEATURE_NAMES.index(f"{j}_deg") for j in JOINT_NAMES]]
-    motion = np.r_[np.nan, np.abs(np.diff(joints[:, :6], axis=0)).max(axis=1)]  # head joints, deg
-    same_rp = np.r_[False, ds.rp_id[1:] == ds.rp_id[:-1]]
-    motion[~same_rp] = np.nan  # a new reference point: the previous row's pose says nothing
-    radius = np.hypot(f[:, FEATURE_NAMES.index("left_cx_px")] - 320, f[:, FEATURE_NAMES.index("left_cy_px")] - 240)
-    lw, rw = f[:, FEATURE_NAMES.index("left_w_px")], f[:, FEATURE_NAMES.index("right_w_px")]
-    size_mismatch = np.abs(np.log(np.maximum(lw, 1) / np.maximum(rw, 1)))
-    cands = {"head_motion_deg": motion, "image_radius_px": radius, "box_size_mismatch": size_mismatch}
-    for j, col in zip(JOINT_NAMES, joints.T, strict=True):
-        if np.nanstd(col) > 1e-6:
-            cands[f"{j}_deg"] = col
-    corr = {}
-    for name, v in cands.items():
-        ok = np.isfinite(v) & np.isfinite(e)
-        corr[name] = float(spearmanr(v[ok], e[ok]).statistic) if ok.sum() > 10 else float("nan")
-    ok = np.isfinite(motion)
-    out = {"spearman": corr}
-    if ok.sum() > 10:
-        q = np.quantile(motion[ok], [0.3, 0.7])
-        out["median_px_still"] = float(np.median(e[ok & (motion <= q[0])]))
-        out["median_px_moving"] = float(np.median(e[ok & (motion >= q[1])]))
-    return out
-
-
 # --------------------------------------------------------------------------------------------------
 # the benchmark
 
@@ -316,7 +286,7 @@ def run(args: argparse.Namespace) -> dict:
         big = per_k[max(sizes)][-1]
         ident = big["identification"]
         sim_idents.append(ident)
-        sim_patterns.append(residual_patterns(train_ds.subset(np.arange(ident.n_samples)), ident.residual_px))
+        sim_patterns.append(residual_patterns(train_ds.subset(np.arange(ident.n_samples)), ident))
     methods = list(dict.fromkeys(m for runs in per_k.values() for r in runs for m in r["mae_mm"]))
     for k, runs in per_k.items():
         entry = {m: {"mae_mm": _median_over(runs, m)} for m in methods}
@@ -367,7 +337,7 @@ def run(args: argparse.Namespace) -> dict:
         ident = real_ident["identification"]
         result["real"]["residual_px"] = ident.residual_stats()
         train_real = ds.subset(sp.train)
-        result["real"]["residual_patterns"] = residual_patterns(train_real, ident.residual_px)
+        result["real"]["residual_patterns"] = residual_patterns(train_real, ident)
     result["identified"] = {
         "params": {"sim": [_params_table(d) for d in sim_idents],
                    "real": _params_table(real_ident["identification"]) if real_ident else None},
@@ -385,12 +355,13 @@ def run(args: argparse.Namespace) -> dict:
 
 
 def _merge_patterns(pats: list[dict]) -> dict:
+    """The median over instances of every figure of ``residual_patterns``."""
     keys = set().union(*(p["spearman"] for p in pats)) if pats else set()
-    out = {"spearman": {k: float(np.nanmedian([p["spearman"].get(k, np.nan) for p in pats])) for k in sorted(keys)}}
-    for k in ("median_px_still", "median_px_moving"):
-        vals = [p[k] for p in pats if k in p]
-        if vals:
-            out[k] = float(np.median(vals))
+    out: dict = {"spearman": {k: float(np.nanmedian([p["spearman"].get(k, np.nan) for p in pats]))
+                              for k in sorted(keys)}}
+    for k in pats[0] if pats else ():
+        if k != "spearman":
+            out[k] = float(np.nanmedian([p[k] for p in pats]))
     return out
 
 
@@ -456,11 +427,8 @@ def _print(result: dict, methods: list[str]) -> None:
     for name, pats in (("sim", result["sim"]["residual_patterns"]), ("real", real.get("residual_patterns"))):
         if not pats:
             continue
-        corr = ", ".join(f"{k} {v:+.2f}" for k, v in pats["spearman"].items() if np.isfinite(v))
-        print(f"  {name} residual vs (Spearman): {corr}")
-        if "median_px_still" in pats:
-            print(f"  {name} residual median after least / most head motion: {pats['median_px_still']:.2f} / "
-                  f"{pats['median_px_moving']:.2f} px")
+        for line in format_patterns(pats):
+            print(f"  {name}: {line}")
     g = result["goals"]
     print("goals: hybrid <= better of learned, identified + 0.3 mm: "
           + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in g["hybrid_margin_ok"].items()))
