@@ -21,7 +21,7 @@ import numpy as np
 from calibrationless import train
 from calibrationless.features import ScalingLimits
 from calibrationless.identify.calibration import calibration_from
-from calibrationless.identify.fit import Identification, IdentifyConfig, identify
+from calibrationless.identify.fit import Identification, IdentificationError, IdentifyConfig, identify
 from calibrationless.identify.localiser import IdentifiedLocaliser
 from calibrationless.model import LocaliserModel
 
@@ -126,6 +126,10 @@ def _rp_folds(rp_id: np.ndarray, folds: int, seed: int) -> list[np.ndarray]:
     return [np.flatnonzero(np.isin(rp_id, part)) for part in np.array_split(perm, k)]
 
 
+def _mean3(m: dict[str, float]) -> float:
+    return float(np.mean(list(m.values())))
+
+
 def _mae(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     err = np.abs(pred - truth) * 1000.0
     return {a: float(np.nanmean(err[:, i])) if np.isfinite(err[:, i]).any() else float("nan")
@@ -179,7 +183,11 @@ def fit_hybrid(
     for k, test in enumerate(folds):
         tr = np.setdiff1d(all_idx, test)
         # refit on the fold from the full fit's values (a start only: the fold's data decide the optimum)
-        ident = identify(f[tr], t[tr], target_frame, cfg.identify, start=full)
+        try:
+            ident = identify(f[tr], t[tr], target_frame, cfg.identify, start=full)
+        except IdentificationError as exc:  # a fold too small to fit: it holds no evidence either way
+            log.info("hybrid fold %d/%d skipped (%s)", k + 1, len(folds), exc)
+            continue
         loc = IdentifiedLocaliser(calibration_from(ident))
         res_model = fit_residual(loc.predict(f[tr]), f[tr], t[tr], scaling, cfg)
         ip = loc.predict(f[test])
@@ -194,7 +202,8 @@ def fit_hybrid(
             fold_preds[c][test] = combine(c, ip, rp_pred, lp)
         log.info("hybrid fold %d/%d done", k + 1, len(folds))
     cv = {c: _mae(p, t) for c, p in fold_preds.items()}
-    choice = choose(cv)
+    # no usable fold: nothing to choose with, so the part with no trained net
+    choice = choose(cv) if any(np.isfinite(_mean3(m)) for m in cv.values()) else "identified"
     loc = IdentifiedLocaliser(calibration_from(full))
     residual = fit_residual(loc.predict(f), f, t, scaling, cfg) if choice in ("identified+residual", "mean") else None
     learned = None

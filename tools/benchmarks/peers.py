@@ -48,7 +48,7 @@ HELP = "learning vs model identification from the same reference points, a hybri
 log = logging.getLogger(__name__)
 
 SIZES = (25, 50, 100, 250, 1000, 4000)
-QUICK_SIZES = (25, 100, 250)
+QUICK_SIZES = (25, 250)
 REAL_FRACTIONS = (10, 25, 50, 100)
 QUICK_REAL_FRACTIONS = (25, 100)
 INSTANCE_SEED0 = 7000
@@ -75,9 +75,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--learned-epochs", type=int, default=None, help="steps of the learned recipe")
     parser.add_argument("--learned-members", type=int, default=None, help="ensemble members of the learned recipe")
     parser.add_argument("--paper-epochs", type=int, default=None, help="epochs of the paper recipe")
-    parser.add_argument("--folds", type=int, default=3, help="reference-point folds of the hybrid's choice")
+    parser.add_argument("--folds", type=int, default=None, help="folds of the hybrid's choice (3; quick 2)")
     parser.add_argument("--residual-epochs", type=int, default=None,
-                        help="steps of the hybrid's residual net (default 1500; quick 300)")
+                        help="steps of the hybrid's residual net (default 1500; quick 150)")
     parser.add_argument("--no-plot", action="store_true")
 
 
@@ -161,7 +161,7 @@ def _mean(m: dict[str, float]) -> float:
 def learned_recipe(args, quick: bool) -> train.Recipe:
     rec = train.resolve_recipe("best")
     members = args.learned_members or (2 if quick else rec.ensemble)
-    epochs = args.learned_epochs or (800 if quick else rec.epochs)
+    epochs = args.learned_epochs or (400 if quick else rec.epochs)
     if (members, epochs) != (rec.ensemble, rec.epochs):
         rec = dataclasses.replace(rec, name=f"{rec.name}[{members}x{epochs}]", ensemble=members, epochs=epochs)
     return rec
@@ -261,7 +261,8 @@ def run(args: argparse.Namespace) -> dict:
     real_seeds = [int(s) for s in (args.real_seeds or ("0" if quick else "0,1,2")).split(",")]
     fractions = QUICK_REAL_FRACTIONS if quick else REAL_FRACTIONS
     extra = optional_methods()
-    hcfg = HybridConfig(folds=args.folds, residual_epochs=args.residual_epochs or (300 if quick else None))
+    hcfg = HybridConfig(folds=args.folds or (2 if quick else 3),
+                        residual_epochs=args.residual_epochs or (150 if quick else None))
     t_start = time.perf_counter()
     result: dict = {"quick": quick, "source": source, "recipe": recipe.name, "sizes": list(sizes),
                     "instances": n_inst, "optional_methods": sorted(extra), "sim": {"curve": {}}}
