@@ -6,7 +6,8 @@ Which estimate the hybrid gives is chosen inside the training data by cross-vali
 folds of whole reference points: identified alone, identified + residual, the learned model alone,
 or the mean of learned and identified + residual: the simplest whose held-out mean absolute error
 (mean of the three axes) is within 5 % of the lowest. So it is not worse than the better of its parts unless the folds
-mislead; the test data never takes part in the choice.
+mislead; the test data never takes part in the choice. With fewer than ten training reference
+points no net is considered at all.
 """
 
 from __future__ import annotations
@@ -50,6 +51,9 @@ LearnedFit = Callable[[np.ndarray, np.ndarray], LocaliserModel]
 class HybridConfig:
     folds: int = 3
     seed: int = 0
+    # below this many training reference points no net is considered: trained on a handful of
+    # points it cannot say anything about new ones, and folds of one or two points cannot tell
+    min_rps_for_nets: int = 10
     residual_recipe: train.Recipe = RESIDUAL_RECIPE
     residual_epochs: int | None = None
     identify: IdentifyConfig = field(default_factory=IdentifyConfig)
@@ -175,6 +179,11 @@ def fit_hybrid(
     t = np.asarray(targets_m, dtype=np.float64)
     rp = np.asarray(rp_id)
     use_learned = learned_fit is not None or learned_full is not None
+    if np.unique(rp).size < cfg.min_rps_for_nets:
+        full = ident_full if ident_full is not None else identify(f, t, target_frame, cfg.identify)
+        log.info("hybrid: %d reference points (< %d): the identified model alone", np.unique(rp).size,
+                 cfg.min_rps_for_nets)
+        return HybridLocaliser("identified", IdentifiedLocaliser(calibration_from(full)), None, None, {})
     cands = [c for c in CANDIDATES if use_learned or c in ("identified", "identified+residual")]
     fold_preds: dict[str, np.ndarray] = {c: np.full_like(t, np.nan) for c in cands}
     folds = _rp_folds(rp, cfg.folds, cfg.seed)

@@ -239,3 +239,18 @@ def test_reach_demo_refuses_a_missing_or_bad_calibration(tmp_path, capsys):
                             "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err.strip()
     assert "field 'version' must be 1" in err and err.count("\n") == 0
+
+
+def test_hybrid_with_few_reference_points_is_the_identified_model():
+    from calibrationless.features import PRESETS
+    from calibrationless.identify.hybrid import fit_hybrid
+
+    f, t = synthetic(60, 10, TRUE)
+    rp = np.arange(60) // 10  # 6 reference points
+
+    def no_nets(*_):
+        raise AssertionError("no net may be trained on 6 reference points")
+
+    hyb = fit_hybrid(f, t, rp, "root", next(iter(PRESETS.values())), learned_fit=no_nets)
+    assert hyb.choice == "identified" and hyb.residual is None and hyb.learned is None
+    np.testing.assert_allclose(hyb.predict(f[:5]), hyb.identified.predict(f[:5]))
