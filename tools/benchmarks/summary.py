@@ -30,6 +30,7 @@ QUICK: dict[str, dict[str, object]] = {
     "drivers": {"can_duration": 3.0, "pairs": 500},
     "collect": {"samples": 60, "seeds": "1"},
     "reach": {"trials": 2, "samples": 250, "moving_trials": 0, "unreachable_trials": 0},
+    "peers": {"instances": 2},
 }
 
 _BARE = re.compile(r"^\s*[-+]?\d+(\.\d+)?\s*$")
