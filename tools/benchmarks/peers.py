@@ -361,8 +361,9 @@ def _merge_patterns(pats: list[dict]) -> dict:
     out: dict = {"spearman": {k: float(np.nanmedian([p["spearman"].get(k, np.nan) for p in pats]))
                               for k in sorted(keys)}}
     for k in pats[0] if pats else ():
+        vals = [p[k] for p in pats if k != "spearman" and np.isfinite(p[k])]
         if k != "spearman":
-            out[k] = float(np.nanmedian([p[k] for p in pats]))
+            out[k] = float(np.median(vals)) if vals else float("nan")
     return out
 
 
