@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from calibrationless.dataset import DatasetWriter
-from calibrationless.dataset.format import DatasetError
+from calibrationless.dataset.format import PLACER_TARGET_COLUMNS, DatasetError
 from calibrationless.features import FEATURE_NAMES, JOINT_NAMES, TARGET_NAMES, ScalingLimits, feature_vector
 from calibrationless.vision import Detection, DetectionStatus, Detector, RedBlockDetector
 from controller.kinematics import CollisionModel, PlacerKinematics
@@ -86,6 +86,9 @@ DIAGNOSTIC_COLUMNS: tuple[str, ...] = (
     "target_vs_plan_m",  # distance between the stored target and the planned RP position
     "left_area_px",
     "right_area_px",
+    # the stored target in the placer's own base frame (from its encoders, nominal kinematics; the
+    # root-frame target is this through the registration in meta.json)
+    *PLACER_TARGET_COLUMNS,
 )
 REJECTION_REASONS: tuple[str, ...] = (
     "no_view_pose",  # no pose found that sees the RP (nominal model)
@@ -560,6 +563,7 @@ class Collector:
         self._stream_kwargs = {part: _accepts_verify(bus) for part, bus in dev.buses.items()}
         self._tour_key: tuple[int, int] | None = None
         self._tour: list[int] = []
+        self._target_placer = np.zeros(3)  # the sample in flight's target in the placer frame
 
     # ------------------------------------------------------------------ public
 
@@ -599,6 +603,9 @@ class Collector:
             "frames": {"targets": "humanoid root (iCub root = CSWorld): x backward, y right, z up",
                        "target_from": "placer motors (serial) through nominal Katana FK and root_T_placer_base",
                        "root_T_placer_base": np.asarray(dev.root_T_placer_base).tolist()},
+            "label_frame": "root",
+            "registration": {"method": "profile", "source": "root_T_placer_base of the devices",
+                             "root_T_placer_base": np.asarray(dev.root_T_placer_base).tolist()},
             "scaling": scaling.to_dict(),
             "seed": cfg.seed,
             "software_version": _software_version(),
@@ -1232,6 +1239,7 @@ class Collector:
                 return self._reject(f"truncated_{eye}")
         joints = {n: float(h1[n].value) for n in self.h_names}
         target = self.pk.block_pose(p1)[:3, 3]
+        self._target_placer = kin.katana_block_pose(kin.NOMINAL_KATANA, p1)[:3, 3]
         row = self._row(rp, attempt, pair, left, right, joints, target, h_motion, p_motion, p_err, enc_age, skew)
         with self._timer("io"):
             self.writer.append(row)
@@ -1260,6 +1268,7 @@ class Collector:
             "left_area_px": float(left.area_px),
             "right_area_px": float(right.area_px),
         })
+        row.update(zip(PLACER_TARGET_COLUMNS, (float(v) for v in self._target_placer), strict=True))
         return row
 
 

@@ -6,10 +6,18 @@ reads q while the joint is at q + offset), DH link length errors, per-eye camera
 lens distortion, and the placer's true base pose. The defaults are modelled on a real iCub: zeros
 off by 1-2 deg on the head and eyes, links off by about 2 mm, focal lengths off by about 1.5 %,
 principal points tens of pixels from the image centre, k1 about -0.32 and k2 about 0.08, and the
-placer's base known to about 5 mm and 1 deg.
+placer's base known to about 5 mm and 1 deg. How far off a robot is varies: a ``severity`` drawn
+per instance spans nearly calibrated robots and, at the far end, the authors' real iCub (vergence
+zero off 4-8 deg, neck pitch + eye tilt about 7 deg, focal lengths 372-419 px against 445).
+
+The placer is precise, not perfect: its links are off by about 0.3 mm, its encoder zeros by about
+0.05 deg after each calibration (``placer_calibration``), and the block sits in the gripper a few
+mm and degrees from where the nominal model holds it, fixed while held and new at each re-grasp
+(``grasp``). The humanoid's incremental encoders drift by 0.1-0.3 deg on the eyes and neck at each
+power-up (``session``). Those draws derive from ``variation_seed``, so a file holds them exactly.
 
 An instance is drawn from a seed (``RobotInstance.sample``) and saved as JSON; a saved file loads
-back to exactly the same values.
+back to exactly the same values (version 1 files load as robots without the version 2 errors).
 """
 
 from __future__ import annotations
@@ -26,7 +34,8 @@ from drivers import kinematics as kin
 from drivers.kinematics import CameraIntrinsics, HumanoidGeometry, KatanaGeometry
 
 FORMAT_NAME = "robot-instance"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READ_VERSIONS = (1, 2)
 
 # HumanoidGeometry fields that hold DH links, in a fixed order (keys of ``link_errors_m``).
 LINK_FIELDS: tuple[str, ...] = (
@@ -47,6 +56,11 @@ HEAD_OFFSET_JOINTS: tuple[str, ...] = (
     "eyes_vergence",
     *kin.EYE_OFFSET_NAMES,
 )
+# Joints read by incremental encoders that are zeroed at power-up (their offsets drift per session).
+SESSION_DRIFT_JOINTS: tuple[str, ...] = (
+    "neck_pitch", "neck_roll", "neck_yaw", "eyes_tilt", "eyes_version", "eyes_vergence",
+)
+KATANA_LINK_FIELDS: tuple[str, ...] = ("base_height_m", "link2_m", "link3_m", "link4_m", "link5_m")
 
 
 class InstanceFileError(ValueError):
@@ -57,7 +71,13 @@ class InstanceFileError(ValueError):
 class InstanceSpec:
     """How large the differences of a sampled robot are (magnitudes; signs and directions random)."""
 
-    head_offset_deg: tuple[float, float] = (0.8, 2.0)  # |offset| uniform in range, head + eyes
+    # severity s ~ U(0, 1) per robot scales the head's zero offsets and the focal error from a nearly
+    # calibrated robot (s = 0) to the authors' real iCub (s = 1)
+    severity: tuple[float, float] = (0.0, 1.0)
+    head_offset_deg: tuple[float, float] = (0.05, 2.0)  # |offset| at s = 0 .. s = 1 (times U(0.6, 1))
+    vergence_offset_deg: tuple[float, float] = (0.05, 6.0)  # real iCub: 4-8 deg
+    tilt_offset_deg: tuple[float, float] = (0.05, 3.5)  # neck pitch and eye tilt, same sign: sum about 7 deg
+    focal_shrink: tuple[float, float] = (0.0, 0.12)  # fx = 445 (1 - shrink); real iCub 372-419 px
     torso_offset_deg: tuple[float, float] = (0.2, 0.6)
     arm_offset_sigma_deg: float = 0.5
     link_error_sigma_m: float = 0.002  # on every non-zero a and d of the DH tables
@@ -72,6 +92,11 @@ class InstanceSpec:
     tangential_sigma: float = 0.001
     placer_xyz_error_m: tuple[float, float] = (0.003, 0.007)  # |translation error|
     placer_rot_error_deg: tuple[float, float] = (0.6, 1.4)  # |rotation error| about a random axis
+    katana_link_sigma_m: float = 0.0003
+    katana_zero_sigma_deg: float = 0.05  # per calibration
+    seat_xyz_sigma_m: float = 0.0015  # per re-grasp, per axis
+    seat_rot_sigma_deg: float = 2.0  # per re-grasp, about the fingers' grip point, per axis
+    session_drift_deg: tuple[float, float] = (0.1, 0.3)  # |drift| per joint and power-up
 
 
 @dataclass(frozen=True)
@@ -87,6 +112,13 @@ class RobotInstance:
     placer_xyz_error_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     placer_rpy_error_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     layout: kin.WorkcellLayout = kin.NOMINAL_LAYOUT
+    katana_link_errors_m: dict[str, float] = field(default_factory=dict)
+    variation_seed: int | None = None  # per-session, per-calibration and per-grasp draws (None: none)
+    session: int = 1  # power-up of the humanoid (its encoders' zero drift)
+    placer_calibration: int = 1  # the placer's calibration run (its encoder zeros)
+    grasp: int = 1  # the block's grasp (its seating in the gripper)
+    severity: float = 0.0  # how far off the sampled robot is (0 nearly calibrated .. 1 the real iCub)
+    spec: InstanceSpec = field(default_factory=lambda: InstanceSpec(), compare=False, repr=False)
 
     # construction ---------------------------------------------------------------------------------
 
@@ -102,11 +134,19 @@ class RobotInstance:
         def signed(lo: float, hi: float) -> float:
             return float(rng.choice((-1.0, 1.0)) * rng.uniform(lo, hi))
 
+        def lerp(r: tuple[float, float], s: float) -> float:
+            return r[0] + (r[1] - r[0]) * s
+
+        severity = float(rng.uniform(*spec.severity))
         offsets: dict[str, float] = {}
         for name in kin.TORSO_JOINT_NAMES:
             offsets[name] = signed(*spec.torso_offset_deg)
         for name in HEAD_OFFSET_JOINTS:
-            offsets[name] = signed(*spec.head_offset_deg)
+            offsets[name] = signed(0.6, 1.0) * lerp(spec.head_offset_deg, severity)
+        offsets["eyes_vergence"] = signed(0.65, 1.0) * lerp(spec.vergence_offset_deg, severity)
+        tilt_sign = float(rng.choice((-1.0, 1.0)))
+        for name in ("neck_pitch", "eyes_tilt"):
+            offsets[name] = tilt_sign * rng.uniform(0.7, 1.0) * lerp(spec.tilt_offset_deg, severity)
         for name in kin.ARM_JOINT_NAMES:
             offsets[name] = float(rng.normal(0.0, spec.arm_offset_sigma_deg))
 
@@ -117,7 +157,7 @@ class RobotInstance:
                 e = float(rng.normal(0.0, spec.link_error_sigma_m))
                 errors[key] = float(np.clip(e, -spec.link_error_clip_m, spec.link_error_clip_m))
 
-        cameras = {eye: _sample_camera(rng, spec) for eye in ("left", "right")}
+        cameras = {eye: _sample_camera(rng, spec, severity) for eye in ("left", "right")}
 
         direction = rng.normal(size=3)
         direction /= np.linalg.norm(direction)
@@ -126,6 +166,8 @@ class RobotInstance:
         axis /= np.linalg.norm(axis)
         angle = math.radians(rng.uniform(*spec.placer_rot_error_deg))
         rpy = kin.matrix_to_rpy(_axis_angle(axis, angle))
+        katana_links = {name: float(rng.normal(0.0, spec.katana_link_sigma_m)) for name in KATANA_LINK_FIELDS}
+        variation_seed = int(rng.integers(0, 2**31 - 1))
         return cls(
             seed=int(seed),
             joint_offsets_deg=offsets,
@@ -133,7 +175,57 @@ class RobotInstance:
             cameras=cameras,
             placer_xyz_error_m=tuple(float(v) for v in xyz),
             placer_rpy_error_deg=tuple(math.degrees(v) for v in rpy),
+            katana_link_errors_m=katana_links,
+            variation_seed=variation_seed,
+            severity=severity,
+            spec=spec,
         )
+
+    def in_session(self, session: int) -> RobotInstance:
+        """The same robot after power-up ``session`` (its incremental encoders zeroed anew)."""
+        return replace(self, session=int(session))
+
+    def after_calibration(self, calibration: int) -> RobotInstance:
+        """The same robot after the placer's calibration run ``calibration``."""
+        return replace(self, placer_calibration=int(calibration))
+
+    def regrasped(self, grasp: int) -> RobotInstance:
+        """The same robot holding the block from grasp ``grasp``."""
+        return replace(self, grasp=int(grasp))
+
+    def _stream(self, what: str, index: int) -> np.random.Generator | None:
+        if self.variation_seed is None:
+            return None
+        tag = int.from_bytes(what.encode()[:8].ljust(8, b"\0"), "little")
+        return np.random.default_rng([int(self.variation_seed), tag, int(index)])
+
+    def session_drift_deg(self) -> dict[str, float]:
+        """Zero drift of the incremental encoders at this power-up (added to the joint offsets)."""
+        rng = self._stream("session", self.session)
+        if rng is None:
+            return {}
+        lo, hi = self.spec.session_drift_deg
+        return {n: float(rng.choice((-1.0, 1.0)) * rng.uniform(lo, hi)) for n in SESSION_DRIFT_JOINTS}
+
+    def katana_zero_errors_deg(self) -> dict[str, float]:
+        """The placer's encoder-zero errors after this calibration (true angle = encoder + error)."""
+        rng = self._stream("katcal", self.placer_calibration)
+        if rng is None:
+            return {}
+        return {n: float(rng.normal(0.0, self.spec.katana_zero_sigma_deg)) for n in kin.KATANA_MOTOR_NAMES}
+
+    def block_seat(self) -> np.ndarray:
+        """``nominal_block_T_true_block`` (4,4) of this grasp: the block turned about the fingers' grip
+        point and shifted (the nominal block centre is where the nominal model holds it)."""
+        rng = self._stream("grasp", self.grasp)
+        if rng is None:
+            return np.eye(4)
+        xyz = rng.normal(0.0, self.spec.seat_xyz_sigma_m, 3)
+        rpy = np.radians(rng.normal(0.0, self.spec.seat_rot_sigma_deg, 3))
+        # the fingers grip the block's back third: the turn is about a point 2/3 of a half-size behind
+        grip = kin.translation(0.0, 0.0, -kin.NOMINAL_KATANA.block_size_m / 3.0)
+        turn = grip @ kin.rpy_matrix(*rpy) @ kin.invert_transform(grip)
+        return kin.translation(*xyz) @ turn
 
     # the true robot -------------------------------------------------------------------------------
 
@@ -149,13 +241,19 @@ class RobotInstance:
                 dd = self.link_errors_m.get(f"{fname}.{i}.d_m", 0.0)
                 new.append(replace(link, a_m=link.a_m + da, d_m=link.d_m + dd))
             changes[fname] = new[0] if isinstance(value, kin.DHLink) else tuple(new)
-        return replace(geom, joint_offsets_deg=dict(self.joint_offsets_deg), **changes)
+        offsets = dict(self.joint_offsets_deg)
+        for name, drift in self.session_drift_deg().items():
+            offsets[name] = offsets.get(name, 0.0) + drift
+        return replace(geom, joint_offsets_deg=offsets, **changes)
 
     def true_cameras(self) -> dict[str, CameraIntrinsics]:
         return dict(self.cameras)
 
     def true_katana_geometry(self) -> KatanaGeometry:
-        return kin.NOMINAL_KATANA
+        """The placer's true chain (links and encoder zeros); the block's seating is ``block_seat``."""
+        geom = kin.NOMINAL_KATANA
+        changes = {n: getattr(geom, n) + self.katana_link_errors_m.get(n, 0.0) for n in KATANA_LINK_FIELDS}
+        return replace(geom, joint_offsets_deg=self.katana_zero_errors_deg(), **changes)
 
     def placer_base_error(self) -> np.ndarray:
         """``nominal_base_T_true_base`` (4,4)."""
@@ -182,6 +280,13 @@ class RobotInstance:
             "placer_xyz_error_m": list(self.placer_xyz_error_m),
             "placer_rpy_error_deg": list(self.placer_rpy_error_deg),
             "layout": _layout_to_dict(self.layout),
+            "katana_link_errors_m": dict(self.katana_link_errors_m),
+            "variation_seed": self.variation_seed,
+            "session": self.session,
+            "placer_calibration": self.placer_calibration,
+            "grasp": self.grasp,
+            "severity": self.severity,
+            "spec": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self.spec).items()},
         }
 
     def to_json(self) -> str:
@@ -203,9 +308,10 @@ class RobotInstance:
             raise InstanceFileError(f"{source}: top level must be a JSON object")
         if data.get("format") != FORMAT_NAME:
             raise InstanceFileError(f"{source}: field 'format' must be '{FORMAT_NAME}', got {data.get('format')!r}")
-        if data.get("version") != FORMAT_VERSION:
+        version = data.get("version")
+        if isinstance(version, bool) or version not in READ_VERSIONS:
             raise InstanceFileError(
-                f"{source}: field 'version' must be {FORMAT_VERSION}, got {data.get('version')!r}"
+                f"{source}: field 'version' must be one of {', '.join(map(str, READ_VERSIONS))}, got {version!r}"
             )
         seed = p.get(data, "seed")
         if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
@@ -221,7 +327,22 @@ class RobotInstance:
         xyz = p.vec3(data, "placer_xyz_error_m")
         rpy = p.vec3(data, "placer_rpy_error_deg")
         layout = p.layout(p.get(data, "layout"))
-        return cls(seed, offsets, errors, cameras, xyz, rpy, layout)
+        if version == 1:  # a robot without the placer, seating and drift errors of version 2
+            return cls(seed, offsets, errors, cameras, xyz, rpy, layout)
+        katana = p.float_map(data, "katana_link_errors_m", set(KATANA_LINK_FIELDS))
+        variation = p.get(data, "variation_seed")
+        if variation is not None and (not isinstance(variation, int) or isinstance(variation, bool)):
+            raise InstanceFileError(f"{source}: field 'variation_seed' must be an integer or null, got {variation!r}")
+        counters = {}
+        for key in ("session", "placer_calibration", "grasp"):
+            v = p.get(data, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise InstanceFileError(f"{source}: field '{key}' must be a non-negative integer, got {v!r}")
+            counters[key] = v
+        severity = p.number(p.get(data, "severity"), "severity")
+        spec = p.spec(p.get(data, "spec"))
+        return cls(seed, offsets, errors, cameras, xyz, rpy, layout, katana, variation, severity=severity,
+                   spec=spec, **counters)
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
@@ -264,11 +385,12 @@ def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
     return t
 
 
-def _sample_camera(rng: np.random.Generator, spec: InstanceSpec) -> CameraIntrinsics:
+def _sample_camera(rng: np.random.Generator, spec: InstanceSpec, severity: float) -> CameraIntrinsics:
     nom = kin.NOMINAL_CAMERA
-    fx = nom.fx_px * (1.0 + rng.normal(0.0, spec.focal_rel_sigma))
+    shrink = spec.focal_shrink[0] + (spec.focal_shrink[1] - spec.focal_shrink[0]) * severity * rng.uniform(0.5, 1.3)
+    fx = nom.fx_px * (1.0 - shrink) * (1.0 + rng.normal(0.0, spec.focal_rel_sigma))
     fy = fx * (1.0 + rng.normal(0.0, spec.aspect_rel_sigma))
-    r = rng.uniform(*spec.principal_offset_px)
+    r = rng.uniform(*spec.principal_offset_px) * (0.25 + 0.75 * severity)
     phi = rng.uniform(0.0, 2 * math.pi)
     cx = nom.cx_px + r * math.cos(phi)
     cy = nom.cy_px + r * math.sin(phi)
@@ -343,6 +465,26 @@ class _Parser:
             if kwargs[name] <= 0:
                 raise self.fail(f"{prefix}.{name}", "must be positive")
         return CameraIntrinsics(**kwargs)
+
+    def spec(self, raw: Any) -> InstanceSpec:
+        if not isinstance(raw, dict):
+            raise self.fail("spec", "must be an object")
+        kwargs: dict[str, Any] = {}
+        for f in fields(InstanceSpec):
+            if f.name not in raw:
+                continue  # a spec field added later keeps its default
+            default = getattr(InstanceSpec(), f.name)
+            value = raw[f.name]
+            if isinstance(default, tuple):
+                if not isinstance(value, list) or len(value) != len(default):
+                    raise self.fail(f"spec.{f.name}", f"must be a list of {len(default)} numbers")
+                kwargs[f.name] = tuple(self.number(v, f"spec.{f.name}[{i}]") for i, v in enumerate(value))
+            else:
+                kwargs[f.name] = self.number(value, f"spec.{f.name}")
+        extra = set(raw) - {f.name for f in fields(InstanceSpec)}
+        if extra:
+            raise self.fail(f"spec.{sorted(extra)[0]}", "is not an instance spec parameter")
+        return InstanceSpec(**kwargs)
 
     def layout(self, raw: Any) -> kin.WorkcellLayout:
         if not isinstance(raw, dict):

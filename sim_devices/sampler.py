@@ -4,7 +4,13 @@ For fast learning experiments and benchmarks. It bypasses the device buses (the 
 the drivers is ``controller.collect``): for every sample it teleports the true robot into a pose,
 places the block at a reference point with the placer, renders both eyes with the true cameras,
 runs the detector and reads the joints the way encoders do (quantised to 2^16/360 ticks per
-degree, with a little noise). The target is the world's true block centre in the root frame.
+degree, with a little noise). The target is what a real collection stores: the placer's encoder
+angles through the NOMINAL Katana kinematics, in the placer's own frame (``placer_x_m`` ...) and in
+the humanoid's root frame through a registration (``root_T_placer_base`` and its method, recorded in
+``meta.json``; default the nominal layout's base, i.e. the profile's measured ``[placer_base]``).
+The placer is commanded the same way (nominal inverse kinematics through the registration), so the
+block sits where the true robot puts it, not where the label says. The world's true block centre is
+written to ``truth.csv`` beside the dataset for scoring only (nothing here reads it back).
 
 Poses are random but look at the workspace, like a robot that fixates what it is shown: the torso
 is drawn within a range; a fixation point is drawn around the block; the neck takes a random share
@@ -30,6 +36,7 @@ import numpy as np
 from tqdm import tqdm
 
 from calibrationless.dataset import DatasetWriter
+from calibrationless.dataset.format import PLACER_TARGET_COLUMNS
 from calibrationless.features import (
     FEATURE_NAMES,
     IMAGE_HEIGHT_PX,
@@ -61,6 +68,10 @@ ARM_REST_DEG: dict[str, float] = {
 }
 
 INSTANCE_FILE = "robot_instance.json"  # the true robot, saved beside samples.csv (for oracles)
+TRUTH_FILE = "truth.csv"  # the true block centre (root frame) of every row, for scoring only
+PLACER_TARGET_NAMES: tuple[str, ...] = PLACER_TARGET_COLUMNS
+PLACER_MOTOR_COLUMNS: tuple[str, ...] = tuple(f"{n}_deg" for n in kin.KATANA_MOTOR_NAMES)  # encoder readings
+LABEL_SOURCE = "placer motor encoders through the nominal Katana kinematics"
 _TARGET_MARGIN_M = 0.05  # target scaling limits: the workspace box plus this on every side
 
 
@@ -323,11 +334,30 @@ class PoseSampler:
 # reference points
 
 
-def _reachable(instance: RobotInstance, p_root: np.ndarray) -> bool:
-    base_T_root = kin.invert_transform(instance.true_placer_base())
-    p_base = base_T_root[:3, :3] @ p_root + base_T_root[:3, 3]
+def default_registration(instance: RobotInstance) -> dict:
+    """The profile's measured base (the nominal layout's): what a collection uses by default."""
+    return {"method": "profile", "source": "profile [placer_base] (nominal layout)",
+            "root_T_placer_base": instance.nominal_placer_base().tolist()}
+
+
+def placer_command(root_T_base: np.ndarray, p_root: np.ndarray) -> dict[str, float]:
+    """Motor angles that the NOMINAL placer model gives for a block at ``p_root`` through the
+    registered base (raises ``kin.UnreachableError``)."""
+    base_T_root = kin.invert_transform(np.asarray(root_T_base, dtype=float))
+    p_base = base_T_root[:3, :3] @ np.asarray(p_root, dtype=float) + base_T_root[:3, 3]
+    return kin.katana_ik(kin.NOMINAL_KATANA, p_base)
+
+
+def placer_label(root_T_base: np.ndarray, motors_deg: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The stored target of a placement: (placer frame, root frame) from the motor encoders."""
+    p_placer = kin.katana_block_pose(kin.NOMINAL_KATANA, motors_deg)[:3, 3]
+    t = np.asarray(root_T_base, dtype=float)
+    return p_placer, t[:3, :3] @ p_placer + t[:3, 3]
+
+
+def _reachable(root_T_base: np.ndarray, p_root: np.ndarray) -> bool:
     try:
-        kin.katana_ik(instance.true_katana_geometry(), p_base)
+        placer_command(root_T_base, p_root)
     except kin.UnreachableError:
         return False
     return True
@@ -338,15 +368,18 @@ def draw_reference_points(
     lo: np.ndarray,
     hi: np.ndarray,
     rng: np.random.Generator,
-    instance: RobotInstance,
+    instance: RobotInstance | np.ndarray,
     placement: str = "coverage",
     candidates_per_point: int = 16,
 ) -> np.ndarray:
     """``k`` reachable block positions (root frame) in the box ``lo..hi``.
 
     ``coverage``: greedy farthest-point selection among random reachable candidates, so the points
-    spread evenly through the workspace; ``random``: uniform draws (the paper's placement).
+    spread evenly through the workspace; ``random``: uniform draws (the paper's placement). Reach is
+    judged with the nominal placer through ``instance`` (a registered ``root_T_placer_base``, or an
+    instance: its nominal base).
     """
+    root_T_base = instance.nominal_placer_base() if isinstance(instance, RobotInstance) else np.asarray(instance)
     n_cand = k * (candidates_per_point if placement == "coverage" else 1)
     cand: list[np.ndarray] = []
     tries = 0
@@ -355,7 +388,7 @@ def draw_reference_points(
         if tries > 50 * n_cand + 1000:
             raise SamplerError(f"the placer reaches too little of the workspace {lo.tolist()} .. {hi.tolist()} m")
         p = rng.uniform(lo, hi)
-        if _reachable(instance, p):
+        if _reachable(root_T_base, p):
             cand.append(p)
     pts = np.asarray(cand)
     if placement == "random":
@@ -407,9 +440,19 @@ def run_sampler(
     out_dir: str | Path,
     detector: Detector | None = None,
     progress: bool = True,
+    registration: Mapping | None = None,
 ) -> SamplerReport:
-    """Render ``config.samples`` samples on ``instance`` and write them as a dataset folder."""
+    """Render ``config.samples`` samples on ``instance`` and write them as a dataset folder.
+
+    ``registration`` (``method``, ``root_T_placer_base`` and its details) places the labels in the
+    root frame; default :func:`default_registration`.
+    """
     layout = instance.layout
+    reg = dict(default_registration(instance) if registration is None else registration)
+    try:
+        root_T_base = np.asarray(reg["root_T_placer_base"], dtype=float).reshape(4, 4)
+    except (KeyError, TypeError, ValueError):
+        raise SamplerError("registration: need 'root_T_placer_base' as a 4x4 matrix") from None
     config.validate(layout)
     out_dir = Path(out_dir)
     csv_path = out_dir / "samples.csv"
@@ -425,12 +468,12 @@ def run_sampler(
     if config.reference_points_m is not None:
         rps = np.asarray(config.reference_points_m, dtype=float)
         for i, p in enumerate(rps):
-            if not _reachable(instance, p):
+            if not _reachable(root_T_base, p):
                 raise SamplerError(
                     f"reference point {i} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is out of the placer's reach"
                 )
     else:
-        rps = draw_reference_points(config.rps, lo, hi, rp_rng, instance, config.placement)
+        rps = draw_reference_points(config.rps, lo, hi, rp_rng, root_T_base, config.placement)
     per_rp = [config.samples // config.rps + (1 if i < config.samples % config.rps else 0) for i in range(config.rps)]
 
     t_start = time.perf_counter()
@@ -453,18 +496,26 @@ def run_sampler(
             "source": "sim-dataset (direct sampler)",
             "software_version": _software_version(),
             "frame": "root (iCub root: x backward, y right, z up)",
+            "label_frame": "root",
+            "label_from": LABEL_SOURCE,
+            "placer_target_columns": list(PLACER_TARGET_NAMES),
+            "registration": reg,
             "units": {"image": "px", "joints": "deg", "targets": "m"},
             "scaling": scaling.to_dict(),
-            "robot_instance": instance.to_dict(),
+            "robot_instance": {"file": INSTANCE_FILE, "seed": instance.seed},
             "instance_seed": instance.seed,
+            "truth_file": TRUTH_FILE,
             "seed": int(config.seed),
             "renderer": renderer.renderer,
             "sampler": config.to_dict(),
             "encoder_ticks_per_deg": ENCODER_TICKS_PER_DEG,
             "reference_points_root_m": rps.tolist(),
         }
-        writer = DatasetWriter.create(out_dir, meta, extra_columns=("left_area_px", "right_area_px", "attempts"))
+        extra = (*PLACER_TARGET_NAMES, *PLACER_MOTOR_COLUMNS, "left_area_px", "right_area_px", "attempts")
+        writer = DatasetWriter.create(out_dir, meta, extra_columns=extra)
         instance.save(out_dir / INSTANCE_FILE)
+        truth_fh = (out_dir / TRUTH_FILE).open("w", encoding="utf-8")
+        truth_fh.write("x_m,y_m,z_m\n")
         rejections = {"not_found": 0, "truncated": 0}
         by_eye = {f"{e}_{s}": 0 for e in ("left", "right") for s in ("not_found", "truncated")}
         attempts_total = 0
@@ -472,21 +523,29 @@ def run_sampler(
         render_s = 0.0
         renders = 0
         rp_list = [np.asarray(p, dtype=float) for p in rps]
-        with writer, tqdm(total=config.samples, desc="sim-dataset", unit="sample", disable=not progress) as bar:
+        with writer, truth_fh, tqdm(total=config.samples, desc="sim-dataset", unit="sample",
+                                    disable=not progress) as bar:
             rp_index = 0
             while rp_index < len(rp_list):
                 p = rp_list[rp_index]
                 want = per_rp[rp_index]
                 try:
-                    world.place_block_root(p)
+                    try:
+                        motors = placer_command(root_T_base, p)
+                    except kin.UnreachableError as exc:
+                        raise WorkspaceError(str(exc)) from None
+                    world.set_placer_motors_deg(motors)
                 except WorkspaceError as exc:
                     if config.reference_points_m is not None:
                         raise SamplerError(f"reference point {rp_index}: {exc}") from None
                     log.info("reference point %d unreachable in the world (%s): replaced", rp_index, exc)
-                    rp_list[rp_index] = draw_reference_points(1, lo, hi, rp_rng, instance, "random")[0]
+                    rp_list[rp_index] = draw_reference_points(1, lo, hi, rp_rng, root_T_base, "random")[0]
                     rps_replaced += 1
                     continue
-                block_true = np.asarray(world.true_block_position_root(), dtype=float)
+                # the label: what the placer's encoders say, through the nominal model and the registration
+                motors_read = {n: world.placer_motors_deg()[n] for n in kin.KATANA_MOTOR_NAMES}
+                label_placer, label_root = placer_label(root_T_base, motors_read)
+                block_true = np.asarray(world.true_block_position_root(), dtype=float)  # scoring only
                 got = 0
                 abandoned = False
                 while got < want:
@@ -494,7 +553,7 @@ def run_sampler(
                     while True:
                         attempts += 1
                         attempts_total += 1
-                        pose = poses.sample(block_true)
+                        pose = poses.sample(label_root)
                         world.set_humanoid_pose_deg(pose)
                         t0 = time.perf_counter()
                         pair = renderer.render_pair()
@@ -526,8 +585,11 @@ def run_sampler(
                         "attempts": attempts,
                     }
                     row.update(zip(FEATURE_NAMES, feature_vector(left.box, right.box, enc).tolist(), strict=True))
-                    row.update(zip(TARGET_NAMES, block_true.tolist(), strict=True))
+                    row.update(zip(TARGET_NAMES, label_root.tolist(), strict=True))
+                    row.update(zip(PLACER_TARGET_NAMES, label_placer.tolist(), strict=True))
+                    row.update(zip(PLACER_MOTOR_COLUMNS, (motors_read[n] for n in kin.KATANA_MOTOR_NAMES), strict=True))
                     writer.append(row)
+                    truth_fh.write(",".join(f"{v:.6f}" for v in block_true) + "\n")
                     got += 1
                     bar.update(1)
                 if abandoned:
@@ -543,7 +605,7 @@ def run_sampler(
                              config.max_attempts_per_sample)
                     per_rp[rp_index] = got
                     per_rp.append(want - got)
-                    rp_list.append(draw_reference_points(1, lo, hi, rp_rng, instance, "random")[0])
+                    rp_list.append(draw_reference_points(1, lo, hi, rp_rng, root_T_base, "random")[0])
                 rp_index += 1
             elapsed = time.perf_counter() - t_start
             writer.update_meta(

@@ -134,6 +134,8 @@ class World:
         self.layout = self.instance.layout
         self.true_humanoid = self.instance.true_humanoid_geometry()
         self.true_katana = self.instance.true_katana_geometry()
+        seat = self.instance.block_seat()
+        self.block_seat = None if np.allclose(seat, np.eye(4), atol=0.0) else seat  # None: the nominal seat
         self.root_T_placer_base = self.instance.true_placer_base()
         self.world_T_root = kin.translation(0.0, 0.0, self.layout.root_height_m)
         self.stop_placer_on_collision = stop_placer_on_collision
@@ -228,7 +230,7 @@ class World:
 
             world_T_base = self.world_T_root @ self.root_T_placer_base
             self.body_humanoid = load("humanoid", build.humanoid_urdf(self.true_humanoid), self.world_T_root)
-            self.body_placer = load("katana", build.katana_urdf(self.true_katana), world_T_base)
+            self.body_placer = load("katana", build.katana_urdf(self.true_katana, self.block_seat), world_T_base)
             self.body_mount = load("katana_mount", build.katana_mount_urdf(self.true_katana), world_T_base)
             self.body_table = load("table", build.table_urdf(self.layout), self.world_T_root)
         self._bodies_loaded = True
@@ -366,10 +368,32 @@ class World:
         base_p = base_T_root[:3, :3] @ pt + base_T_root[:3, 3]
         try:
             motors = kin.katana_ik(self.true_katana, base_p, gripper_pitch_deg)
+            # the block sits off the nominal seat: aim the nominal block point so the true one lands
+            aim = base_p.copy()
+            for _ in range(6 if self.block_seat is not None else 0):
+                block = kin.katana_block_pose(self.true_katana, motors) @ self.block_seat
+                miss = base_p - block[:3, 3]
+                if np.linalg.norm(miss) < 1e-9:
+                    break
+                aim = aim + miss
+                motors = kin.katana_ik(self.true_katana, aim, gripper_pitch_deg)
         except kin.UnreachableError as e:
             raise WorkspaceError(str(e)) from None
         self.set_placer_motors_deg(motors)
         return motors
+
+    def regrasp(self, grasp: int | None = None) -> int:
+        """The placer puts the block down and grasps it again: it sits anew in the gripper (the
+        instance's seating of grasp ``grasp``, default the next one). Returns the grasp index."""
+        g = self.instance.grasp + 1 if grasp is None else int(grasp)
+        with self.lock:
+            self.instance = self.instance.regrasped(g)
+            self.block_seat = self.instance.block_seat()
+            for body in list(self.body_names):
+                self.client.removeBody(body)
+            self._load_bodies()
+            self._synced = None
+        return g
 
     def _teleported(self, body: int) -> None:
         # a jump has no path to bound: the pairs of this body are checked at the next substep
@@ -391,7 +415,8 @@ class World:
 
     def true_block_pose_root(self) -> np.ndarray:
         motors = {n: self.placer.joint_position_deg(n) for n in kin.KATANA_MOTOR_NAMES}
-        return self.root_T_placer_base @ kin.katana_block_pose(self.true_katana, motors)
+        block = kin.katana_block_pose(self.true_katana, motors)
+        return self.root_T_placer_base @ (block if self.block_seat is None else block @ self.block_seat)
 
     def true_block_position_root(self) -> np.ndarray:
         return self.true_block_pose_root()[:3, 3].copy()

@@ -5,11 +5,14 @@ workcell), ``collect-rp --profile my-lab.toml --samples 1000 --out data/lab1`` (
 ``collect-rp --devices sim --resume --out data/rp1`` (continue a killed run).
 
 The loop (``controller.collect``) talks only to the drivers. This program opens the workcell,
-activates it (the placer calibrates), and, on a simulated profile only, does what a lab does by
-hand: it fills in the MEASURED placer-to-humanoid base transform (in simulation the instance's true
-base stands for the measurement; on hardware the profile's ``[placer_base]`` is the measured one),
-turns the fault set on with ``--faults`` and scores the stored targets against the world's truth
-for the summary. The robot instance of a simulated run is written beside the dataset
+activates it (the placer calibrates) and registers the placer to the humanoid: ``--registration
+profile`` (default) uses the profile's measured ``[placer_base]``, on hardware and in simulation
+alike (the simulated robot's true base differs from it as a tape-measured one does); the stored
+targets come from the placer's encoders through the nominal Katana kinematics, in the root frame
+through that registration and in the placer's own frame (``meta.json`` records ``label_frame`` and
+``registration``). On a simulated profile only it turns the fault set on with ``--faults`` and
+scores the stored targets and the registration against the world's truth for the summary (never
+fed back). The robot instance of a simulated run is written beside the dataset
 (``robot_instance.json``) for oracle baselines.
 """
 
@@ -36,6 +39,7 @@ from controller.collect import (
     CollectReport,
     Sample,
 )
+from controller.registration import from_profile
 from drivers.base import DeviceError, MonotonicClock
 from drivers.profile import ProfileError, load_profile
 from tools.logsetup import init_logging
@@ -173,6 +177,8 @@ class TruthScore:
             "scored": int(e.size),
             "max_target_error_mm": float(e.max() * 1e3) if e.size else None,
             "mean_target_error_mm": float(e.mean() * 1e3) if e.size else None,
+            "median_mm": float(np.median(e) * 1e3) if e.size else None,
+            "p95_mm": float(np.percentile(e, 95) * 1e3) if e.size else None,
             "over_2mm": int(np.sum(e > 0.002)),
         }
 
@@ -277,11 +283,17 @@ def open_devices(profile_arg: str | Path, sim: dict | None) -> Any:
 
 
 def measured_placer_base(wc: Any) -> tuple[np.ndarray, str]:
-    """The placer base transform to use: on a simulated workcell the instance's true base (what a
-    lab's measurement gives), else the profile's ``[placer_base]``."""
-    if wc.host is not None:
-        return np.asarray(wc.host.ground_truth.placer_base_root(), dtype=float), "simulated measurement (true base)"
-    return np.asarray(wc.root_T_placer_base, dtype=float), "profile [placer_base]"
+    """The placer base transform to use: the profile's measured ``[placer_base]`` (simulated or not;
+    the simulator's true base is never used)."""
+    return np.asarray(wc.profile.root_T_placer_base, dtype=float).copy(), "profile [placer_base]"
+
+
+def registration_score(ground_truth: Any, root_T_placer_base: np.ndarray) -> dict:
+    """Sim only, for the summary: the registration against the world's true base."""
+    from controller.registration import registration_error
+
+    mm, deg = registration_error(root_T_placer_base, np.asarray(ground_truth.placer_base_root(), dtype=float))
+    return {"error_mm": mm, "error_deg": deg}
 
 
 def print_summary(rep: CollectReport, extra: dict, setup_s: float) -> None:
@@ -358,10 +370,12 @@ def run(args: argparse.Namespace) -> int:
             parallel = use_parallel_rendering(wc)
         base, base_source = measured_placer_base(wc)
         wc.root_T_placer_base = base
+        registration = from_profile(base, base_source)
         devices = CollectionDevices.from_workcell(wc)
         score = TruthScore(wc.host.ground_truth) if wc.host is not None else None
         meta: dict[str, Any] = {
             "placer_base_source": base_source,
+            "registration": registration.to_meta(),
             "collect_rp": {"profile": str(profile_arg), "instance_seed": instance_seed, "faults": faults,
                            "renderer_option": renderer, "argv": sys.argv[1:]},
             "faults": (sim or {}).get("faults", {}),
@@ -394,8 +408,12 @@ def run(args: argparse.Namespace) -> int:
         extra: dict[str, Any] = {}
         if wc.host is not None:
             s = score.summary() if score is not None else {}
-            extra["target vs truth (sim)"] = (f"max {s['max_target_error_mm']:.3f} mm, {s['over_2mm']} over 2 mm"
-                                              if s.get("scored") else "no samples")
+            extra["label error vs truth (sim)"] = (
+                f"median {s['median_mm']:.2f} mm, p95 {s['p95_mm']:.2f} mm, max {s['max_target_error_mm']:.2f} mm"
+                if s.get("scored") else "no samples")
+            r = registration_score(wc.host.ground_truth, base)
+            extra["registration vs truth (sim)"] = (f"{registration.method}: {r['error_mm']:.2f} mm, "
+                                                    f"{r['error_deg']:.2f} deg")
             extra["true contacts (sim)"] = true_contacts(wc.host)
             extra["faults injected (sim)"] = _fault_summary(wc.host.fault_counts())
         print_summary(rep, extra, setup_s)

@@ -4,7 +4,9 @@
 the collecting clock), the 21 features by name, the target ``x_m``, ``y_m``, ``z_m`` (metres, in
 the frame named by ``meta.json``: the humanoid's root frame for collected data), and ``reachable``
 (1/0, empty when unknown). Any further columns are diagnostics (stereo skew, encoder age, ...)
-and are kept as floats.
+and are kept as floats. ``meta.json`` names the targets' frame (``label_frame``) and, for labels
+that come from a placer, the ``registration`` that maps its frame to the root frame; the target in
+the placer's own frame is then in the ``placer_x_m``, ``placer_y_m``, ``placer_z_m`` columns.
 
 Appends are crash-safe: each row is written whole and flushed; on reopen a torn last line (the
 sample in flight when the process died) is cut off, so a resumed collection loses at most it.
@@ -28,6 +30,8 @@ from calibrationless.features import FEATURE_NAMES, TARGET_NAMES
 
 SCHEMA_VERSION = 1
 CORE_COLUMNS: tuple[str, ...] = ("sample_id", "rp_id", "t_s", *FEATURE_NAMES, *TARGET_NAMES, "reachable")
+PLACER_TARGET_COLUMNS: tuple[str, ...] = ("placer_x_m", "placer_y_m", "placer_z_m")
+LABEL_FRAMES: tuple[str, ...] = ("root", "placer")
 
 
 class DatasetError(ValueError):
@@ -65,6 +69,29 @@ class Dataset:
             meta=self.meta,
             source=self.source,
         )
+
+    @property
+    def label_frame(self) -> str:
+        """The frame of ``targets_m`` (``root`` unless ``meta.json`` says otherwise)."""
+        return str(self.meta.get("label_frame", "root"))
+
+    @property
+    def registration(self) -> dict | None:
+        """How placer-frame labels were put in the root frame (``method``, ``root_T_placer_base``, ...)."""
+        reg = self.meta.get("registration")
+        return reg if isinstance(reg, dict) else None
+
+    def targets_in(self, frame: str) -> np.ndarray:
+        """The targets (N,3) in ``frame``: ``root`` (the stored ``x_m``...) or ``placer`` (its columns)."""
+        if frame not in LABEL_FRAMES:
+            raise DatasetError(f"label frame must be one of {', '.join(LABEL_FRAMES)}, not {frame!r}")
+        if frame == self.label_frame:
+            return self.targets_m
+        missing = [c for c in PLACER_TARGET_COLUMNS if c not in self.diagnostics]
+        if frame == "placer" and not missing:
+            return np.column_stack([self.diagnostics[c] for c in PLACER_TARGET_COLUMNS])
+        raise DatasetError(f"{self.source or 'dataset'}: no targets in the {frame} frame "
+                           f"(columns {', '.join(PLACER_TARGET_COLUMNS)} needed)")
 
     def fingerprint(self) -> str:
         """SHA-256 of the features and targets (what a model was trained on)."""

@@ -326,7 +326,10 @@ KATANA_URDF_JOINTS: tuple[str, ...] = kin.KATANA_MOTOR_NAMES
 KATANA_FRAME_LINKS = {"tool": "katana_tool", "block": "red_block"}
 
 
-def katana_tree(geom: KatanaGeometry = kin.NOMINAL_KATANA) -> _Tree:
+def katana_tree(geom: KatanaGeometry = kin.NOMINAL_KATANA, block_seat: np.ndarray | None = None) -> _Tree:
+    """The Katana's link tree; ``block_seat`` (4,4) is where the block sits relative to where the
+    nominal model holds it (``nominal_block_T_true_block``; default: exactly there)."""
+    seat = None if block_seat is None else np.asarray(block_seat, dtype=float)
     tree = _Tree("katana_like_arm", "katana_base")
     origins = kin.katana_joint_origins(geom)
     names = ["katana_pan_link", "katana_upper_arm", "katana_forearm", "katana_wrist_link", "katana_gripper"]
@@ -337,8 +340,10 @@ def katana_tree(geom: KatanaGeometry = kin.NOMINAL_KATANA) -> _Tree:
         tree.add(_Joint(motor, parent, child, origins[k] @ kin.rot_z(off), "revolute", lo, hi))
         parent = child
     tree.add(_Joint("katana_tool_joint", "katana_gripper", "katana_tool", origins[5], "fixed"))
-    tree.add(_Joint("red_block_joint", "katana_tool", "red_block", origins[6], "fixed"))
+    block_origin = origins[6] if seat is None else origins[6] @ seat
+    tree.add(_Joint("red_block_joint", "katana_tool", "red_block", block_origin, "fixed"))
     frames = kin.katana_link_frames(geom, [0.0] * 5)
+    block = frames[7] if seat is None else frames[7] @ seat
     bh = geom.base_height_m
     p = [f[:3, 3] for f in frames]
     tree.shapes["katana_pan_link"] = [_capsule((0, 0, bh - 0.07), (0, 0, bh), 0.048, KATANA_GREY)]
@@ -348,7 +353,7 @@ def katana_tree(geom: KatanaGeometry = kin.NOMINAL_KATANA) -> _Tree:
     tool = frames[6]
     z = tool[:3, 2]
     half = geom.block_size_m / 2
-    block_c = frames[7][:3, 3]
+    block_c = frames[7][:3, 3]  # the fingers hold the nominal seat
     body_end = block_c - z * (half + 0.012)
     fingers = []
     # the fingers grip only the back third of the block, so that it stays visible from the front
@@ -360,12 +365,12 @@ def katana_tree(geom: KatanaGeometry = kin.NOMINAL_KATANA) -> _Tree:
         _box(body_end, (0.03, 0.056, 0.012), KATANA_DARK, rot=tool.copy()),
         *fingers,
     ]
-    tree.shapes["red_block"] = [_box(block_c, (geom.block_size_m,) * 3, RED_BLOCK_RGBA, rot=frames[7].copy())]
+    tree.shapes["red_block"] = [_box(block[:3, 3], (geom.block_size_m,) * 3, RED_BLOCK_RGBA, rot=block.copy())]
     return tree
 
 
-def katana_urdf(geom: KatanaGeometry = kin.NOMINAL_KATANA) -> str:
-    return katana_tree(geom).to_urdf()
+def katana_urdf(geom: KatanaGeometry = kin.NOMINAL_KATANA, block_seat: np.ndarray | None = None) -> str:
+    return katana_tree(geom, block_seat).to_urdf()
 
 
 def katana_mount_urdf(geom: KatanaGeometry = kin.NOMINAL_KATANA) -> str:

@@ -15,6 +15,7 @@ from sim_devices.sampler import (
     ENCODER_TICKS_PER_DEG,
     INSTANCE_FILE,
     SIM_SCALING,
+    TRUTH_FILE,
     PoseSampler,
     PoseSpec,
     SamplerConfig,
@@ -47,7 +48,9 @@ def test_small_run_writes_a_valid_dataset(small_dataset) -> None:
     assert np.all(np.isfinite(ds.features)) and np.all(np.isfinite(ds.targets_m))
     meta = ds.meta
     assert meta["renderer"] == report.renderer == "tiny"
-    assert meta["robot_instance"] == INSTANCE.to_dict()
+    assert meta["robot_instance"] == {"file": INSTANCE_FILE, "seed": INSTANCE.seed}
+    assert meta["label_frame"] == "root" and meta["registration"]["method"] == "profile"
+    np.testing.assert_allclose(meta["registration"]["root_T_placer_base"], INSTANCE.nominal_placer_base())
     assert RobotInstance.load(out / INSTANCE_FILE) == INSTANCE
     assert meta["seed"] == 5 and meta["instance_seed"] == 17
     assert set(meta["rejections"]) == {"not_found", "truncated"}
@@ -59,15 +62,27 @@ def test_small_run_writes_a_valid_dataset(small_dataset) -> None:
         assert name in ds.diagnostics
 
 
-def test_targets_are_the_true_reference_points(small_dataset) -> None:
+def test_targets_are_the_placers_labels_not_the_truth(small_dataset) -> None:
     out, _ = small_dataset
     ds = load_folder(out)
     rps = np.asarray(ds.meta["reference_points_root_m"])
     for rp in np.unique(ds.rp_id):
         t = ds.targets_m[ds.rp_id == rp]
         assert np.ptp(t, axis=0).max() == 0.0  # one position per reference point
-        np.testing.assert_allclose(t[0], rps[rp], atol=1e-9)  # the placer puts the block truly there
+        np.testing.assert_allclose(t[0], rps[rp], atol=1e-9)  # the nominal placer's label is the planned RP
         assert np.all(t[0] >= LO) and np.all(t[0] <= HI)
+    # the label in the placer's frame, through the recorded registration, is the root-frame label
+    reg = np.asarray(ds.meta["registration"]["root_T_placer_base"])
+    p = ds.targets_in("placer")
+    np.testing.assert_allclose(p @ reg[:3, :3].T + reg[:3, 3], ds.targets_m, atol=1e-9)
+    motors = [{n: ds.diagnostics[f"{n}_deg"][i] for n in kin.KATANA_MOTOR_NAMES} for i in range(len(ds))]
+    fk = np.array([kin.katana_block_pose(kin.NOMINAL_KATANA, m)[:3, 3] for m in motors])
+    np.testing.assert_allclose(fk, p, atol=1e-9)  # from the encoders, through the nominal model
+    # and the truth (written for scoring only) is off by the instance's base, placer and seating errors
+    truth = np.loadtxt(out / TRUTH_FILE, delimiter=",", skiprows=1)
+    err_mm = 1e3 * np.linalg.norm(truth - ds.targets_m, axis=1)
+    assert truth.shape == ds.targets_m.shape
+    assert 0.5 < np.median(err_mm) and err_mm.max() < 20.0
 
 
 def test_features_look_like_detections_and_encoders(small_dataset) -> None:

@@ -31,8 +31,9 @@ def test_instance_file_and_rp_file(tmp_path) -> None:
                "--rp-file", str(tmp_path / "rps.csv"), "--out", str(out), "--quiet"])
     assert rc == 0
     ds = load_folder(out)
-    assert ds.meta["robot_instance"] == inst.to_dict()
+    assert RobotInstance.load(out / ds.meta["robot_instance"]["file"]) == inst
     assert ds.n_reference_points == 1
+    # the label: the placer's encoders through its nominal model and the profile's base
     assert ds.targets_m[0].tolist() == pytest.approx([-0.40, -0.10, 0.05], abs=1e-9)
 
 
