@@ -161,19 +161,42 @@ def _pacer(clock: Any):
 
 
 class TruthScore:
-    """Scores stored samples against the simulated world's truth (sim only, never fed back)."""
+    """Scores stored samples against the simulated world's truth (sim only, never fed back).
 
-    def __init__(self, ground_truth: Any) -> None:
+    With the registration's ``root_T_placer_base`` it also scores the label the same placement
+    would have had fault-free (the placer's exact motor angles through the same nominal model), so
+    what the faults add to the label error is measured on the same placements.
+    """
+
+    def __init__(self, ground_truth: Any, root_T_placer_base: np.ndarray | None = None) -> None:
         self.gt = ground_truth
+        self.reg = None if root_T_placer_base is None else np.asarray(root_T_placer_base, dtype=float)
         self.errors_m: list[float] = []
+        self.clean_errors_m: list[float] = []
 
     def __call__(self, sample: Sample) -> None:
         truth = np.asarray(self.gt.block_position_root(), dtype=float)
         self.errors_m.append(float(np.linalg.norm(truth - sample.target_root_m)))
+        if self.reg is not None:
+            self.clean_errors_m.append(float(np.linalg.norm(truth - self.exact_label())))
+
+    def exact_label(self) -> np.ndarray:
+        """The label of the placer's exact motor angles (no fault, no reading error) through the
+        registration and the nominal model; the true block position without a registration."""
+        if self.reg is None:
+            return np.asarray(self.gt.block_position_root(), dtype=float)
+        from drivers import kinematics as kin
+
+        return (self.reg @ kin.katana_block_pose(kin.NOMINAL_KATANA, self.gt.placer_motors_deg()))[:3, 3]
 
     def summary(self) -> dict:
         e = np.asarray(self.errors_m)
+        c = np.asarray(self.clean_errors_m)
         return {
+            "label_error_mm": _stats_mm(e),
+            "label_error_fault_free_mm": _stats_mm(c) if c.size else None,
+            "faults_added_p95_mm": float(1e3 * (np.percentile(e, 95) - np.percentile(c, 95)))
+            if c.size and e.size else None,
             "scored": int(e.size),
             "max_target_error_mm": float(e.max() * 1e3) if e.size else None,
             "mean_target_error_mm": float(e.mean() * 1e3) if e.size else None,
@@ -181,6 +204,13 @@ class TruthScore:
             "p95_mm": float(np.percentile(e, 95) * 1e3) if e.size else None,
             "over_2mm": int(np.sum(e > 0.002)),
         }
+
+
+def _stats_mm(e_m: np.ndarray) -> dict:
+    if not e_m.size:
+        return {"median": None, "p95": None, "max": None}
+    return {"median": float(1e3 * np.median(e_m)), "p95": float(1e3 * np.percentile(e_m, 95)),
+            "max": float(1e3 * e_m.max())}
 
 
 def true_contacts(host: Any) -> int:
@@ -372,7 +402,7 @@ def run(args: argparse.Namespace) -> int:
         wc.root_T_placer_base = base
         registration = from_profile(base, base_source)
         devices = CollectionDevices.from_workcell(wc)
-        score = TruthScore(wc.host.ground_truth) if wc.host is not None else None
+        score = TruthScore(wc.host.ground_truth, base) if wc.host is not None else None
         meta: dict[str, Any] = {
             "placer_base_source": base_source,
             "registration": registration.to_meta(),

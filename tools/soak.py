@@ -169,7 +169,9 @@ def worker(status_path: Path, collect_argv: list[str]) -> int:
     class SoakScore(collect_rp.TruthScore):
         def __call__(self, sample) -> None:
             super().__call__(sample)
-            truth = self.gt.block_position_root()
+            # what the label must be: the placer's exact position through the same registration and
+            # nominal model (the label's error against the world's truth is bench collect's figure)
+            truth = self.exact_label()
             row = sample.row
             values = [row["session"], row["rp_id"], row["pose_attempt"], *sample.target_root_m.tolist(),
                       *(float(v) for v in truth)]

@@ -96,7 +96,8 @@ def run12(tmp_path_factory):
         def on_sample(sample):
             spy.paused = True  # the test's own reading of the truth
             try:
-                truth.append((sample.target_root_m, wc.host.ground_truth.block_position_root()))
+                truth.append((sample.target_root_m, wc.host.ground_truth.block_position_root(),
+                              dict(sample.placer_motors_deg)))
             finally:
                 spy.paused = False
 
@@ -156,10 +157,26 @@ def test_meta_describes_the_collection(run12):
     assert meta["counts"]["accepted"] == 12 and meta["counts"]["moves"] >= 12
 
 
-def test_stored_targets_match_the_worlds_truth_and_nothing_touched(run12):
-    errors = [float(np.linalg.norm(a - b)) for a, b in run12["truth"]]
+def test_stored_targets_come_from_the_encoders_and_miss_the_truth_by_the_error_budget(run12):
+    meta = json.loads((run12["out"] / "meta.json").read_text())
+    assert meta["label_frame"] == "root"
+    reg = np.asarray(meta["registration"]["root_T_placer_base"])
+    np.testing.assert_allclose(reg, run12["wc"].profile.root_T_placer_base)  # the profile's measured base
+    ds = load_folder(run12["out"])
+    inst = run12["wc"].host.ground_truth.instance
+    errors = []
+    for (label, truth, motors), placer in zip(run12["truth"], ds.targets_in("placer"), strict=True):
+        # the label: the motors' encoder readings through the nominal Katana and the registration
+        fk = kin.katana_block_pose(kin.NOMINAL_KATANA, motors)[:3, 3]
+        np.testing.assert_allclose(placer, fk, atol=1e-9)
+        np.testing.assert_allclose(label, reg[:3, :3] @ fk + reg[:3, 3], atol=1e-9)
+        # the truth: the same readings through the true base, chain and seating of the block
+        true_block = inst.true_placer_base() @ kin.katana_block_pose(inst.true_katana_geometry(), motors) \
+            @ inst.block_seat()
+        np.testing.assert_allclose(truth, true_block[:3, 3], atol=2e-4)
+        errors.append(float(np.linalg.norm(label - truth)))
     assert len(errors) == 12
-    assert max(errors) < 0.002
+    assert 0.5e-3 < np.median(errors) and max(errors) < 0.02  # a tape-measured base, a precise placer
     assert run12["contacts"] == []
     dist = run12["wc"].host.ground_truth.min_distances()
     assert min(dist.values()) > 0.0
@@ -304,7 +321,7 @@ def test_without_a_planned_brake_the_servos_stop_on_their_own_and_the_loop_retre
 # faults
 
 
-def test_with_every_fault_on_the_collection_completes_with_targets_within_2mm(tmp_path):
+def test_with_every_fault_on_the_collection_completes_and_faults_add_nothing_to_the_labels(tmp_path):
     # a placer link with a short reply timeout: corrupted requests are answered by silence
     profile = tmp_path / "sim-faults.toml"
     text = (ROOT / "drivers" / "profiles" / "sim.toml").read_text()
@@ -313,9 +330,19 @@ def test_with_every_fault_on_the_collection_completes_with_targets_within_2mm(tm
     faults = fault_options(12)  # the issue's set: the crash and the bus-off come after the calibration
     wc = open_sim(4, profile, faults=faults)
     errors: list[float] = []
+    clean: list[float] = []
+    reg = np.asarray(wc.root_T_placer_base)
+
+    def label_of(motors) -> np.ndarray:
+        return (reg @ kin.katana_block_pose(kin.NOMINAL_KATANA, motors))[:3, 3]
+
     try:
         def on_sample(sample):
-            errors.append(float(np.linalg.norm(sample.target_root_m - wc.host.ground_truth.block_position_root())))
+            gt = wc.host.ground_truth
+            truth = gt.block_position_root()
+            errors.append(float(np.linalg.norm(sample.target_root_m - truth)))
+            # the same placement fault-free: the label the placer's exact position would give
+            clean.append(float(np.linalg.norm(label_of(gt.placer_motors_deg()) - truth)))
 
         rep = Collector(CollectionDevices.from_workcell(wc), CollectConfig(samples=12, rps=3, seed=2),
                         tmp_path / "ds", on_sample=on_sample).run()
@@ -324,7 +351,8 @@ def test_with_every_fault_on_the_collection_completes_with_targets_within_2mm(tm
     finally:
         wc.close()
     assert rep.complete and rep.samples == 12
-    assert len(errors) == 12 and max(errors) < 0.002
+    assert len(errors) == 12 and max(errors) < 0.02
+    assert np.percentile(errors, 95) <= np.percentile(clean, 95) + 0.0005  # faults add at most 0.5 mm
     assert contacts == []
     # every fault kind happened, and the loop saw the crash and the bus-off
     assert injected["placer"]["crashes"] == 1 and injected["placer"]["corrupted_bytes"] > 0

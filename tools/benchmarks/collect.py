@@ -12,7 +12,12 @@ writes ``collect.json`` with at least:
   robot and the table, seen on the TRUE geometry while the world stepped; ``guard_rejected_share``:
   planned moves the collision guard refused; ``collisions_avoided``: moves it stopped;
 * ``time_split`` {moving, rendering, bus, detection, other} in seconds of wall time (and shares);
-* ``target_error_mm``: stored targets against the world's block position at the sample (max);
+* ``label_error_mm`` {median, p95, max}: stored targets (the placer's encoders through its nominal
+  kinematics and the registration) against the world's block position at the sample, and
+  ``faults_added_p95_mm``: what the faults (``--faults``) add to its p95 over the label the same
+  placements would have had fault-free; ``registration`` {method, error_mm, error_deg}: the
+  profile's measured ``[placer_base]`` against the true base (mean displacement over the workspace
+  corners, rotation angle); ``target_error_mm``: the label error's max;
 * ``accuracy``: the best recipe trained on the collected samples of the training RPs (an RP split)
   and tested on the other RPs, per-axis MAE in mm, beside the same recipe trained and tested the
   same way on a dataset of the direct sampler (``sim_devices.sampler``, the ``bench sim`` data) of
@@ -37,7 +42,7 @@ HELP = "RP collection through the drivers: samples/s, time split, guard, true co
 GOALS = {
     "accepted_samples_per_s": ">= 10",
     "true_contacts": "0",
-    "target_error_mm": "<= 2",
+    "faults_added_p95_mm": "<= 0.5",
     "accuracy_ratio": "<= 1.25",
 }
 
@@ -52,6 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-accuracy", action="store_true", help="skip the training comparison")
     parser.add_argument("--recipe", default="best", help="training recipe for the accuracy check (default best)")
     parser.add_argument("--keep", type=Path, default=None, help="keep the collected datasets in this folder")
+    parser.add_argument("--faults", action="store_true",
+                        help="the collect-rp fault set (CAN loss, serial corruption, camera drops, a crash, a bus-off)")
 
 
 def _children_cpu_s() -> float:
@@ -64,9 +71,18 @@ def _children_cpu_s() -> float:
 def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path) -> dict:
     from controller.collect import CollectConfig, CollectionDevices, Collector
     from drivers.workcell import open_workcell
-    from tools.collect_rp import TruthScore, measured_placer_base, use_parallel_rendering
+    from tools.collect_rp import (
+        TruthScore,
+        fault_options,
+        measured_placer_base,
+        registration_score,
+        use_parallel_rendering,
+    )
 
-    wc = open_workcell("sim", sim_options={"seed": args.instance_seed, "renderer": args.renderer})
+    sim = {"seed": args.instance_seed, "renderer": args.renderer}
+    if getattr(args, "faults", False):
+        sim["faults"] = fault_options(samples)
+    wc = open_workcell("sim", sim_options=sim)
     renderer = None
     children0 = _children_cpu_s()
     try:
@@ -74,7 +90,8 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
         wc.root_T_placer_base = measured_placer_base(wc)[0]
         if not args.sequential_render:
             renderer = use_parallel_rendering(wc)
-        score = TruthScore(wc.host.ground_truth)
+        score = TruthScore(wc.host.ground_truth, wc.root_T_placer_base)
+        reg_score = registration_score(wc.host.ground_truth, wc.root_T_placer_base)
         cfg = CollectConfig(samples=samples, poses_per_rp=args.poses_per_rp, seed=seed)
         collector = Collector(CollectionDevices.from_workcell(wc), cfg, folder, on_sample=score)
         cpu0 = time.process_time()
@@ -85,6 +102,9 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
             "seed": seed,
             "report": rep,
             "score": score.summary(),
+            "errors_m": list(score.errors_m),
+            "clean_errors_m": list(score.clean_errors_m),
+            "registration": reg_score,
             "contacts": [f"{c.body_a}/{c.link_a}-{c.body_b}/{c.link_b} at {c.distance_m * 1e3:.1f} mm"
                          for c in contacts],
             "renderer": getattr(wc.host.renderer, "renderer", "?"),
@@ -169,7 +189,12 @@ def run(args: argparse.Namespace) -> dict:
             for k, v in r.rejections.items():
                 rejections[k] = rejections.get(k, 0) + v
         contacts = [c for r in runs for c in r["contacts"]]
-        errors = [r["score"]["max_target_error_mm"] for r in runs if r["score"]["max_target_error_mm"] is not None]
+        errors = np.asarray([e for r in runs for e in r["errors_m"]])
+        clean = np.asarray([e for r in runs for e in r["clean_errors_m"]])
+
+        def stats(e: np.ndarray) -> dict:
+            return {"median": float(1e3 * np.median(e)), "p95": float(1e3 * np.percentile(e, 95)),
+                    "max": float(1e3 * e.max())} if e.size else {"median": None, "p95": None, "max": None}
         result: dict = {
             "samples": samples,
             "reference_points": sum(r.reference_points for r in reps),
@@ -196,7 +221,14 @@ def run(args: argparse.Namespace) -> dict:
             "time_split_share": {k: v / wall for k, v in split.items()} if wall > 0 else {},
             "clock_s_per_sample": sum(r.clock_s for r in reps) / samples if samples else 0.0,
             "render_pair_ms": 1e3 * split["rendering"] / max(1, counts["attempts"]),
-            "target_error_mm": max(errors) if errors else None,
+            "label_error_mm": stats(errors),
+            "label_error_fault_free_mm": stats(clean),
+            "faults": bool(getattr(args, "faults", False)),
+            "faults_added_p95_mm": float(1e3 * (np.percentile(errors, 95) - np.percentile(clean, 95)))
+            if errors.size and clean.size else None,
+            "registration": {"method": "profile", "error_mm": runs[0]["registration"]["error_mm"],
+                             "error_deg": runs[0]["registration"]["error_deg"]},
+            "target_error_mm": float(1e3 * errors.max()) if errors.size else None,
         }
         if getattr(args, "quick", False) and not args.no_accuracy:
             result["accuracy"] = None
@@ -237,8 +269,15 @@ def _print(r: dict) -> None:
         ("guard-rejected share of planned moves", f"{r['guard_rejected_share']:.1%}", ""),
         ("collisions avoided (guard stops)", str(r["collisions_avoided"]), ""),
         ("acceptance", f"{r['acceptance']:.1%}  " + ", ".join(f"{k} {v}" for k, v in r["rejections"].items()), ""),
-        ("stored target vs truth (max)", f"{r['target_error_mm']:.4f} mm" if r["target_error_mm"] is not None
-         else "-", GOALS["target_error_mm"]),
+    ]
+    le, reg = r["label_error_mm"], r["registration"]
+    rows += [
+        ("label error vs truth (median / p95 / max)", f"{le['median']:.2f} / {le['p95']:.2f} / {le['max']:.2f} mm"
+         if le["median"] is not None else "-", ""),
+        ("faults added to the p95 label error" + ("" if r["faults"] else " (faults off)"),
+         f"{r['faults_added_p95_mm']:.3f} mm" if r["faults_added_p95_mm"] is not None else "-",
+         GOALS["faults_added_p95_mm"]),
+        (f"registration ({reg['method']}) vs true base", f"{reg['error_mm']:.2f} mm, {reg['error_deg']:.2f} deg", ""),
     ]
     acc = r.get("accuracy")
     if acc:
@@ -259,8 +298,10 @@ def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
          GOALS["accepted_samples_per_s"]),
         ("collection: true contacts", result.get("true_contacts"), 0, GOALS["true_contacts"]),
         ("collection: guard-rejected share", result.get("guard_rejected_share"), None, "reported"),
-        ("collection: stored target vs truth (mm, max)", result.get("target_error_mm"), 2.0,
-         GOALS["target_error_mm"]),
+        ("collection: label error vs truth (mm, p95)", (result.get("label_error_mm") or {}).get("p95"), None,
+         "reported"),
+        ("collection: faults added to the p95 label error (mm)", result.get("faults_added_p95_mm"), None,
+         GOALS["faults_added_p95_mm"]),
     ]
     if "accuracy_ratio" in result:
         rows.append(("collection: MAE collected / direct (worst axis)", result["accuracy_ratio"], 1.0,
