@@ -156,3 +156,36 @@ def registration_error(estimate: np.ndarray, reference: np.ndarray,
     mm = float(1e3 * np.mean(np.linalg.norm(moved - pts, axis=1)))
     cos = (np.trace(e[:3, :3].T @ r[:3, :3]) - 1.0) / 2.0
     return mm, float(math.degrees(math.acos(max(-1.0, min(1.0, cos)))))
+
+
+# the default hand-marker poses: grasp-point targets on a 3 x 3 x 3 grid in the part of the block
+# workspace the left arm reaches, the torso slightly forward
+MARKER_GRID_MIN_M: tuple[float, float, float] = (-0.42, -0.24, 0.0)
+MARKER_GRID_MAX_M: tuple[float, float, float] = (-0.28, -0.04, 0.16)
+MARKER_TORSO_DEG: dict[str, float] = {"torso_pitch": 12.0, "torso_roll": 0.0, "torso_yaw": 0.0}
+
+
+def marker_grid(n_per_axis: int = 3, lo: Sequence[float] = MARKER_GRID_MIN_M,
+                hi: Sequence[float] = MARKER_GRID_MAX_M) -> np.ndarray:
+    axes = [np.linspace(a, b, n_per_axis) for a, b in zip(lo, hi, strict=True)]
+    return np.array([[x, y, z] for x in axes[0] for y in axes[1] for z in axes[2]])
+
+
+def plan_marker_poses(points_root_m: np.ndarray | None = None,
+                      base_deg: Mapping[str, float] | None = None) -> list[dict[str, float]]:
+    """Humanoid poses (encoder angles) for the hand-marker procedure, from the NOMINAL model: the arm
+    puts its grasp point at each point (where it can), and the eyes fixate the marker."""
+    from controller.gaze import look_at
+    from controller.reach import solve_ik
+
+    pts = marker_grid() if points_root_m is None else np.asarray(points_root_m, dtype=float)
+    base = {**kin.HUMANOID_HOME_DEG, **MARKER_TORSO_DEG, **dict(base_deg or {})}
+    poses = []
+    for p in pts:
+        res = solve_ik(tuple(float(v) for v in p), base)
+        if not res.converged:
+            continue
+        pose = {**base, **res.as_dict()}
+        pose.update(look_at(marker_root_m(pose), pose))
+        poses.append(pose)
+    return poses

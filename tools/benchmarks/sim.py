@@ -1,33 +1,42 @@
-"""``bench sim``: the learned localiser against classical triangulation on a simulated robot.
+"""``bench sim``: the learned localiser against triangulation, over many simulated robots, on honest labels.
 
-One robot instance, drawn from ``--seed`` (a learned localiser belongs to one robot: it is trained
-and tested on that instance). Two datasets are rendered with the direct sampler: a training set
-(``train`` samples at ``train / 10`` reference points) and a test set at other reference points
-(drawn from another seed, so never seen in training). The training set is written reference
-point by reference point in farthest-point order, so its first ``n`` rows are what a collection
-of ``n`` samples at ``n / 10`` well spread reference points would give: the learning curve trains
-on those prefixes.
+Every robot instance of ``--instances`` (default ten seeds, none chosen for any figure) gets a training
+set and a test set of the direct sampler at other reference points (another seed), and with
+``--sessions`` a second test set rendered after the humanoid's next power-up (session 2: its
+incremental encoders' zeros drift). The training labels are what a real collection stores: the
+placer's encoders through its nominal kinematics, put in the root frame by the profile's measured
+``[placer_base]`` (``--registration profile``) or by the hand-marker registration estimated from
+data (``hand-marker``: the placer-frame localiser places the hand's marker at a few poses, the
+nominal arm places it in the root frame, a rigid fit relates the two). The test block is placed
+after a re-grasp (a new seating). Every localiser is scored against the world's TRUE block centre
+(``truth.csv``, read only here): MAE per axis on held-out reference points.
 
-On the test set: the oracle (triangulation with the instance's true kinematics and cameras, the
-floor the sensors allow with this detector), the nominal triangulation (the robot calibrated from
-CAD), and the paper's recipe and the best recipe at every training size. Also the time to render a
+Localisers (``LOCALISERS``, data-driven: a factory returns ``None`` with a reason when it cannot
+run): ``learned`` (the best recipe trained on the largest ``--sizes``), ``geometric_nominal`` (CAD
+kinematics, nominal cameras), ``geometric_calibrated`` (calibrated cameras; needs a camera
+calibration that this bench does not make yet), ``geometric_oracle`` (the instance's true
+kinematics and cameras: the floor the sensors allow). Also the label error against truth (median,
+p95, max over the training samples) beside every figure, the registration errors, and per instance
+and the median and worst over instances. Where a goal is missed, the learned localiser is trained
+again with each label error source switched off in turn (the labels of the same placements with
+that part of the chain taken exact) and the table printed.
+
+Goals: learned at most 5 mm per axis (median over instances); at most half of
+``geometric_calibrated`` on every axis; session 2 at most 1.5x session 1. Also the time to render a
 stereo pair with each renderer that loads. Datasets are cached under ``OUT/sim-cache`` (reused when
-the seed, instance and sampler settings match) because rendering thousands of pairs takes minutes.
-
-Goals: best recipe at most 5 mm MAE on every axis with at most 4,000 samples, at most 2.5 times the
-oracle's error, at least 4 times better than the nominal triangulation; a pair in at most 150 ms
-(TinyRenderer) and 60 ms (EGL).
+the seed, instance, registration and sampler settings match).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import hashlib
 import json
 import logging
 import shutil
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -38,38 +47,63 @@ from calibrationless.features import AXES, ScalingLimits
 from calibrationless.geometry import GeometricLocaliser
 from calibrationless.runtime import Localiser
 from calibrationless.vision import RedBlockDetector
+from controller.registration import (
+    MarkerObservation,
+    Registration,
+    RegistrationError,
+    fit_hand_marker,
+    plan_marker_poses,
+    registration_error,
+)
 from drivers import kinematics as kin
 from sim_devices.instance import RobotInstance
 from sim_devices.render import RenderError, StereoRenderer, measure_render_pair_ms
-from sim_devices.sampler import SamplerConfig, run_sampler
+from sim_devices.sampler import (
+    PLACER_MOTOR_COLUMNS,
+    TRUTH_FILE,
+    SamplerConfig,
+    default_registration,
+    observe_hand_marker,
+    run_sampler,
+)
 from sim_devices.world import World
 
 NAME = "sim"
-HELP = "simulated robot: learned localiser vs oracle and nominal triangulation, learning curves, render speed"
+HELP = "simulated robots: learned localiser vs triangulation over many instances, label error, sessions"
 
 log = logging.getLogger(__name__)
 
-TRAIN_SIZES = (250, 500, 1000, 2000, 4000)
-QUICK_TRAIN_SIZES = (250, 500, 1000)
+DEFAULT_INSTANCES = tuple(range(10))
+QUICK_INSTANCES = (0, 1, 2)
+TRAIN_SIZES = (2000,)
+QUICK_TRAIN_SIZES = (500,)
 GOAL_MAE_MM = 5.0
-GOAL_ORACLE_RATIO = 2.5
-GOAL_NOMINAL_FACTOR = 4.0
+GOAL_CALIBRATED_SHARE = 0.5
+GOAL_SESSION_RATIO = 1.5
 GOAL_RENDER_MS = {"tiny": 150.0, "egl": 60.0}
+# label error sources that the ablation takes exact one at a time (then all together)
+LABEL_SOURCES: tuple[str, ...] = ("registration", "placer_chain", "block_seating")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seed", type=int, default=2026, help="robot instance (and data) seed (default 2026)")
+    parser.add_argument("--instances", type=str, default=None,
+                        help="robot instance seeds, comma separated (default 0..9; quick 0,1,2)")
+    parser.add_argument("--seed", type=int, default=None, help="one robot instance (same as --instances SEED)")
+    parser.add_argument("--sessions", action=argparse.BooleanOptionalAction, default=True,
+                        help="also test the session-1 model in session 2 (default on)")
+    parser.add_argument("--registration", choices=("profile", "hand-marker"), default="profile",
+                        help="how the learned localiser's labels reach the root frame (default profile); the other "
+                        "method is reported beside it")
+    parser.add_argument("--ablation", choices=("auto", "always", "never"), default="auto",
+                        help="the error-source table: when a goal is missed (auto), always, or never")
     parser.add_argument("--renderer", choices=("auto", "tiny", "egl"), default="auto",
                         help="renderer for the datasets (default auto: EGL where it loads)")
     parser.add_argument("--sizes", type=str, default=None,
-                        help="training sizes, comma separated (default 250,500,1000,2000,4000; quick 250,500,1000)")
-    parser.add_argument("--test-samples", type=int, default=None, help="test samples (default 1000; quick 300)")
+                        help="training sizes, comma separated; the largest is the learned figure (default 2000; "
+                        "quick 500)")
+    parser.add_argument("--test-samples", type=int, default=None, help="test samples per set (default 500; quick 100)")
     parser.add_argument("--samples-per-rp", type=int, default=10, help="samples per reference point (default 10)")
-    parser.add_argument("--paper-runs", type=int, default=None, help="runs of the paper recipe (default 3; quick 1)")
-    parser.add_argument("--best-runs", type=int, default=1, help="runs of the best recipe (default 1)")
-    parser.add_argument("--recipes", type=str, default="",
-                        help="more recipes to evaluate, comma separated: a name of train.RECIPES, or "
-                        "NAME:TRANSFORM for a recipe with another input transform (prototyping)")
+    parser.add_argument("--recipe", type=str, default="best", help="recipe of the learned localiser (default best)")
     parser.add_argument("--render-pairs", type=int, default=None, help="pairs per render timing (default 10; quick 3)")
     parser.add_argument("--cache", type=Path, default=None, help="dataset cache folder (default OUT/sim-cache)")
 
@@ -78,17 +112,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 # datasets
 
 
-def _cache_key(config: SamplerConfig, instance: RobotInstance) -> str:
+def _cache_key(config: SamplerConfig, instance: RobotInstance, registration: dict) -> str:
     # every sampler setting is in the key, parallel rendering too (EGL in a worker process can differ
     # from the main process in the last bits of a few edge pixels)
-    blob = json.dumps({"sampler": config.to_dict(), "instance": instance.to_dict()}, sort_keys=True)
+    blob = json.dumps({"sampler": config.to_dict(), "instance": instance.to_dict(), "registration": registration},
+                      sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
-def cached_dataset(cache: Path, role: str, config: SamplerConfig, instance: RobotInstance) -> Dataset:
+def cached_dataset(cache: Path, role: str, config: SamplerConfig, instance: RobotInstance,
+                   registration: dict | None = None) -> Dataset:
     """The dataset for ``config`` on ``instance``: loaded from the cache when complete, else rendered."""
-    folder = cache / f"{role}-{_cache_key(config, instance)}"
-    if (folder / "meta.json").is_file():
+    reg = default_registration(instance) if registration is None else registration
+    folder = cache / f"{role}-{_cache_key(config, instance, reg)}"
+    if (folder / "meta.json").is_file() and (folder / TRUTH_FILE).is_file():
         try:
             ds = load_folder(folder)
             if ds.meta.get("samples") == config.samples and len(ds) == config.samples:
@@ -100,8 +137,16 @@ def cached_dataset(cache: Path, role: str, config: SamplerConfig, instance: Robo
     if folder.exists():
         shutil.rmtree(folder)
     log.info("%s set: rendering %d samples at %d reference points into %s", role, config.samples, config.rps, folder)
-    run_sampler(config, instance, folder, progress=True)
+    run_sampler(config, instance, folder, progress=True, registration=reg)
     return load_folder(folder)
+
+
+def truth_of(ds: Dataset) -> np.ndarray:
+    """The true block centres (N,3) of a sampler dataset (scoring only)."""
+    t = np.loadtxt(Path(ds.source) / TRUTH_FILE, delimiter=",", skiprows=1, ndmin=2)
+    if t.shape != ds.targets_m.shape:
+        raise DatasetError(f"{ds.source}/{TRUTH_FILE}: {t.shape[0]} rows for {len(ds)} samples")
+    return t
 
 
 def _resolve_renderer(requested: str, timings: dict[str, dict]) -> str:
@@ -144,7 +189,7 @@ def measure_detect_ms(renderer: str, seed: int, repeats: int = 50) -> dict[str, 
 
 
 # --------------------------------------------------------------------------------------------------
-# evaluation
+# labels and their error sources
 
 
 def mae_mm(pred_m: np.ndarray, truth_m: np.ndarray) -> dict[str, float]:
@@ -152,158 +197,379 @@ def mae_mm(pred_m: np.ndarray, truth_m: np.ndarray) -> dict[str, float]:
     return {a: float(np.nanmean(err[:, i])) for i, a in enumerate(AXES)}
 
 
-def _recipe(spec: str) -> train.Recipe:
-    if ":" in spec:
-        name, transform = spec.split(":", 1)
-        base = train.resolve_recipe(name)
-        return dataclasses.replace(base, name=f"{base.name}:{transform}", input_transform=transform)
-    return train.resolve_recipe(spec)
+def error_stats_mm(pred_m: np.ndarray, truth_m: np.ndarray) -> dict[str, float]:
+    e = 1e3 * np.linalg.norm(np.asarray(pred_m) - np.asarray(truth_m), axis=1)
+    return {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)), "max": float(e.max())}
 
 
-def learning_curve(
-    recipe: train.Recipe, train_ds: Dataset, test_ds: Dataset, sizes: tuple[int, ...], scaling: ScalingLimits,
-    runs: int, seed: int,
-) -> dict[str, dict]:
-    out: dict[str, dict] = {}
-    for n in sizes:
-        t0 = time.perf_counter()
-        models = train.fit(recipe, train_ds.features[:n], train_ds.targets_m[:n], scaling, seed=seed, runs=runs)
-        train_s = time.perf_counter() - t0
-        per_run = [mae_mm(Localiser.from_model(m).predict(test_ds.features), test_ds.targets_m) for m in models]
-        mean = {a: float(np.mean([r[a] for r in per_run])) for a in AXES}
-        out[str(n)] = {
-            "mae_mm": mean,
-            "mae_mm_min": {a: float(np.min([r[a] for r in per_run])) for a in AXES},
-            "mae_mm_max": {a: float(np.max([r[a] for r in per_run])) for a in AXES},
-            "runs": runs,
-            "reference_points": int(np.unique(train_ds.rp_id[:n]).size),
-            "train_s": train_s,
-        }
-        log.info("%s, %d samples: MAE %s mm (%.0f s)", recipe.name, n,
-                 {a: round(v, 2) for a, v in mean.items()}, train_s)
+def labels_with_sources_exact(ds: Dataset, instance: RobotInstance, exact: tuple[str, ...]) -> np.ndarray:
+    """Scoring only: the root-frame labels of ``ds``'s placements with the named label error sources
+    taken exact (``registration``: the true base; ``placer_chain``: the true links and encoder zeros;
+    ``block_seating``: the block's true seat). All three exact give the truth."""
+    reg = np.asarray(ds.registration["root_T_placer_base"], dtype=float) if ds.registration else \
+        instance.nominal_placer_base()
+    base = instance.true_placer_base() if "registration" in exact else reg
+    chain = instance.true_katana_geometry() if "placer_chain" in exact else kin.NOMINAL_KATANA
+    seat = instance.block_seat() if "block_seating" in exact else np.eye(4)
+    motors = np.column_stack([ds.diagnostics[c] for c in PLACER_MOTOR_COLUMNS])
+    out = np.empty((len(ds), 3))
+    for i, m in enumerate(motors):
+        pose = base @ kin.katana_block_pose(chain, dict(zip(kin.KATANA_MOTOR_NAMES, m, strict=True))) @ seat
+        out[i] = pose[:3, 3]
     return out
 
 
-def _fmt(m: dict[str, float]) -> str:
-    return " ".join(f"{m[a]:7.2f}" for a in AXES)
+# --------------------------------------------------------------------------------------------------
+# localisers
 
 
-def _goals(result: dict) -> dict:
-    oracle, nominal = result["oracle"]["mae_mm"], result["nominal"]["mae_mm"]
-    sizes = sorted(int(n) for n in result["best"] if int(n) <= 4000)
-    best_n = min(sizes, key=lambda n: max(result["best"][str(n)]["mae_mm"].values()))
-    best = result["best"][str(best_n)]["mae_mm"]
-    goals = {
-        "best_n_train": best_n,
-        "best_max_axis_mm": max(best.values()),
-        "mae_le_5mm": all(best[a] <= GOAL_MAE_MM for a in AXES),
-        "oracle_ratio": {a: best[a] / oracle[a] for a in AXES},
-        "nominal_factor": {a: nominal[a] / best[a] for a in AXES},
+@dataclass
+class InstanceContext:
+    """What a localiser factory may use: the instance (the oracle's truth) and the training set."""
+
+    instance: RobotInstance
+    test_instance: RobotInstance
+    train_ds: Dataset
+
+
+def _nominal(ctx: InstanceContext) -> GeometricLocaliser:
+    return GeometricLocaliser.nominal()
+
+
+def _calibrated(ctx: InstanceContext) -> tuple[None, str]:
+    # the slot of triangulation with calibrated intrinsics, distortion and stereo extrinsics (nominal
+    # kinematics): it needs a calibration file from the calibrate-cameras procedure
+    make = getattr(GeometricLocaliser, "calibrated", None)
+    if make is None:
+        return None, "no camera calibration in this build (calibrate-cameras)"
+    return None, "bench sim does not run calibrate-cameras yet"
+
+
+def _oracle(ctx: InstanceContext) -> GeometricLocaliser:
+    inst = ctx.test_instance
+    cams = inst.true_cameras()
+    return GeometricLocaliser(inst.true_humanoid_geometry(), cams["left"], cams["right"], name="geometric_oracle")
+
+
+# name -> factory(ctx): a localiser with ``predict(features) -> (N,3)``, or (None, why not)
+LOCALISERS: dict[str, Callable[[InstanceContext], object]] = {
+    "geometric_nominal": _nominal,
+    "geometric_calibrated": _calibrated,
+    "geometric_oracle": _oracle,
+}
+
+
+def hand_marker_registration(instance: RobotInstance, placer_localiser, renderer: str, seed: int) -> Registration:
+    """The hand-marker procedure on ``instance``: nominal poses, rendered views, the rigid fit."""
+    poses = plan_marker_poses()
+    views, missed = observe_hand_marker(instance, poses, seed=seed, renderer=renderer)
+    reg = fit_hand_marker(placer_localiser, [MarkerObservation(v.features, v.joints_deg) for v in views])
+    reg.details["poses_missed"] = missed
+    return reg
+
+
+# per instance seed: what ``ablate`` needs if the ablation is asked for after the summary
+_LATER: dict[int, tuple] = {}
+
+
+class _InPlacerFrame:
+    """A root-frame localiser seen in the placer's frame through a fixed registration."""
+
+    def __init__(self, loc: Localiser, root_T_placer_base: np.ndarray) -> None:
+        self.loc = loc
+        self.base_T_root = kin.invert_transform(np.asarray(root_T_placer_base, dtype=float))
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        p = self.loc.predict(features)
+        return p @ self.base_T_root[:3, :3].T + self.base_T_root[:3, 3]
+
+
+# --------------------------------------------------------------------------------------------------
+# one instance
+
+
+def evaluate_instance(seed: int, args: argparse.Namespace, sizes: tuple[int, ...], n_test: int, renderer: str,
+                      cache: Path, ablation: bool) -> dict:
+    spr = max(1, int(args.samples_per_rp))
+    inst = RobotInstance.sample(seed)
+    reg_profile = default_registration(inst)
+    n_train = max(sizes)
+
+    def cfg(n: int, k: int) -> SamplerConfig:
+        return SamplerConfig(samples=n, rps=max(1, n // spr), seed=seed * 100 + k, renderer=renderer, parallel=True)
+
+    t0 = time.perf_counter()
+    train_ds = cached_dataset(cache, f"i{seed}-train", cfg(n_train, 1), inst, reg_profile)
+    test_inst = inst.regrasped(inst.grasp + 1)
+    test_ds = cached_dataset(cache, f"i{seed}-test", cfg(n_test, 2), test_inst, reg_profile)
+    s2_inst = inst.in_session(inst.session + 1).regrasped(inst.grasp + 2)
+    s2_ds = cached_dataset(cache, f"i{seed}-session2", cfg(n_test, 3), s2_inst, reg_profile) if args.sessions \
+        else None
+    data_s = time.perf_counter() - t0
+    truth_train, truth_test = truth_of(train_ds), truth_of(test_ds)
+    truth_s2 = truth_of(s2_ds) if s2_ds is not None else None
+    scaling = ScalingLimits.from_dict(train_ds.meta["scaling"])
+    recipe = train.resolve_recipe(args.recipe)
+
+    def trained(targets: np.ndarray, n: int) -> Localiser:
+        (model,) = train.fit(recipe, train_ds.features[:n], targets[:n], scaling, seed=seed)
+        return Localiser.from_model(model)
+
+    res: dict = {
+        "seed": seed,
+        "severity": inst.severity,
+        "n_train": n_train,
+        "n_test": len(test_ds),
+        "train_reference_points": int(train_ds.n_reference_points),
+        "test_reference_points": int(test_ds.n_reference_points),
+        "rejections": {"train": train_ds.meta.get("rejections"), "test": test_ds.meta.get("rejections")},
+        "label_error_mm": error_stats_mm(train_ds.targets_m, truth_train),
+        "dataset_seconds": data_s,
     }
-    goals["le_2p5x_oracle"] = all(v <= GOAL_ORACLE_RATIO for v in goals["oracle_ratio"].values())
-    goals["ge_4x_better_than_nominal"] = all(v >= GOAL_NOMINAL_FACTOR for v in goals["nominal_factor"].values())
-    goals["render_ms_ok"] = {
-        r: result["render_pair_ms"][r] <= GOAL_RENDER_MS[r] for r in result["render_pair_ms"] if r in GOAL_RENDER_MS
-    }
-    return goals
+    profile_reg = Registration("profile", np.asarray(reg_profile["root_T_placer_base"]), {})
+    mm, deg = registration_error(profile_reg.root_T_placer_base, inst.true_placer_base())
+    res["registration"] = {"profile": {"error_mm": mm, "error_deg": deg}}
+
+    # the learned localiser on the profile-registered labels, at every size
+    curve = {}
+    loc = None
+    for n in sizes:
+        t1 = time.perf_counter()
+        loc = trained(train_ds.targets_m, n)
+        curve[str(n)] = {"mae_mm": mae_mm(loc.predict(test_ds.features), truth_test),
+                         "train_s": time.perf_counter() - t1}
+    assert loc is not None
+    res["learning_curve"] = curve
+    pred_test = loc.predict(test_ds.features)
+    pred_s2 = loc.predict(s2_ds.features) if s2_ds is not None else None
+
+    # the hand-marker registration: the same model seen in the placer's frame (a fixed change of
+    # coordinates), the marker placed by it, the nominal arm, a rigid fit
+    try:
+        hm = hand_marker_registration(inst, _InPlacerFrame(loc, profile_reg.root_T_placer_base), renderer, seed)
+        mm, deg = registration_error(hm.root_T_placer_base, inst.true_placer_base())
+        res["registration"]["hand-marker"] = {"error_mm": mm, "error_deg": deg, "poses": hm.details["poses"],
+                                              "residual_rms_mm": hm.details["residual_rms_mm"]}
+
+        def via_marker(features: np.ndarray) -> np.ndarray:
+            return hm.to_root(_InPlacerFrame(loc, profile_reg.root_T_placer_base).predict(features))
+    except RegistrationError as exc:
+        log.warning("instance %d: hand-marker registration failed: %s", seed, exc)
+        res["registration"]["hand-marker"] = {"error": str(exc)}
+        via_marker = None
+
+    loc_preds = {"learned_profile": (pred_test, pred_s2)}
+    if via_marker is not None:
+        loc_preds["learned_hand_marker"] = (via_marker(test_ds.features),
+                                            via_marker(s2_ds.features) if s2_ds is not None else None)
+    key = "learned_profile" if args.registration == "profile" else "learned_hand_marker"
+    if key not in loc_preds:
+        key = "learned_profile"
+    localisers: dict[str, dict] = {}
+    for name, (pt, ps2) in loc_preds.items():
+        localisers[name] = {"mae_mm": mae_mm(pt, truth_test)}
+        if ps2 is not None:
+            localisers[name]["session2_mae_mm"] = mae_mm(ps2, truth_s2)
+    localisers["learned"] = {**localisers[key], "registration": key.removeprefix("learned_").replace("_", "-")}
+    ctx = InstanceContext(inst, test_inst, train_ds)
+    for name, factory in LOCALISERS.items():
+        made = factory(ctx)
+        if isinstance(made, tuple):
+            localisers[name] = {"mae_mm": None, "note": made[1]}
+            continue
+        localisers[name] = {"mae_mm": mae_mm(made.predict(test_ds.features), truth_test)}
+    res["localisers"] = localisers
+    _LATER[seed] = (inst, train_ds, test_ds, s2_ds, trained, n_train)
+    if ablation:
+        res["ablation"] = ablate(res, inst, train_ds, test_ds, s2_ds, trained, n_train)
+    log.info("instance %d: learned %s, label error %s", seed,
+             {a: round(v, 2) for a, v in localisers["learned"]["mae_mm"].items()},
+             {k: round(v, 2) for k, v in res["label_error_mm"].items()})
+    return res
+
+
+def ablate(res: dict, inst: RobotInstance, train_ds: Dataset, test_ds: Dataset, s2_ds: Dataset | None,
+           trained: Callable[[np.ndarray, int], Localiser], n_train: int) -> dict:
+    """The learned localiser trained again with each label error source exact, then all of them."""
+    truth_train, truth_test = truth_of(train_ds), truth_of(test_ds)
+    rows = {"all label errors on": {**res["localisers"]["learned_profile"], "label_error_mm": res["label_error_mm"]}}
+    for off in (*((s,) for s in LABEL_SOURCES), LABEL_SOURCES):
+        labels = labels_with_sources_exact(train_ds, inst, off)
+        m = trained(labels, n_train)
+        row = {"mae_mm": mae_mm(m.predict(test_ds.features), truth_test),
+               "label_error_mm": error_stats_mm(labels, truth_train)}
+        if s2_ds is not None:
+            row["session2_mae_mm"] = mae_mm(m.predict(s2_ds.features), truth_of(s2_ds))
+        rows["all label errors off" if len(off) > 1 else f"{off[0]} exact"] = row
+    return rows
+
+
+# --------------------------------------------------------------------------------------------------
+# summary
+
+
+def _median_axes(values: list[dict[str, float]]) -> dict[str, float]:
+    return {a: float(np.median([v[a] for v in values])) for a in AXES}
+
+
+def _worst_axes(values: list[dict[str, float]]) -> dict[str, float]:
+    return {a: float(np.max([v[a] for v in values])) for a in AXES}
+
+
+def summarise(per: list[dict]) -> dict:
+    names = list(per[0]["localisers"])
+    summary: dict = {}
+    for name in names:
+        vals = [r["localisers"][name]["mae_mm"] for r in per if r["localisers"][name].get("mae_mm") is not None]
+        if not vals:
+            summary[name] = {"mae_mm": None, "note": per[0]["localisers"][name].get("note", "")}
+            continue
+        summary[name] = {"mae_mm": _median_axes(vals), "worst_mae_mm": _worst_axes(vals)}
+        s2 = [r["localisers"][name]["session2_mae_mm"] for r in per if "session2_mae_mm" in r["localisers"][name]]
+        if s2 and name == "learned":
+            summary["learned_session2"] = {"mae_mm": _median_axes(s2), "worst_mae_mm": _worst_axes(s2)}
+    errs = [r["label_error_mm"] for r in per]
+    label = {"median": float(np.median([e["median"] for e in errs])), "p95": float(np.median([e["p95"] for e in errs])),
+             "max": float(np.max([e["max"] for e in errs]))}
+    reg = {}
+    for method in ("profile", "hand-marker"):
+        ok = [r["registration"][method] for r in per if "error_mm" in r["registration"].get(method, {})]
+        if ok:
+            reg[method] = {"error_mm": float(np.median([o["error_mm"] for o in ok])),
+                           "error_deg": float(np.median([o["error_deg"] for o in ok])),
+                           "worst_error_mm": float(np.max([o["error_mm"] for o in ok])), "instances": len(ok)}
+    return {"summary": summary, "label_error_mm": label, "registration": reg}
+
+
+def goals(summary: dict) -> dict:
+    learned = summary["learned"]["mae_mm"]
+    out: dict = {"learned_le_5mm": all(learned[a] <= GOAL_MAE_MM for a in AXES)}
+    cal = summary.get("geometric_calibrated", {}).get("mae_mm")
+    out["le_half_calibrated"] = None if cal is None else all(
+        learned[a] <= GOAL_CALIBRATED_SHARE * cal[a] for a in AXES)
+    s2 = summary.get("learned_session2", {}).get("mae_mm")
+    out["session2_ratio"] = None if s2 is None else {a: s2[a] / learned[a] for a in AXES}
+    out["session2_le_1p5x"] = None if s2 is None else all(v <= GOAL_SESSION_RATIO
+                                                           for v in out["session2_ratio"].values())
+    out["met"] = all(v is not False for k, v in out.items() if k in ("learned_le_5mm", "le_half_calibrated",
+                                                                      "session2_le_1p5x"))
+    return out
 
 
 def run(args: argparse.Namespace) -> dict:
     quick = bool(getattr(args, "quick", False))
-    default_sizes = QUICK_TRAIN_SIZES if quick else TRAIN_SIZES
-    sizes = tuple(int(s) for s in args.sizes.split(",")) if args.sizes else default_sizes
-    n_test = args.test_samples or (300 if quick else 1000)
-    paper_runs = args.paper_runs or (1 if quick else 3)
+    if args.instances:
+        seeds = tuple(int(s) for s in str(args.instances).split(",") if s.strip())
+    elif args.seed is not None:
+        seeds = (int(args.seed),)
+    else:
+        seeds = QUICK_INSTANCES if quick else DEFAULT_INSTANCES
+    if not seeds:
+        raise SystemExit("bench sim: --instances needs at least one seed")
+    sizes = tuple(sorted(int(s) for s in args.sizes.split(","))) if args.sizes else (
+        QUICK_TRAIN_SIZES if quick else TRAIN_SIZES)
+    n_test = args.test_samples or (100 if quick else 500)
     pairs = args.render_pairs or (3 if quick else 10)
-    spr = max(1, int(args.samples_per_rp))
     cache = args.cache or (Path(args.out) / "sim-cache")
-    seed = int(args.seed)
     t_start = time.perf_counter()
 
-    timings = measure_renderers(pairs, seed)
+    timings = measure_renderers(pairs, seeds[0])
     renderer = _resolve_renderer(args.renderer, timings)
-    instance = RobotInstance.sample(seed)
-    n_train = max(sizes)
-    train_cfg = SamplerConfig(samples=n_train, rps=max(1, n_train // spr), seed=seed * 100 + 1, renderer=renderer,
-                              parallel=True)
-    test_cfg = SamplerConfig(samples=n_test, rps=max(1, n_test // spr), seed=seed * 100 + 2, renderer=renderer,
-                             parallel=True)
-    t0 = time.perf_counter()
-    train_ds = cached_dataset(cache, "train", train_cfg, instance)
-    test_ds = cached_dataset(cache, "test", test_cfg, instance)
-    data_s = time.perf_counter() - t0
-    scaling = ScalingLimits.from_dict(train_ds.meta["scaling"])
-    train_rps = np.asarray(train_ds.meta["reference_points_root_m"])
-    test_rps = np.asarray(test_ds.meta["reference_points_root_m"])
-    gap_m = float(np.min(np.linalg.norm(test_rps[:, None] - train_rps[None], axis=2), axis=1).min())
-
-    cams = instance.true_cameras()
-    oracle = GeometricLocaliser(instance.true_humanoid_geometry(), cams["left"], cams["right"], name="oracle")
-    nominal = GeometricLocaliser(kin.NOMINAL_HUMANOID, kin.NOMINAL_CAMERA, kin.NOMINAL_CAMERA, name="nominal")
-    result: dict = {
-        "seed": seed,
-        "instance_seed": instance.seed,
-        "renderer": renderer,
-        "n_test": len(test_ds),
-        "test_reference_points": int(test_ds.n_reference_points),
-        "train_reference_points": int(train_ds.n_reference_points),
-        "min_test_to_train_rp_distance_m": gap_m,
-        "rejections": {"train": train_ds.meta.get("rejections"), "test": test_ds.meta.get("rejections")},
-        "oracle": {"mae_mm": mae_mm(oracle.predict(test_ds.features), test_ds.targets_m)},
-        "nominal": {"mae_mm": mae_mm(nominal.predict(test_ds.features), test_ds.targets_m)},
-        "render_pair_ms": {r: t["best"]["median_ms"] for r, t in timings.items()},
-        "render_pair_cpu_ms": {r: t["best"]["cpu_ms"] for r, t in timings.items()},
-        "render_detail": timings,
-        "detect_ms": measure_detect_ms(renderer, seed),
-        "dataset_seconds": data_s,
-    }
-    recipes = {"paper": (train.resolve_recipe("paper"), paper_runs), "best": (train.resolve_recipe("best"),
-                                                                             int(args.best_runs))}
-    for spec in filter(None, (s.strip() for s in args.recipes.split(","))):
-        recipes[spec] = (_recipe(spec), 1)
-    result["recipes"] = {key: rec.name for key, (rec, _) in recipes.items()}
-    for key, (rec, runs) in recipes.items():
-        result[key] = learning_curve(rec, train_ds, test_ds, sizes, scaling, runs, seed)
-    result["goals"] = _goals(result)
+    ablation_mode = getattr(args, "ablation", "auto")
+    per = [evaluate_instance(s, args, sizes, n_test, renderer, cache, ablation_mode == "always") for s in seeds]
+    result: dict = {"instances": list(seeds), "renderer": renderer, "n_train": max(sizes), "n_test": n_test,
+                    "sizes": list(sizes), "registration_for_learned": args.registration, "per_instance": per}
+    result.update(summarise(per))
+    result["goals"] = goals(result["summary"])
+    if ablation_mode == "auto" and not result["goals"]["met"]:
+        log.info("a goal is missed: training again with each label error source exact")
+        for r, s in zip(per, seeds, strict=True):
+            r["ablation"] = ablate(r, *_LATER[s])
+    _LATER.clear()
+    if any("ablation" in r for r in per):
+        rows = list(per[0]["ablation"])
+        result["ablation"] = {
+            row: {"mae_mm": _median_axes([r["ablation"][row]["mae_mm"] for r in per]),
+                  "label_error_p95_mm": float(np.median([r["ablation"][row].get("label_error_mm", r["label_error_mm"])
+                                                         ["p95"] for r in per])),
+                  **({"session2_mae_mm": _median_axes([r["ablation"][row]["session2_mae_mm"] for r in per])}
+                     if all("session2_mae_mm" in r["ablation"][row] for r in per) else {})}
+            for row in rows}
+    result["render_pair_ms"] = {r: t["best"]["median_ms"] for r, t in timings.items()}
+    result["render_pair_cpu_ms"] = {r: t["best"]["cpu_ms"] for r, t in timings.items()}
+    result["render_detail"] = timings
+    result["detect_ms"] = measure_detect_ms(renderer, seeds[0])
     result["wall_seconds"] = time.perf_counter() - t_start
-    _print_table(result, sizes, list(recipes))
-    return result
+    _print(result)
+    return json.loads(json.dumps(result, default=float))
 
 
-def _print_table(result: dict, sizes: tuple[int, ...], keys: list[str]) -> None:
-    print(f"bench sim: instance seed {result['seed']}, renderer {result['renderer']}, "
-          f"{result['n_test']} test samples at {result['test_reference_points']} unseen reference points "
-          f"(nearest training RP >= {1000 * result['min_test_to_train_rp_distance_m']:.1f} mm)")
-    print(f"{'localiser':28s} {'n_train':>7s} {'x mm':>7s} {'y mm':>7s} {'z mm':>7s}")
-    print(f"{'oracle triangulation':28s} {'-':>7s} {_fmt(result['oracle']['mae_mm'])}")
-    print(f"{'nominal triangulation':28s} {'-':>7s} {_fmt(result['nominal']['mae_mm'])}")
-    for key in keys:
-        label = key if key == result["recipes"][key] else f"{key} ({result['recipes'][key]})"
-        for n in sizes:
-            print(f"{label:28s} {n:7d} {_fmt(result[key][str(n)]['mae_mm'])}")
+def _fmt(m: dict[str, float] | None) -> str:
+    return " ".join(f"{m[a]:7.2f}" for a in AXES) if m else f"{'-':>7s} {'-':>7s} {'-':>7s}"
+
+
+def _print(result: dict) -> None:
+    per = result["per_instance"]
+    print(f"bench sim: {len(per)} instances {result['instances']}, renderer {result['renderer']}, "
+          f"{result['n_train']} training samples, {result['n_test']} test samples per set at unseen reference "
+          f"points, scored against the true block centre")
+    names = [n for n in per[0]["localisers"] if n != "learned"]
+    print(f"{'instance':>8s} {'sev':>4s} {'label med/p95 mm':>17s}  " + "  ".join(f"{n:>23s}" for n in
+                                                                                ["learned", *names[:3]]))
+    for r in per:
+        le = r["label_error_mm"]
+        cells = [_fmt(r["localisers"][n].get("mae_mm")) for n in ["learned", *names[:3]]]
+        print(f"{r['seed']:8d} {r['severity']:4.2f} {le['median']:8.2f}/{le['p95']:<8.2f}  " + "  ".join(cells))
+    print(f"{'localiser (MAE mm, x y z)':34s} {'median over instances':>23s}   {'worst instance':>23s}")
+    s = result["summary"]
+    for name, v in s.items():
+        if v.get("mae_mm") is None:
+            print(f"{name:34s} {'not measured':>23s}   ({v.get('note', '')})")
+        else:
+            print(f"{name:34s} {_fmt(v['mae_mm'])}   {_fmt(v['worst_mae_mm'])}")
+    le = result["label_error_mm"]
+    print(f"label error vs truth (training labels): median {le['median']:.2f} mm, p95 {le['p95']:.2f} mm "
+          f"(medians over instances), max {le['max']:.2f} mm")
+    for method, v in result["registration"].items():
+        print(f"registration {method:12s}: {v['error_mm']:.2f} mm, {v['error_deg']:.2f} deg (median over "
+              f"{v['instances']} instances; worst {v['worst_error_mm']:.2f} mm)")
+    g = result["goals"]
+
+    def verdict(v) -> str:
+        return "not measured" if v is None else ("met" if v else "NOT met")
+
+    print(f"goal learned <= {GOAL_MAE_MM:g} mm per axis (median over instances): {verdict(g['learned_le_5mm'])}")
+    print(f"goal learned <= {GOAL_CALIBRATED_SHARE:g}x geometric_calibrated: {verdict(g['le_half_calibrated'])}")
+    ratio = " ".join(f"{a} {v:.2f}" for a, v in (g["session2_ratio"] or {}).items())
+    print(f"goal session 2 <= {GOAL_SESSION_RATIO:g}x session 1: {verdict(g['session2_le_1p5x'])} ({ratio})")
+    if "ablation" in result:
+        print("error sources (learned, median over instances; each row takes that label source exact):")
+        print(f"{'labels':28s} {'p95 label mm':>12s}  {'MAE x y z mm (session 1)':>23s}  {'session 2':>23s}")
+        for row, v in result["ablation"].items():
+            print(f"{row:28s} {v['label_error_p95_mm']:12.2f}  {_fmt(v['mae_mm'])}  {_fmt(v.get('session2_mae_mm'))}")
     for r, ms in result["render_pair_ms"].items():
         b = result["render_detail"][r]["best"]
         print(f"render pair {r:5s}: {ms:6.1f} ms median (parallel={b['parallel']}, cpu {b['cpu_ms']:.1f} ms), "
               f"goal <= {GOAL_RENDER_MS[r]:g} ms")
     print(f"detector: {result['detect_ms']['median_ms']:.2f} ms per 640x480 image (median)")
-    g = result["goals"]
-    ratio = " ".join(f"{a} {v:.2f}" for a, v in g["oracle_ratio"].items())
-    factor = " ".join(f"{a} {v:.1f}" for a, v in g["nominal_factor"].items())
-    print(f"best recipe at {g['best_n_train']} samples: worst axis {g['best_max_axis_mm']:.2f} mm "
-          f"(goal <= {GOAL_MAE_MM:g}: {'met' if g['mae_le_5mm'] else 'NOT met'})")
-    print(f"  / oracle: {ratio} (goal <= {GOAL_ORACLE_RATIO:g}: {'met' if g['le_2p5x_oracle'] else 'NOT met'})")
-    print(f"  nominal / best: {factor} (goal >= {GOAL_NOMINAL_FACTOR:g}: "
-          f"{'met' if g['ge_4x_better_than_nominal'] else 'NOT met'})")
 
 
 def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
-    g = result["goals"]
-    n = str(g["best_n_train"])
-    best = result["best"][n]["mae_mm"]
-    rows = [(f"sim best MAE {a} mm (n={n}) vs oracle", best[a], result["oracle"]["mae_mm"][a],
-             f"<= {GOAL_MAE_MM:g} mm, <= {GOAL_ORACLE_RATIO:g}x oracle") for a in AXES]
-    rows += [(f"sim nominal triangulation MAE {a} mm vs best", result["nominal"]["mae_mm"][a], best[a],
-              f">= {GOAL_NOMINAL_FACTOR:g}x best") for a in AXES]
+    s = result["summary"]
+    learned = s["learned"]["mae_mm"]
+    cal = s.get("geometric_calibrated", {}).get("mae_mm")
+    rows: list[tuple[str, object, object, str]] = [
+        (f"sim learned MAE {a} mm (median of {len(result['instances'])} robots) vs calibrated", learned[a],
+         cal[a] if cal else None, f"<= {GOAL_MAE_MM:g} mm, <= {GOAL_CALIBRATED_SHARE:g}x calibrated") for a in AXES]
+    s2 = s.get("learned_session2", {}).get("mae_mm")
+    if s2:
+        rows += [(f"sim learned session-2 MAE {a} mm vs session 1", s2[a], learned[a],
+                  f"<= {GOAL_SESSION_RATIO:g}x session 1") for a in AXES]
+    nominal = s.get("geometric_nominal", {}).get("mae_mm")
+    if nominal:
+        rows += [(f"sim nominal triangulation MAE {a} mm vs learned", nominal[a], learned[a], "reported")
+                 for a in AXES]
+    rows.append(("sim label error vs truth p95 mm", result["label_error_mm"]["p95"], None, "reported"))
     rows += [(f"sim render pair {r} ms", ms, None, f"<= {GOAL_RENDER_MS[r]:g} ms")
              for r, ms in result["render_pair_ms"].items()]
     rows.append(("sim red-block detection ms per image", result["detect_ms"]["median_ms"], None, "a few ms"))
