@@ -139,7 +139,8 @@ def test_fronto_parallel_square_lands_on_the_predicted_pixel(renderer):
                 w.client.removeBody(body)
                 c_root = root_T_world[:3, :3] @ c + root_T_world[:3, 3]
                 expected = kin.project_root_points(r.cameras[eye], root_T_eye, c_root)[0]
-                assert n > 800
+                side_px = 0.02 * r.cameras[eye].fx_px / 0.3  # the square's side at 0.3 m
+                assert n > 0.8 * side_px**2
                 assert abs(u - expected[0]) < 0.5 and abs(v - expected[1]) < 0.5, (eye, u, v, expected)
 
 

@@ -18,7 +18,7 @@ import pytest
 
 from calibrationless.vision import DetectionStatus, RedBlockDetector
 from drivers import kinematics as kin
-from sim_devices.instance import RobotInstance
+from sim_devices.instance import InstanceSpec, RobotInstance
 from sim_devices.render import StereoRenderer
 from sim_devices.sampler import _solve, target_in_eyes
 from sim_devices.world import World
@@ -37,7 +37,8 @@ FACE_ON_VIEWS = [
 
 @pytest.fixture(scope="module")
 def scene():
-    instance = RobotInstance.sample(5)
+    # the block seated square in the gripper, so that the face-on views below are face on
+    instance = RobotInstance.sample(5, InstanceSpec(seat_rot_sigma_deg=0.0))
     world = World(instance)
     renderer = StereoRenderer(world, renderer="tiny", distortion=False, noise_std=2.0, seed=1)
     yield instance, world, renderer
