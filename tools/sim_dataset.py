@@ -2,18 +2,23 @@
 
 Example: ``sim-dataset --samples 1000 --rps 100 --seed 1 --instance-seed 7 --out data/sim1``.
 The robot instance is drawn from ``--instance-seed`` (default 0) or loaded from ``--instance FILE``;
-the same seed, instance and renderer give the same samples.
+the same seed, instance and renderer give the same samples. The labels come from the placer's
+encoders through its nominal kinematics, put in the root frame by the profile's measured base, or by
+``--registration FILE`` (a JSON object with ``method`` and ``root_T_placer_base``, e.g. the
+``registration`` of another dataset's ``meta.json``).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import sys
 from pathlib import Path
 
 from calibrationless.dataset import DatasetError
+from controller.registration import Registration, RegistrationError
 from sim_devices.instance import InstanceFileError, RobotInstance
 from sim_devices.sampler import PoseSpec, SamplerConfig, SamplerError, run_sampler
 from sim_devices.world import WorldError
@@ -60,6 +65,19 @@ def read_reference_points(path: Path) -> tuple[tuple[float, float, float], ...]:
     return tuple(pts)  # type: ignore[return-value]
 
 
+def read_registration(path: Path) -> dict:
+    """A registration record from a JSON file (checked: a known method and a rigid transform)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UsageError(f"{path}: registration file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{path}: cannot read registration file ({exc})") from None
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+    return Registration.from_meta(data, str(path)).to_meta()
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, required=True, help="number of accepted samples")
@@ -83,6 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"std of the fixation point around the block, m (default {d.fixation_jitter_m})")
     ap.add_argument("--encoder-noise-ticks", type=float, default=1.0)
     ap.add_argument("--image-noise", type=float, default=2.0, help="sensor noise std, grey levels (default 2)")
+    ap.add_argument("--registration", type=Path, default=None,
+                    help="JSON registration (method, root_T_placer_base) for the root-frame labels "
+                    "(default: the profile's measured base)")
     ap.add_argument("--parallel", action="store_true",
                     help="render the right eye in a worker process (faster on 2 cores)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -122,8 +143,9 @@ def main(argv: list[str] | None = None) -> int:
             image_noise_std=args.image_noise,
             parallel=args.parallel,
         )
-        report = run_sampler(config, instance, args.out, progress=not args.quiet)
-    except (UsageError, SamplerError, InstanceFileError, WorldError, DatasetError) as exc:
+        registration = read_registration(args.registration) if args.registration else None
+        report = run_sampler(config, instance, args.out, progress=not args.quiet, registration=registration)
+    except (UsageError, SamplerError, InstanceFileError, WorldError, DatasetError, RegistrationError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     rej = ", ".join(f"{k} {v}" for k, v in report.rejections.items())

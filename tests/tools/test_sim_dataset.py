@@ -91,3 +91,26 @@ def test_output_folder_that_holds_samples_is_not_overwritten(tmp_path, capsys) -
     line = _bad(tmp_path, capsys)
     assert "already holds samples" in line
     assert (out / "samples.csv").read_text() == "sample_id\n0\n"
+
+
+def test_registration_file(tmp_path, capsys) -> None:
+    import json
+
+    import numpy as np
+
+    from drivers import kinematics as kin
+
+    base = kin.NOMINAL_LAYOUT.root_T_katana_base() @ kin.translation(0.01, 0.0, 0.0)
+    (tmp_path / "reg.json").write_text(json.dumps({"method": "hand-marker", "root_T_placer_base": base.tolist()}))
+    (tmp_path / "rps.csv").write_text("x_m,y_m,z_m\n-0.40,-0.10,0.05\n")
+    out = tmp_path / "ds"
+    rc = main(["--samples", "2", "--seed", "1", "--rp-file", str(tmp_path / "rps.csv"), "--out", str(out), "--quiet",
+               "--registration", str(tmp_path / "reg.json")])
+    assert rc == 0
+    ds = load_folder(out)
+    assert ds.meta["registration"]["method"] == "hand-marker"
+    p = ds.targets_in("placer")
+    np.testing.assert_allclose(p @ base[:3, :3].T + base[:3, 3], ds.targets_m, atol=1e-9)
+    (tmp_path / "bad.json").write_text(json.dumps({"method": "guess", "root_T_placer_base": base.tolist()}))
+    msg = _bad(tmp_path, capsys, "--registration", str(tmp_path / "bad.json"))
+    assert "bad.json: registration method must be one of" in msg
