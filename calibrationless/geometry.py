@@ -180,3 +180,48 @@ class GeometricLocaliser:
             self.camera_left,
             self.camera_right,
         )
+
+
+# --------------------------------------------------------------------------------------------------
+# The baseline a calibrating lab runs: calibrated cameras on the nominal kinematics.
+
+
+class CalibratedGeometricLocaliser(GeometricLocaliser):
+    """Triangulation with a stereo calibration's cameras on the nominal (CAD) kinematics.
+
+    The calibration gives each eye's intrinsics and lens distortion, and the right camera's pose
+    in the left one's frame at the head pose of the calibration. The kinematic model moves the
+    eyes; the stereo extrinsics enter as a fixed correction of the right eye's optical frame,
+    ``E = inv(left_T_right_model(q_cal)) @ left_T_right_calibrated``, so that at the calibration
+    pose the model's stereo geometry is the calibrated one and at other poses the eyes turn about
+    the model's axes (a vergence zero error or a camera mounted slightly askew is a fixed rotation
+    of the right eye relative to the left). ``stereo_extrinsics=False`` uses the intrinsics only.
+    """
+
+    def __init__(
+        self,
+        calibration,  # calibrationless.camera_calibration.StereoCalibration
+        humanoid_geometry: HumanoidGeometry = NOMINAL_HUMANOID,
+        stereo_extrinsics: bool = True,
+        name: str = "geometric_calibrated",
+    ) -> None:
+        super().__init__(humanoid_geometry, calibration.cameras["left"], calibration.cameras["right"], name=name)
+        self.calibration = calibration
+        self.right_correction = np.eye(4)
+        if stereo_extrinsics:
+            q = {**{n: 0.0 for n in JOINT_NAMES}, **calibration.joints_deg}
+            left = eye_pose(humanoid_geometry, q, "left")
+            right = eye_pose(humanoid_geometry, q, "right")
+            model_left_T_right = se3_inv(left) @ right
+            self.right_correction = se3_inv(model_left_T_right) @ np.asarray(calibration.left_T_right, dtype=float)
+
+    def eye_poses(self, joints_deg: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
+        left, right = super().eye_poses(joints_deg)
+        return left, right @ self.right_correction
+
+
+def oracle_localiser(instance) -> GeometricLocaliser:
+    """The floor the sensors allow: triangulation with a simulated instance's TRUE kinematics and
+    cameras (scoring code only: the truth never drives anything)."""
+    cams = instance.true_cameras()
+    return GeometricLocaliser(instance.true_humanoid_geometry(), cams["left"], cams["right"], name="geometric_oracle")

@@ -826,6 +826,50 @@ def _touching(a: Any, b: Any, gap_px: float = 2.0) -> bool:
             and a.y_px < b.y_px + b.h_px + gap_px and b.y_px < a.y_px + a.h_px + gap_px)
 
 
+class JointHistory:
+    """The encoders of the last ``span_s`` (one reading per control tick), read back at any time.
+
+    A stereo pair is exposed some tens of milliseconds before it is processed (the transport
+    latency), so the localiser must see the joints of the pair's exposure, not of the tick that
+    processes it: ``at(t)`` interpolates linearly between the ticks around ``t`` (before the
+    history: the oldest reading; after it: the newest).
+    """
+
+    def __init__(self, span_s: float = 1.0) -> None:
+        self.span_s = float(span_s)
+        self._t: deque[float] = deque()
+        self._q: deque[dict[str, float]] = deque()
+
+    def clear(self) -> None:
+        self._t.clear()
+        self._q.clear()
+
+    def record(self, t_s: float, joints_deg: Mapping[str, float]) -> None:
+        if self._t and t_s <= self._t[-1]:
+            self._q[-1] = dict(joints_deg)
+            return
+        self._t.append(float(t_s))
+        self._q.append(dict(joints_deg))
+        while len(self._t) > 2 and self._t[1] < t_s - self.span_s:
+            self._t.popleft()
+            self._q.popleft()
+
+    def at(self, t_s: float) -> dict[str, float] | None:
+        if not self._t:
+            return None
+        if t_s >= self._t[-1]:
+            return dict(self._q[-1])
+        if t_s <= self._t[0]:
+            return dict(self._q[0])
+        import bisect
+
+        k = bisect.bisect_right(self._t, t_s)
+        t0, t1 = self._t[k - 1], self._t[k]
+        a, b = self._q[k - 1], self._q[k]
+        f = (t_s - t0) / (t1 - t0)
+        return {n: v + f * (b.get(n, v) - v) for n, v in a.items()}
+
+
 class VisualTarget:
     """The object's position from the cameras: detect, localise, filter, classify, and look at it.
 
@@ -913,6 +957,7 @@ class VisualTarget:
         self.hand = hand
         self.hand_gaze_weight = float(hand_gaze_weight)
         self._marker_areas: deque[float] = deque(maxlen=9)
+        self._joints = JointHistory()
         self._t_hidden: float | None = None
         self._last_boxes: tuple[Any, Any] = (None, None)  # the block's last detections used
         self.hidden_hold_s = 8.0  # how long an estimate is held while the hand hides the block
@@ -926,6 +971,7 @@ class VisualTarget:
         self.filter.reset()
         self._areas.clear()
         self._marker_areas.clear()
+        self._joints.clear()
         self._t_hidden = None
         self._last_boxes = (None, None)
         if self.hand is not None:
@@ -962,6 +1008,8 @@ class VisualTarget:
             self.stereo.release(pair)
         if not math.isfinite(t_image) or t_image > now_s:
             t_image = now_s
+        # the encoders of the pair's exposure (the tick's own are up to a transport latency later)
+        joints_deg = self._joints.at(t_image) or joints_deg
         self.stats.frames += 1
         t0 = time.perf_counter()
         dl = self.detector.detect(left_img)
@@ -1039,7 +1087,7 @@ class VisualTarget:
                 else:
                     measurement = p
                     self._last_boxes = (dl, dr)
-                    if not self.filter.update(p, now_s):
+                    if not self.filter.update(p, t_image):
                         self.stats.gated += 1
                     self.stats.used += 1
                     self._t_seen = now_s
@@ -1079,6 +1127,7 @@ class VisualTarget:
 
     def poll(self, now_s: float, joints_deg: Mapping[str, float]) -> TargetEstimate:
         fresh = False
+        self._joints.record(now_s, joints_deg)
         if self.hand is not None:
             self.hand.record(now_s, joints_deg)
         far = self.phase is not None and getattr(self.phase, "name", "") in ("SIDE", "VIA", "APPROACH")

@@ -235,6 +235,7 @@ class Workcell:
         fps = cam.set_fps(cfg.fps)
         if abs(fps - cfg.fps) > 1e-6:
             log.warning("camera %s: asked for %g fps, the device granted %g", name, cfg.fps, fps)
+        cam.timestamp_delay_s = float(getattr(cfg, "timestamp_delay_s", 0.0))
         n = cam.request_buffers(cfg.buffers)
         if n != cfg.buffers:
             log.info("camera %s: asked for %d buffers, got %d", name, cfg.buffers, n)

@@ -7,13 +7,18 @@ number. Nothing runs in the background: whenever the driver looks (``dequeue``) 
 out which frames have happened since, so a lockstep simulation that moves for minutes without
 looking costs nothing.
 
+Time: frame ``k`` is exposed at its grid time and reaches the driver ``latency_s`` later (the
+transport: USB, a frame grabber, a network); it fills a buffer only then. Its timestamp is what
+the device stamps (``timestamp="exposure"``: the end of exposure, as V4L2 drivers with monotonic
+start/end-of-frame stamps give; ``"receipt"``: its arrival, as a driver that stamps on receipt).
+With a ``scene`` (``sim_devices.render.SceneHistory``) each frame shows the world as it was at its
+exposure, whenever it is drawn; without one, as it is when the image is read.
+
 Rendering is lazy: a filled buffer carries a loader, and the image is rendered from the
 ``FrameSource`` only when the caller reads ``frame.image``. Frames that are drained unread (the
 stale ones after a long move) are never rendered, so "grab a stereo pair at a settled pose" costs
-one render per eye. The image shows the scene as it is when it is read; while the scene is still
-(a settled pose) that is the scene at the frame's timestamp. ``render="eager"`` renders each
-filled buffer as soon as its time has passed (on every clock tick of a ``ManualClock``), for
-callers that read frames taken during motion.
+one render per eye, at the scene state of its exposure. ``render="eager"`` renders each filled
+buffer as soon as it arrives (on every clock tick of a ``ManualClock``).
 
 Faults (seeded, reproducible per frame index whatever the polling pattern): frames lost on the
 way, stale frames (a repeat of the last rendered image with its old timestamp), late frames
@@ -25,6 +30,7 @@ from __future__ import annotations
 import logging
 import math
 import zlib
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
@@ -54,6 +60,15 @@ class FrameSource(Protocol):
     """Produces the image a camera sees at ``timestamp_s``: BGR uint8 of shape ``(height, width, 3)``."""
 
     def __call__(self, timestamp_s: float, width_px: int, height_px: int) -> np.ndarray: ...
+
+
+class SceneStates(Protocol):
+    """The world's recent states: ``state_at(t)`` and ``showing(state)`` (a context that makes the
+    frame source draw that state); ``sim_devices.render.SceneHistory`` is one."""
+
+    def state_at(self, t_s: float) -> object: ...
+
+    def showing(self, state: object) -> AbstractContextManager: ...
 
 
 @dataclass
@@ -128,6 +143,9 @@ class SimCamera(Camera):
         faults: CameraFaults | None = None,
         render: Literal["lazy", "eager"] = "lazy",
         max_buffers: int = 32,
+        latency_s: float = 0.0,
+        timestamp: Literal["exposure", "receipt"] = "exposure",
+        scene: SceneStates | None = None,
     ) -> None:
         super().__init__(name=name, clock=clock)
         if not sizes or not pixelformats or not fps_choices:
@@ -142,6 +160,13 @@ class SimCamera(Camera):
         self.faults = faults or CameraFaults()
         self.faults.validate()
         self.render_mode = render
+        if not (math.isfinite(latency_s) and 0.0 <= latency_s < 1.0):
+            raise ValueError(f"{name}: latency_s must lie in [0, 1) s, got {latency_s}")
+        if timestamp not in ("exposure", "receipt"):
+            raise ValueError(f"{name}: timestamp must be 'exposure' or 'receipt', got {timestamp!r}")
+        self.latency_s = float(latency_s)
+        self.timestamp_source = timestamp
+        self._scene = scene
         self._max_buffers = int(max_buffers)
         self._key = zlib.crc32(name.encode())
         self.counters = SimCameraCounters()
@@ -153,7 +178,10 @@ class SimCamera(Camera):
 
     # ---- device side ----------------------------------------------------------------------------
     def _open(self) -> None:
-        if self.render_mode == "eager" and not self._listening and hasattr(self.clock, "add_listener"):
+        # frames shown at their exposure are made as they arrive, while the scene's history still
+        # holds their exposure (the polling pattern gives the same frames either way)
+        timed = self._scene is not None
+        if (self.render_mode == "eager" or timed) and not self._listening and hasattr(self.clock, "add_listener"):
             self.clock.add_listener(self._on_tick)
             self._listening = True
 
@@ -215,9 +243,12 @@ class SimCamera(Camera):
         f = self.faults
         return bool(f.skew_rate and f.skew_s) and _uniform(f.seed, self._key, index, 2) < f.skew_rate
 
-    def _arrival(self, index: int) -> float:
+    def _exposure(self, index: int) -> float:
         t = self._grid_time(index)
         return t + self.faults.skew_s if self._skewed(index) else t
+
+    def _arrival(self, index: int) -> float:
+        return self._exposure(index) + self.latency_s
 
     def _poll(self) -> None:
         if not self._streaming:
@@ -256,19 +287,26 @@ class SimCamera(Camera):
     def _make_frame(self, g: int, seq: int, t_arrive: float, index: int) -> Frame:
         f = self.faults
         fmt = self.get_format()
-        if t_arrive != self._grid_time(g):
+        t_exposed = self._exposure(g)
+        if t_exposed != self._grid_time(g):
             self.counters.skew_injected += 1
+        stamp = t_exposed if self.timestamp_source == "exposure" else t_arrive
         if f.error_rate and _uniform(f.seed, self._key, g, 3) < f.error_rate:
             self.counters.error_injected += 1
             garbage = self._garbage(fmt, g)
-            return Frame(garbage, t_arrive, seq, STREAM_FLAGS | BufferFlag.ERROR, index=index,
+            return Frame(garbage, stamp, seq, STREAM_FLAGS | BufferFlag.ERROR, index=index,
                          bytesused=fmt.sizeimage, camera=self.name)
         if f.stale_rate and self._last_rendered is not None and _uniform(f.seed, self._key, g, 1) < f.stale_rate:
             self.counters.stale_injected += 1
             image, t_old = self._last_rendered
             return Frame(image, t_old, seq, STREAM_FLAGS, index=index, bytesused=fmt.sizeimage, camera=self.name)
-        frame = Frame(None, t_arrive, seq, STREAM_FLAGS, index=index, bytesused=fmt.sizeimage, camera=self.name,
-                      loader=lambda: self._render(t_arrive, fmt))
+        if self._scene is None:
+            frame = Frame(None, stamp, seq, STREAM_FLAGS, index=index, bytesused=fmt.sizeimage, camera=self.name,
+                          loader=lambda: self._render(stamp, fmt))
+        else:
+            state = self._scene.state_at(t_exposed)
+            frame = Frame(None, stamp, seq, STREAM_FLAGS, index=index, bytesused=fmt.sizeimage, camera=self.name,
+                          loader=lambda: self._render_state(state, stamp, fmt))
         if self.render_mode == "eager":
             _ = frame.image
         return frame
@@ -277,6 +315,11 @@ class SimCamera(Camera):
         rng = np.random.default_rng((self.faults.seed, self._key, g))
         shape = (fmt.height_px, fmt.width_px) if fmt.pixelformat == "GREY" else (fmt.height_px, fmt.width_px, 3)
         return rng.integers(0, 256, size=shape, dtype=np.uint8)
+
+    def _render_state(self, state: object, timestamp_s: float, fmt: Format) -> np.ndarray:
+        assert self._scene is not None
+        with self._scene.showing(state):
+            return self._render(timestamp_s, fmt)
 
     def _render(self, timestamp_s: float, fmt: Format) -> np.ndarray:
         image = self._source(timestamp_s, fmt.width_px, fmt.height_px)

@@ -52,6 +52,8 @@ class HostOptions:
     renderer: Literal["tiny", "egl", "auto"] = "auto"
     render: Literal["lazy", "eager"] = "lazy"
     camera_phase_s: tuple[float, float] = (0.0, 0.001)
+    camera_latency_s: float = 0.04  # exposure -> delivery to the driver (transport)
+    camera_timestamp: Literal["exposure", "receipt"] = "exposure"  # what the device stamps on a frame
     noise_std: float = 2.0
     distortion: bool = True
     katana_calibrated: bool = False  # start the placer controller already calibrated
@@ -66,6 +68,10 @@ class HostOptions:
             raise ValueError(f"faults.{sorted(unknown)[0]}: unknown emulator (expected can, katana, dxl, cameras)")
         if self.noise_std < 0:
             raise ValueError(f"noise_std: expected >= 0, got {self.noise_std}")
+        if not 0.0 <= self.camera_latency_s < 1.0:
+            raise ValueError(f"camera_latency_s: expected a latency in [0, 1) s, got {self.camera_latency_s}")
+        if self.camera_timestamp not in ("exposure", "receipt"):
+            raise ValueError(f"camera_timestamp: expected 'exposure' or 'receipt', got {self.camera_timestamp!r}")
 
 
 class GroundTruth:
@@ -117,9 +123,10 @@ class GroundTruth:
 class SimHost:
     """A running world and its emulators; ``endpoints`` is what the profile's devices connect to."""
 
-    def __init__(self, world: Any, renderer: Any, options: HostOptions) -> None:
+    def __init__(self, world: Any, renderer: Any, options: HostOptions, scene: Any = None) -> None:
         self.world = world
         self.renderer = renderer
+        self.scene = scene  # the world's recent states, for frames shown at their exposure
         self.options = options
         self.clock: Clock = world.clock
         self.endpoints: dict[str, Any] = {}
@@ -211,14 +218,15 @@ def _frame_source(renderer: Any, eye: str, native: tuple[int, int]):
 
 def start(profile: Profile, options: Mapping[str, Any] | None = None) -> SimHost:
     """Start the world and an emulator for every device of ``profile``; see the module docstring."""
-    from sim_devices.render import StereoRenderer
+    from sim_devices.render import SceneHistory, StereoRenderer
 
     opts = _options(profile, options if options is not None else (profile.sim or {}))
     world = _make_world(profile, opts)
     try:
         renderer = StereoRenderer(world, noise_std=opts.noise_std, seed=_derived_seed(opts.seed, "render"),
                                   distortion=opts.distortion)
-        host = SimHost(world, renderer, opts)
+        scene = SceneHistory(world, span_s=max(1.0, 4.0 * opts.camera_latency_s))
+        host = SimHost(world, renderer, opts, scene)
     except BaseException:
         world.close()
         raise
@@ -291,7 +299,8 @@ def _start_emulators(host: SimHost, profile: Profile, opts: HostOptions) -> None
                         f"{profile.label}: [sim.faults.cameras]")
         cam = SimCamera(name, _frame_source(host.renderer, eye, native), clock,
                         sizes=((native[0] // 2, native[1] // 2), native),
-                        phase_s=opts.camera_phase_s[0 if eye == "left" else 1], faults=faults, render=opts.render)
+                        phase_s=opts.camera_phase_s[0 if eye == "left" else 1], faults=faults, render=opts.render,
+                        latency_s=opts.camera_latency_s, timestamp=opts.camera_timestamp, scene=host.scene)
         node = f"{prefix}-video-{name}"
         video_nodes.register_node(node, cam)
         host._nodes.append(node)

@@ -213,7 +213,7 @@ class StereoRenderer:
 
     def _request(self, eye: str) -> tuple:
         canvas = self.canvases[eye]
-        world_T_eye = self.world.world_T_root @ self.world.true_eye_pose_root(eye)
+        world_T_eye = self.world.world_T_root @ _eye_pose_shown(self.world, eye)
         return canvas.width_px, canvas.height_px, opengl_view(world_T_eye), self._proj[eye]
 
     def _render_rgba(self, eye: str) -> np.ndarray:
@@ -254,7 +254,7 @@ class StereoRenderer:
         else:
             world = self.world
             world.sync()
-            self._worker.submit(world, opengl_view(world.world_T_root @ world.true_eye_pose_root("right")))
+            self._worker.submit(world, opengl_view(world.world_T_root @ _eye_pose_shown(world, "right")))
             left = self.render_eye("left")
             right = self._add_noise(self._worker.result())
         return StereoPair(left, right, self.world.clock.now(), self.renderer)
@@ -270,6 +270,97 @@ class StereoRenderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _eye_pose_shown(world, eye: str) -> np.ndarray:
+    """``root_T_eye`` of the scene being drawn: the pinned past state if any, else now."""
+    pin = world.render_pin
+    if pin is None:
+        return world.true_eye_pose_root(eye)
+    return kin.eye_pose(world.true_humanoid, pin.humanoid_deg, eye)
+
+
+@dataclass(frozen=True)
+class SceneState:
+    """What the cameras see of the world at one instant: every joint of both robots (true angles)."""
+
+    t_s: float
+    humanoid_deg: dict[str, float]
+    motors_deg: dict[str, float]
+
+
+class SceneHistory:
+    """The world's recent states, one per clock tick, so that a frame shows the scene of its exposure.
+
+    A clock listener records the joints of both robots after every advance of the simulated clock
+    (the world's true state), keeping ``span_s`` of history. ``state_at(t)`` interpolates linearly
+    between the two recorded ticks around ``t`` (servo motion within one tick of the control loop
+    is smooth); before the history it gives the oldest state, after it the current one.
+    ``showing(state)`` pins a state on the world while a frame is drawn (``World.render_pin``).
+    """
+
+    def __init__(self, world, span_s: float = 1.0) -> None:
+        from collections import deque
+
+        self.world = world
+        self.span_s = float(span_s)
+        self._t: deque[float] = deque()
+        self._states: deque[SceneState] = deque()
+        self._record(world.clock.now())
+        world.clock.add_listener(self._record)
+
+    def _now_state(self, t_s: float) -> SceneState:
+        w = self.world
+        return SceneState(float(t_s), w.humanoid_joints_deg(), w.placer_motors_deg())
+
+    def _record(self, t_s: float) -> None:
+        if self._t and t_s <= self._t[-1]:
+            return
+        self._t.append(float(t_s))
+        self._states.append(self._now_state(t_s))
+        while len(self._t) > 2 and self._t[1] < t_s - self.span_s:
+            self._t.popleft()
+            self._states.popleft()
+
+    def state_at(self, t_s: float) -> SceneState:
+        import bisect
+
+        if not self._t or t_s >= self._t[-1]:
+            return self._now_state(t_s)
+        k = bisect.bisect_right(self._t, t_s)
+        if k == 0:
+            log.debug("scene state at %.4f s is older than the history; using the oldest", t_s)
+            return self._states[0]
+        a, b = self._states[k - 1], self._states[k]
+        f = (t_s - a.t_s) / (b.t_s - a.t_s)
+        return SceneState(
+            float(t_s),
+            {n: v + f * (b.humanoid_deg[n] - v) for n, v in a.humanoid_deg.items()},
+            {n: v + f * (b.motors_deg[n] - v) for n, v in a.motors_deg.items()},
+        )
+
+    def showing(self, state: SceneState):
+        """Context manager: the renderers draw ``state`` inside the block."""
+        import contextlib
+
+        @contextlib.contextmanager
+        def pinned():
+            world = self.world
+            with world.lock:
+                previous = world.render_pin
+                world.render_pin = state
+                try:
+                    yield state
+                finally:
+                    world.render_pin = previous
+
+        return pinned()
+
+    def close(self) -> None:
+        try:
+            self.world.clock.remove_listener(self._record)
+        except (AttributeError, ValueError):
+            pass
 
 
 def _camera_image(client, width: int, height: int, view, proj, renderer_flag: int) -> np.ndarray:
@@ -365,7 +456,11 @@ class _RenderWorker:
             pass
 
     def submit(self, world, view: list[float]) -> None:
-        self._conn.send((world.humanoid_joints_deg(), world.placer_motors_deg(), view))
+        pin = world.render_pin
+        if pin is None:
+            self._conn.send((world.humanoid_joints_deg(), world.placer_motors_deg(), view))
+        else:
+            self._conn.send((dict(pin.humanoid_deg), dict(pin.motors_deg), view))
 
     def result(self) -> np.ndarray:
         data = self._conn.recv_bytes()

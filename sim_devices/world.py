@@ -163,6 +163,7 @@ class World:
         self._egl_plugin: int | None = None
         self._bodies_loaded = False
         self._synced: tuple[float, ...] | None = None
+        self.render_pin = None  # a SceneState (sim_devices.render) the renderers draw instead of now
         self.use_renderer(renderer)
         if not self._bodies_loaded:
             self._load_bodies()
@@ -412,9 +413,15 @@ class World:
     # pybullet state -------------------------------------------------------------------------------
 
     def sync(self) -> None:
-        """Push the servo positions into pybullet (cheap when nothing moved)."""
-        j = self.humanoid_joints_deg()
-        m = [self.placer.joint_position_deg(n) for n in kin.KATANA_MOTOR_NAMES]
+        """Push the servo positions into pybullet (cheap when nothing moved); while ``render_pin``
+        holds a past scene state (a camera drawing the exposure of an earlier frame), that one."""
+        pin = self.render_pin
+        if pin is None:
+            j = self.humanoid_joints_deg()
+            m = [self.placer.joint_position_deg(n) for n in kin.KATANA_MOTOR_NAMES]
+        else:
+            j = pin.humanoid_deg
+            m = [pin.motors_deg[n] for n in kin.KATANA_MOTOR_NAMES]
         version, vergence = j["eyes_version"], j["eyes_vergence"]
         urdf_values = [
             j["torso_pitch"], j["torso_roll"], j["torso_yaw"], j["neck_pitch"], j["neck_roll"], j["neck_yaw"],

@@ -1,7 +1,8 @@
 """``reach-demo``: the humanoid reaches for the block with its left arm, guided by a localiser.
 
     reach-demo --devices sim --model M --trials N --seed S --out DIR
-               [--localiser learned|geometric-nominal|geometric-oracle] [--moving] [--no-video]
+               [--localiser learned|geometric-nominal|geometric-calibrated|geometric-oracle]
+               [--calibration FILE] [--moving] [--no-video]
 
 The simulated workcell (``--devices``: a profile name or file) is opened on the robot instance of
 ``--seed``. For every trial the placer puts the block at a random placement that the TRUE arm can
@@ -66,7 +67,7 @@ from tools.logsetup import init_logging
 log = logging.getLogger("reach-demo")
 
 PROG = "reach-demo"
-LOCALISERS = ("learned", "geometric-nominal", "geometric-oracle")
+LOCALISERS = ("learned", "geometric-nominal", "geometric-calibrated", "geometric-oracle")
 SUCCESS_MM = 10.0
 
 # The reach posture: the torso leant 15 deg forward (inside the sampler's torso range, so the
@@ -155,8 +156,9 @@ def load_learned(path: Path, instance: Any, profile_name: str | None = None):
     return loc
 
 
-def make_localiser(kind: str, world: Any, model: Any | None):
-    from calibrationless.geometry import GeometricLocaliser
+def make_localiser(kind: str, world: Any, model: Any | None, calibration: Any | None = None):
+    """The localiser ``kind``; ``calibration`` (a ``StereoCalibration``) for geometric-calibrated."""
+    from calibrationless.geometry import CalibratedGeometricLocaliser, GeometricLocaliser, oracle_localiser
 
     if kind == "learned":
         if model is None:
@@ -164,9 +166,12 @@ def make_localiser(kind: str, world: Any, model: Any | None):
         return model
     if kind == "geometric-nominal":
         return GeometricLocaliser.nominal()
+    if kind == "geometric-calibrated":
+        if calibration is None:
+            raise UsageError("--localiser geometric-calibrated needs --calibration FILE (from calibrate-cameras)")
+        return CalibratedGeometricLocaliser(calibration)
     if kind == "geometric-oracle":
-        cams = world.true_cameras()
-        return GeometricLocaliser(world.true_humanoid, cams["left"], cams["right"], name="geometric_oracle")
+        return oracle_localiser(world.instance)
     raise UsageError(f"unknown localiser {kind!r} (one of {', '.join(LOCALISERS)})")
 
 
@@ -928,6 +933,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--reachability", type=Path,
                     help="reachability classifier file (default: reachability.json beside the model, if any)")
     ap.add_argument("--localiser", choices=LOCALISERS, default="learned")
+    ap.add_argument("--calibration", type=Path,
+                    help="stereo calibration file (calibrate-cameras) for --localiser geometric-calibrated")
     ap.add_argument("--trials", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0, help="robot instance and placements (default 0)")
     ap.add_argument("--out", type=Path, required=True)
@@ -950,7 +957,9 @@ def check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--vision-period must lie in [0.02, 1] s (got {args.vision_period})")
     if args.localiser == "learned" and args.model is None:
         raise UsageError("--localiser learned needs --model FILE")
-    for opt in ("model", "reachability"):
+    if args.localiser == "geometric-calibrated" and args.calibration is None:
+        raise UsageError("--localiser geometric-calibrated needs --calibration FILE (from calibrate-cameras)")
+    for opt in ("model", "reachability", "calibration"):
         p = getattr(args, opt)
         if p is not None and not p.is_file():
             raise UsageError(f"--{opt} {p}: no such file")
@@ -976,6 +985,14 @@ def run(args: argparse.Namespace) -> dict:
     if reach_path is None and args.model is not None and (args.model.parent / "reachability.json").is_file():
         reach_path = args.model.parent / "reachability.json"
     reachability = Reachability.load(reach_path) if reach_path is not None else None
+    calibration = None
+    if args.localiser == "geometric-calibrated":
+        from calibrationless.camera_calibration import CalibrationFileError, StereoCalibration
+
+        try:
+            calibration = StereoCalibration.load(args.calibration)
+        except CalibrationFileError as exc:
+            raise UsageError(str(exc)) from None
     if reachability is None:
         log.info("no reachability classifier: the nominal arm's own feasibility check gates the reach")
     session = ReachSession(profile, args.seed, renderer=args.renderer, vision_period_s=args.vision_period,
@@ -986,7 +1003,7 @@ def run(args: argparse.Namespace) -> dict:
     try:
         if session.instance.to_dict() != instance.to_dict():
             raise UsageError(f"{PROG}: the workcell's robot instance is not the one of --seed {args.seed}")
-        loc = make_localiser(args.localiser, session.world, model)
+        loc = make_localiser(args.localiser, session.world, model, calibration)
         true_reach = TrueReach(session.instance, session.base, session.config)
         rng = np.random.default_rng(args.seed + 1000)
         want = True if args.placements == "reachable" else None

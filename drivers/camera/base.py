@@ -283,6 +283,10 @@ class Camera(Device, abc.ABC):
     (EAGAIN) when none is ready, otherwise it waits on the clock up to ``timeout_s`` and then
     raises ``DeviceTimeout``. ``latest()`` is the usual "freshest frame" helper on top.
 
+    Timestamps: a frame's ``timestamp`` is when it was exposed (end of frame). A device that
+    stamps frames on receipt instead (a driver timing the arrival, a network stream) states its
+    delay in ``timestamp_delay_s`` (from a profile's camera table), which ``dequeue`` subtracts.
+
     Backends implement the ``_``-prefixed hooks; the buffer bookkeeping, the streaming state and
     the observed statistics live here so every backend behaves alike.
     """
@@ -297,6 +301,8 @@ class Camera(Device, abc.ABC):
         self._format: Format | None = None
         self._fps: float | None = None
         self.stats = CameraStats()
+        #: how long after the end of its exposure the device stamps a frame (s); subtracted on dequeue
+        self.timestamp_delay_s = 0.0
 
     # ---- backend hooks -------------------------------------------------------------------------
     @abc.abstractmethod
@@ -469,6 +475,8 @@ class Camera(Device, abc.ABC):
                 self._poll()
                 frame = self._buffers.pop_done()
                 if frame is not None:
+                    if self.timestamp_delay_s:
+                        frame.timestamp -= self.timestamp_delay_s
                     self._observe(frame)
                     return frame
                 queued = self._buffers.queued_count()
@@ -547,6 +555,9 @@ class StreamSettings:
     pixelformat: str = "BGR3"
     fps: float = 30.0
     buffers: int = 4
+    #: how long after the end of exposure the device stamps frames (s): 0 for exposure stamps, the
+    #: transport latency for stamps taken on receipt; the driver subtracts it
+    timestamp_delay_s: float = 0.0
 
 
 def start_camera(camera: Camera, settings: StreamSettings) -> Format:

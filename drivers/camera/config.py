@@ -30,6 +30,8 @@ class CameraConfig(StreamSettings):
             raise ValueError(f"fps: expected a finite number > 0, got {self.fps}")
         if not 1 <= self.buffers <= 32:
             raise ValueError(f"buffers: expected 1..32, got {self.buffers}")
+        if not (math.isfinite(self.timestamp_delay_s) and 0.0 <= self.timestamp_delay_s < 1.0):
+            raise ValueError(f"timestamp_delay_s: expected a delay in [0, 1) s, got {self.timestamp_delay_s}")
 
 
 @dataclass
