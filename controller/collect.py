@@ -78,7 +78,7 @@ DIAGNOSTIC_COLUMNS: tuple[str, ...] = (
     "session",  # 0 for the first run, +1 per resume (t_s restarts with each session's clock)
     "t_right_s",  # right frame timestamp (t_s is the left one)
     "skew_s",  # right - left frame timestamp
-    "encoder_age_s",  # largest |frame time - encoder reading time| over the joints
+    "encoder_age_s",  # largest time from the frame's exposure to the readings around it (0: between them)
     "humanoid_motion_deg",  # largest encoder change across the grab
     "placer_motion_deg",  # largest placer motor change across the grab
     "placer_moving",  # 1 if the placer reported a moving motor at the sample (never stored: 0)
@@ -1209,7 +1209,7 @@ class Collector:
         h_motion = max(abs(float(h1[n].value) - float(h0[n].value)) for n in self.h_names)
         p_motion = max(abs(p1[n] - p0[n]) for n in self.p_names)
         p_err = max(abs(p1[n] - rp.motors_deg[n]) for n in self.p_names)
-        enc_age = max(abs(t_frame - float(h1[n].timestamp)) for n in self.h_names)
+        enc_age = max(_bracket_age(t_frame, float(h0[n].timestamp), float(h1[n].timestamp)) for n in self.h_names)
         skew = float(pair.skew_s)
         if h_motion > cfg.still_tolerance_deg:
             return self._reject("humanoid_moving")
@@ -1296,6 +1296,15 @@ def _accepts_verify(bus: Any) -> bool:
 def _crashed(placer: Any) -> bool:
     fn = getattr(placer, "crashed", None)
     return bool(fn()) if callable(fn) else False
+
+
+def _bracket_age(t_frame_s: float, t_before_s: float, t_after_s: float) -> float:
+    """How far a frame's exposure lies from a joint's readings: 0 when one reading came before it and
+    one after (the frames arrive a transport latency after their exposure, and the robot is checked
+    still between the two readings, so both are the joint at the exposure); else the nearer one."""
+    if t_before_s - 1e-9 <= t_frame_s <= t_after_s + 1e-9:
+        return 0.0
+    return min(abs(t_frame_s - t_before_s), abs(t_frame_s - t_after_s))
 
 
 def _is_stale(exc: Exception) -> bool:

@@ -257,6 +257,9 @@ class TrialRecord:
     nominal_arm_mm: float = float("nan")  # true grasp point to the uncorrected nominal model's
     hand_offset_mm: float | None = None  # size of the hand correction applied (None: none)
     hand_samples: int = 0
+    # the guarded retreat to the ready pose after the trial: its contacts count in ``true_contacts``
+    retreat_contacts: int = 0
+    retreat_ok: bool | None = None  # None: no retreat (a teleport)
     series_t_s: list[float] = field(default_factory=list)
     series_true_mm: list[float] = field(default_factory=list)
     series_est_mm: list[float] = field(default_factory=list)
@@ -356,6 +359,7 @@ class ReachSession:
             raise
         self._obs: Callable[[float, Phase, dict], None] | None = None
         self.timing: dict[str, float] = {}
+        self.teleports = 0  # resets through the simulator instead of a motion (the benchmarks use none)
         self.last_ticks: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0), np.zeros(0))
 
     def close(self) -> None:
@@ -451,7 +455,9 @@ class ReachSession:
         self.head_bus.set_control_mode(self._direct_mode, list(GAZE_JOINTS))
 
     def teleport_ready(self) -> None:
-        """Put the arm back at the ready pose through the simulator (a benchmark's reset, not a motion)."""
+        """Put the arm back at the ready pose through the simulator (a reset, not a motion: counted in
+        ``teleports``; the benchmarks retreat for real)."""
+        self.teleports += 1
         self.clock.sleep(0.05)  # set points still on the bus reach the boards first
         self.world.set_humanoid_pose_deg(self.ready_deg)
         self._recover_placer()
@@ -465,6 +471,21 @@ class ReachSession:
         if not ok:
             log.warning("the retreat to the ready pose was stopped by the guard")
         return ok
+
+    def retreat_scored(self) -> tuple[bool, list[str], int]:
+        """The guarded retreat to the ready pose, scored on the truth: (reached the ready pose,
+        arm-placer contacts that began during it, table contacts that began during it). The palm
+        leaving the block it was under is not a contact."""
+        n0 = len(self.world.contact_events)
+        ok = self.to_ready()
+        bad, table = [], 0
+        for c in self.world.contact_events[n0:]:
+            if c.body_a == "humanoid" and c.body_b == "placer":
+                if not (c.link_a == "l_hand" and c.link_b == "red_block"):
+                    bad.append(f"retreat:{c.link_a}/{c.link_b}")
+            elif c.body_a == "humanoid" and c.body_b == "table":
+                table += 1
+        return ok, bad, table
 
     # truth ---------------------------------------------------------------------------------------
 
@@ -619,8 +640,17 @@ class ReachSession:
         t_phase = time.perf_counter()
         if reset == "teleport":
             self.teleport_ready()
-        elif not self.to_ready():
-            log.warning("trial %d: the arm did not get back to the ready pose", index)
+        else:
+            ok, bad, table = self.retreat_scored()
+            rec.retreat_ok = ok
+            rec.retreat_contacts = len(bad)
+            rec.true_contacts += len(bad)
+            rec.contact_links = sorted(set(rec.contact_links) | set(bad))
+            rec.table_contacts += table
+            if not ok:
+                log.warning("trial %d: the arm did not get back to the ready pose", index)
+            if bad:
+                log.warning("trial %d: contacts during the retreat: %s", index, bad)
         self.timing["retreat"] = self.timing.get("retreat", 0.0) + time.perf_counter() - t_phase
         return rec
 
@@ -779,6 +809,8 @@ def summarise(records: Sequence[TrialRecord]) -> dict:
             "p95_final_mm": float(np.percentile(final, 95)) if rs else float("nan"),
             "true_contacts": int(sum(r.true_contacts for r in rs)),
             "trials_with_contact": int(sum(r.true_contacts > 0 for r in rs)),
+            "retreat_contacts": int(sum(r.retreat_contacts for r in rs)),
+            "retreats_stopped": int(sum(r.retreat_ok is False for r in rs)),
             "palm_touched_block": int(sum(r.palm_touched_block for r in rs)),
             "table_contacts": int(sum(r.table_contacts for r in rs)),
             "outcomes": {o: sum(r.outcome == o for r in rs) for o in dict.fromkeys(r.outcome for r in rs)},
@@ -1030,7 +1062,8 @@ def run(args: argparse.Namespace) -> dict:
     meta = {"seed": args.seed, "trials": args.trials, "moving": args.moving, "localiser": args.localiser,
             "hand_correction": args.hand_correction,
             "model": str(args.model) if args.model else None, "reachability_model": str(reach_path) if reach_path
-            else None, "pair_margins_m": session.pair_margins, "profile": getattr(profile, "label", str(profile))}
+            else None, "pair_margins_m": session.pair_margins, "profile": getattr(profile, "label", str(profile)),
+            "teleports": session.teleports}
     metrics = {"summary": summary, "meta": meta, "trials": [r.brief() for r in records]}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n", encoding="utf-8")
     report = write_report(out, summary, records, meta, figures, video)

@@ -18,8 +18,9 @@ placements the arm reaches and the hand's marker beside them), so that the local
 where the reach needs it; both are cached under ``OUT/reach_cache`` with the reachability
 classifiers, which learn from the whole-workspace dataset only (delete the folder to rebuild).
 Placements are random block positions the placer can reach and the TRUE arm can reach
-(simulation only), the same for every localiser. Between trials the arm is put back at its ready
-pose by the simulator (a reset, to save time; ``reach-demo`` retreats for real).
+(simulation only), the same for every localiser. Between trials the arm retreats to its ready pose
+on its own guarded trajectory, and contacts during the retreats count with the trial's
+(``retreat_contacts``); ``teleports`` counts resets through the simulator (there are none).
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ GOALS = {
     "success_rate_10mm": ">= 0.95 (learned, reachable trials)",
     "tick_ms": "<= 2",
     "true_contacts": "0",
+    "teleports": "0",
 }
 
 
@@ -243,12 +245,13 @@ def _work(job: dict) -> dict:
                 continue
             try:
                 rec = session.trial(t["index"], p, t["kind"], locs[t["kind"]], reach, moving_to=dest,
-                                    place=t.get("place", True), reset="teleport")
+                                    place=t.get("place", True), reset="retreat")
             except ReachError as exc:  # the placer could not bring the block there safely
                 log.warning("trial %s %d %s skipped: %s", t["group"], t["index"], t["kind"], exc)
                 skipped.append({**t, "why": str(exc)})
                 skip_placement = (t["group"], t["index"])
-                session.teleport_ready()
+                if not session.to_ready():
+                    log.warning("after the skipped trial the arm did not get back to the ready pose")
                 continue
             rec.message += "" if t["reachable"] else " [out of the true arm's reach]"
             records.append((t.get("group", "main"), rec))
@@ -259,7 +262,7 @@ def _work(job: dict) -> dict:
     ct = np.concatenate([c for c, _, _ in ticks]) if ticks else np.zeros(0)
     gt = np.concatenate([g for _, _, g in ticks]) if ticks else np.zeros(0)
     return {"records": records, "vision_ticks": vt, "ticks": ct, "guard": gt, "wall_s": time.perf_counter() - t0,
-            "timing": session.timing, "skipped": skipped}
+            "timing": session.timing, "skipped": skipped, "teleports": session.teleports}
 
 
 def _plan_trials(seed: int, n: int, n_moving: int, n_unreach: int, kinds: list[str]) -> list[dict]:
@@ -381,6 +384,8 @@ def run(args: argparse.Namespace) -> dict:
             "true_contacts": int(sum(r.true_contacts for r in ur)),
         }
         result["true_contacts"] += result["unreachable"]["true_contacts"]
+    result["teleports"] = int(sum(r["teleports"] for r in results))
+    result["retreat_contacts"] = int(sum(rec.retreat_contacts for r in results for _, rec in r["records"]))
     result["skipped"] = [sk for r in results for sk in r["skipped"]]
     result["reachability"] = reach_info
     result["model"] = {**model_info, "file": str(model_path)}
@@ -414,7 +419,8 @@ def run(args: argparse.Namespace) -> dict:
         print(f"reachability, {name} labels: on its labels acc {own['accuracy']:.3f} prec {own['precision']:.3f} "
               f"rec {own['recall']:.3f}; against the true reach acc {vs['accuracy']:.3f} prec {vs['precision']:.3f} "
               f"rec {vs['recall']:.3f}")
-    print(f"arm-placer contacts (true geometry), all trials: {result['true_contacts']}")
+    print(f"arm-placer contacts (true geometry), all trials: {result['true_contacts']} (during retreats "
+          f"{result['retreat_contacts']}); teleports {result['teleports']}")
     print(f"wall: prepare {prep_s:.0f} s, trials {trials_s:.0f} s")
     return result
 
@@ -432,4 +438,6 @@ def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
         rows.append(("reach control tick, ms", result["tick_ms"], None, GOALS["tick_ms"]))
     if "true_contacts" in result:
         rows.append(("reach arm-placer contacts", result["true_contacts"], 0, GOALS["true_contacts"]))
+    if "teleports" in result:
+        rows.append(("reach teleports", result["teleports"], 0, GOALS["teleports"]))
     return rows

@@ -202,6 +202,10 @@ def _goals(result: dict) -> dict:
     }
     goals["le_2p5x_oracle"] = all(v <= GOAL_ORACLE_RATIO for v in goals["oracle_ratio"].values())
     goals["ge_4x_better_than_nominal"] = all(v >= GOAL_NOMINAL_FACTOR for v in goals["nominal_factor"].values())
+    if "geometric_calibrated" in result:
+        calibrated = result["geometric_calibrated"]["mae_mm"]
+        goals["calibrated_ratio"] = {a: best[a] / calibrated[a] for a in AXES}
+        goals["le_half_calibrated"] = all(v <= 0.5 for v in goals["calibrated_ratio"].values())
     goals["render_ms_ok"] = {
         r: result["render_pair_ms"][r] <= GOAL_RENDER_MS[r] for r in result["render_pair_ms"] if r in GOAL_RENDER_MS
     }
@@ -251,6 +255,7 @@ def run(args: argparse.Namespace) -> dict:
         "rejections": {"train": train_ds.meta.get("rejections"), "test": test_ds.meta.get("rejections")},
         "oracle": {"mae_mm": mae_mm(oracle.predict(test_ds.features), test_ds.targets_m)},
         "nominal": {"mae_mm": mae_mm(nominal.predict(test_ds.features), test_ds.targets_m)},
+        "geometric_calibrated": _calibrated_baseline(instance.seed, renderer, test_ds),
         "render_pair_ms": {r: t["best"]["median_ms"] for r, t in timings.items()},
         "render_pair_cpu_ms": {r: t["best"]["cpu_ms"] for r, t in timings.items()},
         "render_detail": timings,
@@ -270,6 +275,18 @@ def run(args: argparse.Namespace) -> dict:
     return result
 
 
+def _calibrated_baseline(instance_seed: int, renderer: str, test_ds) -> dict:
+    """The lab's baseline: calibrate-cameras' own procedure on the instance's simulated workcell
+    (checkerboard views through the camera drivers), then triangulation on the nominal kinematics."""
+    from calibrationless.geometry import CalibratedGeometricLocaliser
+    from tools.calibrate_cameras import calibrate_sim_instance
+
+    cal = calibrate_sim_instance(instance_seed, renderer=renderer)
+    loc = CalibratedGeometricLocaliser(cal)
+    return {"mae_mm": mae_mm(loc.predict(test_ds.features), test_ds.targets_m), "views": cal.views,
+            "rms_px": cal.rms_px}
+
+
 def _print_table(result: dict, sizes: tuple[int, ...], keys: list[str]) -> None:
     print(f"bench sim: instance seed {result['seed']}, renderer {result['renderer']}, "
           f"{result['n_test']} test samples at {result['test_reference_points']} unseen reference points "
@@ -277,6 +294,8 @@ def _print_table(result: dict, sizes: tuple[int, ...], keys: list[str]) -> None:
     print(f"{'localiser':28s} {'n_train':>7s} {'x mm':>7s} {'y mm':>7s} {'z mm':>7s}")
     print(f"{'oracle triangulation':28s} {'-':>7s} {_fmt(result['oracle']['mae_mm'])}")
     print(f"{'nominal triangulation':28s} {'-':>7s} {_fmt(result['nominal']['mae_mm'])}")
+    if "geometric_calibrated" in result:
+        print(f"{'calibrated triangulation':28s} {'-':>7s} {_fmt(result['geometric_calibrated']['mae_mm'])}")
     for key in keys:
         label = key if key == result["recipes"][key] else f"{key} ({result['recipes'][key]})"
         for n in sizes:
@@ -294,6 +313,9 @@ def _print_table(result: dict, sizes: tuple[int, ...], keys: list[str]) -> None:
     print(f"  / oracle: {ratio} (goal <= {GOAL_ORACLE_RATIO:g}: {'met' if g['le_2p5x_oracle'] else 'NOT met'})")
     print(f"  nominal / best: {factor} (goal >= {GOAL_NOMINAL_FACTOR:g}: "
           f"{'met' if g['ge_4x_better_than_nominal'] else 'NOT met'})")
+    if "calibrated_ratio" in g:
+        cr = " ".join(f"{a} {v:.2f}" for a, v in g["calibrated_ratio"].items())
+        print(f"  best / calibrated: {cr} (goal <= 0.5: {'met' if g['le_half_calibrated'] else 'NOT met'})")
 
 
 def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
