@@ -81,8 +81,10 @@ def test_demo_runs_end_to_end(models, tmp_path, capsys):
     assert s["trials"] == 2 and len(metrics["trials"]) == 2
     for key in ("success_rate_10mm", "median_final_mm", "p95_final_mm", "true_contacts"):
         assert key in s
-    assert s["true_contacts"] == 0
+    assert s["true_contacts"] == 0 and s["retreat_contacts"] == 0
+    assert metrics["meta"]["teleports"] == 0
     for t in metrics["trials"]:
+        assert t["retreat_ok"] is True  # every trial ends with a guarded retreat, not a reset
         assert np.isfinite(t["final_mm"])
         # the parts of the error add up to no less than the whole (triangle inequality)
         if t["outcome"] == "reached":
@@ -109,6 +111,8 @@ def test_a_model_of_another_robot_or_layout_is_refused(models, tmp_path, capsys,
     (["--localiser", "learned"], "needs --model"),
     (["--model", "/no/such/model.json"], "no such file"),
     (["--vision-period", "5"], "--vision-period"),
+    (["--localiser", "geometric-calibrated"], "needs --calibration"),
+    (["--localiser", "geometric-calibrated", "--calibration", "/no/such/cal.json"], "no such file"),
     (["--devices", "no-such-profile", "--localiser", "geometric-oracle"], "unknown profile"),
 ])
 def test_bad_input_gets_one_clear_line(tmp_path, capsys, argv, needle):
@@ -144,9 +148,11 @@ def test_summary_counts_success_and_contacts():
             tracking_last_s_mm=None, vision={}, tick_ms_median=0.5, tick_ms_p95=0.6, vision_tick_ms_median=0.7,
             guard_ms_median=0.2)
 
-    s = reach_demo.summarise([rec(0, 5.0), rec(1, 9.9), rec(2, 30.0, contacts=2)])["learned"]
+    r2 = rec(2, 30.0, contacts=2)
+    r2.retreat_contacts = 1
+    s = reach_demo.summarise([rec(0, 5.0), rec(1, 9.9), r2])["learned"]
     assert s["trials"] == 3
     assert s["success_rate_10mm"] == pytest.approx(2 / 3)
     assert s["median_final_mm"] == pytest.approx(9.9)
-    assert s["true_contacts"] == 2 and s["trials_with_contact"] == 1
+    assert s["true_contacts"] == 2 and s["trials_with_contact"] == 1 and s["retreat_contacts"] == 1
     assert "| learned | 3 | 67% |" in "\n".join(reach_demo.table_rows({"learned": s}))
