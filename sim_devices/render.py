@@ -277,7 +277,7 @@ def _eye_pose_shown(world, eye: str) -> np.ndarray:
     pin = world.render_pin
     if pin is None:
         return world.true_eye_pose_root(eye)
-    return kin.eye_pose(world.true_humanoid, pin.humanoid_deg, eye)
+    return world.true_eye_pose_root(eye, pin.humanoid_deg)
 
 
 @dataclass(frozen=True)

@@ -397,9 +397,10 @@ class World:
     def true_block_position_root(self) -> np.ndarray:
         return self.true_block_pose_root()[:3, 3].copy()
 
-    def true_eye_pose_root(self, eye: str) -> np.ndarray:
-        """``root_T_eye`` of the true robot (optical frame: z forward, x image-right, y image-down)."""
-        return kin.eye_pose(self.true_humanoid, self.humanoid_joints_deg(), eye)
+    def true_eye_pose_root(self, eye: str, joints_deg: Mapping[str, float] | None = None) -> np.ndarray:
+        """``root_T_eye`` of the true robot (optical frame: z forward, x image-right, y image-down), now
+        or at the given true joint angles."""
+        return kin.eye_pose(self.true_humanoid, self.humanoid_joints_deg() if joints_deg is None else joints_deg, eye)
 
     def true_palm_pose_root(self) -> np.ndarray:
         return kin.palm_pose(self.true_humanoid, self.humanoid_joints_deg())
