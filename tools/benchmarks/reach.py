@@ -41,6 +41,8 @@ HELP = "reach success (10 mm), final error, contacts, tick time; learned vs tria
 log = logging.getLogger("bench.reach")
 
 KINDS = ("learned", "geometric-nominal", "geometric-oracle")
+#: also available with --localisers (calibrated once per instance by calibrate-cameras' procedure, cached)
+EXTRA_KINDS = ("geometric-calibrated",)
 
 #: The part of the block workspace where reaches end (root frame, m): the reachable placements
 #: (x -0.45..-0.33 for the left arm) and the hand's marker, 5-6 cm nearer the body than the block.
@@ -69,7 +71,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vision-period", type=float, default=0.15, help="s between stereo pairs near the block")
     parser.add_argument("--hand-correction", action=argparse.BooleanOptionalAction, default=True,
                         help="correct the arm model's error with the marker on the hand (default on)")
-    parser.add_argument("--localisers", default=",".join(KINDS), help="comma-separated subset of " + ", ".join(KINDS))
+    parser.add_argument("--localisers", default=",".join(KINDS),
+                        help="comma-separated subset of " + ", ".join(KINDS + EXTRA_KINDS))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -235,7 +238,12 @@ def _work(job: dict) -> dict:
     ticks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     t0 = time.perf_counter()
     try:
-        locs = {k: make_localiser(k, session.world, model) for k in set(t["kind"] for t in job["trials"])}
+        calibration = None
+        if job.get("calibration"):
+            from calibrationless.camera_calibration import StereoCalibration
+
+            calibration = StereoCalibration.load(Path(job["calibration"]))
+        locs = {k: make_localiser(k, session.world, model, calibration) for k in set(t["kind"] for t in job["trials"])}
         skip_placement = None
         for t in job["trials"]:
             p = np.asarray(t["p"])
@@ -326,9 +334,10 @@ def run(args: argparse.Namespace) -> dict:
     n_moving = args.moving_trials if args.moving_trials is not None else (1 if quick else 10)
     n_unreach = args.unreachable_trials if args.unreachable_trials is not None else (1 if quick else 5)
     kinds = [k.strip() for k in args.localisers.split(",") if k.strip()]
-    bad = [k for k in kinds if k not in KINDS]
+    bad = [k for k in kinds if k not in KINDS + EXTRA_KINDS]
     if bad or not kinds:
-        raise SystemExit(f"bench reach: --localisers: unknown {bad or kinds} (choose from {', '.join(KINDS)})")
+        raise SystemExit(f"bench reach: --localisers: unknown {bad or kinds} (choose from "
+                         f"{', '.join(KINDS + EXTRA_KINDS)})")
     if "learned" not in kinds:
         n_moving = n_unreach = 0
     t_start = time.perf_counter()
@@ -340,10 +349,19 @@ def run(args: argparse.Namespace) -> dict:
     model_path, model_info = _model(cache, data, args.seed, epochs=300 if quick else None, near=near)
     reach_path, reach_info = _reachability(cache, data, args.seed, epochs=300 if quick else 600)
     prep_s = time.perf_counter() - t0
+    calibration = None
+    if "geometric-calibrated" in kinds:
+        from tools.calibrate_cameras import calibrate_sim_instance
+
+        path = cache / f"calibration-i{args.seed}.json"
+        if not path.is_file():
+            calibrate_sim_instance(args.seed).save(path)
+        calibration = str(path)
     trials = _plan_trials(args.seed, n, n_moving, n_unreach, kinds)
     chunks = _split(trials, args.jobs)
     jobs = [{"seed": args.seed, "model": str(model_path), "reachability": str(reach_path), "trials": c,
-             "vision_period_s": args.vision_period, "hand_correction": args.hand_correction} for c in chunks]
+             "vision_period_s": args.vision_period, "hand_correction": args.hand_correction,
+             "calibration": calibration} for c in chunks]
     t0 = time.perf_counter()
     if len(jobs) == 1:
         results = [_work(jobs[0])]
