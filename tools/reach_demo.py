@@ -1,7 +1,8 @@
 """``reach-demo``: the humanoid reaches for the block with its left arm, guided by a localiser.
 
     reach-demo --devices sim --model M --trials N --seed S --out DIR
-               [--localiser learned|geometric-nominal|geometric-oracle|geometric-identified] [--moving] [--no-video]
+               [--localiser learned|geometric-nominal|geometric-calibrated|geometric-oracle|geometric-identified]
+               [--calibration FILE] [--moving] [--no-video]
 
 The simulated workcell (``--devices``: a profile name or file) is opened on the robot instance of
 ``--seed``. For every trial the placer puts the block at a random placement that the TRUE arm can
@@ -66,7 +67,7 @@ from tools.train_localiser import instance_fingerprint
 log = logging.getLogger("reach-demo")
 
 PROG = "reach-demo"
-LOCALISERS = ("learned", "geometric-nominal", "geometric-oracle", "geometric-identified")
+LOCALISERS = ("learned", "geometric-nominal", "geometric-calibrated", "geometric-oracle", "geometric-identified")
 SUCCESS_MM = 10.0
 
 # The reach posture: the torso leant 15 deg forward (inside the sampler's torso range, so the
@@ -150,8 +151,9 @@ def load_learned(path: Path, instance: Any, profile_name: str | None = None):
     return loc
 
 
-def make_localiser(kind: str, world: Any, model: Any | None):
-    from calibrationless.geometry import GeometricLocaliser
+def make_localiser(kind: str, world: Any, model: Any | None, calibration: Any | None = None):
+    """The localiser ``kind``; ``calibration`` (a ``StereoCalibration``) for geometric-calibrated."""
+    from calibrationless.geometry import CalibratedGeometricLocaliser, GeometricLocaliser, oracle_localiser
 
     if kind == "learned":
         if model is None:
@@ -161,9 +163,12 @@ def make_localiser(kind: str, world: Any, model: Any | None):
         return GeometricLocaliser.nominal()
     if kind == "geometric-identified":  # `model` is the identified localiser loaded from --calibration
         return model
+    if kind == "geometric-calibrated":
+        if calibration is None:
+            raise UsageError("--localiser geometric-calibrated needs --calibration FILE (from calibrate-cameras)")
+        return CalibratedGeometricLocaliser(calibration)
     if kind == "geometric-oracle":
-        cams = world.true_cameras()
-        return GeometricLocaliser(world.true_humanoid, cams["left"], cams["right"], name="geometric_oracle")
+        return oracle_localiser(world.instance)
     raise UsageError(f"unknown localiser {kind!r} (one of {', '.join(LOCALISERS)})")
 
 
@@ -249,6 +254,9 @@ class TrialRecord:
     nominal_arm_mm: float = float("nan")  # true grasp point to the uncorrected nominal model's
     hand_offset_mm: float | None = None  # size of the hand correction applied (None: none)
     hand_samples: int = 0
+    # the guarded retreat to the ready pose after the trial: its contacts count in ``true_contacts``
+    retreat_contacts: int = 0
+    retreat_ok: bool | None = None  # None: no retreat (a teleport)
     series_t_s: list[float] = field(default_factory=list)
     series_true_mm: list[float] = field(default_factory=list)
     series_est_mm: list[float] = field(default_factory=list)
@@ -348,6 +356,7 @@ class ReachSession:
             raise
         self._obs: Callable[[float, Phase, dict], None] | None = None
         self.timing: dict[str, float] = {}
+        self.teleports = 0  # resets through the simulator instead of a motion (the benchmarks use none)
         self.last_ticks: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0), np.zeros(0))
 
     def close(self) -> None:
@@ -443,7 +452,9 @@ class ReachSession:
         self.head_bus.set_control_mode(self._direct_mode, list(GAZE_JOINTS))
 
     def teleport_ready(self) -> None:
-        """Put the arm back at the ready pose through the simulator (a benchmark's reset, not a motion)."""
+        """Put the arm back at the ready pose through the simulator (a reset, not a motion: counted in
+        ``teleports``; the benchmarks retreat for real)."""
+        self.teleports += 1
         self.clock.sleep(0.05)  # set points still on the bus reach the boards first
         self.world.set_humanoid_pose_deg(self.ready_deg)
         self._recover_placer()
@@ -457,6 +468,21 @@ class ReachSession:
         if not ok:
             log.warning("the retreat to the ready pose was stopped by the guard")
         return ok
+
+    def retreat_scored(self) -> tuple[bool, list[str], int]:
+        """The guarded retreat to the ready pose, scored on the truth: (reached the ready pose,
+        arm-placer contacts that began during it, table contacts that began during it). The palm
+        leaving the block it was under is not a contact."""
+        n0 = len(self.world.contact_events)
+        ok = self.to_ready()
+        bad, table = [], 0
+        for c in self.world.contact_events[n0:]:
+            if c.body_a == "humanoid" and c.body_b == "placer":
+                if not (c.link_a == "l_hand" and c.link_b == "red_block"):
+                    bad.append(f"retreat:{c.link_a}/{c.link_b}")
+            elif c.body_a == "humanoid" and c.body_b == "table":
+                table += 1
+        return ok, bad, table
 
     # truth ---------------------------------------------------------------------------------------
 
@@ -611,8 +637,17 @@ class ReachSession:
         t_phase = time.perf_counter()
         if reset == "teleport":
             self.teleport_ready()
-        elif not self.to_ready():
-            log.warning("trial %d: the arm did not get back to the ready pose", index)
+        else:
+            ok, bad, table = self.retreat_scored()
+            rec.retreat_ok = ok
+            rec.retreat_contacts = len(bad)
+            rec.true_contacts += len(bad)
+            rec.contact_links = sorted(set(rec.contact_links) | set(bad))
+            rec.table_contacts += table
+            if not ok:
+                log.warning("trial %d: the arm did not get back to the ready pose", index)
+            if bad:
+                log.warning("trial %d: contacts during the retreat: %s", index, bad)
         self.timing["retreat"] = self.timing.get("retreat", 0.0) + time.perf_counter() - t_phase
         return rec
 
@@ -771,6 +806,8 @@ def summarise(records: Sequence[TrialRecord]) -> dict:
             "p95_final_mm": float(np.percentile(final, 95)) if rs else float("nan"),
             "true_contacts": int(sum(r.true_contacts for r in rs)),
             "trials_with_contact": int(sum(r.true_contacts > 0 for r in rs)),
+            "retreat_contacts": int(sum(r.retreat_contacts for r in rs)),
+            "retreats_stopped": int(sum(r.retreat_ok is False for r in rs)),
             "palm_touched_block": int(sum(r.palm_touched_block for r in rs)),
             "table_contacts": int(sum(r.table_contacts for r in rs)),
             "outcomes": {o: sum(r.outcome == o for r in rs) for o in dict.fromkeys(r.outcome for r in rs)},
@@ -926,7 +963,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="reachability classifier file (default: reachability.json beside the model, if any)")
     ap.add_argument("--localiser", choices=LOCALISERS, default="learned")
     ap.add_argument("--calibration", type=Path,
-                    help="calibration file of identify-robot (for --localiser geometric-identified)")
+                    help="calibration file: of calibrate-cameras for --localiser geometric-calibrated, of "
+                         "identify-robot for --localiser geometric-identified")
     ap.add_argument("--trials", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0, help="robot instance and placements (default 0)")
     ap.add_argument("--out", type=Path, required=True)
@@ -950,7 +988,9 @@ def check_args(args: argparse.Namespace) -> None:
     if args.localiser == "learned" and args.model is None:
         raise UsageError("--localiser learned needs --model FILE")
     if args.localiser == "geometric-identified" and args.calibration is None:
-        raise UsageError("--localiser geometric-identified needs --calibration FILE")
+        raise UsageError("--localiser geometric-identified needs --calibration FILE (from identify-robot)")
+    if args.localiser == "geometric-calibrated" and args.calibration is None:
+        raise UsageError("--localiser geometric-calibrated needs --calibration FILE (from calibrate-cameras)")
     for opt in ("model", "reachability", "calibration"):
         p = getattr(args, opt)
         if p is not None and not p.is_file():
@@ -984,6 +1024,14 @@ def run(args: argparse.Namespace) -> dict:
     if reach_path is None and args.model is not None and (args.model.parent / "reachability.json").is_file():
         reach_path = args.model.parent / "reachability.json"
     reachability = Reachability.load(reach_path) if reach_path is not None else None
+    calibration = None
+    if args.localiser == "geometric-calibrated":
+        from calibrationless.camera_calibration import CalibrationFileError, StereoCalibration
+
+        try:
+            calibration = StereoCalibration.load(args.calibration)
+        except CalibrationFileError as exc:
+            raise UsageError(str(exc)) from None
     if reachability is None:
         log.info("no reachability classifier: the nominal arm's own feasibility check gates the reach")
     session = ReachSession(profile, args.seed, renderer=args.renderer, vision_period_s=args.vision_period,
@@ -994,7 +1042,7 @@ def run(args: argparse.Namespace) -> dict:
     try:
         if session.instance.to_dict() != instance.to_dict():
             raise UsageError(f"{PROG}: the workcell's robot instance is not the one of --seed {args.seed}")
-        loc = make_localiser(args.localiser, session.world, model)
+        loc = make_localiser(args.localiser, session.world, model, calibration)
         true_reach = TrueReach(session.instance, session.base, session.config)
         rng = np.random.default_rng(args.seed + 1000)
         want = True if args.placements == "reachable" else None
@@ -1021,7 +1069,8 @@ def run(args: argparse.Namespace) -> dict:
     meta = {"seed": args.seed, "trials": args.trials, "moving": args.moving, "localiser": args.localiser,
             "hand_correction": args.hand_correction,
             "model": str(args.model) if args.model else None, "reachability_model": str(reach_path) if reach_path
-            else None, "pair_margins_m": session.pair_margins, "profile": getattr(profile, "label", str(profile))}
+            else None, "pair_margins_m": session.pair_margins, "profile": getattr(profile, "label", str(profile)),
+            "teleports": session.teleports}
     metrics = {"summary": summary, "meta": meta, "trials": [r.brief() for r in records]}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n", encoding="utf-8")
     report = write_report(out, summary, records, meta, figures, video)

@@ -18,8 +18,9 @@ placements the arm reaches and the hand's marker beside them), so that the local
 where the reach needs it; both are cached under ``OUT/reach_cache`` with the reachability
 classifiers, which learn from the whole-workspace dataset only (delete the folder to rebuild).
 Placements are random block positions the placer can reach and the TRUE arm can reach
-(simulation only), the same for every localiser. Between trials the arm is put back at its ready
-pose by the simulator (a reset, to save time; ``reach-demo`` retreats for real).
+(simulation only), the same for every localiser. Between trials the arm retreats to its ready pose
+on its own guarded trajectory, and contacts during the retreats count with the trial's
+(``retreat_contacts``); ``teleports`` counts resets through the simulator (there are none).
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ HELP = "reach success (10 mm), final error, contacts, tick time; learned vs tria
 log = logging.getLogger("bench.reach")
 
 KINDS = ("learned", "geometric-nominal", "geometric-oracle")
+#: also available with --localisers (calibrated once per instance by calibrate-cameras' procedure, cached)
+EXTRA_KINDS = ("geometric-calibrated",)
 
 #: The part of the block workspace where reaches end (root frame, m): the reachable placements
 #: (x -0.45..-0.33 for the left arm) and the hand's marker, 5-6 cm nearer the body than the block.
@@ -48,6 +51,7 @@ GOALS = {
     "success_rate_10mm": ">= 0.95 (learned, reachable trials)",
     "tick_ms": "<= 2",
     "true_contacts": "0",
+    "teleports": "0",
 }
 
 
@@ -67,7 +71,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vision-period", type=float, default=0.15, help="s between stereo pairs near the block")
     parser.add_argument("--hand-correction", action=argparse.BooleanOptionalAction, default=True,
                         help="correct the arm model's error with the marker on the hand (default on)")
-    parser.add_argument("--localisers", default=",".join(KINDS), help="comma-separated subset of " + ", ".join(KINDS))
+    parser.add_argument("--localisers", default=",".join(KINDS),
+                        help="comma-separated subset of " + ", ".join(KINDS + EXTRA_KINDS))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -233,7 +238,12 @@ def _work(job: dict) -> dict:
     ticks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     t0 = time.perf_counter()
     try:
-        locs = {k: make_localiser(k, session.world, model) for k in set(t["kind"] for t in job["trials"])}
+        calibration = None
+        if job.get("calibration"):
+            from calibrationless.camera_calibration import StereoCalibration
+
+            calibration = StereoCalibration.load(Path(job["calibration"]))
+        locs = {k: make_localiser(k, session.world, model, calibration) for k in set(t["kind"] for t in job["trials"])}
         skip_placement = None
         for t in job["trials"]:
             p = np.asarray(t["p"])
@@ -243,12 +253,13 @@ def _work(job: dict) -> dict:
                 continue
             try:
                 rec = session.trial(t["index"], p, t["kind"], locs[t["kind"]], reach, moving_to=dest,
-                                    place=t.get("place", True), reset="teleport")
+                                    place=t.get("place", True), reset="retreat")
             except ReachError as exc:  # the placer could not bring the block there safely
                 log.warning("trial %s %d %s skipped: %s", t["group"], t["index"], t["kind"], exc)
                 skipped.append({**t, "why": str(exc)})
                 skip_placement = (t["group"], t["index"])
-                session.teleport_ready()
+                if not session.to_ready():
+                    log.warning("after the skipped trial the arm did not get back to the ready pose")
                 continue
             rec.message += "" if t["reachable"] else " [out of the true arm's reach]"
             records.append((t.get("group", "main"), rec))
@@ -259,7 +270,7 @@ def _work(job: dict) -> dict:
     ct = np.concatenate([c for c, _, _ in ticks]) if ticks else np.zeros(0)
     gt = np.concatenate([g for _, _, g in ticks]) if ticks else np.zeros(0)
     return {"records": records, "vision_ticks": vt, "ticks": ct, "guard": gt, "wall_s": time.perf_counter() - t0,
-            "timing": session.timing, "skipped": skipped}
+            "timing": session.timing, "skipped": skipped, "teleports": session.teleports}
 
 
 def _plan_trials(seed: int, n: int, n_moving: int, n_unreach: int, kinds: list[str]) -> list[dict]:
@@ -323,9 +334,10 @@ def run(args: argparse.Namespace) -> dict:
     n_moving = args.moving_trials if args.moving_trials is not None else (1 if quick else 10)
     n_unreach = args.unreachable_trials if args.unreachable_trials is not None else (1 if quick else 5)
     kinds = [k.strip() for k in args.localisers.split(",") if k.strip()]
-    bad = [k for k in kinds if k not in KINDS]
+    bad = [k for k in kinds if k not in KINDS + EXTRA_KINDS]
     if bad or not kinds:
-        raise SystemExit(f"bench reach: --localisers: unknown {bad or kinds} (choose from {', '.join(KINDS)})")
+        raise SystemExit(f"bench reach: --localisers: unknown {bad or kinds} (choose from "
+                         f"{', '.join(KINDS + EXTRA_KINDS)})")
     if "learned" not in kinds:
         n_moving = n_unreach = 0
     t_start = time.perf_counter()
@@ -337,10 +349,19 @@ def run(args: argparse.Namespace) -> dict:
     model_path, model_info = _model(cache, data, args.seed, epochs=300 if quick else None, near=near)
     reach_path, reach_info = _reachability(cache, data, args.seed, epochs=300 if quick else 600)
     prep_s = time.perf_counter() - t0
+    calibration = None
+    if "geometric-calibrated" in kinds:
+        from tools.calibrate_cameras import calibrate_sim_instance
+
+        path = cache / f"calibration-i{args.seed}.json"
+        if not path.is_file():
+            calibrate_sim_instance(args.seed).save(path)
+        calibration = str(path)
     trials = _plan_trials(args.seed, n, n_moving, n_unreach, kinds)
     chunks = _split(trials, args.jobs)
     jobs = [{"seed": args.seed, "model": str(model_path), "reachability": str(reach_path), "trials": c,
-             "vision_period_s": args.vision_period, "hand_correction": args.hand_correction} for c in chunks]
+             "vision_period_s": args.vision_period, "hand_correction": args.hand_correction,
+             "calibration": calibration} for c in chunks]
     t0 = time.perf_counter()
     if len(jobs) == 1:
         results = [_work(jobs[0])]
@@ -381,6 +402,8 @@ def run(args: argparse.Namespace) -> dict:
             "true_contacts": int(sum(r.true_contacts for r in ur)),
         }
         result["true_contacts"] += result["unreachable"]["true_contacts"]
+    result["teleports"] = int(sum(r["teleports"] for r in results))
+    result["retreat_contacts"] = int(sum(rec.retreat_contacts for r in results for _, rec in r["records"]))
     result["skipped"] = [sk for r in results for sk in r["skipped"]]
     result["reachability"] = reach_info
     result["model"] = {**model_info, "file": str(model_path)}
@@ -414,7 +437,8 @@ def run(args: argparse.Namespace) -> dict:
         print(f"reachability, {name} labels: on its labels acc {own['accuracy']:.3f} prec {own['precision']:.3f} "
               f"rec {own['recall']:.3f}; against the true reach acc {vs['accuracy']:.3f} prec {vs['precision']:.3f} "
               f"rec {vs['recall']:.3f}")
-    print(f"arm-placer contacts (true geometry), all trials: {result['true_contacts']}")
+    print(f"arm-placer contacts (true geometry), all trials: {result['true_contacts']} (during retreats "
+          f"{result['retreat_contacts']}); teleports {result['teleports']}")
     print(f"wall: prepare {prep_s:.0f} s, trials {trials_s:.0f} s")
     return result
 
@@ -432,4 +456,6 @@ def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
         rows.append(("reach control tick, ms", result["tick_ms"], None, GOALS["tick_ms"]))
     if "true_contacts" in result:
         rows.append(("reach arm-placer contacts", result["true_contacts"], 0, GOALS["true_contacts"]))
+    if "teleports" in result:
+        rows.append(("reach teleports", result["teleports"], 0, GOALS["teleports"]))
     return rows

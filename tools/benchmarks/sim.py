@@ -230,19 +230,22 @@ class InstanceContext:
     instance: RobotInstance
     test_instance: RobotInstance
     train_ds: Dataset
+    renderer: str = "auto"
 
 
 def _nominal(ctx: InstanceContext) -> GeometricLocaliser:
     return GeometricLocaliser.nominal()
 
 
-def _calibrated(ctx: InstanceContext) -> tuple[None, str]:
-    # the slot of triangulation with calibrated intrinsics, distortion and stereo extrinsics (nominal
-    # kinematics): it needs a calibration file from the calibrate-cameras procedure
-    make = getattr(GeometricLocaliser, "calibrated", None)
-    if make is None:
-        return None, "no camera calibration in this build (calibrate-cameras)"
-    return None, "bench sim does not run calibrate-cameras yet"
+def _calibrated(ctx: InstanceContext) -> GeometricLocaliser:
+    """The lab's baseline: calibrate-cameras' own procedure on the instance's simulated workcell
+    (checkerboard views through the camera drivers), then triangulation on the nominal kinematics."""
+    from calibrationless.geometry import CalibratedGeometricLocaliser
+    from tools.calibrate_cameras import calibrate_sim_instance
+
+    cal = calibrate_sim_instance(ctx.instance.seed, renderer=ctx.renderer)
+    log.info("instance %d: camera calibration from %d views, rms %.2f px", ctx.instance.seed, cal.views, cal.rms_px)
+    return CalibratedGeometricLocaliser(cal)
 
 
 def _oracle(ctx: InstanceContext) -> GeometricLocaliser:
@@ -371,7 +374,7 @@ def evaluate_instance(seed: int, args: argparse.Namespace, sizes: tuple[int, ...
         if ps2 is not None:
             localisers[name]["session2_mae_mm"] = mae_mm(ps2, truth_s2)
     localisers["learned"] = {**localisers[key], "registration": key.removeprefix("learned_").replace("_", "-")}
-    ctx = InstanceContext(inst, test_inst, train_ds)
+    ctx = InstanceContext(inst, test_inst, train_ds, renderer)
     for name, factory in LOCALISERS.items():
         made = factory(ctx)
         if isinstance(made, tuple):
