@@ -41,9 +41,11 @@ import numpy as np
 
 from calibrationless.dataset import DatasetWriter
 from calibrationless.dataset.format import DatasetError
+from calibrationless.dataset.images import ImageCodec, ImageStoreWriter, has_images
 from calibrationless.features import FEATURE_NAMES, JOINT_NAMES, TARGET_NAMES, ScalingLimits, feature_vector
 from calibrationless.vision import Detection, DetectionStatus, Detector, RedBlockDetector
 from controller.kinematics import CollisionModel, PlacerKinematics
+from controller.observe import ControllerObserver
 from controller.placement import (
     PLACEMENTS,
     GazeSolver,
@@ -463,8 +465,13 @@ class Collector:
         detector: Detector | None = None,
         progress: Callable[[CollectReport], None] | None = None,
         on_sample: Callable[[Sample], None] | None = None,
+        keep_images: ImageCodec | None = None,
+        observer: ControllerObserver | None = None,
     ) -> None:
         self.dev = devices
+        self.observer = observer
+        self.keep_images = keep_images
+        self.images: ImageStoreWriter | None = None
         self.folder = Path(folder)
         self.resume = resume
         self.extra_meta = dict(meta or {})
@@ -573,6 +580,7 @@ class Collector:
         self.writer, self.plan, self.quotas = writer, plan_rps, quotas
         stored0 = writer.rows
         try:
+            self.images = self._open_images(writer)
             if writer.rows < self.cfg.samples:
                 self._start_pose()
             self._collect(prog)
@@ -582,7 +590,26 @@ class Collector:
                 self._write_meta(prog, report)
             finally:
                 writer.close()
+                if self.images is not None:
+                    self.images.close()
         return report
+
+    def _open_images(self, writer: DatasetWriter) -> ImageStoreWriter | None:
+        """The image store beside the samples: resumed (kept consistent with the CSV) whenever the
+        folder has one, created when ``keep_images`` asks for one."""
+        try:
+            if has_images(self.folder):
+                if self.keep_images is None:
+                    log.info("%s keeps images: the resumed collection keeps them too", self.folder)
+                return ImageStoreWriter.resume(self.folder, writer.next_sample_id)
+            if self.keep_images is not None:
+                if writer.rows:
+                    log.warning("%s: images kept from sample %d on (the earlier ones have none)", self.folder,
+                                writer.next_sample_id)
+                return ImageStoreWriter.create(self.folder, self.keep_images)
+        except DatasetError as exc:
+            raise CollectError(str(exc)) from None
+        return None
 
     # ------------------------------------------------------------------ the folder
 
@@ -777,6 +804,8 @@ class Collector:
 
     def _reject(self, reason: str) -> bool:
         self.rejections[reason] += 1
+        if self.observer is not None:
+            self.observer.on_reject(self.dev.clock.now(), reason)
         log.debug("attempt rejected: %s", reason)
         return False
 
@@ -924,6 +953,9 @@ class Collector:
             ticks[0] += 1
             return h, self._p_cache
 
+        obs = self.observer
+        if obs is not None:
+            obs.on_move(self.dev.clock.now(), [hm, pm])
         monitor = None
         if watch:
             braking = BrakingWatch(self.guard, [hm, pm], [self.h_limits, self.p_limits], tick_s=self.runner.dt_s,
@@ -931,7 +963,11 @@ class Collector:
 
             def monitor(t_s: float, setpoints: Sequence[Setpoint]):
                 try:
-                    return braking(t_s, setpoints)
+                    status = braking(t_s, setpoints)
+                    if obs is not None:
+                        obs.on_tick(self.dev.clock.now(), braking.last_measured[0], braking.last_measured[1],
+                                    status or braking.last_watch)
+                    return status
                 except TrajectoryError as exc:
                     # the measured distances of this tick were checked first and were clear; only the
                     # look-ahead brake could not be planned: go on, the next check plans it again
@@ -1114,6 +1150,8 @@ class Collector:
 
     def _on_device_error(self, exc: DeviceError) -> None:
         log.warning("device error: %s", exc)
+        if self.observer is not None:
+            self.observer.on_fault(self.dev.clock.now(), str(exc))
         self.counts.device_faults += 1
         self._stop_all()
         self._p_cache = None
@@ -1225,6 +1263,9 @@ class Collector:
         with self._timer("detection"):
             left = self.detector.detect(pair.left.image)
             right = self.detector.detect(pair.right.image)
+        if self.observer is not None:
+            self.observer.on_stereo(t_frame, {"left": pair.left.image, "right": pair.right.image},
+                                    {"left": left, "right": right})
         for det, eye in ((left, "left"), (right, "right")):
             if det.status is DetectionStatus.NOT_FOUND:
                 return self._reject(f"not_found_{eye}")
@@ -1234,9 +1275,16 @@ class Collector:
         target = self.pk.block_pose(p1)[:3, 3]
         row = self._row(rp, attempt, pair, left, right, joints, target, h_motion, p_motion, p_err, enc_age, skew)
         with self._timer("io"):
+            if self.images is not None:
+                # the images first: a stored row always has them (a resume cuts images without a row)
+                self.images.append(self.writer.next_sample_id, {"left": pair.left.image, "right": pair.right.image},
+                                   rois_px={"left": [left.box[2:]], "right": [right.box[2:]]})
             self.writer.append(row)
+        sample = Sample(rp, attempt, row, target.copy(), dict(p1), joints)
         if self.on_sample is not None:
-            self.on_sample(Sample(rp, attempt, row, target.copy(), dict(p1), joints))
+            self.on_sample(sample)
+        if self.observer is not None:
+            self.observer.on_sample(t_frame, sample)
         return True
 
     def _row(self, rp: ReferencePoint, attempt: int, pair, left: Detection, right: Detection,

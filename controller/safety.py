@@ -760,12 +760,16 @@ class BrakingWatch:
         self.dt_s = float(dt_s)
         self.ticks = 0
         self.brake_checks = 0
+        self.last_watch: GuardStatus | None = None  # the latest tick's watch verdict (for onlookers)
+        self.last_measured: tuple = ({}, None)
 
     def __call__(self, t_s: float, setpoints: Sequence[Setpoint]) -> GuardStatus | None:
         tick = self.ticks
         self.ticks += 1
         if self.measured is not None:
-            status = self.guard.watch(*self.measured())
+            self.last_measured = self.measured()
+            status = self.guard.watch(*self.last_measured)
+            self.last_watch = status
             if status.stop:
                 return status
         if tick % self.check_every:

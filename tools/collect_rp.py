@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from calibrationless.dataset.format import SCHEMA_VERSION
+from calibrationless.dataset.format import SCHEMA_VERSION, DatasetError
+from calibrationless.dataset.images import CODECS, DEFAULT_CODEC, DEFAULT_QUALITY, ImageCodec
 from controller.collect import (
     COLLECTION_KIND,
     CollectConfig,
@@ -96,6 +97,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="simulation: render the right eye in a worker process (faster with two free cores)")
     ap.add_argument("--realtime", action="store_true", help="pace a simulated run to the wall clock")
     ap.add_argument("--resume", action="store_true", help="continue the collection in --out")
+    ap.add_argument("--keep-images", action="store_true",
+                    help="store each accepted sample's stereo pair beside samples.csv (images/, one stream per eye)")
+    ap.add_argument("--image-codec", choices=tuple(CODECS), default=DEFAULT_CODEC,
+                    help=f"with --keep-images: compression (default {DEFAULT_CODEC}; png and webp-lossless are "
+                         f"lossless)")
+    ap.add_argument("--image-quality", type=int, default=DEFAULT_QUALITY,
+                    help=f"with --keep-images: quality 1..100 of the lossy codecs (default {DEFAULT_QUALITY})")
     ap.add_argument("--control-rate", type=float, default=None, help="trajectory set points per second (default 20)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -347,6 +355,12 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"profile {profile.name!r} is not simulated: --faults, --instance-seed, --renderer and "
                          f"--parallel-render apply to simulated profiles only")
 
+    keep = None
+    if args.keep_images:
+        try:
+            keep = ImageCodec(args.image_codec, args.image_quality)
+        except DatasetError as exc:
+            raise UsageError(f"--image-codec/--image-quality: {exc}") from None
     t_setup = time.perf_counter()
     wc = open_devices(profile, sim)
     parallel = None
@@ -384,7 +398,7 @@ def run(args: argparse.Namespace) -> int:
         setup_s = time.perf_counter() - t_setup
         try:
             collector = Collector(devices, config, args.out, resume=args.resume, meta=meta, progress=bar,
-                                  on_sample=score)
+                                  on_sample=score, keep_images=keep)
             rep = collector.run()
         finally:
             bar.close()
@@ -392,6 +406,11 @@ def run(args: argparse.Namespace) -> int:
                 inst = wc.host.ground_truth.instance
                 (args.out / INSTANCE_FILE).write_text(inst.to_json())
         extra: dict[str, Any] = {}
+        if collector.images is not None:
+            mb = collector.images.bytes_written / 1e6
+            per = mb / rep.new_samples * 1000 if rep.new_samples else 0.0
+            codec = collector.images.codec.name
+            extra["images kept"] = f"{mb:.1f} MB this run ({per:.1f} MB per 1000 samples, {codec})"
         if wc.host is not None:
             s = score.summary() if score is not None else {}
             extra["target vs truth (sim)"] = (f"max {s['max_target_error_mm']:.3f} mm, {s['over_2mm']} over 2 mm"

@@ -320,9 +320,13 @@ class DatasetWriter:
                 next_id = max(next_id, _parse_int(csv_path, lineno, header[0], row[0]) + 1)
         return cls(folder, header, meta, next_sample_id=next_id, rows=rows)
 
-    def append(self, row: dict) -> int:
-        """Write one sample; ``sample_id`` is assigned here. Returns it."""
-        sid = self.next_sample_id
+    def append(self, row: dict, sample_id: int | None = None) -> int:
+        """Write one sample; ``sample_id`` is assigned here (the next one), or given (a copy that keeps
+        another dataset's ids: it must not be below the next one). Returns it."""
+        sid = self.next_sample_id if sample_id is None else int(sample_id)
+        if sid < self.next_sample_id:
+            raise DatasetError(f"{self.folder / 'samples.csv'}: sample_id {sid} below the next free one "
+                               f"({self.next_sample_id})")
         values = {**row, "sample_id": sid}
         unknown = set(values) - set(self.header)
         if unknown:
@@ -333,7 +337,7 @@ class DatasetWriter:
         self._fh.write(buf.getvalue())
         self._fh.flush()
         os.fsync(self._fh.fileno())
-        self.next_sample_id += 1
+        self.next_sample_id = sid + 1
         self.rows += 1
         return sid
 
