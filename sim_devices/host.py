@@ -54,6 +54,7 @@ class HostOptions:
     camera_phase_s: tuple[float, float] = (0.0, 0.001)
     noise_std: float = 2.0
     distortion: bool = True
+    render_canvas: str = "full"  # a name of sim_devices.render.CANVAS_LIMITS_PX
     katana_calibrated: bool = False  # start the placer controller already calibrated
     pace_serial: bool = False  # pace serial replies at the baud rate on the wall clock
     humanoid_pose_deg: dict[str, float] = field(default_factory=dict)
@@ -217,7 +218,7 @@ def start(profile: Profile, options: Mapping[str, Any] | None = None) -> SimHost
     world = _make_world(profile, opts)
     try:
         renderer = StereoRenderer(world, noise_std=opts.noise_std, seed=_derived_seed(opts.seed, "render"),
-                                  distortion=opts.distortion)
+                                  distortion=opts.distortion, max_canvas_px=opts.render_canvas)
         host = SimHost(world, renderer, opts)
     except BaseException:
         world.close()

@@ -48,6 +48,18 @@ EYES = ("left", "right")
 # instead of centres, which shifts its images by half a pixel; the EGL plugin is exact. The
 # projection is pre-shifted by the opposite amount so both renderers agree with the camera model.
 RENDERER_PIXEL_SHIFT_PX: dict[str, tuple[float, float]] = {"tiny": (0.5, -0.5), "egl": (0.0, 0.0)}
+# Canvas size limits by name: "full" keeps the centre near full resolution (scale about 0.88 for the
+# iCub lenses); "camera" renders no more pixels than the camera has (scale about 0.70: rendering costs
+# about 40% less, and the detections move by up to 0.3 px at the centre and 2 px at the box edges).
+CANVAS_LIMITS_PX: dict[str, tuple[int, int] | None] = {"full": (800, 600), "camera": None}
+
+
+def canvas_limit_px(name: str, cam: CameraIntrinsics) -> tuple[int, int]:
+    """The ``max_canvas_px`` a canvas name stands for (``None`` in the table: the camera's own size)."""
+    if name not in CANVAS_LIMITS_PX:
+        raise ValueError(f"render canvas '{name}' unknown ({', '.join(CANVAS_LIMITS_PX)})")
+    limit = CANVAS_LIMITS_PX[name]
+    return (int(cam.width_px), int(cam.height_px)) if limit is None else limit
 
 
 class RenderError(RuntimeError):
@@ -166,10 +178,11 @@ class StereoRenderer:
         noise_std: float = 2.0,
         seed: int = 0,
         distortion: bool = True,
-        max_canvas_px: tuple[int, int] = (800, 600),
+        max_canvas_px: tuple[int, int] | str = (800, 600),
         cameras: dict[str, CameraIntrinsics] | None = None,
         parallel: bool = False,
     ) -> None:
+        # max_canvas_px may name a limit of CANVAS_LIMITS_PX instead of giving it
         self.world = world
         if renderer is not None:
             world.use_renderer(renderer)
@@ -182,9 +195,11 @@ class StereoRenderer:
         self.canvases: dict[str, Canvas] = {}
         self._maps: dict[str, tuple[np.ndarray, np.ndarray] | None] = {}
         self._proj: dict[str, list[float]] = {}
+        self.max_canvas_px = max_canvas_px
         for eye in EYES:
             cam = self.cameras[eye]
-            canvas = plan_canvas(cam, max_canvas_px)
+            limit = canvas_limit_px(max_canvas_px, cam) if isinstance(max_canvas_px, str) else max_canvas_px
+            canvas = plan_canvas(cam, limit)
             self.canvases[eye] = canvas
             self._maps[eye] = distortion_maps(cam, canvas) if cam.has_distortion else None
             du, dv = RENDERER_PIXEL_SHIFT_PX[self.renderer]

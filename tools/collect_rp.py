@@ -40,6 +40,8 @@ from controller.collect import (
 from drivers.base import DeviceError, MonotonicClock
 from drivers.profile import ProfileError, load_profile
 from tools.logsetup import init_logging
+from viewer.cli import add_viewer_arguments, check_viewer_arguments, open_viewer
+from viewer.rerun_logger import ViewerUnavailable
 
 PROG = "collect-rp"
 log = logging.getLogger(PROG)
@@ -105,6 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--image-quality", type=int, default=DEFAULT_QUALITY,
                     help=f"with --keep-images: quality 1..100 of the lossy codecs (default {DEFAULT_QUALITY})")
     ap.add_argument("--control-rate", type=float, default=None, help="trajectory set points per second (default 20)")
+    ap.add_argument("--render-canvas", choices=("full", "camera"), default=None,
+                    help="simulation: render canvas (full: the default; camera: no more pixels than the camera has, "
+                         "about 40%% less rendering, detections move by up to 0.3 px)")
+    add_viewer_arguments(ap)
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("-v", "--verbose", action="store_true")
     return ap
@@ -240,7 +246,8 @@ def use_parallel_rendering(wc: Any) -> Any | None:
     opts = host.options
     try:
         renderer = StereoRenderer(host.world, noise_std=opts.noise_std, seed=int(opts.seed) * 7919 + 17,
-                                  distortion=opts.distortion, parallel=True)
+                                  distortion=opts.distortion, parallel=True,
+                                  max_canvas_px=getattr(opts, "render_canvas", "full"))
     except (RenderError, OSError) as exc:
         log.info("parallel rendering not available: %s", exc)
         return None
@@ -355,6 +362,12 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"profile {profile.name!r} is not simulated: --faults, --instance-seed, --renderer and "
                          f"--parallel-render apply to simulated profiles only")
 
+    check_viewer_arguments(args)
+    if getattr(args, "render_canvas", None) is not None:
+        if not profile.simulated:
+            raise UsageError(f"profile {profile.name!r} is not simulated: --render-canvas applies to simulated "
+                             f"profiles only")
+        sim = {**(sim or {}), "render_canvas": args.render_canvas}
     keep = None
     if args.keep_images:
         try:
@@ -396,12 +409,21 @@ def run(args: argparse.Namespace) -> int:
         initial = int(stored.get("samples", 0)) if stored else 0
         bar = _Bar(args.samples or int(stored["collection"]["config"]["samples"]), initial, not args.quiet)
         setup_s = time.perf_counter() - t_setup
+        observer = None
         try:
+            from controller.kinematics import CollisionModel
+
+            truth = wc.host.ground_truth.block_position_root if wc.host is not None else None
+            observer = open_viewer(args, PROG, model=CollisionModel.for_profile(devices), sim_truth=truth)
             collector = Collector(devices, config, args.out, resume=args.resume, meta=meta, progress=bar,
-                                  on_sample=score, keep_images=keep)
+                                  on_sample=score, keep_images=keep, observer=observer)
+            if observer is not None:
+                observer.set_fixed_humanoid(collector.fixed_deg)
             rep = collector.run()
         finally:
             bar.close()
+            if observer is not None:
+                observer.close()
             if wc.host is not None and (args.out / "meta.json").is_file():
                 inst = wc.host.ground_truth.instance
                 (args.out / INSTANCE_FILE).write_text(inst.to_json())
@@ -445,7 +467,7 @@ def main(argv: list[str] | None = None) -> int:
             logging.getLogger(name).setLevel(logging.ERROR)
     try:
         return run(args)
-    except (UsageError, ProfileError, CollectError, DeviceError, ValueError) as exc:
+    except (UsageError, ProfileError, CollectError, DeviceError, ValueError, ViewerUnavailable) as exc:
         msg = " ".join(str(exc).split())
         print(f"{PROG}: error: {msg}", file=sys.stderr)
         return 2

@@ -31,6 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from calibrationless.dataset.images import ImageCodec
+from tools.benchmarks.cpu_split import CpuSplit
+
 NAME = "collect"
 HELP = "RP collection through the drivers: samples/s, time split, guard, true contacts, accuracy"
 
@@ -52,6 +55,37 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-accuracy", action="store_true", help="skip the training comparison")
     parser.add_argument("--recipe", default="best", help="training recipe for the accuracy check (default best)")
     parser.add_argument("--keep", type=Path, default=None, help="keep the collected datasets in this folder")
+    parser.add_argument("--paths", default="old,new,images,rrd",
+                        help="collection paths to run side by side, comma-separated: old (full render canvas), new "
+                             "(canvas at the camera's resolution), images (new + --keep-images), rrd (new + "
+                             "recording the viewer's log to a file); default all four. The first is the baseline.")
+
+
+# Where a sample's CPU goes (``cpu_split``): the functions of each part of the loop and the simulated
+# workcell; the render worker's CPU (a child process) is its own part.
+CPU_PARTS: tuple[tuple[str, str], ...] = (
+    ("render", "sim_devices.render:StereoRenderer.render_eye"),
+    ("render", "sim_devices.render:StereoRenderer.render_pair"),
+    ("physics", "sim_devices.world:World._substeps"),
+    ("can_emulator", "sim_devices.can_boards:CanBoardsEmulator._on_clock"),
+    ("can_emulator", "sim_devices.can_boards:CanBoardsEmulator._on_frame"),
+    ("can_codec", "drivers.can_joints.codec:decode_frame"),
+    ("can_codec", "drivers.can_joints.codec:encode"),
+    ("can_driver", "drivers.can_joints.bus:JointBus.move_to"),
+    ("can_driver", "drivers.can_joints.bus:JointBus._on_tick"),
+    ("can_driver", "drivers.can_joints.bus:JointBus.positions"),
+    ("placer_serial", "drivers.katana.arm:KatanaArm._transact"),
+    ("placer_serial", "sim_devices.katana_fw:KatanaFirmware._on_tick"),
+    ("guard_watch", "controller.safety:CollisionGuard.watch"),
+    ("guard_lookahead", "controller.safety:BrakingWatch.__call__"),
+    ("guard_plan_check", "controller.safety:CollisionGuard.check_plan"),
+    ("trajectory_planning", "controller.collect:plan_synchronised"),
+    ("trajectory_streaming", "controller.trajectory:TrajectoryRunner.run"),
+    ("detection", "calibrationless.vision:RedBlockDetector.detect"),
+    ("images", "calibrationless.dataset.images:ImageStoreWriter.append"),
+    ("dataset_io", "calibrationless.dataset.format:DatasetWriter.append"),
+    ("dataset_io", "calibrationless.dataset.format:DatasetWriter.update_meta"),
+)
 
 
 def _children_cpu_s() -> float:
@@ -66,7 +100,9 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
     from drivers.workcell import open_workcell
     from tools.collect_rp import TruthScore, measured_placer_base, use_parallel_rendering
 
-    wc = open_workcell("sim", sim_options={"seed": args.instance_seed, "renderer": args.renderer})
+    path = PATHS[getattr(args, "path", "old")]
+    wc = open_workcell("sim", sim_options={"seed": args.instance_seed, "renderer": args.renderer,
+                                           "render_canvas": path["render_canvas"]})
     renderer = None
     children0 = _children_cpu_s()
     try:
@@ -76,9 +112,17 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
             renderer = use_parallel_rendering(wc)
         score = TruthScore(wc.host.ground_truth)
         cfg = CollectConfig(samples=samples, poses_per_rp=args.poses_per_rp, seed=seed)
-        collector = Collector(CollectionDevices.from_workcell(wc), cfg, folder, on_sample=score)
+        observer = None
+        if path["rrd"]:
+            from viewer.rerun_logger import RerunLogger
+
+            observer = RerunLogger.recording(folder.parent / f"{folder.name}.rrd", application="bench-collect")
+        keep = ImageCodec() if path["keep_images"] else None
+        collector = Collector(CollectionDevices.from_workcell(wc), cfg, folder, on_sample=score, keep_images=keep,
+                              observer=observer)
         cpu0 = time.process_time()
-        rep = collector.run()
+        with CpuSplit(CPU_PARTS) as split:
+            rep = collector.run()
         cpu_s = time.process_time() - cpu0
         contacts = wc.host.ground_truth.contact_events
         result = {
@@ -89,13 +133,19 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
                          for c in contacts],
             "renderer": getattr(wc.host.renderer, "renderer", "?"),
             "parallel_render": renderer is not None,
+            "cpu_split_s": split.split(),
+            "images_bytes": collector.images.bytes_written if collector.images is not None else 0,
         }
+        if observer is not None:
+            observer.close()
     finally:
         if renderer is not None:
             renderer.close()
         wc.close()
     # the render worker's CPU (its start-up included) counts too: it is a child, finished by now
-    result["cpu_s"] = cpu_s + (_children_cpu_s() - children0)
+    worker_s = _children_cpu_s() - children0
+    result["cpu_s"] = cpu_s + worker_s
+    result["cpu_split_s"]["render_worker"] = worker_s
     return result
 
 
@@ -140,7 +190,88 @@ def _quiet_logs() -> None:
     logging.getLogger("controller.trajectory").setLevel(logging.ERROR)
 
 
+# The collection paths ``bench collect`` compares in one run (``--paths``).
+PATHS: dict[str, dict] = {
+    "old": {"render_canvas": "full", "keep_images": False, "rrd": False},
+    "new": {"render_canvas": "camera", "keep_images": False, "rrd": False},
+    "images": {"render_canvas": "camera", "keep_images": True, "rrd": False},
+    "rrd": {"render_canvas": "camera", "keep_images": False, "rrd": True},
+}
+
+
 def run(args: argparse.Namespace) -> dict:
+    names = [n.strip() for n in str(getattr(args, "paths", "old")).split(",") if n.strip()]
+    bad = [n for n in names if n not in PATHS]
+    if not names or bad:
+        raise SystemExit(f"bench collect: --paths takes {', '.join(PATHS)} (got {', '.join(bad) or 'none'})")
+    results: dict[str, dict] = {}
+    keep = getattr(args, "keep", None)
+    for name in names:
+        print(f"--- path {name}: {PATHS[name]}", flush=True)
+        args.path = name
+        args.keep = keep / name if keep is not None else None
+        results[name] = _run_path(args)
+    args.keep = keep
+    base = results[names[0]]
+    keyed = {name: r.pop("_by_key") for name, r in results.items()}
+    for name in names[1:]:
+        common = sorted(set(keyed[name]) & set(keyed[names[0]]))
+        if common:
+            a = np.array([keyed[names[0]][k][0] for k in common])
+            b = np.array([keyed[name][k][0] for k in common])
+            ta = np.array([keyed[names[0]][k][1] for k in common])
+            tb = np.array([keyed[name][k][1] for k in common])
+            results[name]["vs_baseline"] = {
+                "common_samples": len(common),
+                "max_centre_change_px": float(np.max(np.abs(b[:, [0, 1, 6, 7]] - a[:, [0, 1, 6, 7]]))),
+                "max_box_change_px": float(np.max(np.abs(b[:, :12] - a[:, :12]))),
+                "max_label_change_mm": float(np.max(np.abs(tb - ta)) * 1e3),
+            }
+    result = dict(results["new"] if "new" in results else base)
+    result["paths"] = results
+    result["baseline_path"] = names[0]
+    for name, r in results.items():
+        if name == names[0]:
+            continue
+        r["speedup_samples_per_s"] = (r["accepted_samples_per_s"] / base["accepted_samples_per_s"]
+                                      if base["accepted_samples_per_s"] else None)
+        r["cpu_per_sample_ratio"] = (r["cpu_s_per_sample"] / base["cpu_s_per_sample"]
+                                     if base["cpu_s_per_sample"] else None)
+    if "rrd" in results and "new" in results and results["new"]["cpu_s_per_sample"]:
+        result["viewer_overhead_pct"] = 100.0 * (results["rrd"]["cpu_s_per_sample"]
+                                                 / results["new"]["cpu_s_per_sample"] - 1.0)
+    if "images" in results and results["images"]["samples"]:
+        result["keep_images_mb_per_1000"] = results["images"]["images_bytes"] / 1e6 / results["images"]["samples"] * 1e3
+        if "new" in results and results["new"]["cpu_s_per_sample"]:
+            result["keep_images_overhead_pct"] = 100.0 * (results["images"]["cpu_s_per_sample"]
+                                                          / results["new"]["cpu_s_per_sample"] - 1.0)
+    _print_paths(result, names)
+    return json.loads(json.dumps(result, default=float))
+
+
+def _print_paths(result: dict, names: list[str]) -> None:
+    print("side by side (the first path is the baseline; wall figures are noisy on a loaded machine):")
+    print(f"{'path':<8} {'samples/s':>10} {'CPU s/sample':>13} {'x samples/s':>12} {'x CPU/sample':>13}")
+    for name in names:
+        r = result["paths"][name]
+        sp, cr = r.get("speedup_samples_per_s"), r.get("cpu_per_sample_ratio")
+        print(f"{name:<8} {r['accepted_samples_per_s']:>10.2f} {r['cpu_s_per_sample']:>13.4f} "
+              f"{(f'{sp:.2f}' if sp else '-'):>12} {(f'{cr:.2f}' if cr else '-'):>13}")
+    for name in names[1:]:
+        v = result["paths"][name].get("vs_baseline")
+        if v:
+            print(f"{name} vs {names[0]} on {v['common_samples']} common samples: detections' centres move by up to "
+                  f"{v['max_centre_change_px']:.3f} px, boxes by up to {v['max_box_change_px']:.3f} px, labels by up "
+                  f"to {v['max_label_change_mm']:.4f} mm")
+    if "viewer_overhead_pct" in result:
+        print(f"viewer_overhead_pct (recording to a .rrd file, CPU per sample): {result['viewer_overhead_pct']:.1f}"
+              f"  [<= 10]")
+    if "keep_images_mb_per_1000" in result:
+        print(f"keep_images_mb_per_1000: {result['keep_images_mb_per_1000']:.1f}  [<= 60]"
+              f"  (CPU overhead {result.get('keep_images_overhead_pct', float('nan')):.1f}%)")
+
+
+def _run_path(args: argparse.Namespace) -> dict:
     _quiet_logs()
     seeds = [int(s) for s in str(args.seeds).split(",") if s.strip()]
     if not seeds or args.samples < len(seeds):
@@ -198,6 +329,15 @@ def run(args: argparse.Namespace) -> dict:
             "render_pair_ms": 1e3 * split["rendering"] / max(1, counts["attempts"]),
             "target_error_mm": max(errors) if errors else None,
         }
+        parts: dict[str, float] = {}
+        for r in runs:
+            for k, v in r["cpu_split_s"].items():
+                parts[k] = parts.get(k, 0.0) + v
+        result["_by_key"] = {(r["seed"], int(ds.rp_id[i]), int(ds.diagnostics["pose_attempt"][i])):
+                             (ds.features[i], ds.targets_m[i]) for r, ds in zip(runs, datasets, strict=True)
+                             for i in range(len(ds))}
+        result["cpu_s_per_sample"] = cpu / samples if samples else 0.0
+        result["cpu_split_s_per_sample"] = {k: v / samples for k, v in parts.items()} if samples else {}
         if getattr(args, "quick", False) and not args.no_accuracy:
             result["accuracy"] = None
             print("accuracy check skipped (--quick)")
@@ -230,6 +370,9 @@ def _print(r: dict) -> None:
         ("wall / clock time", f"{r['wall_s']:.1f} s / {r['clock_s']:.1f} s "
                               f"({r['clock_s_per_sample']:.2f} clock s per sample)", ""),
         ("time split", ", ".join(f"{k} {v:.1f} s ({v / wall:.0%})" for k, v in split.items()), ""),
+        ("CPU s per sample (loop + render worker)", f"{r.get('cpu_s_per_sample', 0.0):.4f}", ""),
+        ("CPU split, ms per sample", ", ".join(f"{k} {v * 1e3:.1f}" for k, v in sorted(
+            r.get("cpu_split_s_per_sample", {}).items(), key=lambda kv: -kv[1])), ""),
         ("render per stereo pair", f"{r['render_pair_ms']:.0f} ms ({r['renderer']}, "
                                    f"{'parallel' if r['parallel_render'] else 'sequential'})", ""),
         ("moves (with the placer)", f"{r['moves']} ({r['placer_moves']})", ">= 1000 (full run)"),
