@@ -357,7 +357,10 @@ def _run_path(args: argparse.Namespace) -> dict:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     _print(result)
-    return json.loads(json.dumps(result, default=float))
+    by_key = result.pop("_by_key")
+    out = json.loads(json.dumps(result, default=float))
+    out["_by_key"] = by_key  # for the side-by-side comparison; taken out before collect.json is written
+    return out
 
 
 def _print(r: dict) -> None:
