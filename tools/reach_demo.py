@@ -62,6 +62,7 @@ from controller.reach import (
 )
 from drivers import kinematics as kin
 from tools.logsetup import init_logging
+from viewer.cli import add_viewer_arguments, check_viewer_arguments, open_viewer
 
 log = logging.getLogger("reach-demo")
 
@@ -350,6 +351,7 @@ class ReachSession:
             self.wc.close()
             raise
         self._obs: Callable[[float, Phase, dict], None] | None = None
+        self.viewer: Any | None = None  # a controller.observe.ControllerObserver (--viewer / --rrd)
         self.timing: dict[str, float] = {}
         self.last_ticks: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0), np.zeros(0))
 
@@ -506,14 +508,23 @@ class ReachSession:
                          limits_deg={n: (self.wc.limits[n].min_deg, self.wc.limits[n].max_deg) for n in GAZE_JOINTS})
         frames: dict[str, Any] = {}
 
+        viewer = self.viewer
+        viewer_placer = {"deg": self.placer_deg() if viewer is not None else None}
+
         def on_frame(fr) -> None:
             frames["last"] = fr
+            if viewer is not None:
+                images = {"left": fr.left_bgr} if fr.left_bgr is not None else {}
+                viewer.on_stereo(fr.t_s, images, {"left": fr.left_detection, "right": fr.right_detection})
+                if fr.estimate_m is not None:
+                    viewer.on_estimate(fr.t_s, fr.estimate_m, None)
 
         source = VisualTarget(
             self.wc.stereo, RedBlockDetector(), localiser, reachability=reachability,
             target_filter=TargetFilter(), gaze=gaze,
             head=self.head_bus, vision_period_s=self.vision_period_s,
-            far_vision_period_s=max(0.4, self.vision_period_s), on_frame=on_frame if video is not None else None,
+            far_vision_period_s=max(0.4, self.vision_period_s),
+            on_frame=on_frame if (video is not None or viewer is not None) else None,
             marker_detector=MarkerDetector() if self.hand_correction else None,
             hand=HandCorrection(self.controller.kin) if self.hand_correction else None,
         )
@@ -524,6 +535,10 @@ class ReachSession:
 
         def observe(t_s: float, phase: Phase, joints: dict) -> None:
             state["k"] += 1
+            if viewer is not None:
+                if moving_to is not None and state["k"] % 10 == 0:
+                    viewer_placer["deg"] = self.placer_deg()  # the placer carries the block: read it now and then
+                viewer.on_tick(t_s, joints, viewer_placer["deg"], None)
             if moving_to is not None and not state["moving_started"] and phase is not Phase.LOOK:
                 state["moving_started"] = True
                 try:
@@ -940,6 +955,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="find the marker on the hand and correct the arm model's error with it (default on)")
     ap.add_argument("--video", action=argparse.BooleanOptionalAction, default=True, help="write reach.mp4")
     ap.add_argument("--plots", action=argparse.BooleanOptionalAction, default=True, help="write the PNG figures")
+    add_viewer_arguments(ap)
     return ap
 
 
@@ -948,6 +964,10 @@ def check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--trials must be >= 1 (got {args.trials})")
     if not (math.isfinite(args.vision_period) and 0.02 <= args.vision_period <= 1.0):
         raise UsageError(f"--vision-period must lie in [0.02, 1] s (got {args.vision_period})")
+    try:
+        check_viewer_arguments(args)
+    except (ValueError, RuntimeError) as exc:
+        raise UsageError(str(exc)) from None
     if args.localiser == "learned" and args.model is None:
         raise UsageError("--localiser learned needs --model FILE")
     for opt in ("model", "reachability"):
@@ -984,6 +1004,8 @@ def run(args: argparse.Namespace) -> dict:
     records: list[TrialRecord] = []
     frames: list[np.ndarray] = []
     try:
+        session.viewer = open_viewer(args, PROG, model=session.model,
+                                     sim_truth=session.world.true_block_position_root)
         if session.instance.to_dict() != instance.to_dict():
             raise UsageError(f"{PROG}: the workcell's robot instance is not the one of --seed {args.seed}")
         loc = make_localiser(args.localiser, session.world, model)
@@ -1004,6 +1026,8 @@ def run(args: argparse.Namespace) -> dict:
     finally:
         if true_reach is not None:
             true_reach.close()
+        if session.viewer is not None:
+            session.viewer.close()
         session.close()
     summary = summarise(records)
     log.info("wall time by part: %s", ", ".join(f"{k} {v:.1f} s" for k, v in session.timing.items()))

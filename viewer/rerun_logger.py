@@ -208,6 +208,10 @@ class RerunLogger(Observer):
             self.rec.log("world/estimate/spread", rr.Ellipsoids3D(
                 centers=[pos], half_sizes=[np.maximum(np.asarray(std_m, dtype=float).reshape(3), 1e-4)],
                 colors=[_RED]))
+        if self.sim_truth is not None:
+            truth = np.asarray(self.sim_truth(), dtype=float)
+            self.rec.log("world/sim_truth/block", rr.Points3D([truth], colors=[(255, 0, 255)], radii=0.006,
+                                                             labels=["sim truth"]))
         for eye, uv in (pixels or {}).items():
             self.rec.log(f"cameras/{eye}/estimate", rr.Points2D([list(uv)], colors=[_RED], radii=4))
 
