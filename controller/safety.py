@@ -336,6 +336,10 @@ def default_capsule_pairs(specs, check_self: bool, margin_m: float, self_margin_
 class CollisionGuard:
     """Minimum distances on a :class:`CollisionModel`, with margins per pair.
 
+    The per-tick :meth:`watch` keeps each robot's capsules from its previous call and recomputes
+    only those of a robot whose reading changed (one robot usually holds while the other moves);
+    ``reuse_unchanged_robot = False`` (on the class or an instance) turns that off, for comparison.
+
     ``margin_m`` applies to every pair between the robots and against the table; self pairs (the
     humanoid's forearm and hand against its torso and head, the upper arm against the head) use
     ``self_margin_m`` and are left out with ``check_self=False``. ``pair_margins`` overrides single
@@ -374,6 +378,11 @@ class CollisionGuard:
         if unknown:
             raise ValueError(f"CollisionGuard: fixed_humanoid_deg names unknown joints {sorted(unknown)}")
         self._build_pairs(pair_margins or {}, check_self)
+        self._watch_cache: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        robots = np.asarray(model.robots)
+        self._robot_capsules = {r: np.flatnonzero(robots == r) for r in ("humanoid", "placer")}
+
+    reuse_unchanged_robot = True
 
     # pair table ---------------------------------------------------------------------------------
 
@@ -495,10 +504,37 @@ class CollisionGuard:
 
     # runtime watchdog ---------------------------------------------------------------------------
 
+    def _capsules_of(self, robot: str, vec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One robot's capsule end points (3, 1, C_robot) for one configuration, reused while the
+        configuration is the one of the previous call."""
+        cached = self._watch_cache.get(robot)
+        if cached is not None and self.reuse_unchanged_robot and np.array_equal(cached[0], vec):
+            return cached[1], cached[2]
+        m = self.model
+        idx = self._robot_capsules[robot]
+        if robot == "humanoid":
+            f, off = m.humanoid.frames(vec), 0
+        else:
+            f, off = m.placer.frames(vec), m.humanoid.N_FRAMES
+        p0 = np.einsum("ncij,cj->inc", f[:, m._fa[idx] - off, :3, :], m._pa[idx])
+        p1 = np.einsum("ncij,cj->inc", f[:, m._fb[idx] - off, :3, :], m._pb[idx])
+        self._watch_cache[robot] = (vec.copy(), p0, p1)
+        return p0, p1
+
+    def _watch_distances(self, measured_humanoid, measured_placer) -> np.ndarray:
+        hv = humanoid_vector(self._humanoid_input(measured_humanoid))
+        pv = placer_vector(self._placer_input(measured_placer))
+        if hv.ndim != 1 or pv.ndim != 1:
+            return self.distances(measured_humanoid, measured_placer)[0]
+        h0, h1 = self._capsules_of("humanoid", hv)
+        q0, q1 = self._capsules_of("placer", pv)
+        # capsules_specs order: the humanoid's capsules, then the placer's
+        return self._distances_from_capsules(np.concatenate([h0, q0], axis=2), np.concatenate([h1, q1], axis=2))[0]
+
     def watch(self, measured_humanoid, measured_placer) -> GuardStatus:
         """``stop`` when any pair is closer than its margin at the measured positions."""
         self.stats.watch_calls += 1
-        clearance = self.distances(measured_humanoid, measured_placer)[0] - self.margins_m
+        clearance = self._watch_distances(measured_humanoid, measured_placer) - self.margins_m
         k = int(np.argmin(clearance))
         dist = float(clearance[k] + self.margins_m[k])
         if clearance[k] < 0.0:

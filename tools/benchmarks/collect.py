@@ -55,10 +55,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-accuracy", action="store_true", help="skip the training comparison")
     parser.add_argument("--recipe", default="best", help="training recipe for the accuracy check (default best)")
     parser.add_argument("--keep", type=Path, default=None, help="keep the collected datasets in this folder")
-    parser.add_argument("--paths", default="old,new,images,rrd",
-                        help="collection paths to run side by side, comma-separated: old (full render canvas), new "
-                             "(canvas at the camera's resolution), images (new + --keep-images), rrd (new + "
-                             "recording the viewer's log to a file); default all four. The first is the baseline.")
+    parser.add_argument("--paths", default="old,same,new,images,rrd",
+                        help="collection paths to run side by side, comma-separated: old (full render canvas, the "
+                             "guard recomputing both robots every tick), same (the same pixels, the guard reusing a "
+                             "still robot), new (also the canvas at the camera's resolution), images (new + "
+                             "--keep-images), rrd (new + recording the viewer's log to a file); default all. The "
+                             "first is the baseline.")
 
 
 # Where a sample's CPU goes (``cpu_split``): the functions of each part of the loop and the simulated
@@ -97,10 +99,12 @@ def _children_cpu_s() -> float:
 
 def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path) -> dict:
     from controller.collect import CollectConfig, CollectionDevices, Collector
+    from controller.safety import CollisionGuard
     from drivers.workcell import open_workcell
     from tools.collect_rp import TruthScore, measured_placer_base, use_parallel_rendering
 
     path = PATHS[getattr(args, "path", "old")]
+    CollisionGuard.reuse_unchanged_robot = path["guard_reuse"]
     wc = open_workcell("sim", sim_options={"seed": args.instance_seed, "renderer": args.renderer,
                                            "render_canvas": path["render_canvas"]})
     renderer = None
@@ -139,6 +143,7 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
         if observer is not None:
             observer.close()
     finally:
+        CollisionGuard.reuse_unchanged_robot = True
         if renderer is not None:
             renderer.close()
         wc.close()
@@ -192,10 +197,11 @@ def _quiet_logs() -> None:
 
 # The collection paths ``bench collect`` compares in one run (``--paths``).
 PATHS: dict[str, dict] = {
-    "old": {"render_canvas": "full", "keep_images": False, "rrd": False},
-    "new": {"render_canvas": "camera", "keep_images": False, "rrd": False},
-    "images": {"render_canvas": "camera", "keep_images": True, "rrd": False},
-    "rrd": {"render_canvas": "camera", "keep_images": False, "rrd": True},
+    "old": {"render_canvas": "full", "guard_reuse": False, "keep_images": False, "rrd": False},
+    "same": {"render_canvas": "full", "guard_reuse": True, "keep_images": False, "rrd": False},
+    "new": {"render_canvas": "camera", "guard_reuse": True, "keep_images": False, "rrd": False},
+    "images": {"render_canvas": "camera", "guard_reuse": True, "keep_images": True, "rrd": False},
+    "rrd": {"render_canvas": "camera", "guard_reuse": True, "keep_images": False, "rrd": True},
 }
 
 
