@@ -49,17 +49,25 @@ class RerunLogger(Observer):
     ``model``: the nominal collision model to draw the robots with (None: no 3-D robots);
     ``sim_truth``: simulation only, a callable giving the true block position (root frame, m),
     drawn under ``world/sim_truth`` and never fed back; ``tick_every``: log the 3-D pose every this
-    many control ticks (the guard's clearance is logged every tick).
+    many control ticks (the guard's clearance is logged every tick, its closest pair when it changes);
+    ``image_scale``: the camera images are logged at this scale (JPEG), detections scaled alike (half
+    size by default: encoding full frames would cost more than the 10% of a sample the viewer may take).
     """
 
     def __init__(self, rec: Any, model: CollisionModel | None = None,
-                 sim_truth: Callable[[], np.ndarray] | None = None, tick_every: int = 1) -> None:
+                 sim_truth: Callable[[], np.ndarray] | None = None, tick_every: int = 5,
+                 image_scale: float = 0.5) -> None:
         self.rr = _rr()
         self.rec = rec
         self.model = model
         self.sim_truth = sim_truth
         self.tick_every = max(1, int(tick_every))
+        self.image_scale = float(image_scale)
         self._ticks = 0
+        self._closest: tuple | None = None
+        if model is not None:
+            self._colors = np.array([_BLUE if r == "humanoid" else _ORANGE for r in model.robots], dtype=np.uint8)
+            self._groups = np.asarray(model.groups)
         self._labels: list[np.ndarray] = []
         self._fixed_humanoid: dict[str, float] = {}
         self._static()
@@ -101,6 +109,9 @@ class RerunLogger(Observer):
         rr = self.rr
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         if self.model is not None:
+            # what does not change with the pose is logged once (the per-tick logs carry only points)
+            self.rec.log("world/model/capsules", rr.LineStrips3D([], labels=self.model.capsule_names,
+                                                                 radii=self.model.radii_m), static=True)
             for b in self.model.boxes:
                 pose = np.asarray(b.root_T_box, dtype=float)
                 q = _quaternion_xyzw(pose[:3, :3])
@@ -117,12 +128,12 @@ class RerunLogger(Observer):
         except (ValueError, KeyError) as exc:
             log.debug("model not posed: %s", exc)
             return
-        hot = set(closest or ())
-        colors = [_RED if g in hot else (_BLUE if r == "humanoid" else _ORANGE)
-                  for g, r in zip(self.model.groups, self.model.robots, strict=True)]
-        strips = np.stack([p0[0], p1[0]], axis=1)
-        self.rec.log("world/model/capsules", rr.LineStrips3D(strips, radii=self.model.radii_m, colors=colors,
-                                                             labels=self.model.capsule_names))
+        colors = self._colors
+        if closest:
+            colors = colors.copy()
+            colors[np.isin(self._groups, closest)] = _RED
+        strips = np.stack([p0[0], p1[0]], axis=1).astype(np.float32)
+        self.rec.log("world/model/capsules", rr.LineStrips3D(strips, colors=colors))
 
     # ------------------------------------------------------------------ events
 
@@ -158,24 +169,29 @@ class RerunLogger(Observer):
                 self.rec.log("events", rr.TextLog(f"guard stop: {guard}", level="WARN"))
         if self._ticks % self.tick_every == 0:
             self._pose_model(humanoid_deg, placer_deg, closest)
-            if closest is not None:
-                self.rec.log("guard/closest_pair", rr.TextLog(f"{closest[0]} - {closest[1]}: "
-                                                              f"{guard.distance_m * 1e3:.1f} mm", level="DEBUG"))
+        if closest is not None and closest != self._closest:
+            self.rec.log("guard/closest_pair", rr.TextLog(f"{closest[0]} - {closest[1]}: "
+                                                          f"{guard.distance_m * 1e3:.1f} mm", level="DEBUG"))
+        self._closest = closest
         self._ticks += 1
 
     def on_stereo(self, t_s, images_bgr, detections) -> None:
         self._t(t_s)
         rr = self.rr
+        k = self.image_scale
         for eye, img in images_bgr.items():
+            if k != 1.0:
+                img = cv2.resize(img, None, fx=k, fy=k, interpolation=cv2.INTER_AREA)
             ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, _JPEG_QUALITY])
             if ok:
                 self.rec.log(f"cameras/{eye}/image", rr.EncodedImage(contents=buf.tobytes(), media_type="image/jpeg"))
             det = detections.get(eye)
             if det is not None and np.isfinite(det.x_px):
                 self.rec.log(f"cameras/{eye}/detection", rr.Boxes2D(
-                    mins=[[det.x_px, det.y_px]], sizes=[[det.w_px, det.h_px]], labels=[str(det.status.value)],
-                    colors=[_GREEN if det.found else _RED]))
-                self.rec.log(f"cameras/{eye}/centre", rr.Points2D([[det.cx_px, det.cy_px]], colors=[_GREEN], radii=3))
+                    mins=[[k * det.x_px, k * det.y_px]], sizes=[[k * det.w_px, k * det.h_px]],
+                    labels=[str(det.status.value)], colors=[_GREEN if det.found else _RED]))
+                self.rec.log(f"cameras/{eye}/centre", rr.Points2D([[k * det.cx_px, k * det.cy_px]], colors=[_GREEN],
+                                                                  radii=3))
             else:
                 self.rec.log(f"cameras/{eye}/detection", rr.Clear(recursive=False))
 
@@ -213,7 +229,8 @@ class RerunLogger(Observer):
             self.rec.log("world/sim_truth/block", rr.Points3D([truth], colors=[(255, 0, 255)], radii=0.006,
                                                              labels=["sim truth"]))
         for eye, uv in (pixels or {}).items():
-            self.rec.log(f"cameras/{eye}/estimate", rr.Points2D([list(uv)], colors=[_RED], radii=4))
+            k = self.image_scale
+            self.rec.log(f"cameras/{eye}/estimate", rr.Points2D([[k * uv[0], k * uv[1]]], colors=[_RED], radii=4))
 
 
 def _last(pose: np.ndarray) -> np.ndarray:

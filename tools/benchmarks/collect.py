@@ -342,6 +342,7 @@ def _run_path(args: argparse.Namespace) -> dict:
         result["_by_key"] = {(r["seed"], int(ds.rp_id[i]), int(ds.diagnostics["pose_attempt"][i])):
                              (ds.features[i], ds.targets_m[i]) for r, ds in zip(runs, datasets, strict=True)
                              for i in range(len(ds))}
+        result["images_bytes"] = sum(r["images_bytes"] for r in runs)
         result["cpu_s_per_sample"] = cpu / samples if samples else 0.0
         result["cpu_split_s_per_sample"] = {k: v / samples for k, v in parts.items()} if samples else {}
         if getattr(args, "quick", False) and not args.no_accuracy:
