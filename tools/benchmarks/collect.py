@@ -39,6 +39,8 @@ HELP = "RP collection through the drivers: samples/s, time split, guard, true co
 
 GOALS = {
     "accepted_samples_per_s": ">= 10",
+    "viewer_overhead_pct": "<= 10",
+    "keep_images_mb_per_1000": "<= 60",
     "true_contacts": "0",
     "target_error_mm": "<= 2",
     "accuracy_ratio": "<= 1.25",
@@ -55,12 +57,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-accuracy", action="store_true", help="skip the training comparison")
     parser.add_argument("--recipe", default="best", help="training recipe for the accuracy check (default best)")
     parser.add_argument("--keep", type=Path, default=None, help="keep the collected datasets in this folder")
-    parser.add_argument("--paths", default="old,same,new,images,rrd",
+    parser.add_argument("--paths", default=None,
                         help="collection paths to run side by side, comma-separated: old (full render canvas, the "
                              "guard recomputing both robots every tick), same (the same pixels, the guard reusing a "
                              "still robot), new (also the canvas at the camera's resolution), images (new + "
-                             "--keep-images), rrd (new + recording the viewer's log to a file); default all. The "
-                             "first is the baseline.")
+                             "--keep-images), rrd (new + recording the viewer's log to a file); default all (with "
+                             "--quick: old,new). The first is the baseline.")
 
 
 # Where a sample's CPU goes (``cpu_split``): the functions of each part of the loop and the simulated
@@ -206,7 +208,8 @@ PATHS: dict[str, dict] = {
 
 
 def run(args: argparse.Namespace) -> dict:
-    names = [n.strip() for n in str(getattr(args, "paths", "old")).split(",") if n.strip()]
+    paths = getattr(args, "paths", None) or ("old,new" if getattr(args, "quick", False) else ",".join(PATHS))
+    names = [n.strip() for n in str(paths).split(",") if n.strip()]
     bad = [n for n in names if n not in PATHS]
     if not names or bad:
         raise SystemExit(f"bench collect: --paths takes {', '.join(PATHS)} (got {', '.join(bad) or 'none'})")
@@ -415,6 +418,12 @@ def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
         ("collection: stored target vs truth (mm, max)", result.get("target_error_mm"), 2.0,
          GOALS["target_error_mm"]),
     ]
+    if "viewer_overhead_pct" in result:
+        rows.append(("collection: viewer overhead, recording to .rrd (% CPU)", result["viewer_overhead_pct"], None,
+                     "<= 10"))
+    if "keep_images_mb_per_1000" in result:
+        rows.append(("collection: kept images (MB per 1000 samples)", result["keep_images_mb_per_1000"], None,
+                     "<= 60"))
     if "accuracy_ratio" in result:
         rows.append(("collection: MAE collected / direct (worst axis)", result["accuracy_ratio"], 1.0,
                      GOALS["accuracy_ratio"]))
