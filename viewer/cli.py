@@ -9,6 +9,8 @@ observer.
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -29,6 +31,10 @@ def check_viewer_arguments(args: argparse.Namespace) -> None:
     from viewer.rerun_logger import _rr
 
     _rr()
+    if getattr(args, "viewer", False) and sys.platform.startswith("linux") and not (
+            os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise ValueError("--viewer needs a display (none here: DISPLAY and WAYLAND_DISPLAY are unset); record with "
+                         "--rrd FILE and open it elsewhere with `rerun FILE`")
     rrd = getattr(args, "rrd", None)
     if rrd is not None:
         if rrd.exists() and rrd.is_dir():

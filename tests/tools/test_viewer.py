@@ -144,3 +144,25 @@ def test_dataset_view_colours_by_error_and_shows_the_images(tmp_path):
     assert main([str(folder), "--rrd", str(tmp_path / "v.rrd")]) == 0
     assert (tmp_path / "v.rrd").stat().st_size > 1000
     assert main([str(folder)]) == 2  # neither --viewer nor --rrd
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--rrd", "/nonexistent-folder/run.rrd"], "folder /nonexistent-folder does not exist"),
+    (["--keep-images", "--image-quality", "0"], "quality must be an integer 1..100"),
+])
+def test_collect_rp_refuses_bad_viewer_and_image_options_in_one_line(tmp_path, capsys, argv, needle):
+    from tools.collect_rp import main
+
+    code = main(["--devices", "sim", "--samples", "2", "--out", str(tmp_path / "ds"), *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and needle in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "ds").exists()
+
+
+def test_viewer_without_a_display_is_refused(tmp_path, capsys, monkeypatch):
+    from tools.collect_rp import main
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["--devices", "sim", "--samples", "2", "--out", str(tmp_path / "ds"), "--viewer"]) == 2
+    assert "--viewer needs a display" in capsys.readouterr().err
