@@ -55,7 +55,7 @@ class RerunLogger(Observer):
     """
 
     def __init__(self, rec: Any, model: CollisionModel | None = None,
-                 sim_truth: Callable[[], np.ndarray] | None = None, tick_every: int = 5,
+                 sim_truth: Callable[[], np.ndarray] | None = None, tick_every: int = 10,
                  image_scale: float = 0.5) -> None:
         self.rr = _rr()
         self.rec = rec

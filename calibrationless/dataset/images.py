@@ -48,8 +48,8 @@ CODECS: dict[str, tuple[str, int | None, bool]] = {
 # the default keeps the frame as JPEG and, losslessly (PNG), the region around the detected object,
 # pasted back on decoding: a detector re-run there sees the very pixels the collection saw.
 DEFAULT_CODEC = "jpeg-roi"
-DEFAULT_QUALITY = 60
-ROI_MARGIN_PX = 8  # JPEG's 8x8 blocks and halved chroma spill at most this far; the detector looks 1 px out
+DEFAULT_QUALITY = 40
+ROI_MARGIN_PX = 4  # beyond the detector's 3x3 opening and closing (the blob's pixels and 1 px around decide it)
 _ROI_HEAD = struct.Struct("<4sIH")
 _ROI_REC = struct.Struct("<HHI")
 _ROI_MAGIC = b"JROI"

@@ -9,7 +9,7 @@ import pytest
 
 from calibrationless.dataset import load_folder
 from calibrationless.dataset.format import DatasetError, DatasetWriter
-from calibrationless.dataset.images import EYES, ImageCodec, ImageStore, ImageStoreWriter
+from calibrationless.dataset.images import EYES, ROI_MARGIN_PX, ImageCodec, ImageStore, ImageStoreWriter
 from calibrationless.dataset.reprocess import make_detector, reprocess
 from calibrationless.features import FEATURE_NAMES, TARGET_NAMES
 from calibrationless.vision import RedBlockDetector
@@ -33,10 +33,11 @@ def test_lossless_codecs_give_back_the_same_pixels(name):
 
 def test_jpeg_roi_keeps_the_region_exactly_and_the_rest_close_and_a_bad_codec_is_one_clear_error():
     img, (x, y) = _scene(2)
-    codec = ImageCodec("jpeg-roi", 60)
+    codec = ImageCodec("jpeg-roi")
     out = codec.decode(codec.encode(img, [(x, y, 18, 15)]))
-    assert out.shape == img.shape and np.mean(np.abs(out.astype(int) - img)) < 8
-    assert np.array_equal(out[y - 8:y + 23, x - 8:x + 26], img[y - 8:y + 23, x - 8:x + 26])
+    assert out.shape == img.shape and np.mean(np.abs(out.astype(int) - img)) < 10
+    m = ROI_MARGIN_PX
+    assert np.array_equal(out[y - m:y + 15 + m, x - m:x + 18 + m], img[y - m:y + 15 + m, x - m:x + 18 + m])
     assert not np.array_equal(out, img)
     with pytest.raises(DatasetError, match="unknown"):
         ImageCodec("gif")
