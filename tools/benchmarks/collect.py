@@ -89,6 +89,8 @@ CPU_PARTS: tuple[tuple[str, str], ...] = (
     ("images", "calibrationless.dataset.images:ImageStoreWriter.append"),
     ("dataset_io", "calibrationless.dataset.format:DatasetWriter.append"),
     ("dataset_io", "calibrationless.dataset.format:DatasetWriter.update_meta"),
+    *(("viewer", f"viewer.rerun_logger:RerunLogger.{m}") for m in (
+        "on_move", "on_tick", "on_stereo", "on_sample", "on_reject", "on_fault", "on_estimate")),
 )
 
 
@@ -246,14 +248,21 @@ def run(args: argparse.Namespace) -> dict:
                                       if base["accepted_samples_per_s"] else None)
         r["cpu_per_sample_ratio"] = (r["cpu_s_per_sample"] / base["cpu_s_per_sample"]
                                      if base["cpu_s_per_sample"] else None)
-    if "rrd" in results and "new" in results and results["new"]["cpu_s_per_sample"]:
-        result["viewer_overhead_pct"] = 100.0 * (results["rrd"]["cpu_s_per_sample"]
-                                                 / results["new"]["cpu_s_per_sample"] - 1.0)
+    # An overhead is the CPU its own functions take (the split's part) over the CPU of the rest of
+    # that run: comparing whole runs would mostly measure how the machine's load changed between
+    # them. The rerun SDK's own background threads are not in the part (they land in "other");
+    # the whole-run difference against the "new" path is given beside it.
+    for name, part, key in (("rrd", "viewer", "viewer_overhead_pct"), ("images", "images", "keep_images_overhead_pct")):
+        r = results.get(name)
+        if r is None or not r["cpu_s_per_sample"]:
+            continue
+        own = r["cpu_split_s_per_sample"].get(part, 0.0)
+        result[key] = 100.0 * own / (r["cpu_s_per_sample"] - own)
+        if "new" in results and results["new"]["cpu_s_per_sample"]:
+            result[key.replace("_pct", "_whole_run_pct")] = 100.0 * (
+                r["cpu_s_per_sample"] / results["new"]["cpu_s_per_sample"] - 1.0)
     if "images" in results and results["images"]["samples"]:
         result["keep_images_mb_per_1000"] = results["images"]["images_bytes"] / 1e6 / results["images"]["samples"] * 1e3
-        if "new" in results and results["new"]["cpu_s_per_sample"]:
-            result["keep_images_overhead_pct"] = 100.0 * (results["images"]["cpu_s_per_sample"]
-                                                          / results["new"]["cpu_s_per_sample"] - 1.0)
     _print_paths(result, names)
     return json.loads(json.dumps(result, default=float))
 
@@ -273,11 +282,13 @@ def _print_paths(result: dict, names: list[str]) -> None:
                   f"{v['max_centre_change_px']:.3f} px, boxes by up to {v['max_box_change_px']:.3f} px, labels by up "
                   f"to {v['max_label_change_mm']:.4f} mm")
     if "viewer_overhead_pct" in result:
-        print(f"viewer_overhead_pct (recording to a .rrd file, CPU per sample): {result['viewer_overhead_pct']:.1f}"
-              f"  [<= 10]")
+        print(f"viewer_overhead_pct (recording to a .rrd file, the logger's own CPU): "
+              f"{result['viewer_overhead_pct']:.1f}  [<= 10]  (whole run vs new: "
+              f"{result.get('viewer_overhead_whole_run_pct', float('nan')):.1f}%)")
     if "keep_images_mb_per_1000" in result:
-        print(f"keep_images_mb_per_1000: {result['keep_images_mb_per_1000']:.1f}  [<= 60]"
-              f"  (CPU overhead {result.get('keep_images_overhead_pct', float('nan')):.1f}%)")
+        print(f"keep_images_mb_per_1000: {result['keep_images_mb_per_1000']:.1f}  [<= 60]  (CPU overhead "
+              f"{result.get('keep_images_overhead_pct', float('nan')):.1f}%, whole run vs new: "
+              f"{result.get('keep_images_overhead_whole_run_pct', float('nan')):.1f}%)")
 
 
 def _run_path(args: argparse.Namespace) -> dict:
