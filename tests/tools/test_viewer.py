@@ -72,7 +72,10 @@ def test_a_collection_logs_robots_cameras_guard_labels_and_events(logged):
               "cameras/left/estimate"):
         assert p in paths, p
     times = [t for t, _, _ in logged.logged if t is not None]
-    assert times == sorted(times) or max(times) > 0  # one clock timeline, advancing
+    # one clock timeline, advancing (frames carry their own, slightly earlier, timestamps)
+    assert min(times) >= 0 and max(times) > min(times) + 1.0
+    clearance = [t for t, p, _ in logged.logged if p == "guard/clearance_m"]
+    assert clearance == sorted(clearance) and len(clearance) > 10
     labels = logged.of("world/label")
     assert len(labels) == 3  # one update per stored sample
     texts = [str(a.text.as_arrow_array()[0]) for a in logged.of("events") if hasattr(a, "text")]
