@@ -59,6 +59,7 @@ class HostOptions:
     camera_timestamp: Literal["exposure", "receipt"] = "exposure"  # what the device stamps on a frame
     noise_std: float = 2.0
     distortion: bool = True
+    render_canvas: str = "full"  # a name of sim_devices.render.CANVAS_LIMITS_PX
     katana_calibrated: bool = False  # start the placer controller already calibrated
     pace_serial: bool = False  # pace serial replies at the baud rate on the wall clock
     humanoid_pose_deg: dict[str, float] = field(default_factory=dict)
@@ -227,7 +228,7 @@ def start(profile: Profile, options: Mapping[str, Any] | None = None) -> SimHost
     world = _make_world(profile, opts)
     try:
         renderer = StereoRenderer(world, noise_std=opts.noise_std, seed=_derived_seed(opts.seed, "render"),
-                                  distortion=opts.distortion)
+                                  distortion=opts.distortion, max_canvas_px=opts.render_canvas)
         scene = SceneHistory(world, span_s=max(1.0, 4.0 * opts.camera_latency_s))
         host = SimHost(world, renderer, opts, scene)
     except BaseException:

@@ -29,7 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from calibrationless.dataset.format import SCHEMA_VERSION
+from calibrationless.dataset.format import SCHEMA_VERSION, DatasetError
+from calibrationless.dataset.images import CODECS, DEFAULT_CODEC, DEFAULT_QUALITY, ImageCodec
 from controller.collect import (
     COLLECTION_KIND,
     CollectConfig,
@@ -43,6 +44,8 @@ from controller.registration import from_profile
 from drivers.base import DeviceError, MonotonicClock
 from drivers.profile import ProfileError, load_profile
 from tools.logsetup import init_logging
+from viewer.cli import add_viewer_arguments, check_viewer_arguments, open_viewer
+from viewer.rerun_logger import ViewerUnavailable
 
 PROG = "collect-rp"
 log = logging.getLogger(PROG)
@@ -100,12 +103,23 @@ def build_parser() -> argparse.ArgumentParser:
                     help="simulation: render the right eye in a worker process (faster with two free cores)")
     ap.add_argument("--realtime", action="store_true", help="pace a simulated run to the wall clock")
     ap.add_argument("--resume", action="store_true", help="continue the collection in --out")
+    ap.add_argument("--keep-images", action="store_true",
+                    help="store each accepted sample's stereo pair beside samples.csv (images/, one stream per eye)")
+    ap.add_argument("--image-codec", choices=tuple(CODECS), default=DEFAULT_CODEC,
+                    help=f"with --keep-images: compression (default {DEFAULT_CODEC}; png and webp-lossless are "
+                         f"lossless)")
+    ap.add_argument("--image-quality", type=int, default=DEFAULT_QUALITY,
+                    help=f"with --keep-images: quality 1..100 of the lossy codecs (default {DEFAULT_QUALITY})")
     ap.add_argument("--control-rate", type=float, default=None, help="trajectory set points per second (default 20)")
     ap.add_argument("--learn", action="store_true",
                     help="train the localiser while collecting (OUT/model.online.json, updated after every RP)")
     ap.add_argument("--learn-recipe", default="edge-ensemble", help="recipe learnt online (default edge-ensemble)")
     ap.add_argument("--learn-heldout", type=Path, default=None,
                     help="a dataset folder scored after every update (held-out MAE curve, OUT/online_mae.png)")
+    ap.add_argument("--render-canvas", choices=("full", "camera"), default=None,
+                    help="simulation: render canvas (full: the default; camera: no more pixels than the camera has, "
+                         "about 40%% less rendering, detections move by up to 0.3 px)")
+    add_viewer_arguments(ap)
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("-v", "--verbose", action="store_true")
     return ap
@@ -273,7 +287,8 @@ def use_parallel_rendering(wc: Any) -> Any | None:
     opts = host.options
     try:
         renderer = StereoRenderer(host.world, noise_std=opts.noise_std, seed=int(opts.seed) * 7919 + 17,
-                                  distortion=opts.distortion, parallel=True)
+                                  distortion=opts.distortion, parallel=True,
+                                  max_canvas_px=getattr(opts, "render_canvas", "full"))
     except (RenderError, OSError) as exc:
         log.info("parallel rendering not available: %s", exc)
         return None
@@ -394,6 +409,18 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"profile {profile.name!r} is not simulated: --faults, --instance-seed, --renderer and "
                          f"--parallel-render apply to simulated profiles only")
 
+    check_viewer_arguments(args)
+    if getattr(args, "render_canvas", None) is not None:
+        if not profile.simulated:
+            raise UsageError(f"profile {profile.name!r} is not simulated: --render-canvas applies to simulated "
+                             f"profiles only")
+        sim = {**(sim or {}), "render_canvas": args.render_canvas}
+    keep = None
+    if args.keep_images:
+        try:
+            keep = ImageCodec(args.image_codec, args.image_quality)
+        except DatasetError as exc:
+            raise UsageError(f"--image-codec/--image-quality: {exc}") from None
     t_setup = time.perf_counter()
     wc = open_devices(profile, sim)
     parallel = None
@@ -438,19 +465,32 @@ def run(args: argparse.Namespace) -> int:
 
             held = load_dataset(args.learn_heldout) if args.learn_heldout is not None else None
             learn = LearnWhileCollecting(args.out, args.learn_recipe, held)
+        observer = None
         try:
+            from controller.kinematics import CollisionModel
             from tools.learn_online import chain
 
+            truth = wc.host.ground_truth.block_position_root if wc.host is not None else None
+            observer = open_viewer(args, PROG, model=CollisionModel.for_profile(devices), sim_truth=truth)
             collector = Collector(devices, config, args.out, resume=args.resume, meta=meta, progress=bar,
-                                  on_sample=chain(score, learn))
+                                  on_sample=chain(score, learn), keep_images=keep, observer=observer)
+            if observer is not None:
+                observer.set_fixed_humanoid(collector.fixed_deg)
             rep = collector.run()
         finally:
             bar.close()
             learned = learn.close() if learn is not None else None
+            if observer is not None:
+                observer.close()
             if wc.host is not None and (args.out / "meta.json").is_file():
                 inst = wc.host.ground_truth.instance
                 (args.out / INSTANCE_FILE).write_text(inst.to_json())
         extra: dict[str, Any] = {}
+        if collector.images is not None:
+            mb = collector.images.bytes_written / 1e6
+            per = mb / rep.new_samples * 1000 if rep.new_samples else 0.0
+            codec = collector.images.codec.name
+            extra["images kept"] = f"{mb:.1f} MB this run ({per:.1f} MB per 1000 samples, {codec})"
         if wc.host is not None:
             s = score.summary() if score is not None else {}
             extra["label error vs truth (sim)"] = (
@@ -493,7 +533,7 @@ def main(argv: list[str] | None = None) -> int:
             logging.getLogger(name).setLevel(logging.ERROR)
     try:
         return run(args)
-    except (UsageError, ProfileError, CollectError, DeviceError, ValueError) as exc:
+    except (UsageError, ProfileError, CollectError, DeviceError, ValueError, ViewerUnavailable) as exc:
         msg = " ".join(str(exc).split())
         print(f"{PROG}: error: {msg}", file=sys.stderr)
         return 2
