@@ -60,7 +60,9 @@ def residual_patterns(ds: Dataset, ident: Identification) -> dict:
     spearman = {}
     for name, v in cands.items():
         ok = np.isfinite(v) & np.isfinite(e)
-        spearman[name] = float(spearmanr(v[ok], e[ok]).statistic) if ok.sum() > 10 else float("nan")
+        # a constant pattern (e.g. no head motion in a sampler's data) has no rank correlation
+        varies = ok.sum() > 10 and np.ptp(v[ok]) > 0 and np.ptp(e[ok]) > 0
+        spearman[name] = float(spearmanr(v[ok], e[ok]).statistic) if varies else float("nan")
     # image lag: the pose a share `a` of the way from the previous reading to this one
     best = np.full(len(f), np.inf)
     best_a = np.ones(len(f))
