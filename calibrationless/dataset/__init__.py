@@ -7,9 +7,9 @@ from calibrationless.dataset.format import (
     Dataset,
     DatasetError,
     DatasetWriter,
-    load_dataset,
     load_folder,
 )
+from calibrationless.dataset.loading import load_dataset
 from calibrationless.dataset.original import load_original_csv
 from calibrationless.dataset.splits import Split, make_split, rp_ids_from_targets
 

@@ -234,22 +234,6 @@ def load_folder(folder: str | os.PathLike) -> Dataset:
     )
 
 
-def load_dataset(path: str | os.PathLike, fmt: str = "auto") -> Dataset:
-    """A dataset folder, or a CSV in the authors' original layout (``fmt`` 'auto', 'folder', 'original')."""
-    from calibrationless.dataset.original import load_original_csv
-
-    p = Path(path)
-    if fmt not in ("auto", "folder", "original"):
-        raise DatasetError(f"{p}: unknown format '{fmt}' (auto, folder, original)")
-    if not p.exists():
-        raise DatasetError(f"{p}: missing file or folder")
-    if fmt == "folder" or (fmt == "auto" and p.is_dir()):
-        return load_folder(p)
-    if fmt == "auto" and p.name == "samples.csv":
-        return load_folder(p.parent)
-    return load_original_csv(p)
-
-
 def _atomic_write_text(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     with tmp.open("w") as fh:
