@@ -92,17 +92,10 @@ def rigid_fit(p_from: np.ndarray, p_to: np.ndarray) -> np.ndarray:
         raise RegistrationError(f"rigid fit: need two (N,3) point sets of one size, got {a.shape} and {b.shape}")
     if a.shape[0] < 3:
         raise RegistrationError(f"rigid fit: need at least 3 point pairs, got {a.shape[0]}")
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    sv = np.linalg.svd(a - ca, compute_uv=False)
+    sv = np.linalg.svd(a - a.mean(axis=0), compute_uv=False)
     if sv[1] < 1e-3 * math.sqrt(a.shape[0]):
         raise RegistrationError("rigid fit: the points are (nearly) on a line; spread the poses out")
-    u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    t = np.eye(4)
-    t[:3, :3] = r
-    t[:3, 3] = cb - r @ ca
-    return t
+    return kin.kabsch(a, b)
 
 
 def marker_root_m(joints_deg: Mapping[str, float], geom: kin.HumanoidGeometry = kin.NOMINAL_HUMANOID,

@@ -267,6 +267,20 @@ def invert_transform(t: np.ndarray) -> np.ndarray:
     return out
 
 
+def kabsch(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """The rigid transform T (4, 4) minimising sum |T src - dst|^2 over point pairs (N, 3): Kabsch,
+    no scale, with the reflection guard."""
+    src, dst = np.asarray(src, dtype=float), np.asarray(dst, dtype=float)
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    u, _, vt = np.linalg.svd((src - cs).T @ (dst - cd))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    t = np.eye(4)
+    t[:3, :3] = r
+    t[:3, 3] = cd - r @ cs
+    return t
+
+
 def chain_frames(h0: np.ndarray, links: Sequence[DHLink], q_rad: Sequence[float]) -> list[np.ndarray]:
     """Frames ``[H0, H0 H1, ..., H0 H1 .. Hn]`` of a DH chain (n + 1 frames)."""
     frames = [np.array(h0, dtype=float)]

@@ -118,19 +118,6 @@ def pixels_from_features(features: np.ndarray) -> np.ndarray:
     return np.asarray(features, dtype=float)[:, _PX_COLS]
 
 
-def rigid_fit(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """The rigid transform T (4, 4) minimising sum |T src - dst|^2 (Kabsch, no scale)."""
-    cs, cd = src.mean(axis=0), dst.mean(axis=0)
-    h = (src - cs).T @ (dst - cd)
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    t = np.eye(4)
-    t[:3, :3] = r
-    t[:3, 3] = cd - r @ cs
-    return t
-
-
 def initial_registration(features: np.ndarray, targets: np.ndarray, keep: float = 0.6,
                          vergence_offsets_deg: Sequence[float] = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, -2.0),
                          ) -> tuple[np.ndarray, float]:
@@ -150,11 +137,11 @@ def initial_registration(features: np.ndarray, targets: np.ndarray, keep: float 
         if ok.sum() < max(6, 0.3 * len(p)):
             continue
         idx = np.flatnonzero(ok)
-        t = rigid_fit(targets[idx], p[idx])
+        t = kin.kabsch(targets[idx], p[idx])
         for _ in range(3):
             err = np.linalg.norm(targets[idx] @ t[:3, :3].T + t[:3, 3] - p[idx], axis=1)
             sel = idx[err <= np.quantile(err, keep)] if idx.size > 10 else idx
-            t = rigid_fit(targets[sel], p[sel])
+            t = kin.kabsch(targets[sel], p[sel])
         err = np.linalg.norm(targets[idx] @ t[:3, :3].T + t[:3, 3] - p[idx], axis=1)
         score = float(np.quantile(err, keep)) / ok.mean()  # points behind the eyes count against
         if best is None or score < best[0]:
