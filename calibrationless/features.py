@@ -15,18 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from drivers.description.names import FEATURE_JOINT_NAMES
+
 IMAGE_FIELDS = ("cx_px", "cy_px", "x_px", "y_px", "w_px", "h_px")
-JOINT_NAMES = (
-    "neck_pitch",
-    "neck_roll",
-    "neck_yaw",
-    "eyes_tilt",
-    "eyes_version",
-    "eyes_vergence",
-    "torso_yaw",
-    "torso_roll",
-    "torso_pitch",
-)
+JOINT_NAMES = FEATURE_JOINT_NAMES
 FEATURE_NAMES: tuple[str, ...] = (
     tuple(f"left_{f}" for f in IMAGE_FIELDS)
     + tuple(f"right_{f}" for f in IMAGE_FIELDS)

@@ -35,7 +35,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from calibrationless.features import FEATURE_NAMES, IMAGE_HEIGHT_PX, IMAGE_WIDTH_PX, ScalingLimits
+from calibrationless.features import FEATURE_NAMES, IMAGE_HEIGHT_PX, IMAGE_WIDTH_PX, JOINT_NAMES, ScalingLimits
 
 _IDX = {name: i for i, name in enumerate(FEATURE_NAMES)}
 # a nominal 640 px wide, ~50 degree camera sees about 30 degrees per half image; the gain only sets
@@ -75,19 +75,6 @@ def _image_offsets(f: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
-_JOINTS = (
-    "neck_pitch",
-    "neck_roll",
-    "neck_yaw",
-    "eyes_tilt",
-    "eyes_version",
-    "eyes_vergence",
-    "torso_yaw",
-    "torso_roll",
-    "torso_pitch",
-)
-
-
 def _gaze_columns(f: np.ndarray, scaling: ScalingLimits) -> list[np.ndarray]:
     off = _image_offsets(f)
     half_w, half_h = IMAGE_WIDTH_PX / 2.0, IMAGE_HEIGHT_PX / 2.0
@@ -97,7 +84,7 @@ def _gaze_columns(f: np.ndarray, scaling: ScalingLimits) -> list[np.ndarray]:
     size_h = 0.5 * (_column(f, "left_h_px") + _column(f, "right_h_px"))
     cols.append(size_w / half_w * 4.0 - 1.0)
     cols.append(size_h / half_h * 4.0 - 1.0)
-    cols.extend(_joint_scaled(f, scaling, j) for j in _JOINTS)
+    cols.extend(_joint_scaled(f, scaling, j) for j in JOINT_NAMES)
     return cols
 
 
@@ -189,7 +176,7 @@ def gaze_sum(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
     cols = _gaze_columns(f, scaling)
     off = _image_offsets(f)
     g = 1.0 / _DEG_PER_HALF_IMAGE  # half images per degree
-    deg = {j: _column(f, f"{j}_deg") for j in _JOINTS}
+    deg = {j: _column(f, f"{j}_deg") for j in JOINT_NAMES}
     u_mean = 0.5 * (off["left_u"] + off["right_u"])
     v_mean = 0.5 * (off["left_v"] + off["right_v"])
     # azimuth and elevation proxies in half-image units (about 30 degrees), not scaled by limits

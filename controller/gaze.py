@@ -33,18 +33,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.kinematics import (
-    HUMANOID_JOINT_LIMITS_DEG,
-    HUMANOID_JOINT_NAMES,
-    NOMINAL_CAMERA,
-    NOMINAL_HUMANOID,
-    CameraIntrinsics,
-    HumanoidGeometry,
-    eye_pose,
-    head_center_pose,
-)
+from drivers.description.camera import NOMINAL_CAMERA, CameraIntrinsics
+from drivers.description.gaze import look_at as fixate
+from drivers.description.humanoid import NOMINAL_HUMANOID, HumanoidGeometry, eye_pose
+from drivers.description.limits import HUMANOID_JOINT_LIMITS_DEG
+from drivers.description.names import GAZE_JOINTS, HUMANOID_JOINT_NAMES
 
-GAZE_JOINTS: tuple[str, ...] = ("neck_pitch", "neck_yaw", "eyes_tilt", "eyes_version", "eyes_vergence")
+__all__ = ["GAZE_JOINTS", "GazeConfig", "GazeServo", "look_at"]
 
 
 @dataclass(frozen=True)
@@ -225,17 +220,6 @@ class GazeServo:
 # open-loop fixation with the nominal model
 
 
-def _eye_normalised(geom: HumanoidGeometry, joints: Mapping[str, float], p: np.ndarray) -> np.ndarray:
-    out = np.empty(4)
-    for k, eye in enumerate(("left", "right")):
-        t = eye_pose(geom, joints, eye)
-        pe = t[:3, :3].T @ (p - t[:3, 3])
-        z = max(float(pe[2]), 1e-3)
-        out[2 * k] = pe[0] / z
-        out[2 * k + 1] = pe[1] / z
-    return out
-
-
 def look_at(
     point_root_m: Sequence[float],
     joints_deg: Mapping[str, float],
@@ -246,44 +230,12 @@ def look_at(
 ) -> dict[str, float]:
     """Head angles (the five gaze joints) that fixate a root-frame point with both eyes (nominal model).
 
-    The neck pitch and yaw first take ``neck_share`` of the turn that would centre the point
-    between the eyes with the eyes straight; the eyes (tilt, version, vergence) then centre it in
-    both images. Torso and neck roll stay as given. Gauss-Newton, clamped to the joint limits.
+    The neck pitch and yaw take ``neck_share`` of the turn that would centre the point between the
+    eyes with the eyes straight; the eyes (tilt, version, vergence) then centre it in both images.
+    Torso and neck roll stay as given; every angle within the joint limits
+    (:func:`drivers.description.gaze.look_at`).
     """
-    p = np.asarray(point_root_m, dtype=float).reshape(3)
-    lim = dict(HUMANOID_JOINT_LIMITS_DEG)
-    if limits_deg:
-        lim.update(limits_deg)
-    j = {n: float(joints_deg.get(n, 0.0)) for n in HUMANOID_JOINT_NAMES}
-    for n in ("eyes_tilt", "eyes_version"):
-        j[n] = 0.0
-    head = head_center_pose(geom, j)[:3, 3]
-    dist = max(float(np.linalg.norm(p - head)), 0.05)
-    j["eyes_vergence"] = float(np.clip(math.degrees(2.0 * math.atan2(0.034, dist)), *lim["eyes_vergence"]))
-
-    def solve(names: tuple[str, ...], residual) -> None:
-        for _ in range(iterations):
-            r = residual()
-            jac = np.empty((r.size, len(names)))
-            for c, n in enumerate(names):
-                keep = j[n]
-                j[n] = keep + 0.05
-                jac[:, c] = (residual() - r) / 0.05
-                j[n] = keep
-            step = np.clip(np.linalg.lstsq(jac, -r, rcond=None)[0], -20.0, 20.0)
-            for c, n in enumerate(names):
-                j[n] = float(np.clip(j[n] + step[c], *lim[n]))
-            if float(np.max(np.abs(step))) < 1e-3:
-                break
-
-    def cyclopean() -> np.ndarray:
-        e = _eye_normalised(geom, j, p)
-        return np.array([0.5 * (e[0] + e[2]), 0.5 * (e[1] + e[3])])
-
-    saved = {n: j[n] for n in ("eyes_tilt", "eyes_version", "eyes_vergence")}
-    solve(("neck_pitch", "neck_yaw"), cyclopean)
-    for n in ("neck_pitch", "neck_yaw"):
-        j[n] = float(np.clip(neck_share * j[n], *lim[n]))
-    j.update(saved)
-    solve(("eyes_tilt", "eyes_version", "eyes_vergence"), lambda: _eye_normalised(geom, j, p))
+    base = {n: float(joints_deg.get(n, 0.0)) for n in HUMANOID_JOINT_NAMES}
+    j = fixate(geom, base, point_root_m, neck_share, limits_deg=limits_deg, limit_margin_deg=0.0,
+               iterations=iterations)
     return {n: j[n] for n in GAZE_JOINTS}

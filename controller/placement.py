@@ -30,14 +30,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers import kinematics as kin
+from drivers import description as desc
+from drivers.description.gaze import GazeSolver
 
 log = logging.getLogger(__name__)
 
 PLACEMENTS = ("coverage", "random")
-_EYE_JOINTS = ("eyes_tilt", "eyes_version", "eyes_vergence")
-_NECK_JOINTS = ("neck_pitch", "neck_yaw")
-_BLOCK_HALF_M = 0.02  # the block is a 4 cm cube
 _SHARED_TORSO_DRAWS = 5  # gaze draws tried with an attempt's shared torso before drawing another
 
 
@@ -107,7 +105,7 @@ class Workspace:
         object.__setattr__(self, "max_m", tuple(float(v) for v in hi))
 
     @classmethod
-    def from_layout(cls, layout: kin.WorkcellLayout = kin.NOMINAL_LAYOUT) -> Workspace:
+    def from_layout(cls, layout: desc.WorkcellLayout = desc.NOMINAL_LAYOUT) -> Workspace:
         return cls(tuple(layout.block_workspace_min_m), tuple(layout.block_workspace_max_m))  # type: ignore[arg-type]
 
     def contains(self, p_root: Sequence[float] | np.ndarray) -> bool:
@@ -124,184 +122,14 @@ class Workspace:
 
 
 # --------------------------------------------------------------------------------------------------
-# gaze
-
-
-def _dh(link: kin.DHLink, q_rad: float) -> np.ndarray:
-    return kin.dh_transform(link, q_rad)
-
-
-class GazeSolver:
-    """Neck and eye angles that look at a point, on a nominal humanoid geometry.
-
-    The eyes are solved in closed form: both eye centres lie on the tilt axis (the z axis of the
-    frame after the neck yaw, at ``d = -/+ 0.034`` m), and with the iCub's DH conventions the optical
-    axis in that frame is ``(-cos pan cos tilt, -cos pan sin tilt, sin pan)``, so
-    ``tilt = atan2(-u_y, -u_x)`` (the same for both eyes) and ``pan = asin(u_z)`` for the unit
-    direction ``u`` from each eye centre to the point. The neck is found by Gauss-Newton on the eye
-    angles that fixation would need (tilt and version toward zero), with the torso part of the chain
-    computed once. ``limits_deg`` bound every solved joint (defaults: the real robot's).
-    """
-
-    def __init__(
-        self,
-        geom: kin.HumanoidGeometry = kin.NOMINAL_HUMANOID,
-        camera: kin.CameraIntrinsics = kin.NOMINAL_CAMERA,
-        limits_deg: Mapping[str, tuple[float, float]] | None = None,
-    ) -> None:
-        self.geom = geom
-        self.camera = camera
-        self.limits = dict(kin.HUMANOID_JOINT_LIMITS_DEG)
-        if limits_deg:
-            self.limits.update({k: (float(v[0]), float(v[1])) for k, v in limits_deg.items()})
-        self._h0 = geom.h0_matrix()
-        self._chain_links = [*geom.torso_links, geom.eye_torso_yaw_link, *geom.neck_links]
-        self._eye_links = {"left": geom.left_eye_links, "right": geom.right_eye_links}
-        o = geom.offset_deg
-        self._off = {n: o(n) for n in (*kin.HUMANOID_JOINT_NAMES, *kin.EYE_OFFSET_NAMES)}
-        self._eye_d = {eye: float(links[0].d_m) for eye, links in self._eye_links.items()}
-
-    # chain pieces -------------------------------------------------------------------------------
-
-    def _torso_frame(self, j: Mapping[str, float]) -> np.ndarray:
-        t = self._h0
-        for link, n in zip(self._chain_links[:3], kin.TORSO_JOINT_NAMES, strict=True):
-            t = t @ _dh(link, math.radians(j.get(n, 0.0) + self._off[n]))
-        return t
-
-    def _head_from_torso(self, torso: np.ndarray, j: Mapping[str, float]) -> np.ndarray:
-        t = torso
-        for link, n in zip(self._chain_links[3:], ("neck_pitch", "neck_roll", "neck_yaw"), strict=True):
-            t = t @ _dh(link, math.radians(j.get(n, 0.0) + self._off[n]))
-        return t
-
-    def head_frame(self, joints_deg: Mapping[str, float]) -> np.ndarray:
-        """``root_T_head``: the frame after the neck yaw (where both eye chains branch off)."""
-        return self._head_from_torso(self._torso_frame(joints_deg), joints_deg)
-
-    def eye_poses(self, head: np.ndarray, joints_deg: Mapping[str, float]) -> dict[str, np.ndarray]:
-        """``root_T_eye`` of both eyes given the head frame and the eye joints."""
-        j = joints_deg
-        o = self._off
-        out = {}
-        for eye, sign in (("left", 1.0), ("right", -1.0)):
-            tilt = j.get("eyes_tilt", 0.0) + o["eyes_tilt"] + o[f"{eye}_eye_tilt"]
-            pan = (j.get("eyes_version", 0.0) + sign * 0.5 * j.get("eyes_vergence", 0.0) + o["eyes_version"]
-                   + sign * 0.5 * o["eyes_vergence"] + o[f"{eye}_eye_pan"])
-            l_tilt, l_pan = self._eye_links[eye]
-            out[eye] = head @ _dh(l_tilt, math.radians(tilt)) @ _dh(l_pan, math.radians(pan))
-        return out
-
-    def eye_angles(self, head: np.ndarray, p_root: np.ndarray) -> dict[str, float]:
-        """Tilt, version and vergence (commanded degrees) that fixate ``p_root`` from ``head``."""
-        r = head[:3, :3]
-        q = r.T @ (np.asarray(p_root, dtype=float) - head[:3, 3])
-        qx, qy, qz = float(q[0]), float(q[1]), float(q[2])
-        o = self._off
-        pans = {}
-        tilt_sum = 0.0
-        for eye in ("left", "right"):
-            uz = qz - self._eye_d[eye]
-            norm = math.sqrt(qx * qx + qy * qy + uz * uz) or 1e-9
-            tilt_sum += math.degrees(math.atan2(-qy, -qx)) - o[f"{eye}_eye_tilt"]
-            pans[eye] = math.degrees(math.asin(max(-1.0, min(1.0, uz / norm)))) - o[f"{eye}_eye_pan"]
-        tilt = 0.5 * tilt_sum - o["eyes_tilt"]
-        tilt = (tilt + 180.0) % 360.0 - 180.0
-        version = 0.5 * (pans["left"] + pans["right"]) - o["eyes_version"]
-        vergence = (pans["left"] - pans["right"]) - o["eyes_vergence"]
-        return {"eyes_tilt": tilt, "eyes_version": version, "eyes_vergence": vergence}
-
-    # solving ------------------------------------------------------------------------------------
-
-    def look_at(
-        self,
-        base_joints_deg: Mapping[str, float],
-        fixation_root: Sequence[float] | np.ndarray,
-        neck_share: float = 1.0,
-        neck_jitter_deg: tuple[float, float] = (0.0, 0.0),
-        iterations: int = 10,
-    ) -> dict[str, float]:
-        """Every humanoid joint: ``base_joints_deg`` (torso, neck roll, arm) plus the neck pitch and
-        yaw (``neck_share`` of the head turn that brings the eyes' tilt and version to zero, plus
-        jitter, within the limits) and the eye tilt, version and vergence that fixate
-        ``fixation_root`` (NOT clipped: the caller checks them against the limits)."""
-        p = np.asarray(fixation_root, dtype=float).reshape(3)
-        j = dict.fromkeys(kin.HUMANOID_JOINT_NAMES, 0.0)
-        j.update({k: float(v) for k, v in base_joints_deg.items()})
-        torso = self._torso_frame(j)
-        neck = np.array([0.0, 0.0])
-
-        def residual(v: np.ndarray) -> np.ndarray:
-            jj = {**j, "neck_pitch": float(v[0]), "neck_yaw": float(v[1])}
-            e = self.eye_angles(self._head_from_torso(torso, jj), p)
-            return np.array([e["eyes_tilt"], e["eyes_version"]])
-
-        # Chord method: the Jacobian once at the start (the map is close to linear), then one
-        # evaluation per step.
-        h = 0.05
-        r = residual(neck)
-        jac = np.empty((2, 2))
-        for c in range(2):
-            dv = neck.copy()
-            dv[c] += h
-            jac[:, c] = (residual(dv) - r) / h
-        try:
-            jinv = np.linalg.inv(jac)
-        except np.linalg.LinAlgError:
-            jinv = -np.eye(2)
-        for _ in range(iterations):
-            step = np.clip(-(jinv @ r), -30.0, 30.0)
-            neck = neck + step
-            for c, n in enumerate(_NECK_JOINTS):
-                neck[c] = float(np.clip(neck[c], *self.limits[n]))
-            if float(np.max(np.abs(step))) < 1e-3:
-                break
-            r = residual(neck)
-        for c, (n, jit) in enumerate(zip(_NECK_JOINTS, neck_jitter_deg, strict=True)):
-            j[n] = float(np.clip(neck_share * neck[c] + jit, *self.limits[n]))
-        j.update(self.eye_angles(self._head_from_torso(torso, j), p))
-        return j
-
-    def project(self, joints_deg: Mapping[str, float], points_root: np.ndarray) -> dict[str, np.ndarray]:
-        """Nominal pixel coordinates (N,2) of root points in each eye (NaN behind the camera)."""
-        pts = np.asarray(points_root, dtype=float).reshape(-1, 3)
-        eyes = self.eye_poses(self.head_frame(joints_deg), joints_deg)
-        out = {}
-        for eye, t in eyes.items():
-            pe = (pts - t[:3, 3]) @ t[:3, :3]
-            behind = pe[:, 2] <= 1e-3
-            pe[behind, 2] = 1.0
-            uv = self.camera.project(pe)
-            uv[behind] = np.nan
-            out[eye] = uv
-        return out
-
-    def block_in_view(self, joints_deg: Mapping[str, float], p_root: Sequence[float] | np.ndarray,
-                      margin_px: float) -> bool:
-        """True when the 8 corners of the block at ``p_root`` project at least ``margin_px`` inside
-        both nominal images."""
-        c = np.asarray(p_root, dtype=float).reshape(3)
-        corners = c + _BLOCK_HALF_M * _CUBE
-        w, h = self.camera.width_px, self.camera.height_px
-        for uv in self.project(joints_deg, corners).values():
-            if not np.all(np.isfinite(uv)):
-                return False
-            if (uv[:, 0].min() < margin_px or uv[:, 0].max() > w - 1 - margin_px or uv[:, 1].min() < margin_px
-                    or uv[:, 1].max() > h - 1 - margin_px):
-                return False
-        return True
-
-
-_CUBE = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-
-
-# --------------------------------------------------------------------------------------------------
 # humanoid poses
 
 
 @dataclass(frozen=True)
-class PoseSpec:
-    """How humanoid poses are drawn (degrees; ranges are uniform ``(lo, hi)``, clipped to the limits)."""
+class PoseRanges:
+    """How a humanoid pose that looks at a point is drawn (degrees; ranges are uniform ``(lo, hi)``):
+    the torso and neck roll from ranges, a fixation point around the point, the neck's share of the
+    gaze shift toward it with a little noise; the eyes do the rest."""
 
     torso_pitch_deg: tuple[float, float] = (0.0, 30.0)
     torso_roll_deg: tuple[float, float] = (-10.0, 10.0)
@@ -310,10 +138,6 @@ class PoseSpec:
     neck_share: tuple[float, float] = (0.4, 1.0)  # share of the head turn toward the fixation the neck takes
     neck_jitter_deg: float = 2.0  # normal noise on the neck angles
     fixation_jitter_m: float = 0.03  # normal noise (per axis) of the fixation point around the block
-    image_margin_px: float = 40.0  # the nominal block projection keeps this far from every image edge
-    limit_margin_deg: float = 0.5  # solved angles keep this far inside the joint limits
-    max_draws: int = 30  # draws per proposal before the point is declared not viewable
-    torso_hold: int = 2  # consecutive attempts that share a torso draw (the torso is the slow part)
 
     def ranges(self) -> dict[str, tuple[float, float]]:
         return {
@@ -323,7 +147,8 @@ class PoseSpec:
             "neck_roll": self.neck_roll_deg,
         }
 
-    def validate(self, limits_deg: Mapping[str, tuple[float, float]]) -> None:
+    def validate_ranges(self, limits_deg: Mapping[str, tuple[float, float]]) -> None:
+        """Raise ``PlacementError`` naming the first range that is not one or leaves the joint limits."""
         for name, (lo, hi) in self.ranges().items():
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
                 raise PlacementError(f"pose range '{name}' = [{lo:g}, {hi:g}] deg is not a range (need lo <= hi)")
@@ -335,7 +160,24 @@ class PoseSpec:
         lo, hi = self.neck_share
         if not 0.0 <= lo <= hi <= 1.0:
             raise PlacementError(f"neck_share = [{lo:g}, {hi:g}] must lie within [0, 1] with lo <= hi")
-        for name in ("neck_jitter_deg", "fixation_jitter_m", "image_margin_px", "limit_margin_deg"):
+        for name in ("neck_jitter_deg", "fixation_jitter_m"):
+            if not getattr(self, name) >= 0:
+                raise PlacementError(f"pose spec: {name} must be >= 0")
+
+
+@dataclass(frozen=True)
+class PoseSpec(PoseRanges):
+    """How a collection's humanoid poses are drawn: :class:`PoseRanges` plus the checks a proposal
+    passes (the block in view, the angles inside the limits) and how hard to try."""
+
+    image_margin_px: float = 40.0  # the nominal block projection keeps this far from every image edge
+    limit_margin_deg: float = 0.5  # solved angles keep this far inside the joint limits
+    max_draws: int = 30  # draws per proposal before the point is declared not viewable
+    torso_hold: int = 2  # consecutive attempts that share a torso draw (the torso is the slow part)
+
+    def validate(self, limits_deg: Mapping[str, tuple[float, float]]) -> None:
+        self.validate_ranges(limits_deg)
+        for name in ("image_margin_px", "limit_margin_deg"):
             if not getattr(self, name) >= 0:
                 raise PlacementError(f"pose spec: {name} must be >= 0")
         if self.max_draws < 1 or self.torso_hold < 1:
@@ -377,7 +219,7 @@ class PoseSampler:
         fixed_deg: Mapping[str, float] | None = None,
         seed: int = 0,
     ) -> None:
-        spec.validate({**kin.HUMANOID_JOINT_LIMITS_DEG, **limits_deg})
+        spec.validate({**desc.HUMANOID_JOINT_LIMITS_DEG, **limits_deg})
         self.spec = spec
         self.joint_names = tuple(joint_names)
         self.limits = {n: (float(lo), float(hi)) for n, (lo, hi) in limits_deg.items()}
@@ -478,7 +320,7 @@ class ReferencePoint:
         try:
             pos = tuple(float(v) for v in d["position_root_m"])
             motors = {str(k): float(v) for k, v in d["motors_deg"].items()}
-            if len(pos) != 3 or set(motors) != set(kin.KATANA_MOTOR_NAMES):
+            if len(pos) != 3 or set(motors) != set(desc.KATANA_MOTOR_NAMES):
                 raise ValueError("needs 3 coordinates and the 5 Katana motors")
             return cls(int(d["rp_id"]), pos, motors)  # type: ignore[arg-type]
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
@@ -513,17 +355,17 @@ class ReferencePointPlanner:
         gaze: GazeSolver,
         neutral_pose_deg: Mapping[str, float],
         motor_limits_deg: Mapping[str, tuple[float, float]] | None = None,
-        katana_geom: kin.KatanaGeometry = kin.NOMINAL_KATANA,
+        katana_geom: desc.KatanaGeometry = desc.NOMINAL_KATANA,
         image_margin_px: float = 40.0,
         clearance_m: float | None = None,
     ) -> None:
         self.root_T_base = np.asarray(root_T_placer_base, dtype=float)
-        self.base_T_root = kin.invert_transform(self.root_T_base)
+        self.base_T_root = desc.invert_transform(self.root_T_base)
         self.guard = guard
         self.workspace = workspace
         self.gaze = gaze
         self.neutral = dict(neutral_pose_deg)
-        self.motor_limits = dict(motor_limits_deg or kin.KATANA_MOTOR_LIMITS_DEG)
+        self.motor_limits = dict(motor_limits_deg or desc.KATANA_MOTOR_LIMITS_DEG)
         self.geom = katana_geom
         self.image_margin_px = float(image_margin_px)
         self.clearance_m = clearance_m
@@ -536,13 +378,13 @@ class ReferencePointPlanner:
             return None, "outside"
         p_base = self.base_T_root[:3, :3] @ p + self.base_T_root[:3, 3]
         try:
-            motors = kin.katana_ik(self.geom, p_base, limits_deg=self.motor_limits)
-        except kin.UnreachableError:
+            motors = desc.katana_ik(self.geom, p_base, limits_deg=self.motor_limits)
+        except desc.UnreachableError:
             return None, "ik"
         look = self.gaze.look_at(self.neutral, p)
         if not self.gaze.block_in_view(look, p, self.image_margin_px):
             return None, "not_visible"
-        h = {n: look[n] for n in kin.HUMANOID_JOINT_NAMES if n in look}
+        h = {n: look[n] for n in desc.HUMANOID_JOINT_NAMES if n in look}
         chk = self.guard.check_plan(h, motors, clearance_m=self.clearance_m)
         if not chk.ok:
             return None, "guard"
@@ -595,10 +437,10 @@ class ReferencePointPlanner:
 def _tour(motors: list[dict[str, float]], start: Mapping[str, float] | None,
           speeds: Mapping[str, float] | None) -> list[int]:
     """Greedy nearest-neighbour order by the slowest motor's travel time."""
-    names = kin.KATANA_MOTOR_NAMES
-    v = np.array([float((speeds or {}).get(n, kin.KATANA_MAX_SPEED_DEG_S[n])) for n in names])
+    names = desc.KATANA_MOTOR_NAMES
+    v = np.array([float((speeds or {}).get(n, desc.KATANA_MAX_SPEED_DEG_S[n])) for n in names])
     q = np.array([[m[n] for n in names] for m in motors])
-    cur = np.array([float((start or kin.KATANA_PARK_DEG)[n]) for n in names])
+    cur = np.array([float((start or desc.KATANA_PARK_DEG)[n]) for n in names])
     left = list(range(len(motors)))
     order = []
     while left:

@@ -21,7 +21,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from drivers import kinematics as kin
+from drivers import description as desc
 
 METHODS: tuple[str, ...] = ("profile", "hand-marker")
 LABEL_FRAMES: tuple[str, ...] = ("root", "placer")
@@ -95,13 +95,13 @@ def rigid_fit(p_from: np.ndarray, p_to: np.ndarray) -> np.ndarray:
     sv = np.linalg.svd(a - a.mean(axis=0), compute_uv=False)
     if sv[1] < 1e-3 * math.sqrt(a.shape[0]):
         raise RegistrationError("rigid fit: the points are (nearly) on a line; spread the poses out")
-    return kin.kabsch(a, b)
+    return desc.kabsch(a, b)
 
 
-def marker_root_m(joints_deg: Mapping[str, float], geom: kin.HumanoidGeometry = kin.NOMINAL_HUMANOID,
-                  marker: kin.HandMarker = kin.NOMINAL_HAND_MARKER) -> np.ndarray:
+def marker_root_m(joints_deg: Mapping[str, float], geom: desc.HumanoidGeometry = desc.NOMINAL_HUMANOID,
+                  marker: desc.HandMarker = desc.NOMINAL_HAND_MARKER) -> np.ndarray:
     """The hand marker's centre in the root frame by the (nominal) arm kinematics."""
-    palm = kin.palm_pose(geom, dict(joints_deg))
+    palm = desc.palm_pose(geom, dict(joints_deg))
     return palm[:3, :3] @ np.asarray(marker.centre_palm_m) + palm[:3, 3]
 
 
@@ -115,8 +115,8 @@ class MarkerObservation:
 
 
 def fit_hand_marker(localiser_placer: PointLocaliser, observations: Sequence[MarkerObservation],
-                    geom: kin.HumanoidGeometry = kin.NOMINAL_HUMANOID,
-                    marker: kin.HandMarker = kin.NOMINAL_HAND_MARKER) -> Registration:
+                    geom: desc.HumanoidGeometry = desc.NOMINAL_HUMANOID,
+                    marker: desc.HandMarker = desc.NOMINAL_HAND_MARKER) -> Registration:
     """The ``hand-marker`` registration from observations (see the module docstring)."""
     if len(observations) < 3:
         raise RegistrationError(f"hand-marker registration: need at least 3 marker poses, got {len(observations)}")
@@ -140,10 +140,10 @@ def registration_error(estimate: np.ndarray, reference: np.ndarray,
     at ``points_root_m`` (default: the corners of the nominal block workspace) and the rotation angle."""
     e, r = np.asarray(estimate, dtype=float), np.asarray(reference, dtype=float)
     if points_root_m is None:
-        lo, hi = kin.NOMINAL_LAYOUT.block_workspace_min_m, kin.NOMINAL_LAYOUT.block_workspace_max_m
+        lo, hi = desc.NOMINAL_LAYOUT.block_workspace_min_m, desc.NOMINAL_LAYOUT.block_workspace_max_m
         points_root_m = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     pts = np.asarray(points_root_m, dtype=float)
-    ref_inv = kin.invert_transform(r)
+    ref_inv = desc.invert_transform(r)
     p_placer = pts @ ref_inv[:3, :3].T + ref_inv[:3, 3]
     moved = p_placer @ e[:3, :3].T + e[:3, 3]
     mm = float(1e3 * np.mean(np.linalg.norm(moved - pts, axis=1)))
@@ -172,7 +172,7 @@ def plan_marker_poses(points_root_m: np.ndarray | None = None,
     from controller.reach import solve_ik
 
     pts = marker_grid() if points_root_m is None else np.asarray(points_root_m, dtype=float)
-    base = {**kin.HUMANOID_HOME_DEG, **MARKER_TORSO_DEG, **dict(base_deg or {})}
+    base = {**desc.HUMANOID_HOME_DEG, **MARKER_TORSO_DEG, **dict(base_deg or {})}
     poses = []
     for p in pts:
         res = solve_ik(tuple(float(v) for v in p), base)

@@ -1,6 +1,6 @@
 """A particular simulated robot: how its true geometry and cameras differ from the nominal model.
 
-Drivers, controllers and learners only ever see the nominal description (``drivers.kinematics``).
+Drivers, controllers and learners only ever see the nominal description (``drivers.description``).
 The world moves, measures and renders with a ``RobotInstance``: joint zero offsets (the encoder
 reads q while the joint is at q + offset), DH link length errors, per-eye camera intrinsics with
 lens distortion, and the placer's true base pose. The defaults are modelled on a real iCub: zeros
@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from drivers import kinematics as kin
-from drivers.kinematics import CameraIntrinsics, HumanoidGeometry, KatanaGeometry
+from drivers import description as desc
+from drivers.description import CameraIntrinsics, HumanoidGeometry, KatanaGeometry
 
 FORMAT_NAME = "robot-instance"
 FORMAT_VERSION = 2
@@ -47,19 +47,9 @@ LINK_FIELDS: tuple[str, ...] = (
     "right_eye_links",
     "left_arm_links",
 )
-HEAD_OFFSET_JOINTS: tuple[str, ...] = (
-    "neck_pitch",
-    "neck_roll",
-    "neck_yaw",
-    "eyes_tilt",
-    "eyes_version",
-    "eyes_vergence",
-    *kin.EYE_OFFSET_NAMES,
-)
+HEAD_OFFSET_JOINTS: tuple[str, ...] = (*desc.HEAD_JOINT_NAMES, *desc.EYE_OFFSET_NAMES)
 # Joints read by incremental encoders that are zeroed at power-up (their offsets drift per session).
-SESSION_DRIFT_JOINTS: tuple[str, ...] = (
-    "neck_pitch", "neck_roll", "neck_yaw", "eyes_tilt", "eyes_version", "eyes_vergence",
-)
+SESSION_DRIFT_JOINTS: tuple[str, ...] = desc.HEAD_JOINT_NAMES
 KATANA_LINK_FIELDS: tuple[str, ...] = ("base_height_m", "link2_m", "link3_m", "link4_m", "link5_m")
 
 
@@ -107,11 +97,11 @@ class RobotInstance:
     joint_offsets_deg: dict[str, float] = field(default_factory=dict)
     link_errors_m: dict[str, float] = field(default_factory=dict)
     cameras: dict[str, CameraIntrinsics] = field(
-        default_factory=lambda: {"left": kin.NOMINAL_CAMERA, "right": kin.NOMINAL_CAMERA}
+        default_factory=lambda: {"left": desc.NOMINAL_CAMERA, "right": desc.NOMINAL_CAMERA}
     )
     placer_xyz_error_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     placer_rpy_error_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    layout: kin.WorkcellLayout = kin.NOMINAL_LAYOUT
+    layout: desc.WorkcellLayout = desc.NOMINAL_LAYOUT
     katana_link_errors_m: dict[str, float] = field(default_factory=dict)
     variation_seed: int | None = None  # per-session, per-calibration and per-grasp draws (None: none)
     session: int = 1  # power-up of the humanoid (its encoders' zero drift)
@@ -139,7 +129,7 @@ class RobotInstance:
 
         severity = float(rng.uniform(*spec.severity))
         offsets: dict[str, float] = {}
-        for name in kin.TORSO_JOINT_NAMES:
+        for name in desc.TORSO_JOINT_NAMES:
             offsets[name] = signed(*spec.torso_offset_deg)
         for name in HEAD_OFFSET_JOINTS:
             offsets[name] = signed(0.6, 1.0) * lerp(spec.head_offset_deg, severity)
@@ -147,11 +137,11 @@ class RobotInstance:
         tilt_sign = float(rng.choice((-1.0, 1.0)))
         for name in ("neck_pitch", "eyes_tilt"):
             offsets[name] = tilt_sign * rng.uniform(0.7, 1.0) * lerp(spec.tilt_offset_deg, severity)
-        for name in kin.ARM_JOINT_NAMES:
+        for name in desc.ARM_JOINT_NAMES:
             offsets[name] = float(rng.normal(0.0, spec.arm_offset_sigma_deg))
 
         errors: dict[str, float] = {}
-        nominal = kin.NOMINAL_HUMANOID
+        nominal = desc.NOMINAL_HUMANOID
         for key, value in _link_values(nominal).items():
             if value != 0.0:
                 e = float(rng.normal(0.0, spec.link_error_sigma_m))
@@ -165,7 +155,7 @@ class RobotInstance:
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
         angle = math.radians(rng.uniform(*spec.placer_rot_error_deg))
-        rpy = kin.matrix_to_rpy(_axis_angle(axis, angle))
+        rpy = desc.matrix_to_rpy(_axis_angle(axis, angle))
         katana_links = {name: float(rng.normal(0.0, spec.katana_link_sigma_m)) for name in KATANA_LINK_FIELDS}
         variation_seed = int(rng.integers(0, 2**31 - 1))
         return cls(
@@ -212,7 +202,7 @@ class RobotInstance:
         rng = self._stream("katcal", self.placer_calibration)
         if rng is None:
             return {}
-        return {n: float(rng.normal(0.0, self.spec.katana_zero_sigma_deg)) for n in kin.KATANA_MOTOR_NAMES}
+        return {n: float(rng.normal(0.0, self.spec.katana_zero_sigma_deg)) for n in desc.KATANA_MOTOR_NAMES}
 
     def block_seat(self) -> np.ndarray:
         """``nominal_block_T_true_block`` (4,4) of this grasp: the block turned about the fingers' grip
@@ -223,24 +213,24 @@ class RobotInstance:
         xyz = rng.normal(0.0, self.spec.seat_xyz_sigma_m, 3)
         rpy = np.radians(rng.normal(0.0, self.spec.seat_rot_sigma_deg, 3))
         # the fingers grip the block's back third: the turn is about a point 2/3 of a half-size behind
-        grip = kin.translation(0.0, 0.0, -kin.NOMINAL_KATANA.block_size_m / 3.0)
-        turn = grip @ kin.rpy_matrix(*rpy) @ kin.invert_transform(grip)
-        return kin.translation(*xyz) @ turn
+        grip = desc.translation(0.0, 0.0, -desc.NOMINAL_KATANA.block_size_m / 3.0)
+        turn = grip @ desc.rpy_matrix(*rpy) @ desc.invert_transform(grip)
+        return desc.translation(*xyz) @ turn
 
     # the true robot -------------------------------------------------------------------------------
 
     def true_humanoid_geometry(self) -> HumanoidGeometry:
-        geom = kin.NOMINAL_HUMANOID
+        geom = desc.NOMINAL_HUMANOID
         changes: dict[str, Any] = {}
         for fname in LINK_FIELDS:
             value = getattr(geom, fname)
-            links = (value,) if isinstance(value, kin.DHLink) else tuple(value)
+            links = (value,) if isinstance(value, desc.DHLink) else tuple(value)
             new = []
             for i, link in enumerate(links):
                 da = self.link_errors_m.get(f"{fname}.{i}.a_m", 0.0)
                 dd = self.link_errors_m.get(f"{fname}.{i}.d_m", 0.0)
                 new.append(replace(link, a_m=link.a_m + da, d_m=link.d_m + dd))
-            changes[fname] = new[0] if isinstance(value, kin.DHLink) else tuple(new)
+            changes[fname] = new[0] if isinstance(value, desc.DHLink) else tuple(new)
         offsets = dict(self.joint_offsets_deg)
         for name, drift in self.session_drift_deg().items():
             offsets[name] = offsets.get(name, 0.0) + drift
@@ -251,14 +241,14 @@ class RobotInstance:
 
     def true_katana_geometry(self) -> KatanaGeometry:
         """The placer's true chain (links and encoder zeros); the block's seating is ``block_seat``."""
-        geom = kin.NOMINAL_KATANA
+        geom = desc.NOMINAL_KATANA
         changes = {n: getattr(geom, n) + self.katana_link_errors_m.get(n, 0.0) for n in KATANA_LINK_FIELDS}
         return replace(geom, joint_offsets_deg=self.katana_zero_errors_deg(), **changes)
 
     def placer_base_error(self) -> np.ndarray:
         """``nominal_base_T_true_base`` (4,4)."""
         r, p, y = (math.radians(v) for v in self.placer_rpy_error_deg)
-        return kin.translation(*self.placer_xyz_error_m) @ kin.rpy_matrix(r, p, y)
+        return desc.translation(*self.placer_xyz_error_m) @ desc.rpy_matrix(r, p, y)
 
     def true_placer_base(self) -> np.ndarray:
         """``root_T_katana_base`` (4,4) of the true robot."""
@@ -316,9 +306,9 @@ class RobotInstance:
         seed = p.get(data, "seed")
         if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
             raise InstanceFileError(f"{source}: field 'seed' must be an integer or null, got {seed!r}")
-        known_offsets = set(kin.HUMANOID_JOINT_NAMES) | set(kin.EYE_OFFSET_NAMES)
+        known_offsets = set(desc.HUMANOID_JOINT_NAMES) | set(desc.EYE_OFFSET_NAMES)
         offsets = p.float_map(data, "joint_offsets_deg", known_offsets)
-        link_keys = set(_link_values(kin.NOMINAL_HUMANOID))
+        link_keys = set(_link_values(desc.NOMINAL_HUMANOID))
         errors = p.float_map(data, "link_errors_m", link_keys)
         cams_raw = p.get(data, "cameras")
         if not isinstance(cams_raw, dict) or set(cams_raw) != {"left", "right"}:
@@ -369,7 +359,7 @@ def _link_values(geom: HumanoidGeometry) -> dict[str, float]:
     out: dict[str, float] = {}
     for fname in LINK_FIELDS:
         value = getattr(geom, fname)
-        links = (value,) if isinstance(value, kin.DHLink) else tuple(value)
+        links = (value,) if isinstance(value, desc.DHLink) else tuple(value)
         for i, link in enumerate(links):
             out[f"{fname}.{i}.a_m"] = link.a_m
             out[f"{fname}.{i}.d_m"] = link.d_m
@@ -386,7 +376,7 @@ def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def _sample_camera(rng: np.random.Generator, spec: InstanceSpec, severity: float) -> CameraIntrinsics:
-    nom = kin.NOMINAL_CAMERA
+    nom = desc.NOMINAL_CAMERA
     shrink = spec.focal_shrink[0] + (spec.focal_shrink[1] - spec.focal_shrink[0]) * severity * rng.uniform(0.5, 1.3)
     fx = nom.fx_px * (1.0 - shrink) * (1.0 + rng.normal(0.0, spec.focal_rel_sigma))
     fy = fx * (1.0 + rng.normal(0.0, spec.aspect_rel_sigma))
@@ -407,7 +397,7 @@ def _sample_camera(rng: np.random.Generator, spec: InstanceSpec, severity: float
     )
 
 
-def _layout_to_dict(layout: kin.WorkcellLayout) -> dict[str, Any]:
+def _layout_to_dict(layout: desc.WorkcellLayout) -> dict[str, Any]:
     d = asdict(layout)
     return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 
@@ -486,20 +476,20 @@ class _Parser:
             raise self.fail(f"spec.{sorted(extra)[0]}", "is not an instance spec parameter")
         return InstanceSpec(**kwargs)
 
-    def layout(self, raw: Any) -> kin.WorkcellLayout:
+    def layout(self, raw: Any) -> desc.WorkcellLayout:
         if not isinstance(raw, dict):
             raise self.fail("layout", "must be an object")
         kwargs: dict[str, Any] = {}
-        for f in fields(kin.WorkcellLayout):
+        for f in fields(desc.WorkcellLayout):
             value = self.get(raw, f.name, "layout.")
-            default = getattr(kin.NOMINAL_LAYOUT, f.name)
+            default = getattr(desc.NOMINAL_LAYOUT, f.name)
             if isinstance(default, tuple):
                 if not isinstance(value, list) or len(value) != len(default):
                     raise self.fail(f"layout.{f.name}", f"must be a list of {len(default)} numbers")
                 kwargs[f.name] = tuple(self.number(v, f"layout.{f.name}[{i}]") for i, v in enumerate(value))
             else:
                 kwargs[f.name] = self.number(value, f"layout.{f.name}")
-        extra = set(raw) - {f.name for f in fields(kin.WorkcellLayout)}
+        extra = set(raw) - {f.name for f in fields(desc.WorkcellLayout)}
         if extra:
             raise self.fail(f"layout.{sorted(extra)[0]}", "is not a layout parameter")
-        return kin.WorkcellLayout(**kwargs)
+        return desc.WorkcellLayout(**kwargs)

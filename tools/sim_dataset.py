@@ -20,9 +20,9 @@ from pathlib import Path
 from calibrationless.dataset import DatasetError
 from controller.registration import Registration, RegistrationError
 from sim_devices.instance import InstanceFileError, RobotInstance
-from sim_devices.sampler import PoseSpec, SamplerConfig, SamplerError, run_sampler
 from sim_devices.world import WorldError
 from tools.logsetup import init_logging
+from tools.sampling import PoseSpec, SamplerConfig, SamplerError, run_sampler
 
 PROG = "sim-dataset"
 

@@ -1,13 +1,13 @@
 """Generate the workcell URDFs from the kinematic description, so models and maths cannot drift apart.
 
-The humanoid's joints are placed exactly where ``drivers.kinematics`` puts the DH frames: for a
+The humanoid's joints are placed exactly where ``drivers.description`` puts the DH frames: for a
 link ``Rz(q + offset) Tz(d) Tx(a) Rx(alpha)`` the URDF joint origin is the previous link's fixed
 part ``Tz(d) Tx(a) Rx(alpha)`` followed by ``Rz(offset + zero offset)``, and the joint turns
 about its z axis by the ENCODER angle. A robot instance's true geometry (perturbed links, joint
 zero offsets) therefore becomes a URDF whose joint values are what the encoders read. The Katana
-follows its URDF chain (see ``drivers.kinematics.KatanaGeometry``) and holds a 4 cm red block; its
+follows its URDF chain (see ``drivers.description.KatanaGeometry``) and holds a 4 cm red block; its
 static base column is a separate body (``katana_mount``). The humanoid's hand carries a green cube
-of the block's size on its palm (``drivers.kinematics.HandMarker``, fixed in the palm frame), for
+of the block's size on its palm (``drivers.description.HandMarker``, fixed in the palm frame), for
 the cameras to find the hand.
 
 Shapes (boxes, capsules, spheres) are laid out in the root frame at the zero pose, then expressed
@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers import kinematics as kin
-from drivers.kinematics import HumanoidGeometry, KatanaGeometry, WorkcellLayout
+from drivers import description as desc
+from drivers.description import HumanoidGeometry, KatanaGeometry, WorkcellLayout
 
 MODELS_DIR = Path(__file__).resolve().parent
 
@@ -65,7 +65,7 @@ def _f(v: float) -> str:
 
 
 def _xyz_rpy(t: np.ndarray) -> str:
-    r, p, y = kin.matrix_to_rpy(t)
+    r, p, y = desc.matrix_to_rpy(t)
     x, yy, z = t[:3, 3]
     return f'xyz="{_f(x)} {_f(yy)} {_f(z)}" rpy="{_f(r)} {_f(p)} {_f(y)}"'
 
@@ -102,7 +102,7 @@ def _box(center, size, rgba, rot: np.ndarray | None = None, collide: bool = True
 
 
 def _sphere(center, radius: float, rgba, collide: bool = True) -> _Shape:
-    return _Shape("sphere", kin.translation(*center), (radius,), rgba, collide)
+    return _Shape("sphere", desc.translation(*center), (radius,), rgba, collide)
 
 
 @dataclass
@@ -145,7 +145,7 @@ class _Tree:
                 '    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.1"/>'
                 '<inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>'
             )
-            inv = kin.invert_transform(poses[link])
+            inv = desc.invert_transform(poses[link])
             for k, shape in enumerate(self.shapes.get(link, [])):
                 local = inv @ shape.pose_root
                 geom = _geometry_xml(shape)
@@ -184,35 +184,31 @@ def _geometry_xml(shape: _Shape) -> str:
 
 # URDF joint names of the humanoid in pybullet; the eye pans/tilts are driven from version/vergence.
 HUMANOID_URDF_JOINTS: tuple[str, ...] = (
-    "torso_pitch",
-    "torso_roll",
-    "torso_yaw",
-    "neck_pitch",
-    "neck_roll",
-    "neck_yaw",
+    *desc.TORSO_JOINT_NAMES,
+    *desc.NECK_JOINT_NAMES,
     "left_eye_tilt",
     "left_eye_pan",
     "right_eye_tilt",
     "right_eye_pan",
-    *kin.ARM_JOINT_NAMES,
+    *desc.ARM_JOINT_NAMES,
 )
 HUMANOID_FRAME_LINKS = {"left_camera": "left_camera", "right_camera": "right_camera", "palm": "l_palm"}
 
 
 def _limits_rad(name: str) -> tuple[float, float]:
-    if name in kin.HUMANOID_JOINT_LIMITS_DEG:
-        lo, hi = kin.HUMANOID_JOINT_LIMITS_DEG[name]
+    if name in desc.HUMANOID_JOINT_LIMITS_DEG:
+        lo, hi = desc.HUMANOID_JOINT_LIMITS_DEG[name]
         return math.radians(lo), math.radians(hi)
     return -math.pi, math.pi
 
 
-def humanoid_tree(geom: HumanoidGeometry = kin.NOMINAL_HUMANOID) -> _Tree:
+def humanoid_tree(geom: HumanoidGeometry = desc.NOMINAL_HUMANOID) -> _Tree:
     """The humanoid as a joint tree whose joint values are encoder angles (rad)."""
     o = geom.offset_deg
     tree = _Tree("icub_like_upper_body", "root")
 
-    def rz_off(link: kin.DHLink, extra_deg: float) -> np.ndarray:
-        return kin.rot_z(link.offset_rad + math.radians(extra_deg))
+    def rz_off(link: desc.DHLink, extra_deg: float) -> np.ndarray:
+        return desc.rot_z(link.offset_rad + math.radians(extra_deg))
 
     # torso: H0, pitch, roll, yaw (eye-chain variant of the yaw row)
     t0, t1 = geom.torso_links
@@ -220,36 +216,36 @@ def humanoid_tree(geom: HumanoidGeometry = kin.NOMINAL_HUMANOID) -> _Tree:
     tree.add(_Joint("torso_pitch", "root", "torso_pitch_link", geom.h0_matrix() @ rz_off(t0, o("torso_pitch")),
                     lower_rad=_limits_rad("torso_pitch")[0], upper_rad=_limits_rad("torso_pitch")[1]))
     tree.add(_Joint("torso_roll", "torso_pitch_link", "torso_roll_link",
-                    kin.dh_fixed_part(t0) @ rz_off(t1, o("torso_roll")), *_lims("torso_roll")))
+                    desc.dh_fixed_part(t0) @ rz_off(t1, o("torso_roll")), *_lims("torso_roll")))
     tree.add(_Joint("torso_yaw", "torso_roll_link", "chest",
-                    kin.dh_fixed_part(t1) @ rz_off(ty, o("torso_yaw")), *_lims("torso_yaw")))
+                    desc.dh_fixed_part(t1) @ rz_off(ty, o("torso_yaw")), *_lims("torso_yaw")))
     # neck
     n0, n1, n2 = geom.neck_links
     tree.add(_Joint("neck_pitch", "chest", "neck_pitch_link",
-                    kin.dh_fixed_part(ty) @ rz_off(n0, o("neck_pitch")), *_lims("neck_pitch")))
+                    desc.dh_fixed_part(ty) @ rz_off(n0, o("neck_pitch")), *_lims("neck_pitch")))
     tree.add(_Joint("neck_roll", "neck_pitch_link", "neck_roll_link",
-                    kin.dh_fixed_part(n0) @ rz_off(n1, o("neck_roll")), *_lims("neck_roll")))
+                    desc.dh_fixed_part(n0) @ rz_off(n1, o("neck_roll")), *_lims("neck_roll")))
     tree.add(_Joint("neck_yaw", "neck_roll_link", "head",
-                    kin.dh_fixed_part(n1) @ rz_off(n2, o("neck_yaw")), *_lims("neck_yaw")))
+                    desc.dh_fixed_part(n1) @ rz_off(n2, o("neck_yaw")), *_lims("neck_yaw")))
     # eyes: tilt then pan, one branch per eye
     for eye, links, sign in (("left", geom.left_eye_links, 0.5), ("right", geom.right_eye_links, -0.5)):
         tilt, pan = links
         tree.add(_Joint(f"{eye}_eye_tilt", "head", f"{eye}_eye_tilt_link",
-                        kin.dh_fixed_part(n2) @ rz_off(tilt, o("eyes_tilt") + o(f"{eye}_eye_tilt")),
+                        desc.dh_fixed_part(n2) @ rz_off(tilt, o("eyes_tilt") + o(f"{eye}_eye_tilt")),
                         *_lims("eyes_tilt")))
         pan_extra = o("eyes_version") + sign * o("eyes_vergence") + o(f"{eye}_eye_pan")
         tree.add(_Joint(f"{eye}_eye_pan", f"{eye}_eye_tilt_link", f"{eye}_eye",
-                        kin.dh_fixed_part(tilt) @ rz_off(pan, pan_extra), "revolute", -1.2, 1.2))
-        tree.add(_Joint(f"{eye}_camera_joint", f"{eye}_eye", f"{eye}_camera", kin.dh_fixed_part(pan), "fixed"))
+                        desc.dh_fixed_part(tilt) @ rz_off(pan, pan_extra), "revolute", -1.2, 1.2))
+        tree.add(_Joint(f"{eye}_camera_joint", f"{eye}_eye", f"{eye}_camera", desc.dh_fixed_part(pan), "fixed"))
     # left arm: from the torso yaw link, with the arm variant of the yaw row
     ay = geom.arm_torso_yaw_link
     parent = "chest"
-    pending = kin.rot_z(ay.offset_rad - ty.offset_rad) @ kin.dh_fixed_part(ay)
+    pending = desc.rot_z(ay.offset_rad - ty.offset_rad) @ desc.dh_fixed_part(ay)
     arm_links = ["l_shoulder_pitch_link", "l_shoulder_roll_link", "l_upper_arm", "l_forearm_link",
                  "l_forearm", "l_wrist_pitch_link", "l_hand"]
-    for name, link, child in zip(kin.ARM_JOINT_NAMES, geom.left_arm_links, arm_links, strict=True):
+    for name, link, child in zip(desc.ARM_JOINT_NAMES, geom.left_arm_links, arm_links, strict=True):
         tree.add(_Joint(name, parent, child, pending @ rz_off(link, o(name)), *_lims(name)))
-        pending = kin.dh_fixed_part(link)
+        pending = desc.dh_fixed_part(link)
         parent = child
     tree.add(_Joint("l_palm_joint", parent, "l_palm", pending, "fixed"))
     _humanoid_shapes(tree, geom)
@@ -265,9 +261,9 @@ def _lims(name: str) -> tuple[str, float, float]:
 def _humanoid_shapes(tree: _Tree, geom: HumanoidGeometry) -> None:
     zero = {}
     # shapes are placed at the zero ENCODER pose of this geometry, in root coordinates
-    eye_l = kin.link_frames_eye(geom, zero, "left")
-    eye_r = kin.link_frames_eye(geom, zero, "right")
-    arm = kin.link_frames_arm(geom, zero)
+    eye_l = desc.link_frames_eye(geom, zero, "left")
+    eye_r = desc.link_frames_eye(geom, zero, "right")
+    arm = desc.link_frames_arm(geom, zero)
     s = HUMANOID_SHAPES
     w, d = HUMANOID_WHITE, HUMANOID_DARK
     neck_base = eye_l[3][:3, 3]
@@ -306,8 +302,8 @@ def _humanoid_shapes(tree: _Tree, geom: HumanoidGeometry) -> None:
     tree.shapes["l_hand"] = [_box(centre, hsz, w, rot=_hand_rotation(wrist, palm)), _hand_marker(palm)]
 
 
-def _hand_marker(root_T_palm: np.ndarray, marker: kin.HandMarker = kin.NOMINAL_HAND_MARKER) -> _Shape:
-    """The coloured cube on the palm (``drivers.kinematics.HandMarker``), fixed in the palm frame of
+def _hand_marker(root_T_palm: np.ndarray, marker: desc.HandMarker = desc.NOMINAL_HAND_MARKER) -> _Shape:
+    """The coloured cube on the palm (``drivers.description.HandMarker``), fixed in the palm frame of
     this geometry: the nominal hand description, carried by the true links."""
     pose = root_T_palm @ marker.matrix()
     return _box(pose[:3, 3], (marker.size_m,) * 3, HAND_MARKER_RGBA, rot=pose.copy())
@@ -323,34 +319,34 @@ def _hand_rotation(wrist: np.ndarray, palm: np.ndarray) -> np.ndarray:
     return t
 
 
-def humanoid_urdf(geom: HumanoidGeometry = kin.NOMINAL_HUMANOID) -> str:
+def humanoid_urdf(geom: HumanoidGeometry = desc.NOMINAL_HUMANOID) -> str:
     return humanoid_tree(geom).to_urdf()
 
 
 # --------------------------------------------------------------------------------------------------
 # Katana
 
-KATANA_URDF_JOINTS: tuple[str, ...] = kin.KATANA_MOTOR_NAMES
+KATANA_URDF_JOINTS: tuple[str, ...] = desc.KATANA_MOTOR_NAMES
 KATANA_FRAME_LINKS = {"tool": "katana_tool", "block": "red_block"}
 
 
-def katana_tree(geom: KatanaGeometry = kin.NOMINAL_KATANA, block_seat: np.ndarray | None = None) -> _Tree:
+def katana_tree(geom: KatanaGeometry = desc.NOMINAL_KATANA, block_seat: np.ndarray | None = None) -> _Tree:
     """The Katana's link tree; ``block_seat`` (4,4) is where the block sits relative to where the
     nominal model holds it (``nominal_block_T_true_block``; default: exactly there)."""
     seat = None if block_seat is None else np.asarray(block_seat, dtype=float)
     tree = _Tree("katana_like_arm", "katana_base")
-    origins = kin.katana_joint_origins(geom)
+    origins = desc.katana_joint_origins(geom)
     names = ["katana_pan_link", "katana_upper_arm", "katana_forearm", "katana_wrist_link", "katana_gripper"]
     parent = "katana_base"
-    for k, (motor, child) in enumerate(zip(kin.KATANA_MOTOR_NAMES, names, strict=True)):
+    for k, (motor, child) in enumerate(zip(desc.KATANA_MOTOR_NAMES, names, strict=True)):
         off = math.radians(float(geom.joint_offsets_deg.get(motor, 0.0)))
-        lo, hi = (math.radians(v) for v in kin.KATANA_MOTOR_LIMITS_DEG[motor])
-        tree.add(_Joint(motor, parent, child, origins[k] @ kin.rot_z(off), "revolute", lo, hi))
+        lo, hi = (math.radians(v) for v in desc.KATANA_MOTOR_LIMITS_DEG[motor])
+        tree.add(_Joint(motor, parent, child, origins[k] @ desc.rot_z(off), "revolute", lo, hi))
         parent = child
     tree.add(_Joint("katana_tool_joint", "katana_gripper", "katana_tool", origins[5], "fixed"))
     block_origin = origins[6] if seat is None else origins[6] @ seat
     tree.add(_Joint("red_block_joint", "katana_tool", "red_block", block_origin, "fixed"))
-    frames = kin.katana_link_frames(geom, [0.0] * 5)
+    frames = desc.katana_link_frames(geom, [0.0] * 5)
     block = frames[7] if seat is None else frames[7] @ seat
     bh = geom.base_height_m
     p = [f[:3, 3] for f in frames]
@@ -377,11 +373,11 @@ def katana_tree(geom: KatanaGeometry = kin.NOMINAL_KATANA, block_seat: np.ndarra
     return tree
 
 
-def katana_urdf(geom: KatanaGeometry = kin.NOMINAL_KATANA, block_seat: np.ndarray | None = None) -> str:
+def katana_urdf(geom: KatanaGeometry = desc.NOMINAL_KATANA, block_seat: np.ndarray | None = None) -> str:
     return katana_tree(geom, block_seat).to_urdf()
 
 
-def katana_mount_urdf(geom: KatanaGeometry = kin.NOMINAL_KATANA) -> str:
+def katana_mount_urdf(geom: KatanaGeometry = desc.NOMINAL_KATANA) -> str:
     """The Katana's static base column, a body of its own so that the moving arm can be checked
     against the table as a whole (the column stands on the table)."""
     tree = _Tree("katana_mount", "katana_mount")
@@ -398,7 +394,7 @@ def katana_mount_urdf(geom: KatanaGeometry = kin.NOMINAL_KATANA) -> str:
 # clear colour, which saves the per-pixel cost of shading a floor on the CPU renderer.
 
 
-def table_urdf(layout: WorkcellLayout = kin.NOMINAL_LAYOUT) -> str:
+def table_urdf(layout: WorkcellLayout = desc.NOMINAL_LAYOUT) -> str:
     tree = _Tree("table", "table")
     (x0, x1), (y0, y1) = layout.table_x_range_m, layout.table_y_range_m
     top, th = layout.table_top_z_m, layout.table_thickness_m

@@ -18,9 +18,9 @@ import pytest
 
 from calibrationless.vision import DetectionStatus, RedBlockDetector
 from drivers import kinematics as kin
+from drivers.description.gaze import eye_normalised, solve_joints
 from sim_devices.instance import InstanceSpec, RobotInstance
 from sim_devices.render import StereoRenderer
-from sim_devices.sampler import _solve, target_in_eyes
 from sim_devices.world import World
 
 # (torso pitch, neck pitch, eye-to-block distance m, elevation of the eye above the block deg),
@@ -59,7 +59,7 @@ def _face_on(instance: RobotInstance, world: World, eye: str, view) -> np.ndarra
     world.place_block_root(p, gripper_pitch_deg=elev, check_workspace=False)
     block = world.true_block_position_root()
     k = 0 if eye == "left" else 2
-    joints = _solve(geom, base, ("eyes_tilt", "eyes_version"), lambda j: target_in_eyes(geom, j, block)[k : k + 2])
+    joints = solve_joints(base, ("eyes_tilt", "eyes_version"), lambda j: eye_normalised(geom, j, block)[k : k + 2])
     world.set_humanoid_pose_deg(joints)
     # the eye rotates about its optical centre, so it still lies on the block's face normal
     normal = world.true_block_pose_root()[:3, 2]
