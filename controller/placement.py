@@ -147,6 +147,26 @@ class PoseRanges:
             "neck_roll": self.neck_roll_deg,
         }
 
+    def draw_torso(self, rng: np.random.Generator,
+                   limits_deg: Mapping[str, tuple[float, float]] | None = None) -> dict[str, float]:
+        """The torso and neck roll of one pose: uniform in the ranges, clipped to ``limits_deg``."""
+        out = {}
+        for n, (lo, hi) in self.ranges().items():
+            v = rng.uniform(lo, hi)
+            if limits_deg is not None and n in limits_deg:
+                v = np.clip(v, *limits_deg[n])
+            out[n] = float(v)
+        return out
+
+    def draw_gaze(self, rng: np.random.Generator,
+                  p_root: Sequence[float] | np.ndarray) -> tuple[np.ndarray, float, tuple[float, float]]:
+        """Where one pose looks: a fixation point around ``p_root``, the neck's share of the turn
+        toward it and the neck's jitter (pitch, yaw) in degrees."""
+        fixation = np.asarray(p_root, dtype=float) + rng.normal(0.0, self.fixation_jitter_m, 3)
+        share = float(rng.uniform(*self.neck_share))
+        jitter = (float(rng.normal(0.0, self.neck_jitter_deg)), float(rng.normal(0.0, self.neck_jitter_deg)))
+        return fixation, share, jitter
+
     def validate_ranges(self, limits_deg: Mapping[str, tuple[float, float]]) -> None:
         """Raise ``PlacementError`` naming the first range that is not one or leaves the joint limits."""
         for name, (lo, hi) in self.ranges().items():
@@ -240,13 +260,6 @@ class PoseSampler:
                 return False
         return True
 
-    def _torso(self, rng: np.random.Generator) -> dict[str, float]:
-        out = {}
-        for n, (lo, hi) in self.spec.ranges().items():
-            jlo, jhi = self.limits.get(n, (lo, hi))
-            out[n] = float(np.clip(rng.uniform(lo, hi), jlo, jhi))
-        return out
-
     def propose(self, p_root: Sequence[float] | np.ndarray, rp_id: int, attempt: int) -> dict[str, float] | None:
         """The pose for attempt ``attempt`` at reference point ``rp_id`` (``None``: none found)."""
         key = (tuple(float(v) for v in np.asarray(p_root, dtype=float).reshape(3)), int(rp_id), int(attempt))
@@ -263,13 +276,11 @@ class PoseSampler:
         # the torso has its own stream, shared by ``torso_hold`` consecutive attempts
         torso_rng = stream_rng(self.seed, 3, rp_id, attempt // s.torso_hold)
         p = np.asarray(p_root, dtype=float).reshape(3)
-        shared = self._torso(torso_rng)
+        shared = s.draw_torso(torso_rng, self.limits)
         for draw in range(s.max_draws):
             # the shared torso first (with fresh gaze draws); if it cannot see the point, new torsos
-            base = {**self.fixed, **(shared if draw < _SHARED_TORSO_DRAWS else self._torso(rng))}
-            fixation = p + rng.normal(0.0, s.fixation_jitter_m, 3)
-            share = float(rng.uniform(*s.neck_share))
-            jitter = (float(rng.normal(0.0, s.neck_jitter_deg)), float(rng.normal(0.0, s.neck_jitter_deg)))
+            base = {**self.fixed, **(shared if draw < _SHARED_TORSO_DRAWS else s.draw_torso(rng, self.limits))}
+            fixation, share, jitter = s.draw_gaze(rng, p)
             pose = self.gaze.look_at(base, fixation, share, jitter)
             if not self._inside(pose):
                 continue

@@ -102,8 +102,9 @@ def look_at(
 ) -> dict[str, float]:
     """Joint angles that fixate ``fixation_root`` with both eyes, from ``base_joints_deg``'s torso.
 
-    The neck pitch and yaw first turn the head to centre the point between the eyes (eyes straight,
-    vergence for the point's distance); the neck keeps ``neck_share`` of that (plus
+    The neck pitch and yaw first turn the head, from where they are in ``base_joints_deg`` (0 when
+    absent), to centre the point between the eyes (eyes straight, vergence for the point's distance
+    from the head there); the neck keeps ``neck_share`` of that (plus
     ``neck_jitter_deg`` (pitch, yaw)), and the eye tilt, version and vergence then centre the point in
     both eyes. Every solved angle stays ``limit_margin_deg`` inside ``limits_deg`` (default: the real
     robot's). Returns the torso and head joints plus whatever else ``base_joints_deg`` holds.
@@ -119,8 +120,8 @@ def look_at(
     p = np.asarray(fixation_root, dtype=float).reshape(3)
     j = {n: 0.0 for n in TORSO_JOINT_NAMES + NECK_JOINT_NAMES + EYE_JOINT_NAMES}
     j.update(base_joints_deg)
-    for n in (*_GAZE_NECK, "eyes_tilt", "eyes_version"):
-        j[n] = 0.0
+    j["eyes_tilt"] = j["eyes_version"] = 0.0
+    # the neck starts where it is (straight when the base joints do not name it)
     head = head_center_pose(geom, j)[:3, 3]
     dist = float(np.linalg.norm(p - head))
     j["eyes_vergence"] = clamp("eyes_vergence", math.degrees(2.0 * math.atan2(_EYE_HALF_BASELINE_M, max(dist, 1e-3))))

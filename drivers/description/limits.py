@@ -10,7 +10,13 @@ import math
 from collections.abc import Mapping
 
 from drivers.description.errors import JointLimitError, UnknownJointError
-from drivers.description.names import ARM_JOINT_NAMES, HUMANOID_JOINT_NAMES, TORSO_JOINT_NAMES
+from drivers.description.names import (
+    ARM_JOINT_NAMES,
+    EYE_JOINT_NAMES,
+    HUMANOID_JOINT_NAMES,
+    NECK_JOINT_NAMES,
+    TORSO_JOINT_NAMES,
+)
 
 # Real-robot limits (robots-configuration iCubGenova02 jntPosMin/Max).
 HUMANOID_JOINT_LIMITS_DEG: dict[str, tuple[float, float]] = {
@@ -35,14 +41,14 @@ HUMANOID_JOINT_LIMITS_DEG: dict[str, tuple[float, float]] = {
 # Nominal servo limits used by the simulated joints (and a sensible default for trajectory limits).
 HUMANOID_MAX_SPEED_DEG_S: dict[str, float] = {
     **{n: 30.0 for n in TORSO_JOINT_NAMES},
-    **{n: 100.0 for n in ("neck_pitch", "neck_roll", "neck_yaw")},
-    **{n: 150.0 for n in ("eyes_tilt", "eyes_version", "eyes_vergence")},
+    **{n: 100.0 for n in NECK_JOINT_NAMES},
+    **{n: 150.0 for n in EYE_JOINT_NAMES},
     **{n: 60.0 for n in ARM_JOINT_NAMES},
 }
 HUMANOID_MAX_ACCEL_DEG_S2: dict[str, float] = {
     **{n: 150.0 for n in TORSO_JOINT_NAMES},
-    **{n: 600.0 for n in ("neck_pitch", "neck_roll", "neck_yaw")},
-    **{n: 1500.0 for n in ("eyes_tilt", "eyes_version", "eyes_vergence")},
+    **{n: 600.0 for n in NECK_JOINT_NAMES},
+    **{n: 1500.0 for n in EYE_JOINT_NAMES},
     **{n: 300.0 for n in ARM_JOINT_NAMES},
 }
 

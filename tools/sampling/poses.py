@@ -26,7 +26,9 @@ def quantise_encoders(
 
 
 class PoseSampler:
-    """Random humanoid poses (encoder angles, deg) that look at a given block position."""
+    """Random humanoid poses (encoder angles, deg) that look at a given block position, one after the
+    other from one generator (the collection's :class:`controller.placement.PoseSampler` instead draws
+    each from a counter-based stream and checks the view)."""
 
     def __init__(self, spec: PoseSpec, rng: np.random.Generator, geom: desc.HumanoidGeometry = desc.NOMINAL_HUMANOID):
         spec.validate()
@@ -36,11 +38,9 @@ class PoseSampler:
 
     def sample(self, block_root: np.ndarray) -> dict[str, float]:
         s, rng = self.spec, self.rng
-        base = {n: float(rng.uniform(lo, hi)) for n, (lo, hi) in s.ranges().items()}
+        base = s.draw_torso(rng)
         base.update(s.arm_deg)
-        fixation = np.asarray(block_root, dtype=float) + rng.normal(0.0, s.fixation_jitter_m, 3)
-        share = float(rng.uniform(*s.neck_share))
-        jitter = (float(rng.normal(0.0, s.neck_jitter_deg)), float(rng.normal(0.0, s.neck_jitter_deg)))
+        fixation, share, jitter = s.draw_gaze(rng, block_root)
         pose = look_at(self.geom, base, fixation, share, jitter)
         desc.check_joint_limits(pose)
         return pose
