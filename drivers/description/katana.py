@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.description.errors import KinematicsError, UnknownJointError, UnreachableError
+from drivers.description.errors import KinematicsError, UnreachableError
 from drivers.description.limits import KATANA_MOTOR_LIMITS_DEG
 from drivers.description.names import KATANA_GRIPPER_NAME, KATANA_MOTOR_NAMES, joint_vector
 from drivers.description.spatial import rot_x, rot_y, rot_z, rpy_matrix, translation
@@ -46,22 +46,18 @@ class KatanaGeometry:
 NOMINAL_KATANA = KatanaGeometry()
 
 
+def placer_vector(motors_deg: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
+    """Katana motor angles as a (5,) array (or (N,5)); the gripper entry of a mapping is ignored."""
+    return joint_vector(motors_deg, KATANA_MOTOR_NAMES, "Katana motor", ignore=(KATANA_GRIPPER_NAME,))
+
+
 def _motors(motors_deg: Mapping[str, float] | Sequence[float], geom: KatanaGeometry) -> list[float]:
-    if isinstance(motors_deg, Mapping):
-        vals = dict.fromkeys(KATANA_MOTOR_NAMES, 0.0)
-        for name, v in motors_deg.items():
-            if name == KATANA_GRIPPER_NAME:
-                continue
-            if name not in vals:
-                raise UnknownJointError(f"unknown Katana motor '{name}'")
-            vals[name] = float(v)
-        m = [vals[n] for n in KATANA_MOTOR_NAMES]
-    else:
-        m = [float(v) for v in motors_deg]
-        if len(m) != 5:
-            raise KinematicsError(f"expected 5 Katana motor angles, got {len(m)}")
+    """True motor angles (rad) of one configuration: the commanded ones plus the joint offsets."""
+    m = placer_vector(motors_deg)
+    if m.ndim != 1:
+        raise KinematicsError(f"expected 5 Katana motor angles, got shape {m.shape}")
     offsets = [float(geom.joint_offsets_deg.get(n, 0.0)) for n in KATANA_MOTOR_NAMES]
-    return [math.radians(v + o) for v, o in zip(m, offsets, strict=True)]
+    return [math.radians(float(v) + o) for v, o in zip(m, offsets, strict=True)]
 
 
 def katana_joint_origins(geom: KatanaGeometry) -> list[np.ndarray]:
@@ -169,11 +165,6 @@ def katana_ik(
     raise UnreachableError(
         f"block position ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m (Katana base frame) is out of the placer's reach"
     )
-
-
-def placer_vector(motors_deg: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
-    """Katana motor angles as a (5,) array (or (N,5)); the gripper entry of a mapping is ignored."""
-    return joint_vector(motors_deg, KATANA_MOTOR_NAMES, "Katana motor", ignore=(KATANA_GRIPPER_NAME,))
 
 
 class PlacerKinematics:

@@ -9,7 +9,7 @@ from calibrationless.features import JOINT_NAMES, feature_vector
 from calibrationless.geometry import GeometricLocaliser, se3_inv, triangulate
 from drivers import kinematics as kin
 from sim_devices.instance import RobotInstance
-from sim_devices.sampler import PoseSampler, PoseSpec
+from tools.sampling import PoseSampler, PoseSpec
 
 INSTANCE_SEED = 3
 

@@ -10,8 +10,10 @@ import pytest
 from calibrationless.dataset import load_folder
 from calibrationless.features import FEATURE_NAMES, JOINT_NAMES, ScalingLimits
 from drivers import kinematics as kin
+from drivers.description.gaze import eye_normalised as target_in_eyes
+from drivers.description.gaze import look_at
 from sim_devices.instance import RobotInstance
-from sim_devices.sampler import (
+from tools.sampling import (
     ENCODER_TICKS_PER_DEG,
     INSTANCE_FILE,
     SIM_SCALING,
@@ -21,10 +23,8 @@ from sim_devices.sampler import (
     SamplerConfig,
     SamplerError,
     draw_reference_points,
-    look_at,
     quantise_encoders,
     run_sampler,
-    target_in_eyes,
 )
 
 INSTANCE = RobotInstance.sample(17)

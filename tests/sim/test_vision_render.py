@@ -88,7 +88,7 @@ def test_oblique_views_with_distortion_are_found_near_the_centre(scene) -> None:
     # What the sampler sees: poses that look roughly at the block, a distorting lens. The centroid
     # stays within several pixels of the (distorted) projection of the block's centre.
     instance, _, _ = scene
-    from sim_devices.sampler import PoseSampler, PoseSpec
+    from tools.sampling import PoseSampler, PoseSpec
 
     with World(instance) as world, StereoRenderer(world, renderer="tiny", noise_std=2.0, seed=2) as renderer:
         rng = np.random.default_rng(4)
