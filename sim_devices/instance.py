@@ -456,40 +456,31 @@ class _Parser:
                 raise self.fail(f"{prefix}.{name}", "must be positive")
         return CameraIntrinsics(**kwargs)
 
-    def spec(self, raw: Any) -> InstanceSpec:
+    def numbers(self, raw: Any, cls: type, defaults: Any, section: str, what: str, required: bool) -> Any:
+        """A dataclass of numbers (and tuples of numbers, shaped as in ``defaults``) from an object;
+        ``required``: every field must be there, else a missing one keeps its default."""
         if not isinstance(raw, dict):
-            raise self.fail("spec", "must be an object")
+            raise self.fail(section, "must be an object")
         kwargs: dict[str, Any] = {}
-        for f in fields(InstanceSpec):
-            if f.name not in raw:
-                continue  # a spec field added later keeps its default
-            default = getattr(InstanceSpec(), f.name)
-            value = raw[f.name]
+        for f in fields(cls):
+            if f.name not in raw and not required:
+                continue  # a field added later keeps its default
+            value = self.get(raw, f.name, f"{section}.")
+            default = getattr(defaults, f.name)
             if isinstance(default, tuple):
                 if not isinstance(value, list) or len(value) != len(default):
-                    raise self.fail(f"spec.{f.name}", f"must be a list of {len(default)} numbers")
-                kwargs[f.name] = tuple(self.number(v, f"spec.{f.name}[{i}]") for i, v in enumerate(value))
+                    raise self.fail(f"{section}.{f.name}", f"must be a list of {len(default)} numbers")
+                kwargs[f.name] = tuple(self.number(v, f"{section}.{f.name}[{i}]") for i, v in enumerate(value))
             else:
-                kwargs[f.name] = self.number(value, f"spec.{f.name}")
-        extra = set(raw) - {f.name for f in fields(InstanceSpec)}
+                kwargs[f.name] = self.number(value, f"{section}.{f.name}")
+        extra = set(raw) - {f.name for f in fields(cls)}
         if extra:
-            raise self.fail(f"spec.{sorted(extra)[0]}", "is not an instance spec parameter")
-        return InstanceSpec(**kwargs)
+            raise self.fail(f"{section}.{sorted(extra)[0]}", f"is not {what}")
+        return cls(**kwargs)
+
+    def spec(self, raw: Any) -> InstanceSpec:
+        return self.numbers(raw, InstanceSpec, InstanceSpec(), "spec", "an instance spec parameter", required=False)
 
     def layout(self, raw: Any) -> desc.WorkcellLayout:
-        if not isinstance(raw, dict):
-            raise self.fail("layout", "must be an object")
-        kwargs: dict[str, Any] = {}
-        for f in fields(desc.WorkcellLayout):
-            value = self.get(raw, f.name, "layout.")
-            default = getattr(desc.NOMINAL_LAYOUT, f.name)
-            if isinstance(default, tuple):
-                if not isinstance(value, list) or len(value) != len(default):
-                    raise self.fail(f"layout.{f.name}", f"must be a list of {len(default)} numbers")
-                kwargs[f.name] = tuple(self.number(v, f"layout.{f.name}[{i}]") for i, v in enumerate(value))
-            else:
-                kwargs[f.name] = self.number(value, f"layout.{f.name}")
-        extra = set(raw) - {f.name for f in fields(desc.WorkcellLayout)}
-        if extra:
-            raise self.fail(f"layout.{sorted(extra)[0]}", "is not a layout parameter")
-        return desc.WorkcellLayout(**kwargs)
+        return self.numbers(raw, desc.WorkcellLayout, desc.NOMINAL_LAYOUT, "layout", "a layout parameter",
+                            required=True)
