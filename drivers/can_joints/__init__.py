@@ -1,17 +1,28 @@
 """The humanoid's joints on CAN: the iCub-style protocol codec, unit conversion and the ``JointBus`` driver."""
 
+from typing import Any
+
 from drivers.can_joints.bus import (
-    HUMANOID_ADDRESS_MAP,
     CanJointsConfig,
     ConfigError,
     JointBus,
     JointSpec,
     StaleReadingError,
-    head_torso_config,
-    humanoid_can_config,
 )
 from drivers.can_joints.codec import Command, ControlMode, PeriodicType
 from drivers.can_joints.units import DEFAULT_TICKS_PER_DEG, JointScale
+
+# the iCub placement lives in drivers.profiles.icub_can now; these names are re-exported from there
+_MOVED = ("HUMANOID_ADDRESS_MAP", "head_torso_config", "humanoid_can_config")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _MOVED:
+        from drivers.profiles import icub_can
+
+        return getattr(icub_can, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "CanJointsConfig",
@@ -19,12 +30,9 @@ __all__ = [
     "ConfigError",
     "ControlMode",
     "DEFAULT_TICKS_PER_DEG",
-    "HUMANOID_ADDRESS_MAP",
     "JointBus",
     "JointScale",
     "JointSpec",
     "PeriodicType",
     "StaleReadingError",
-    "head_torso_config",
-    "humanoid_can_config",
 ]

@@ -37,10 +37,8 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 import time
-from collections import Counter
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,17 +46,14 @@ import can
 
 from drivers.base import (
     Clock,
-    Device,
     DeviceError,
     DeviceFault,
     DeviceTimeout,
     LimitError,
-    MonotonicClock,
-    MotionInterlock,
     NotConnectedError,
     ProtocolError,
     Reading,
-    StaleReadingError,
+    StaleReadingError,  # noqa: F401 (part of this module's interface)
 )
 from drivers.can_joints import codec
 from drivers.can_joints.codec import (
@@ -72,16 +67,15 @@ from drivers.can_joints.codec import (
 )
 from drivers.can_joints.units import DEFAULT_TICKS_PER_DEG, JointScale
 from drivers.can_transport import CanFrame, nothing_waiting  # noqa: F401 (part of this module's interface)
+from drivers.joints import JointsBase, Listener  # noqa: F401 (Listener: part of this module's interface)
+from drivers.joints.limits import LIMIT_POLICIES
 
 log = logging.getLogger(__name__)
 
-LIMIT_POLICIES = ("refuse", "clamp")
 RECEIVE_MODES = ("auto", "thread", "poll")
 SEND_TIMEOUT_S = 0.5  # a send blocked this long means a full TX queue: bus-off or a dead adapter
 RESEND_BCAST_EVERY_S = 0.1
 MAX_TIMESTAMP_AGE_S = 5.0  # an older interface timestamp is taken as a clock mismatch and ignored
-DIRECT_MIN_PERIOD_S = 0.01  # the shortest interval a position-direct step is judged over
-DIRECT_SPEED_TOLERANCE = 1.05
 
 FLUSHES_BEFORE_REOPEN = 3  # consecutive undecodable frames cured by a flush before the bus is reopened
 # what an interface raises for a line it cannot decode (python-can's slcan: index, hex and UTF-8 errors)
@@ -348,56 +342,6 @@ def _from_dict(cls, data: Mapping[str, Any], where: str) -> CanJointsConfig:
         raise ConfigError(msg) from None
 
 
-# Joint placement used by the built-in profiles: the head as in icub_head.ini (CanAddresses 1 2 3),
-# the torso (yaw, roll, pitch, YARP order) on 4-5 and the left arm on 6-9.
-HUMANOID_ADDRESS_MAP: dict[str, tuple[int, int]] = {
-    "neck_pitch": (1, 0),
-    "neck_roll": (1, 1),
-    "neck_yaw": (2, 0),
-    "eyes_tilt": (2, 1),
-    "eyes_version": (3, 0),
-    "eyes_vergence": (3, 1),
-    "torso_yaw": (4, 0),
-    "torso_roll": (4, 1),
-    "torso_pitch": (5, 0),
-    "l_shoulder_pitch": (6, 0),
-    "l_shoulder_roll": (6, 1),
-    "l_shoulder_yaw": (7, 0),
-    "l_elbow": (7, 1),
-    "l_wrist_prosup": (8, 0),
-    "l_wrist_pitch": (8, 1),
-    "l_wrist_yaw": (9, 0),
-}
-
-
-def humanoid_can_config(
-    names: Iterable[str],
-    limits_deg: Mapping[str, tuple[float, float]],
-    max_speed_deg_s: Mapping[str, float],
-    *,
-    encoder_ticks_per_deg: float = DEFAULT_TICKS_PER_DEG,
-    zero_deg: Mapping[str, float] | None = None,
-    **config_kwargs: Any,
-) -> CanJointsConfig:
-    """A config for some of the humanoid's joints on the :data:`HUMANOID_ADDRESS_MAP` placement."""
-    joints = {}
-    for n in names:
-        if n not in HUMANOID_ADDRESS_MAP:
-            raise ConfigError(f"can_joints.joints.{n}: no CAN address for this joint")
-        addr, axis = HUMANOID_ADDRESS_MAP[n]
-        lo, hi = limits_deg[n]
-        joints[n] = JointSpec(addr, axis, float(lo), float(hi), float(max_speed_deg_s[n]),
-                              encoder_ticks_per_deg, float((zero_deg or {}).get(n, 0.0)))
-    return CanJointsConfig(joints=joints, **config_kwargs)
-
-
-def head_torso_config(
-    limits_deg: Mapping[str, tuple[float, float]], max_speed_deg_s: Mapping[str, float], **kwargs: Any
-) -> CanJointsConfig:
-    names = [n for n in HUMANOID_ADDRESS_MAP if not n.startswith("l_")]
-    return humanoid_can_config(names, limits_deg, max_speed_deg_s, **kwargs)
-
-
 # ---------------------------------------------------------------------------------------------
 # the driver
 
@@ -424,21 +368,16 @@ class _NotifierListener(can.Listener):
         pass
 
 
-Listener = Callable[[str, Reading], None]
-
-
-class JointBus(MotionInterlock, Device):
+class JointBus(JointsBase):
     """Joints on iCub-style CAN boards: latest timestamped positions, limit-checked moves, polling."""
 
     def __init__(self, config: CanJointsConfig, clock: Clock | None = None, *, name: str = "can_joints") -> None:
-        super().__init__()
         if not isinstance(config, CanJointsConfig):
             raise TypeError(f"JointBus needs a CanJointsConfig, got {type(config).__name__}")
-        self.config = config
-        self.clock: Clock = clock if clock is not None else MonotonicClock()
-        self.name = name
-        self._specs: dict[str, JointSpec] = dict(config.joints)
+        super().__init__(config, config.joints, clock, name)
+        self.config: CanJointsConfig = config
         self._scales = {n: s.scale for n, s in self._specs.items()}
+        self._resolution_deg = {n: sc.resolution_deg for n, sc in self._scales.items()}
         self._slot_to_name = {(s.address, s.axis): n for n, s in self._specs.items()}
         self._host = config.host_address
         if config.receive == "auto":
@@ -450,9 +389,6 @@ class JointBus(MotionInterlock, Device):
                 f"{self.name}: receive='poll' needs a lockstep clock with add_listener (such as ManualClock); "
                 f"{type(self.clock).__name__} runs free: use receive='thread' (or 'auto')"
             )
-        self._lock = threading.RLock()
-        self._latest: dict[str, Reading[float]] = {}
-        self._seq: dict[str, int] = dict.fromkeys(self._specs, 0)
         self._replies: dict[tuple[int, int], tuple[int, PollingReply]] = {}
         self._reply_counter = 0
         self._encoder_seq = 0
@@ -462,41 +398,16 @@ class JointBus(MotionInterlock, Device):
         self._reopen_pending = False  # a reopen in recover() failed: the next recover() tries again
         self._needs_reopen = False  # receive errors that a flush did not cure
         self._errors_in_row = 0
-        self._listeners: list[Listener] = []
-        self._inhibit: str | None = None
         self._modes: dict[str, ControlMode] = {}
-        self._direct_last: dict[str, tuple[float, float]] = {}
         self._board_status: dict[int, tuple[float, bytes]] = {}  # address -> (receipt time, STATUS payload)
         self._status_since = 0.0  # when the STATUS broadcasts were (re)enabled
         self._faulted: dict[str, int] = {}  # joint -> STATUS fault bits of its axis
         self._reported_silent: set[int] = set()
-        self.stats: Counter[str] = Counter()
 
     # ------------------------------------------------------------------ properties
     @property
-    def joint_names(self) -> tuple[str, ...]:
-        return tuple(self._specs)
-
-    @property
     def receive_mode(self) -> str:
         return self._mode
-
-    def spec(self, name: str) -> JointSpec:
-        try:
-            return self._specs[name]
-        except KeyError:
-            raise KeyError(f"{self.name}: no joint named '{name}' (known: {', '.join(self._specs)})") from None
-
-    def limits_deg(self, name: str) -> tuple[float, float]:
-        s = self.spec(name)
-        return (s.min_deg, s.max_deg)
-
-    def max_speed_deg_s(self, name: str) -> float:
-        return self.spec(name).max_speed_deg_s
-
-    def add_listener(self, fn: Listener) -> None:
-        """``fn(name, reading)`` runs for every decoded joint position (in the receiving thread)."""
-        self._listeners.append(fn)
 
     # ------------------------------------------------------------------ lifecycle hooks
     def _start_bus(self) -> None:
@@ -521,9 +432,8 @@ class JointBus(MotionInterlock, Device):
     def _open(self) -> None:
         cfg = self.config
         with self._lock:
-            self._latest.clear()
+            self._reset_readings()
             self._replies.clear()
-            self._seq = dict.fromkeys(self._specs, 0)
             self._modes.clear()
             self._direct_last.clear()
             self._board_status.clear()
@@ -682,18 +592,12 @@ class JointBus(MotionInterlock, Device):
                     name = self._slot_to_name.get((m.address, axis))
                     if name is None:
                         continue
-                    seq = self._seq[name] + 1
-                    self._seq[name] = seq
-                    r = Reading(self._scales[name].ticks_to_deg(m.ticks[axis]), now, seq)
-                    self._latest[name] = r
-                    updates.append((name, r))
+                    updates.append((name, self._store(name, self._scales[name].ticks_to_deg(m.ticks[axis]), now)))
             if not updates:
                 stats["frames_ignored"] += 1
                 return
             stats["broadcasts"] += 1
-            for fn in self._listeners:
-                for name, r in updates:
-                    fn(name, r)
+            self._publish(updates)
         elif isinstance(m, PeriodicMessage) and m.msg_type == PeriodicType.STATUS and len(m.payload) == 8:
             stats["status_broadcasts"] += 1
             self._on_status(m.address, m.payload, now)
@@ -849,60 +753,6 @@ class JointBus(MotionInterlock, Device):
             self.clock.sleep(self.config.poll_step_s)
 
     # ------------------------------------------------------------------ positions
-    def _check_names(self, names: Iterable[str] | None) -> list[str]:
-        if names is None:
-            return list(self._specs)
-        if isinstance(names, str):
-            names = [names]
-        out = list(names)
-        for n in out:
-            self.spec(n)
-        return out
-
-    def _age_ok(self, name: str, now: float) -> bool:
-        r = self._latest.get(name)
-        return r is not None and now - r.timestamp <= self.config.stale_after_s
-
-    def latest(self, name: str) -> Reading[float] | None:
-        """The latest position received for ``name``, however old (diagnostics)."""
-        self.spec(name)
-        self._service()
-        with self._lock:
-            return self._latest.get(name)
-
-    def is_stale(self, name: str) -> bool:
-        self.require_connected()
-        self.spec(name)
-        self._service()
-        with self._lock:
-            return not self._age_ok(name, self.clock.now())
-
-    def position(self, name: str) -> Reading[float]:
-        """The latest position of ``name`` in degrees; :class:`StaleReadingError` if it is too old."""
-        return self.positions([name])[name]
-
-    def positions(self, names: Iterable[str] | None = None) -> dict[str, Reading[float]]:
-        self.require_connected()
-        wanted = self._check_names(names)
-        self._service()
-        now = self.clock.now()
-        out: dict[str, Reading[float]] = {}
-        with self._lock:
-            for n in wanted:
-                r = self._latest.get(n)
-                if r is None:
-                    self.stats["stale_reads"] += 1
-                    raise StaleReadingError(f"{self.name}: no position received yet for joint '{n}'")
-                age = now - r.timestamp
-                if age > self.config.stale_after_s:
-                    self.stats["stale_reads"] += 1
-                    raise StaleReadingError(
-                        f"{self.name}: joint '{n}' position is {age * 1e3:.1f} ms old "
-                        f"(limit {self.config.stale_after_s * 1e3:.0f} ms)"
-                    )
-                out[n] = r
-        return out
-
     def read_encoder(self, name: str) -> Reading[float]:
         """Ask the board for the joint's encoder (GET_ENCODER_POSITION), with timeout and retries."""
         self.require_connected()
@@ -914,68 +764,13 @@ class JointBus(MotionInterlock, Device):
         return Reading(self._scales[name].ticks_to_deg(rep.args[0]), self.clock.now(), seq)
 
     # ------------------------------------------------------------------ commands
-    def _resolve_speed(self, name: str, speeds: Mapping[str, float] | float | None) -> float:
-        spec = self._specs[name]
-        if speeds is None:
-            v = spec.max_speed_deg_s
-        elif isinstance(speeds, Mapping):
-            v = speeds.get(name, spec.max_speed_deg_s)
-        else:
-            v = speeds
-        try:
-            v = float(v)
-        except (TypeError, ValueError):
-            raise LimitError(f"{self.name}: speed for '{name}' is not a number: {v!r}") from None
-        if not math.isfinite(v) or v <= 0:
-            raise LimitError(f"{self.name}: speed for '{name}' must be a positive finite number, got {v}")
-        if v > spec.max_speed_deg_s:
-            if self.config.limit_policy == "refuse":
-                raise LimitError(
-                    f"{self.name}: speed {v:g} deg/s for '{name}' exceeds its limit {spec.max_speed_deg_s:g} deg/s"
-                )
-            self.stats["clamped"] += 1
-            log.warning("%s: speed for '%s' clamped %g -> %g deg/s", self.name, name, v, spec.max_speed_deg_s)
-            v = spec.max_speed_deg_s
-        return v
-
-    def _resolve_target(self, name: str, target: object) -> float:
-        spec = self.spec(name)
-        try:
-            t = float(target)  # type: ignore[arg-type]
-        except (TypeError, ValueError):
-            raise LimitError(f"{self.name}: target for '{name}' is not a number: {target!r}") from None
-        if not math.isfinite(t):
-            raise LimitError(f"{self.name}: target for '{name}' is {t} (must be finite)")
-        if t < spec.min_deg or t > spec.max_deg:
-            if self.config.limit_policy == "refuse":
-                raise LimitError(
-                    f"{self.name}: target {t:g} deg for '{name}' is outside [{spec.min_deg:g}, {spec.max_deg:g}] deg"
-                )
-            clamped = min(max(t, spec.min_deg), spec.max_deg)
-            self.stats["clamped"] += 1
-            log.warning("%s: target for '%s' clamped %g -> %g deg", self.name, name, t, clamped)
-            t = clamped
-        return t
-
-    def _check_can_move(self, names: Iterable[str]) -> None:
-        names = list(names)
+    def _refuse_faulted(self, names: list[str]) -> None:
         with self._lock:
             broken = [n for n in names if n in self._faulted]
         if broken:
             self.stats["fault_refusals"] += 1
             raise DeviceFault(f"{self.name}: refusing to move joint(s) whose board reports a fault: "
                               f"{', '.join(broken)}")
-        self.require_active()
-        if self._inhibit is not None:
-            self.stats["inhibited_refusals"] += 1
-            raise LimitError(f"{self.name}: motion is inhibited ({self._inhibit})")
-        self._service()
-        now = self.clock.now()
-        with self._lock:
-            stale = [n for n in names if not self._age_ok(n, now)]
-        if stale:
-            self.stats["stale_refusals"] += 1
-            raise StaleReadingError(f"{self.name}: refusing to move joint(s) with stale positions: {', '.join(stale)}")
 
     def move_to(
         self,
@@ -985,21 +780,8 @@ class JointBus(MotionInterlock, Device):
         verify: bool | None = None,
     ) -> None:
         """Start a position move of each named joint (non-blocking); every target is checked first."""
-        if not isinstance(targets_deg, Mapping):
-            raise TypeError(f"{self.name}: move_to takes a mapping of joint name -> degrees")
-        try:
-            plan = []
-            for name, target in targets_deg.items():
-                t = self._resolve_target(name, target)
-                v = self._resolve_speed(name, speeds_deg_s)
-                sc = self._scales[name]
-                plan.append((name, sc.deg_to_ticks(t), sc.speed_to_wire(v)))
-            if isinstance(speeds_deg_s, Mapping):
-                for n in speeds_deg_s:
-                    self.spec(n)
-        except LimitError:
-            self.stats["limit_refusals"] += 1
-            raise
+        checked = self._checked_moves(targets_deg, speeds_deg_s)
+        plan = [(n, self._scales[n].deg_to_ticks(t), self._scales[n].speed_to_wire(v)) for n, t, v in checked]
         if not plan:
             return
         self._check_can_move([p[0] for p in plan])
@@ -1008,6 +790,7 @@ class JointBus(MotionInterlock, Device):
         self.stats["moves"] += 1
         if self.config.verify_commands if verify is None else verify:
             self._verify_targets(plan)
+
 
     def _verify_targets(self, plan: list[tuple[str, int, int]]) -> None:
         todo = list(plan)
@@ -1034,41 +817,9 @@ class JointBus(MotionInterlock, Device):
         over the joint's limit, judged from the previous set point (or the measured position) over
         the time elapsed since it, but never less than 10 ms.
         """
-        if not isinstance(targets_deg, Mapping):
-            raise TypeError(f"{self.name}: move_direct takes a mapping of joint name -> degrees")
-        names = list(targets_deg)
-        for n in names:
-            self.spec(n)
-            if self._modes.get(n) is not ControlMode.DIRECT:
-                raise DeviceError(f"{self.name}: joint '{n}' is not in DIRECT mode; set_control_mode(DIRECT) first")
-        self._check_can_move(names)
-        now = self.clock.now()
-        plan = []
-        try:
-            for n in names:
-                t = self._resolve_target(n, targets_deg[n])
-                spec = self._specs[n]
-                prev = self._direct_last.get(n)
-                if prev is None or now - prev[1] > 0.5:
-                    ref, dt = self._latest[n].value, DIRECT_MIN_PERIOD_S
-                else:
-                    ref, dt = prev[0], max(now - prev[1], DIRECT_MIN_PERIOD_S)
-                max_step = spec.max_speed_deg_s * dt * DIRECT_SPEED_TOLERANCE + self._scales[n].resolution_deg
-                if abs(t - ref) > max_step:
-                    if self.config.limit_policy == "refuse":
-                        raise LimitError(
-                            f"{self.name}: step of {t - ref:+.3f} deg for '{n}' in {dt * 1e3:.0f} ms exceeds "
-                            f"{spec.max_speed_deg_s:g} deg/s"
-                        )
-                    self.stats["clamped"] += 1
-                    t = ref + math.copysign(max_step, t - ref)
-                plan.append((n, t))
-        except LimitError:
-            self.stats["limit_refusals"] += 1
-            raise
-        for n, t in plan:
+        for n, t in self._checked_direct(targets_deg, self._modes, ControlMode.DIRECT, self._resolution_deg):
             self._send_request(self._request(n, Command.SET_COMMAND_POSITION, self._scales[n].deg_to_ticks(t)))
-            self._direct_last[n] = (t, now)
+
 
     def motion_done(self, names: Iterable[str] | None = None) -> bool:
         """True when every named joint (all by default) reports MOTION_DONE."""
@@ -1077,27 +828,6 @@ class JointBus(MotionInterlock, Device):
         self._service()
         replies = self._poll_many([self._request(n, Command.MOTION_DONE) for n in wanted])
         return all(rep.args[0] != 0 for rep in replies)
-
-    def wait_until_done(
-        self, names: Iterable[str] | None = None, timeout_s: float = 10.0, poll_s: float = 0.01
-    ) -> bool:
-        """Poll :meth:`motion_done` through the clock; False if ``timeout_s`` passes first."""
-        wanted = self._check_names(names)
-        deadline = self.clock.now() + timeout_s
-        while True:
-            try:
-                if self.motion_done(wanted):
-                    return True
-                last_error: DeviceTimeout | None = None
-            except DeviceTimeout as exc:
-                # one unanswered poll is not the end of the wait: ask again until the deadline
-                last_error = exc
-                self.stats["done_poll_timeouts"] += 1
-            if self.clock.now() >= deadline:
-                if last_error is not None:
-                    raise last_error
-                return False
-            self.clock.sleep(poll_s)
 
     def stop(self, names: Iterable[str] | None = None) -> None:
         """STOP_TRAJECTORY to each named joint, repeated ``stop_repeats`` times (a stop must get through)."""

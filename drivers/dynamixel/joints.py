@@ -30,7 +30,6 @@ import logging
 import math
 import struct
 import threading
-from collections import Counter
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -39,28 +38,23 @@ from dynamixel_sdk import COMM_RX_CORRUPT, COMM_RX_TIMEOUT, COMM_SUCCESS, GroupS
 
 from drivers.base import (
     Clock,
-    Device,
     DeviceError,
     DeviceFault,
     DeviceTimeout,
-    LimitError,
-    MonotonicClock,
-    MotionInterlock,
     NotConnectedError,
     ProtocolError,
     Reading,
-    StaleReadingError,
 )
 from drivers.can_joints import ControlMode
 from drivers.dynamixel import control_table as ct
 from drivers.dynamixel import protocol as p2
+from drivers.joints import JointsBase, Listener  # noqa: F401 (Listener: part of this module's interface)
+from drivers.joints.limits import LIMIT_POLICIES
 
 log = logging.getLogger(__name__)
 
-LIMIT_POLICIES = ("refuse", "clamp")
 STANDARD_BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600, 1000000,
                        1152000, 2000000, 2500000, 3000000, 3500000, 4000000)
-Listener = Callable[[str, Reading], None]
 
 
 @dataclass(frozen=True)
@@ -241,8 +235,10 @@ class _SyncResult:
     failed: set[int] = field(default_factory=set)  # ids without a valid status packet
 
 
-class DynamixelJoints(MotionInterlock, Device):
+class DynamixelJoints(JointsBase):
     """Joints on a Dynamixel Protocol 2.0 chain. See the module docstring."""
+
+    reading_verb = "read"
 
     def __init__(
         self,
@@ -252,57 +248,29 @@ class DynamixelJoints(MotionInterlock, Device):
         name: str | None = None,
         port_handler_factory: Callable[[str], PortHandler] = BlockingPortHandler,
     ) -> None:
-        super().__init__()
         if not isinstance(config, DynamixelConfig):
             raise TypeError(f"DynamixelJoints needs a DynamixelConfig, got {type(config).__name__}")
-        self.config = config.validate()
-        self.clock: Clock = clock if clock is not None else MonotonicClock()
-        self.name = name or config.name
-        self._specs: dict[str, DxlJointSpec] = dict(config.joints)
+        super().__init__(config.validate(), config.joints, clock, name or config.name)
+        self.config: DynamixelConfig = config
         self._by_id = {s.id: n for n, s in self._specs.items()}
         self._ids = [s.id for s in self._specs.values()]
+        self._resolution_deg = dict.fromkeys(self._specs, ct.DEG_PER_PULSE)
         self._port_factory = port_handler_factory
         self._port: PortHandler | None = None
         self._ph = PacketHandler(2.0)
         self._io = threading.RLock()
-        self._latest: dict[str, Reading[float]] = {}
-        self._seq: dict[str, int] = dict.fromkeys(self._specs, 0)
         self._last_poll_t: float | None = None
-        self._listeners: list[Listener] = []
-        self._inhibit: str | None = None
-        self._mode: dict[str, ControlMode] = {}
+        self._modes: dict[str, ControlMode] = {}
         self._hw_error: dict[str, int] = {}
         self._suspects: set[int] = set()
         self._pending_mode: dict[str, ControlMode] = {}
-        self._direct_last: dict[str, tuple[float, float]] = {}
-        self.stats: Counter[str] = Counter()
 
     # ------------------------------------------------------------ properties
-
-    @property
-    def joint_names(self) -> tuple[str, ...]:
-        return tuple(self._specs)
-
-    def spec(self, name: str) -> DxlJointSpec:
-        try:
-            return self._specs[name]
-        except KeyError:
-            raise KeyError(f"{self.name}: no joint named '{name}' (known: {', '.join(self._specs)})") from None
-
-    def limits_deg(self, name: str) -> tuple[float, float]:
-        s = self.spec(name)
-        return (s.min_deg, s.max_deg)
-
-    def max_speed_deg_s(self, name: str) -> float:
-        return self.spec(name).max_speed_deg_s
-
-    def add_listener(self, fn: Listener) -> None:
-        """``fn(name, reading)`` runs for every position read from the chain (in the reading thread)."""
-        self._listeners.append(fn)
 
     def hardware_errors(self) -> dict[str, int]:
         """Hardware Error Status of the joints whose servo raised the alert bit."""
         return dict(self._hw_error)
+
 
     # ------------------------------------------------------------ transport
 
@@ -470,10 +438,9 @@ class DynamixelJoints(MotionInterlock, Device):
         if not ok or not port.setBaudRate(cfg.baudrate):
             raise DeviceError(f"{self.name}: cannot open {cfg.port} at {cfg.baudrate} baud")
         self._port = port
-        self._latest.clear()
-        self._seq = dict.fromkeys(self._specs, 0)
+        self._reset_readings()
         self._hw_error.clear()
-        self._mode.clear()
+        self._modes.clear()
         self._pending_mode.clear()
         self._last_poll_t = None
         try:
@@ -525,7 +492,7 @@ class DynamixelJoints(MotionInterlock, Device):
                 torque = 0
             for addr, (size, value) in changes.items():
                 self._write(s.id, addr, size, value, f"control table address {addr}")
-            self._mode[name] = ControlMode.POSITION if torque else ControlMode.IDLE
+            self._modes[name] = ControlMode.POSITION if torque else ControlMode.IDLE
 
     def _read_block(self, dxl_id: int, addr: int, size: int, what: str) -> bytes:
         return self._read(dxl_id, addr, size, what).to_bytes(size, "little")
@@ -565,7 +532,7 @@ class DynamixelJoints(MotionInterlock, Device):
                 raise DeviceFault(f"{self.name}: reboot of servo {s.id} ({name}) failed: "
                                   f"{self._ph.getTxRxResult(result)}")
             self.stats["reboots"] += 1
-            self._mode[name] = ControlMode.IDLE
+            self._modes[name] = ControlMode.IDLE
             self._wait_booted(s.id, name)
         self._hw_error.clear()
         still = [n for n, s in self._specs.items()
@@ -625,15 +592,10 @@ class DynamixelJoints(MotionInterlock, Device):
         for dxl_id, data in res.data.items():
             name = self._by_id[dxl_id]
             pulse = struct.unpack("<i", data)[0]
-            self._seq[name] += 1
-            r = Reading(self._specs[name].pulse_to_deg(pulse), now, self._seq[name])
-            self._latest[name] = r
-            updates.append((name, r))
+            updates.append((name, self._store(name, self._specs[name].pulse_to_deg(pulse), now)))
         if res.failed:
             self.stats["lost_readings"] += len(res.failed)
-        for fn in self._listeners:
-            for name, r in updates:
-                fn(name, r)
+        self._publish(updates)
         return len(updates)
 
     def poll(self) -> int:
@@ -648,112 +610,17 @@ class DynamixelJoints(MotionInterlock, Device):
         if self._last_poll_t is None or now - self._last_poll_t >= self.config.poll_period_s:
             self._poll_now()
 
-    def _check_names(self, names: Iterable[str] | None) -> list[str]:
-        if names is None:
-            return list(self._specs)
-        if isinstance(names, str):
-            names = [names]
-        out = list(names)
-        for n in out:
-            self.spec(n)
-        return out
-
-    def _age_ok(self, name: str, now: float) -> bool:
-        r = self._latest.get(name)
-        return r is not None and now - r.timestamp <= self.config.stale_after_s
-
-    def latest(self, name: str) -> Reading[float] | None:
-        """The latest position read for ``name``, however old (diagnostics)."""
-        self.spec(name)
-        self._service()
-        return self._latest.get(name)
-
-    def is_stale(self, name: str) -> bool:
-        self.require_connected()
-        self.spec(name)
-        self._service()
-        return not self._age_ok(name, self.clock.now())
-
-    def position(self, name: str) -> Reading[float]:
-        """The latest position of ``name`` in degrees; ``StaleReadingError`` if it is too old."""
-        return self.positions([name])[name]
-
-    def positions(self, names: Iterable[str] | None = None) -> dict[str, Reading[float]]:
-        self.require_connected()
-        wanted = self._check_names(names)
-        self._service()
-        now = self.clock.now()
-        out: dict[str, Reading[float]] = {}
-        for n in wanted:
-            r = self._latest.get(n)
-            if r is None:
-                self.stats["stale_reads"] += 1
-                raise StaleReadingError(f"{self.name}: no position read yet for joint '{n}'")
-            age = now - r.timestamp
-            if age > self.config.stale_after_s:
-                self.stats["stale_reads"] += 1
-                raise StaleReadingError(
-                    f"{self.name}: joint '{n}' position is {age * 1e3:.1f} ms old "
-                    f"(limit {self.config.stale_after_s * 1e3:.0f} ms)"
-                )
-            out[n] = r
-        return out
-
     def read_encoder(self, name: str) -> Reading[float]:
         """A direct READ of one servo's Present Position (with retries)."""
         self.require_connected()
         s = self.spec(name)
         pulse = self._read(s.id, ct.ADDR_PRESENT_POSITION, 4, "read present position")
         pulse = pulse - (1 << 32) if pulse & 0x80000000 else pulse
-        self._seq[name] += 1
-        r = Reading(s.pulse_to_deg(pulse), self.clock.now(), self._seq[name])
-        self._latest[name] = r
-        return r
+        return self._store(name, s.pulse_to_deg(pulse), self.clock.now())
 
     # ------------------------------------------------------------ commands
 
-    def _resolve_speed(self, name: str, speeds: Mapping[str, float] | float | None) -> float:
-        spec = self._specs[name]
-        if speeds is None:
-            v = spec.max_speed_deg_s
-        elif isinstance(speeds, Mapping):
-            v = speeds.get(name, spec.max_speed_deg_s)
-        else:
-            v = speeds
-        try:
-            v = float(v)
-        except (TypeError, ValueError):
-            raise LimitError(f"{self.name}: speed for '{name}' is not a number: {v!r}") from None
-        if not math.isfinite(v) or v <= 0:
-            raise LimitError(f"{self.name}: speed for '{name}' must be a positive finite number, got {v}")
-        if v > spec.max_speed_deg_s:
-            if self.config.limit_policy == "refuse":
-                raise LimitError(
-                    f"{self.name}: speed {v:g} deg/s for '{name}' exceeds its limit {spec.max_speed_deg_s:g} deg/s"
-                )
-            self.stats["clamped"] += 1
-            v = spec.max_speed_deg_s
-        return v
-
-    def _resolve_target(self, name: str, target: object) -> float:
-        spec = self.spec(name)
-        try:
-            t = float(target)  # type: ignore[arg-type]
-        except (TypeError, ValueError):
-            raise LimitError(f"{self.name}: target for '{name}' is not a number: {target!r}") from None
-        if not math.isfinite(t):
-            raise LimitError(f"{self.name}: target for '{name}' is {t} (must be finite)")
-        if t < spec.min_deg or t > spec.max_deg:
-            if self.config.limit_policy == "refuse":
-                raise LimitError(
-                    f"{self.name}: target {t:g} deg for '{name}' is outside [{spec.min_deg:g}, {spec.max_deg:g}] deg"
-                )
-            self.stats["clamped"] += 1
-            t = min(max(t, spec.min_deg), spec.max_deg)
-        return t
-
-    def _check_can_move(self, names: Iterable[str]) -> None:
-        names = list(names)
+    def _refuse_faulted(self, names: list[str]) -> None:
         broken = [n for n in names if n in self._hw_error]
         if broken:
             self.stats["hardware_error_refusals"] += 1
@@ -761,16 +628,8 @@ class DynamixelJoints(MotionInterlock, Device):
                              for n in broken)
             raise DeviceFault(f"{self.name}: refusing to move joint(s) in hardware-error state: {what}; "
                               f"recover() reboots them")
-        self.require_active()
-        if self._inhibit is not None:
-            self.stats["inhibited_refusals"] += 1
-            raise LimitError(f"{self.name}: motion is inhibited ({self._inhibit})")
-        self._service()
-        now = self.clock.now()
-        stale = [n for n in names if not self._age_ok(n, now)]
-        if stale:
-            self.stats["stale_refusals"] += 1
-            raise StaleReadingError(f"{self.name}: refusing to move joint(s) with stale positions: {', '.join(stale)}")
+
+    def _before_move(self, names: list[str]) -> None:
         for n in [n for n in names if n in self._pending_mode]:
             self.set_control_mode(self._pending_mode[n], [n])  # heard again: apply the mode it missed
             if n in self._pending_mode:
@@ -784,22 +643,11 @@ class DynamixelJoints(MotionInterlock, Device):
         verify: bool | None = None,
     ) -> None:
         """Start a move of each named joint (non-blocking); every target and speed is checked first."""
-        if not isinstance(targets_deg, Mapping):
-            raise TypeError(f"{self.name}: move_to takes a mapping of joint name -> degrees")
-        try:
-            plan: dict[int, bytes] = {}
-            for name, target in targets_deg.items():
-                t = self._resolve_target(name, target)
-                v = self._resolve_speed(name, speeds_deg_s)
-                s = self._specs[name]
-                units = max(1, ct.deg_s_to_velocity_units(v))
-                plan[s.id] = struct.pack("<Ii", units, s.deg_to_pulse(t))
-            if isinstance(speeds_deg_s, Mapping):
-                for n in speeds_deg_s:
-                    self.spec(n)
-        except LimitError:
-            self.stats["limit_refusals"] += 1
-            raise
+        plan: dict[int, bytes] = {}
+        for name, t, v in self._checked_moves(targets_deg, speeds_deg_s):
+            s = self._specs[name]
+            units = max(1, ct.deg_s_to_velocity_units(v))
+            plan[s.id] = struct.pack("<Ii", units, s.deg_to_pulse(t))
         if not plan:
             return
         self._check_can_move(list(targets_deg))
@@ -813,36 +661,10 @@ class DynamixelJoints(MotionInterlock, Device):
         A step is refused (or clamped) when it lies outside the limits or implies a speed over the
         joint's limit, judged over the time since the previous set point (never less than 10 ms).
         """
-        names = list(targets_deg)
-        for n in names:
-            self.spec(n)
-            if self._mode.get(n) is not ControlMode.DIRECT:
-                raise DeviceError(f"{self.name}: joint '{n}' is not in DIRECT mode; set_control_mode(DIRECT) first")
-        self._check_can_move(names)
-        now = self.clock.now()
-        plan: dict[int, bytes] = {}
-        try:
-            for n in names:
-                t = self._resolve_target(n, targets_deg[n])
-                s = self._specs[n]
-                prev = self._direct_last.get(n)
-                if prev is None or now - prev[1] > 0.5:
-                    ref, dt = self._latest[n].value, 0.01
-                else:
-                    ref, dt = prev[0], max(now - prev[1], 0.01)
-                max_step = s.max_speed_deg_s * dt * 1.05 + ct.DEG_PER_PULSE
-                if abs(t - ref) > max_step:
-                    if self.config.limit_policy == "refuse":
-                        raise LimitError(f"{self.name}: step of {t - ref:+.3f} deg for '{n}' in {dt * 1e3:.0f} ms "
-                                         f"exceeds {s.max_speed_deg_s:g} deg/s")
-                    self.stats["clamped"] += 1
-                    t = ref + math.copysign(max_step, t - ref)
-                plan[s.id] = struct.pack("<Ii", 0, s.deg_to_pulse(t))
-                self._direct_last[n] = (t, now)
-        except LimitError:
-            self.stats["limit_refusals"] += 1
-            raise
+        steps = self._checked_direct(targets_deg, self._modes, ControlMode.DIRECT, self._resolution_deg)
+        plan = {self._specs[n].id: struct.pack("<Ii", 0, self._specs[n].deg_to_pulse(t)) for n, t in steps}
         self._send_verified(ct.ADDR_PROFILE_VELOCITY, 8, plan, False)
+
 
     def _send_verified(
         self, addr: int, length: int, values: dict[int, bytes], verify: bool, allow_silent: bool = False
@@ -883,19 +705,6 @@ class DynamixelJoints(MotionInterlock, Device):
             missing = sorted(res.failed | set(res.errors))
             raise DeviceTimeout(f"{self.name}: no Moving status from servo(s) {missing}")
         return all(res.data[i][0] == 0 for i in ids)
-
-    def wait_until_done(
-        self, names: Iterable[str] | None = None, timeout_s: float = 10.0, poll_s: float = 0.01
-    ) -> bool:
-        """Poll :meth:`motion_done` through the clock; False if ``timeout_s`` passes first."""
-        wanted = self._check_names(names)
-        deadline = self.clock.now() + timeout_s
-        while True:
-            if self.motion_done(wanted):
-                return True
-            if self.clock.now() >= deadline:
-                return False
-            self.clock.sleep(poll_s)
 
     def stop(self, names: Iterable[str] | None = None) -> None:
         """Hold each named joint where it is: Goal Position = Present Position (any connected state)."""
@@ -945,7 +754,7 @@ class DynamixelJoints(MotionInterlock, Device):
                 self._pending_mode[n] = mode
                 log.warning("%s: joint '%s' did not answer; %s mode pending", self.name, n, mode.name)
             else:
-                self._mode[n] = mode
+                self._modes[n] = mode
                 self._pending_mode.pop(n, None)
 
     def control_mode(self, name: str) -> ControlMode:
@@ -954,5 +763,5 @@ class DynamixelJoints(MotionInterlock, Device):
         torque = self._read(s.id, ct.ADDR_TORQUE_ENABLE, 1, "read torque enable")
         if not torque:
             return ControlMode.IDLE
-        mode = self._mode.get(name, ControlMode.POSITION)
+        mode = self._modes.get(name, ControlMode.POSITION)
         return ControlMode.POSITION if mode is ControlMode.IDLE else mode

@@ -24,9 +24,9 @@ from drivers.can_joints import (
     JointBus,
     JointSpec,
     StaleReadingError,
-    head_torso_config,
 )
 from drivers.can_joints.codec import Command, PollingRequest, encode
+from drivers.profiles.icub_can import head_torso_config
 from sim_devices.can_boards import CanFaultConfig, FaultConfigError
 
 
