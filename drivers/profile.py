@@ -16,6 +16,7 @@ SDK). Every error is one line naming the file, the section and the field, e.g.
 from __future__ import annotations
 
 import collections.abc
+import copy
 import dataclasses
 import enum
 import importlib
@@ -32,6 +33,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+
+from drivers.profile_overrides import OverrideError, apply_overrides
 
 log = logging.getLogger(__name__)
 
@@ -463,6 +466,7 @@ class Profile:
     root_T_placer_base: np.ndarray
     joint_names: dict[str, list[str]] = field(default_factory=dict)  # section -> joints it drives
     raw: dict = field(default_factory=dict)
+    raw_as_read: dict = field(default_factory=dict)  # the tables before the limits were copied in
 
     def sections(self) -> list[DeviceSection]:
         out = list(self.joints.values())
@@ -505,10 +509,20 @@ def _find(name_or_path: str | Path) -> Path:
     raise ProfileError(f"unknown profile {str(name_or_path)!r}: not a file, and not one of: {', '.join(builtins)}")
 
 
-def load_profile(name_or_path: str | Path | Profile) -> Profile:
-    """Load and validate a profile by built-in name (``"sim"``) or path; ``ProfileError`` otherwise."""
+def load_profile(name_or_path: str | Path | Profile, overrides: Mapping[str, Any] | None = None) -> Profile:
+    """Load and validate a profile by built-in name (``"sim"``) or path; ``ProfileError`` otherwise.
+
+    ``overrides`` change the profile's tables before it is validated: ``{"joints.head.bitrate": 500000}``
+    (dotted keys name nested tables; a mapping value merges into the table it names).
+    """
     if isinstance(name_or_path, Profile):
-        return name_or_path
+        if not overrides:
+            return name_or_path
+        try:
+            raw = apply_overrides(name_or_path.raw_as_read, overrides)
+        except OverrideError as exc:
+            raise ProfileError(f"{name_or_path.label}: {exc}") from None
+        return _build(raw, name_or_path.path, name_or_path.label)
     path = _find(name_or_path)
     label = f"profile {path.name}"
     try:
@@ -517,16 +531,23 @@ def load_profile(name_or_path: str | Path | Profile) -> Profile:
         raise ProfileError(f"{label}: cannot read ({exc.strerror})") from None
     except UnicodeDecodeError as exc:
         raise ProfileError(f"{label}: not UTF-8 text (byte {exc.start})") from None
-    return parse_profile(text, path=path)
+    return parse_profile(text, path=path, overrides=overrides)
 
 
-def parse_profile(text: str, *, path: Path | None = None, label: str | None = None) -> Profile:
-    """Parse profile TOML text (``path`` only names it in messages)."""
+def parse_profile(
+    text: str, *, path: Path | None = None, label: str | None = None, overrides: Mapping[str, Any] | None = None
+) -> Profile:
+    """Parse profile TOML text (``path`` only names it in messages), with ``overrides`` applied."""
     label = label or (f"profile {path.name}" if path is not None else "profile <text>")
     try:
         raw = tomllib.loads(text)
     except (tomllib.TOMLDecodeError, ValueError) as exc:  # ValueError: e.g. Python's int/str digit limit
         raise ProfileError(f"{label}: {exc}") from None
+    if overrides:
+        try:
+            raw = apply_overrides(raw, overrides)
+        except OverrideError as exc:
+            raise ProfileError(f"{label}: {exc}") from None
     return _build(raw, path, label)
 
 
@@ -538,6 +559,7 @@ def _table(raw: Mapping, key: str, label: str, where: str | None = None) -> dict
 
 
 def _build(raw: dict, path: Path | None, label: str) -> Profile:
+    as_read = copy.deepcopy(raw)
     for key in raw:
         if key not in _TOP_LEVEL:
             raise ProfileError(f"{label}: [{key}] unknown section (expected one of: {', '.join(_TOP_LEVEL)})")
@@ -615,7 +637,7 @@ def _build(raw: dict, path: Path | None, label: str) -> Profile:
     return Profile(
         name=meta["name"], path=path, label=label, model=meta["model"], placer_model=meta["placer_model"],
         description=meta["description"], sim=sim, joints=joints, placer=placer, cameras=cameras, stereo=stereo,
-        limits=limits, root_T_placer_base=root_T_placer_base, joint_names=joint_names, raw=raw,
+        limits=limits, root_T_placer_base=root_T_placer_base, joint_names=joint_names, raw=raw, raw_as_read=as_read,
     )
 
 

@@ -29,6 +29,7 @@ from drivers.base import Clock, Device, DeviceError, DeviceTimeout, LimitError, 
 from drivers.camera.base import Camera
 from drivers.camera.config import CameraConfig
 from drivers.camera.stereo import StereoCamera
+from drivers.joints import Joints
 from drivers.profile import JointLimits, Profile, ProfileError, load_profile, resolve_dotted
 
 log = logging.getLogger(__name__)
@@ -46,13 +47,13 @@ class SimHostHandle(Protocol):
 class HumanoidJoints:
     """All joint buses of the humanoid behind one face: reads merge, moves split per bus.
 
-    Each bus (CAN ``JointBus``, ``DynamixelJoints``) keeps its own limits and staleness rules;
-    ``move_to`` checks every target against the profile's limits before sending anything, so a move
-    that spans several buses is refused as a whole.
+    Each bus (a :class:`~drivers.joints.Joints`: CAN ``JointBus``, ``DynamixelJoints``) keeps its own
+    limits and staleness rules; ``move_to`` checks every target against the profile's limits before
+    sending anything, so a move that spans several buses is refused as a whole.
     """
 
-    def __init__(self, buses: Mapping[str, Any], limits: Mapping[str, JointLimits], clock: Clock) -> None:
-        self.buses = dict(buses)
+    def __init__(self, buses: Mapping[str, Joints], limits: Mapping[str, JointLimits], clock: Clock) -> None:
+        self.buses: dict[str, Joints] = dict(buses)
         self.limits = dict(limits)
         self.clock = clock
         self._bus_of: dict[str, str] = {}
@@ -64,7 +65,7 @@ class HumanoidJoints:
     def joint_names(self) -> tuple[str, ...]:
         return tuple(self._bus_of)
 
-    def bus_for(self, joint: str) -> Any:
+    def bus_for(self, joint: str) -> Joints:
         try:
             return self.buses[self._bus_of[joint]]
         except KeyError:
@@ -339,10 +340,12 @@ def open_workcell(
     clock: Clock | None = None,
     connect: bool = True,
     sim_options: Mapping[str, Any] | None = None,
+    overrides: Mapping[str, Any] | None = None,
 ) -> Workcell:
-    """Load ``profile`` (a built-in name, a path, or a ``Profile``), start its simulated host if it
-    names one, build every device and (by default) connect them. Closes everything on failure."""
-    p = load_profile(profile)
+    """Load ``profile`` (a built-in name, a path, or a ``Profile``; with ``overrides`` applied), start its
+    simulated host if it names one, build every device and (by default) connect them. Closes everything
+    on failure."""
+    p = load_profile(profile, overrides=overrides)
     host = None
     endpoints = None
     if p.sim is not None:

@@ -34,6 +34,7 @@ from controller.gaze import look_at
 from drivers.base import DeviceError
 from drivers.profile import ProfileError
 from tools.logsetup import init_logging
+from tools.profile_args import add_set_option, profile_overrides
 
 PROG = "calibrate-cameras"
 log = logging.getLogger(PROG)
@@ -50,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     dev = ap.add_mutually_exclusive_group()
     dev.add_argument("--devices", default=None, help="a built-in device profile (default sim)")
     dev.add_argument("--profile", type=Path, default=None, help="a device profile TOML file")
+    add_set_option(ap)
     ap.add_argument("--out", type=Path, required=True, help="calibration file to write (JSON)")
     ap.add_argument("--views", type=int, default=20, help="usable stereo views to collect (default 20)")
     ap.add_argument("--max-presentations", type=int, default=None,
@@ -227,7 +229,7 @@ def run(args: argparse.Namespace) -> int:
         sim["seed"] = args.instance_seed
     if args.renderer is not None:
         sim["renderer"] = args.renderer
-    with open_workcell(profile, sim_options=sim or None) as wc:
+    with open_workcell(profile, sim_options=sim or None, overrides=profile_overrides(args)) as wc:
         if sim and wc.host is None:
             raise UsageError("--instance-seed/--renderer apply to a simulated workcell only")
         cal, counts = calibrate_workcell(wc, board, args.views, max_pres, args.seed, point, quiet=args.quiet)

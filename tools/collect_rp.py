@@ -44,6 +44,7 @@ from controller.registration import from_profile
 from drivers.base import DeviceError, MonotonicClock
 from drivers.profile import ProfileError, load_profile
 from tools.logsetup import init_logging
+from tools.profile_args import add_set_option, profile_overrides
 from viewer.cli import add_viewer_arguments, check_viewer_arguments, open_viewer
 from viewer.rerun_logger import ViewerUnavailable
 
@@ -85,6 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     dev = ap.add_mutually_exclusive_group()
     dev.add_argument("--devices", default=None, help="a built-in device profile (sim, sim-dxl, ...); default sim")
     dev.add_argument("--profile", type=Path, default=None, help="a device profile TOML file")
+    add_set_option(ap)
     ap.add_argument("--samples", type=int, default=None, help="number of accepted samples to store")
     ap.add_argument("--out", type=Path, required=True, help="dataset folder (created; with --resume: continued)")
     ap.add_argument("--rps", type=int, default=None, help="reference points (default: samples / poses-per-rp)")
@@ -393,7 +395,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"--poses-per-rp must be >= 1 (got {args.poses_per_rp})")
         profile_arg = str(args.profile) if args.profile is not None else (args.devices or "sim")
         instance_seed, faults, renderer = args.instance_seed, args.faults, args.renderer
-    profile = load_profile(profile_arg)
+    profile = load_profile(profile_arg, overrides=profile_overrides(args))
     sim: dict | None = None
     if profile.simulated:
         sim = {}

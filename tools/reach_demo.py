@@ -61,7 +61,9 @@ from controller.reach import (
     solve_ik,
 )
 from drivers import kinematics as kin
+from drivers.profile import load_profile
 from tools.logsetup import init_logging
+from tools.profile_args import add_set_option, profile_overrides
 from tools.train_localiser import instance_fingerprint
 from viewer.cli import add_viewer_arguments, check_viewer_arguments, open_viewer
 
@@ -94,35 +96,23 @@ class UsageError(ValueError):
 # profile
 
 
-def arm_bus_toml(channel: str = "${sim.can_left_arm}") -> str:
-    """The ``[joints.left_arm]`` bus and the ``[limits.l_*]`` tables of the left arm (TOML)."""
-    lines = [
-        "",
-        "# The left arm on its own CAN bus.",
-        "[joints.left_arm]",
-        'type = "can_joints"',
-        'interface = "virtual"',
-        f'channel = "{channel}"',
-        "bitrate = 1000000",
-        "stale_after_s = 0.05",
-        "encoder_ticks_per_deg = 182.044",
-        "zero_deg = 0.0",
-    ]
-    for name, (addr, axis) in zip(ARM, ARM_BUS_ADDRESSES, strict=True):
-        lines.append(f"joints.{name} = {{ address = {addr}, axis = {axis} }}")
+def arm_bus_overrides(channel: str = "${sim.can_left_arm}") -> dict[str, Any]:
+    """Profile overrides adding the ``[joints.left_arm]`` CAN bus and the ``[limits.l_*]`` of the left arm."""
+    bus = {"type": "can_joints", "interface": "virtual", "channel": channel, "bitrate": 1000000,
+           "stale_after_s": 0.05, "encoder_ticks_per_deg": 182.044, "zero_deg": 0.0,
+           "joints": {name: {"address": addr, "axis": axis}
+                      for name, (addr, axis) in zip(ARM, ARM_BUS_ADDRESSES, strict=True)}}
+    limits = {}
     for name in ARM:
         lo, hi = kin.HUMANOID_JOINT_LIMITS_DEG[name]
-        v = kin.HUMANOID_MAX_SPEED_DEG_S[name]
         a = kin.HUMANOID_MAX_ACCEL_DEG_S2[name]
-        lines += ["", f"[limits.{name}]", f"min_deg = {lo}", f"max_deg = {hi}", f"max_speed_deg_s = {v}",
-                  f"max_accel_deg_s2 = {a}", f"max_jerk_deg_s3 = {10.0 * a}"]
-    return "\n".join(lines) + "\n"
+        limits[name] = {"min_deg": lo, "max_deg": hi, "max_speed_deg_s": kin.HUMANOID_MAX_SPEED_DEG_S[name],
+                        "max_accel_deg_s2": a, "max_jerk_deg_s3": 10.0 * a}
+    return {"joints.left_arm": bus, "limits": limits}
 
 
-def resolve_profile(spec: str | Path):
+def resolve_profile(spec: str | Path | Any):
     """The profile, with the left arm's bus added when a simulated profile lacks it."""
-    from drivers.profile import load_profile, parse_profile
-
     prof = load_profile(spec)
     driven = {j for names in prof.joint_names.values() for j in names}
     missing = [j for j in ARM if j not in driven]
@@ -134,8 +124,7 @@ def resolve_profile(spec: str | Path):
     if len(missing) != len(ARM):
         raise UsageError(f"{prof.label}: the left arm is only partly on a joint bus (missing {', '.join(missing)})")
     log.warning("%s has no [joints.left_arm] bus: using it with the left arm's CAN bus added", prof.label)
-    text = Path(prof.path).read_text(encoding="utf-8") + arm_bus_toml()
-    return parse_profile(text, path=Path(prof.path), label=f"{prof.label} + left arm")
+    return load_profile(prof, overrides=arm_bus_overrides())
 
 
 # --------------------------------------------------------------------------------------------------
@@ -973,6 +962,7 @@ def write_report(out_dir: Path, summary: dict, records: Sequence[TrialRecord], m
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("--devices", default="sim", help="device profile: a built-in name or a .toml file (default sim)")
+    add_set_option(ap)
     ap.add_argument("--model", type=Path, help="localiser model file (train-localiser's model.json)")
     ap.add_argument("--reachability", type=Path,
                     help="reachability classifier file (default: reachability.json beside the model, if any)")
@@ -1029,7 +1019,7 @@ def run(args: argparse.Namespace) -> dict:
     from sim_devices.instance import RobotInstance
 
     check_args(args)
-    profile = resolve_profile(args.devices)
+    profile = resolve_profile(load_profile(args.devices, overrides=profile_overrides(args)))
     # Refuse a mismatched model before opening anything.
     instance = RobotInstance.sample(args.seed)
     model = load_learned(args.model, instance) if args.model is not None and args.localiser == "learned" else None

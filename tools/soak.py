@@ -38,6 +38,8 @@ import tomllib
 from collections import Counter
 from pathlib import Path
 
+import tomli_w
+
 PROG = "soak"
 ROOT = Path(__file__).resolve().parents[1]
 TRUTH_FILE = "truth.csv"
@@ -68,35 +70,6 @@ class UsageError(ValueError):
 # the soak profile
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, float) and not math.isfinite(v):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def to_toml(d: dict, path: tuple[str, ...] = ()) -> str:
-    """A TOML document for a parsed one (tables as ``[a.b]`` headers, the rest inline)."""
-    lines = []
-    scalars = {k: v for k, v in d.items() if not isinstance(v, dict)}
-    tables = {k: v for k, v in d.items() if isinstance(v, dict)}
-    if path and (scalars or not tables):
-        lines.append("[" + ".".join(json.dumps(p) for p in path) + "]")
-    lines += [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in scalars.items()]
-    for k, v in tables.items():
-        lines.append(to_toml(v, path + (k,)))
-    return "\n".join(lines)
-
-
 def soak_profile_text(seed: int, faults: dict | None = None, base: str = "sim") -> str:
     """The built-in profile ``base`` with every emulator fault on and the given seed."""
     from drivers.profile import builtin_profiles
@@ -107,7 +80,7 @@ def soak_profile_text(seed: int, faults: dict | None = None, base: str = "sim") 
     sim = raw["sim"]
     sim["seed"] = int(seed)
     sim["faults"] = json.loads(json.dumps(faults if faults is not None else ALL_FAULTS))
-    return "# written by the soak program: the built-in profile with every fault on\n" + to_toml(raw) + "\n"
+    return "# written by the soak program: the built-in profile with every fault on\n" + tomli_w.dumps(raw)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -291,3 +291,47 @@ def test_damaged_profiles_raise_only_profile_errors(changes):
         parse("\n".join(lines))
     except ProfileError as exc:
         assert "\n" not in str(exc)
+
+
+# ---- overrides (load_profile(..., overrides=...) and the commands' --set) ---------------------------
+def test_overrides_change_a_field_before_validation():
+    p = load_profile("sim", overrides={"joints.head.bitrate": 500000, "sim.seed": 7})
+    assert p.device_config("joints.head", {"can_head": "c"}).bitrate == 500000 and p.sim["seed"] == 7
+    assert load_profile("sim").device_config("joints.head", {"can_head": "c"}).bitrate == 1000000
+    again = load_profile(p, overrides={"joints.torso.stale_after_s": 0.08})
+    assert again.device_config("joints.torso", {"can_torso": "t"}).stale_after_s == 0.08
+    assert again.device_config("joints.head", {"can_head": "c"}).bitrate == 500000  # earlier overrides stay
+
+
+def test_a_mapping_override_merges_into_its_table():
+    p = load_profile("sim", overrides={"joints": {"head": {"stale_after_s": 0.2}}})
+    head = p.device_config("joints.head", {"can_head": "c"})
+    assert head.stale_after_s == 0.2 and head.joint_names == tuple(HEAD_JOINTS)
+
+
+def test_a_bad_override_is_the_same_one_line_error():
+    with pytest.raises(ProfileError) as info:
+        load_profile("sim", overrides={"joints.head.bitrate": "fast"})
+    assert str(info.value).startswith("profile sim.toml: [joints.head] bitrate:") and "\n" not in str(info.value)
+    with pytest.raises(ProfileError, match=r"profile sim.toml: override 'sim.seed.x': sim.seed is a value"):
+        load_profile("sim", overrides={"sim.seed.x": 1})
+
+
+def test_set_assignments_read_values_as_toml():
+    from drivers.profile_overrides import OverrideError, parse_assignments
+
+    got = parse_assignments(["joints.head.bitrate=500000", "sim.renderer=tiny", "a.b=true", "c=[1, 2]", 'd="x y"'])
+    assert got == {"joints.head.bitrate": 500000, "sim.renderer": "tiny", "a.b": True, "c": [1, 2], "d": "x y"}
+    with pytest.raises(OverrideError, match="expected key=value"):
+        parse_assignments(["joints.head.bitrate"])
+
+
+@pytest.mark.parametrize("module", ["tools.collect_rp", "tools.reach_demo", "tools.calibrate_cameras"])
+def test_the_commands_with_devices_take_set(module):
+    import importlib
+
+    from tools.profile_args import profile_overrides
+
+    args = importlib.import_module(module).build_parser().parse_args(
+        ["--devices", "sim", "--out", "x", "--set", "joints.head.bitrate=500000", "--set", "sim.seed=3"])
+    assert profile_overrides(args) == {"joints.head.bitrate": 500000, "sim.seed": 3}

@@ -10,8 +10,6 @@ Marked snippets of the guide are checked:
 
 from __future__ import annotations
 
-import json
-import math
 import re
 import tomllib
 from pathlib import Path
@@ -41,42 +39,6 @@ def _leaves(d: dict, prefix: tuple = ()) -> dict[tuple, object]:
     return out
 
 
-def _merge(base: dict, extra: dict) -> dict:
-    out = dict(base)
-    for k, v in extra.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, float) and not math.isfinite(v):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(type(v))
-
-
-def to_toml(d: dict, path: tuple = ()) -> str:
-    """A TOML document for a parsed one (tables as [a.b] headers, everything else inline)."""
-    lines = []
-    scalars = {k: v for k, v in d.items() if not isinstance(v, dict)}
-    tables = {k: v for k, v in d.items() if isinstance(v, dict)}
-    if path and (scalars or not tables):
-        lines.append("[" + ".".join(json.dumps(p) for p in path) + "]")
-    lines += [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in scalars.items()]
-    for k, v in tables.items():
-        lines.append(to_toml(v, path + (k,)))
-    return "\n".join(lines)
-
-
 def test_the_guide_has_checked_snippets():
     assert len(_blocks("example")) >= 5
     assert _blocks("variant") and _blocks("run")
@@ -104,10 +66,7 @@ def test_example_snippets_are_the_example_profiles_lines(i):
 @pytest.mark.parametrize("i", range(len(_blocks("variant"))))
 def test_variant_snippets_make_a_valid_profile(i):
     variant = tomllib.loads(_blocks("variant")[i])
-    merged = _merge(tomllib.loads(EXAMPLE.read_text()), variant)
-    text = to_toml(merged)
-    assert tomllib.loads(text) == merged
-    p = parse_profile(text, label="porting.md variant")
+    p = parse_profile(EXAMPLE.read_text(), label="porting.md variant", overrides=variant)
     for section, table in variant.items():
         for part, fields in table.items():
             cfg = p.device_config(f"{section}.{part}")
