@@ -8,25 +8,20 @@ simulated workcell only, a ``[sim]`` table naming the entry point that starts th
 (the drivers never import it; they resolve the name at run time).
 
 Each device table has a ``type``; a registry maps the type to its config dataclass and device class
-(``register_device_type``; imported lazily, so a profile for CAN only never imports the Dynamixel
-SDK). Every error is one line naming the file, the section and the field, e.g.
+(``register_device_type``, called by each device's ``config_<device>`` module beside its driver; the
+device classes are imported lazily, so a profile for CAN only never imports the Dynamixel SDK).
+Every error is one line naming the file, the section and the field (:mod:`drivers.validation`), e.g.
 ``profile sim.toml: [joints.head] bitrate: expected an integer, got "fast"``.
 """
 
 from __future__ import annotations
 
-import collections.abc
 import copy
-import dataclasses
-import enum
 import importlib
-import json
 import logging
 import math
 import re
 import tomllib
-import types
-import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +30,7 @@ from typing import Any, Literal
 import numpy as np
 
 from drivers.profile_overrides import OverrideError, apply_overrides
+from drivers.validation import check_table, check_value, construct, show
 
 log = logging.getLogger(__name__)
 
@@ -79,33 +75,7 @@ class JointLimits:
 # tables -> dataclasses
 
 
-def _show(value: Any) -> str:
-    """A value as the TOML file spells it (for messages)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, dict):
-        return "a table"
-    if isinstance(value, list):
-        return "an array"
-    return repr(value)
-
-
-def _type_name(tp: Any) -> str:
-    names = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
-    if tp in names:
-        return names[tp]
-    origin = typing.get_origin(tp)
-    if origin in (list, tuple):
-        return "an array"
-    if origin in (dict, Mapping) or (isinstance(tp, type) and dataclasses.is_dataclass(tp)):
-        return "a table"
-    if origin is Literal:
-        return "one of " + ", ".join(json.dumps(a) if isinstance(a, str) else repr(a) for a in typing.get_args(tp))
-    if origin in (typing.Union, types.UnionType):
-        return " or ".join(_type_name(a) for a in typing.get_args(tp) if a is not type(None))
-    return getattr(tp, "__name__", str(tp))
+_show = show
 
 
 def convert_value(value: Any, tp: Any, path: str) -> Any:
@@ -113,84 +83,7 @@ def convert_value(value: Any, tp: Any, path: str) -> Any:
 
     ``path`` names the field in errors (``ValueError("<path>: expected ..., got ...")``).
     """
-    if tp is Any or tp is object:
-        return value
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for arm in args:
-            if arm is type(None):
-                continue
-            try:
-                return convert_value(value, arm, path)
-            except ValueError as exc:
-                errors.append(exc)
-        if len(errors) == 1:
-            raise errors[0]
-        raise ValueError(f"{path}: expected {_type_name(tp)}, got {_show(value)}")
-    if origin is Literal:
-        if value in args and not (isinstance(value, bool) and not any(isinstance(a, bool) for a in args)):
-            return value
-        raise ValueError(f"{path}: expected {_type_name(tp)}, got {_show(value)}")
-    if tp is bool:
-        if isinstance(value, bool):
-            return value
-        raise ValueError(f"{path}: expected true or false, got {_show(value)}")
-    if tp is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-        raise ValueError(f"{path}: expected an integer, got {_show(value)}")
-    if tp is float:
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            try:
-                value = float(value)
-            except OverflowError:  # an integer beyond the float range
-                raise ValueError(f"{path}: expected a finite number, got an integer of {len(str(value))} digits") \
-                    from None
-            if not math.isfinite(value):
-                raise ValueError(f"{path}: expected a finite number, got {value}")
-            return value
-        raise ValueError(f"{path}: expected a number, got {_show(value)}")
-    if tp is str:
-        if isinstance(value, str):
-            return value
-        raise ValueError(f"{path}: expected a string, got {_show(value)}")
-    if tp is Path:
-        if isinstance(value, str):
-            return Path(value)
-        raise ValueError(f"{path}: expected a path string, got {_show(value)}")
-    if isinstance(tp, type) and issubclass(tp, enum.Enum):
-        for member in tp:
-            if value == member.value or (isinstance(value, str) and value.lower() == member.name.lower()):
-                return member
-        raise ValueError(f"{path}: expected one of {', '.join(m.name.lower() for m in tp)}, got {_show(value)}")
-    if origin in (list, tuple, collections.abc.Sequence):
-        if not isinstance(value, list):
-            raise ValueError(f"{path}: expected an array, got {_show(value)}")
-        if origin is tuple and args and not (len(args) == 2 and args[1] is Ellipsis):
-            if len(value) != len(args):
-                raise ValueError(f"{path}: expected an array of {len(args)} values, got {len(value)}")
-            return tuple(convert_value(v, a, f"{path}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
-        item = args[0] if args else Any
-        out = [convert_value(v, item, f"{path}[{i}]") for i, v in enumerate(value)]
-        return tuple(out) if origin is tuple else out
-    if origin in (dict, Mapping) or tp is dict:
-        if not isinstance(value, dict):
-            raise ValueError(f"{path}: expected a table, got {_show(value)}")
-        vt = args[1] if len(args) == 2 else Any
-        return {str(k): convert_value(v, vt, f"{path}.{k}") for k, v in value.items()}
-    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
-        if not isinstance(value, dict):
-            raise ValueError(f"{path}: expected a table, got {_show(value)}")
-        return from_table(tp, value, path + ".")
-    if isinstance(tp, type):
-        if isinstance(value, tp):
-            return value
-        raise ValueError(f"{path}: expected {_type_name(tp)}, got {_show(value)}")
-    return value
+    return check_value(value, tp, path, "profile")
 
 
 def from_table(cls: type, table: Mapping[str, Any], where: str = "") -> Any:
@@ -200,28 +93,11 @@ def from_table(cls: type, table: Mapping[str, Any], where: str = "") -> Any:
     has one. Errors are ``ValueError("<where> <field>: ...")``.
     """
     prefix = f"{where} " if where and not where.endswith((".", " ")) else where
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    for key in table:
-        if key not in fields:
-            raise ValueError(f"{prefix}{key}: unknown field (expected one of: {', '.join(fields)})")
-    kwargs = {}
-    for name, f in fields.items():
-        if name in table:
-            kwargs[name] = convert_value(table[name], hints.get(name, Any), f"{prefix}{name}")
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise ValueError(f"{prefix}{name}: missing (required)")
+    kwargs = check_table(cls, table, where, style="profile")
     try:
-        obj = cls(**kwargs)
-    except ValueError as exc:  # checks in __post_init__
+        return construct(cls, kwargs)
+    except ValueError as exc:  # checks in __post_init__ and validate()
         raise ValueError(f"{prefix}{exc}") from None
-    validate = getattr(obj, "validate", None)
-    if callable(validate):
-        try:
-            validate()
-        except ValueError as exc:
-            raise ValueError(f"{prefix}{exc}") from None
-    return obj
 
 
 # --------------------------------------------------------------------------------------------------
@@ -285,6 +161,23 @@ class DeviceType:
 
 
 _REGISTRY: dict[str, DeviceType] = {}
+# each built-in device's config module registers its type; imported on first use of the registry
+BUILTIN_CONFIG_MODULES = (
+    "drivers.can_joints.config_can_joints",
+    "drivers.dynamixel.config_dynamixel",
+    "drivers.katana.config_katana",
+    "drivers.camera.config",
+)
+_builtins_loaded = False
+
+
+def _registry() -> dict[str, DeviceType]:
+    global _builtins_loaded
+    if not _builtins_loaded:
+        _builtins_loaded = True
+        for module in BUILTIN_CONFIG_MODULES:
+            importlib.import_module(module)
+    return _REGISTRY
 
 
 def register_device_type(
@@ -308,7 +201,7 @@ def register_device_type(
 
 
 def device_types() -> dict[str, DeviceType]:
-    return dict(_REGISTRY)
+    return dict(_registry())
 
 
 def _check_same(table: dict, key: str, value: Any, where: str, limit_where: str) -> None:
@@ -320,7 +213,7 @@ def _check_same(table: dict, key: str, value: Any, where: str, limit_where: str)
         raise ValueError(f"{where} {key}: {table[key]} differs from {limit_where} {value}; give each limit once")
 
 
-def _fill_joint_tables(table: dict, limits: Mapping[str, JointLimits], where: str) -> list[str]:
+def fill_joint_tables(table: dict, limits: Mapping[str, JointLimits], where: str) -> list[str]:
     """CAN and Dynamixel buses: ``joints.<name>`` tables get min_deg, max_deg and max_speed_deg_s."""
     joints = table.get("joints")
     if not isinstance(joints, dict):
@@ -336,7 +229,7 @@ def _fill_joint_tables(table: dict, limits: Mapping[str, JointLimits], where: st
     return [str(k) for k in joints]
 
 
-def _fill_katana(table: dict, limits: Mapping[str, JointLimits], where: str) -> list[str]:
+def fill_katana(table: dict, limits: Mapping[str, JointLimits], where: str) -> list[str]:
     motors = [m for m in limits if m.startswith("katana_")]
     given = table.get("limits_deg")
     if given is None:
@@ -351,20 +244,6 @@ def _fill_katana(table: dict, limits: Mapping[str, JointLimits], where: str) -> 
     if table.get("max_speed_deg_s") is None:
         table["max_speed_deg_s"] = {m: limits[m].max_speed_deg_s for m in motors}
     return [m for m in motors if m != "katana_gripper"]
-
-
-register_device_type("can_joints", "drivers.can_joints:CanJointsConfig", "drivers.can_joints:JointBus",
-                     kind="joints", fill_limits=_fill_joint_tables)
-register_device_type("dynamixel", "drivers.dynamixel:DynamixelConfig", "drivers.dynamixel:DynamixelJoints",
-                     kind="joints", fill_limits=_fill_joint_tables)
-register_device_type("katana", "drivers.katana:KatanaConfig", "drivers.katana:KatanaArm", kind="placer",
-                     fill_limits=_fill_katana)
-register_device_type("v4l2", "drivers.camera.config:V4L2CameraConfig", kind="camera",
-                     build="drivers.camera.config:open_v4l2_camera")
-register_device_type("virtual", "drivers.camera.config:VirtualCameraConfig", kind="camera",
-                     build="drivers.camera.config:open_virtual_camera")
-register_device_type("network", "drivers.camera.config:NetworkCameraConfig", kind="camera",
-                     build="drivers.camera.config:open_network_camera")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -387,7 +266,7 @@ class DeviceSection:
 
     @property
     def device_type(self) -> DeviceType:
-        return _REGISTRY[self.type]
+        return _registry()[self.type]
 
     def placeholders(self) -> list[tuple[str, str]]:
         """(field path, endpoint key) of every ``${sim.<key>}`` in the table."""
@@ -673,9 +552,10 @@ def _section(section: str, name: str, table: Any, label: str) -> DeviceSection:
     t = dict(table)
     dtype = t.pop("type", None)
     if dtype is None:
-        raise ProfileError(f"{where} type: missing (one of: {', '.join(sorted(_REGISTRY))})")
-    if not isinstance(dtype, str) or dtype not in _REGISTRY:
-        raise ProfileError(f"{where} type: unknown device type {_show(dtype)} (known: {', '.join(sorted(_REGISTRY))})")
+        raise ProfileError(f"{where} type: missing (one of: {', '.join(sorted(_registry()))})")
+    if not isinstance(dtype, str) or dtype not in _registry():
+        known = ", ".join(sorted(_registry()))
+        raise ProfileError(f"{where} type: unknown device type {_show(dtype)} (known: {known})")
     return DeviceSection(section, name, str(dtype), t, label)
 
 

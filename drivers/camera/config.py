@@ -14,6 +14,7 @@ from typing import Literal
 
 from drivers.base import Clock
 from drivers.camera.base import BYTES_PER_PIXEL, Camera, StreamSettings
+from drivers.profile import register_device_type
 
 
 @dataclass
@@ -104,3 +105,8 @@ def open_virtual_camera(config: VirtualCameraConfig, *, name: str, clock: Clock)
     from drivers.camera.virtual import open_node
 
     return open_node(config.node)
+
+
+register_device_type("v4l2", V4L2CameraConfig, kind="camera", build=open_v4l2_camera, replace=True)
+register_device_type("virtual", VirtualCameraConfig, kind="camera", build=open_virtual_camera, replace=True)
+register_device_type("network", NetworkCameraConfig, kind="camera", build=open_network_camera, replace=True)

@@ -20,8 +20,8 @@ import logging
 import math
 import threading
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
-from typing import Any, Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import serial
 
@@ -38,12 +38,7 @@ from drivers.base import (
     Reading,
 )
 from drivers.katana import codec, spline
-from drivers.katana.units import (
-    DEFAULT_ACCEL_ENC_PER_10MS2,
-    KATANA_450_MOTORS,
-    MAX_SPEED_ENC_PER_10MS,
-    MotorCalibration,
-)
+from drivers.katana.config_katana import KatanaConfig
 
 log = logging.getLogger(__name__)
 
@@ -102,146 +97,6 @@ class PlacerArm(Protocol):
     def crashed(self) -> bool: ...
 
     def clear_crash(self) -> None: ...
-
-
-@dataclass
-class KatanaConfig:
-    """Everything the driver needs to know about one Katana. Validated by :meth:`validate`."""
-
-    port: str
-    baudrate: int = 57600
-    address: int = codec.DEFAULT_ADDRESS
-    read_timeout_s: float = 0.3
-    write_timeout_s: float | None = None
-    drain_quiet_s: float = 0.02  # after a short read: silence awaited before the retry
-    retries: int = 3
-    model: str = "6M90A_F"
-    max_firmware_version: int = 3  # K400/K450 configurations reject newer master firmware (checkKatanaType)
-    motors: tuple[MotorCalibration, ...] = KATANA_450_MOTORS
-    # host-side motor limits (deg); missing motors use the hardware range of their encoders
-    limits_deg: dict[str, tuple[float, float]] = field(default_factory=dict)
-    # host-side speed limits (deg/s); missing motors use max_speed_enc_per_10ms
-    max_speed_deg_s: dict[str, float] = field(default_factory=dict)
-    max_speed_enc_per_10ms: int = MAX_SPEED_ENC_PER_10MS
-    accel_enc_per_10ms2: int = DEFAULT_ACCEL_ENC_PER_10MS2
-    arrival_tolerance_enc: int = 30
-    poll_period_s: float = 0.04  # status poll while waiting (the KNI node loop runs at 25 Hz)
-    move_timeout_s: float = 60.0
-    calibration_poll_s: float = 1.0
-    calibration_timeout_s: float = 180.0
-    assume_calibrated: bool = False  # the controller was calibrated since its last power-up
-    name: str = "katana"
-
-    def validate(self, where: str = "katana") -> KatanaConfig:
-        def bad(fld: str, why: str) -> ValueError:
-            return ValueError(f"{where}.{fld}: {why}")
-
-        if not isinstance(self.port, str) or not self.port:
-            raise bad("port", "must be a non-empty device path or pyserial URL")
-        if self.baudrate <= 0:
-            raise bad("baudrate", f"must be positive, got {self.baudrate}")
-        if not 0 <= self.address <= 255:
-            raise bad("address", f"must be 0..255, got {self.address}")
-        if not self.read_timeout_s > 0:
-            raise bad("read_timeout_s", f"must be > 0, got {self.read_timeout_s}")
-        if not 0 <= self.retries <= 10:
-            raise bad("retries", f"must be 0..10, got {self.retries}")
-        if len(self.motors) != codec.N_MOTORS:
-            raise bad("motors", f"needs {codec.N_MOTORS} motor calibrations, got {len(self.motors)}")
-        if not 1 <= self.max_speed_enc_per_10ms <= MAX_SPEED_ENC_PER_10MS:
-            raise bad("max_speed_enc_per_10ms",
-                      f"must be 1..{MAX_SPEED_ENC_PER_10MS}, got {self.max_speed_enc_per_10ms}")
-        if not 1 <= self.accel_enc_per_10ms2 <= DEFAULT_ACCEL_ENC_PER_10MS2:
-            raise bad("accel_enc_per_10ms2",
-                      f"must be 1..{DEFAULT_ACCEL_ENC_PER_10MS2}, got {self.accel_enc_per_10ms2}")
-        for fld in ("poll_period_s", "move_timeout_s", "calibration_poll_s", "calibration_timeout_s"):
-            if not getattr(self, fld) > 0:
-                raise bad(fld, f"must be > 0, got {getattr(self, fld)}")
-        if self.arrival_tolerance_enc < 0:
-            raise bad("arrival_tolerance_enc", "must be >= 0")
-        hw = {m.name: m for m in self.motors}
-        for name, lim in self.limits_deg.items():
-            if name not in hw:
-                raise bad("limits_deg", f"names unknown motor '{name}' (expected one of {', '.join(hw)})")
-            try:
-                lo, hi = (float(v) for v in lim)
-            except (TypeError, ValueError):
-                raise bad(f"limits_deg.{name}", f"must be [min_deg, max_deg], got {lim!r}") from None
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-                raise bad(f"limits_deg.{name}", f"must be finite with min < max, got {lim}")
-            hlo, hhi = hw[name].limits_deg
-            if lo < hlo - 1e-6 or hi > hhi + 1e-6:
-                raise bad(f"limits_deg.{name}",
-                          f"{list(lim)} lies outside the hardware range [{hlo:.2f}, {hhi:.2f}] deg")
-        for name, v in self.max_speed_deg_s.items():
-            if name not in hw:
-                raise bad("max_speed_deg_s", f"names unknown motor '{name}' (expected one of {', '.join(hw)})")
-            top = hw[name].speed_deg_s(self.max_speed_enc_per_10ms)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= top + 1e-6):
-                raise bad(f"max_speed_deg_s.{name}", f"must be in (0, {top:.2f}] deg/s, got {v!r}")
-        return self
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any], where: str = "katana") -> KatanaConfig:
-        """Build from a TOML table; every error names the field (``<where>.<field>: ...``)."""
-        if not isinstance(data, Mapping):
-            raise ValueError(f"{where}: must be a table, got {type(data).__name__}")
-        types = {f.name: str(f.type) for f in fields(cls) if f.name != "motors"}
-        known = set(types) | {"type"}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"{where}.{unknown[0]}: unknown field (known: {', '.join(sorted(known))})")
-        if "type" in data and data["type"] != "katana":
-            raise ValueError(f"{where}.type: must be 'katana', got {data['type']!r}")
-        if "port" not in data:
-            raise ValueError(f"{where}.port: is required")
-        kw: dict[str, Any] = {}
-        for key, value in data.items():
-            if key == "type":
-                continue
-            w = f"{where}.{key}"
-            if key == "limits_deg":
-                if not isinstance(value, Mapping):
-                    raise ValueError(f"{w}: must be a table motor -> [min_deg, max_deg]")
-                lims = {}
-                for m, v in value.items():
-                    if isinstance(v, Mapping) and set(v) == {"min_deg", "max_deg"}:
-                        v = [v["min_deg"], v["max_deg"]]
-                    if not (isinstance(v, (list, tuple)) and len(v) == 2 and all(_is_num(x) for x in v)):
-                        raise ValueError(f"{w}.{m}: must be [min_deg, max_deg], got {v!r}")
-                    lims[str(m)] = (float(v[0]), float(v[1]))
-                kw[key] = lims
-            elif key == "max_speed_deg_s":
-                if not isinstance(value, Mapping) or not all(_is_num(x) for x in value.values()):
-                    raise ValueError(f"{w}: must be a table motor -> deg/s")
-                kw[key] = {str(m): float(x) for m, x in value.items()}
-            else:
-                kw[key] = _typed(value, types[key], w)
-        return cls(**kw).validate(where)
-
-
-def _is_num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _typed(value: Any, kind: str, where: str) -> Any:
-    if "None" in kind and value is None:
-        return None
-    if "bool" in kind:
-        if not isinstance(value, bool):
-            raise ValueError(f"{where}: must be true or false, got {value!r}")
-        return value
-    if "float" in kind:
-        if not _is_num(value):
-            raise ValueError(f"{where}: must be a finite number, got {value!r}")
-        return float(value)
-    if "int" in kind:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{where}: must be an integer, got {value!r}")
-        return value
-    if not isinstance(value, str):
-        raise ValueError(f"{where}: must be a string, got {value!r}")
-    return value
 
 
 class KatanaArm(MotionInterlock, Device):
