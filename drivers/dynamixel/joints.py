@@ -157,8 +157,11 @@ class DynamixelJoints(JointsBase):
             self.stats["hardware_alerts"] += 1
             self.fault(f"hardware error on servo {dxl_id} ({name})")
 
-    def _txrx(self, what: str, dxl_id: int, fn: Callable, *args) -> tuple:
-        """A unicast SDK call with retries on lost/corrupt status; returns its result tuple."""
+    def _txrx(
+        self, what: str, dxl_id: int, fn: Callable, *args, complete: Callable[[tuple], bool] | None = None
+    ) -> tuple:
+        """A unicast SDK call with retries on lost/corrupt status (and on a reply that is not
+        ``complete``); returns its result tuple."""
         port = self._require_port()
         last = 0
         for attempt in range(self.config.retries + 1):
@@ -173,7 +176,11 @@ class DynamixelJoints(JointsBase):
                 continue
             if result == COMM_SUCCESS:
                 self._status_error(dxl_id, error, what)
-                return res
+                if complete is None or complete(res):
+                    return res
+                self.stats["corrupt"] += 1
+                last = COMM_RX_CORRUPT
+                continue
             self._drain()
             last = result
         raise self._comm_error(last, f"{what} (servo {dxl_id})")
@@ -184,27 +191,8 @@ class DynamixelJoints(JointsBase):
 
     def _read(self, dxl_id: int, addr: int, size: int, what: str) -> int:
         # readTxRx, not read4ByteTxRx: the SDK read*ByteTxRx index the data of an error status (none) and crash
-        port = self._require_port()
-        last = 0
-        for attempt in range(self.config.retries + 1):
-            if attempt:
-                self.stats["retries"] += 1
-            with self._io:
-                data, result, error = self._ph.readTxRx(port, dxl_id, addr, size)
-            if result == COMM_SUCCESS and error & 0x7F == p2.ERR_CRC:
-                self.stats["crc_rejected"] += 1
-                last = COMM_RX_CORRUPT
-                continue
-            if result == COMM_SUCCESS:
-                self._status_error(dxl_id, error, what)
-                if len(data) == size:
-                    return int.from_bytes(bytes(data), "little")
-                self.stats["corrupt"] += 1
-                last = COMM_RX_CORRUPT
-                continue
-            self._drain()
-            last = result
-        raise self._comm_error(last, f"{what} (servo {dxl_id})")
+        data = self._txrx(what, dxl_id, self._ph.readTxRx, addr, size, complete=lambda res: len(res[0]) == size)[0]
+        return int.from_bytes(bytes(data), "little")
 
     def _sync_read(self, addr: int, length: int, ids: list[int]) -> _SyncResult:
         """SYNC_READ of ``ids``: the data of every servo that answered, resent for the missing ones.
