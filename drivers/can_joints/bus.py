@@ -232,13 +232,6 @@ class JointBus(JointsBase):
     def _activate(self) -> None:
         self.set_control_mode(ControlMode.POSITION)
 
-    def _deactivate(self) -> None:
-        # Boards keep their position loop (an idle head would fall); commands are refused by the driver.
-        try:
-            self.stop()
-        except DeviceError as exc:
-            log.warning("%s: stop on deactivate failed: %s", self.name, exc)
-
     def _recover(self) -> None:
         reopen = self._reopen_pending or self._needs_reopen
         if self._bus is None and not reopen:

@@ -357,13 +357,6 @@ class DynamixelJoints(JointsBase):
             raise DeviceFault(f"{self.name}: hardware error on {', '.join(self._hw_error)}; recover() first")
         self.set_control_mode(ControlMode.POSITION)
 
-    def _deactivate(self) -> None:
-        # the servos keep holding (a head without torque falls); the driver refuses commands
-        try:
-            self.stop()
-        except DeviceError as exc:
-            log.warning("%s: stop on deactivate failed: %s", self.name, exc)
-
     def _recover(self) -> None:
         self._require_port()
         for name in list(self._hw_error):

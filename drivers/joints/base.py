@@ -6,6 +6,7 @@ It holds the joint specs, the reading cache and staleness, the limit policy, the
 
 from __future__ import annotations
 
+import logging
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from typing import Any
@@ -14,6 +15,8 @@ from drivers.base import Clock, Device, DeviceError, LimitError, MonotonicClock,
 from drivers.joints.limits import LimitPolicy
 from drivers.joints.readings import ReadingCache
 from drivers.joints.waiting import DoneWaiting
+
+log = logging.getLogger(__name__)
 
 
 class JointsBase(ReadingCache, LimitPolicy, DoneWaiting, MotionInterlock, Device):
@@ -55,6 +58,14 @@ class JointsBase(ReadingCache, LimitPolicy, DoneWaiting, MotionInterlock, Device
 
     def _service(self) -> None:
         """Bring the reading cache up to date (a driver that receives in a thread has nothing to do)."""
+
+    def _deactivate(self) -> None:
+        # the joints keep their position loop (an idle head would fall): stop them where they are,
+        # and the driver refuses commands from now on
+        try:
+            self.stop()  # type: ignore[attr-defined]
+        except DeviceError as exc:
+            log.warning("%s: stop on deactivate failed: %s", self.name, exc)
 
     # ------------------------------------------------------------ checks before a move
     def _refuse_faulted(self, names: list[str]) -> None:
