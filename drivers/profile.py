@@ -23,7 +23,7 @@ import math
 import re
 import tomllib
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -520,15 +520,29 @@ def _build(raw: dict, path: Path | None, label: str) -> Profile:
     )
 
 
+@dataclass
+class ProfileHead:
+    """The ``[profile]`` table: the profile's name and the nominal models the controllers assume."""
+
+    name: str | None = None  # None: the file's stem
+    model: str = "icub-v2"
+    placer_model: str = "katana-450-6m90a"
+    description: str = ""
+
+    def validate(self) -> None:
+        for key in ("name", "model", "placer_model"):
+            if getattr(self, key) == "":
+                raise ValueError(f"{key}: expected a non-empty string, got \"\"")
+
+
 def _meta(head: dict, label: str, path: Path | None) -> dict:
-    out = {"name": path.stem if path else "profile", "model": "icub-v2", "placer_model": "katana-450-6m90a",
-           "description": ""}
-    for key, value in head.items():
-        if key not in out:
-            raise ProfileError(f"{label}: [profile] {key}: unknown field (expected one of: {', '.join(out)})")
-        if not isinstance(value, str) or (key != "description" and not value):
-            raise ProfileError(f"{label}: [profile] {key}: expected a non-empty string, got {_show(value)}")
-        out[key] = value
+    try:
+        meta = from_table(ProfileHead, head, f"{label}: [profile]")
+    except ValueError as exc:
+        raise ProfileError(str(exc)) from None
+    out = asdict(meta)
+    if out["name"] is None:
+        out["name"] = path.stem if path else "profile"
     return out
 
 
