@@ -126,6 +126,8 @@ class _NotifierListener(can.Listener):
 class JointBus(JointsBase):
     """Joints on iCub-style CAN boards: latest timestamped positions, limit-checked moves, polling."""
 
+    control_modes = ControlMode
+
     def __init__(self, config: CanJointsConfig, clock: Clock | None = None, *, name: str = "can_joints") -> None:
         if not isinstance(config, CanJointsConfig):
             raise TypeError(f"JointBus needs a CanJointsConfig, got {type(config).__name__}")
@@ -565,7 +567,7 @@ class JointBus(JointsBase):
         over the joint's limit, judged from the previous set point (or the measured position) over
         the time elapsed since it, but never less than 10 ms.
         """
-        for n, t in self._checked_direct(targets_deg, self._modes, ControlMode.DIRECT, self._resolution_deg):
+        for n, t in self._checked_direct(targets_deg, self._modes, self._resolution_deg):
             self._send_request(self._request(n, Command.SET_COMMAND_POSITION, self._scales[n].deg_to_ticks(t)))
 
 
@@ -599,10 +601,7 @@ class JointBus(JointsBase):
     def set_control_mode(self, mode: ControlMode | int, names: Iterable[str] | None = None) -> None:
         """SET_CONTROL_MODE on each named joint; with ``verify_commands`` read back and resend."""
         self.require_connected()
-        try:
-            mode = ControlMode(mode)
-        except ValueError:
-            raise ValueError(f"{self.name}: unknown control mode {mode!r}") from None
+        mode = self._control_mode_of(mode)
         wanted = self._check_names(names)
         self._service()
         todo = list(wanted)

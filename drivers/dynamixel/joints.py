@@ -93,6 +93,7 @@ class DynamixelJoints(JointsBase):
     """Joints on a Dynamixel Protocol 2.0 chain. See the module docstring."""
 
     reading_verb = "read"
+    control_modes = ControlMode
 
     def __init__(
         self,
@@ -496,7 +497,7 @@ class DynamixelJoints(JointsBase):
         A step is refused (or clamped) when it lies outside the limits or implies a speed over the
         joint's limit, judged over the time since the previous set point (never less than 10 ms).
         """
-        steps = self._checked_direct(targets_deg, self._modes, ControlMode.DIRECT, self._resolution_deg)
+        steps = self._checked_direct(targets_deg, self._modes, self._resolution_deg)
         plan = {self._specs[n].id: struct.pack("<Ii", 0, self._specs[n].deg_to_pulse(t)) for n, t in steps}
         self._send_verified(ct.ADDR_PROFILE_VELOCITY, 8, plan, False)
 
@@ -571,10 +572,7 @@ class DynamixelJoints(JointsBase):
     def set_control_mode(self, mode: ControlMode | int, names: Iterable[str] | None = None) -> None:
         """IDLE = torque off; POSITION = torque on, profiled moves; DIRECT = torque on, streamed set points."""
         self.require_connected()
-        try:
-            mode = ControlMode(mode)
-        except ValueError:
-            raise ValueError(f"{self.name}: unknown control mode {mode!r}") from None
+        mode = self._control_mode_of(mode)
         if mode not in (ControlMode.IDLE, ControlMode.POSITION, ControlMode.DIRECT):
             raise DeviceError(f"{self.name}: control mode {mode.name} is not supported by a position servo chain")
         wanted = self._check_names(names)

@@ -6,6 +6,7 @@ It holds the joint specs, the reading cache and staleness, the limit policy, the
 
 from __future__ import annotations
 
+import enum
 import logging
 from collections import Counter
 from collections.abc import Iterable, Mapping
@@ -27,6 +28,9 @@ class JointsBase(ReadingCache, LimitPolicy, DoneWaiting, MotionInterlock, Device
     ``stop``; they may refuse faulted joints in :meth:`_refuse_faulted` and finish the checks before a
     move in :meth:`_before_move`.
     """
+
+    #: the enum of control modes the driver's ``set_control_mode`` takes (with ``POSITION`` and ``DIRECT``)
+    control_modes: type[enum.IntEnum]
 
     def __init__(self, config: Any, specs: Mapping[str, Any], clock: Clock | None, name: str) -> None:
         super().__init__()
@@ -88,21 +92,23 @@ class JointsBase(ReadingCache, LimitPolicy, DoneWaiting, MotionInterlock, Device
             raise StaleReadingError(f"{self.name}: refusing to move joint(s) with stale positions: {', '.join(stale)}")
         self._before_move(names)
 
+    def _control_mode_of(self, mode: Any) -> Any:
+        try:
+            return self.control_modes(mode)
+        except ValueError:
+            raise ValueError(f"{self.name}: unknown control mode {mode!r}") from None
+
     def _checked_direct(
-        self,
-        targets_deg: Mapping[str, float],
-        modes: Mapping[str, Any],
-        direct: Any,
-        resolution_deg: Mapping[str, float],
+        self, targets_deg: Mapping[str, float], modes: Mapping[str, Any], resolution_deg: Mapping[str, float]
     ) -> list[tuple[str, float]]:
-        """The checked set points of a ``move_direct``: every joint in the ``direct`` control mode (per
-        ``modes``), able to move, each step inside its limits and speed."""
+        """The checked set points of a ``move_direct``: every joint in DIRECT mode (per ``modes``), able
+        to move, each step inside its limits and speed."""
         if not isinstance(targets_deg, Mapping):
             raise TypeError(f"{self.name}: move_direct takes a mapping of joint name -> degrees")
         names = list(targets_deg)
         for n in names:
             self.spec(n)
-            if modes.get(n) is not direct:
+            if modes.get(n) is not self.control_modes.DIRECT:
                 raise DeviceError(f"{self.name}: joint '{n}' is not in DIRECT mode; set_control_mode(DIRECT) first")
         self._check_can_move(names)
         return self._checked_steps(targets_deg, self.clock.now(), resolution_deg)
