@@ -171,12 +171,19 @@ def test_slcan_lines_python_can():
             bus.send(can.Message(arbitration_id=0x100, data=hx("11 33"), is_extended_id=False))
             bus.send(can.Message(arbitration_id=0x12ABCDEF, data=hx("AA 55"), is_extended_id=True))
             sent = b""
-            while sent.count(b"\r") < 2:
+            # the opening lines (bitrate, open) may still arrive after the first read: keep frames only
+            while len(_frame_lines(sent)) < 2:
                 sent += os.read(master, 4096)
         finally:
             bus.shutdown()
     finally:
         os.close(master)
         os.close(slave)
-    assert sent.upper() == b"T10021133\rT12ABCDEF2AA55\r".upper()
-    assert sent.startswith(b"t10021133\r")
+    frames = b"".join(_frame_lines(sent))
+    assert frames.upper() == b"T10021133\rT12ABCDEF2AA55\r".upper()
+    assert frames.startswith(b"t10021133\r")
+
+
+def _frame_lines(sent: bytes) -> list[bytes]:
+    """The complete SLCAN frame lines (``t``/``T`` ... CR) in what was written."""
+    return [line + b"\r" for line in sent.split(b"\r")[:-1] if line[:1] in (b"t", b"T")]
