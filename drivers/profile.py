@@ -8,30 +8,29 @@ simulated workcell only, a ``[sim]`` table naming the entry point that starts th
 (the drivers never import it; they resolve the name at run time).
 
 Each device table has a ``type``; a registry maps the type to its config dataclass and device class
-(``register_device_type``; imported lazily, so a profile for CAN only never imports the Dynamixel
-SDK). Every error is one line naming the file, the section and the field, e.g.
+(``register_device_type``, called by each device's ``config_<device>`` module beside its driver; the
+device classes are imported lazily, so a profile for CAN only never imports the Dynamixel SDK).
+Every error is one line naming the file, the section and the field (:mod:`drivers.validation`), e.g.
 ``profile sim.toml: [joints.head] bitrate: expected an integer, got "fast"``.
 """
 
 from __future__ import annotations
 
-import collections.abc
-import dataclasses
-import enum
+import copy
 import importlib
-import json
 import logging
 import math
 import re
 import tomllib
-import types
-import typing
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+
+from drivers.profile_overrides import OverrideError, apply_overrides
+from drivers.validation import check_table, check_value, construct, show
 
 log = logging.getLogger(__name__)
 
@@ -76,33 +75,7 @@ class JointLimits:
 # tables -> dataclasses
 
 
-def _show(value: Any) -> str:
-    """A value as the TOML file spells it (for messages)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, dict):
-        return "a table"
-    if isinstance(value, list):
-        return "an array"
-    return repr(value)
-
-
-def _type_name(tp: Any) -> str:
-    names = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
-    if tp in names:
-        return names[tp]
-    origin = typing.get_origin(tp)
-    if origin in (list, tuple):
-        return "an array"
-    if origin in (dict, Mapping) or (isinstance(tp, type) and dataclasses.is_dataclass(tp)):
-        return "a table"
-    if origin is Literal:
-        return "one of " + ", ".join(json.dumps(a) if isinstance(a, str) else repr(a) for a in typing.get_args(tp))
-    if origin in (typing.Union, types.UnionType):
-        return " or ".join(_type_name(a) for a in typing.get_args(tp) if a is not type(None))
-    return getattr(tp, "__name__", str(tp))
+_show = show
 
 
 def convert_value(value: Any, tp: Any, path: str) -> Any:
@@ -110,84 +83,7 @@ def convert_value(value: Any, tp: Any, path: str) -> Any:
 
     ``path`` names the field in errors (``ValueError("<path>: expected ..., got ...")``).
     """
-    if tp is Any or tp is object:
-        return value
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for arm in args:
-            if arm is type(None):
-                continue
-            try:
-                return convert_value(value, arm, path)
-            except ValueError as exc:
-                errors.append(exc)
-        if len(errors) == 1:
-            raise errors[0]
-        raise ValueError(f"{path}: expected {_type_name(tp)}, got {_show(value)}")
-    if origin is Literal:
-        if value in args and not (isinstance(value, bool) and not any(isinstance(a, bool) for a in args)):
-            return value
-        raise ValueError(f"{path}: expected {_type_name(tp)}, got {_show(value)}")
-    if tp is bool:
-        if isinstance(value, bool):
-            return value
-        raise ValueError(f"{path}: expected true or false, got {_show(value)}")
-    if tp is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-        raise ValueError(f"{path}: expected an integer, got {_show(value)}")
-    if tp is float:
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            try:
-                value = float(value)
-            except OverflowError:  # an integer beyond the float range
-                raise ValueError(f"{path}: expected a finite number, got an integer of {len(str(value))} digits") \
-                    from None
-            if not math.isfinite(value):
-                raise ValueError(f"{path}: expected a finite number, got {value}")
-            return value
-        raise ValueError(f"{path}: expected a number, got {_show(value)}")
-    if tp is str:
-        if isinstance(value, str):
-            return value
-        raise ValueError(f"{path}: expected a string, got {_show(value)}")
-    if tp is Path:
-        if isinstance(value, str):
-            return Path(value)
-        raise ValueError(f"{path}: expected a path string, got {_show(value)}")
-    if isinstance(tp, type) and issubclass(tp, enum.Enum):
-        for member in tp:
-            if value == member.value or (isinstance(value, str) and value.lower() == member.name.lower()):
-                return member
-        raise ValueError(f"{path}: expected one of {', '.join(m.name.lower() for m in tp)}, got {_show(value)}")
-    if origin in (list, tuple, collections.abc.Sequence):
-        if not isinstance(value, list):
-            raise ValueError(f"{path}: expected an array, got {_show(value)}")
-        if origin is tuple and args and not (len(args) == 2 and args[1] is Ellipsis):
-            if len(value) != len(args):
-                raise ValueError(f"{path}: expected an array of {len(args)} values, got {len(value)}")
-            return tuple(convert_value(v, a, f"{path}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
-        item = args[0] if args else Any
-        out = [convert_value(v, item, f"{path}[{i}]") for i, v in enumerate(value)]
-        return tuple(out) if origin is tuple else out
-    if origin in (dict, Mapping) or tp is dict:
-        if not isinstance(value, dict):
-            raise ValueError(f"{path}: expected a table, got {_show(value)}")
-        vt = args[1] if len(args) == 2 else Any
-        return {str(k): convert_value(v, vt, f"{path}.{k}") for k, v in value.items()}
-    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
-        if not isinstance(value, dict):
-            raise ValueError(f"{path}: expected a table, got {_show(value)}")
-        return from_table(tp, value, path + ".")
-    if isinstance(tp, type):
-        if isinstance(value, tp):
-            return value
-        raise ValueError(f"{path}: expected {_type_name(tp)}, got {_show(value)}")
-    return value
+    return check_value(value, tp, path, "profile")
 
 
 def from_table(cls: type, table: Mapping[str, Any], where: str = "") -> Any:
@@ -197,28 +93,11 @@ def from_table(cls: type, table: Mapping[str, Any], where: str = "") -> Any:
     has one. Errors are ``ValueError("<where> <field>: ...")``.
     """
     prefix = f"{where} " if where and not where.endswith((".", " ")) else where
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    for key in table:
-        if key not in fields:
-            raise ValueError(f"{prefix}{key}: unknown field (expected one of: {', '.join(fields)})")
-    kwargs = {}
-    for name, f in fields.items():
-        if name in table:
-            kwargs[name] = convert_value(table[name], hints.get(name, Any), f"{prefix}{name}")
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise ValueError(f"{prefix}{name}: missing (required)")
+    kwargs = check_table(cls, table, where, style="profile")
     try:
-        obj = cls(**kwargs)
-    except ValueError as exc:  # checks in __post_init__
+        return construct(cls, kwargs)
+    except ValueError as exc:  # checks in __post_init__ and validate()
         raise ValueError(f"{prefix}{exc}") from None
-    validate = getattr(obj, "validate", None)
-    if callable(validate):
-        try:
-            validate()
-        except ValueError as exc:
-            raise ValueError(f"{prefix}{exc}") from None
-    return obj
 
 
 # --------------------------------------------------------------------------------------------------
@@ -282,6 +161,23 @@ class DeviceType:
 
 
 _REGISTRY: dict[str, DeviceType] = {}
+# each built-in device's config module registers its type; imported on first use of the registry
+BUILTIN_CONFIG_MODULES = (
+    "drivers.can_joints.config_can_joints",
+    "drivers.dynamixel.config_dynamixel",
+    "drivers.katana.config_katana",
+    "drivers.camera.config",
+)
+_builtins_loaded = False
+
+
+def _registry() -> dict[str, DeviceType]:
+    global _builtins_loaded
+    if not _builtins_loaded:
+        _builtins_loaded = True
+        for module in BUILTIN_CONFIG_MODULES:
+            importlib.import_module(module)
+    return _REGISTRY
 
 
 def register_device_type(
@@ -305,7 +201,7 @@ def register_device_type(
 
 
 def device_types() -> dict[str, DeviceType]:
-    return dict(_REGISTRY)
+    return dict(_registry())
 
 
 def _check_same(table: dict, key: str, value: Any, where: str, limit_where: str) -> None:
@@ -317,7 +213,7 @@ def _check_same(table: dict, key: str, value: Any, where: str, limit_where: str)
         raise ValueError(f"{where} {key}: {table[key]} differs from {limit_where} {value}; give each limit once")
 
 
-def _fill_joint_tables(table: dict, limits: Mapping[str, JointLimits], where: str) -> list[str]:
+def fill_joint_tables(table: dict, limits: Mapping[str, JointLimits], where: str) -> list[str]:
     """CAN and Dynamixel buses: ``joints.<name>`` tables get min_deg, max_deg and max_speed_deg_s."""
     joints = table.get("joints")
     if not isinstance(joints, dict):
@@ -333,7 +229,7 @@ def _fill_joint_tables(table: dict, limits: Mapping[str, JointLimits], where: st
     return [str(k) for k in joints]
 
 
-def _fill_katana(table: dict, limits: Mapping[str, JointLimits], where: str) -> list[str]:
+def fill_katana(table: dict, limits: Mapping[str, JointLimits], where: str) -> list[str]:
     motors = [m for m in limits if m.startswith("katana_")]
     given = table.get("limits_deg")
     if given is None:
@@ -348,20 +244,6 @@ def _fill_katana(table: dict, limits: Mapping[str, JointLimits], where: str) -> 
     if table.get("max_speed_deg_s") is None:
         table["max_speed_deg_s"] = {m: limits[m].max_speed_deg_s for m in motors}
     return [m for m in motors if m != "katana_gripper"]
-
-
-register_device_type("can_joints", "drivers.can_joints:CanJointsConfig", "drivers.can_joints:JointBus",
-                     kind="joints", fill_limits=_fill_joint_tables)
-register_device_type("dynamixel", "drivers.dynamixel:DynamixelConfig", "drivers.dynamixel:DynamixelJoints",
-                     kind="joints", fill_limits=_fill_joint_tables)
-register_device_type("katana", "drivers.katana:KatanaConfig", "drivers.katana:KatanaArm", kind="placer",
-                     fill_limits=_fill_katana)
-register_device_type("v4l2", "drivers.camera.config:V4L2CameraConfig", kind="camera",
-                     build="drivers.camera.config:open_v4l2_camera")
-register_device_type("virtual", "drivers.camera.config:VirtualCameraConfig", kind="camera",
-                     build="drivers.camera.config:open_virtual_camera")
-register_device_type("network", "drivers.camera.config:NetworkCameraConfig", kind="camera",
-                     build="drivers.camera.config:open_network_camera")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -384,7 +266,7 @@ class DeviceSection:
 
     @property
     def device_type(self) -> DeviceType:
-        return _REGISTRY[self.type]
+        return _registry()[self.type]
 
     def placeholders(self) -> list[tuple[str, str]]:
         """(field path, endpoint key) of every ``${sim.<key>}`` in the table."""
@@ -463,6 +345,7 @@ class Profile:
     root_T_placer_base: np.ndarray
     joint_names: dict[str, list[str]] = field(default_factory=dict)  # section -> joints it drives
     raw: dict = field(default_factory=dict)
+    raw_as_read: dict = field(default_factory=dict)  # the tables before the limits were copied in
 
     def sections(self) -> list[DeviceSection]:
         out = list(self.joints.values())
@@ -505,10 +388,20 @@ def _find(name_or_path: str | Path) -> Path:
     raise ProfileError(f"unknown profile {str(name_or_path)!r}: not a file, and not one of: {', '.join(builtins)}")
 
 
-def load_profile(name_or_path: str | Path | Profile) -> Profile:
-    """Load and validate a profile by built-in name (``"sim"``) or path; ``ProfileError`` otherwise."""
+def load_profile(name_or_path: str | Path | Profile, overrides: Mapping[str, Any] | None = None) -> Profile:
+    """Load and validate a profile by built-in name (``"sim"``) or path; ``ProfileError`` otherwise.
+
+    ``overrides`` change the profile's tables before it is validated: ``{"joints.head.bitrate": 500000}``
+    (dotted keys name nested tables; a mapping value merges into the table it names).
+    """
     if isinstance(name_or_path, Profile):
-        return name_or_path
+        if not overrides:
+            return name_or_path
+        try:
+            raw = apply_overrides(name_or_path.raw_as_read, overrides)
+        except OverrideError as exc:
+            raise ProfileError(f"{name_or_path.label}: {exc}") from None
+        return _build(raw, name_or_path.path, name_or_path.label)
     path = _find(name_or_path)
     label = f"profile {path.name}"
     try:
@@ -517,16 +410,23 @@ def load_profile(name_or_path: str | Path | Profile) -> Profile:
         raise ProfileError(f"{label}: cannot read ({exc.strerror})") from None
     except UnicodeDecodeError as exc:
         raise ProfileError(f"{label}: not UTF-8 text (byte {exc.start})") from None
-    return parse_profile(text, path=path)
+    return parse_profile(text, path=path, overrides=overrides)
 
 
-def parse_profile(text: str, *, path: Path | None = None, label: str | None = None) -> Profile:
-    """Parse profile TOML text (``path`` only names it in messages)."""
+def parse_profile(
+    text: str, *, path: Path | None = None, label: str | None = None, overrides: Mapping[str, Any] | None = None
+) -> Profile:
+    """Parse profile TOML text (``path`` only names it in messages), with ``overrides`` applied."""
     label = label or (f"profile {path.name}" if path is not None else "profile <text>")
     try:
         raw = tomllib.loads(text)
     except (tomllib.TOMLDecodeError, ValueError) as exc:  # ValueError: e.g. Python's int/str digit limit
         raise ProfileError(f"{label}: {exc}") from None
+    if overrides:
+        try:
+            raw = apply_overrides(raw, overrides)
+        except OverrideError as exc:
+            raise ProfileError(f"{label}: {exc}") from None
     return _build(raw, path, label)
 
 
@@ -538,6 +438,7 @@ def _table(raw: Mapping, key: str, label: str, where: str | None = None) -> dict
 
 
 def _build(raw: dict, path: Path | None, label: str) -> Profile:
+    as_read = copy.deepcopy(raw)
     for key in raw:
         if key not in _TOP_LEVEL:
             raise ProfileError(f"{label}: [{key}] unknown section (expected one of: {', '.join(_TOP_LEVEL)})")
@@ -615,19 +516,33 @@ def _build(raw: dict, path: Path | None, label: str) -> Profile:
     return Profile(
         name=meta["name"], path=path, label=label, model=meta["model"], placer_model=meta["placer_model"],
         description=meta["description"], sim=sim, joints=joints, placer=placer, cameras=cameras, stereo=stereo,
-        limits=limits, root_T_placer_base=root_T_placer_base, joint_names=joint_names, raw=raw,
+        limits=limits, root_T_placer_base=root_T_placer_base, joint_names=joint_names, raw=raw, raw_as_read=as_read,
     )
 
 
+@dataclass
+class ProfileHead:
+    """The ``[profile]`` table: the profile's name and the nominal models the controllers assume."""
+
+    name: str | None = None  # None: the file's stem
+    model: str = "icub-v2"
+    placer_model: str = "katana-450-6m90a"
+    description: str = ""
+
+    def validate(self) -> None:
+        for key in ("name", "model", "placer_model"):
+            if getattr(self, key) == "":
+                raise ValueError(f"{key}: expected a non-empty string, got \"\"")
+
+
 def _meta(head: dict, label: str, path: Path | None) -> dict:
-    out = {"name": path.stem if path else "profile", "model": "icub-v2", "placer_model": "katana-450-6m90a",
-           "description": ""}
-    for key, value in head.items():
-        if key not in out:
-            raise ProfileError(f"{label}: [profile] {key}: unknown field (expected one of: {', '.join(out)})")
-        if not isinstance(value, str) or (key != "description" and not value):
-            raise ProfileError(f"{label}: [profile] {key}: expected a non-empty string, got {_show(value)}")
-        out[key] = value
+    try:
+        meta = from_table(ProfileHead, head, f"{label}: [profile]")
+    except ValueError as exc:
+        raise ProfileError(str(exc)) from None
+    out = asdict(meta)
+    if out["name"] is None:
+        out["name"] = path.stem if path else "profile"
     return out
 
 
@@ -651,9 +566,10 @@ def _section(section: str, name: str, table: Any, label: str) -> DeviceSection:
     t = dict(table)
     dtype = t.pop("type", None)
     if dtype is None:
-        raise ProfileError(f"{where} type: missing (one of: {', '.join(sorted(_REGISTRY))})")
-    if not isinstance(dtype, str) or dtype not in _REGISTRY:
-        raise ProfileError(f"{where} type: unknown device type {_show(dtype)} (known: {', '.join(sorted(_REGISTRY))})")
+        raise ProfileError(f"{where} type: missing (one of: {', '.join(sorted(_registry()))})")
+    if not isinstance(dtype, str) or dtype not in _registry():
+        known = ", ".join(sorted(_registry()))
+        raise ProfileError(f"{where} type: unknown device type {_show(dtype)} (known: {known})")
     return DeviceSection(section, name, str(dtype), t, label)
 
 

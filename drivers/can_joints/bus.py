@@ -36,29 +36,21 @@ device in ``FAULT``; :meth:`~drivers.base.Device.recover` waits for fresh data f
 from __future__ import annotations
 
 import logging
-import math
-import threading
 import time
-from collections import Counter
-from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 
 import can
 
 from drivers.base import (
     Clock,
-    Device,
     DeviceError,
     DeviceFault,
     DeviceTimeout,
-    LimitError,
-    MonotonicClock,
-    MotionInterlock,
     NotConnectedError,
     ProtocolError,
     Reading,
-    StaleReadingError,
+    StaleReadingError,  # noqa: F401 (part of this module's interface)
 )
 from drivers.can_joints import codec
 from drivers.can_joints.codec import (
@@ -70,18 +62,21 @@ from drivers.can_joints.codec import (
     PollingRequest,
     PositionBroadcast,
 )
-from drivers.can_joints.units import DEFAULT_TICKS_PER_DEG, JointScale
+from drivers.can_joints.config_can_joints import (  # noqa: F401 (part of this module's interface)
+    LIMIT_POLICIES,
+    RECEIVE_MODES,
+    CanJointsConfig,
+    ConfigError,
+    JointSpec,
+)
 from drivers.can_transport import CanFrame, nothing_waiting  # noqa: F401 (part of this module's interface)
+from drivers.joints import JointsBase, Listener  # noqa: F401 (Listener: part of this module's interface)
 
 log = logging.getLogger(__name__)
 
-LIMIT_POLICIES = ("refuse", "clamp")
-RECEIVE_MODES = ("auto", "thread", "poll")
 SEND_TIMEOUT_S = 0.5  # a send blocked this long means a full TX queue: bus-off or a dead adapter
 RESEND_BCAST_EVERY_S = 0.1
 MAX_TIMESTAMP_AGE_S = 5.0  # an older interface timestamp is taken as a clock mismatch and ignored
-DIRECT_MIN_PERIOD_S = 0.01  # the shortest interval a position-direct step is judged over
-DIRECT_SPEED_TOLERANCE = 1.05
 
 FLUSHES_BEFORE_REOPEN = 3  # consecutive undecodable frames cured by a flush before the bus is reopened
 # what an interface raises for a line it cannot decode (python-can's slcan: index, hex and UTF-8 errors)
@@ -100,302 +95,6 @@ class BoardHealth:
     status_age_s: float | None  # None: no STATUS received since connect
     silent: bool
     faults: Mapping[str, int]  # joint -> STATUS fault bits (-1: hwFault mode without bits)
-
-
-class ConfigError(ValueError):
-    """A ``can_joints`` configuration field is invalid; the message names the field."""
-
-
-# ---------------------------------------------------------------------------------------------
-# configuration
-
-
-@dataclass(frozen=True)
-class JointSpec:
-    """Where a joint lives on the bus and what it may do."""
-
-    address: int
-    axis: int
-    min_deg: float
-    max_deg: float
-    max_speed_deg_s: float
-    encoder_ticks_per_deg: float = DEFAULT_TICKS_PER_DEG
-    zero_deg: float = 0.0
-
-    @property
-    def scale(self) -> JointScale:
-        return JointScale(self.encoder_ticks_per_deg, self.zero_deg)
-
-
-JOINT_SPEC_FIELDS = ("address", "axis", "min_deg", "max_deg", "max_speed_deg_s", "encoder_ticks_per_deg", "zero_deg")
-
-
-@dataclass(frozen=True)
-class CanJointsConfig:
-    """Everything the driver needs: the python-can bus, the joint map and the behaviour knobs."""
-
-    joints: Mapping[str, JointSpec]
-    interface: str = "virtual"
-    channel: str = "can0"
-    bitrate: int = 1_000_000
-    bus_kwargs: Mapping[str, Any] = field(default_factory=dict)
-    host_address: int = codec.HOST_ADDRESS
-    stale_after_s: float = 0.05
-    limit_policy: str = "refuse"
-    # positions and STATUS, as the standard iCub configs (broadcast_pos, broadcast_fault)
-    broadcast_mask: int = codec.BCAST_POSITION | codec.bcast_bit(codec.PeriodicType.STATUS)
-    status_timeout_s: float = 6.0  # BCAST_STATUS_TIMEOUT: a board's STATUS older than this is reported
-    reply_timeout_s: float = 0.02
-    retries: int = 5
-    poll_step_s: float = 0.001
-    connect_timeout_s: float = 1.0
-    receive: str = "auto"
-    verify_commands: bool = True
-    send_limits_on_connect: bool = True
-    stop_repeats: int = 3
-
-    def __post_init__(self) -> None:
-        _validate(self)
-
-    @property
-    def joint_names(self) -> tuple[str, ...]:
-        return tuple(self.joints)
-
-    @property
-    def addresses(self) -> tuple[int, ...]:
-        return tuple(sorted({s.address for s in self.joints.values()}))
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any], where: str = "can_joints") -> CanJointsConfig:
-        """Build from a parsed TOML table; every error names ``where`` and the field."""
-        return _from_dict(cls, data, where)
-
-
-def _err(where: str, fld: str, problem: str) -> ConfigError:
-    return ConfigError(f"{where}.{fld}: {problem}")
-
-
-def _is_int(v: object) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_num(v: object) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-_DEFAULT_WHERE = "can_joints"
-
-
-def _validate(cfg: CanJointsConfig, where: str = _DEFAULT_WHERE) -> None:
-    if not isinstance(cfg.joints, Mapping) or not cfg.joints:
-        raise _err(where, "joints", "must map at least one joint name to its spec")
-    if not isinstance(cfg.interface, str) or not cfg.interface:
-        raise _err(where, "interface", f"must be a python-can interface name, got {cfg.interface!r}")
-    if not _is_int(cfg.bitrate) or cfg.bitrate <= 0:
-        raise _err(where, "bitrate", f"must be a positive integer, got {cfg.bitrate!r}")
-    if not isinstance(cfg.bus_kwargs, Mapping):
-        raise _err(where, "bus_kwargs", "must be a table of python-can keyword arguments")
-    if not _is_int(cfg.host_address) or not 0 <= cfg.host_address <= codec.MAX_ADDRESS:
-        raise _err(where, "host_address", f"must be 0..15, got {cfg.host_address!r}")
-    for fld in ("stale_after_s", "reply_timeout_s", "poll_step_s", "connect_timeout_s", "status_timeout_s"):
-        v = getattr(cfg, fld)
-        if not _is_num(v) or v <= 0:
-            raise _err(where, fld, f"must be a positive number of seconds, got {v!r}")
-    if cfg.limit_policy not in LIMIT_POLICIES:
-        raise _err(where, "limit_policy", f"must be one of {', '.join(LIMIT_POLICIES)}, got {cfg.limit_policy!r}")
-    if cfg.receive not in RECEIVE_MODES:
-        raise _err(where, "receive", f"must be one of {', '.join(RECEIVE_MODES)}, got {cfg.receive!r}")
-    if not _is_int(cfg.broadcast_mask) or not 0 <= cfg.broadcast_mask <= 0x7FFFFFFF:
-        raise _err(where, "broadcast_mask", f"must be a non-negative int32, got {cfg.broadcast_mask!r}")
-    if not cfg.broadcast_mask & codec.BCAST_POSITION:
-        raise _err(where, "broadcast_mask", "must enable the POSITION broadcast (bit 0)")
-    for fld in ("retries", "stop_repeats"):
-        v = getattr(cfg, fld)
-        if not _is_int(v) or v < (0 if fld == "retries" else 1):
-            raise _err(where, fld, f"must be an integer >= {0 if fld == 'retries' else 1}, got {v!r}")
-    for fld in ("verify_commands", "send_limits_on_connect"):
-        if not isinstance(getattr(cfg, fld), bool):
-            raise _err(where, fld, f"must be true or false, got {getattr(cfg, fld)!r}")
-    slots: dict[tuple[int, int], str] = {}
-    for name, spec in cfg.joints.items():
-        jw = f"joints.{name}"
-        if not isinstance(name, str) or not name:
-            raise _err(where, "joints", f"joint names must be non-empty strings, got {name!r}")
-        if not isinstance(spec, JointSpec):
-            raise _err(where, jw, f"must be a JointSpec, got {type(spec).__name__}")
-        if not _is_int(spec.address) or not 1 <= spec.address <= codec.MAX_ADDRESS:
-            raise _err(where, f"{jw}.address", f"must be a board address 1..15, got {spec.address!r}")
-        if spec.address == cfg.host_address:
-            raise _err(where, f"{jw}.address", f"{spec.address} is the host's own address")
-        if spec.axis not in (0, 1) or not _is_int(spec.axis):
-            raise _err(where, f"{jw}.axis", f"must be 0 or 1, got {spec.axis!r}")
-        other = slots.get((spec.address, spec.axis))
-        if other is not None:
-            raise _err(where, f"{jw}", f"address {spec.address} axis {spec.axis} is already joint '{other}'")
-        slots[(spec.address, spec.axis)] = name
-        for fld in ("min_deg", "max_deg", "max_speed_deg_s", "encoder_ticks_per_deg", "zero_deg"):
-            if not _is_num(getattr(spec, fld)):
-                raise _err(where, f"{jw}.{fld}", f"must be a finite number, got {getattr(spec, fld)!r}")
-        if spec.min_deg >= spec.max_deg:
-            raise _err(where, f"{jw}.max_deg", f"must exceed min_deg ({spec.max_deg} <= {spec.min_deg})")
-        if spec.max_speed_deg_s <= 0:
-            raise _err(where, f"{jw}.max_speed_deg_s", f"must be positive, got {spec.max_speed_deg_s}")
-        if spec.encoder_ticks_per_deg == 0:
-            raise _err(where, f"{jw}.encoder_ticks_per_deg", "must not be zero")
-        scale = spec.scale
-        try:
-            scale.deg_to_ticks(spec.min_deg)
-            scale.deg_to_ticks(spec.max_deg)
-            scale.speed_to_wire(spec.max_speed_deg_s)
-        except LimitError as exc:
-            raise _err(where, jw, f"limits do not fit the wire format ({exc})") from None
-
-
-_TOP_FIELDS = {
-    "interface": str,
-    "channel": str,
-    "bitrate": int,
-    "bus_kwargs": dict,
-    "host_address": int,
-    "stale_after_s": float,
-    "limit_policy": str,
-    "broadcast_mask": int,
-    "reply_timeout_s": float,
-    "retries": int,
-    "poll_step_s": float,
-    "connect_timeout_s": float,
-    "receive": str,
-    "verify_commands": bool,
-    "send_limits_on_connect": bool,
-    "stop_repeats": int,
-    "status_timeout_s": float,
-}
-_JOINT_FIELD_TYPES = {
-    "address": int,
-    "axis": int,
-    "min_deg": float,
-    "max_deg": float,
-    "max_speed_deg_s": float,
-    "encoder_ticks_per_deg": float,
-    "zero_deg": float,
-}
-
-
-def _typed(value: object, kind: type, where: str, fld: str) -> Any:
-    if kind is float:
-        if not _is_num(value):
-            raise _err(where, fld, f"must be a finite number, got {value!r}")
-        return float(value)
-    if kind is int:
-        if not _is_int(value):
-            raise _err(where, fld, f"must be an integer, got {value!r}")
-        return value
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise _err(where, fld, f"must be true or false, got {value!r}")
-        return value
-    if kind is dict:
-        if not isinstance(value, Mapping):
-            raise _err(where, fld, f"must be a table, got {value!r}")
-        return dict(value)
-    if not isinstance(value, str):
-        raise _err(where, fld, f"must be a string, got {value!r}")
-    return value
-
-
-def _from_dict(cls, data: Mapping[str, Any], where: str) -> CanJointsConfig:
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{where}: must be a table, got {type(data).__name__}")
-    known = set(_TOP_FIELDS) | {"joints", "type", "encoder_ticks_per_deg", "zero_deg"}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise _err(where, unknown[0], f"unknown field (known: {', '.join(sorted(known))})")
-    if "type" in data and data["type"] != "can_joints":
-        raise _err(where, "type", f"must be 'can_joints', got {data['type']!r}")
-    kwargs: dict[str, Any] = {}
-    for fld, kind in _TOP_FIELDS.items():
-        if fld in data:
-            kwargs[fld] = _typed(data[fld], kind, where, fld)
-    default_enc = _typed(
-        data.get("encoder_ticks_per_deg", DEFAULT_TICKS_PER_DEG), float, where, "encoder_ticks_per_deg"
-    )
-    default_zero = _typed(data.get("zero_deg", 0.0), float, where, "zero_deg")
-    joints_raw = data.get("joints")
-    if not isinstance(joints_raw, Mapping) or not joints_raw:
-        raise _err(where, "joints", "must be a table of joints (name -> {address, axis, min_deg, ...})")
-    joints: dict[str, JointSpec] = {}
-    for name, jd in joints_raw.items():
-        jw = f"joints.{name}"
-        if not isinstance(jd, Mapping):
-            raise _err(where, jw, f"must be a table, got {jd!r}")
-        bad = sorted(set(jd) - set(_JOINT_FIELD_TYPES))
-        if bad:
-            raise _err(where, f"{jw}.{bad[0]}", f"unknown field (known: {', '.join(JOINT_SPEC_FIELDS)})")
-        values: dict[str, Any] = {"encoder_ticks_per_deg": default_enc, "zero_deg": default_zero}
-        for fld, kind in _JOINT_FIELD_TYPES.items():
-            if fld in jd:
-                values[fld] = _typed(jd[fld], kind, where, f"{jw}.{fld}")
-            elif fld not in values:
-                raise _err(where, f"{jw}.{fld}", "is required")
-        joints[str(name)] = JointSpec(**values)
-    try:
-        return cls(joints=joints, **kwargs)
-    except ConfigError as exc:
-        # re-point the message at the caller's table (file, section)
-        msg = str(exc)
-        if msg.startswith(_DEFAULT_WHERE + "."):
-            msg = where + msg[len(_DEFAULT_WHERE) :]
-        raise ConfigError(msg) from None
-
-
-# Joint placement used by the built-in profiles: the head as in icub_head.ini (CanAddresses 1 2 3),
-# the torso (yaw, roll, pitch, YARP order) on 4-5 and the left arm on 6-9.
-HUMANOID_ADDRESS_MAP: dict[str, tuple[int, int]] = {
-    "neck_pitch": (1, 0),
-    "neck_roll": (1, 1),
-    "neck_yaw": (2, 0),
-    "eyes_tilt": (2, 1),
-    "eyes_version": (3, 0),
-    "eyes_vergence": (3, 1),
-    "torso_yaw": (4, 0),
-    "torso_roll": (4, 1),
-    "torso_pitch": (5, 0),
-    "l_shoulder_pitch": (6, 0),
-    "l_shoulder_roll": (6, 1),
-    "l_shoulder_yaw": (7, 0),
-    "l_elbow": (7, 1),
-    "l_wrist_prosup": (8, 0),
-    "l_wrist_pitch": (8, 1),
-    "l_wrist_yaw": (9, 0),
-}
-
-
-def humanoid_can_config(
-    names: Iterable[str],
-    limits_deg: Mapping[str, tuple[float, float]],
-    max_speed_deg_s: Mapping[str, float],
-    *,
-    encoder_ticks_per_deg: float = DEFAULT_TICKS_PER_DEG,
-    zero_deg: Mapping[str, float] | None = None,
-    **config_kwargs: Any,
-) -> CanJointsConfig:
-    """A config for some of the humanoid's joints on the :data:`HUMANOID_ADDRESS_MAP` placement."""
-    joints = {}
-    for n in names:
-        if n not in HUMANOID_ADDRESS_MAP:
-            raise ConfigError(f"can_joints.joints.{n}: no CAN address for this joint")
-        addr, axis = HUMANOID_ADDRESS_MAP[n]
-        lo, hi = limits_deg[n]
-        joints[n] = JointSpec(addr, axis, float(lo), float(hi), float(max_speed_deg_s[n]),
-                              encoder_ticks_per_deg, float((zero_deg or {}).get(n, 0.0)))
-    return CanJointsConfig(joints=joints, **config_kwargs)
-
-
-def head_torso_config(
-    limits_deg: Mapping[str, tuple[float, float]], max_speed_deg_s: Mapping[str, float], **kwargs: Any
-) -> CanJointsConfig:
-    names = [n for n in HUMANOID_ADDRESS_MAP if not n.startswith("l_")]
-    return humanoid_can_config(names, limits_deg, max_speed_deg_s, **kwargs)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -424,21 +123,18 @@ class _NotifierListener(can.Listener):
         pass
 
 
-Listener = Callable[[str, Reading], None]
-
-
-class JointBus(MotionInterlock, Device):
+class JointBus(JointsBase):
     """Joints on iCub-style CAN boards: latest timestamped positions, limit-checked moves, polling."""
 
+    control_modes = ControlMode
+
     def __init__(self, config: CanJointsConfig, clock: Clock | None = None, *, name: str = "can_joints") -> None:
-        super().__init__()
         if not isinstance(config, CanJointsConfig):
             raise TypeError(f"JointBus needs a CanJointsConfig, got {type(config).__name__}")
-        self.config = config
-        self.clock: Clock = clock if clock is not None else MonotonicClock()
-        self.name = name
-        self._specs: dict[str, JointSpec] = dict(config.joints)
+        super().__init__(config, config.joints, clock, name)
+        self.config: CanJointsConfig = config
         self._scales = {n: s.scale for n, s in self._specs.items()}
+        self._resolution_deg = {n: sc.resolution_deg for n, sc in self._scales.items()}
         self._slot_to_name = {(s.address, s.axis): n for n, s in self._specs.items()}
         self._host = config.host_address
         if config.receive == "auto":
@@ -450,9 +146,6 @@ class JointBus(MotionInterlock, Device):
                 f"{self.name}: receive='poll' needs a lockstep clock with add_listener (such as ManualClock); "
                 f"{type(self.clock).__name__} runs free: use receive='thread' (or 'auto')"
             )
-        self._lock = threading.RLock()
-        self._latest: dict[str, Reading[float]] = {}
-        self._seq: dict[str, int] = dict.fromkeys(self._specs, 0)
         self._replies: dict[tuple[int, int], tuple[int, PollingReply]] = {}
         self._reply_counter = 0
         self._encoder_seq = 0
@@ -462,41 +155,16 @@ class JointBus(MotionInterlock, Device):
         self._reopen_pending = False  # a reopen in recover() failed: the next recover() tries again
         self._needs_reopen = False  # receive errors that a flush did not cure
         self._errors_in_row = 0
-        self._listeners: list[Listener] = []
-        self._inhibit: str | None = None
         self._modes: dict[str, ControlMode] = {}
-        self._direct_last: dict[str, tuple[float, float]] = {}
         self._board_status: dict[int, tuple[float, bytes]] = {}  # address -> (receipt time, STATUS payload)
         self._status_since = 0.0  # when the STATUS broadcasts were (re)enabled
         self._faulted: dict[str, int] = {}  # joint -> STATUS fault bits of its axis
         self._reported_silent: set[int] = set()
-        self.stats: Counter[str] = Counter()
 
     # ------------------------------------------------------------------ properties
     @property
-    def joint_names(self) -> tuple[str, ...]:
-        return tuple(self._specs)
-
-    @property
     def receive_mode(self) -> str:
         return self._mode
-
-    def spec(self, name: str) -> JointSpec:
-        try:
-            return self._specs[name]
-        except KeyError:
-            raise KeyError(f"{self.name}: no joint named '{name}' (known: {', '.join(self._specs)})") from None
-
-    def limits_deg(self, name: str) -> tuple[float, float]:
-        s = self.spec(name)
-        return (s.min_deg, s.max_deg)
-
-    def max_speed_deg_s(self, name: str) -> float:
-        return self.spec(name).max_speed_deg_s
-
-    def add_listener(self, fn: Listener) -> None:
-        """``fn(name, reading)`` runs for every decoded joint position (in the receiving thread)."""
-        self._listeners.append(fn)
 
     # ------------------------------------------------------------------ lifecycle hooks
     def _start_bus(self) -> None:
@@ -521,9 +189,8 @@ class JointBus(MotionInterlock, Device):
     def _open(self) -> None:
         cfg = self.config
         with self._lock:
-            self._latest.clear()
+            self._reset_readings()
             self._replies.clear()
-            self._seq = dict.fromkeys(self._specs, 0)
             self._modes.clear()
             self._direct_last.clear()
             self._board_status.clear()
@@ -566,13 +233,6 @@ class JointBus(MotionInterlock, Device):
 
     def _activate(self) -> None:
         self.set_control_mode(ControlMode.POSITION)
-
-    def _deactivate(self) -> None:
-        # Boards keep their position loop (an idle head would fall); commands are refused by the driver.
-        try:
-            self.stop()
-        except DeviceError as exc:
-            log.warning("%s: stop on deactivate failed: %s", self.name, exc)
 
     def _recover(self) -> None:
         reopen = self._reopen_pending or self._needs_reopen
@@ -682,18 +342,12 @@ class JointBus(MotionInterlock, Device):
                     name = self._slot_to_name.get((m.address, axis))
                     if name is None:
                         continue
-                    seq = self._seq[name] + 1
-                    self._seq[name] = seq
-                    r = Reading(self._scales[name].ticks_to_deg(m.ticks[axis]), now, seq)
-                    self._latest[name] = r
-                    updates.append((name, r))
+                    updates.append((name, self._store(name, self._scales[name].ticks_to_deg(m.ticks[axis]), now)))
             if not updates:
                 stats["frames_ignored"] += 1
                 return
             stats["broadcasts"] += 1
-            for fn in self._listeners:
-                for name, r in updates:
-                    fn(name, r)
+            self._publish(updates)
         elif isinstance(m, PeriodicMessage) and m.msg_type == PeriodicType.STATUS and len(m.payload) == 8:
             stats["status_broadcasts"] += 1
             self._on_status(m.address, m.payload, now)
@@ -849,60 +503,6 @@ class JointBus(MotionInterlock, Device):
             self.clock.sleep(self.config.poll_step_s)
 
     # ------------------------------------------------------------------ positions
-    def _check_names(self, names: Iterable[str] | None) -> list[str]:
-        if names is None:
-            return list(self._specs)
-        if isinstance(names, str):
-            names = [names]
-        out = list(names)
-        for n in out:
-            self.spec(n)
-        return out
-
-    def _age_ok(self, name: str, now: float) -> bool:
-        r = self._latest.get(name)
-        return r is not None and now - r.timestamp <= self.config.stale_after_s
-
-    def latest(self, name: str) -> Reading[float] | None:
-        """The latest position received for ``name``, however old (diagnostics)."""
-        self.spec(name)
-        self._service()
-        with self._lock:
-            return self._latest.get(name)
-
-    def is_stale(self, name: str) -> bool:
-        self.require_connected()
-        self.spec(name)
-        self._service()
-        with self._lock:
-            return not self._age_ok(name, self.clock.now())
-
-    def position(self, name: str) -> Reading[float]:
-        """The latest position of ``name`` in degrees; :class:`StaleReadingError` if it is too old."""
-        return self.positions([name])[name]
-
-    def positions(self, names: Iterable[str] | None = None) -> dict[str, Reading[float]]:
-        self.require_connected()
-        wanted = self._check_names(names)
-        self._service()
-        now = self.clock.now()
-        out: dict[str, Reading[float]] = {}
-        with self._lock:
-            for n in wanted:
-                r = self._latest.get(n)
-                if r is None:
-                    self.stats["stale_reads"] += 1
-                    raise StaleReadingError(f"{self.name}: no position received yet for joint '{n}'")
-                age = now - r.timestamp
-                if age > self.config.stale_after_s:
-                    self.stats["stale_reads"] += 1
-                    raise StaleReadingError(
-                        f"{self.name}: joint '{n}' position is {age * 1e3:.1f} ms old "
-                        f"(limit {self.config.stale_after_s * 1e3:.0f} ms)"
-                    )
-                out[n] = r
-        return out
-
     def read_encoder(self, name: str) -> Reading[float]:
         """Ask the board for the joint's encoder (GET_ENCODER_POSITION), with timeout and retries."""
         self.require_connected()
@@ -914,68 +514,13 @@ class JointBus(MotionInterlock, Device):
         return Reading(self._scales[name].ticks_to_deg(rep.args[0]), self.clock.now(), seq)
 
     # ------------------------------------------------------------------ commands
-    def _resolve_speed(self, name: str, speeds: Mapping[str, float] | float | None) -> float:
-        spec = self._specs[name]
-        if speeds is None:
-            v = spec.max_speed_deg_s
-        elif isinstance(speeds, Mapping):
-            v = speeds.get(name, spec.max_speed_deg_s)
-        else:
-            v = speeds
-        try:
-            v = float(v)
-        except (TypeError, ValueError):
-            raise LimitError(f"{self.name}: speed for '{name}' is not a number: {v!r}") from None
-        if not math.isfinite(v) or v <= 0:
-            raise LimitError(f"{self.name}: speed for '{name}' must be a positive finite number, got {v}")
-        if v > spec.max_speed_deg_s:
-            if self.config.limit_policy == "refuse":
-                raise LimitError(
-                    f"{self.name}: speed {v:g} deg/s for '{name}' exceeds its limit {spec.max_speed_deg_s:g} deg/s"
-                )
-            self.stats["clamped"] += 1
-            log.warning("%s: speed for '%s' clamped %g -> %g deg/s", self.name, name, v, spec.max_speed_deg_s)
-            v = spec.max_speed_deg_s
-        return v
-
-    def _resolve_target(self, name: str, target: object) -> float:
-        spec = self.spec(name)
-        try:
-            t = float(target)  # type: ignore[arg-type]
-        except (TypeError, ValueError):
-            raise LimitError(f"{self.name}: target for '{name}' is not a number: {target!r}") from None
-        if not math.isfinite(t):
-            raise LimitError(f"{self.name}: target for '{name}' is {t} (must be finite)")
-        if t < spec.min_deg or t > spec.max_deg:
-            if self.config.limit_policy == "refuse":
-                raise LimitError(
-                    f"{self.name}: target {t:g} deg for '{name}' is outside [{spec.min_deg:g}, {spec.max_deg:g}] deg"
-                )
-            clamped = min(max(t, spec.min_deg), spec.max_deg)
-            self.stats["clamped"] += 1
-            log.warning("%s: target for '%s' clamped %g -> %g deg", self.name, name, t, clamped)
-            t = clamped
-        return t
-
-    def _check_can_move(self, names: Iterable[str]) -> None:
-        names = list(names)
+    def _refuse_faulted(self, names: list[str]) -> None:
         with self._lock:
             broken = [n for n in names if n in self._faulted]
         if broken:
             self.stats["fault_refusals"] += 1
             raise DeviceFault(f"{self.name}: refusing to move joint(s) whose board reports a fault: "
                               f"{', '.join(broken)}")
-        self.require_active()
-        if self._inhibit is not None:
-            self.stats["inhibited_refusals"] += 1
-            raise LimitError(f"{self.name}: motion is inhibited ({self._inhibit})")
-        self._service()
-        now = self.clock.now()
-        with self._lock:
-            stale = [n for n in names if not self._age_ok(n, now)]
-        if stale:
-            self.stats["stale_refusals"] += 1
-            raise StaleReadingError(f"{self.name}: refusing to move joint(s) with stale positions: {', '.join(stale)}")
 
     def move_to(
         self,
@@ -985,21 +530,8 @@ class JointBus(MotionInterlock, Device):
         verify: bool | None = None,
     ) -> None:
         """Start a position move of each named joint (non-blocking); every target is checked first."""
-        if not isinstance(targets_deg, Mapping):
-            raise TypeError(f"{self.name}: move_to takes a mapping of joint name -> degrees")
-        try:
-            plan = []
-            for name, target in targets_deg.items():
-                t = self._resolve_target(name, target)
-                v = self._resolve_speed(name, speeds_deg_s)
-                sc = self._scales[name]
-                plan.append((name, sc.deg_to_ticks(t), sc.speed_to_wire(v)))
-            if isinstance(speeds_deg_s, Mapping):
-                for n in speeds_deg_s:
-                    self.spec(n)
-        except LimitError:
-            self.stats["limit_refusals"] += 1
-            raise
+        checked = self._checked_moves(targets_deg, speeds_deg_s)
+        plan = [(n, self._scales[n].deg_to_ticks(t), self._scales[n].speed_to_wire(v)) for n, t, v in checked]
         if not plan:
             return
         self._check_can_move([p[0] for p in plan])
@@ -1008,6 +540,7 @@ class JointBus(MotionInterlock, Device):
         self.stats["moves"] += 1
         if self.config.verify_commands if verify is None else verify:
             self._verify_targets(plan)
+
 
     def _verify_targets(self, plan: list[tuple[str, int, int]]) -> None:
         todo = list(plan)
@@ -1034,41 +567,9 @@ class JointBus(MotionInterlock, Device):
         over the joint's limit, judged from the previous set point (or the measured position) over
         the time elapsed since it, but never less than 10 ms.
         """
-        if not isinstance(targets_deg, Mapping):
-            raise TypeError(f"{self.name}: move_direct takes a mapping of joint name -> degrees")
-        names = list(targets_deg)
-        for n in names:
-            self.spec(n)
-            if self._modes.get(n) is not ControlMode.DIRECT:
-                raise DeviceError(f"{self.name}: joint '{n}' is not in DIRECT mode; set_control_mode(DIRECT) first")
-        self._check_can_move(names)
-        now = self.clock.now()
-        plan = []
-        try:
-            for n in names:
-                t = self._resolve_target(n, targets_deg[n])
-                spec = self._specs[n]
-                prev = self._direct_last.get(n)
-                if prev is None or now - prev[1] > 0.5:
-                    ref, dt = self._latest[n].value, DIRECT_MIN_PERIOD_S
-                else:
-                    ref, dt = prev[0], max(now - prev[1], DIRECT_MIN_PERIOD_S)
-                max_step = spec.max_speed_deg_s * dt * DIRECT_SPEED_TOLERANCE + self._scales[n].resolution_deg
-                if abs(t - ref) > max_step:
-                    if self.config.limit_policy == "refuse":
-                        raise LimitError(
-                            f"{self.name}: step of {t - ref:+.3f} deg for '{n}' in {dt * 1e3:.0f} ms exceeds "
-                            f"{spec.max_speed_deg_s:g} deg/s"
-                        )
-                    self.stats["clamped"] += 1
-                    t = ref + math.copysign(max_step, t - ref)
-                plan.append((n, t))
-        except LimitError:
-            self.stats["limit_refusals"] += 1
-            raise
-        for n, t in plan:
+        for n, t in self._checked_direct(targets_deg, self._modes, self._resolution_deg):
             self._send_request(self._request(n, Command.SET_COMMAND_POSITION, self._scales[n].deg_to_ticks(t)))
-            self._direct_last[n] = (t, now)
+
 
     def motion_done(self, names: Iterable[str] | None = None) -> bool:
         """True when every named joint (all by default) reports MOTION_DONE."""
@@ -1077,27 +578,6 @@ class JointBus(MotionInterlock, Device):
         self._service()
         replies = self._poll_many([self._request(n, Command.MOTION_DONE) for n in wanted])
         return all(rep.args[0] != 0 for rep in replies)
-
-    def wait_until_done(
-        self, names: Iterable[str] | None = None, timeout_s: float = 10.0, poll_s: float = 0.01
-    ) -> bool:
-        """Poll :meth:`motion_done` through the clock; False if ``timeout_s`` passes first."""
-        wanted = self._check_names(names)
-        deadline = self.clock.now() + timeout_s
-        while True:
-            try:
-                if self.motion_done(wanted):
-                    return True
-                last_error: DeviceTimeout | None = None
-            except DeviceTimeout as exc:
-                # one unanswered poll is not the end of the wait: ask again until the deadline
-                last_error = exc
-                self.stats["done_poll_timeouts"] += 1
-            if self.clock.now() >= deadline:
-                if last_error is not None:
-                    raise last_error
-                return False
-            self.clock.sleep(poll_s)
 
     def stop(self, names: Iterable[str] | None = None) -> None:
         """STOP_TRAJECTORY to each named joint, repeated ``stop_repeats`` times (a stop must get through)."""
@@ -1121,10 +601,7 @@ class JointBus(MotionInterlock, Device):
     def set_control_mode(self, mode: ControlMode | int, names: Iterable[str] | None = None) -> None:
         """SET_CONTROL_MODE on each named joint; with ``verify_commands`` read back and resend."""
         self.require_connected()
-        try:
-            mode = ControlMode(mode)
-        except ValueError:
-            raise ValueError(f"{self.name}: unknown control mode {mode!r}") from None
+        mode = self._control_mode_of(mode)
         wanted = self._check_names(names)
         self._service()
         todo = list(wanted)
