@@ -43,23 +43,22 @@ from typing import Any
 
 import numpy as np
 
-from controller.gaze import GAZE_JOINTS, GazeConfig, GazeServo, look_at
+from controller import reach_session
+from controller.gaze import GAZE_JOINTS, GazeServo
 from controller.reach import (
     ARM,
-    ArmLimits,
     ArmModel,
     HandCorrection,
     Phase,
     ReachConfig,
-    ReachController,
     ReachError,
     ReachResult,
     TargetFilter,
     VisualTarget,
-    grasp_pair_margins,
     grasp_point_root,
     solve_ik,
 )
+from controller.reach_session import REACH_GAZE, REACH_TORSO_DEG  # noqa: F401  (REACH_TORSO_DEG: re-exported)
 from drivers import kinematics as kin
 from tools.logsetup import init_logging
 from tools.train_localiser import instance_fingerprint
@@ -71,15 +70,6 @@ PROG = "reach-demo"
 LOCALISERS = ("learned", "geometric-nominal", "geometric-calibrated", "geometric-oracle", "geometric-identified")
 SUCCESS_MM = 10.0
 
-# The reach posture: the torso leant 15 deg forward (inside the sampler's torso range, so the
-# learned localiser sees familiar poses), the rest of the body upright.
-REACH_TORSO_DEG = {"torso_pitch": 15.0, "torso_roll": 0.0, "torso_yaw": 0.0}
-
-# The gaze during a reach keeps the block and the hand in view rather than centred: the eyes move
-# only when the aim point strays this far from the image centre, and the neck stays where the
-# glance put it. A still head keeps the localiser's input, and so its error, the same while the
-# hand comes in (the learned localiser's error changes with the head's pose by a few mm).
-REACH_GAZE = GazeConfig(deadband_px=40.0, neck_share=0.0)
 
 # The left arm's motor boards (addresses 6 to 9, as in the hardware example profile) on a CAN bus of
 # their own, for a simulated profile that lacks the arm.
@@ -273,8 +263,9 @@ def _fmt(p: Sequence[float]) -> str:
     return "(" + ", ".join(f"{v:.3f}" for v in p) + ")"
 
 
-class ReachSession:
-    """One simulated workcell, its reach controller, and the trials run on it."""
+class ReachSession(reach_session.ReachSession):
+    """One simulated workcell, its reach controller (:class:`controller.reach_session.ReachSession`),
+    and the trials run on it, scored on the simulator's truth."""
 
     def __init__(
         self,
@@ -286,172 +277,31 @@ class ReachSession:
         vision_period_s: float = 0.1,
         hand_correction: bool = True,
     ) -> None:
-        from controller.kinematics import CollisionModel
-        from controller.safety import DEFAULT_SAFE_POSES, CollisionGuard
-        from drivers.can_joints import ControlMode
         from drivers.workcell import open_workcell
 
-        self.seed = int(seed)
-        self.config = config or ReachConfig()
-        self.vision_period_s = float(vision_period_s)
-        self.hand_correction = bool(hand_correction)
-        self.wc = open_workcell(profile, sim_options={"seed": self.seed, "katana_calibrated": True,
-                                                      "renderer": renderer})
+        wc = open_workcell(profile, sim_options={"seed": int(seed), "katana_calibrated": True, "renderer": renderer})
         try:
-            self.wc.activate()
-            if self.wc.host is None:
+            wc.activate()
+            if wc.host is None:
                 raise UsageError(f"{PROG}: the profile is not simulated; the demo scores against the simulator")
-            if self.wc.placer is None:
+            if wc.placer is None:
                 raise UsageError(f"{PROG}: the profile has no placer")
-            self.world = self.wc.host.world
+            self.world = wc.host.world
             self.instance = self.world.instance
-            self.clock = self.wc.clock
-            self.joints = self.wc.joints
-            self.arm_bus = self.joints.bus_for("l_elbow")
-            self.head_bus = self.joints.bus_for("eyes_version")
-            self._direct_mode = ControlMode.DIRECT
-            self._position_mode = ControlMode.POSITION
-            self.limits = ArmLimits.from_profile(self.wc.limits)
-            self.model = CollisionModel.for_profile(self.wc)
-            base = {n: r.value for n, r in self.joints.positions().items()}
-            base.update(REACH_TORSO_DEG)
-            margins = grasp_pair_margins(self.model, base, config=self.config, seed=self.seed)
-            if self.hand_correction:
-                # the nominal hand may end up to the allowance deeper in the model's block than a
-                # nominal grasp puts it (the model's hand is where it is off); the gripper keeps its margin
-                for pair in (("hand", "block"), ("hand_marker", "block")):
-                    if pair in margins:
-                        margins[pair] -= self.config.hand_error_allowance_m
-            margins[("hand", "table")] = 0.005  # the hand is 3 cm thick, its capsule 7.5 cm
-            margins[("forearm", "table")] = 0.015  # its capsule is 4 mm fatter than the forearm
-            # the pelvis' capsule is 1.2 cm fatter than its box front and back: the forearm may pass
-            # closer to it than the body margin when the hand reaches low and near
-            margins[("forearm", "pelvis")] = -0.01
-            # the approach: the hand may not come nearer the block and the gripper than 3 cm inside
-            # the model's bodies (each over 2 cm fatter than the real ones face-on; the hand passes
-            # behind and below them); closing in: as near as a grasp needs
-            approach = {**margins, ("hand", "block"): -0.03, ("hand", "placer_gripper"): -0.03,
-                        ("forearm", "block"): 0.0, ("forearm", "placer_gripper"): 0.0}
-            self.guard = CollisionGuard(self.model, margin_m=0.03, pair_margins=margins, self_margin_m=0.0)
-            self.placer_guard = placer_move_guard(CollisionGuard, self.model)
-            self.approach_guard = CollisionGuard(self.model, margin_m=0.03, pair_margins=approach, self_margin_m=0.0)
-            self.pair_margins = {f"{a}-{b}": round(v, 4) for (a, b), v in margins.items()}
-            self.controller = ReachController(
-                self.joints, self.arm_bus, self.clock, limits=self.limits, config=self.config,
-                guards=(self.approach_guard, self.guard), placer=self.placer_deg, observer=self._observe,
-            )
-            self.grasp = self.controller.grasp
+            super().__init__(wc, seed, config=config, vision_period_s=vision_period_s,
+                             hand_correction=hand_correction)
             self.true_arm = ArmModel(self.instance.true_humanoid_geometry())
-            # between reaches the arm waits lifted out to the side (the guard's safe pose)
-            self.ready_deg = {n: float(DEFAULT_SAFE_POSES.humanoid_deg[n]) for n in ARM}
-            self.wc.placer.move_to(kin.KATANA_PARK_DEG)
-            self.wc.placer.wait_arrived(timeout_s=30.0)
-            if not self.controller.move_arm(self.ready_deg, guard=self.guard, allow_start_violation=True):
-                raise ReachError("the guard refused the move to the ready pose")
-            # the torso to the reach posture, the head straight
-            self.joints.move_to({**REACH_TORSO_DEG, **dict.fromkeys(("neck_pitch", "neck_roll", "neck_yaw"), 0.0)})
-            self.joints.wait_until_done(timeout_s=10.0)
-            self.base = {n: r.value for n, r in self.joints.positions().items()}
         except BaseException:
-            self.wc.close()
+            wc.close()
             raise
-        self._obs: Callable[[float, Phase, dict], None] | None = None
         self.viewer: Any | None = None  # a controller.observe.ControllerObserver (--viewer / --rrd)
         self.timing: dict[str, float] = {}
         self.teleports = 0  # resets through the simulator instead of a motion (the benchmarks use none)
         self.last_ticks: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0), np.zeros(0))
 
-    def close(self) -> None:
-        self.wc.close()
-
-    # devices -------------------------------------------------------------------------------------
-
-    def placer_deg(self) -> dict[str, float]:
-        return dict(self.wc.placer.read_positions_deg().value)
-
-    def _observe(self, t_s: float, phase: Phase, joints: dict) -> None:
-        if self._obs is not None:
-            self._obs(t_s, phase, joints)
-
-    def nominal_block_root(self) -> np.ndarray:
-        """Where the placer's encoders and the nominal placer model say the block is (root, m)."""
-        from controller.kinematics import PlacerKinematics
-
-        pk = PlacerKinematics(kin.NOMINAL_KATANA, self.wc.root_T_placer_base)
-        return pk.block_pose(self.placer_deg())[:3, 3]
-
-    def place(self, p_root: Sequence[float], speed_deg_s: float | None = None, wait: bool = True) -> None:
-        """Command the placer (nominal IK through the profile's base transform) to put the block at ``p_root``.
-
-        The move is checked with the collision guard first (as a synchronised joint move, the
-        nearest model of the controller's own profile); when it would come near the humanoid, the
-        placer goes through its park pose (upright over its base) instead.
-        """
-        base_T_root = kin.invert_transform(self.wc.root_T_placer_base)
-        p = np.asarray(p_root, dtype=float)
-        motors = kin.katana_ik(kin.NOMINAL_KATANA, base_T_root[:3, :3] @ p + base_T_root[:3, 3])
-        self._recover_placer()
-        for leg in self._placer_route(motors):
-            self.wc.placer.move_to(leg, self._synchronised_speeds(leg, speed_deg_s))
-            if wait or leg is not motors:
-                self.wc.placer.wait_arrived(timeout_s=60.0)
-
-    def _synchronised_speeds(self, target: dict[str, float], speed_deg_s: float | None) -> dict[str, float]:
-        """Per-motor speeds that make every motor arrive together (the joint-space straight line the
-        guard checked), at most ``speed_deg_s`` (or 60 % of the profile's limit) on the longest move."""
-        now = self.placer_deg()
-        dur = 0.0
-        for m in kin.KATANA_MOTOR_NAMES:
-            cap = 0.6 * self.wc.limits[m].max_speed_deg_s if speed_deg_s is None else speed_deg_s
-            dur = max(dur, abs(target[m] - now[m]) / cap)
-        lowest = {m: 1.0 for m in kin.KATANA_MOTOR_NAMES}  # the controller's slowest useful speed, about
-        if dur <= 0.0:
-            return lowest
-        return {m: max(lowest[m], abs(target[m] - now[m]) / dur) for m in kin.KATANA_MOTOR_NAMES}
-
-    def _placer_route(self, motors: dict[str, float]) -> list[dict[str, float]]:
-        from controller.trajectory import MotionLimits, plan
-
-        names = list(kin.KATANA_MOTOR_NAMES)
-        lim = MotionLimits.from_profile(self.wc.limits, names)
-        h = {n: r.value for n, r in self.joints.positions().items()}
-        start = self.placer_deg()
-
-        def clear(a: dict[str, float], b: dict[str, float]) -> bool:
-            move = plan(lim, [a[n] for n in names], [b[n] for n in names], label="placer")
-            chk = self.placer_guard.check_plan(h, move, humanoid_pose=h, placer_pose=a)
-            log.debug("placer move check: %s, closest %s at %.1f mm", chk.ok, chk.min_pair, 1000 * chk.min_distance_m)
-            return chk.ok
-
-        if clear(start, motors):
-            return [motors]
-        park = dict(kin.KATANA_PARK_DEG)
-        if clear(start, park) and clear(park, motors):
-            return [park, motors]
-        raise ReachError(f"the placer cannot bring the block to {_fmt(self._block_of(motors))} without coming near "
-                         "the humanoid")
-
-    def _block_of(self, motors: dict[str, float]) -> np.ndarray:
-        from controller.kinematics import PlacerKinematics
-
-        return PlacerKinematics(kin.NOMINAL_KATANA, self.wc.root_T_placer_base).block_pose(motors)[:3, 3]
-
     def _recover_placer(self) -> None:
-        from drivers.base import DeviceState
-
-        pl = self.wc.placer
-        if pl.state is DeviceState.FAULT or pl.crashed():
-            pl.clear_crash()
-            pl.activate()
+        super()._recover_placer()
         self.world.clear_placer_collision()
-
-    def glance(self) -> None:
-        """Point the head at where the placer says the block is (position moves), then hand it to the servo."""
-        self.head_bus.set_control_mode(self._position_mode, list(GAZE_JOINTS))
-        joints = {n: r.value for n, r in self.joints.positions().items()}
-        self.joints.move_to(look_at(self.nominal_block_root(), joints))
-        self.joints.wait_until_done(list(GAZE_JOINTS), timeout_s=5.0)
-        self.head_bus.set_control_mode(self._direct_mode, list(GAZE_JOINTS))
 
     def teleport_ready(self) -> None:
         """Put the arm back at the ready pose through the simulator (a reset, not a motion: counted in
@@ -464,12 +314,6 @@ class ReachSession:
         # a fresh control mode: the driver judges the next set point from the measured position
         self.arm_bus.set_control_mode(self._position_mode, list(ARM))
         self.arm_bus.set_control_mode(self._direct_mode, list(ARM))
-
-    def to_ready(self) -> bool:
-        ok = self.controller.retreat(self.ready_deg, guard=self.guard)
-        if not ok:
-            log.warning("the retreat to the ready pose was stopped by the guard")
-        return ok
 
     def retreat_scored(self) -> tuple[bool, list[str], int]:
         """The guarded retreat to the ready pose, scored on the truth: (reached the ready pose,

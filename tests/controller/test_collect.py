@@ -22,6 +22,7 @@ import pytest
 from calibrationless.dataset import load_folder
 from calibrationless.features import FEATURE_NAMES, ScalingLimits
 from controller import collect as collect_mod
+from controller import motion as motion_mod
 from controller import placement as placement_mod
 from controller.collect import (
     DIAGNOSTIC_COLUMNS,
@@ -31,6 +32,7 @@ from controller.collect import (
     Collector,
     MoveRefused,
 )
+from controller.motion import guarded as guarded_mod
 from drivers import kinematics as kin
 from drivers.base import ManualClock
 from drivers.workcell import open_workcell
@@ -200,8 +202,18 @@ def test_the_loop_never_touches_the_world(run12):
     assert not hasattr(devices, "host")
 
 
+def _package_modules(*packages):
+    import importlib
+    import pkgutil
+
+    for pkg in packages:
+        yield pkg
+        for info in pkgutil.iter_modules(pkg.__path__, pkg.__name__ + "."):
+            yield importlib.import_module(info.name)
+
+
 def test_the_loop_modules_do_not_know_the_simulation():
-    for mod in (collect_mod, placement_mod):
+    for mod in (*_package_modules(collect_mod, motion_mod), placement_mod):
         src = inspect.getsource(mod)
         tree = ast.parse(src)
         for node in ast.walk(tree):
@@ -307,7 +319,7 @@ def test_without_a_planned_brake_the_servos_stop_on_their_own_and_the_loop_retre
     def refuse(*args, **kwargs):
         raise collect_mod.TrajectoryError("stop 0: ruckig refused the input")
 
-    monkeypatch.setattr(collect_mod, "plan_stops", refuse)
+    monkeypatch.setattr(guarded_mod, "plan_stops", refuse)
     look = c.gaze.look_at({**c.arm_pose, "torso_yaw": -20.0}, rp)
     pose = {n: look[n] for n in c.h_names}
     head = c.gaze.head_frame({**c.fixed_deg, **pose})[:3, 3]

@@ -90,7 +90,7 @@ CPU_PARTS: tuple[tuple[str, str], ...] = (
     ("guard_watch", "controller.safety:CollisionGuard.watch"),
     ("guard_lookahead", "controller.safety:BrakingWatch.__call__"),
     ("guard_plan_check", "controller.safety:CollisionGuard.check_plan"),
-    ("trajectory_planning", "controller.collect:plan_synchronised"),
+    ("trajectory_planning", "controller.motion.guarded:plan_synchronised"),
     ("trajectory_streaming", "controller.trajectory:TrajectoryRunner.run"),
     ("detection", "calibrationless.vision:RedBlockDetector.detect"),
     ("images", "calibrationless.dataset.images:ImageStoreWriter.append"),

@@ -1,0 +1,553 @@
+"""The placement-to-sample loop: the placer shows the block at each RP, the humanoid looks and samples.
+
+Every move of either robot is one :class:`controller.motion.GuardedMotion`; at each settled pose
+the loop grabs a stereo pair, checks stillness and timing, and stores the sample (or its reason).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calibrationless.dataset import DatasetWriter
+from calibrationless.dataset.format import PLACER_TARGET_COLUMNS
+from calibrationless.dataset.images import ImageCodec, ImageStoreWriter
+from calibrationless.features import FEATURE_NAMES, JOINT_NAMES, TARGET_NAMES, feature_vector
+from calibrationless.vision import Detection, DetectionStatus, Detector, RedBlockDetector
+from controller.collect import store
+from controller.collect.config import CollectConfig, CollectError
+from controller.collect.devices import CollectionDevices
+from controller.collect.records import CollectCounts, CollectReport, Progress, Sample, SectionTimer
+from controller.kinematics import CollisionModel, PlacerKinematics
+from controller.motion import GuardedMotion, MotionError, MoveRefused, SteppedClock
+from controller.observe import ControllerObserver
+from controller.placement import (
+    GazeSolver,
+    PlacementError,
+    PoseSampler,
+    ReferencePoint,
+    ReferencePointPlanner,
+    Workspace,
+)
+from controller.safety import DEFAULT_SAFE_POSES, CollisionGuard
+from controller.trajectory import MotionLimits, TrajectoryError
+from drivers import kinematics as kin
+from drivers.base import DeviceError, DeviceState, StaleReadingError
+
+log = logging.getLogger(__name__)
+
+
+@contextmanager
+def _as_collect_error() -> Iterator[None]:
+    """The motion's "cannot go on" is the collection's."""
+    try:
+        yield
+    except MotionError as exc:
+        raise CollectError(str(exc)) from None
+
+
+class Collector:
+    """Runs (or resumes) a collection into a dataset folder. See :mod:`controller.collect`.
+
+    ``meta`` adds fields to ``meta.json`` (device profile details, robot instance, ...);
+    ``progress(report)`` is called after every attempt; ``on_sample(sample)`` after every stored
+    sample (e.g. to score it against a ground truth the loop does not have).
+    """
+
+    def __init__(
+        self,
+        devices: CollectionDevices,
+        config: CollectConfig | None,
+        folder: str | Path,
+        *,
+        resume: bool = False,
+        meta: Mapping[str, Any] | None = None,
+        detector: Detector | None = None,
+        progress: Callable[[CollectReport], None] | None = None,
+        on_sample: Callable[[Sample], None] | None = None,
+        keep_images: ImageCodec | None = None,
+        observer: ControllerObserver | None = None,
+    ) -> None:
+        self.dev = devices
+        self.observer = observer
+        self.keep_images = keep_images
+        self.images: ImageStoreWriter | None = None
+        self.folder = Path(folder)
+        self.resume = resume
+        self.extra_meta = dict(meta or {})
+        self.detector: Detector = detector or RedBlockDetector()
+        self.progress_cb = progress
+        self.on_sample = on_sample
+        if resume:
+            config = store.config_from_folder(self.folder, config)
+        if config is None:
+            raise CollectError("collect: a configuration is needed (except to resume)")
+        config.validate()
+        self.cfg = config
+        self._setup()
+
+    # ------------------------------------------------------------------ setup
+
+    def _setup(self) -> None:
+        cfg, dev = self.cfg, self.dev
+        self.h_names: tuple[str, ...] = tuple(dev.joints.joint_names)
+        self.p_names: tuple[str, ...] = kin.KATANA_MOTOR_NAMES
+        try:
+            full_h = MotionLimits.from_profile(dev.limits, self.h_names)
+            full_p = MotionLimits.from_profile(dev.limits, self.p_names)
+        except TrajectoryError as exc:
+            raise CollectError(f"profile {dev.profile_name!r}: {exc}") from None
+        self.h_limits = full_h.scaled(cfg.speed_factor)
+        self.p_limits = full_p.scaled(cfg.speed_factor)
+        h_vmax = full_h.max_velocity_deg_s.copy()
+        p_vmax = full_p.max_velocity_deg_s.copy()
+        max_speed = getattr(dev.placer, "max_speed_deg_s", None)
+        if callable(max_speed):
+            p_vmax = np.minimum(p_vmax, [max_speed(n) for n in self.p_names])
+        # The arm stays at its configured pose: held by its bus if it has one, else given to the guard.
+        self.arm_pose = cfg.arm_pose()
+        self.fixed_deg = {n: v for n, v in self.arm_pose.items() if n not in self.h_names}
+        missing = [n for n in kin.HUMANOID_JOINT_NAMES
+                   if n not in self.h_names and n not in self.fixed_deg and not n.startswith("eyes_")]
+        if missing:
+            raise CollectError(f"no bus moves joint(s) {', '.join(missing)} and the config gives no fixed pose "
+                               f"for them")
+        try:
+            model = CollisionModel.for_profile(dev)
+        except ValueError as exc:
+            raise CollectError(str(exc)) from None
+        low = cfg.low_margin_m
+        self.guard = CollisionGuard(model, margin_m=cfg.margin_m, plan_clearance_m=cfg.plan_clearance_m,
+                                    pair_margins={("block", "table"): low, ("placer_gripper", "table"): low},
+                                    fixed_humanoid_deg=self.fixed_deg)
+        self.clock = SteppedClock(dev.clock, cfg.max_sleep_step_s)
+        self._timer = SectionTimer(clock=dev.clock)
+        self.motion = GuardedMotion(
+            dev, self.guard, self.h_limits, self.p_limits, settings=cfg.motion_settings(), clock=self.clock,
+            rate_hz=cfg.control_rate_hz, humanoid_vmax_deg_s=h_vmax, placer_vmax_deg_s=p_vmax,
+            fixed_humanoid_deg=self.fixed_deg, section=lambda key: self._timer(key), observer=self.observer,
+            on_retreat=self._on_retreat,
+        )
+        self.h_vmax, self.p_vmax = self.motion.h_vmax, self.motion.p_vmax
+        self.runner = self.motion.runner
+        self.pk = PlacerKinematics(kin.NOMINAL_KATANA, dev.root_T_placer_base)
+        limits_deg = {n: (float(dev.limits[n].min_deg), float(dev.limits[n].max_deg))
+                      for n in self.h_names if n in dev.limits}
+        self.gaze = GazeSolver(limits_deg=limits_deg)
+        lo = cfg.workspace_min_m or kin.NOMINAL_LAYOUT.block_workspace_min_m
+        hi = cfg.workspace_max_m or kin.NOMINAL_LAYOUT.block_workspace_max_m
+        try:
+            self.workspace = Workspace(tuple(lo), tuple(hi))  # type: ignore[arg-type]
+            self.poses = PoseSampler(cfg.pose, self.h_names, limits_deg, self.gaze, self.arm_pose, seed=cfg.seed)
+        except PlacementError as exc:
+            raise CollectError(str(exc)) from None
+        self.max_skew_s = cfg.max_skew_s if cfg.max_skew_s is not None else float(
+            getattr(dev.stereo, "max_skew_s", 0.005))
+        self.safe_head = {n: float(v) for n, v in {**DEFAULT_SAFE_POSES.humanoid_deg, **self.arm_pose}.items()
+                          if n in self.h_names}
+        self.counts = CollectCounts()
+        self.rejections: Counter[str] = Counter()
+        self.session = 0
+        self._placer_at: str | None = None  # the RP the placer holds the block at (None: unknown)
+        self._placer_target: dict[str, float] | None = None
+        self._retreated = False
+        self._tour_key: tuple[int, int] | None = None
+        self._tour: list[int] = []
+        self._target_placer = np.zeros(3)  # the sample in flight's target in the placer frame
+
+    @property
+    def counts(self) -> CollectCounts:
+        return self._counts
+
+    @counts.setter
+    def counts(self, counts: CollectCounts) -> None:
+        self._counts = counts
+        self.motion.counts = counts  # the motion counts its moves, stops and recoveries into the same record
+
+    def _on_retreat(self) -> None:
+        self._placer_at = None
+        self._retreated = True
+
+    # ------------------------------------------------------------------ public
+
+    def run(self) -> CollectReport:
+        """Collect until ``samples`` rows are stored (or every RP is used up)."""
+        wall0 = time.perf_counter()
+        clock0 = self.dev.clock.now()
+        self._timer = SectionTimer(clock=self.dev.clock)
+        self._ensure_active()
+        writer, plan_rps, quotas, prog = self._open_folder()
+        self.writer, self.plan, self.quotas = writer, plan_rps, quotas
+        stored0 = writer.rows
+        try:
+            self.images = store.open_images(self.folder, writer, self.keep_images)
+            if writer.rows < self.cfg.samples:
+                self._start_pose()
+            self._collect(prog)
+        finally:
+            report = self._report(stored0, wall0, clock0, writer.rows >= self.cfg.samples)
+            try:
+                self._write_meta(prog, report)
+            finally:
+                writer.close()
+                if self.images is not None:
+                    self.images.close()
+        return report
+
+    # ------------------------------------------------------------------ the folder
+
+    def _open_folder(self) -> tuple[DatasetWriter, list[ReferencePoint], list[int], Progress]:
+        if not self.resume:
+            plan_rps, quotas = self._plan()
+            meta = store.base_meta(self.cfg, self.dev, self.workspace, self.max_skew_s, plan_rps, quotas,
+                                   self.extra_meta)
+            writer = store.create_store(self.folder, meta)
+            self.session = 0
+            return writer, plan_rps, quotas, Progress()
+        resumed = store.resume_store(self.folder)
+        self.counts = resumed.counts
+        self.rejections = resumed.rejections
+        self._timer = SectionTimer(resumed.time_split_s, clock=self.dev.clock)
+        self.session = resumed.session
+        return resumed.writer, resumed.plan, resumed.quotas, resumed.progress
+
+    def _plan(self) -> tuple[list[ReferencePoint], list[int]]:
+        cfg = self.cfg
+        k = cfg.resolved_rps()
+        spares = cfg.resolved_spares()
+        planner = ReferencePointPlanner(
+            self.dev.root_T_placer_base, self.guard, self.workspace, self.gaze,
+            neutral_pose_deg={**self.arm_pose, **self.safe_head},
+            motor_limits_deg={n: (float(self.dev.limits[n].min_deg), float(self.dev.limits[n].max_deg))
+                              for n in self.p_names},
+            image_margin_px=cfg.pose.image_margin_px,
+        )
+        try:
+            start: dict[str, float] | None = self._placer_now()
+        except DeviceError:
+            start = None
+        try:
+            rps, _ = planner.plan(k + spares, cfg.placement, cfg.seed, start_motors_deg=start,
+                                  speeds_deg_s=dict(zip(self.p_names, self.p_vmax, strict=True)))
+        except PlacementError as exc:
+            raise CollectError(str(exc)) from None
+        # the spares are the ones farthest down the tour; quotas spread the samples over the first k
+        base, extra = divmod(cfg.samples, k)
+        quotas = [base + (1 if i < extra else 0) for i in range(k)] + [0] * spares
+        return rps, quotas
+
+    def _write_meta(self, prog: Progress, report: CollectReport | None = None) -> None:
+        status = None if report is None else ("complete" if report.complete else "stopped")
+        with self._timer("io"):
+            store.write_progress(self.writer, prog, self.session, self.rejections, self.counts, self._timer.total,
+                                 status)
+
+    def _report(self, stored0: int, wall0: float, clock0: float, complete: bool) -> CollectReport:
+        rows = store.read_rows(self.folder, self.writer.header) if self.writer.rows else []
+        share = self.counts.plans_rejected / self.counts.plans_checked if self.counts.plans_checked else 0.0
+        return CollectReport(
+            folder=self.folder,
+            samples=self.writer.rows,
+            new_samples=self.writer.rows - stored0,
+            samples_target=self.cfg.samples,
+            reference_points=len({int(r["rp_id"]) for r in rows}),
+            counts=CollectCounts(**self.counts.to_dict()),
+            rejections=dict(sorted(self.rejections.items())),
+            time_split_s=dict(self._timer.run),
+            wall_s=time.perf_counter() - wall0,
+            clock_s=self.dev.clock.now() - clock0,
+            complete=complete,
+            resumed=self.resume,
+            guard_rejected_share=share,
+            clock_split_s=dict(self._timer.clock_run),
+        )
+
+    # ------------------------------------------------------------------ the main loop
+
+    def _collect(self, prog: Progress) -> None:
+        cfg = self.cfg
+        while prog.rp_index < len(self.plan) and self.writer.rows < cfg.samples:
+            rp = self.plan[prog.rp_index]
+            quota = self.quotas[prog.rp_index] + prog.carry
+            quota = min(quota, cfg.samples - self.writer.rows + prog.accepted_at_rp)
+            max_attempts = int(math.ceil(quota * cfg.attempts_per_sample)) + 2
+            self._write_meta(prog)
+            while prog.accepted_at_rp < quota and prog.attempt < max_attempts and self.writer.rows < cfg.samples:
+                accepted = self._attempt(rp, prog.attempt, quota)
+                prog.attempt += 1
+                self.counts.attempts += 1
+                if accepted:
+                    prog.accepted_at_rp += 1
+                    self.counts.accepted += 1
+                if prog.attempt % cfg.meta_every == 0:
+                    self._write_meta(prog)
+                if self.progress_cb is not None:
+                    self.progress_cb(self._snapshot())
+            owed = max(0, quota - prog.accepted_at_rp)
+            if owed:
+                self.counts.rps_given_up += 1
+                log.warning("RP %d given up after %d attempts (%d of %d samples)", rp.rp_id, prog.attempt,
+                            prog.accepted_at_rp, quota)
+            prog.carry = owed if self.writer.rows < cfg.samples else 0
+            prog.rp_index += 1
+            prog.attempt = 0
+            prog.accepted_at_rp = 0
+        self._write_meta(prog)
+
+    def _start_pose(self) -> None:
+        """Bring the humanoid to its safe pose (arm out of the workspace) before the first RP: the
+        placer holds, or parks first if the guard wants the way clear."""
+        try:
+            self.move(self.safe_head, None)
+            return
+        except MoveRefused as exc:
+            log.info("start pose with the placer where it is: %s; parking it first", exc.reason)
+        try:
+            self.move(None, dict(kin.KATANA_PARK_DEG))
+            self.move(self.safe_head, None)
+        except MoveRefused as exc:
+            raise CollectError(f"cannot reach the start poses safely ({exc.reason})") from None
+
+    def _snapshot(self) -> CollectReport:
+        share = self.counts.plans_rejected / self.counts.plans_checked if self.counts.plans_checked else 0.0
+        return CollectReport(self.folder, self.writer.rows, 0, self.cfg.samples, 0, self.counts,
+                             dict(self.rejections), dict(self._timer.run), 0.0, 0.0, False, self.resume, share)
+
+    def _reject(self, reason: str) -> bool:
+        self.rejections[reason] += 1
+        if self.observer is not None:
+            self.observer.on_reject(self.dev.clock.now(), reason)
+        log.debug("attempt rejected: %s", reason)
+        return False
+
+    def _pose_index(self, rp: ReferencePoint, attempt: int, quota: int) -> int:
+        """Which pose an attempt takes: the RP's first ``quota`` poses in a short tour, then new ones."""
+        key = (rp.rp_id, quota)
+        if self._tour_key != key:
+            speeds = {n: float(v) for n, v in zip(self.h_names, self.h_limits.max_velocity_deg_s, strict=True)}
+            self._tour = self.poses.tour(rp.position_root_m, rp.rp_id, quota, speeds)
+            self._tour_key = key
+        return self._tour[attempt] if attempt < len(self._tour) else attempt
+
+    def _attempt(self, rp: ReferencePoint, attempt: int, quota: int) -> bool:
+        """One pose at one RP: propose, move, measure; True when a sample was stored."""
+        with self._timer("planning"):
+            pose = self.poses.propose(rp.position_root_m, rp.rp_id, self._pose_index(rp, attempt, quota))
+        if pose is None:
+            return self._reject("no_view_pose")
+        key = f"rp{rp.rp_id}"
+        try:
+            # a retreat parks the placer: then show the block again (once) before measuring
+            for _ in range(2):
+                self._retreated = False
+                if self._placer_at != key:
+                    self._placer_at = None
+                    self._show(rp, pose)
+                    if not self._retreated:
+                        self._placer_at, self._placer_target = key, dict(rp.motors_deg)
+                else:
+                    self.move(pose, None)
+                if not self._retreated:
+                    break
+            else:
+                return self._reject("guard_stop")
+        except MoveRefused as exc:
+            return self._reject(exc.reason)
+        except DeviceError as exc:
+            self._on_device_error(exc)
+            return self._reject("device_fault")
+        try:
+            return self._measure(rp, attempt, pose)
+        except DeviceError as exc:
+            self._on_device_error(exc)
+            return self._reject("device_fault")
+
+    def _show(self, rp: ReferencePoint, pose: Mapping[str, float]) -> None:
+        """Bring the placer to ``rp`` and the humanoid to ``pose``: together if the guard allows it,
+        else the placer first (the humanoid upright), then the humanoid."""
+        try:
+            self.move(pose, rp.motors_deg)
+            return
+        except MoveRefused as exc:
+            if exc.reason != "guard_rejected":
+                raise
+        self.move(self.safe_head, rp.motors_deg)
+        self.move(pose, None)
+
+    # ------------------------------------------------------------------ moving
+
+    def move(self, h_target: Mapping[str, float] | None, p_target: Mapping[str, float] | None) -> None:
+        """One guarded move of both robots (:meth:`controller.motion.GuardedMotion.move`):
+        :class:`MoveRefused` when it was refused or stopped, :class:`CollectError` when no safe
+        way on is left."""
+        with _as_collect_error():
+            self.motion.move(h_target, p_target)
+
+    def _humanoid_now(self) -> dict[str, float]:
+        return self.motion.humanoid_now()
+
+    def _placer_now(self) -> dict[str, float]:
+        return self.motion.placer_now()
+
+    # ------------------------------------------------------------------ faults
+
+    def _on_device_error(self, exc: DeviceError) -> None:
+        log.warning("device error: %s", exc)
+        if self.observer is not None:
+            self.observer.on_fault(self.dev.clock.now(), str(exc))
+        self.counts.device_faults += 1
+        self.motion.recovery.stop_all()
+        self.motion.placer_cache = None
+        with _as_collect_error():
+            self.motion.recovery.recover()
+        # the block is still shown if the placer stands where the RP needs it (a humanoid fault)
+        if self._placer_at is not None and self._placer_target is not None:
+            try:
+                with self._timer("bus"):
+                    p = self._placer_now()
+                if max(abs(p[n] - self._placer_target[n]) for n in self.p_names) > self.cfg.placer_tolerance_deg:
+                    self._placer_at = None
+            except DeviceError:
+                self._placer_at = None
+
+    def _ensure_active(self) -> None:
+        with _as_collect_error():
+            self.motion.recovery.ensure_active()
+
+    # ------------------------------------------------------------------ measuring
+
+    def _measure(self, rp: ReferencePoint, attempt: int, pose: Mapping[str, float]) -> bool:
+        cfg, dev = self.cfg, self.dev
+        with self._timer("bus"):
+            try:
+                if not dev.joints.motion_done():
+                    return self._reject("humanoid_moving")
+                h0 = self.motion.positions()
+            except DeviceError as exc:
+                if _is_stale(exc):
+                    return self._reject("encoder_stale")
+                raise
+            # the placer's last reading (its arrival, or the previous sample) stands for "before"
+            cache = self.motion.placer_cache
+            p0 = dict(cache) if cache is not None else self._placer_now()
+            moving = bool(dev.placer.is_moving())
+            if getattr(dev.placer, "state", None) is DeviceState.FAULT:
+                raise DeviceError(f"placer in fault: {getattr(dev.placer, 'fault_reason', '')}")
+            t_settled = self.clock.now()
+        with self._timer("rendering"):
+            try:
+                pair = dev.stereo.read_pair(timeout_s=cfg.camera_timeout_s, not_before_s=t_settled)
+            except DeviceError as exc:
+                log.info("no stereo pair: %s", exc)
+                return self._reject("camera_timeout")
+        t_frame = float(pair.left.timestamp)
+        with self._timer("bus"):
+            try:
+                h1 = self.motion.positions()
+                # a lost broadcast leaves a reading older than the frame: the robot is still, so a
+                # reading a few milliseconds later stands for the frame's time
+                for _ in range(cfg.fresh_reading_retries):
+                    if min(float(r.timestamp) for r in h1.values()) >= t_frame - 1e-9:
+                        break
+                    self.clock.sleep(cfg.fresh_reading_wait_s)
+                    h1 = self.motion.positions()
+            except DeviceError as exc:
+                if _is_stale(exc):
+                    return self._reject("encoder_stale")
+                raise
+            p1 = self._placer_now()
+        h_motion = max(abs(float(h1[n].value) - float(h0[n].value)) for n in self.h_names)
+        p_motion = max(abs(p1[n] - p0[n]) for n in self.p_names)
+        p_err = max(abs(p1[n] - rp.motors_deg[n]) for n in self.p_names)
+        enc_age = max(_bracket_age(t_frame, float(h0[n].timestamp), float(h1[n].timestamp)) for n in self.h_names)
+        skew = float(pair.skew_s)
+        if h_motion > cfg.still_tolerance_deg:
+            return self._reject("humanoid_moving")
+        if moving or p_motion > cfg.still_tolerance_deg:
+            return self._reject("placer_moving")
+        if p_err > cfg.placer_tolerance_deg:
+            self._placer_at = None
+            return self._reject("placer_not_at_target")
+        if abs(skew) > self.max_skew_s:
+            return self._reject("stereo_skew")
+        if enc_age > cfg.max_encoder_age_s:
+            return self._reject("encoder_age")
+        with self._timer("detection"):
+            left = self.detector.detect(pair.left.image)
+            right = self.detector.detect(pair.right.image)
+        if self.observer is not None:
+            self.observer.on_stereo(t_frame, {"left": pair.left.image, "right": pair.right.image},
+                                    {"left": left, "right": right})
+        for det, eye in ((left, "left"), (right, "right")):
+            if det.status is DetectionStatus.NOT_FOUND:
+                return self._reject(f"not_found_{eye}")
+            if det.status is DetectionStatus.TRUNCATED:
+                return self._reject(f"truncated_{eye}")
+        joints = {n: float(h1[n].value) for n in self.h_names}
+        target = self.pk.block_pose(p1)[:3, 3]
+        self._target_placer = kin.katana_block_pose(kin.NOMINAL_KATANA, p1)[:3, 3]
+        row = self._row(rp, attempt, pair, left, right, joints, target, h_motion, p_motion, p_err, enc_age, skew)
+        with self._timer("io"):
+            if self.images is not None:
+                # the images first: a stored row always has them (a resume cuts images without a row)
+                self.images.append(self.writer.next_sample_id, {"left": pair.left.image, "right": pair.right.image},
+                                   rois_px={"left": [left.box[2:]], "right": [right.box[2:]]})
+            self.writer.append(row)
+        sample = Sample(rp, attempt, row, target.copy(), dict(p1), joints)
+        if self.on_sample is not None:
+            self.on_sample(sample)
+        if self.observer is not None:
+            self.observer.on_sample(t_frame, sample)
+        return True
+
+    def _row(self, rp: ReferencePoint, attempt: int, pair, left: Detection, right: Detection,
+             joints: dict[str, float], target: np.ndarray, h_motion: float, p_motion: float, p_err: float,
+             enc_age: float, skew: float) -> dict:
+        feats = feature_vector(left.box, right.box, {j: joints[j] for j in JOINT_NAMES})
+        row: dict[str, Any] = {"rp_id": rp.rp_id, "t_s": float(pair.left.timestamp), "reachable": None}
+        row.update(zip(FEATURE_NAMES, (float(v) for v in feats), strict=True))
+        row.update(zip(TARGET_NAMES, (float(v) for v in target), strict=True))
+        row.update({
+            "pose_attempt": attempt,
+            "session": self.session,
+            "t_right_s": float(pair.right.timestamp),
+            "skew_s": skew,
+            "encoder_age_s": enc_age,
+            "humanoid_motion_deg": h_motion,
+            "placer_motion_deg": p_motion,
+            "placer_moving": 0,
+            "placer_error_deg": p_err,
+            "target_vs_plan_m": float(np.linalg.norm(target - np.asarray(rp.position_root_m))),
+            "left_area_px": float(left.area_px),
+            "right_area_px": float(right.area_px),
+        })
+        row.update(zip(PLACER_TARGET_COLUMNS, (float(v) for v in self._target_placer), strict=True))
+        return row
+
+
+
+
+def _bracket_age(t_frame_s: float, t_before_s: float, t_after_s: float) -> float:
+    """How far a frame's exposure lies from a joint's readings: 0 when one reading came before it and
+    one after (the frames arrive a transport latency after their exposure, and the robot is checked
+    still between the two readings, so both are the joint at the exposure); else the nearer one."""
+    if t_before_s - 1e-9 <= t_frame_s <= t_after_s + 1e-9:
+        return 0.0
+    return min(abs(t_frame_s - t_before_s), abs(t_frame_s - t_after_s))
+
+
+def _is_stale(exc: Exception) -> bool:
+    return isinstance(exc, StaleReadingError)
+
+
+def collect(devices: CollectionDevices, config: CollectConfig, folder: str | Path, **kwargs) -> CollectReport:
+    """Run a collection (see :class:`Collector`)."""
+    return Collector(devices, config, folder, **kwargs).run()
