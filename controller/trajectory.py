@@ -349,6 +349,21 @@ def _state(values, n: int, field_name: str, names) -> np.ndarray:
     return np.zeros(n) if values is None else _as_vector(values, n, field_name, names)
 
 
+def _ruckig_input(limits: MotionLimits, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> InputParameter:
+    """A ruckig input from the current state, to come to rest (velocity and acceleration 0), within ``limits``."""
+    n = limits.n
+    inp = InputParameter(n)
+    inp.current_position = pos.tolist()
+    inp.current_velocity = vel.tolist()
+    inp.current_acceleration = acc.tolist()
+    inp.target_velocity = [0.0] * n
+    inp.target_acceleration = [0.0] * n
+    inp.max_velocity = limits.max_velocity_deg_s.tolist()
+    inp.max_acceleration = limits.max_acceleration_deg_s2.tolist()
+    inp.max_jerk = limits.max_jerk_deg_s3.tolist()
+    return inp
+
+
 def plan_move(request: MoveRequest) -> PlannedMove:
     """Plan a jerk-limited move to ``target_deg`` (at rest) within the limits of ``request.limits``.
 
@@ -370,16 +385,8 @@ def plan_move(request: MoveRequest) -> PlannedMove:
     if not np.any(v0) and not np.any(a0) and np.allclose(start, target, rtol=0, atol=1e-12) and not min_dur:
         return PlannedMove(lim, start, target.copy(), 0.0, "position", request.label, None, request)
 
-    inp = InputParameter(n)
-    inp.current_position = start.tolist()
-    inp.current_velocity = v0.tolist()
-    inp.current_acceleration = a0.tolist()
+    inp = _ruckig_input(lim, start, v0, a0)
     inp.target_position = target.tolist()
-    inp.target_velocity = [0.0] * n
-    inp.target_acceleration = [0.0] * n
-    inp.max_velocity = lim.max_velocity_deg_s.tolist()
-    inp.max_acceleration = lim.max_acceleration_deg_s2.tolist()
-    inp.max_jerk = lim.max_jerk_deg_s3.tolist()
     inp.synchronization = Synchronization.Time
     if min_dur:
         inp.minimum_duration = float(min_dur)
@@ -486,17 +493,9 @@ def plan_stop(
     acc = _as_vector(current_acceleration_deg_s2, n, "current_acceleration_deg_s2", limits.names)
     if not np.any(vel) and not np.any(acc):
         return PlannedMove(limits, pos, pos.copy(), 0.0, "stop", label, None, None)
-    inp = InputParameter(n)
+    inp = _ruckig_input(limits, pos, vel, acc)
     inp.control_interface = ControlInterface.Velocity
     inp.synchronization = Synchronization.Time
-    inp.current_position = pos.tolist()
-    inp.current_velocity = vel.tolist()
-    inp.current_acceleration = acc.tolist()
-    inp.target_velocity = [0.0] * n
-    inp.target_acceleration = [0.0] * n
-    inp.max_velocity = limits.max_velocity_deg_s.tolist()
-    inp.max_acceleration = limits.max_acceleration_deg_s2.tolist()
-    inp.max_jerk = limits.max_jerk_deg_s3.tolist()
     try:
         traj = _run_ruckig(inp, n, label, limits.names)
     except TrajectoryError:
