@@ -18,13 +18,12 @@ from typing import Any
 import numpy as np
 
 from calibrationless.dataset import DatasetWriter
-from calibrationless.dataset.format import PLACER_TARGET_COLUMNS
 from calibrationless.dataset.images import ImageCodec, ImageStoreWriter
-from calibrationless.features import FEATURE_NAMES, JOINT_NAMES, TARGET_NAMES, feature_vector
-from calibrationless.vision import Detection, DetectionStatus, Detector, RedBlockDetector
+from calibrationless.vision import Detector, RedBlockDetector
 from controller.collect import store
 from controller.collect.config import CollectConfig, CollectError
 from controller.collect.devices import CollectionDevices
+from controller.collect.measure import SampleGrabber, SampleRejected, sample_row
 from controller.collect.records import CollectCounts, CollectReport, Progress, Sample, SectionTimer
 from controller.kinematics import CollisionModel, PlacerKinematics
 from controller.motion import GuardedMotion, MotionError, MoveRefused, SteppedClock
@@ -40,7 +39,7 @@ from controller.placement import (
 from controller.safety import DEFAULT_SAFE_POSES, CollisionGuard
 from controller.trajectory import MotionLimits, TrajectoryError
 from drivers import kinematics as kin
-from drivers.base import DeviceError, DeviceState, StaleReadingError
+from drivers.base import DeviceError
 
 log = logging.getLogger(__name__)
 
@@ -161,7 +160,8 @@ class Collector:
         self._retreated = False
         self._tour_key: tuple[int, int] | None = None
         self._tour: list[int] = []
-        self._target_placer = np.zeros(3)  # the sample in flight's target in the placer frame
+        self.grabber = SampleGrabber(cfg, dev, self.motion, self.clock, self.detector, self.max_skew_s,
+                                     section=lambda key: self._timer(key), observer=self.observer)
 
     @property
     def counts(self) -> CollectCounts:
@@ -425,127 +425,28 @@ class Collector:
     # ------------------------------------------------------------------ measuring
 
     def _measure(self, rp: ReferencePoint, attempt: int, pose: Mapping[str, float]) -> bool:
-        cfg, dev = self.cfg, self.dev
-        with self._timer("bus"):
-            try:
-                if not dev.joints.motion_done():
-                    return self._reject("humanoid_moving")
-                h0 = self.motion.positions()
-            except DeviceError as exc:
-                if _is_stale(exc):
-                    return self._reject("encoder_stale")
-                raise
-            # the placer's last reading (its arrival, or the previous sample) stands for "before"
-            cache = self.motion.placer_cache
-            p0 = dict(cache) if cache is not None else self._placer_now()
-            moving = bool(dev.placer.is_moving())
-            if getattr(dev.placer, "state", None) is DeviceState.FAULT:
-                raise DeviceError(f"placer in fault: {getattr(dev.placer, 'fault_reason', '')}")
-            t_settled = self.clock.now()
-        with self._timer("rendering"):
-            try:
-                pair = dev.stereo.read_pair(timeout_s=cfg.camera_timeout_s, not_before_s=t_settled)
-            except DeviceError as exc:
-                log.info("no stereo pair: %s", exc)
-                return self._reject("camera_timeout")
-        t_frame = float(pair.left.timestamp)
-        with self._timer("bus"):
-            try:
-                h1 = self.motion.positions()
-                # a lost broadcast leaves a reading older than the frame: the robot is still, so a
-                # reading a few milliseconds later stands for the frame's time
-                for _ in range(cfg.fresh_reading_retries):
-                    if min(float(r.timestamp) for r in h1.values()) >= t_frame - 1e-9:
-                        break
-                    self.clock.sleep(cfg.fresh_reading_wait_s)
-                    h1 = self.motion.positions()
-            except DeviceError as exc:
-                if _is_stale(exc):
-                    return self._reject("encoder_stale")
-                raise
-            p1 = self._placer_now()
-        h_motion = max(abs(float(h1[n].value) - float(h0[n].value)) for n in self.h_names)
-        p_motion = max(abs(p1[n] - p0[n]) for n in self.p_names)
-        p_err = max(abs(p1[n] - rp.motors_deg[n]) for n in self.p_names)
-        enc_age = max(_bracket_age(t_frame, float(h0[n].timestamp), float(h1[n].timestamp)) for n in self.h_names)
-        skew = float(pair.skew_s)
-        if h_motion > cfg.still_tolerance_deg:
-            return self._reject("humanoid_moving")
-        if moving or p_motion > cfg.still_tolerance_deg:
-            return self._reject("placer_moving")
-        if p_err > cfg.placer_tolerance_deg:
-            self._placer_at = None
-            return self._reject("placer_not_at_target")
-        if abs(skew) > self.max_skew_s:
-            return self._reject("stereo_skew")
-        if enc_age > cfg.max_encoder_age_s:
-            return self._reject("encoder_age")
-        with self._timer("detection"):
-            left = self.detector.detect(pair.left.image)
-            right = self.detector.detect(pair.right.image)
-        if self.observer is not None:
-            self.observer.on_stereo(t_frame, {"left": pair.left.image, "right": pair.right.image},
-                                    {"left": left, "right": right})
-        for det, eye in ((left, "left"), (right, "right")):
-            if det.status is DetectionStatus.NOT_FOUND:
-                return self._reject(f"not_found_{eye}")
-            if det.status is DetectionStatus.TRUNCATED:
-                return self._reject(f"truncated_{eye}")
-        joints = {n: float(h1[n].value) for n in self.h_names}
-        target = self.pk.block_pose(p1)[:3, 3]
-        self._target_placer = kin.katana_block_pose(kin.NOMINAL_KATANA, p1)[:3, 3]
-        row = self._row(rp, attempt, pair, left, right, joints, target, h_motion, p_motion, p_err, enc_age, skew)
+        try:
+            g = self.grabber.grab(rp)
+        except SampleRejected as exc:
+            if exc.reason == "placer_not_at_target":
+                self._placer_at = None
+            return self._reject(exc.reason)
+        target = self.pk.block_pose(g.placer_deg)[:3, 3]
+        target_placer = kin.katana_block_pose(kin.NOMINAL_KATANA, g.placer_deg)[:3, 3]
+        row = sample_row(rp, attempt, self.session, g, target, target_placer)
+        pair = g.pair
         with self._timer("io"):
             if self.images is not None:
                 # the images first: a stored row always has them (a resume cuts images without a row)
                 self.images.append(self.writer.next_sample_id, {"left": pair.left.image, "right": pair.right.image},
-                                   rois_px={"left": [left.box[2:]], "right": [right.box[2:]]})
+                                   rois_px={"left": [g.left.box[2:]], "right": [g.right.box[2:]]})
             self.writer.append(row)
-        sample = Sample(rp, attempt, row, target.copy(), dict(p1), joints)
+        sample = Sample(rp, attempt, row, target.copy(), dict(g.placer_deg), g.joints_deg)
         if self.on_sample is not None:
             self.on_sample(sample)
         if self.observer is not None:
-            self.observer.on_sample(t_frame, sample)
+            self.observer.on_sample(float(pair.left.timestamp), sample)
         return True
-
-    def _row(self, rp: ReferencePoint, attempt: int, pair, left: Detection, right: Detection,
-             joints: dict[str, float], target: np.ndarray, h_motion: float, p_motion: float, p_err: float,
-             enc_age: float, skew: float) -> dict:
-        feats = feature_vector(left.box, right.box, {j: joints[j] for j in JOINT_NAMES})
-        row: dict[str, Any] = {"rp_id": rp.rp_id, "t_s": float(pair.left.timestamp), "reachable": None}
-        row.update(zip(FEATURE_NAMES, (float(v) for v in feats), strict=True))
-        row.update(zip(TARGET_NAMES, (float(v) for v in target), strict=True))
-        row.update({
-            "pose_attempt": attempt,
-            "session": self.session,
-            "t_right_s": float(pair.right.timestamp),
-            "skew_s": skew,
-            "encoder_age_s": enc_age,
-            "humanoid_motion_deg": h_motion,
-            "placer_motion_deg": p_motion,
-            "placer_moving": 0,
-            "placer_error_deg": p_err,
-            "target_vs_plan_m": float(np.linalg.norm(target - np.asarray(rp.position_root_m))),
-            "left_area_px": float(left.area_px),
-            "right_area_px": float(right.area_px),
-        })
-        row.update(zip(PLACER_TARGET_COLUMNS, (float(v) for v in self._target_placer), strict=True))
-        return row
-
-
-
-
-def _bracket_age(t_frame_s: float, t_before_s: float, t_after_s: float) -> float:
-    """How far a frame's exposure lies from a joint's readings: 0 when one reading came before it and
-    one after (the frames arrive a transport latency after their exposure, and the robot is checked
-    still between the two readings, so both are the joint at the exposure); else the nearer one."""
-    if t_before_s - 1e-9 <= t_frame_s <= t_after_s + 1e-9:
-        return 0.0
-    return min(abs(t_frame_s - t_before_s), abs(t_frame_s - t_after_s))
-
-
-def _is_stale(exc: Exception) -> bool:
-    return isinstance(exc, StaleReadingError)
 
 
 def collect(devices: CollectionDevices, config: CollectConfig, folder: str | Path, **kwargs) -> CollectReport:
