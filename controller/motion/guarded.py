@@ -176,11 +176,31 @@ class GuardedMotion:
     def check(self, pair: MovePair) -> None:
         """The guard along the whole planned pair; :class:`MoveRefused` ("guard_rejected") if it fails."""
         with self.section("planning"):
-            chk = self.guard.check_plan(pair.humanoid, pair.placer, dt_s=self.settings.plan_check_step_s)
+            chk = self.check_plan(pair.humanoid, pair.placer, dt_s=self.settings.plan_check_step_s)
+        if not chk.ok:
+            raise MoveRefused("guard_rejected")
+
+    def check_plan(self, humanoid: Any, placer: Any, *, guard: CollisionGuard | None = None, **kwargs: Any
+                   ) -> PlanCheck:
+        """The guard's (or ``guard``'s) verdict on a planned move of either robot (each a
+        :class:`PlannedMove` or a held pose; ``kwargs`` as :meth:`CollisionGuard.check_plan`), counted."""
+        chk = (guard or self.guard).check_plan(humanoid, placer, **kwargs)
         self.counts.plans_checked += 1
         if not chk.ok:
             self.counts.plans_rejected += 1
-            raise MoveRefused("guard_rejected")
+        return chk
+
+    def run_braked(self, planned: Sequence[PlannedMove], sinks: Sequence[Callable[[Setpoint], None]],
+                   limits: Sequence[MotionLimits], monitor: Callable[[float, Sequence[Setpoint]], Any] | None
+                   ) -> RunResult:
+        """Stream ``planned`` through ``sinks`` with ``monitor`` watching; when it stops them, brake every
+        move from its last set point within ``limits`` through the same sinks (the robot comes to rest
+        where it is, not where it was going). The run's result says whether it completed."""
+        res = self.runner.run(list(planned), list(sinks), monitor=monitor)
+        if not res.completed:
+            self.counts.collisions_avoided += int(isinstance(res.stopped_by, GuardStatus))
+            self.runner.run(plan_stops(res.last_setpoints, list(limits)), list(sinks))
+        return res
 
     def run(self, hm: PlannedMove, pm: PlannedMove, placer_moves: bool, watch: bool) -> RunResult:
         """Stream both moves at the control rate; with ``watch``, a :class:`BrakingWatch` may stop them."""
@@ -349,10 +369,7 @@ class GuardedMotion:
         with the humanoid held at ``humanoid_deg``."""
         names = self.p_names
         move = plan(self.p_limits, [start_deg[n] for n in names], [target_deg[n] for n in names], label="placer")
-        chk = self.guard.check_plan(humanoid_deg, move, humanoid_pose=humanoid_deg, placer_pose=start_deg)
-        self.counts.plans_checked += 1
-        if not chk.ok:
-            self.counts.plans_rejected += 1
+        chk = self.check_plan(humanoid_deg, move, humanoid_pose=humanoid_deg, placer_pose=start_deg)
         log.debug("placer move check: %s, closest %s at %.1f mm", chk.ok, chk.min_pair, 1000 * chk.min_distance_m)
         return chk
 

@@ -149,3 +149,22 @@ def test_recovery_gives_up_with_a_motion_error_when_a_device_stays_faulted():
         rec.recover()
     assert clock.now() >= 0.5
     assert rec.counts_of().recoveries == 0
+
+
+def test_a_watched_run_the_monitor_stops_brakes_to_rest_short_of_its_target():
+    motion, _ = _motion(FakeGuard())
+    lim = _limits(H, vmax=20.0)
+    move = plan(lim, [0.0], [60.0], label="arm")
+    sent: list = []
+
+    def monitor(t_s, setpoints):
+        return "stop: too near" if t_s >= 1.0 else None
+
+    res = motion.run_braked([move], [sent.append], [lim], monitor)
+    assert not res.completed and res.stopped_by == "stop: too near"
+    stopped_at = float(res.last_setpoints[0].position_deg[0])
+    last = sent[-1]
+    assert abs(float(last.velocity_deg_s[0])) < 1e-6  # at rest after the brake
+    assert stopped_at <= float(last.position_deg[0]) < 60.0 - 1.0  # braked past the stop, short of the goal
+    done = motion.run_braked([plan(lim, [0.0], [5.0])], [sent.append], [lim], None)
+    assert done.completed
