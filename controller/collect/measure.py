@@ -41,11 +41,9 @@ class Grab:
     right: Detection
     joints_deg: dict[str, float]
     placer_deg: dict[str, float]
-    humanoid_motion_deg: float
-    placer_motion_deg: float
-    placer_error_deg: float
-    encoder_age_s: float
-    skew_s: float
+    # the checks, by their diagnostic column: skew_s, encoder_age_s, humanoid_motion_deg,
+    # placer_motion_deg, placer_error_deg
+    checks: dict[str, float]
 
 
 class SampleGrabber:
@@ -128,7 +126,9 @@ class SampleGrabber:
             if det.status is DetectionStatus.TRUNCATED:
                 raise SampleRejected(f"truncated_{eye}")
         joints = {n: float(h1[n].value) for n in self.h_names}
-        return Grab(pair, left, right, joints, p1, h_motion, p_motion, p_err, enc_age, skew)
+        checks = {"skew_s": skew, "encoder_age_s": enc_age, "humanoid_motion_deg": h_motion,
+                  "placer_motion_deg": p_motion, "placer_error_deg": p_err}
+        return Grab(pair, left, right, joints, p1, checks)
 
 
 def sample_row(rp: ReferencePoint, attempt: int, session: int, g: Grab, target_root_m: np.ndarray,
@@ -143,12 +143,8 @@ def sample_row(rp: ReferencePoint, attempt: int, session: int, g: Grab, target_r
         "pose_attempt": attempt,
         "session": session,
         "t_right_s": float(pair.right.timestamp),
-        "skew_s": g.skew_s,
-        "encoder_age_s": g.encoder_age_s,
-        "humanoid_motion_deg": g.humanoid_motion_deg,
-        "placer_motion_deg": g.placer_motion_deg,
+        **g.checks,
         "placer_moving": 0,
-        "placer_error_deg": g.placer_error_deg,
         "target_vs_plan_m": float(np.linalg.norm(target_root_m - np.asarray(rp.position_root_m))),
         "left_area_px": float(left.area_px),
         "right_area_px": float(right.area_px),

@@ -4,6 +4,7 @@
 hold its parts (streaming, recovery, settings, the lockstep-friendly clock view).
 """
 
+from controller.motion.backing_out import BackingOutWatch
 from controller.motion.clock import SteppedClock
 from controller.motion.devices import DeviceSet, MotionDevices
 from controller.motion.errors import MotionError, MoveRefused
@@ -15,6 +16,7 @@ from controller.motion.settings import MotionCounts, MotionSettings, MotionTally
 from controller.motion.streaming import HumanoidSender, moves, setpoint_sink
 
 __all__ = [
+    "BackingOutWatch",
     "DeviceRecovery",
     "DeviceSet",
     "GuardedMotion",

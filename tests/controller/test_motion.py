@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from controller.motion import (
@@ -168,3 +169,20 @@ def test_a_watched_run_the_monitor_stops_brakes_to_rest_short_of_its_target():
     assert stopped_at <= float(last.position_deg[0]) < 60.0 - 1.0  # braked past the stop, short of the goal
     done = motion.run_braked([plan(lim, [0.0], [5.0])], [sent.append], [lim], None)
     assert done.completed
+
+
+def test_a_move_backing_out_of_a_margin_is_stopped_only_when_a_pair_closes_in():
+    from controller.motion import BackingOutWatch
+
+    class Guard:
+        pairs = [("hand", "block"), ("forearm", "table")]
+        margins_m = np.array([0.03, 0.01])
+
+        def distances(self, humanoid, placer):
+            return np.array([[humanoid["hand_block"], humanoid["forearm_table"]]])
+
+    watch = BackingOutWatch(Guard(), {"hand_block": 0.01, "forearm_table": 0.5}, {})  # 2 cm inside
+    assert watch.closing_pair({"hand_block": 0.02, "forearm_table": 0.5}, {}) is None  # backing out
+    assert watch.closing_pair({"hand_block": 0.009, "forearm_table": 0.5}, {}) is None  # within the tolerance
+    assert watch.closing_pair({"hand_block": 0.005, "forearm_table": 0.5}, {}) == ("hand", "block")
+    assert watch.closing_pair({"hand_block": 0.02, "forearm_table": 0.005}, {}) == ("forearm", "table")
