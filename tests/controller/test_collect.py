@@ -213,7 +213,9 @@ def _package_modules(*packages):
 
 
 def test_the_loop_modules_do_not_know_the_simulation():
-    for mod in (*_package_modules(collect_mod, motion_mod), placement_mod):
+    from controller import reach_session
+
+    for mod in (*_package_modules(collect_mod, motion_mod), placement_mod, reach_session):
         src = inspect.getsource(mod)
         tree = ast.parse(src)
         for node in ast.walk(tree):
