@@ -21,7 +21,7 @@ from controller.collect.records import (
 )
 from controller.collect.store import collection_scaling
 from controller.motion import MotionError, MoveRefused, SteppedClock
-from controller.trajectory import TrajectoryError, plan_stops, plan_synchronised
+from controller.trajectory import TrajectoryError
 
 __all__ = [
     "COLLECTION_KIND",
@@ -43,6 +43,4 @@ __all__ = [
     "TrajectoryError",
     "collect",
     "collection_scaling",
-    "plan_stops",
-    "plan_synchronised",
 ]

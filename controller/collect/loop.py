@@ -135,8 +135,6 @@ class Collector:
             fixed_humanoid_deg=self.fixed_deg, section=lambda key: self._timer(key), observer=self.observer,
             on_retreat=self._on_retreat,
         )
-        self.h_vmax, self.p_vmax = self.motion.h_vmax, self.motion.p_vmax
-        self.runner = self.motion.runner
         self.pk = PlacerKinematics(kin.NOMINAL_KATANA, dev.root_T_placer_base)
         limits_deg = {n: (float(dev.limits[n].min_deg), float(dev.limits[n].max_deg))
                       for n in self.h_names if n in dev.limits}
@@ -236,7 +234,7 @@ class Collector:
             start = None
         try:
             rps, _ = planner.plan(k + spares, cfg.placement, cfg.seed, start_motors_deg=start,
-                                  speeds_deg_s=dict(zip(self.p_names, self.p_vmax, strict=True)))
+                                  speeds_deg_s=dict(zip(self.p_names, self.motion.p_vmax, strict=True)))
         except PlacementError as exc:
             raise CollectError(str(exc)) from None
         # the spares are the ones farthest down the tour; quotas spread the samples over the first k
