@@ -116,7 +116,9 @@ class ReachSession:
                                              self_margin_m=0.0)
         self.pair_margins = {f"{a}-{b}": round(v, 4) for (a, b), v in margins_m.items()}
         try:
-            self.placer_motion = GuardedMotion(
+            # the session's guarded motion over the whole workcell: the placer's moves under the
+            # placer guard (a check may name another guard, e.g. the reach's for an arm move)
+            self.motion = GuardedMotion(
                 DeviceSet(clock=wc.clock, joints=wc.joints, buses=dict(wc.humanoid.buses), placer=wc.placer),
                 self.placer_guard,
                 MotionLimits.from_profile(wc.limits, tuple(self.joints.joint_names)),
@@ -168,12 +170,12 @@ class ReachSession:
         p = np.asarray(p_root, dtype=float)
         motors = kin.katana_ik(kin.NOMINAL_KATANA, base_T_root[:3, :3] @ p + base_T_root[:3, 3])
         self._recover_placer()
-        legs = self.placer_motion.placer_route(motors, via_deg=(dict(kin.KATANA_PARK_DEG),))
+        legs = self.motion.placer_route(motors, via_deg=(dict(kin.KATANA_PARK_DEG),))
         if legs is None:
             raise ReachError(f"the placer cannot bring the block to {_fmt(self._block_of(motors))} without coming "
                              "near the humanoid")
         m = self.margins
-        self.placer_motion.move_placer_profiled(legs, speed_deg_s=speed_deg_s, speed_share=m.placer_speed_share,
+        self.motion.move_placer_profiled(legs, speed_deg_s=speed_deg_s, speed_share=m.placer_speed_share,
                                                 wait=wait, timeout_s=m.placer_timeout_s)
 
     def _block_of(self, motors: dict[str, float]) -> np.ndarray:
