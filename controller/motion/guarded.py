@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from controller import trajectory as traj
 from controller.motion.devices import MotionDevices
 from controller.motion.errors import MotionError, MoveRefused
 from controller.motion.profiled import synchronised_speeds
@@ -22,18 +23,7 @@ from controller.motion.sections import Sections, untimed
 from controller.motion.settings import MotionCounts, MotionSettings, MotionTally
 from controller.motion.streaming import HumanoidSender, moves, no_op, setpoint_sink
 from controller.safety import BrakingWatch, CollisionGuard, GuardError, GuardStatus, PlanCheck
-from controller.trajectory import (
-    MotionLimits,
-    MoveRequest,
-    PlannedMove,
-    RunResult,
-    Setpoint,
-    TrajectoryError,
-    TrajectoryRunner,
-    plan,
-    plan_stops,
-    plan_synchronised,
-)
+from controller.trajectory import plan, plan_stops, plan_synchronised
 from drivers.base import Clock, DeviceError, StaleReadingError
 
 log = logging.getLogger(__name__)
@@ -43,8 +33,8 @@ log = logging.getLogger(__name__)
 class MovePair:
     """A synchronised move of both robots, planned from the positions they were measured at."""
 
-    humanoid: PlannedMove
-    placer: PlannedMove
+    humanoid: traj.PlannedMove
+    placer: traj.PlannedMove
     humanoid_from_deg: dict[str, float]
     placer_from_deg: dict[str, float]
 
@@ -63,8 +53,8 @@ class GuardedMotion:
         self,
         devices: MotionDevices,
         guard: CollisionGuard,
-        humanoid_limits: MotionLimits,
-        placer_limits: MotionLimits,
+        humanoid_limits: traj.MotionLimits,
+        placer_limits: traj.MotionLimits,
         *,
         settings: MotionSettings | None = None,
         clock: Clock | None = None,
@@ -85,7 +75,7 @@ class GuardedMotion:
         self.p_names: tuple[str, ...] = tuple(placer_limits.names)
         self.settings = settings or MotionSettings()
         self.clock: Clock = clock if clock is not None else devices.clock
-        self.runner = TrajectoryRunner(self.clock, rate_hz)
+        self.runner = traj.TrajectoryRunner(self.clock, rate_hz)
         self.h_vmax = (humanoid_limits.max_velocity_deg_s if humanoid_vmax_deg_s is None
                        else np.asarray(humanoid_vmax_deg_s, dtype=float)).copy()
         self.p_vmax = (placer_limits.max_velocity_deg_s if placer_vmax_deg_s is None
@@ -146,7 +136,7 @@ class GuardedMotion:
                 break
         raise MoveRefused("guard_stop")
 
-    def _clip(self, limits: MotionLimits, values: np.ndarray) -> np.ndarray:
+    def _clip(self, limits: traj.MotionLimits, values: np.ndarray) -> np.ndarray:
         return np.clip(values, limits.min_deg, limits.max_deg)
 
     def plan_pair(self, h_target: Mapping[str, float] | None, p_target: Mapping[str, float] | None) -> MovePair:
@@ -166,9 +156,9 @@ class GuardedMotion:
             pl, np.array([float(p_target.get(n, p_now[n])) for n in self.p_names]))
         with self.section("planning"):
             try:
-                hm, pm = plan_synchronised([MoveRequest(hl, h0, h1, label="humanoid"),
-                                            MoveRequest(pl, p0, p1, label="placer")])
-            except TrajectoryError as exc:
+                hm, pm = plan_synchronised([traj.MoveRequest(hl, h0, h1, label="humanoid"),
+                                            traj.MoveRequest(pl, p0, p1, label="placer")])
+            except traj.TrajectoryError as exc:
                 log.warning("move not planned: %s", exc)
                 raise MoveRefused("plan_error") from None
         return MovePair(hm, pm, h_now, p_now)
@@ -183,16 +173,17 @@ class GuardedMotion:
     def check_plan(self, humanoid: Any, placer: Any, *, guard: CollisionGuard | None = None, **kwargs: Any
                    ) -> PlanCheck:
         """The guard's (or ``guard``'s) verdict on a planned move of either robot (each a
-        :class:`PlannedMove` or a held pose; ``kwargs`` as :meth:`CollisionGuard.check_plan`), counted."""
+        :class:`~controller.trajectory.PlannedMove` or a held pose; ``kwargs`` as
+        :meth:`CollisionGuard.check_plan`), counted."""
         chk = (guard or self.guard).check_plan(humanoid, placer, **kwargs)
         self.counts.plans_checked += 1
         if not chk.ok:
             self.counts.plans_rejected += 1
         return chk
 
-    def run_braked(self, planned: Sequence[PlannedMove], sinks: Sequence[Callable[[Setpoint], None]],
-                   limits: Sequence[MotionLimits], monitor: Callable[[float, Sequence[Setpoint]], Any] | None
-                   ) -> RunResult:
+    def run_braked(self, planned: Sequence[traj.PlannedMove], sinks: Sequence[Callable[[traj.Setpoint], None]],
+                   limits: Sequence[traj.MotionLimits], monitor: Callable[[float, Sequence[traj.Setpoint]], Any] | None
+                   ) -> traj.RunResult:
         """Stream ``planned`` through ``sinks`` with ``monitor`` watching; when it stops them, brake every
         move from its last set point within ``limits`` through the same sinks (the robot comes to rest
         where it is, not where it was going). The run's result says whether it completed."""
@@ -202,7 +193,7 @@ class GuardedMotion:
             self.runner.run(plan_stops(res.last_setpoints, list(limits)), list(sinks))
         return res
 
-    def run(self, hm: PlannedMove, pm: PlannedMove, placer_moves: bool, watch: bool) -> RunResult:
+    def run(self, hm: traj.PlannedMove, pm: traj.PlannedMove, placer_moves: bool, watch: bool) -> traj.RunResult:
         """Stream both moves at the control rate; with ``watch``, a :class:`BrakingWatch` may stop them."""
         s = self.settings
         h_sink = self._sink(hm, self._send_humanoid, self.h_vmax)
@@ -229,14 +220,14 @@ class GuardedMotion:
             braking = BrakingWatch(self.guard, [hm, pm], [self.h_limits, self.p_limits], tick_s=self.runner.dt_s,
                                    check_every=s.brake_check_every, measured=measured)
 
-            def monitor(t_s: float, setpoints: Sequence[Setpoint]):
+            def monitor(t_s: float, setpoints: Sequence[traj.Setpoint]):
                 try:
                     status = braking(t_s, setpoints)
                     if obs is not None:
                         obs.on_tick(self.dev.clock.now(), braking.last_measured[0], braking.last_measured[1],
                                     status or braking.last_watch)
                     return status
-                except TrajectoryError as exc:
+                except traj.TrajectoryError as exc:
                     # the measured distances of this tick were checked first and were clear; only the
                     # look-ahead brake could not be planned: go on, the next check plans it again
                     self.counts.brake_check_errors += 1
@@ -250,8 +241,8 @@ class GuardedMotion:
                 self.recovery.stop_all()
                 raise
 
-    def _sink(self, move: PlannedMove, send, vmax: np.ndarray, every: int = 1,
-              speed_step: float | None = None) -> Callable[[Setpoint], None]:
+    def _sink(self, move: traj.PlannedMove, send, vmax: np.ndarray, every: int = 1,
+              speed_step: float | None = None) -> Callable[[traj.Setpoint], None]:
         s = self.settings
         return setpoint_sink(move, send, vmax, self.runner.dt_s, every=every, speed_step=speed_step,
                              headroom=s.speed_headroom, min_speed_deg_s=s.min_stream_speed_deg_s)
@@ -259,7 +250,7 @@ class GuardedMotion:
     def _send_placer(self, targets: dict, speeds: dict, final: bool) -> None:
         self.dev.placer.move_to(targets, speeds)
 
-    def settle(self, hm: PlannedMove, pm: PlannedMove | None) -> None:
+    def settle(self, hm: traj.PlannedMove, pm: traj.PlannedMove | None) -> None:
         """Wait on the clock until the humanoid reads its target (and the placer reports arrival)."""
         s = self.settings
         target = dict(zip(hm.names, hm.end_deg, strict=True))
@@ -281,7 +272,7 @@ class GuardedMotion:
                 last = h
                 clock.sleep(s.settle_poll_s)
 
-    def brake_and_retreat(self, res: RunResult) -> None:
+    def brake_and_retreat(self, res: traj.RunResult) -> None:
         """After a guard stop: brake both robots within their limits, inhibit every motion driver,
         retreat to the safe poses (each stage frees only the robot it moves), release them all.
         :class:`MotionError` when there is no safe retreat (the drivers then stay inhibited)."""
@@ -292,7 +283,7 @@ class GuardedMotion:
             self.dev.placer.stop()
         try:
             brakes = plan_stops(res.last_setpoints, [self.h_limits, self.p_limits])
-        except TrajectoryError as exc:
+        except traj.TrajectoryError as exc:
             # no synchronised brake: every servo brakes on its own, within its own limits
             log.warning("brake not planned (%s): stopping every joint where it is", exc)
             self.recovery.stop_all()
