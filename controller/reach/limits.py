@@ -36,11 +36,12 @@ class ArmLimits:
         return cls(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4])
 
     @classmethod
-    def nominal(cls) -> ArmLimits:
-        """The nominal arm: the real robot's ranges, the simulated servos' speeds and accelerations."""
+    def nominal(cls, jerk_per_s: float = 10.0) -> ArmLimits:
+        """The nominal arm: the real robot's ranges, the simulated servos' speeds and accelerations, and a jerk
+        limit of ``jerk_per_s`` times the acceleration limit."""
         lo = np.array([HUMANOID_JOINT_LIMITS_DEG[n][0] for n in ARM])
         hi = np.array([HUMANOID_JOINT_LIMITS_DEG[n][1] for n in ARM])
         v = np.array([HUMANOID_MAX_SPEED_DEG_S[n] for n in ARM])
         a = np.array([HUMANOID_MAX_ACCEL_DEG_S2[n] for n in ARM])
-        return cls(lo, hi, v, a, 10.0 * a)
+        return cls(lo, hi, v, a, jerk_per_s * a)
 
