@@ -18,12 +18,14 @@ from controller.reach import (
     FixedTarget,
     GraspGeometry,
     HandCorrection,
+    IKConfig,
     ReachConfig,
     ReachController,
     ReachError,
     ReachOutcome,
     TargetEstimate,
     TargetFilter,
+    VisionConfig,
     VisualTarget,
     dls_solve,
     grasp_pair_margins,
@@ -308,6 +310,37 @@ def test_retrace_goes_back_the_way_it_came(rig):
 def test_bad_config_is_refused_naming_the_field(field, value):
     with pytest.raises(ReachError, match=field if field != "velocity_scale" else "velocity_scale"):
         ReachConfig(**{field: value}).validate()
+
+
+@pytest.mark.parametrize("field,value", [("waypoint_stall_s", 0.0), ("backing_out_slack_m", -0.001),
+                                         ("pregrasp_check_orientation_deg", float("nan"))])
+def test_bad_named_threshold_is_refused_naming_the_field(field, value):
+    with pytest.raises(ReachError, match=f"ReachConfig.{field}"):
+        ReachConfig(**{field: value}).validate()
+
+
+def test_bad_solver_and_vision_settings_are_refused_naming_the_field():
+    with pytest.raises(ReachError, match="IKConfig.step_max_m"):
+        ReachConfig(ik=IKConfig(step_max_m=0.0)).validate()
+    with pytest.raises(ReachError, match="IKConfig.stall_iterations"):
+        ReachConfig(ik=IKConfig(stall_iterations=0)).validate()
+    with pytest.raises(ReachError, match="VisionConfig.hidden_gate_m"):
+        VisionConfig(hidden_gate_m=-0.01).validate()
+    with pytest.raises(ReachError, match="vision_period_s"):
+        VisualTarget(None, None, FixedTarget((0.0, 0.0, 0.0)), config=VisionConfig(vision_period_s=0.0))
+
+
+def test_solver_settings_act_on_the_solution():
+    """The IK's named steps and stops are what it runs with: a solver that may not take a step
+    cannot leave its start, one that gives up at once stops early."""
+    base = _start()
+    p = REACHABLE[0]
+    ref = solve_ik(p, base, restarts=[dict(kin.HUMANOID_HOME_DEG)])
+    assert ref.converged
+    frozen = solve_ik(p, base, config=ReachConfig(ik=IKConfig(joint_step_max_rad=1e-9)))
+    assert not frozen.converged and frozen.position_error_m > 10 * ref.position_error_m
+    hasty = solve_ik(p, base, config=ReachConfig(ik=IKConfig(progress_m=1.0, stall_iterations=1)))
+    assert hasty.iterations == 3 < ref.iterations and not hasty.converged  # best at 1, no progress at 2 and 3
 
 
 def test_bad_preferred_posture_is_refused():
