@@ -93,16 +93,16 @@ class ReachController:
         if np.any(self._lo >= self._hi):
             raise ReachError("ReachController: joint_margin_deg leaves no range for some arm joint")
         self._vmax = self.limits.velocity_deg_s * cfg.velocity_scale
-        self._amax = self.limits.acceleration_deg_s2 * cfg.acceleration_scale
+        self.amax_deg_s2 = self.limits.acceleration_deg_s2 * cfg.acceleration_scale
         self._jmax = self.limits.jerk_deg_s3 * cfg.acceleration_scale
         self._pref = np.array([cfg.preferred_deg.get(n, 0.5 * (self._lo[i] + self._hi[i])) for i, n in enumerate(ARM)])
         self._weights = np.array([1.0, 1.0, 1.0, cfg.rotation_weight_m, cfg.rotation_weight_m, cfg.rotation_weight_m])
         self._deadband_rad = math.radians(cfg.orientation_deadband_deg)
-        self.stream = VelocityStream(self.dt_s, self._vmax, self._amax, self._jmax,
+        self.stream = VelocityStream(self.dt_s, self._vmax, self.amax_deg_s2, self._jmax,
                                      self.limits.min_deg + cfg.command_limit_margin_deg,
                                      self.limits.max_deg - cfg.command_limit_margin_deg)
         self.last_stream: list[np.ndarray] = []
-        self._recording = False
+        self.recording = False
 
     # helpers ------------------------------------------------------------------------------------
 
@@ -177,8 +177,8 @@ class ReachController:
                 w *= cfg.max_angular_speed_rad_s / nw
             weights = self._weights
         # joint speed box: the speed limit, and what still lets the joint brake before its limit
-        v_hi = np.minimum(self._vmax, np.sqrt(2.0 * self._amax * np.maximum(self._hi - q_ref, 0.0)))
-        v_lo = -np.minimum(self._vmax, np.sqrt(2.0 * self._amax * np.maximum(q_ref - self._lo, 0.0)))
+        v_hi = np.minimum(self._vmax, np.sqrt(2.0 * self.amax_deg_s2 * np.maximum(self._hi - q_ref, 0.0)))
+        v_lo = -np.minimum(self._vmax, np.sqrt(2.0 * self.amax_deg_s2 * np.maximum(q_ref - self._lo, 0.0)))
         null = cfg.null_gain_per_s * np.radians(self._pref - q_ref)
         return np.degrees(dls_solve(jg, np.concatenate([v_lin, w]), weights, np.radians(v_lo), np.radians(v_hi),
                                     adaptive_damping(jg, cfg), null))
@@ -186,7 +186,7 @@ class ReachController:
     def send(self, q_deg: np.ndarray) -> None:
         """Stream one set point to the arm (recorded for the retrace while a reach runs)."""
         self.arm.move_direct({n: float(v) for n, v in zip(ARM, q_deg, strict=True)})
-        if self._recording:
+        if self.recording:
             self.last_stream.append(np.array(q_deg, dtype=float))
 
     def brake(self, v_ref: np.ndarray) -> None:
@@ -324,7 +324,7 @@ class ReachController:
         self.set_direct()
         joints = self.read_joints()
         lim = MotionLimits(ARM, self.limits.min_deg, self.limits.max_deg, self._vmax * speed_scale,
-                           self._amax * speed_scale**2, self._jmax * speed_scale**3)
+                           self.amax_deg_s2 * speed_scale**2, self._jmax * speed_scale**3)
         start = np.array([joints[n] for n in ARM])
         goal = np.array([float(target_deg.get(n, joints[n])) for n in ARM])
         move = plan(lim, start, goal, label="arm")
@@ -332,8 +332,14 @@ class ReachController:
         def sink(sp) -> None:
             self.arm.move_direct(sp.as_dict())
 
-        return self.guard.run_planned(move, lim, joints, sink, self.config.rate_hz, guard=guard,
-                                      allow_start_violation=allow_start_violation)
+        if not self.guard.check(move, joints, guard=guard, allow_start_violation=allow_start_violation):
+            return False
+        res = self.guard.run(move, joints, sink, self.config.rate_hz, guard=guard,
+                             allow_start_violation=allow_start_violation)
+        if not res.completed:
+            self.guard.brake(res, lim, sink, self.config.rate_hz)
+            return False
+        return True
 
     def retreat(self, rest_deg: Mapping[str, float], *, guard: Any | None = None) -> bool:
         """Back out the way the last reach came in (:meth:`retrace`), then a planned joint move to

@@ -1,8 +1,8 @@
 """The reach's guarded motion: every place the collision guard checks, watches or stops an arm motion.
 
-``ReachGuard`` holds the guards (approach, close) and the placer's measured position; it checks a planned joint
-move before it runs and watches it (braking to a stop when told), checks poses and braking-ahead poses, lets a
-motion back out of a margin only while no pair closes in, and waits for the arm to settle on a set point.
+``ReachGuard`` holds the guards (approach, close) and the placer's measured position: ``check`` / ``run`` /
+``brake`` / ``settle`` a planned arm move (the steps of a guarded motion), the pose and braking-ahead checks of
+the streamed reach, and the backing-out watch (out of a margin only while no pair closes in).
 """
 
 from __future__ import annotations
@@ -118,24 +118,29 @@ class ReachGuard:
             return None
         return BackingOut(guard, guard.distances(joints_deg, placer_deg)[0] - guard.margins_m, self.slack_m)
 
-    # planned joint moves ------------------------------------------------------------------------
+    # planned joint moves: check, run watched, brake -------------------------------------------
 
-    def run_planned(self, move: Any, limits: Any, joints_deg: Mapping[str, float], sink: Callable[[Any], None],
-                    rate_hz: float, *, guard: Any | None, allow_start_violation: bool) -> bool:
-        """Check a planned arm move along its whole length, run it watched, and brake it to a stop if the guard
-        stops it. Returns False if the guard refused or stopped it."""
-        from controller.trajectory import TrajectoryRunner, plan_stop
+    def check(self, move: Any, joints_deg: Mapping[str, float], *, guard: Any | None,
+              allow_start_violation: bool) -> bool:
+        """The guard's check of a planned arm move along its whole length, the placer held where it is
+        (True without a guard)."""
+        if guard is None or self.placer is None:
+            return True
+        full = {n: joints_deg[n] for n in HUMANOID_JOINT_NAMES if n in joints_deg}
+        placer = self.placer()
+        chk = guard.check_plan(move, placer, humanoid_pose=full, placer_pose=placer,
+                               allow_start_violation=allow_start_violation)
+        if not chk.ok:
+            log.info("arm move refused by the guard: %s at %.0f mm", chk.pair, 1000 * (chk.distance_m or 0))
+        return bool(chk.ok)
+
+    def run(self, move: Any, joints_deg: Mapping[str, float], sink: Callable[[Any], None], rate_hz: float, *,
+            guard: Any | None, allow_start_violation: bool) -> Any:
+        """Stream a checked arm move, watched: the guard on the measured poses, or (a move that starts
+        inside a margin) the backing-out watch. The trajectory runner's ``RunResult``."""
+        from controller.trajectory import TrajectoryRunner
 
         guarded = guard is not None and self.placer is not None
-        if guarded:
-            full = {n: joints_deg[n] for n in HUMANOID_JOINT_NAMES if n in joints_deg}
-            placer = self.placer()  # type: ignore[misc]
-            chk = guard.check_plan(move, placer, humanoid_pose=full, placer_pose=placer,
-                                   allow_start_violation=allow_start_violation)
-            if not chk.ok:
-                log.info("arm move refused by the guard: %s at %.0f mm", chk.pair, 1000 * (chk.distance_m or 0))
-                return False
-        runner = TrajectoryRunner(self.clock, rate_hz)
         backing = (self.backing_out(guard, joints_deg, self.placer())  # type: ignore[misc]
                    if guarded and allow_start_violation else None)
 
@@ -150,13 +155,15 @@ class ReachGuard:
             pair = backing.closing_in(h, placer_now)
             return None if pair is None else f"guard: {pair[0]}-{pair[1]} closing in while backing out"
 
-        res = runner.run([move], [sink], monitor=monitor)
-        if not res.completed:
-            sp = res.last_setpoints[0]
-            stop = plan_stop(sp.position_deg, sp.velocity_deg_s, sp.acceleration_deg_s2, limits)
-            runner.run([stop], [sink])
-            return False
-        return True
+        return TrajectoryRunner(self.clock, rate_hz).run([move], [sink], monitor=monitor)
+
+    def brake(self, res: Any, limits: Any, sink: Callable[[Any], None], rate_hz: float) -> None:
+        """Brake a stopped arm move to rest from its last set point, within ``limits``."""
+        from controller.trajectory import TrajectoryRunner, plan_stop
+
+        sp = res.last_setpoints[0]
+        stop = plan_stop(sp.position_deg, sp.velocity_deg_s, sp.acceleration_deg_s2, limits)
+        TrajectoryRunner(self.clock, rate_hz).run([stop], [sink])
 
     # settling -----------------------------------------------------------------------------------
 

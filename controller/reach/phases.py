@@ -114,7 +114,7 @@ class ReachRun:
         a_ref = np.zeros(n_arm)
         ctl.guard.forget_placer()
         ctl.last_stream = [q_meas.copy()]
-        ctl._recording = True
+        ctl.recording = True
         t0 = clock.now()
         k = 0
         nan3 = np.full(3, np.nan)
@@ -154,7 +154,7 @@ class ReachRun:
             if ctl.guards is not None and k % cfg.guard_every == 0:
                 g0 = time.thread_time()
                 guard = ctl.guard.for_phase(st.phase is Phase.CLOSE)
-                q_stop = q_new + np.sign(v_new) * v_new * v_new / (2.0 * ctl._amax)
+                q_stop = q_new + np.sign(v_new) * v_new * v_new / (2.0 * ctl.amax_deg_s2)
                 gs = ctl.guard.braking_check(guard, joints, q_stop, ctl.guard.placer_now(now))
                 tr.guard_ms.append(1000.0 * (time.thread_time() - g0))
                 if gs is not None:
@@ -183,7 +183,7 @@ class ReachRun:
             if st.outcome is None:
                 clock.sleep(max(0.0, t0 + k * ctl.dt_s - clock.now()))
         ctl.brake(v_ref)
-        ctl._recording = False
+        ctl.recording = False
         return self._result(t0, k)
 
     def _take(self, est: TargetEstimate, now_s: float) -> None:
