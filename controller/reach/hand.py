@@ -17,14 +17,24 @@ from controller.reach.target import TargetFilter
 from drivers.kinematics import NOMINAL_HAND_MARKER, TORSO_JOINT_NAMES, HandMarker, HumanoidGeometry
 
 
+def offset_filter_default() -> TargetFilter:
+    """The hand offset's filter: static (no velocity), a short window and a tight gate.
+
+    The localiser's error drifts with where the hand is, and what counts is the offset where the hand
+    ends, so the latest samples should rule.
+    """
+    return TargetFilter(window=3, gate_m=0.012, reset_after=3, alpha=0.7, beta=0.0, max_speed_m_s=0.0, min_count=2)
+
+
 class HandCorrection:
     """The nominal arm model's error at the hand, measured by the cameras (no arm calibration).
 
     The hand carries a marker (:class:`drivers.kinematics.HandMarker`) that the localiser places
     like the block. Each placement, less the nominal forward kinematics of the marker at the arm's
     joint angles when the image was taken, is one sample of the model's error at the hand, the
-    *offset* (root frame). The samples are filtered (:class:`TargetFilter`, static: median,
-    outlier gate, restart when the error really changed); the controller then steers the nominal
+    *offset* (root frame). The samples are filtered (``offset_filter``, by default
+    :func:`offset_filter_default`: static median, outlier gate, restart when the error really
+    changed); the controller then steers the nominal
     grasp point plus the offset onto the block's estimate, so that the arm model's error, and the
     part of the localiser's error that the block and the nearby marker share, cancel.
 
@@ -39,27 +49,18 @@ class HandCorrection:
         kinematics: ArmModel | HumanoidGeometry | None = None,
         marker: HandMarker = NOMINAL_HAND_MARKER,
         *,
-        window: int = 3,
-        gate_m: float = 0.012,
-        reset_after: int = 3,
-        min_count: int = 2,
+        offset_filter: TargetFilter | None = None,
         max_speed_m_s: float = 0.03,
         max_offset_m: float = 0.05,
         history_s: float = 1.0,
-        filter_alpha: float = 0.7,
         speed_window_s: float = 0.08,
     ) -> None:
         if not (max_speed_m_s > 0 and max_offset_m > 0 and history_s > 0 and speed_window_s > 0):
             raise ReachError("HandCorrection: max_speed_m_s, max_offset_m, history_s and speed_window_s must be > 0")
-        if not 0 < filter_alpha <= 1:
-            raise ReachError(f"HandCorrection: filter_alpha must lie in (0, 1] (got {filter_alpha})")
         self.kin = arm_model(kinematics)
         self.marker = marker
         self._marker_palm = np.asarray(marker.centre_palm_m, dtype=float)
-        # a short window: the localiser's error drifts with where the hand is, and what counts is
-        # the offset where the hand ends, so the latest samples should rule
-        self.filter = TargetFilter(window=window, gate_m=gate_m, reset_after=reset_after, alpha=filter_alpha, beta=0.0,
-                                   max_speed_m_s=0.0, min_count=min_count)
+        self.filter = offset_filter_default() if offset_filter is None else offset_filter
         self.max_speed_m_s = float(max_speed_m_s)
         self.max_offset_m = float(max_offset_m)
         self.history_s = float(history_s)
