@@ -19,6 +19,7 @@ from controller.reach import (
     GraspGeometry,
     HandCorrection,
     IKConfig,
+    Phase,
     ReachConfig,
     ReachController,
     ReachError,
@@ -201,6 +202,17 @@ def test_controller_converges_on_a_given_target(rig, p):
     assert res.duration_s < ctl.config.timeout_s
     # the controller's own timings are recorded
     assert res.tick_ms.size == res.ticks and np.all(res.tick_ms >= 0)
+
+
+def test_reach_goes_through_its_phases_in_order_and_the_waypoint_settings_act(rig):
+    clock, arm, ctl = rig
+    res = ctl.reach(FixedTarget(REACHABLE[0]))
+    assert res.reached, res.message
+    seen = [int(p) for i, p in enumerate(res.trace_phase) if i == 0 or p != res.trace_phase[i - 1]]
+    assert seen == [Phase.LOOK, Phase.SIDE, Phase.VIA, Phase.APPROACH, Phase.CLOSE]
+    # no side step: SIDE turns into VIA at once (the first tick's phase is recorded after the switch)
+    straight = ReachController(arm, arm, clock, config=ReachConfig(side_y_m=None)).reach(FixedTarget(REACHABLE[0]))
+    assert straight.reached and Phase.SIDE not in set(straight.trace_phase.tolist())
 
 
 def test_controller_keeps_every_command_within_the_joint_limits():
