@@ -43,7 +43,7 @@ def _value(r: Any) -> float:
 
 
 class ReachController:
-    """Reaches with the left arm (see the package docstring).
+    """Reaches with the left arm (how: ``docs/reach.md``).
 
     ``joints``: reads every humanoid joint (``positions()`` -> name -> ``Reading``); ``arm``: the
     joint bus of the left arm, in position-direct mode (``move_direct``; the controller switches it
@@ -81,7 +81,7 @@ class ReachController:
         else:
             self.guards = (guards, guards)
         cfg = self.config
-        self.guard = ReachGuard(self.guards, placer, clock, self.read_joints, placer_period_s=cfg.placer_period_s,
+        self.guarded = ReachGuard(self.guards, placer, clock, self.read_joints, placer_period_s=cfg.placer_period_s,
                                 backing_out_slack_m=cfg.backing_out_slack_m)
         self.placer = placer
         self.observer = observer
@@ -150,7 +150,7 @@ class ReachController:
             start = res.as_dict()
             h = {n: float(v) for n, v in joints_deg.items() if n in HUMANOID_JOINT_NAMES}
             h.update(start)
-            st = self.guard.pose_stop(closing, h)
+            st = self.guarded.pose_stop(closing, h)
             if st is not None:
                 return False, (f"{where}: the guard would stop the arm there ({st.pair[0]}-{st.pair[1]} at "
                                f"{st.distance_m * 1000:.0f} mm)")
@@ -227,9 +227,9 @@ class ReachController:
         self.stream.start(q_meas)
         v_ref = np.zeros(len(ARM))
         q_ref = q_meas.copy()
-        self.guard.forget_placer()
+        self.guarded.forget_placer()
         pts = [np.asarray(p, dtype=float).reshape(3) for p in waypoints_m]
-        backing = (self.guard.backing_out(guard, joints, self.guard.placer_now(self.clock.now()))
+        backing = (self.guarded.backing_out(guard, joints, self.guarded.placer_now(self.clock.now()))
                    if guard is not None and self.placer is not None else None)
         via_tolerance_m = self.config.hand_waypoint_tolerance_factor * tolerance_m
         t0 = self.clock.now()
@@ -253,7 +253,7 @@ class ReachController:
             if backing is not None:
                 h = {n: float(v) for n, v in joints.items() if n in HUMANOID_JOINT_NAMES}
                 h.update({n: float(v) for n, v in zip(ARM, q_new, strict=True)})
-                pair = backing.closing_in(h, self.guard.placer_now(now))
+                pair = backing.closing_in(h, self.guarded.placer_now(now))
                 if pair is not None:
                     log.info("move_hand stopped by the guard: %s-%s", *pair)
                     break
@@ -283,20 +283,20 @@ class ReachController:
             return False
         self.set_direct()
         # let the servos settle on the last set point first
-        joints, q_meas = self.guard.settle(stream[-1], cfg.retrace_settled_deg, settle_timeout_s, self.dt_s)
+        joints, q_meas = self.guarded.settle(stream[-1], cfg.retrace_settled_deg, settle_timeout_s, self.dt_s)
         off = float(np.max(np.abs(q_meas - stream[-1])))
         if off > cfg.retrace_max_offset_deg:
             log.info("retrace: the arm is %.1f deg from where the reach ended", off)
             return False
-        backing = (self.guard.backing_out(guard, joints, self.guard.placer_now(self.clock.now()))
+        backing = (self.guarded.backing_out(guard, joints, self.guarded.placer_now(self.clock.now()))
                    if guard is not None and self.placer is not None else None)
-        self.guard.forget_placer()
+        self.guarded.forget_placer()
         t0 = self.clock.now()
         for k, q in enumerate(reversed(stream)):
             if backing is not None and k % cfg.guard_every == 0:
                 h = {n: float(v) for n, v in self.read_joints().items() if n in HUMANOID_JOINT_NAMES}
                 h.update({n: float(v) for n, v in zip(ARM, q, strict=True)})
-                pair = backing.closing_in(h, self.guard.placer_now(self.clock.now()))
+                pair = backing.closing_in(h, self.guarded.placer_now(self.clock.now()))
                 if pair is not None:
                     log.info("retrace stopped by the guard: %s-%s", *pair)
                     return False
@@ -332,12 +332,12 @@ class ReachController:
         def sink(sp) -> None:
             self.arm.move_direct(sp.as_dict())
 
-        if not self.guard.check(move, joints, guard=guard, allow_start_violation=allow_start_violation):
+        if not self.guarded.check(move, joints, guard=guard, allow_start_violation=allow_start_violation):
             return False
-        res = self.guard.run(move, joints, sink, self.config.rate_hz, guard=guard,
+        res = self.guarded.run(move, joints, sink, self.config.rate_hz, guard=guard,
                              allow_start_violation=allow_start_violation)
         if not res.completed:
-            self.guard.brake(res, lim, sink, self.config.rate_hz)
+            self.guarded.brake(res, lim, sink, self.config.rate_hz)
             return False
         return True
 

@@ -112,7 +112,7 @@ class ReachRun:
         q_ref = q_meas.copy()
         v_ref = np.zeros(n_arm)
         a_ref = np.zeros(n_arm)
-        ctl.guard.forget_placer()
+        ctl.guarded.forget_placer()
         ctl.last_stream = [q_meas.copy()]
         ctl.recording = True
         t0 = clock.now()
@@ -153,9 +153,9 @@ class ReachRun:
             # guard ------------------------------------------------------------------------------
             if ctl.guards is not None and k % cfg.guard_every == 0:
                 g0 = time.thread_time()
-                guard = ctl.guard.for_phase(st.phase is Phase.CLOSE)
+                guard = ctl.guarded.for_phase(st.phase is Phase.CLOSE)
                 q_stop = q_new + np.sign(v_new) * v_new * v_new / (2.0 * ctl.amax_deg_s2)
-                gs = ctl.guard.braking_check(guard, joints, q_stop, ctl.guard.placer_now(now))
+                gs = ctl.guarded.braking_check(guard, joints, q_stop, ctl.guarded.placer_now(now))
                 tr.guard_ms.append(1000.0 * (time.thread_time() - g0))
                 if gs is not None:
                     st.guard_status = gs
