@@ -18,12 +18,15 @@ from controller.reach import (
     FixedTarget,
     GraspGeometry,
     HandCorrection,
+    IKConfig,
+    Phase,
     ReachConfig,
     ReachController,
     ReachError,
     ReachOutcome,
     TargetEstimate,
     TargetFilter,
+    VisionConfig,
     VisualTarget,
     dls_solve,
     grasp_pair_margins,
@@ -201,6 +204,17 @@ def test_controller_converges_on_a_given_target(rig, p):
     assert res.tick_ms.size == res.ticks and np.all(res.tick_ms >= 0)
 
 
+def test_reach_goes_through_its_phases_in_order_and_the_waypoint_settings_act(rig):
+    clock, arm, ctl = rig
+    res = ctl.reach(FixedTarget(REACHABLE[0]))
+    assert res.reached, res.message
+    seen = [int(p) for i, p in enumerate(res.trace_phase) if i == 0 or p != res.trace_phase[i - 1]]
+    assert seen == [Phase.LOOK, Phase.SIDE, Phase.VIA, Phase.APPROACH, Phase.CLOSE]
+    # no side step: SIDE turns into VIA at once (the first tick's phase is recorded after the switch)
+    straight = ReachController(arm, arm, clock, config=ReachConfig(side_y_m=None)).reach(FixedTarget(REACHABLE[0]))
+    assert straight.reached and Phase.SIDE not in set(straight.trace_phase.tolist())
+
+
 def test_controller_keeps_every_command_within_the_joint_limits():
     clock = ManualClock()
     arm = FakeArm(clock, _start())
@@ -308,6 +322,37 @@ def test_retrace_goes_back_the_way_it_came(rig):
 def test_bad_config_is_refused_naming_the_field(field, value):
     with pytest.raises(ReachError, match=field if field != "velocity_scale" else "velocity_scale"):
         ReachConfig(**{field: value}).validate()
+
+
+@pytest.mark.parametrize("field,value", [("waypoint_stall_s", 0.0), ("backing_out_slack_m", -0.001),
+                                         ("pregrasp_check_orientation_deg", float("nan"))])
+def test_bad_named_threshold_is_refused_naming_the_field(field, value):
+    with pytest.raises(ReachError, match=f"ReachConfig.{field}"):
+        ReachConfig(**{field: value}).validate()
+
+
+def test_bad_solver_and_vision_settings_are_refused_naming_the_field():
+    with pytest.raises(ReachError, match="IKConfig.step_max_m"):
+        ReachConfig(ik=IKConfig(step_max_m=0.0)).validate()
+    with pytest.raises(ReachError, match="IKConfig.stall_iterations"):
+        ReachConfig(ik=IKConfig(stall_iterations=0)).validate()
+    with pytest.raises(ReachError, match="VisionConfig.hidden_gate_m"):
+        VisionConfig(hidden_gate_m=-0.01).validate()
+    with pytest.raises(ReachError, match="vision_period_s"):
+        VisualTarget(None, None, FixedTarget((0.0, 0.0, 0.0)), config=VisionConfig(vision_period_s=0.0))
+
+
+def test_solver_settings_act_on_the_solution():
+    """The IK's named steps and stops are what it runs with: a solver that may not take a step
+    cannot leave its start, one that gives up at once stops early."""
+    base = _start()
+    p = REACHABLE[0]
+    ref = solve_ik(p, base, restarts=[dict(kin.HUMANOID_HOME_DEG)])
+    assert ref.converged
+    frozen = solve_ik(p, base, config=ReachConfig(ik=IKConfig(joint_step_max_rad=1e-9)))
+    assert not frozen.converged and frozen.position_error_m > 10 * ref.position_error_m
+    hasty = solve_ik(p, base, config=ReachConfig(ik=IKConfig(progress_m=1.0, stall_iterations=1)))
+    assert hasty.iterations == 3 < ref.iterations and not hasty.converged  # best at 1, no progress at 2 and 3
 
 
 def test_bad_preferred_posture_is_refused():
