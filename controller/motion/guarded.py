@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from controller import trajectory as traj
+from controller.motion.braked import run_braked
 from controller.motion.devices import MotionDevices
 from controller.motion.errors import MotionError, MoveRefused
 from controller.motion.profiled import synchronised_speeds
@@ -187,10 +188,9 @@ class GuardedMotion:
         """Stream ``planned`` through ``sinks`` with ``monitor`` watching; when it stops them, brake every
         move from its last set point within ``limits`` through the same sinks (the robot comes to rest
         where it is, not where it was going). The run's result says whether it completed."""
-        res = self.runner.run(list(planned), list(sinks), monitor=monitor)
+        res = run_braked(self.runner, planned, sinks, limits, monitor)
         if not res.completed:
             self.counts.collisions_avoided += int(isinstance(res.stopped_by, GuardStatus))
-            self.runner.run(plan_stops(res.last_setpoints, list(limits)), list(sinks))
         return res
 
     def run(self, hm: traj.PlannedMove, pm: traj.PlannedMove, placer_moves: bool, watch: bool) -> traj.RunResult:

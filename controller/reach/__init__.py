@@ -14,7 +14,7 @@ from controller.reach.arm_model import ArmModel, arm_model
 from controller.reach.config import ARM, IKConfig, ReachConfig, ReachError, VisionConfig
 from controller.reach.controller import ArmBus, JointReader, ReachController
 from controller.reach.grasp import GraspGeometry, desired_axis, grasp_point_root, hand_axes_root
-from controller.reach.guarded import BackingOut, ReachGuard
+from controller.reach.guarded import ReachGuard
 from controller.reach.hand import HandCorrection
 from controller.reach.ik import IKResult, adaptive_damping, dls_solve, orientation_error, solve_ik
 from controller.reach.limits import ArmLimits
@@ -26,7 +26,7 @@ from controller.reach.target import FixedTarget, TargetEstimate, TargetFilter, T
 from controller.reach.vision import Classifier, JointHistory, PointLocaliser, VisionFrame, VisionStats, VisualTarget
 
 __all__ = [
-    "ARM", "GRASP_PAIRS", "ArmBus", "ArmLimits", "ArmModel", "BackingOut", "Classifier", "FixedTarget",
+    "ARM", "GRASP_PAIRS", "ArmBus", "ArmLimits", "ArmModel", "Classifier", "FixedTarget",
     "GraspGeometry", "HandCorrection", "IKConfig", "IKResult", "JointHistory", "JointReader", "Phase",
     "PointLocaliser", "ReachConfig", "ReachController", "ReachError", "ReachGuard", "ReachOutcome", "ReachResult",
     "ReachRun", "ReachState", "TargetEstimate", "TargetFilter", "TargetSource", "VelocityStream", "VisionConfig",

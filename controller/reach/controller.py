@@ -253,7 +253,7 @@ class ReachController:
             if backing is not None:
                 h = {n: float(v) for n, v in joints.items() if n in HUMANOID_JOINT_NAMES}
                 h.update({n: float(v) for n, v in zip(ARM, q_new, strict=True)})
-                pair = backing.closing_in(h, self.guarded.placer_now(now))
+                pair = backing.closing_pair(h, self.guarded.placer_now(now))
                 if pair is not None:
                     log.info("move_hand stopped by the guard: %s-%s", *pair)
                     break
@@ -296,7 +296,7 @@ class ReachController:
             if backing is not None and k % cfg.guard_every == 0:
                 h = {n: float(v) for n, v in self.read_joints().items() if n in HUMANOID_JOINT_NAMES}
                 h.update({n: float(v) for n, v in zip(ARM, q, strict=True)})
-                pair = backing.closing_in(h, self.guarded.placer_now(self.clock.now()))
+                pair = backing.closing_pair(h, self.guarded.placer_now(self.clock.now()))
                 if pair is not None:
                     log.info("retrace stopped by the guard: %s-%s", *pair)
                     return False
@@ -334,12 +334,9 @@ class ReachController:
 
         if not self.guarded.check(move, joints, guard=guard, allow_start_violation=allow_start_violation):
             return False
-        res = self.guarded.run(move, joints, sink, self.config.rate_hz, guard=guard,
-                             allow_start_violation=allow_start_violation)
-        if not res.completed:
-            self.guarded.brake(res, lim, sink, self.config.rate_hz)
-            return False
-        return True
+        res = self.guarded.run(move, joints, sink, lim, self.config.rate_hz, guard=guard,
+                               allow_start_violation=allow_start_violation)
+        return bool(res.completed)
 
     def retreat(self, rest_deg: Mapping[str, float], *, guard: Any | None = None) -> bool:
         """Back out the way the last reach came in (:meth:`retrace`), then a planned joint move to

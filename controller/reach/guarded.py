@@ -1,42 +1,24 @@
 """The reach's guarded motion: every place the collision guard checks, watches or stops an arm motion.
 
-``ReachGuard`` holds the guards (approach, close) and the placer's measured position: ``check`` / ``run`` /
-``brake`` / ``settle`` a planned arm move (the steps of a guarded motion), the pose and braking-ahead checks of
-the streamed reach, and the backing-out watch (out of a margin only while no pair closes in).
+``ReachGuard``: the guards (approach, close) and the placer's measured position; check, run (braked by
+``controller.motion``) and settle a planned arm move; the pose, braking-ahead and backing-out checks.
 """
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from controller.motion.backing_out import BackingOutWatch
+from controller.motion.braked import run_braked
 from controller.reach.config import ARM, ReachError
 from drivers.base import Clock
 from drivers.kinematics import HUMANOID_JOINT_NAMES
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class BackingOut:
-    """A motion that may start inside a margin: it stops only on a pair that gets closer than it started."""
-
-    guard: Any
-    start_clearance_m: np.ndarray  # per pair, distance less margin at the start
-    slack_m: float
-
-    def closing_in(self, humanoid_deg: Any, placer_deg: Mapping[str, float]) -> tuple[str, str] | None:
-        """The pair closing in at this pose (inside its margin and nearer than at the start), or None."""
-        d = self.guard.distances(humanoid_deg, placer_deg)[0] - self.guard.margins_m
-        bad = (d < 0.0) & (d < np.minimum(self.start_clearance_m, 0.0) - self.slack_m)
-        if np.any(bad):
-            k = int(np.argmin(np.where(bad, d, np.inf)))
-            return self.guard.pairs[k]
-        return None
 
 
 class ReachGuard:
@@ -112,11 +94,11 @@ class ReachGuard:
         return GuardStatus("stop", pair, float(clearance[i, k] + guard.margins_m[k]), pair)
 
     def backing_out(self, guard: Any | None, joints_deg: Mapping[str, float],
-                    placer_deg: Mapping[str, float]) -> BackingOut | None:
+                    placer_deg: Mapping[str, float]) -> BackingOutWatch | None:
         """The backing-out watch for a motion starting at ``joints_deg`` (None without a guard)."""
         if guard is None or self.placer is None:
             return None
-        return BackingOut(guard, guard.distances(joints_deg, placer_deg)[0] - guard.margins_m, self.slack_m)
+        return BackingOutWatch(guard, joints_deg, placer_deg, tolerance_m=self.slack_m)
 
     # planned joint moves: check, run watched, brake -------------------------------------------
 
@@ -134,10 +116,11 @@ class ReachGuard:
             log.info("arm move refused by the guard: %s at %.0f mm", chk.pair, 1000 * (chk.distance_m or 0))
         return bool(chk.ok)
 
-    def run(self, move: Any, joints_deg: Mapping[str, float], sink: Callable[[Any], None], rate_hz: float, *,
-            guard: Any | None, allow_start_violation: bool) -> Any:
-        """Stream a checked arm move, watched: the guard on the measured poses, or (a move that starts
-        inside a margin) the backing-out watch. The trajectory runner's ``RunResult``."""
+    def run(self, move: Any, joints_deg: Mapping[str, float], sink: Callable[[Any], None], limits: Any,
+            rate_hz: float, *, guard: Any | None, allow_start_violation: bool) -> Any:
+        """Stream a checked arm move, watched (the guard on the measured poses, or, for a move that starts
+        inside a margin, the backing-out watch), braked to rest within ``limits`` if the watch stops it.
+        The trajectory runner's ``RunResult``."""
         from controller.trajectory import TrajectoryRunner
 
         guarded = guard is not None and self.placer is not None
@@ -152,18 +135,10 @@ class ReachGuard:
             if backing is None:
                 st = guard.watch(h, placer_now)
                 return st if st.stop else None
-            pair = backing.closing_in(h, placer_now)
+            pair = backing.closing_pair(h, placer_now)
             return None if pair is None else f"guard: {pair[0]}-{pair[1]} closing in while backing out"
 
-        return TrajectoryRunner(self.clock, rate_hz).run([move], [sink], monitor=monitor)
-
-    def brake(self, res: Any, limits: Any, sink: Callable[[Any], None], rate_hz: float) -> None:
-        """Brake a stopped arm move to rest from its last set point, within ``limits``."""
-        from controller.trajectory import TrajectoryRunner, plan_stop
-
-        sp = res.last_setpoints[0]
-        stop = plan_stop(sp.position_deg, sp.velocity_deg_s, sp.acceleration_deg_s2, limits)
-        TrajectoryRunner(self.clock, rate_hz).run([stop], [sink])
+        return run_braked(TrajectoryRunner(self.clock, rate_hz), [move], [sink], [limits], monitor)
 
     # settling -----------------------------------------------------------------------------------
 

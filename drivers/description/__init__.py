@@ -10,6 +10,7 @@ fit), ``chains`` (DH maths), ``humanoid`` (incl. the hand marker), ``katana`` (g
 
 from __future__ import annotations
 
+from drivers.description.arm import ArmModel, GraspPoint
 from drivers.description.camera import (
     NOMINAL_CAMERA,
     CameraIntrinsics,
@@ -145,6 +146,8 @@ __all__ = [
     "HUMANOID_MAX_ACCEL_DEG_S2",
     "HUMANOID_MAX_SPEED_DEG_S",
     "HUMANOID_OUTLINE",
+    "ArmModel",
+    "GraspPoint",
     "HandMarker",
     "HumanoidGeometry",
     "HumanoidKinematics",

@@ -29,6 +29,7 @@ from drivers.description.names import (
     TORSO_JOINT_NAMES,
     joint_vector,
 )
+from drivers.description.spatial import point_jacobian
 
 _H_INDEX = {n: i for i, n in enumerate(HUMANOID_JOINT_NAMES)}
 
@@ -302,10 +303,7 @@ class HumanoidKinematics:
         first = 0 if include_torso else 3
         z = frames[first:10, :3, 2]  # joint of link k rotates about z of the frame before it
         o = frames[first:10, :3, 3]
-        jac = np.empty((6, 10 - first))
-        jac[:3] = np.cross(z, p_e - o).T
-        jac[3:] = z.T
-        return frames[-1], jac
+        return frames[-1], point_jacobian(z, o, p_e)
 
     def arm_jacobian(self, joints_deg, include_torso: bool = False) -> np.ndarray:
         return self.palm_pose_and_jacobian(joints_deg, include_torso)[1]
