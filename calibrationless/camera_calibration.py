@@ -19,6 +19,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from calibrationless.files import check_header, read_json, write_atomic
 from drivers.kinematics import CameraIntrinsics
 
 CALIBRATION_KIND = "stereo_camera_calibration"
@@ -107,20 +108,11 @@ class StereoCalibration:
         }
 
     def save(self, path: Path) -> None:
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
-        tmp.replace(path)  # a half-written file never replaces a good one
+        write_atomic(path, json.dumps(self.to_dict(), indent=2) + "\n")  # a half-written file never replaces a good one
 
     @classmethod
     def load(cls, path: Path) -> StereoCalibration:
-        path = Path(path)
-        try:
-            raw = json.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise CalibrationFileError(f"{path}: cannot read ({exc.strerror or exc})") from None
-        except ValueError as exc:
-            raise CalibrationFileError(f"{path}: not valid JSON ({exc})") from None
+        raw = read_json(path, CalibrationFileError, "calibration file")
         return cls.from_dict(raw, str(path))
 
     @classmethod
@@ -128,12 +120,7 @@ class StereoCalibration:
         def fail(name: str, what: str) -> CalibrationFileError:
             return CalibrationFileError(f"{source}: field '{name}' {what}")
 
-        if not isinstance(raw, dict):
-            raise CalibrationFileError(f"{source}: expected a JSON object")
-        if raw.get("kind") != CALIBRATION_KIND:
-            raise fail("kind", f"must be {CALIBRATION_KIND!r}, got {raw.get('kind')!r}")
-        if raw.get("version") != CALIBRATION_VERSION:
-            raise fail("version", f"must be {CALIBRATION_VERSION}, got {raw.get('version')!r}")
+        check_header(raw, source, CalibrationFileError, {"kind": CALIBRATION_KIND, "version": CALIBRATION_VERSION})
         for key in ("board", "views", "rms_px", "cameras", "left_T_right", "joints_deg"):
             if key not in raw:
                 raise fail(key, "is missing")

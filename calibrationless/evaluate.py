@@ -221,10 +221,11 @@ def run_experiment(
     that seed's runs merged into one ensemble. ``calibration_folds > 0``: every seed's models get a
     sigma calibration fitted by that many folds of cross-validation over the seed's training
     reference points (``calibrationless.uncertainty``), before anything is evaluated.
-    ``init_model``/``lr``: continue training that model (``calibrationless.train.fit``).
+    ``init_model``/``lr``: continue training that model (``calibrationless.train.fitting.fit``).
     """
     from calibrationless.dataset import make_split
-    from calibrationless.train import fit, resolve_recipe
+    from calibrationless.train.fitting import fit
+    from calibrationless.train.recipes import resolve_recipe
 
     rec = resolve_recipe(recipe)
     if keep not in ("best-train", "ensemble"):

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from calibrationless.features import FEATURE_NAMES, ScalingLimits
+from calibrationless.files import write_atomic
 from calibrationless.model import LocaliserModel, MLPHead, SigmaCalibration
 
 FORMAT_NAME = "calibrationless-model"
@@ -121,12 +122,7 @@ def write_document(path: str | os.PathLike, kind: str, header: dict, arrays: dic
     data = encode_document(kind, header, arrays)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        with tmp.open("wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        write_atomic(path, data, fsync=True)
     except OSError as exc:
         raise ModelFileError(f"{path}: cannot write model file ({exc.strerror or exc})") from None
     return path

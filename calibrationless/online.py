@@ -59,7 +59,7 @@ class OnlineLearner:
         seed: int = 0,
         initial_model: LocaliserModel | None = None,
     ) -> None:
-        from calibrationless.train import resolve_recipe
+        from calibrationless.train.recipes import resolve_recipe
 
         self.recipe = resolve_recipe(recipe)
         if self.recipe.engine != "torch":
@@ -152,7 +152,7 @@ class OnlineLearner:
 
     def _update(self, f: np.ndarray, t: np.ndarray, n_rps: int) -> None:
         from calibrationless.modelfile import save_localiser
-        from calibrationless.train import fit
+        from calibrationless.train.fitting import fit
 
         t0 = time.perf_counter()
         if self.model is None:

@@ -38,7 +38,7 @@ from calibrationless.modelfile import (
     require,
     write_document,
 )
-from calibrationless.runtime import _CHUNK_MAC, _affine_fit, _resolve_transform, compile_heads
+from calibrationless.runtime import _CHUNK_MAC, _affine_fit, _resolve_transform, compile_heads, feature_rows
 
 DEFAULT_RADIUS_M = 0.60
 
@@ -179,7 +179,7 @@ def train_reachability(
     progress: bool = False,
 ) -> list[ReachabilityModel]:
     """The paper's classifier trained ``runs`` times (one ``ReachabilityModel`` per run)."""
-    from calibrationless.train import train_online_backprop  # torch-free, but keep the runtime light
+    from calibrationless.train.online import train_online_backprop  # torch-free, but keep the runtime light
 
     f = np.asarray(features_raw, dtype=np.float64)
     y = np.asarray(labels, dtype=np.float64).reshape(-1)
@@ -280,12 +280,7 @@ class Reachability:
         return self.model.threshold
 
     def _as_rows(self, features) -> np.ndarray:
-        x = np.asarray(features, dtype=np.float64)
-        if x.ndim == 1:
-            x = x.reshape(1, -1)
-        if x.ndim != 2 or x.shape[1] != self.n_features:
-            raise ValueError(f"features: expected shape (N, {self.n_features}) or ({self.n_features},), got {x.shape}")
-        return x
+        return feature_rows(features, self.n_features)
 
     def predict_proba(self, features) -> np.ndarray:
         """Probability of "reachable" per row, (N,)."""

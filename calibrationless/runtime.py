@@ -152,6 +152,19 @@ def _block_diag(mats: list[np.ndarray]) -> np.ndarray:
     return out
 
 
+def _block_chain(x: np.ndarray, weights: list[np.ndarray], biases: list[np.ndarray], acts: list[str]) -> np.ndarray:
+    """One vector through dense layers (the single-estimate path: tanh in place, no temporaries)."""
+    h = x
+    for w, b, a in zip(weights, biases, acts, strict=True):
+        h = h @ w
+        h += b
+        if a == "tanh":
+            np.tanh(h, out=h)
+        elif a != "linear":
+            h = _apply_act(a, h)
+    return h
+
+
 class _Group:
     """Heads of equal depth and activations, evaluated together.
 
@@ -216,14 +229,7 @@ class _Group:
     def forward_one(self, x: np.ndarray) -> np.ndarray:
         """(n_in,) -> (n_columns,): the single-estimate fast path."""
         if self.mode == "block":
-            h = x
-            for w, b, a in zip(self.weights, self.biases, self.acts, strict=True):
-                h = h @ w
-                h += b
-                if a == "tanh":
-                    np.tanh(h, out=h)
-                elif a != "linear":
-                    h = _apply_act(a, h)
+            h = _block_chain(x, self.weights, self.biases, self.acts)
         else:
             h = x @ self.w0_cat
             h += self.b0_cat
@@ -298,15 +304,7 @@ class _MeanPath:
 
     def forward_one(self, x: np.ndarray) -> np.ndarray:
         if self.mode == "block":
-            h = x
-            for w, b, a in zip(self.weights, self.biases, self.acts, strict=True):
-                h = h @ w
-                h += b
-                if a == "tanh":
-                    np.tanh(h, out=h)
-                elif a != "linear":
-                    h = _apply_act(a, h)
-            return h
+            return _block_chain(x, self.weights, self.biases, self.acts)
         h = x @ self.w0_cat
         h += self.b0_cat
         h = _apply_act(self.acts[0], h)
@@ -420,6 +418,16 @@ def _resolve_transform(name: str):
 
 
 # ---------------------------------------------------------------------------------------------
+
+
+def feature_rows(features, n_features: int) -> np.ndarray:
+    """``features`` as float64 rows (N, n_features); one vector is one row; another shape is refused in one line."""
+    x = np.asarray(features, dtype=np.float64)
+    if x.ndim == 1:
+        x = x.reshape(1, -1)
+    if x.ndim != 2 or x.shape[1] != n_features:
+        raise ValueError(f"features: expected shape (N, {n_features}) or ({n_features},), got {x.shape}")
+    return x
 
 
 class Localiser:
@@ -551,12 +559,7 @@ class Localiser:
     # --- prediction ---
 
     def _as_rows(self, features) -> np.ndarray:
-        x = np.asarray(features, dtype=np.float64)
-        if x.ndim == 1:
-            x = x.reshape(1, -1)
-        if x.ndim != 2 or x.shape[1] != self.n_features:
-            raise ValueError(f"features: expected shape (N, {self.n_features}) or ({self.n_features},), got {x.shape}")
-        return x
+        return feature_rows(features, self.n_features)
 
     def _forward_chunk(self, xc: np.ndarray) -> np.ndarray:
         if self._transform is not None:

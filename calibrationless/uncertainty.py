@@ -121,7 +121,7 @@ def heldout_errors(
     """Errors (N, 3) and spreads (N, 3; None for single networks) of every training sample, each
     predicted by a model trained without that sample's reference point."""
     from calibrationless.runtime import Localiser
-    from calibrationless.train import fit
+    from calibrationless.train.fitting import fit
 
     f = np.asarray(features_raw, dtype=np.float64)
     t = np.asarray(targets_m, dtype=np.float64)

@@ -37,6 +37,7 @@ import pybullet as p
 
 from drivers import kinematics as kin
 from drivers.kinematics import CameraIntrinsics
+from sim_devices.egl import RenderError
 
 log = logging.getLogger(__name__)
 
@@ -60,10 +61,6 @@ def canvas_limit_px(name: str, cam: CameraIntrinsics) -> tuple[int, int]:
         raise ValueError(f"render canvas '{name}' unknown ({', '.join(CANVAS_LIMITS_PX)})")
     limit = CANVAS_LIMITS_PX[name]
     return (int(cam.width_px), int(cam.height_px)) if limit is None else limit
-
-
-class RenderError(RuntimeError):
-    """The requested renderer cannot be used."""
 
 
 @dataclass(frozen=True)
@@ -544,26 +541,6 @@ def _worker_main(conn, instance_json: str, renderer: str, cam, canvas, proj, fla
         del out
         buf.close()
         world.close()
-
-
-def load_egl_plugin(client) -> int:
-    """Load pybullet's EGL renderer plugin into ``client``; returns the plugin id (raises if it can't)."""
-    import os
-    import pkgutil
-
-    # Mesa's software rasteriser (llvmpipe, where no GPU is there) starts one raster thread per
-    # core by default. The eyes are drawn by two processes at once (the right eye in a worker),
-    # and their raster threads then fight for the same cores: a pair takes the sum of both
-    # renders instead of the longer one. Drawing in the calling thread gives the same pixels.
-    # An explicit LP_NUM_THREADS is kept; a GPU driver ignores it.
-    os.environ.setdefault("LP_NUM_THREADS", "0")
-    loader = pkgutil.get_loader("eglRenderer")
-    if loader is None:
-        raise RenderError("the pybullet EGL renderer plugin (eglRenderer) is not installed")
-    plugin = client.loadPlugin(loader.get_filename(), "_eglRendererPlugin")
-    if plugin < 0:
-        raise RenderError("the pybullet EGL renderer plugin did not load (no EGL device?)")
-    return plugin
 
 
 def measure_render_pair_ms(

@@ -198,7 +198,7 @@ class World:
         elif self._egl_plugin is not None:
             self.renderer = "egl"
         else:
-            from sim_devices.render import RenderError, load_egl_plugin
+            from sim_devices.egl import RenderError, load_egl_plugin
 
             with self.lock:
                 try:

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import logging
 import sys
 from pathlib import Path
 
+from tools.benchmarks.results import write_json
 from tools.logsetup import init_logging
 
 BENCHMARKS = ("learning", "sim", "drivers", "collect", "reach", "peers")
@@ -34,13 +34,6 @@ def available() -> dict:
                 continue
             raise
     return mods
-
-
-def write_json(out_dir: Path, name: str, result: dict) -> Path:
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"{name}.json"
-    path.write_text(json.dumps(result, indent=2, sort_keys=True, default=float))
-    return path
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,7 +1,7 @@
 """``calibrate-cameras``: calibrate the humanoid's two cameras from checkerboard views, as a lab does.
 
     calibrate-cameras --devices sim --out cal.json [--views 20] [--board 9x6] [--square-mm 25]
-    calibrate-cameras --profile my-lab.toml --out cal.json      (a person shows the board)
+    calibrate-cameras --devices my-lab.toml --out cal.json      (a person shows the board)
 
 The head turns to look at the workspace (``--look-at``, nominal model) and stays still. The board
 is shown at many poses: on hardware a person holds or props it where the prompt says and presses
@@ -33,7 +33,9 @@ from controller.camera_calibration import ViewCounts, board_poses_in_view, colle
 from controller.gaze import look_at
 from drivers.base import DeviceError
 from drivers.profile import ProfileError
+from tools.cli_options import add_devices_argument
 from tools.logsetup import init_logging
+from tools.scoring import calibration_truth_report
 
 PROG = "calibrate-cameras"
 log = logging.getLogger(PROG)
@@ -47,9 +49,7 @@ class UsageError(ValueError):
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
-    dev = ap.add_mutually_exclusive_group()
-    dev.add_argument("--devices", default=None, help="a built-in device profile (default sim)")
-    dev.add_argument("--profile", type=Path, default=None, help="a device profile TOML file")
+    add_devices_argument(ap.add_mutually_exclusive_group(), default=None, old=("--profile",))
     ap.add_argument("--out", type=Path, required=True, help="calibration file to write (JSON)")
     ap.add_argument("--views", type=int, default=20, help="usable stereo views to collect (default 20)")
     ap.add_argument("--max-presentations", type=int, default=None,
@@ -174,30 +174,6 @@ def calibrate_workcell(wc: Any, board: BoardSpec, views: int, max_presentations:
     return cal, counts
 
 
-def truth_report(host: Any, cal: StereoCalibration) -> dict:
-    """Simulation only: the calibrated cameras against the instance's true ones (for the report)."""
-    from drivers.kinematics import invert_transform
-
-    gt = host.ground_truth
-    true = gt.cameras()
-    out: dict[str, Any] = {}
-    for eye in ("left", "right"):
-        c, t = cal.cameras[eye], true[eye]
-        out[eye] = {k: round(getattr(c, k) - getattr(t, k), 4) for k in ("fx_px", "fy_px", "cx_px", "cy_px", "k1",
-                                                                       "k2")}
-    # the true stereo extrinsics at the calibration pose (the head has not moved since)
-    from drivers.kinematics import eye_pose
-
-    joints = cal.joints_deg
-    geom = gt.instance.true_humanoid_geometry()
-    truth = invert_transform(eye_pose(geom, joints, "left")) @ eye_pose(geom, joints, "right")
-    d = invert_transform(truth) @ cal.left_T_right
-    out["stereo"] = {"translation_error_mm": round(float(np.linalg.norm(d[:3, 3])) * 1e3, 4),
-                     "rotation_error_deg": round(float(np.degrees(np.arccos(np.clip((np.trace(d[:3, :3]) - 1) / 2,
-                                                                                      -1, 1)))), 5)}
-    return out
-
-
 def calibrate_sim_instance(instance_seed: int, views: int = 20, seed: int = 0, renderer: str = "auto",
                            board: BoardSpec | None = None, sim: dict | None = None) -> StereoCalibration:
     """The command's path on the simulated workcell of instance ``instance_seed`` (for benchmarks)."""
@@ -221,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--max-presentations must be >= --views (got {max_pres})")
     if not args.out.parent.exists():
         raise UsageError(f"{args.out.parent}: folder does not exist")
-    profile: str | Path = args.profile or args.devices or "sim"
+    profile: str | Path = args.devices or "sim"
     sim: dict[str, Any] = {}
     if args.instance_seed is not None:
         sim["seed"] = args.instance_seed
@@ -244,7 +220,7 @@ def run(args: argparse.Namespace) -> int:
                                           f"k1 {c.k1:.4f} k2 {c.k2:.4f} p1 {c.p1:.5f} p2 {c.p2:.5f}"))
         rows.append(("baseline", f"{np.linalg.norm(cal.left_T_right[:3, 3]) * 1e3:.2f} mm"))
         if wc.host is not None:
-            truth = truth_report(wc.host, cal)
+            truth = calibration_truth_report(wc.host, cal)
             for eye in ("left", "right"):
                 rows.append((f"{eye} - truth (sim)", " ".join(f"{k} {v:+.3f}" for k, v in truth[eye].items())))
             s = truth["stereo"]

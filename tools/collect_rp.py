@@ -1,7 +1,7 @@
 """``collect-rp``: collect a reference-point dataset through the device drivers.
 
 Example: ``collect-rp --devices sim --samples 1000 --out data/rp1`` (the built-in simulated
-workcell), ``collect-rp --profile my-lab.toml --samples 1000 --out data/lab1`` (a device profile),
+workcell), ``collect-rp --devices my-lab.toml --samples 1000 --out data/lab1`` (a device profile file),
 ``collect-rp --devices sim --resume --out data/rp1`` (continue a killed run).
 
 The loop (``controller.collect``) talks only to the drivers. This program opens the workcell,
@@ -38,12 +38,13 @@ from controller.collect import (
     CollectionDevices,
     Collector,
     CollectReport,
-    Sample,
 )
 from controller.registration import from_profile
 from drivers.base import DeviceError, MonotonicClock
 from drivers.profile import ProfileError, load_profile
+from tools.cli_options import add_devices_argument
 from tools.logsetup import init_logging
+from tools.scoring import TruthScore, registration_score, sim_truth, true_contacts, true_instance
 from viewer.cli import add_viewer_arguments, check_viewer_arguments, open_viewer
 from viewer.rerun_logger import ViewerUnavailable
 
@@ -82,9 +83,7 @@ def fault_options(samples: int, start_s: float = CALIBRATION_S) -> dict:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
-    dev = ap.add_mutually_exclusive_group()
-    dev.add_argument("--devices", default=None, help="a built-in device profile (sim, sim-dxl, ...); default sim")
-    dev.add_argument("--profile", type=Path, default=None, help="a device profile TOML file")
+    add_devices_argument(ap.add_mutually_exclusive_group(), default=None, old=("--profile",))
     ap.add_argument("--samples", type=int, default=None, help="number of accepted samples to store")
     ap.add_argument("--out", type=Path, required=True, help="dataset folder (created; with --resume: continued)")
     ap.add_argument("--rps", type=int, default=None, help="reference points (default: samples / poses-per-rp)")
@@ -177,63 +176,6 @@ def _pacer(clock: Any):
             wall.sleep(ahead)
 
     return pace
-
-
-class TruthScore:
-    """Scores stored samples against the simulated world's truth (sim only, never fed back).
-
-    With the registration's ``root_T_placer_base`` it also scores the label the same placement
-    would have had fault-free (the placer's exact motor angles through the same nominal model), so
-    what the faults add to the label error is measured on the same placements.
-    """
-
-    def __init__(self, ground_truth: Any, root_T_placer_base: np.ndarray | None = None) -> None:
-        self.gt = ground_truth
-        self.reg = None if root_T_placer_base is None else np.asarray(root_T_placer_base, dtype=float)
-        self.errors_m: list[float] = []
-        self.clean_errors_m: list[float] = []
-
-    def __call__(self, sample: Sample) -> None:
-        truth = np.asarray(self.gt.block_position_root(), dtype=float)
-        self.errors_m.append(float(np.linalg.norm(truth - sample.target_root_m)))
-        if self.reg is not None:
-            self.clean_errors_m.append(float(np.linalg.norm(truth - self.exact_label())))
-
-    def exact_label(self) -> np.ndarray:
-        """The label of the placer's exact motor angles (no fault, no reading error) through the
-        registration and the nominal model; the true block position without a registration."""
-        if self.reg is None:
-            return np.asarray(self.gt.block_position_root(), dtype=float)
-        from drivers import kinematics as kin
-
-        return (self.reg @ kin.katana_block_pose(kin.NOMINAL_KATANA, self.gt.placer_motors_deg()))[:3, 3]
-
-    def summary(self) -> dict:
-        e = np.asarray(self.errors_m)
-        c = np.asarray(self.clean_errors_m)
-        return {
-            "label_error_mm": _stats_mm(e),
-            "label_error_fault_free_mm": _stats_mm(c) if c.size else None,
-            "faults_added_p95_mm": float(1e3 * (np.percentile(e, 95) - np.percentile(c, 95)))
-            if c.size and e.size else None,
-            "scored": int(e.size),
-            "max_target_error_mm": float(e.max() * 1e3) if e.size else None,
-            "mean_target_error_mm": float(e.mean() * 1e3) if e.size else None,
-            "median_mm": float(np.median(e) * 1e3) if e.size else None,
-            "p95_mm": float(np.percentile(e, 95) * 1e3) if e.size else None,
-            "over_2mm": int(np.sum(e > 0.002)),
-        }
-
-
-def _stats_mm(e_m: np.ndarray) -> dict:
-    if not e_m.size:
-        return {"median": None, "p95": None, "max": None}
-    return {"median": float(1e3 * np.median(e_m)), "p95": float(1e3 * np.percentile(e_m, 95)),
-            "max": float(1e3 * e_m.max())}
-
-
-def true_contacts(host: Any) -> int:
-    return len(host.ground_truth.contact_events)
 
 
 class _PairedSource:
@@ -338,14 +280,6 @@ def measured_placer_base(wc: Any) -> tuple[np.ndarray, str]:
     return np.asarray(wc.profile.root_T_placer_base, dtype=float).copy(), "profile [placer_base]"
 
 
-def registration_score(ground_truth: Any, root_T_placer_base: np.ndarray) -> dict:
-    """Sim only, for the summary: the registration against the world's true base."""
-    from controller.registration import registration_error
-
-    mm, deg = registration_error(root_T_placer_base, np.asarray(ground_truth.placer_base_root(), dtype=float))
-    return {"error_mm": mm, "error_deg": deg}
-
-
 def print_summary(rep: CollectReport, extra: dict, setup_s: float) -> None:
     split = rep.time_split_s
     core = {k: split.get(k, 0.0) for k in ("moving", "rendering", "bus", "detection")}
@@ -379,7 +313,7 @@ def run(args: argparse.Namespace) -> int:
         instance_seed = rec.get("instance_seed")
         faults = bool(rec.get("faults", False))
         renderer = rec.get("renderer_option")
-        given = args.profile or args.devices
+        given = args.devices
         if given is not None and str(given) != str(profile_arg):
             log.warning("resuming with the recorded device profile %s (not %s)", profile_arg, given)
     else:
@@ -391,7 +325,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"--rps must be within 1..samples (got {args.rps})")
         if args.poses_per_rp < 1:
             raise UsageError(f"--poses-per-rp must be >= 1 (got {args.poses_per_rp})")
-        profile_arg = str(args.profile) if args.profile is not None else (args.devices or "sim")
+        profile_arg = str(args.devices or "sim")
         instance_seed, faults, renderer = args.instance_seed, args.faults, args.renderer
     profile = load_profile(profile_arg)
     sim: dict | None = None
@@ -434,7 +368,7 @@ def run(args: argparse.Namespace) -> int:
         wc.root_T_placer_base = base
         registration = from_profile(base, base_source)
         devices = CollectionDevices.from_workcell(wc)
-        score = TruthScore(wc.host.ground_truth, base) if wc.host is not None else None
+        score = TruthScore(sim_truth(wc), base) if wc.host is not None else None
         meta: dict[str, Any] = {
             "placer_base_source": base_source,
             "registration": registration.to_meta(),
@@ -470,7 +404,7 @@ def run(args: argparse.Namespace) -> int:
             from controller.kinematics import CollisionModel
             from tools.learn_online import chain
 
-            truth = wc.host.ground_truth.block_position_root if wc.host is not None else None
+            truth = sim_truth(wc).block_position_root if wc.host is not None else None
             observer = open_viewer(args, PROG, model=CollisionModel.for_profile(devices), sim_truth=truth)
             collector = Collector(devices, config, args.out, resume=args.resume, meta=meta, progress=bar,
                                   on_sample=chain(score, learn), keep_images=keep, observer=observer)
@@ -483,7 +417,7 @@ def run(args: argparse.Namespace) -> int:
             if observer is not None:
                 observer.close()
             if wc.host is not None and (args.out / "meta.json").is_file():
-                inst = wc.host.ground_truth.instance
+                inst = true_instance(wc)
                 (args.out / INSTANCE_FILE).write_text(inst.to_json())
         extra: dict[str, Any] = {}
         if collector.images is not None:
@@ -496,7 +430,7 @@ def run(args: argparse.Namespace) -> int:
             extra["label error vs truth (sim)"] = (
                 f"median {s['median_mm']:.2f} mm, p95 {s['p95_mm']:.2f} mm, max {s['max_target_error_mm']:.2f} mm"
                 if s.get("scored") else "no samples")
-            r = registration_score(wc.host.ground_truth, base)
+            r = registration_score(sim_truth(wc), base)
             extra["registration vs truth (sim)"] = (f"{registration.method}: {r['error_mm']:.2f} mm, "
                                                     f"{r['error_deg']:.2f} deg")
             extra["true contacts (sim)"] = true_contacts(wc.host)

@@ -43,12 +43,12 @@ def run_original_experiment(data: Path, out: Path, *, quick: bool = False, reach
                             progress: bool = False) -> Path:
     """Everything the paper reports, on the given dataset; returns the report's path."""
     from calibrationless.dataset import make_split
+    from calibrationless.dataset.scaling import choose_scaling
     from calibrationless.evaluate import original_data_notes, run_experiment, write_metrics, write_report
     from calibrationless.modelfile import save_localiser
     from calibrationless.onnx_export import export_onnx
     from calibrationless.reachability import DistanceLabeller, run_reachability, save_reachability
     from calibrationless.train import BEST, hidden_sweep
-    from tools.train_localiser import choose_scaling
 
     ds = load_dataset(data)
     scaling = choose_scaling(ds, None)
@@ -173,7 +173,8 @@ def run_sim_pipeline(out: Path, *, quick: bool = False) -> Path:
 
     t0 = time.perf_counter()
     _run_step("reach-demo", reach_demo.main,
-              ["--devices", "sim", "--model", str(model), "--trials", str(trials), "--seed", str(SIM_INSTANCE_SEED),
+              ["--devices", "sim", "--model", str(model), "--trials", str(trials),
+               "--instance-seed", str(SIM_INSTANCE_SEED),
                "--out", str(out / "reach")])
     print(f"reach demo: {trials} trials ({time.perf_counter() - t0:.0f} s)", flush=True)
     return out

@@ -1,11 +1,12 @@
 """``reach-demo``: the humanoid reaches for the block with its left arm, guided by a localiser.
 
-    reach-demo --devices sim --model M --trials N --seed S --out DIR
+    reach-demo --devices NAME|FILE --model M --trials N --instance-seed N --out DIR [--seed S]
                [--localiser learned|geometric-nominal|geometric-calibrated|geometric-oracle|geometric-identified]
                [--calibration FILE] [--moving] [--no-video]
 
 The simulated workcell (``--devices``: a profile name or file) is opened on the robot instance of
-``--seed``. For every trial the placer puts the block at a random placement that the TRUE arm can
+``--instance-seed``; ``--seed`` draws the placements (default: the instance seed). For every trial the
+placer puts the block at a random placement that the TRUE arm can
 reach (``--placements any`` also draws ones it cannot: they must be refused), the humanoid glances
 at where the placer says the block is, and the reach controller (``controller.reach``) takes over:
 stereo detections + encoders -> localiser -> filtered target -> damped least squares -> ruckig ->
@@ -43,7 +44,9 @@ from typing import Any
 
 import numpy as np
 
+from calibrationless.localisers import LOCALISERS, LocaliserChoiceError, load_learned, make_localiser
 from controller.gaze import GAZE_JOINTS, GazeConfig, GazeServo, look_at
+from controller.placer_clearance import PlacerClearance, placer_move_guard
 from controller.reach import (
     ARM,
     ArmLimits,
@@ -58,19 +61,17 @@ from controller.reach import (
     VisualTarget,
     grasp_pair_margins,
     grasp_point_root,
-    solve_ik,
 )
 from drivers import kinematics as kin
+from tools.cli_options import add_devices_argument, add_instance_seed_argument
 from tools.logsetup import init_logging
-from tools.train_localiser import instance_fingerprint
+from tools.report import plot_results, summarise, table_rows, write_report, write_video
+from tools.scoring import TrueReach, moving_destination, random_placements
 from viewer.cli import add_viewer_arguments, check_viewer_arguments, open_viewer
 
 log = logging.getLogger("reach-demo")
 
 PROG = "reach-demo"
-LOCALISERS = ("learned", "geometric-nominal", "geometric-calibrated", "geometric-oracle", "geometric-identified")
-SUCCESS_MM = 10.0
-
 # The reach posture: the torso leant 15 deg forward (inside the sampler's torso range, so the
 # learned localiser sees familiar poses), the rest of the body upright.
 REACH_TORSO_DEG = {"torso_pitch": 15.0, "torso_roll": 0.0, "torso_yaw": 0.0}
@@ -136,92 +137,6 @@ def resolve_profile(spec: str | Path):
     log.warning("%s has no [joints.left_arm] bus: using it with the left arm's CAN bus added", prof.label)
     text = Path(prof.path).read_text(encoding="utf-8") + arm_bus_toml()
     return parse_profile(text, path=Path(prof.path), label=f"{prof.label} + left arm")
-
-
-# --------------------------------------------------------------------------------------------------
-# localisers
-
-
-def load_learned(path: Path, instance: Any, profile_name: str | None = None):
-    """The numpy runtime for ``path``; refuses another feature layout and another robot (one line)."""
-    from calibrationless.runtime import Localiser
-
-    loc = Localiser.load(path)
-    loc.check_robot(instance_seed=instance.seed, instance_fingerprint=instance_fingerprint(instance.to_dict()),
-                    profile=profile_name)
-    return loc
-
-
-def make_localiser(kind: str, world: Any, model: Any | None, calibration: Any | None = None):
-    """The localiser ``kind``; ``calibration`` (a ``StereoCalibration``) for geometric-calibrated."""
-    from calibrationless.geometry import CalibratedGeometricLocaliser, GeometricLocaliser, oracle_localiser
-
-    if kind == "learned":
-        if model is None:
-            raise UsageError("--localiser learned needs --model")
-        return model
-    if kind == "geometric-nominal":
-        return GeometricLocaliser.nominal()
-    if kind == "geometric-identified":  # `model` is the identified localiser loaded from --calibration
-        return model
-    if kind == "geometric-calibrated":
-        if calibration is None:
-            raise UsageError("--localiser geometric-calibrated needs --calibration FILE (from calibrate-cameras)")
-        return CalibratedGeometricLocaliser(calibration)
-    if kind == "geometric-oracle":
-        return oracle_localiser(world.instance)
-    raise UsageError(f"unknown localiser {kind!r} (one of {', '.join(LOCALISERS)})")
-
-
-# --------------------------------------------------------------------------------------------------
-# true reachability (sim only: the robot never sees it)
-
-
-class TrueReach:
-    """Whether the TRUE arm of a robot instance can put its grasp point at a block position.
-
-    A point is reachable when inverse kinematics on the instance's true geometry converges (the
-    grasp orientation within the reach tolerance, inside the joint limits less the margin), and,
-    with the block placed there by the placer and the arm at that solution in a world of its own,
-    nothing of the arm touches the placer (the palm touching the block is the goal), the hand stays
-    2 cm above the table and away from the robot's own body.
-    """
-
-    def __init__(self, instance: Any, base_joints_deg: dict[str, float], config: ReachConfig | None = None) -> None:
-        from sim_devices.world import World
-
-        self.instance = instance
-        self.base = {n: float(base_joints_deg.get(n, 0.0)) for n in kin.HUMANOID_JOINT_NAMES}
-        self.config = config or ReachConfig()
-        self.model = ArmModel(instance.true_humanoid_geometry())
-        self.world = World(instance=instance, stop_placer_on_collision=False)
-        self.pref = {n: float(self.config.preferred_deg.get(n, 0.0)) for n in ARM}
-
-    def close(self) -> None:
-        self.world.close()
-
-    def __call__(self, p_root: Sequence[float], torso_deg: dict[str, float] | None = None) -> bool:
-        from sim_devices.world import WorkspaceError
-
-        base = dict(self.base)
-        if torso_deg:
-            base.update(torso_deg)
-        res = solve_ik(p_root, base, self.model, config=self.config, restarts=[self.pref])
-        if not res.converged:
-            return False
-        try:
-            self.world.place_block_root(np.asarray(p_root, dtype=float), check_workspace=False)
-        except WorkspaceError:
-            return False
-        pose = dict(base)
-        pose.update(res.as_dict())
-        self.world.set_humanoid_pose_deg(pose)
-        for c in self.world.true_contacts(margin_m=0.003):
-            palm_on_block = c.link_a == "l_hand" and c.link_b == "red_block"
-            if c.body_a == "humanoid" and c.body_b == "placer" and not palm_on_block:
-                return False
-        d = self.world.true_min_distances(max_distance_m=0.1)
-        return d["humanoid-table"] >= 0.02 and d["arm-body"] >= 0.005
 
 
 # --------------------------------------------------------------------------------------------------
@@ -708,271 +623,12 @@ class ReachSession:
 
 
 # --------------------------------------------------------------------------------------------------
-# placements
-
-
-class PlacerClearance:
-    """Whether the placer can bring the block to a point from its park pose while the humanoid waits
-    at its ready pose, as the collision guard judges a synchronised joint move (nominal models)."""
-
-    def __init__(self, root_T_placer_base: np.ndarray, humanoid_deg: dict[str, float]) -> None:
-        from controller.kinematics import CollisionModel
-        from controller.safety import CollisionGuard
-
-        model = CollisionModel.from_layout(root_T_placer_base=np.asarray(root_T_placer_base, dtype=float))
-        self.guard = placer_move_guard(CollisionGuard, model)
-        self.base_T_root = kin.invert_transform(np.asarray(root_T_placer_base, dtype=float))
-        self.humanoid = {n: float(v) for n, v in humanoid_deg.items() if n in kin.HUMANOID_JOINT_NAMES}
-
-    def motors(self, p_root: Sequence[float]) -> dict[str, float]:
-        p = np.asarray(p_root, dtype=float)
-        return kin.katana_ik(kin.NOMINAL_KATANA, self.base_T_root[:3, :3] @ p + self.base_T_root[:3, 3])
-
-    def clear(self, a: dict[str, float], b: dict[str, float]) -> bool:
-        from controller.trajectory import MotionLimits, plan
-
-        names = list(kin.KATANA_MOTOR_NAMES)
-        lim = MotionLimits.from_tables(names, kin.KATANA_MOTOR_LIMITS_DEG, kin.KATANA_MAX_SPEED_DEG_S,
-                                       kin.KATANA_MAX_ACCEL_DEG_S2, {n: 10.0 * v for n, v in
-                                                                    kin.KATANA_MAX_ACCEL_DEG_S2.items()})
-        move = plan(lim, [a[n] for n in names], [b[n] for n in names], label="placer")
-        return self.guard.check_plan(self.humanoid, move, humanoid_pose=self.humanoid, placer_pose=a).ok
-
-    def __call__(self, p_root: Sequence[float]) -> bool:
-        try:
-            m = self.motors(p_root)
-        except kin.UnreachableError:
-            return False
-        return self.clear(dict(kin.KATANA_PARK_DEG), m)
-
-
-def placer_move_guard(guard_cls: Any, model: Any) -> Any:
-    """The guard for the placer's own moves: every pair at the full margin (the block and the gripper
-    may come nearer the table, which they must to reach the lowest points)."""
-    return guard_cls(model, margin_m=0.03, pair_margins={("block", "table"): 0.01, ("placer_gripper", "table"): 0.01})
-
-
-def random_placements(
-    n: int,
-    rng: np.random.Generator,
-    true_reach: TrueReach,
-    root_T_placer_base: np.ndarray,
-    reachable: bool | None = True,
-    max_tries: int = 4000,
-    placer_ok: Callable[[np.ndarray], bool] | None = None,
-) -> list[tuple[np.ndarray, bool]]:
-    """``n`` block positions in the layout's workspace that the placer can reach (nominal IK; and
-    ``placer_ok``, e.g. a :class:`PlacerClearance`), with the true arm's verdict; ``reachable``
-    True/False keeps only those, None keeps both."""
-    lo = np.asarray(kin.NOMINAL_LAYOUT.block_workspace_min_m)
-    hi = np.asarray(kin.NOMINAL_LAYOUT.block_workspace_max_m)
-    base_T_root = kin.invert_transform(root_T_placer_base)
-    out: list[tuple[np.ndarray, bool]] = []
-    tries = 0
-    while len(out) < n:
-        tries += 1
-        if tries > max_tries:
-            raise ReachError(f"found only {len(out)} of {n} placements in {max_tries} tries")
-        p = rng.uniform(lo, hi)
-        try:
-            kin.katana_ik(kin.NOMINAL_KATANA, base_T_root[:3, :3] @ p + base_T_root[:3, 3])
-        except kin.UnreachableError:
-            continue
-        if placer_ok is not None and not placer_ok(p):
-            continue
-        ok = true_reach(p)
-        if reachable is None or ok == reachable:
-            out.append((p, ok))
-    return out
-
-
-def moving_destination(p: np.ndarray, rng: np.random.Generator, true_reach: TrueReach, offset_m: float = 0.04,
-                       placer_ok: Callable[[np.ndarray], bool] | None = None) -> np.ndarray:
-    """A reachable point ``offset_m`` away from ``p`` (for the block to be carried to)."""
-    for _ in range(200):
-        d = rng.normal(size=3)
-        d /= np.linalg.norm(d)
-        q = p + offset_m * d
-        if kin.NOMINAL_LAYOUT.in_block_workspace(q) and (placer_ok is None or placer_ok(q)) and true_reach(q):
-            return q
-    return p.copy()
-
-
-# --------------------------------------------------------------------------------------------------
-# results
-
-
-def _nanmedian(values: Sequence[float]) -> float:
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
-    return float(np.median(v)) if v.size else float("nan")
-
-
-def summarise(records: Sequence[TrialRecord]) -> dict:
-    """Per localiser: trials, success within 10 mm, median / p95 final distance, contacts, ..."""
-    out: dict = {}
-    for kind in dict.fromkeys(r.localiser for r in records):
-        rs = [r for r in records if r.localiser == kind]
-        final = np.array([r.final_mm for r in rs])
-        part = {
-            "trials": len(rs),
-            "success_rate_10mm": float(np.mean(final <= SUCCESS_MM)) if rs else float("nan"),
-            "median_final_mm": float(np.median(final)) if rs else float("nan"),
-            "p95_final_mm": float(np.percentile(final, 95)) if rs else float("nan"),
-            "true_contacts": int(sum(r.true_contacts for r in rs)),
-            "trials_with_contact": int(sum(r.true_contacts > 0 for r in rs)),
-            "retreat_contacts": int(sum(r.retreat_contacts for r in rs)),
-            "retreats_stopped": int(sum(r.retreat_ok is False for r in rs)),
-            "palm_touched_block": int(sum(r.palm_touched_block for r in rs)),
-            "table_contacts": int(sum(r.table_contacts for r in rs)),
-            "outcomes": {o: sum(r.outcome == o for r in rs) for o in dict.fromkeys(r.outcome for r in rs)},
-            "median_localiser_mm": float(np.nanmedian([r.localiser_mm for r in rs])) if rs else float("nan"),
-            "median_arm_model_mm": float(np.nanmedian([r.arm_model_mm for r in rs])) if rs else float("nan"),
-            "median_controller_mm": float(np.nanmedian([r.controller_mm for r in rs])) if rs else float("nan"),
-            "median_nominal_arm_mm": _nanmedian([r.nominal_arm_mm for r in rs]),
-            "hand_corrected_trials": int(sum(r.hand_offset_mm is not None for r in rs)),
-            "median_tick_ms": float(np.nanmedian([r.tick_ms_median for r in rs])) if rs else float("nan"),
-        }
-        track = [r.tracking_last_s_mm for r in rs if r.tracking_last_s_mm is not None and r.reach_s is not None]
-        if track:
-            part["tracking_trials"] = len(track)
-            part["tracking_last_s_mm_median"] = float(np.median(track))
-            part["tracking_last_s_mm_p95"] = float(np.percentile(track, 95))
-        out[kind.replace("-", "_")] = part
-    return out
-
-
-def plot_results(out_dir: Path, records: Sequence[TrialRecord]) -> list[Path]:
-    """The final-error histogram and the error-over-time plot (matplotlib, Agg)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    paths = []
-    kinds = list(dict.fromkeys(r.localiser for r in records))
-    fig, ax = plt.subplots(figsize=(7, 4))
-    finals = [np.array([r.final_mm for r in records if r.localiser == k]) for k in kinds]
-    top = max([float(np.max(f)) for f in finals if f.size] + [SUCCESS_MM * 2])
-    bins = np.linspace(0.0, min(top, 80.0), 33)
-    for k, f in zip(kinds, finals, strict=True):
-        ax.hist(np.clip(f, 0, bins[-1]), bins=bins, alpha=0.5, label=f"{k} (median {np.median(f):.1f} mm)")
-    ax.axvline(SUCCESS_MM, color="k", ls="--", lw=1)
-    ax.set_xlabel("final palm-to-block distance (mm, true world)")
-    ax.set_ylabel("trials")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    p1 = out_dir / "final_error_hist.png"
-    fig.savefig(p1, dpi=110)
-    plt.close(fig)
-    paths.append(p1)
-    fig, axes = plt.subplots(1, len(kinds), figsize=(5 * len(kinds), 3.6), squeeze=False)
-    for ax, k in zip(axes[0], kinds, strict=True):
-        for r in (r for r in records if r.localiser == k):
-            if r.series_t_s:
-                ax.plot(r.series_t_s, r.series_true_mm, lw=0.7, alpha=0.6)
-        ax.axhline(SUCCESS_MM, color="k", ls="--", lw=1)
-        ax.set_yscale("log")
-        ax.set_xlabel("time since the reach began (s)")
-        ax.set_ylabel("palm-to-block (mm)")
-        ax.set_title(k)
-    fig.tight_layout()
-    p2 = out_dir / "error_over_time.png"
-    fig.savefig(p2, dpi=110)
-    plt.close(fig)
-    paths.append(p2)
-    return paths
-
-
-def write_video(path: Path, frames: Sequence[np.ndarray], fps: float = 10.0) -> Path | None:
-    """An MP4 of BGR frames (imageio-ffmpeg's H.264, else OpenCV's mp4v)."""
-    if not frames:
-        return None
-    h, w = frames[0].shape[:2]
-    try:
-        import imageio_ffmpeg
-
-        writer = imageio_ffmpeg.write_frames(str(path), (w, h), fps=fps, codec="libx264", pix_fmt_in="rgb24",
-                                             quality=6, macro_block_size=8)
-        writer.send(None)
-        for f in frames:
-            writer.send(np.ascontiguousarray(f[:, :, ::-1]))
-        writer.close()
-        return path
-    except Exception as exc:  # no ffmpeg binary, or it refused: OpenCV's own writer
-        log.info("imageio-ffmpeg could not write the video (%s); using OpenCV", exc)
-    import cv2
-
-    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-    for f in frames:
-        vw.write(f)
-    vw.release()
-    return path
-
-
-def table_rows(summary: dict) -> list[str]:
-    lines = ["| localiser | trials | within 10 mm | median (mm) | p95 (mm) | localiser (mm) | arm model (mm) | "
-             "controller (mm) | arm-placer contacts | palm on block | outcomes |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for k, s in summary.items():
-        outcomes = ", ".join(f"{o} {n}" for o, n in s["outcomes"].items())
-        lines.append(f"| {k} | {s['trials']} | {100 * s['success_rate_10mm']:.0f}% | {s['median_final_mm']:.1f} | "
-                     f"{s['p95_final_mm']:.1f} | {s['median_localiser_mm']:.1f} | {s['median_arm_model_mm']:.1f} | "
-                     f"{s['median_controller_mm']:.1f} | {s['true_contacts']} | {s['palm_touched_block']} | "
-                     f"{outcomes} |")
-    return lines
-
-
-def write_report(out_dir: Path, summary: dict, records: Sequence[TrialRecord], meta: dict,
-                 figures: Sequence[Path], video: Path | None) -> Path:
-    lines = [
-        "# Reach demo",
-        "",
-        f"Robot instance seed {meta.get('seed')}, {meta.get('trials')} trial(s) per localiser"
-        + (", the block moving during the reach" if meta.get("moving") else "") + ".",
-        "",
-        "Palm-to-block distance: the hand's grasp point (half a block above the palm's centre) to the block's",
-        "centre, in the simulator's true world. It is split into the localiser's error (final estimate to the",
-        "true block), the arm model's error (true grasp point to the model's, same joints; the model is the",
-        "nominal one plus the hand correction, the offset between the hand's marker as the cameras place it and",
-        "as the nominal model puts it) and what the controller left (the model's grasp point to the estimate).",
-        "Contacts: arm against placer (the palm on the block is the goal and is counted apart).",
-        "",
-        f"Hand correction: {'on' if meta.get('hand_correction', True) else 'off'}.",
-        "",
-        *table_rows(summary),
-        "",
-    ]
-    for k, s in summary.items():
-        if "tracking_last_s_mm_median" in s:
-            lines.append(f"- {k}: tracking error during the last second, median {s['tracking_last_s_mm_median']:.1f} "
-                         f"mm, p95 {s['tracking_last_s_mm_p95']:.1f} mm")
-    if meta.get("reachability"):
-        lines += ["", "## Reachability", ""]
-        for name, m in meta["reachability"].items():
-            lines.append(f"- {name}: accuracy {m['accuracy']:.3f}, precision {m['precision']:.3f}, "
-                         f"recall {m['recall']:.3f}")
-    lines += ["", "## Figures", ""]
-    lines += [f"![{f.stem}]({f.name})" for f in figures]
-    if video is not None:
-        lines += ["", f"Video of trial 0: [{video.name}]({video.name})"]
-    lines += ["", "## Trials", "", "| # | localiser | placement (m) | outcome | final (mm) | contacts |",
-              "|---|---|---|---|---|---|"]
-    for r in records:
-        lines.append(f"| {r.index} | {r.localiser} | {_fmt(r.placement_m)} | {r.outcome} | {r.final_mm:.1f} | "
-                     f"{', '.join(r.contact_links) or '-'} |")
-    path = out_dir / "report.md"
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
-
-
-# --------------------------------------------------------------------------------------------------
 # the command
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
-    ap.add_argument("--devices", default="sim", help="device profile: a built-in name or a .toml file (default sim)")
+    add_devices_argument(ap)
     ap.add_argument("--model", type=Path, help="localiser model file (train-localiser's model.json)")
     ap.add_argument("--reachability", type=Path,
                     help="reachability classifier file (default: reachability.json beside the model, if any)")
@@ -981,7 +637,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="calibration file: of calibrate-cameras for --localiser geometric-calibrated, of "
                          "identify-robot for --localiser geometric-identified")
     ap.add_argument("--trials", type=int, default=5)
-    ap.add_argument("--seed", type=int, default=0, help="robot instance and placements (default 0)")
+    add_instance_seed_argument(ap, None, "the simulated robot instance (default 0)")
+    ap.add_argument("--seed", type=int, default=None, help="seed of the placements (default: the instance seed)")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--moving", action="store_true", help="the placer carries the block slowly during the reach")
     ap.add_argument("--placements", choices=("reachable", "any"), default="reachable",
@@ -997,6 +654,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def check_args(args: argparse.Namespace) -> None:
+    if args.instance_seed is None:
+        if args.seed is not None:  # before --instance-seed existed, --seed named the robot too
+            print(f"{PROG}: warning: --seed seeds the placements only; the robot instance is --instance-seed "
+                  f"(using instance 0)", file=sys.stderr)
+        args.instance_seed = 0
+    if args.seed is None:  # one number reproduces a run: the placements follow the robot instance
+        args.seed = args.instance_seed
     if args.trials < 1:
         raise UsageError(f"--trials must be >= 1 (got {args.trials})")
     if not (math.isfinite(args.vision_period) and 0.02 <= args.vision_period <= 1.0):
@@ -1031,7 +695,7 @@ def run(args: argparse.Namespace) -> dict:
     check_args(args)
     profile = resolve_profile(args.devices)
     # Refuse a mismatched model before opening anything.
-    instance = RobotInstance.sample(args.seed)
+    instance = RobotInstance.sample(args.instance_seed)
     model = load_learned(args.model, instance) if args.model is not None and args.localiser == "learned" else None
     if args.localiser == "geometric-identified":
         from calibrationless.identify import CalibrationFileError, IdentifiedLocaliser
@@ -1054,7 +718,7 @@ def run(args: argparse.Namespace) -> dict:
             raise UsageError(str(exc)) from None
     if reachability is None:
         log.info("no reachability classifier: the nominal arm's own feasibility check gates the reach")
-    session = ReachSession(profile, args.seed, renderer=args.renderer, vision_period_s=args.vision_period,
+    session = ReachSession(profile, args.instance_seed, renderer=args.renderer, vision_period_s=args.vision_period,
                            hand_correction=args.hand_correction)
     true_reach = None
     records: list[TrialRecord] = []
@@ -1063,10 +727,11 @@ def run(args: argparse.Namespace) -> dict:
         session.viewer = open_viewer(args, PROG, model=session.model,
                                      sim_truth=session.world.true_block_position_root)
         if session.instance.to_dict() != instance.to_dict():
-            raise UsageError(f"{PROG}: the workcell's robot instance is not the one of --seed {args.seed}")
+            raise UsageError(f"{PROG}: the workcell's robot instance is not the one of --instance-seed "
+                             f"{args.instance_seed}")
         loc = make_localiser(args.localiser, session.world, model, calibration)
         true_reach = TrueReach(session.instance, session.base, session.config)
-        rng = np.random.default_rng(args.seed + 1000)
+        rng = np.random.default_rng(args.seed + 1000)  # the placements
         want = True if args.placements == "reachable" else None
         clearance = PlacerClearance(session.wc.root_T_placer_base, {**session.base, **session.ready_deg})
         placements = random_placements(args.trials, rng, true_reach, session.wc.root_T_placer_base, reachable=want,
@@ -1090,7 +755,8 @@ def run(args: argparse.Namespace) -> dict:
     out: Path = args.out
     figures = plot_results(out, records) if args.plots else []
     video = write_video(out / "reach.mp4", frames) if frames else None
-    meta = {"seed": args.seed, "trials": args.trials, "moving": args.moving, "localiser": args.localiser,
+    meta = {"seed": args.instance_seed, "placement_seed": args.seed, "trials": args.trials, "moving": args.moving,
+            "localiser": args.localiser,
             "hand_correction": args.hand_correction,
             "model": str(args.model) if args.model else None, "reachability_model": str(reach_path) if reach_path
             else None, "pair_margins_m": session.pair_margins, "profile": getattr(profile, "label", str(profile)),
@@ -1110,7 +776,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         metrics = run(args)
-    except (UsageError, ModelFileError, ProfileError, ReachError) as exc:
+    except (UsageError, LocaliserChoiceError, ModelFileError, ProfileError, ReachError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     for line in table_rows(metrics["summary"]):

@@ -248,7 +248,7 @@ def soak(args: argparse.Namespace) -> dict:
     while True:
         k = len(records)
         status_path = runs_dir / f"run-{k}.json"
-        common = ["--profile", str(profile_path), "--out", str(data), "--quiet"]
+        common = ["--devices", str(profile_path), "--out", str(data), "--quiet"]
         argv = common + (["--resume"] if k else ["--samples", str(args.samples), "--seed", str(args.seed)])
         log_path = runs_dir / f"run-{k}.log"
         before = _stored_rows(data)

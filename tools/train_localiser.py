@@ -14,17 +14,16 @@ classifier ("reachable when closer than 0.60 m") and writes ``DIR/reachability.j
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import logging
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 from calibrationless.dataset import DatasetError, load_dataset
+from calibrationless.dataset.identity import instance_fingerprint, robot_identity  # noqa: F401 (old path)
+from calibrationless.dataset.scaling import choose_scaling, scaling_candidates
 from calibrationless.extrapolation import extrapolation_report
-from calibrationless.features import PRESETS, ScalingLimits, preset
+from calibrationless.features import PRESETS, ScalingLimits
 from calibrationless.modelfile import ModelFileError
 from tools.logsetup import init_logging
 
@@ -35,36 +34,6 @@ REACH_FILE = "reachability.json"
 ONNX_FILE = "model.onnx"
 
 
-def choose_scaling(dataset, name: str | None) -> ScalingLimits:
-    """``--scaling`` by preset name; by default the authors' limits for original-layout data, the
-    dataset's own recorded limits (``meta.json`` ``scaling``) for a folder, else the paper's Table I."""
-    if name is not None and name != "meta":
-        return preset(name)
-    recorded = dataset.meta.get("scaling") if isinstance(dataset.meta, dict) else None
-    if recorded:
-        try:
-            return ScalingLimits.from_dict(recorded)
-        except ValueError as exc:
-            raise DatasetError(f"{dataset.source}: meta.json 'scaling' is not valid ({exc})") from None
-    if name == "meta":
-        raise DatasetError(f"{dataset.source}: --scaling meta, but meta.json records no scaling limits")
-    if dataset.meta.get("format") == "original":
-        return preset("authors")
-    return preset("paper")
-
-
-def scaling_candidates(dataset) -> list[tuple[str, ScalingLimits]]:
-    """Every limit set ``--scaling`` can name for ``dataset``: the presets, and ``meta`` where recorded."""
-    out = list(PRESETS.items())
-    recorded = dataset.meta.get("scaling") if isinstance(dataset.meta, dict) else None
-    if recorded:
-        try:
-            out.append(("meta", ScalingLimits.from_dict(recorded)))
-        except ValueError:
-            pass  # choose_scaling reports a broken record where it is asked for
-    return out
-
-
 def report_extrapolation(dataset, scaling: ScalingLimits, *, trained: bool = False,
                          logger: logging.Logger = log) -> dict:
     """Say on the console how many rows lie outside the scaling limits, by how much, and what fits."""
@@ -72,46 +41,6 @@ def report_extrapolation(dataset, scaling: ScalingLimits, *, trained: bool = Fal
     for line in rep.lines("samples", trained=trained):
         logger.warning(line)
     return rep.to_dict()
-
-
-def robot_identity(dataset) -> dict:
-    """What names the robot a dataset was recorded on (a localiser belongs to one robot)."""
-    meta = dataset.meta if isinstance(dataset.meta, dict) else {}
-    ident: dict = {}
-    if "profile" in meta:
-        ident["profile"] = meta["profile"]
-    if "instance_seed" in meta:
-        ident["instance_seed"] = meta["instance_seed"]
-    instance = meta.get("robot_instance")
-    if isinstance(instance, dict) and "file" in instance and dataset.source:
-        # a collection stores the instance beside its samples and names the file in meta.json
-        if "seed" in instance:
-            ident.setdefault("instance_seed", instance["seed"])
-        path = Path(dataset.source) / str(instance["file"])
-        instance = json.loads(path.read_text()) if path.is_file() else None
-    if isinstance(instance, dict):
-        ident["instance_fingerprint"] = instance_fingerprint(instance)
-    return ident
-
-
-def _rounded(value: Any) -> Any:
-    if isinstance(value, float):
-        return float(f"{value:.10g}") + 0.0  # + 0.0: -0.0 and 0.0 hash alike
-    if isinstance(value, dict):
-        return {k: _rounded(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_rounded(v) for v in value]
-    return value
-
-
-def instance_fingerprint(instance: dict) -> str:
-    """A robot instance's identity, the same on every machine.
-
-    An instance drawn from its seed on another CPU may differ in the last ulp of its trig-derived
-    values, so the hash is taken over values rounded to 10 significant digits.
-    """
-    blob = json.dumps(_rounded(instance), sort_keys=True).encode()
-    return hashlib.sha256(blob).hexdigest()[:16]
 
 
 def parse_seeds(text: str | None, seed: int) -> list[int]:

@@ -14,6 +14,7 @@ sample in flight when the process died) is cut off, so a resumed collection lose
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -21,12 +22,14 @@ import json
 import math
 import os
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from calibrationless.features import FEATURE_NAMES, TARGET_NAMES
+from calibrationless.files import write_atomic
 
 SCHEMA_VERSION = 1
 CORE_COLUMNS: tuple[str, ...] = ("sample_id", "rp_id", "t_s", *FEATURE_NAMES, *TARGET_NAMES, "reachable")
@@ -204,18 +207,8 @@ def load_folder(folder: str | os.PathLike) -> Dataset:
         version = meta.get("schema_version")
         if version != SCHEMA_VERSION:
             raise DatasetError(f"{meta_path}: schema_version {version!r:.40}, this toolkit reads {SCHEMA_VERSION}")
-    try:
-        with csv_path.open(newline="", encoding="utf-8") as fh:
-            reader = csv.reader(fh)
-            try:
-                header, feats, targets, rp, sid, ts, reach, diag = _read_rows(csv_path, reader)
-            except csv.Error as exc:  # e.g. a field over the csv module's size limit
-                raise DatasetError(f"{csv_path}:{reader.line_num}: {exc}") from None
-            except UnicodeDecodeError as exc:
-                raise DatasetError(f"{csv_path}:{reader.line_num + 1}: not UTF-8 text (byte {exc.start} of the "
-                                   "block read)") from None
-    except OSError as exc:
-        raise DatasetError(f"{csv_path}: cannot read ({exc.strerror})") from None
+    with csv_rows(csv_path) as reader:
+        header, feats, targets, rp, sid, ts, reach, diag = _read_rows(csv_path, reader)
     if not feats:
         raise DatasetError(f"{csv_path}: no samples")
     sample_id = np.asarray(sid, dtype=np.int64)
@@ -234,13 +227,26 @@ def load_folder(folder: str | os.PathLike) -> Dataset:
     )
 
 
+@contextlib.contextmanager
+def csv_rows(path: Path) -> Iterator:
+    """A ``csv.reader`` over ``path`` (UTF-8); a read or CSV error in the body becomes one ``DatasetError`` line
+    naming the file and the line."""
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            try:
+                yield reader
+            except csv.Error as exc:  # e.g. a field over the csv module's size limit
+                raise DatasetError(f"{path}:{reader.line_num}: {exc}") from None
+            except UnicodeDecodeError as exc:
+                raise DatasetError(f"{path}:{reader.line_num + 1}: not UTF-8 text (byte {exc.start} of the "
+                                   "block read)") from None
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read ({exc.strerror})") from None
+
+
 def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    write_atomic(path, text, fsync=True)
 
 
 def _format_value(v: float | int | None) -> str:

@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from calibrationless.dataset.format import DatasetError
+from calibrationless.files import write_atomic
 
 IMAGES_DIR = "images"
 STORE_FILE = "store.json"
@@ -213,9 +214,7 @@ class ImageStoreWriter:
             raise DatasetError(f"{d}: already holds images (resume the collection, or use another folder)")
         d.mkdir(parents=True, exist_ok=True)
         info = {"version": STORE_VERSION, "eyes": list(EYES), **asdict(codec)}
-        tmp = d / (STORE_FILE + ".tmp")
-        tmp.write_text(json.dumps(info, indent=2, sort_keys=True))
-        os.replace(tmp, d / STORE_FILE)
+        write_atomic(d / STORE_FILE, json.dumps(info, indent=2, sort_keys=True))
         for eye in EYES:
             (d / f"{eye}{STREAM_SUFFIX}").touch()
         return cls(folder, codec, next_sample_id=0)

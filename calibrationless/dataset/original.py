@@ -8,13 +8,12 @@ The features are reordered to the paper's layout (centre first) and targets conv
 
 from __future__ import annotations
 
-import csv
 import os
 from pathlib import Path
 
 import numpy as np
 
-from calibrationless.dataset.format import Dataset, DatasetError, parse_decimal
+from calibrationless.dataset.format import Dataset, DatasetError, csv_rows, parse_decimal
 from calibrationless.dataset.splits import rp_ids_from_targets
 
 N_COLUMNS = 24
@@ -112,22 +111,12 @@ def load_original_csv(path: str | os.PathLike) -> Dataset:
         raise DatasetError(f"{path}: missing file")
     rows: list[list[float]] = []
     linenos: list[int] = []
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            reader = csv.reader(fh)
-            try:
-                for lineno, row in enumerate(reader, start=1):
-                    values = _parse_row(path, lineno, row)
-                    if values is not None:
-                        rows.append(values)
-                        linenos.append(lineno)
-            except csv.Error as exc:  # e.g. a field over the csv module's size limit
-                raise DatasetError(f"{path}:{reader.line_num}: {exc}") from None
-            except UnicodeDecodeError as exc:
-                raise DatasetError(f"{path}:{reader.line_num + 1}: not UTF-8 text (byte {exc.start} of the "
-                                   "block read)") from None
-    except OSError as exc:
-        raise DatasetError(f"{path}: cannot read ({exc.strerror})") from None
+    with csv_rows(path) as reader:
+        for lineno, row in enumerate(reader, start=1):
+            values = _parse_row(path, lineno, row)
+            if values is not None:
+                rows.append(values)
+                linenos.append(lineno)
     if not rows:
         raise DatasetError(f"{path}: no samples")
     arr = np.asarray(rows, dtype=np.float64)

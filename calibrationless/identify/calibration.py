@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from calibrationless.files import check_header, read_json, write_atomic
 from calibrationless.identify.model import (
     EYES,
     MOUNT_FIELDS,
@@ -80,29 +81,12 @@ class Calibration:
         }
 
     def save(self, path: str | os.PathLike) -> Path:
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
-        os.replace(tmp, path)  # never a half-written calibration under the real name
-        return path
+        # never a half-written calibration under the real name
+        return write_atomic(path, json.dumps(self.to_dict(), indent=2) + "\n")
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Calibration:
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise CalibrationFileError(f"{path}: calibration file not found") from None
-        except UnicodeDecodeError as exc:
-            raise CalibrationFileError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-        except OSError as exc:
-            raise CalibrationFileError(f"{path}: cannot read ({exc.strerror})") from None
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise CalibrationFileError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
-        except ValueError as exc:
-            raise CalibrationFileError(f"{path}: not valid JSON ({exc})") from None
+        data = read_json(path, CalibrationFileError, "calibration file")
         return cls.from_dict(data, str(path))
 
     @classmethod
@@ -110,14 +94,8 @@ class Calibration:
         def fail(where: str, what: str) -> CalibrationFileError:
             return CalibrationFileError(f"{source}: field '{where}' {what}")
 
-        if not isinstance(data, dict):
-            raise CalibrationFileError(f"{source}: top level must be a JSON object")
-        if data.get("format") != FORMAT_NAME:
-            raise fail("format", f"must be '{FORMAT_NAME}', got {data.get('format')!r}")
-        if data.get("version") != FORMAT_VERSION:
-            raise fail("version", f"must be {FORMAT_VERSION}, got {data.get('version')!r}")
-        if data.get("robot") != ROBOT:
-            raise fail("robot", f"must be '{ROBOT}', got {data.get('robot')!r}")
+        check_header(data, source, CalibrationFileError,
+                     {"format": FORMAT_NAME, "version": FORMAT_VERSION, "robot": ROBOT})
         frame = data.get("target_frame")
         if not isinstance(frame, str) or not frame:
             raise fail("target_frame", "must be a non-empty string")

@@ -335,7 +335,7 @@ def test_standardised_training_is_folded_into_the_heads():
 
 
 def test_online_backprop_does_not_depend_on_how_nets_are_grouped(monkeypatch):
-    import calibrationless.train as train
+    import calibrationless.train.online as train
 
     X, Y = _synthetic(n=25)
     whole = train_online_backprop(X, Y, 4, runs=3, seed=2, epochs=3)

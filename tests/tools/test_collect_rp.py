@@ -33,9 +33,17 @@ def test_unknown_device_profile_is_one_line(capsys, tmp_path):
 
 
 def test_a_missing_profile_file_is_one_line(capsys, tmp_path):
-    code, _, err = run_cli(capsys, "--profile", str(tmp_path / "nope.toml"), "--samples", "5",
+    code, _, err = run_cli(capsys, "--devices", str(tmp_path / "nope.toml"), "--samples", "5",
                            "--out", str(tmp_path / "d"))
     assert code == 2 and err.count("\n") == 1 and "nope.toml" in err
+
+
+def test_the_old_profile_option_still_works_and_warns(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "--profile", str(tmp_path / "nope.toml"), "--samples", "5",
+                           "--out", str(tmp_path / "d"))
+    warning, error = err.splitlines()
+    assert code == 2 and "--profile is deprecated, use --devices" in warning and "nope.toml" in error
+    assert "--profile" not in collect_rp.build_parser().format_help()  # hidden
 
 
 def test_an_unwritable_output_folder_is_one_line(capsys, tmp_path):

@@ -112,13 +112,8 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
     from controller.collect import CollectConfig, CollectionDevices, Collector
     from controller.safety import CollisionGuard
     from drivers.workcell import open_workcell
-    from tools.collect_rp import (
-        TruthScore,
-        fault_options,
-        measured_placer_base,
-        registration_score,
-        use_parallel_rendering,
-    )
+    from tools.collect_rp import fault_options, measured_placer_base, use_parallel_rendering
+    from tools.scoring import TruthScore, registration_score, sim_truth, true_contact_events
 
     path = PATHS[getattr(args, "path", "old")]
     CollisionGuard.reuse_unchanged_robot = path["guard_reuse"]
@@ -133,8 +128,8 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
         wc.root_T_placer_base = measured_placer_base(wc)[0]
         if not args.sequential_render:
             renderer = use_parallel_rendering(wc)
-        score = TruthScore(wc.host.ground_truth, wc.root_T_placer_base)
-        reg_score = registration_score(wc.host.ground_truth, wc.root_T_placer_base)
+        score = TruthScore(sim_truth(wc), wc.root_T_placer_base)
+        reg_score = registration_score(sim_truth(wc), wc.root_T_placer_base)
         cfg = CollectConfig(samples=samples, poses_per_rp=args.poses_per_rp, seed=seed)
         observer = None
         if path["rrd"]:
@@ -148,7 +143,7 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
         with CpuSplit(CPU_PARTS) as split:
             rep = collector.run()
         cpu_s = time.process_time() - cpu0
-        contacts = wc.host.ground_truth.contact_events
+        contacts = true_contact_events(wc)
         result = {
             "seed": seed,
             "report": rep,

@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tools.cli_options import add_instance_seed_argument
+
 NAME = "reach"
 HELP = "reach success (10 mm), final error, contacts, tick time; learned vs triangulation vs oracle"
 
@@ -58,7 +60,8 @@ GOALS = {
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=int, default=None, help="reachable placements per localiser (default 50; "
                         "--quick 4)")
-    parser.add_argument("--seed", type=int, default=0, help="robot instance and placements (default 0)")
+    add_instance_seed_argument(parser, 0, "robot instance, and the placements drawn on it (default 0)",
+                               old=("--seed",))
     parser.add_argument("--samples", type=int, default=None, help="training samples (default 2000; --quick 500, "
                         "trained for fewer epochs)")
     parser.add_argument("--near-samples", type=int, default=None, help="extra training samples where reaches end "
@@ -105,9 +108,10 @@ def _model(
 ) -> tuple[Path, dict]:
     """The best recipe on ``data`` (and the ``near`` samples, if any), its scaling from ``data``."""
     from calibrationless.dataset import load_dataset
+    from calibrationless.dataset.identity import robot_identity
+    from calibrationless.dataset.scaling import choose_scaling
     from calibrationless.modelfile import save_localiser
     from calibrationless.train import BEST, fit
-    from tools.train_localiser import choose_scaling, robot_identity
 
     extra = "" if near is None else f"+{near.name.rsplit('-', 1)[0].rsplit('-', 1)[-1]}near"
     path = cache / f"{data.name}{extra}-{BEST}{'' if epochs is None else f'-e{epochs}'}.model.json"
@@ -148,6 +152,7 @@ def recall_threshold(prob: np.ndarray, labels: np.ndarray, recall: float = 0.995
 def _reachability(cache: Path, data: Path, seed: int, epochs: int) -> tuple[Path, dict]:
     """The paper's classifier on two labellings: "closer than 60 cm" and the true arm's reach."""
     from calibrationless.dataset import load_dataset, make_split
+    from calibrationless.dataset.scaling import choose_scaling
     from calibrationless.reachability import (
         DistanceLabeller,
         Reachability,
@@ -158,8 +163,8 @@ def _reachability(cache: Path, data: Path, seed: int, epochs: int) -> tuple[Path
     )
     from drivers import kinematics as kin
     from sim_devices.instance import RobotInstance
-    from tools.reach_demo import REACH_TORSO_DEG, TrueReach
-    from tools.train_localiser import choose_scaling
+    from tools.reach_demo import REACH_TORSO_DEG
+    from tools.scoring import TrueReach
 
     path = cache / f"{data.name}-reach-true.json"
     info_path = cache / f"{data.name}-reach-metrics.json"
@@ -218,11 +223,12 @@ def _reachability(cache: Path, data: Path, seed: int, epochs: int) -> tuple[Path
 
 def _work(job: dict) -> dict:
     """One worker: a simulated workcell, the given placements with the given localisers."""
+    from calibrationless.localisers import load_learned, make_localiser
     from calibrationless.reachability import Reachability
     from controller.reach import ReachConfig, ReachError
     from sim_devices.instance import RobotInstance
     from tools.logsetup import init_logging
-    from tools.reach_demo import ReachSession, load_learned, make_localiser, resolve_profile
+    from tools.reach_demo import ReachSession, resolve_profile
 
     init_logging()
     logging.getLogger("controller.reach").setLevel(logging.WARNING)
@@ -275,10 +281,12 @@ def _work(job: dict) -> dict:
 
 def _plan_trials(seed: int, n: int, n_moving: int, n_unreach: int, kinds: list[str]) -> list[dict]:
     """The placements (same for every localiser) and who runs what."""
+    from controller.placer_clearance import PlacerClearance
     from controller.safety import DEFAULT_SAFE_POSES
     from drivers import kinematics as kin
     from sim_devices.instance import RobotInstance
-    from tools.reach_demo import REACH_TORSO_DEG, PlacerClearance, TrueReach, moving_destination, random_placements
+    from tools.reach_demo import REACH_TORSO_DEG
+    from tools.scoring import TrueReach, moving_destination, random_placements
 
     instance = RobotInstance.sample(seed)
     base = dict(kin.HUMANOID_HOME_DEG)
@@ -325,7 +333,7 @@ def _split(trials: list[dict], jobs: int) -> list[list[dict]]:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from tools.reach_demo import summarise, table_rows
+    from tools.report import summarise, table_rows
 
     quick = bool(getattr(args, "quick", False))
     n = args.trials if args.trials is not None else (4 if quick else 50)
@@ -344,22 +352,22 @@ def run(args: argparse.Namespace) -> dict:
     cache = Path(args.out) / "reach_cache"
     cache.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    data = _dataset(cache, args.seed, samples)
-    near = _dataset(cache, args.seed, n_near, near=True) if n_near > 0 else None
-    model_path, model_info = _model(cache, data, args.seed, epochs=300 if quick else None, near=near)
-    reach_path, reach_info = _reachability(cache, data, args.seed, epochs=300 if quick else 600)
+    data = _dataset(cache, args.instance_seed, samples)
+    near = _dataset(cache, args.instance_seed, n_near, near=True) if n_near > 0 else None
+    model_path, model_info = _model(cache, data, args.instance_seed, epochs=300 if quick else None, near=near)
+    reach_path, reach_info = _reachability(cache, data, args.instance_seed, epochs=300 if quick else 600)
     prep_s = time.perf_counter() - t0
     calibration = None
     if "geometric-calibrated" in kinds:
         from tools.calibrate_cameras import calibrate_sim_instance
 
-        path = cache / f"calibration-i{args.seed}.json"
+        path = cache / f"calibration-i{args.instance_seed}.json"
         if not path.is_file():
-            calibrate_sim_instance(args.seed).save(path)
+            calibrate_sim_instance(args.instance_seed).save(path)
         calibration = str(path)
-    trials = _plan_trials(args.seed, n, n_moving, n_unreach, kinds)
+    trials = _plan_trials(args.instance_seed, n, n_moving, n_unreach, kinds)
     chunks = _split(trials, args.jobs)
-    jobs = [{"seed": args.seed, "model": str(model_path), "reachability": str(reach_path), "trials": c,
+    jobs = [{"seed": args.instance_seed, "model": str(model_path), "reachability": str(reach_path), "trials": c,
              "vision_period_s": args.vision_period, "hand_correction": args.hand_correction,
              "calibration": calibration} for c in chunks]
     t0 = time.perf_counter()
@@ -407,14 +415,14 @@ def run(args: argparse.Namespace) -> dict:
     result["skipped"] = [sk for r in results for sk in r["skipped"]]
     result["reachability"] = reach_info
     result["model"] = {**model_info, "file": str(model_path)}
-    result["seed"] = args.seed
+    result["seed"] = args.instance_seed
     result["hand_correction"] = args.hand_correction
     result["wall_s"] = {"prepare": prep_s, "trials": trials_s, "total": time.perf_counter() - t_start}
     result["per_trial"] = {g: [r.brief() for r in recs] for g, recs in grouped.items() if recs}
 
-    print(f"bench reach: robot instance {args.seed}, {n} reachable placements, {model_info['recipe']} localiser "
-          f"on {model_info['n_train']} samples ({model_info.get('n_near', 0)} of them where reaches end), hand "
-          f"correction {'on' if args.hand_correction else 'off'}")
+    print(f"bench reach: robot instance {args.instance_seed}, {n} reachable placements, {model_info['recipe']} "
+          f"localiser on {model_info['n_train']} samples ({model_info.get('n_near', 0)} of them where reaches end), "
+          f"hand correction {'on' if args.hand_correction else 'off'}")
     for line in table_rows(main):
         print(line)
     print(f"tick (localise + controller + trajectory step, control-thread CPU time): median "

@@ -67,6 +67,7 @@ from sim_devices.sampler import (
     run_sampler,
 )
 from sim_devices.world import World
+from tools.cli_options import add_instance_seed_argument
 
 NAME = "sim"
 HELP = "simulated robots: learned localiser vs triangulation over many instances, label error, sessions"
@@ -88,7 +89,7 @@ LABEL_SOURCES: tuple[str, ...] = ("registration", "placer_chain", "block_seating
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--instances", type=str, default=None,
                         help="robot instance seeds, comma separated (default 0..9; quick 0,1,2)")
-    parser.add_argument("--seed", type=int, default=None, help="one robot instance (same as --instances SEED)")
+    add_instance_seed_argument(parser, None, "one robot instance (same as --instances N)", old=("--seed",))
     parser.add_argument("--sessions", action=argparse.BooleanOptionalAction, default=True,
                         help="also test the session-1 model in session 2 (default on)")
     parser.add_argument("--registration", choices=("profile", "hand-marker"), default="profile",
@@ -463,8 +464,8 @@ def run(args: argparse.Namespace) -> dict:
     quick = bool(getattr(args, "quick", False))
     if args.instances:
         seeds = tuple(int(s) for s in str(args.instances).split(",") if s.strip())
-    elif args.seed is not None:
-        seeds = (int(args.seed),)
+    elif args.instance_seed is not None:
+        seeds = (int(args.instance_seed),)
     else:
         seeds = QUICK_INSTANCES if quick else DEFAULT_INSTANCES
     if not seeds:

@@ -23,6 +23,8 @@ import time
 import traceback
 from pathlib import Path
 
+from tools.benchmarks.results import write_json
+
 # lighter settings of the slowest benchmarks for `bench all --quick` (applied when the option exists)
 QUICK: dict[str, dict[str, object]] = {
     "learning": {"paper_runs": 3, "best_seeds": 1},
@@ -119,8 +121,6 @@ def _rows_for(name: str, mod, result: dict, extra: dict) -> list[tuple]:
 
 
 def run_all(args: argparse.Namespace, mods: dict) -> int:
-    from tools.bench import write_json
-
     t_all = time.perf_counter()
     results: dict[str, dict] = {}
     seconds: dict[str, float] = {}
