@@ -23,10 +23,12 @@ from __future__ import annotations
 
 import base64
 import binascii
+import contextlib
 import hashlib
 import json
 import math
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -217,6 +219,17 @@ def read_document(path: str | os.PathLike, expect_kind: str | None = None) -> Mo
     return decode_document(data, source=str(p), expect_kind=expect_kind)
 
 
+@contextlib.contextmanager
+def model_file_errors(source: str, prefix: str = "") -> Iterator[None]:
+    """A ``ValueError`` in the body as one ``ModelFileError`` line naming ``source`` (one that already is passes)."""
+    try:
+        yield
+    except ModelFileError:
+        raise
+    except ValueError as exc:
+        raise ModelFileError(f"{source}: {prefix}{exc}") from None
+
+
 def require(source: str, header: dict, key: str, kind: type | tuple[type, ...]):
     """A header field of the right JSON type, or a one-line ``ModelFileError``."""
     if key not in header:
@@ -284,12 +297,8 @@ def decode_heads(source: str, layout, arrays: dict[str, np.ndarray], n_outputs: 
 
 
 def _scaling_from_header(source: str, header: dict) -> ScalingLimits:
-    try:
+    with model_file_errors(source):
         scaling = ScalingLimits.from_dict(require(source, header, "scaling", dict))
-    except ValueError as exc:
-        if isinstance(exc, ModelFileError):
-            raise
-        raise ModelFileError(f"{source}: {exc}") from None
     names = require(source, header, "feature_names", list)
     if list(scaling.feature_names) != names:
         raise ModelFileError(f"{source}: the scaling limits and the header name different features")
@@ -347,13 +356,9 @@ def localiser_from_document(doc: ModelDocument, expected_features: tuple[str, ..
     members = [decode_heads(src, m, doc.arrays, 3) for m in members_layout]
     calibration = None
     if "uncertainty" in h:
-        try:
+        with model_file_errors(src, "header field 'uncertainty': "):
             calibration = SigmaCalibration.from_dict(require(src, h, "uncertainty", dict))
-        except ValueError as exc:
-            if isinstance(exc, ModelFileError):
-                raise
-            raise ModelFileError(f"{src}: header field 'uncertainty': {exc}") from None
-    try:
+    with model_file_errors(src):
         return LocaliserModel(
             members=members,
             scaling=scaling,
@@ -363,10 +368,6 @@ def localiser_from_document(doc: ModelDocument, expected_features: tuple[str, ..
             meta=require(src, h, "meta", dict),
             calibration=calibration,
         )
-    except ValueError as exc:
-        if isinstance(exc, ModelFileError):
-            raise
-        raise ModelFileError(f"{src}: {exc}") from None
 
 
 def load_localiser(path: str | os.PathLike, expected_features: tuple[str, ...] = FEATURE_NAMES) -> LocaliserModel:

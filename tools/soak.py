@@ -129,6 +129,7 @@ def _as_dict(stats) -> dict:
 def worker(status_path: Path, collect_argv: list[str]) -> int:
     """Run ``collect-rp`` with ``collect_argv`` in this process, recording the simulation's truth."""
     from tools import collect_rp
+    from tools.scoring import true_contacts
 
     status_path.parent.mkdir(parents=True, exist_ok=True)
     truth_path = status_path.parent / TRUTH_FILE
@@ -155,7 +156,7 @@ def worker(status_path: Path, collect_argv: list[str]) -> int:
         _atomic_json(status_path, {
             "final": final, "rc": rc, "clock_s": float(wc.clock.now()), "wall_s": time.perf_counter() - state["t0"],
             "scored": state["scored"], "faults_injected": wc.host.fault_counts(), "drivers": drivers,
-            "true_contacts": len(wc.host.ground_truth.contact_events),
+            "true_contacts": true_contacts(wc.host),
         })
 
     original_open = collect_rp.open_devices

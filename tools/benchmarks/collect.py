@@ -112,7 +112,8 @@ def _collect_one(seed: int, samples: int, args: argparse.Namespace, folder: Path
     from controller.collect import CollectConfig, CollectionDevices, Collector
     from controller.safety import CollisionGuard
     from drivers.workcell import open_workcell
-    from tools.collect_rp import fault_options, measured_placer_base, use_parallel_rendering
+    from sim_devices.paired_render import use_parallel_rendering
+    from tools.collect_rp import fault_options, measured_placer_base
     from tools.scoring import TruthScore, registration_score, sim_truth, true_contact_events
 
     path = PATHS[getattr(args, "path", "old")]
