@@ -67,6 +67,16 @@ HUMANOID_URDF_SOURCES: dict[str, tuple[tuple[str, float], ...]] = {
 }
 
 
+def _servo_bank(names, start_deg: Mapping[str, float], speed_deg_s: Mapping[str, float],
+                accel_deg_s2: Mapping[str, float], limits_deg: Mapping[str, tuple[float, float]]) -> ServoBank:
+    """A bank of the named joints, each at its start angle with its speed, acceleration and limits."""
+    bank = ServoBank()
+    for name in names:
+        lo, hi = limits_deg[name]
+        bank.add_joint(name, start_deg[name], speed_deg_s[name], accel_deg_s2[name], lo, hi)
+    return bank
+
+
 class WorldError(ValueError):
     """Bad input to the world (a pose outside the limits, a block outside the workspace)."""
 
@@ -141,20 +151,10 @@ class World:
         self.stop_placer_on_collision = stop_placer_on_collision
         self.lock = threading.RLock()  # pybullet is not thread-safe; every client call holds this
 
-        self.humanoid = ServoBank()
-        for name in kin.HUMANOID_JOINT_NAMES:
-            lo, hi = kin.HUMANOID_JOINT_LIMITS_DEG[name]
-            self.humanoid.add_joint(
-                name, kin.HUMANOID_HOME_DEG[name], kin.HUMANOID_MAX_SPEED_DEG_S[name],
-                kin.HUMANOID_MAX_ACCEL_DEG_S2[name], lo, hi,
-            )
-        self.placer = ServoBank()
-        for name in kin.KATANA_MOTOR_NAMES:
-            lo, hi = kin.KATANA_MOTOR_LIMITS_DEG[name]
-            self.placer.add_joint(
-                name, kin.KATANA_PARK_DEG[name], kin.KATANA_MAX_SPEED_DEG_S[name],
-                kin.KATANA_MAX_ACCEL_DEG_S2[name], lo, hi,
-            )
+        self.humanoid = _servo_bank(kin.HUMANOID_JOINT_NAMES, kin.HUMANOID_HOME_DEG, kin.HUMANOID_MAX_SPEED_DEG_S,
+                                    kin.HUMANOID_MAX_ACCEL_DEG_S2, kin.HUMANOID_JOINT_LIMITS_DEG)
+        self.placer = _servo_bank(kin.KATANA_MOTOR_NAMES, kin.KATANA_PARK_DEG, kin.KATANA_MAX_SPEED_DEG_S,
+                                  kin.KATANA_MAX_ACCEL_DEG_S2, kin.KATANA_MOTOR_LIMITS_DEG)
         self.placer.add_joint(
             kin.KATANA_GRIPPER_NAME, 0.0, KATANA_GRIPPER_SPEED_DEG_S, KATANA_GRIPPER_ACCEL_DEG_S2,
             *kin.KATANA_GRIPPER_LIMITS_DEG,
