@@ -97,73 +97,92 @@ class _Graph:
         return out
 
 
-def _stereo_edge_nodes(g: _Graph, x: str, scaling) -> str:
-    """``calibrationless.transforms.stereo_edge`` as ONNX nodes: (N, 21) raw -> (N, 27)."""
+def _stereo_edge_nodes(g: _Graph, x: str, scaling) -> tuple[str, np.ndarray, np.ndarray]:
+    """``calibrationless.transforms.stereo_edge`` as ONNX nodes on (N, 21) raw features.
+
+    The transform is affine in the raw features, the four border-corrected centres and the four
+    reference box sizes (the larger of the two eyes'), so it returns ``u = [x, centres, refs]``
+    (N, 29) and ``(M, c)`` with ``net_input = u @ M + c``; only the correction itself is nodes:
+    the four (eye, axis) coordinates at once, one ``Gather`` and one ``Split`` to read them."""
     from calibrationless.transforms import _EDGE_MARGIN_PX, stereo
 
     i64 = np.int64
-    boxes = g.op("Slice", [x, g.const("se_b0", [0], i64), g.const("se_b1", [12], i64), g.const("se_ax1", [1], i64)])
-    boxes = g.op("Reshape", [boxes, g.const("se_shape", [-1, 2, 6], i64)], "se_boxes")  # (N, eye, field)
-
-    def field(k: int) -> str:
-        return g.op("Gather", [boxes, g.const(f"se_f{k}", k, i64)], f"se_field{k}", axis=2)  # (N, 2)
-
-    other = g.const("se_other_eye", [1, 0], i64)
-    margin = g.const("se_margin", _EDGE_MARGIN_PX)
-    half = g.const("se_half", 0.5)
-    fixed_centres, missing = [], []
-    for k, (lo_k, size_k, limit) in enumerate(((2, 4, IMAGE_WIDTH_PX), (3, 5, IMAGE_HEIGHT_PX))):
-        centre, lo, size = field(k), field(lo_k), field(size_k)
-        ref = g.op("Max", [size, g.op("Gather", [size, other], axis=1)])  # the larger of the two eyes' boxes
-        hi = g.op("Add", [lo, size])
-        cut_lo = g.op("LessOrEqual", [lo, margin])
-        cut_hi = g.op("GreaterOrEqual", [hi, g.const(f"se_hi_limit{k}", limit - _EDGE_MARGIN_PX)])
-        only_lo = g.op("And", [cut_lo, g.op("Not", [cut_hi])])
-        only_hi = g.op("And", [cut_hi, g.op("Not", [cut_lo])])
-        half_ref = g.op("Mul", [ref, half])
-        c = g.op("Where", [only_lo, g.op("Sub", [hi, half_ref]), centre])
-        c = g.op("Where", [only_hi, g.op("Add", [lo, half_ref]), c])
-        fixed_centres.append(g.op("Unsqueeze", [c, g.const(f"se_ax2_{k}", [2], i64)]))
-        gain = g.const(f"se_missing_gain{k}", 8.0 / limit)
-        cut = g.op("Mul", [g.op("Sub", [ref, size]), gain])
-        missing.append(g.op("Unsqueeze", [cut, g.const(f"se_ax2m{k}", [2], i64)]))
-    rest = g.op("Slice", [boxes, g.const("se_r0", [2], i64), g.const("se_r1", [6], i64), g.const("se_ax2", [2], i64)])
-    fixed_boxes = g.op("Concat", [*fixed_centres, rest], axis=2)
-    fixed_boxes = g.op("Reshape", [fixed_boxes, g.const("se_shape12", [-1, 12], i64)])
-    joints = g.op("Slice", [x, g.const("se_j0", [12], i64), g.const("se_j1", [21], i64), g.const("se_axj", [1], i64)])
-    fixed = g.op("Concat", [fixed_boxes, joints], "se_fixed", axis=1)
-    # on the corrected features the rest is the (affine) stereo transform
+    centre_cols, lo_cols, size_cols = [0, 1, 6, 7], [2, 3, 8, 9], [4, 5, 10, 11]
+    other_size_cols = [10, 11, 4, 5]  # the other eye's box, same axis
+    limit = np.array([IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX] * 2, dtype=np.float64)
+    picked = g.op("Gather", [x, g.const("se_cols", centre_cols + lo_cols + size_cols + other_size_cols, i64)], axis=1)
+    centre, lo, size, other = (f"se_{k}" for k in ("centre", "lo", "size", "other"))
+    g.nodes.append(g.helper.make_node("Split", [picked, g.const("se_split", [4] * 4, i64)],
+                                      [centre, lo, size, other], axis=1))
+    ref = g.op("Max", [size, other], "se_ref")
+    hi = g.op("Add", [lo, size])
+    cut_lo = g.op("LessOrEqual", [lo, g.const("se_margin", _EDGE_MARGIN_PX)])
+    cut_hi = g.op("GreaterOrEqual", [hi, g.const("se_hi_limit", limit - _EDGE_MARGIN_PX)])
+    half_ref = g.op("Mul", [ref, g.const("se_half", 0.5)])
+    # cut on one side only: the box's uncut edge less (or plus) half the reference size
+    moved = g.op("Where", [cut_lo, g.op("Sub", [hi, half_ref]), g.op("Add", [lo, half_ref])])
+    fixed = g.op("Where", [g.op("Xor", [cut_lo, cut_hi]), moved, centre], "se_fixed_centres")
+    u = g.op("Concat", [x, fixed, ref], "se_u", axis=1)
+    # on the corrected features the rest is the (affine) stereo transform, plus the missing-size columns
     affine = _affine_fit(stereo, scaling)
     if affine is None:  # stereo is affine by construction
         raise RuntimeError("ONNX export: the stereo transform is not affine")
-    a_mat, c_vec = affine
-    z = g.op("Add", [g.op("MatMul", [fixed, g.const("se_stereo_A", a_mat)]), g.const("se_stereo_c", c_vec)])
-    miss = g.op("Concat", missing, axis=2)  # (N, eye, [w, h])
-    miss = g.op("Reshape", [miss, g.const("se_shape4", [-1, 4], i64)])
-    return g.op("Concat", [z, miss], "net_input", axis=1)
+    a_mat, c_vec = affine  # (21, 23)
+    n_raw, n_z = a_mat.shape
+    m_mat = np.zeros((n_raw + 8, n_z + 4))
+    m_mat[:n_raw, :n_z] = a_mat
+    m_mat[centre_cols, :n_z] = 0.0  # the raw centres are replaced by the corrected ones
+    m_mat[n_raw : n_raw + 4, :n_z] = a_mat[centre_cols]
+    gain = 8.0 / limit  # missing size (ref - size) in eighths of the image
+    m_mat[size_cols, n_z + np.arange(4)] = -gain
+    m_mat[n_raw + 4 + np.arange(4), n_z + np.arange(4)] = gain
+    return u, m_mat, np.concatenate([c_vec, np.zeros(4)])
 
 
-def _fused_heads(g: _Graph, heads: list[tuple[int, MLPHead]], p: str) -> str:
-    """(N, n_in) ``net_input`` -> (N, heads * outputs), head after head, for heads of one shape."""
-    helper = g.helper
-    first = heads[0][1]
+def _fused_heads(g: _Graph, u: str, m_mat: np.ndarray, c_vec: np.ndarray, heads: list[MLPHead], p: str,
+                 half: np.ndarray, centre: np.ndarray, out: str | None = None, out_shape=None) -> str:
+    """(N, k) ``u`` -> (N, heads * outputs) in metres, head after head, for heads of one shape.
+
+    The input transform ``u @ M + c`` is folded into the first layer (one ``Gemm`` for every head
+    side by side), later layers run as one batched ``MatMul`` over a (heads, out, in) stack, and the
+    target unscaling (``half``, ``centre`` per output column) is folded into a linear last layer.
+    The layers run transposed, (features, N): the weights are the left operand, so onnxruntime's
+    float64 GEMM, which repacks its right operand on every call, repacks the small activations
+    instead of every weight matrix (about three times faster for one estimate)."""
+    first = heads[0]
     n = len(heads)
-    w0 = np.concatenate([h.weights[0] for _, h in heads], axis=1)
-    b0 = np.concatenate([h.biases[0] for _, h in heads])
-    z = g.op("Add", [g.op("MatMul", ["net_input", g.const(f"{p}_l0_W", w0)]), g.const(f"{p}_l0_b", b0)])
-    h = _act_nodes(helper, first.activations[0], z, f"{p}_l0", g.nodes)
-    if len(first.weights) == 1:
-        return h
-    width = first.weights[0].shape[1]
-    h = g.op("Reshape", [h, g.const(f"{p}_split", [-1, n, width], np.int64)])
-    h = g.op("Transpose", [h], perm=[1, 0, 2])  # (heads, N, width)
-    for k in range(1, len(first.weights)):
-        w = np.stack([hd.weights[k] for _, hd in heads])
-        b = np.stack([hd.biases[k] for _, hd in heads])[:, None, :]
-        z = g.op("Add", [g.op("MatMul", [h, g.const(f"{p}_l{k}_W", w)]), g.const(f"{p}_l{k}_b", b)])
-        h = _act_nodes(helper, first.activations[k], z, f"{p}_l{k}", g.nodes)
-    h = g.op("Transpose", [h], perm=[1, 0, 2])  # (N, heads, outputs)
-    return g.op("Reshape", [h, g.const(f"{p}_join", [-1, n * first.weights[-1].shape[1]], np.int64)])
+    w_cat = np.concatenate([h.weights[0] for h in heads], axis=1)
+    w0 = (m_mat @ w_cat).T  # (heads * width, k)
+    b0 = (c_vec @ w_cat + np.concatenate([h.biases[0] for h in heads]))[:, None]
+    n_layers = len(first.weights)
+    fold = first.activations[-1] == "linear"
+
+    def unscaled(w: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h_rows, c_rows = half.reshape(b.shape), centre.reshape(b.shape)
+        return w * h_rows, b * h_rows + c_rows
+
+    if n_layers == 1 and fold:
+        w0, b0 = unscaled(w0, b0)
+    h = g.op("Gemm", [g.const(f"{p}_l0_WT", w0), u, g.const(f"{p}_l0_b", b0)], transB=1)  # (heads * width, N)
+    h = _act_nodes(g.helper, first.activations[0], h, f"{p}_l0", g.nodes)
+    if n_layers > 1:
+        width = first.weights[0].shape[1]
+        h = g.op("Reshape", [h, g.const(f"{p}_split", [n, width, -1], np.int64)])  # (heads, width, N)
+        for k in range(1, n_layers):
+            w = np.stack([hd.weights[k].T for hd in heads])  # (heads, out, in)
+            b = np.stack([hd.biases[k] for hd in heads])[:, :, None]
+            if k == n_layers - 1 and fold:
+                w, b = unscaled(w, b)
+            z = g.op("Add", [g.op("MatMul", [g.const(f"{p}_l{k}_WT", w), h]), g.const(f"{p}_l{k}_b", b)])
+            h = _act_nodes(g.helper, first.activations[k], z, f"{p}_l{k}", g.nodes)
+    h = g.op("Transpose", [h], perm=[2, 0, 1] if n_layers > 1 else [1, 0])  # (N, heads, outputs)
+    if not fold:
+        shape = (n, -1) if n_layers > 1 else (-1,)
+        h = g.op("Add", [g.op("Mul", [h, g.const(f"{p}_half", half.reshape(shape))]),
+                         g.const(f"{p}_centre", centre.reshape(shape))])
+    if out_shape is None:
+        out_shape = [-1, n * first.weights[-1].shape[1]]
+    return g.op("Reshape", [h, g.const(f"{p}_join", out_shape, np.int64)], out)
 
 
 # transforms that are not affine in the raw features, written as ONNX nodes
@@ -173,101 +192,100 @@ _PIECEWISE = {"stereo_edge": _stereo_edge_nodes}
 def build_onnx(model: LocaliserModel):
     """The ``onnx.ModelProto`` for ``model`` and the name of its input (``features``)."""
     import onnx
-    from onnx import TensorProto, helper, numpy_helper
+    from onnx import TensorProto, helper
 
     scaling = model.scaling
     fmin, fmax, tmin, tmax = scaling._arrays()
     affine = _affine_fit(_resolve_transform(model.input_transform), scaling)
     n_raw = len(scaling.feature_names)
     g = _Graph()
-    nodes, inits, const = g.nodes, g.inits, g.const
+    const = g.const
 
     if any(a == "softplus" for m in model.members for h in m for a in h.activations):
         const("one", np.array(1.0))
     outputs = []
     input_name = "features"
     if affine is not None:
-        a_mat, c_vec = affine
-        if a_mat.shape[0] == a_mat.shape[1] and np.array_equal(a_mat, np.diag(np.diag(a_mat))):
-            nodes.append(helper.make_node("Mul", [input_name, const("scale_gain", np.diag(a_mat))], ["scaled_mul"]))
-        else:
-            nodes.append(helper.make_node("MatMul", [input_name, const("scale_matrix", a_mat)], ["scaled_mul"]))
-        nodes.append(helper.make_node("Add", ["scaled_mul", const("scale_offset", c_vec)], ["net_input"]))
+        u, (m_mat, c_vec) = input_name, affine
     elif model.input_transform in _PIECEWISE:
-        _PIECEWISE[model.input_transform](g, input_name, scaling)
+        u, m_mat, c_vec = _PIECEWISE[model.input_transform](g, input_name, scaling)
     else:
         raise ValueError(
             f"ONNX export: input transform '{model.input_transform}' is neither affine nor one of "
             f"{', '.join(sorted(_PIECEWISE))}"
         )
     # extrapolation flag: outside the limits, or NaN (fails both comparisons)
-    nodes.append(helper.make_node("GreaterOrEqual", [input_name, const("feature_min", fmin)], ["ge_min"]))
-    nodes.append(helper.make_node("LessOrEqual", [input_name, const("feature_max", fmax)], ["le_max"]))
-    nodes.append(helper.make_node("And", ["ge_min", "le_max"], ["inside"]))
-    nodes.append(helper.make_node("Not", ["inside"], ["outside"]))
-    nodes.append(helper.make_node("Cast", ["outside"], ["outside_i"], to=TensorProto.INT32))
-    nodes.append(helper.make_node("ReduceMax", ["outside_i"], ["any_outside"], axes=[1], keepdims=0))
-    nodes.append(helper.make_node("Cast", ["any_outside"], ["extrapolated"], to=TensorProto.BOOL))
+    inside = g.op("And", [g.op("GreaterOrEqual", [input_name, const("feature_min", fmin)]),
+                          g.op("LessOrEqual", [input_name, const("feature_max", fmax)])])
+    all_inside = g.op("ReduceMin", [g.op("Cast", [inside], to=TensorProto.DOUBLE)], axes=[1], keepdims=0)
+    g.op("Less", [all_inside, const("half_true", 0.5)], "extrapolated")
 
-    # heads of one shape and activations run fused: their first layers side by side as one MatMul,
-    # later layers as one batched MatMul over a (heads, in, out) stack; outputs concatenated, then
-    # reordered to (member, axis)
+    # heads of one shape and activations run fused (see _fused_heads), member by member and axis by
+    # axis within a group, so that a model of like heads needs no reordering
     groups: dict[tuple, list[tuple[int, MLPHead]]] = {}
     for i, member in enumerate(model.members):
-        for head in member:
+        for head in sorted(member, key=lambda h: min(h.axes)):
             key = (tuple(w.shape for w in head.weights), tuple(head.activations))
             groups.setdefault(key, []).append((i, head))
-    head_outputs: list[str] = []
-    columns: list[tuple[int, int]] = []
-    for gi, heads in enumerate(groups.values()):
-        head_outputs.append(_fused_heads(g, heads, f"g{gi}"))
-        columns.extend((i, int(a)) for i, head in heads for a in head.axes)
     n_members = len(model.members)
-    position = {c: n for n, c in enumerate(columns)}
-    perm = np.array([position[(i, a)] for i in range(n_members) for a in range(3)], dtype=np.int64)
-    nodes.append(helper.make_node("Concat", head_outputs, ["heads_cat"], axis=1))
-    inits.append(numpy_helper.from_array(perm, "column_order"))
-    nodes.append(helper.make_node("Gather", ["heads_cat", "column_order"], ["scaled_targets"], axis=1))
     half = 0.5 * (tmax - tmin)
-    const("target_half_range", np.tile(half, n_members))
-    const("target_centre", np.tile(tmin + half, n_members))
-    nodes.append(helper.make_node("Mul", ["scaled_targets", "target_half_range"], ["t1"]))
-    nodes.append(helper.make_node("Add", ["t1", "target_centre"], ["t2"]))
-    inits.append(numpy_helper.from_array(np.array([-1, n_members, 3], dtype=np.int64), "members_shape"))
-    nodes.append(helper.make_node("Reshape", ["t2", "members_shape"], ["members_m"]))
-    nodes.append(helper.make_node("ReduceMean", ["members_m"], ["position_m"], axes=[1], keepdims=0))
+    columns: list[tuple[int, int]] = [(i, int(a)) for heads in groups.values() for i, head in heads for a in head.axes]
+    in_order = columns == [(i, a) for i in range(n_members) for a in range(3)]
+    members_shape = [-1, n_members, 3] if n_members > 1 else [-1, 3]
+    members = "members_m" if n_members > 1 else "position_m"
+    head_outputs: list[str] = []
+    for gi, heads in enumerate(groups.values()):
+        axes = np.array([int(a) for _, head in heads for a in head.axes])
+        direct = in_order and len(groups) == 1
+        head_outputs.append(_fused_heads(g, u, m_mat, c_vec, [h for _, h in heads], f"g{gi}", half[axes],
+                                         (tmin + half)[axes], members if direct else None,
+                                         members_shape if direct else None))
+    if not (in_order and len(groups) == 1):
+        cat = g.op("Concat", head_outputs, axis=1) if len(head_outputs) > 1 else head_outputs[0]
+        position = {c: n for n, c in enumerate(columns)}
+        perm = np.array([position[(i, a)] for i in range(n_members) for a in range(3)], dtype=np.int64)
+        if not in_order:
+            cat = g.op("Gather", [cat, const("column_order", perm, np.int64)], axis=1)
+        g.op("Reshape", [cat, const("members_shape", members_shape, np.int64)], members)
     outputs.append(helper.make_tensor_value_info("position_m", TensorProto.DOUBLE, ["N", 3]))
-    if n_members > 1:
-        outputs.append(helper.make_tensor_value_info("members_m", TensorProto.DOUBLE, ["N", n_members, 3]))
-        nodes.append(helper.make_node("ReduceMean", ["members_m"], ["mean_keep"], axes=[1], keepdims=1))
-        nodes.append(helper.make_node("Sub", ["members_m", "mean_keep"], ["dev"]))
-        nodes.append(helper.make_node("Mul", ["dev", "dev"], ["dev2"]))
-        inits.append(numpy_helper.from_array(np.array([1], dtype=np.int64), "member_axis"))
-        nodes.append(helper.make_node("ReduceSum", ["dev2", "member_axis"], ["ss"], keepdims=0))
-        const("var_div", 1.0 / (n_members - STD_DDOF))
-        nodes.append(helper.make_node("Mul", ["ss", "var_div"], ["var"]))
-        nodes.append(helper.make_node("Sqrt", ["var"], ["std_m"]))
-        outputs.append(helper.make_tensor_value_info("std_m", TensorProto.DOUBLE, ["N", 3]))
     cal = model.calibration
+    if n_members > 1:
+        g.op("ReduceMean", [members], "position_m", axes=[1], keepdims=0)
+        outputs.append(helper.make_tensor_value_info("members_m", TensorProto.DOUBLE, ["N", n_members, 3]))
+        # deviations from the mean as one (members, members) centring matrix, then the sum of squares
+        centring = np.eye(n_members) - 1.0 / n_members
+        dev = g.op("MatMul", [const("centring", centring), members])
+        ss = g.op("ReduceSumSquare", [dev], axes=[1], keepdims=0)  # (N, 3)
+        div = 1.0 / (n_members - STD_DDOF)
+        if cal is None:
+            g.op("Sqrt", [g.op("Mul", [ss, const("var_div", div)])], "std_m")
+        else:  # one Gemm gives std^2, sigma^2 = (scale * std)^2 + floor^2 and radius^2 / radius_factor^2
+            gain = np.zeros((3, 7))
+            gain[np.arange(3), np.arange(3)] = div
+            gain[np.arange(3), 3 + np.arange(3)] = cal.scale * cal.scale * div
+            gain[:, 6] = cal.radius_factor ** 2 * cal.scale * cal.scale * div
+            floor2 = cal.floor_m * cal.floor_m
+            offset = np.concatenate([np.zeros(3), floor2, [cal.radius_factor ** 2 * floor2.sum()]])
+            roots = g.op("Sqrt", [g.op("Gemm", [ss, const("spread_gain", gain), const("spread_offset", offset)])])
+            g.nodes.append(helper.make_node("Split", [roots, const("spread_split", [3, 3, 1], np.int64)],
+                                            ["std_m", "sigma_m", "radius_col"], axis=1))
+            g.op("Reshape", ["radius_col", const("radius_shape", [-1], np.int64)], "radius_m")
+        outputs.append(helper.make_tensor_value_info("std_m", TensorProto.DOUBLE, ["N", 3]))
     if cal is not None:
-        floor2 = const("sigma_floor2_m2", cal.floor_m * cal.floor_m)
-        if n_members > 1:
-            scaled = g.op("Mul", ["std_m", const("sigma_scale", cal.scale)])
-            var = g.op("Add", [g.op("Mul", [scaled, scaled]), floor2])
-        else:  # a single network: the floor alone, one row per input row
-            var = g.op("Expand", [floor2, g.op("Shape", ["position_m"])])
-        g.op("Sqrt", [var], "sigma_m")
-        sig2 = g.op("ReduceSum", [g.op("Mul", ["sigma_m", "sigma_m"]), g.const("sum_axis", [1], np.int64)], keepdims=0)
-        g.op("Mul", [g.op("Sqrt", [sig2]), const("radius_factor", cal.radius_factor)], "radius_m")
+        if n_members == 1:  # a single network: the floor alone, one row per input row
+            g.op("Expand", [const("sigma_floor_m", cal.floor_m), g.op("Shape", ["position_m"])], "sigma_m")
+            r2 = g.op("MatMul", [g.op("Mul", ["sigma_m", "sigma_m"]),
+                                 const("radius_factor2", np.full(3, cal.radius_factor ** 2))])
+            g.op("Sqrt", [r2], "radius_m")
         outputs.append(helper.make_tensor_value_info("sigma_m", TensorProto.DOUBLE, ["N", 3]))
         outputs.append(helper.make_tensor_value_info("radius_m", TensorProto.DOUBLE, ["N"]))
     outputs.append(helper.make_tensor_value_info("extrapolated", TensorProto.BOOL, ["N"]))
     graph = helper.make_graph(
-        nodes,
+        g.nodes,
         "localiser",
         [helper.make_tensor_value_info(input_name, TensorProto.DOUBLE, ["N", n_raw])],
         outputs,
-        initializer=inits,
+        initializer=g.inits,
     )
     onnx_model = helper.make_model(
         graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="calibrationless"
