@@ -41,7 +41,6 @@ import select
 import struct
 import threading
 import time
-import tty
 from dataclasses import dataclass
 
 from drivers.base import Clock, ProtocolError
@@ -49,6 +48,7 @@ from sim_devices import dxl_wire as dw
 from sim_devices import xm430 as x
 from sim_devices.katana_fw import fault_kwargs
 from sim_devices.plant import JointPlant
+from sim_devices.pty_device import PtyDevice
 
 log = logging.getLogger(__name__)
 
@@ -360,8 +360,10 @@ class _Servo:
         self.plant.set_joint_target_deg(j, far, abs(v) * x.DEG_S_PER_VELOCITY_UNIT)
 
 
-class DxlServoChain:
+class DxlServoChain(PtyDevice):
     """A chain of emulated servos on one pty. ``start()`` opens it; ``port`` is the path to open."""
+
+    thread_name = "dxl-chain"
 
     def __init__(
         self,
@@ -398,51 +400,7 @@ class DxlServoChain:
             "packets": 0, "status_sent": 0, "crc_errors": 0, "corrupted_bytes": 0, "dropped_status": 0,
             "hardware_errors": 0,
         }
-        self._master: int | None = None
-        self._slave: int | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        self._closed = False
-        self._busy = False  # the service thread holds unhandled bytes
-        self._has_listener = hasattr(clock, "add_listener")
-        if self._has_listener:
-            clock.add_listener(self._on_tick)
-
-    # ------------------------------------------------------------ lifecycle
-
-    @property
-    def port(self) -> str:
-        if self._slave is None:
-            raise RuntimeError("DxlServoChain not started")
-        return os.ttyname(self._slave)
-
-    def start(self) -> DxlServoChain:
-        if self._thread is None:
-            self._master, self._slave = os.openpty()
-            tty.setraw(self._slave)
-            self._thread = threading.Thread(target=self._serve, name="dxl-chain", daemon=True)
-            self._thread.start()
-        return self
-
-    def close(self) -> None:
-        self._closed = True
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        self._master = self._slave = None
-
-    def __enter__(self) -> DxlServoChain:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+        self._init_pty(clock)
 
     # ------------------------------------------------------------ inspection and faults
 
@@ -693,53 +651,17 @@ class DxlServoChain:
 
     # ------------------------------------------------------------ the wire
 
-    def _corrupt(self, data: bytes) -> bytes:
-        rate = self.faults.corrupt_byte_rate
-        if rate <= 0:
-            return data
-        out = bytearray(data)
-        for k in range(len(out)):
-            if self._rng.random() < rate:
-                out[k] ^= 1 << self._rng.randrange(8)
-                self.counters["corrupted_bytes"] += 1
-        return bytes(out)
-
-    def _serve(self) -> None:
-        buf = bytearray()
-        first_t = last_t = 0.0
-        master = self._master
-        while not self._stop.is_set():
-            try:
-                ready, _, _ = select.select([master], [], [], 0.01)
-            except (OSError, ValueError):
-                return
-            now = time.monotonic()
-            if ready:
-                try:
-                    data = os.read(master, 4096)
-                except OSError:
-                    time.sleep(0.01)
-                    continue
-                if not buf:
-                    first_t = now
-                self._busy = True
-                buf += self._corrupt(data)
-                last_t = now
-            elif buf and now - last_t > 0.05:
-                buf.clear()  # a partial packet that will never complete
-            if not ready and not self._has_listener:
-                with self._lock:
-                    self._update(self._clock.now())
-            while buf:
-                frame, drop = dw.next_packet(buf)
-                if frame is None:
-                    if drop:
-                        del buf[:drop]
-                    break
-                del buf[:drop]
-                self._handle_frame(frame, first_t)
-                first_t = time.monotonic()
-            self._busy = bool(buf)
+    def _answer_frames(self, buf: bytearray, first_t: float) -> float:
+        while buf:
+            frame, drop = dw.next_packet(buf)
+            if frame is None:
+                if drop:
+                    del buf[:drop]
+                break
+            del buf[:drop]
+            self._handle_frame(frame, first_t)
+            first_t = time.monotonic()
+        return first_t
 
     def _handle_frame(self, frame: bytes, first_t: float) -> None:
         self.counters["packets"] += 1

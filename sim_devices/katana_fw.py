@@ -39,10 +39,8 @@ from __future__ import annotations
 import logging
 import os
 import random
-import select
 import threading
 import time
-import tty
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 
@@ -58,6 +56,7 @@ from sim_devices.katana_motors import (
     KatanaMotor,
 )
 from sim_devices.plant import JointPlant, ServoBank
+from sim_devices.pty_device import PtyDevice
 
 log = logging.getLogger(__name__)
 
@@ -260,8 +259,10 @@ class _Motor:
                                             self.cal.deg_s_of(MAX_SPEED_ENC_PER_10MS))
 
 
-class KatanaFirmware:
+class KatanaFirmware(PtyDevice):
     """The emulated controller. ``start()`` opens the pty; ``port`` is the path a driver opens."""
+
+    thread_name = "katana-fw"
 
     def __init__(
         self,
@@ -314,51 +315,7 @@ class KatanaFirmware:
             "requests": 0, "replies": 0, "bad_frames": 0, "corrupted_bytes": 0, "dropped_replies": 0,
             "refused": 0, "crashes": 0, "calibrations": 0, "late_replies": 0, "splines": 0,
         }
-        self._master: int | None = None
-        self._slave: int | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        self._closed = False
-        self._has_listener = hasattr(clock, "add_listener")
-        if self._has_listener:
-            clock.add_listener(self._on_tick)
-
-    # ------------------------------------------------------------ lifecycle
-
-    @property
-    def port(self) -> str:
-        if self._slave is None:
-            raise RuntimeError("KatanaFirmware not started")
-        return os.ttyname(self._slave)
-
-    def start(self) -> KatanaFirmware:
-        if self._thread is not None:
-            return self
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self._thread = threading.Thread(target=self._serve, name="katana-fw", daemon=True)
-        self._thread.start()
-        return self
-
-    def close(self) -> None:
-        self._closed = True
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        self._master = self._slave = None
-
-    def __enter__(self) -> KatanaFirmware:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+        self._init_pty(clock)
 
     # ------------------------------------------------------------ state seen by tests and the world
 
@@ -705,49 +662,21 @@ class KatanaFirmware:
 
     # ------------------------------------------------------------ the wire
 
-    def _corrupt(self, data: bytes) -> bytes:
-        rate = self.faults.corrupt_byte_rate
-        if rate <= 0:
-            return data
-        out = bytearray(data)
-        for k in range(len(out)):
-            if self._rng.random() < rate:
-                out[k] ^= 1 << self._rng.randrange(8)
-                self.counters["corrupted_bytes"] += 1
-        return bytes(out)
+    def _partial_timeout_s(self) -> float:
+        return self.config.inter_byte_timeout_s
 
-    def _serve(self) -> None:
-        buf = bytearray()
-        first_t = last_t = 0.0
-        master = self._master
-        while not self._stop.is_set():
-            try:
-                ready, _, _ = select.select([master], [], [], 0.01)
-            except (OSError, ValueError):
-                return
-            now = time.monotonic()
-            if ready:
-                try:
-                    data = os.read(master, 4096)
-                except OSError:
-                    time.sleep(0.01)  # no slave open at the moment
-                    continue
-                if not buf:
-                    first_t = now
-                buf += self._corrupt(data)
-                last_t = now
-            elif buf and now - last_t > self.config.inter_byte_timeout_s:
-                self.counters["bad_frames"] += 1
-                buf.clear()
-            if not ready and not self._has_listener:
-                with self._lock:
-                    self._update(self._clock.now())
-            while buf:
-                frame = self._take_frame(buf)
-                if frame is None:
-                    break
-                self._answer(frame, first_t)
-                first_t = time.monotonic()
+    def _drop_partial(self, buf: bytearray) -> None:
+        self.counters["bad_frames"] += 1
+        buf.clear()
+
+    def _answer_frames(self, buf: bytearray, first_t: float) -> float:
+        while buf:
+            frame = self._take_frame(buf)
+            if frame is None:
+                break
+            self._answer(frame, first_t)
+            first_t = time.monotonic()
+        return first_t
 
     def _take_frame(self, buf: bytearray) -> bytes | None:
         """Remove and return the next valid request frame from ``buf``; ``None`` = need more bytes."""

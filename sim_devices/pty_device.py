@@ -1,0 +1,136 @@
+"""The serial side every emulated serial device shares: a pty, its service thread, the wire's bit errors.
+
+A device on a serial line (the Katana controller, a Dynamixel chain) is a pseudo-terminal whose
+slave end the driver opens. A thread gathers the host's bytes into request frames and answers them;
+between requests the device moves on with its clock (a listener on lockstep clocks, else the thread).
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import threading
+import time
+import tty
+
+from drivers.base import Clock
+
+
+class PtyDevice:
+    """Lifecycle (``start``/``close``/context manager, ``port``) and the read loop of a pty device.
+
+    A subclass sets ``_clock``, ``_lock``, ``_rng``, ``faults`` (with ``corrupt_byte_rate``) and
+    ``counters`` (with ``corrupted_bytes``), calls :meth:`_init_pty`, and provides ``_update(t)``,
+    ``_on_tick(t)`` and ``_answer_frames``."""
+
+    thread_name = "pty-device"
+    _clock: Clock
+    _lock: threading.RLock
+
+    def _init_pty(self, clock: Clock) -> None:
+        self._master: int | None = None
+        self._slave: int | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._closed = False
+        self._busy = False  # the service thread holds unhandled bytes
+        self._has_listener = hasattr(clock, "add_listener")
+        if self._has_listener:
+            clock.add_listener(self._on_tick)
+
+    # ------------------------------------------------------------ lifecycle
+
+    @property
+    def port(self) -> str:
+        if self._slave is None:
+            raise RuntimeError(f"{type(self).__name__} not started")
+        return os.ttyname(self._slave)
+
+    def start(self):
+        if self._thread is None:
+            self._master, self._slave = os.openpty()
+            tty.setraw(self._slave)
+            self._thread = threading.Thread(target=self._serve, name=self.thread_name, daemon=True)
+            self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._closed = True
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._master = self._slave = None
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------ the wire
+
+    def _on_tick(self, t: float) -> None:
+        raise NotImplementedError
+
+    def _update(self, t: float) -> None:
+        raise NotImplementedError
+
+    def _answer_frames(self, buf: bytearray, first_t: float) -> float:
+        """Answer every whole request at the start of ``buf`` (removing it) whose first byte came at
+        ``first_t``; return when the next one started."""
+        raise NotImplementedError
+
+    def _partial_timeout_s(self) -> float:
+        """How long a started frame may wait for its next byte before it is dropped."""
+        return 0.05
+
+    def _drop_partial(self, buf: bytearray) -> None:
+        buf.clear()  # a partial frame that will never complete
+
+    def _corrupt(self, data: bytes) -> bytes:
+        rate = self.faults.corrupt_byte_rate
+        if rate <= 0:
+            return data
+        out = bytearray(data)
+        for k in range(len(out)):
+            if self._rng.random() < rate:
+                out[k] ^= 1 << self._rng.randrange(8)
+                self.counters["corrupted_bytes"] += 1
+        return bytes(out)
+
+    def _serve(self) -> None:
+        buf = bytearray()
+        first_t = last_t = 0.0
+        master = self._master
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([master], [], [], 0.01)
+            except (OSError, ValueError):
+                return
+            now = time.monotonic()
+            if ready:
+                try:
+                    data = os.read(master, 4096)
+                except OSError:
+                    time.sleep(0.01)  # no slave open at the moment
+                    continue
+                if not buf:
+                    first_t = now
+                self._busy = True
+                buf += self._corrupt(data)
+                last_t = now
+            elif buf and now - last_t > self._partial_timeout_s():
+                self._drop_partial(buf)
+            if not ready and not self._has_listener:
+                with self._lock:
+                    self._update(self._clock.now())
+            if buf:
+                first_t = self._answer_frames(buf, first_t)
+            self._busy = bool(buf)
