@@ -44,6 +44,7 @@ from drivers.can_transport import CanFrame, nothing_waiting
 from sim_devices import icub_can_wire as w
 from sim_devices.icub_can_wire import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED
 from sim_devices.plant import JointPlant
+from sim_devices.service_thread import Served, ServiceThread
 
 log = logging.getLogger(__name__)
 
@@ -204,7 +205,7 @@ class _Board:
         self.position_id = w.periodic_id(self.address, w.POSITION)
 
 
-class CanBoardsEmulator:
+class CanBoardsEmulator(Served):
     """The boards of a joint map, emulated behind a python-can bus.
 
     ``config`` is any record with ``host_address``, ``channel`` and ``joints`` (name -> ``address``,
@@ -260,8 +261,7 @@ class CanBoardsEmulator:
         self._scheduled_silences = sorted(self.faults.silent, key=lambda s: s[1])
         self._closed = False
         self._started = False
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._service = ServiceThread(self._run, "can-boards")
         self.fault_counts: Counter[str] = Counter()
         self.counts: Counter[str] = Counter()
 
@@ -279,31 +279,21 @@ class CanBoardsEmulator:
         if callable(add):
             add(self._on_clock)
         else:
-            self._thread = threading.Thread(target=self._run, name="can-boards", daemon=True)
-            self._thread.start()
+            self._service.start()
         return self
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._service.stop()
         with self._lock:
             self._closed = True
             if self._own_bus:
                 self._bus.shutdown()
 
-    def __enter__(self) -> CanBoardsEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     def _on_clock(self, t_s: float) -> None:
         self.tick(t_s)
 
     def _run(self) -> None:
-        while not self._stop.is_set():
+        while not self._service.stopping:
             try:
                 self.tick(self.clock.now())
             except Exception:  # keep the firmware alive; a test sees the log

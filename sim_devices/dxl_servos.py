@@ -36,17 +36,16 @@ from __future__ import annotations
 import logging
 import math
 import os
-import random
 import select
 import struct
-import threading
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 from drivers.base import Clock, ProtocolError
 from sim_devices import dxl_wire as dw
 from sim_devices import xm430 as x
-from sim_devices.katana_fw import fault_kwargs
+from sim_devices.fault_table import FaultTable
 from sim_devices.plant import JointPlant
 from sim_devices.pty_device import PtyDevice
 
@@ -89,22 +88,16 @@ def servo_specs_from_config(config, return_delay_time: int = 250) -> list[DxlSer
 
 
 @dataclass(frozen=True)
-class DxlFaults:
+class DxlFaults(FaultTable):
+    """Seeded faults of the servo bus."""
+
+    RATES: ClassVar[tuple[str, ...]] = ("corrupt_byte_rate", "drop_status_rate")
+    TABLE: ClassVar[str] = "faults.dxl"
+
     seed: int = 0
     corrupt_byte_rate: float = 0.0
     drop_status_rate: float = 0.0
     hardware_error_at_s: tuple[tuple[float, int], ...] = ()  # (clock time, servo id): overload error
-
-    def __post_init__(self) -> None:
-        for name in ("corrupt_byte_rate", "drop_status_rate"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"DxlFaults.{name} must be within [0, 1], got {v}")
-
-    @classmethod
-    def from_dict(cls, table: dict, where: str = "faults.dxl") -> DxlFaults:
-        """From a profile table (``[sim.faults.dxl]``); errors name the field."""
-        return cls(**fault_kwargs(cls, table, where))
 
 
 REBOOT_TIME_S = 0.35  # a rebooting servo is deaf this long (wall clock: the servo's boot, not the world)
@@ -383,15 +376,9 @@ class DxlServoChain(PtyDevice):
         for s in servos:
             if s.joint not in names:
                 raise ValueError(f"DxlServoChain: servo {s.id} drives '{s.joint}', which the plant does not have")
-        self.faults = faults or DxlFaults()
+        super().__init__(plant, clock, faults or DxlFaults(), baudrate, step_plant)
         self.baudrate = baudrate
         self.pace = pace
-        self._plant = plant
-        self._clock = clock
-        self._step_plant = step_plant
-        self._rng = random.Random(self.faults.seed)
-        self._lock = threading.RLock()
-        self._byte_time_s = 10.0 / baudrate
         self._servos = [_Servo(s, plant, baudrate, clock) for s in servos]
         self._hw_errors = sorted(self.faults.hardware_error_at_s)
         self._silent: set[int] = set()
@@ -400,7 +387,7 @@ class DxlServoChain(PtyDevice):
             "packets": 0, "status_sent": 0, "crc_errors": 0, "corrupted_bytes": 0, "dropped_status": 0,
             "hardware_errors": 0,
         }
-        self._init_pty(clock)
+        self._listen()
 
     # ------------------------------------------------------------ inspection and faults
 
@@ -457,7 +444,7 @@ class DxlServoChain(PtyDevice):
         clock: the host writes, advances the clock, and the servo would act one tick late or early.
         """
         master = self._master
-        if master is None or self._thread is None:
+        if master is None or not self._service.started:
             return
         deadline = time.monotonic() + max_wait_s
         while time.monotonic() < deadline:

@@ -38,14 +38,14 @@ from __future__ import annotations
 
 import logging
 import os
-import random
-import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 from drivers.base import Clock, ProtocolError
 from sim_devices import katana_wire as kw
+from sim_devices.fault_table import FaultTable
 from sim_devices.katana_motors import (
     K450_CALIBRATION_ORDER,
     K450_MOTOR_NAMES,
@@ -62,8 +62,11 @@ log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class SerialFaults:
+class SerialFaults(FaultTable):
     """Seeded faults of the serial link and the arm."""
+
+    RATES: ClassVar[tuple[str, ...]] = ("corrupt_byte_rate", "drop_reply_rate", "late_reply_rate")
+    TABLE: ClassVar[str] = "faults.katana"
 
     seed: int = 0
     corrupt_byte_rate: float = 0.0  # probability that a byte (either direction) gets a bit flipped
@@ -74,47 +77,10 @@ class SerialFaults:
     crash_motor: int | None = None  # 1..6 for a single crashed motor, None = all motors
 
     def __post_init__(self) -> None:
-        for name in ("corrupt_byte_rate", "drop_reply_rate", "late_reply_rate"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"SerialFaults.{name} must be within [0, 1], got {v}")
+        super().__post_init__()
         if self.crash_motor is not None and not 1 <= self.crash_motor <= kw.N_MOTORS:
             raise ValueError(f"SerialFaults.crash_motor must be 1..6 or None, got {self.crash_motor}")
 
-    @classmethod
-    def from_dict(cls, table: dict, where: str = "faults.katana") -> SerialFaults:
-        """From a profile table (``[sim.faults.katana]``); errors name the field."""
-        return cls(**fault_kwargs(cls, table, where))
-
-
-def fault_kwargs(cls, table: dict, where: str) -> dict:
-    """Checked keyword arguments for a frozen fault dataclass from a profile table."""
-    if not isinstance(table, dict):
-        raise ValueError(f"{where}: must be a table, got {type(table).__name__}")
-    types = {f.name: str(f.type) for f in fields(cls)}
-    out = {}
-    for key, value in table.items():
-        if key not in types:
-            raise ValueError(f"{where}.{key}: unknown field (known: {', '.join(types)})")
-        kind = types[key]
-        if "tuple" in kind:
-            if not isinstance(value, (list, tuple)):
-                raise ValueError(f"{where}.{key}: must be a list, got {value!r}")
-            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
-        elif value is None and "None" in kind:
-            pass
-        elif "float" in kind:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"{where}.{key}: must be a number, got {value!r}")
-            value = float(value)
-        elif "int" in kind and (isinstance(value, bool) or not isinstance(value, int)):
-            raise ValueError(f"{where}.{key}: must be an integer, got {value!r}")
-        out[key] = value
-    try:
-        cls(**out)
-    except ValueError as exc:
-        raise ValueError(f"{where}: {exc}") from None
-    return out
 
 
 @dataclass(frozen=True)
@@ -277,14 +243,8 @@ class KatanaFirmware(PtyDevice):
     ) -> None:
         self.config = config or KatanaFirmwareConfig()
         self._clear_collided = clear_collided
-        self.faults = faults or SerialFaults()
-        self._plant = plant
-        self._clock = clock
+        super().__init__(plant, clock, faults or SerialFaults(), self.config.baudrate, step_plant)
         self._collided = collided
-        self._step_plant = step_plant
-        self._rng = random.Random(self.faults.seed)
-        self._lock = threading.RLock()
-        self._byte_time_s = 10.0 / self.config.baudrate
         self._internal = ServoBank()  # motors the plant does not have
         names = set(plant.joint_names())
         dyn = katana_joint_dynamics(self.config.motors)
@@ -315,7 +275,7 @@ class KatanaFirmware(PtyDevice):
             "requests": 0, "replies": 0, "bad_frames": 0, "corrupted_bytes": 0, "dropped_replies": 0,
             "refused": 0, "crashes": 0, "calibrations": 0, "late_replies": 0, "splines": 0,
         }
-        self._init_pty(clock)
+        self._listen()
 
     # ------------------------------------------------------------ state seen by tests and the world
 

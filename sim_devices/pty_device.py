@@ -8,35 +8,45 @@ between requests the device moves on with its clock (a listener on lockstep cloc
 from __future__ import annotations
 
 import os
+import random
 import select
 import threading
 import time
 import tty
 
 from drivers.base import Clock
+from sim_devices.service_thread import Served, ServiceThread
 
 
-class PtyDevice:
+class PtyDevice(Served):
     """Lifecycle (``start``/``close``/context manager, ``port``) and the read loop of a pty device.
 
-    A subclass sets ``_clock``, ``_lock``, ``_rng``, ``faults`` (with ``corrupt_byte_rate``) and
-    ``counters`` (with ``corrupted_bytes``), calls :meth:`_init_pty`, and provides ``_update(t)``,
-    ``_on_tick(t)`` and ``_answer_frames``."""
+    A subclass calls this ``__init__`` first, sets ``counters`` (with ``corrupted_bytes``), calls
+    :meth:`_listen` once its state is complete, and provides ``_update(t)``, ``_on_tick(t)`` and
+    ``_answer_frames``. ``faults`` has ``seed`` and ``corrupt_byte_rate``."""
 
     thread_name = "pty-device"
-    _clock: Clock
-    _lock: threading.RLock
+    counters: dict[str, int]
 
-    def _init_pty(self, clock: Clock) -> None:
+    def __init__(self, plant, clock: Clock, faults, baudrate: int, step_plant: bool) -> None:
+        self.faults = faults
+        self._plant = plant
+        self._clock = clock
+        self._step_plant = step_plant
+        self._rng = random.Random(faults.seed)
+        self._lock = threading.RLock()
+        self._byte_time_s = 10.0 / baudrate  # 8N1: ten bits a byte
         self._master: int | None = None
         self._slave: int | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._service = ServiceThread(self._serve, self.thread_name)
         self._closed = False
         self._busy = False  # the service thread holds unhandled bytes
         self._has_listener = hasattr(clock, "add_listener")
+
+    def _listen(self) -> None:
+        """Move on with a lockstep clock's ticks (else the service thread updates between requests)."""
         if self._has_listener:
-            clock.add_listener(self._on_tick)
+            self._clock.add_listener(self._on_tick)
 
     # ------------------------------------------------------------ lifecycle
 
@@ -47,19 +57,15 @@ class PtyDevice:
         return os.ttyname(self._slave)
 
     def start(self):
-        if self._thread is None:
+        if not self._service.started:
             self._master, self._slave = os.openpty()
             tty.setraw(self._slave)
-            self._thread = threading.Thread(target=self._serve, name=self.thread_name, daemon=True)
-            self._thread.start()
+            self._service.start()
         return self
 
     def close(self) -> None:
         self._closed = True
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._service.stop()
         for fd in (self._master, self._slave):
             if fd is not None:
                 try:
@@ -67,12 +73,6 @@ class PtyDevice:
                 except OSError:
                     pass
         self._master = self._slave = None
-
-    def __enter__(self):
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     # ------------------------------------------------------------ the wire
 
@@ -109,7 +109,7 @@ class PtyDevice:
         buf = bytearray()
         first_t = last_t = 0.0
         master = self._master
-        while not self._stop.is_set():
+        while not self._service.stopping:
             try:
                 ready, _, _ = select.select([master], [], [], 0.01)
             except (OSError, ValueError):

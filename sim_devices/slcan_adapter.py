@@ -44,7 +44,6 @@ import logging
 import os
 import random
 import select
-import threading
 import tty
 from collections import Counter
 from dataclasses import dataclass
@@ -52,6 +51,7 @@ from dataclasses import dataclass
 import can
 
 from drivers.base import Clock, MonotonicClock, ProtocolError
+from sim_devices.service_thread import Served, ServiceThread
 
 log = logging.getLogger(__name__)
 
@@ -188,7 +188,7 @@ def format_frame(frame: SlcanFrame, timestamp_ms: int | None = None) -> bytes:
     return f"{head}{dlc:d}{body}{ts}\r".encode()
 
 
-class SlcanAdapter:
+class SlcanAdapter(Served):
     """A Lawicel-protocol CAN adapter on a pty, forwarding frames to and from a python-can bus."""
 
     def __init__(
@@ -226,22 +226,16 @@ class SlcanAdapter:
         self.status_flags = 0
         self._rx = bytearray()
         self._tx = bytearray()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._service = ServiceThread(self._run, "slcan-adapter")
         self.counts: Counter[str] = Counter()
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> SlcanAdapter:
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name="slcan-adapter", daemon=True)
-            self._thread.start()
+        self._service.start()
         return self
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._service.stop()
         for fd in (self._master, self._slave):
             try:
                 os.close(fd)
@@ -251,15 +245,9 @@ class SlcanAdapter:
         if self._own_bus:
             self._bus.shutdown()
 
-    def __enter__(self) -> SlcanAdapter:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     # ------------------------------------------------------------------ the service loop
     def _run(self) -> None:
-        while not self._stop.is_set():
+        while not self._service.stopping:
             try:
                 readable, _, _ = select.select([self._master], [], [], 0.001)
             except (OSError, ValueError):
