@@ -24,7 +24,11 @@ def main(port: str, job_json: str) -> int:
         bitrate=1_000_000,
         bus_kwargs={"sleep_after_open": 0},
         stale_after_s=0.1,
-        reply_timeout_s=0.05,
+        # on a loaded machine this process is off the CPU for up to a few hundred ms at a time while
+        # the boards keep broadcasting; a reply then waits behind that queue. Each attempt's window
+        # covers such a stall, else the driver resends requests whose replies are on their way (more
+        # traffic for a host already behind) and gives up after 6 attempts.
+        reply_timeout_s=0.25,
     )
     bus = JointBus(cfg, MonotonicClock())
     with bus:

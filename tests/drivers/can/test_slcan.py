@@ -211,13 +211,18 @@ def test_separate_process_drives_the_boards_over_slcan():
         "targets": targets,
         "speed_deg_s": 90.0,
     }
-    with CanBoardsEmulator(bank, cfg, clock, step_plant=True) as emu, SlcanAdapter(channel) as ad:
+    # python-can's slcan reads the port a byte at a time. With the boards' default 5 ms broadcasts a
+    # client process starved on a loaded machine falls behind, the pty's 4 KB buffer fills (about
+    # 180 lines, over a second of reading for that process) and every reply waits behind it: the
+    # separate process gets a 20 ms broadcast period, as a serial adapter's host would configure.
+    with CanBoardsEmulator(bank, cfg, clock, step_plant=True, broadcast_period_s=0.02) as emu, \
+            SlcanAdapter(channel) as ad:
         env = dict(os.environ, PYTHONPATH=str(ROOT))
         proc = subprocess.run(
             [sys.executable, str(Path(__file__).with_name("slcan_hil_client.py")), ad.port, json.dumps(job)],
             capture_output=True, text=True, timeout=60, env=env, cwd=str(ROOT),
         )
-        assert proc.returncode == 0, proc.stderr
+        assert proc.returncode == 0, f"{proc.stderr}\nadapter {dict(ad.counts)}, boards {dict(emu.counts)}"
         result = json.loads(proc.stdout.strip().splitlines()[-1])
         assert result["done"] and result["receive_mode"] == "thread"
         assert result["modes"] == dict.fromkeys(TEST_JOINTS, "POSITION")
