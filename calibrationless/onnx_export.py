@@ -3,8 +3,8 @@
 Built node by node from the numpy weights with ``onnx.helper``. The graph reads ``features``
 (N, 21) float64, the raw features named and ordered as in the model file (also in the ONNX
 metadata, with units and frames), and runs what the numpy runtime runs: the recipe's input
-transform with its scaling (one ``MatMul`` + ``Add`` when affine in the raw features; the
-border-cut correction of ``stereo_edge`` written out in ``Where`` nodes), the networks of every
+transform with its scaling (affine in the raw features, or for ``stereo_edge`` affine in the raw
+features plus the border-corrected centres, written out in ``Where`` nodes), the networks of every
 member, the output unscaling, and the calibrated uncertainty.
 
 Outputs: ``position_m`` (N, 3) (the ensemble mean), ``extrapolated`` (N,) bool (a feature outside
@@ -12,6 +12,11 @@ the scaling limits, or NaN), for ensembles ``members_m`` (N, members, 3) and ``s
 raw spread, sample standard deviation over members), and for a calibrated model ``sigma_m``
 (N, 3) and ``radius_m`` (N,) as ``calibrationless.model.SigmaCalibration`` defines them.
 Everything stays float64, so onnxruntime agrees with the numpy runtime to rounding (about 1e-15 m).
+
+Few nodes, because onnxruntime spends about a microsecond on each one whatever its size: the input
+transform and its scaling are folded into the first layer's weights, the output unscaling into a
+linear last layer, the members of one shape run as one stack, and std, sigma and radius come from
+one ``Gemm`` on the members' sum of squared deviations (39 nodes for a 12-member edge ensemble).
 """
 
 from __future__ import annotations

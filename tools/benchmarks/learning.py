@@ -202,6 +202,28 @@ def _estimate_with_sigma_speed(model, features: np.ndarray, quick: bool) -> tupl
     return one_s, batch_s
 
 
+def _onnx_session_options(ort):
+    """One estimate per control tick: one thread, no thread pool to wake or spin, every graph optimisation."""
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return opts
+
+
+def _bound_run(sess, one: np.ndarray, outs: list[str]):
+    """A run with its input and output buffers bound once, as a C++ consumer binds them
+    (``Ort::IoBinding``): returns the call and the output arrays it fills."""
+    io = sess.io_binding()
+    io.bind_cpu_input("features", one)
+    bound = [np.empty((one.shape[0], 3)) for _ in outs]
+    for name, buf in zip(outs, bound, strict=True):
+        io.bind_output(name, "cpu", element_type=np.float64, shape=buf.shape, buffer_ptr=buf.ctypes.data)
+    return (lambda: sess.run_with_iobinding(io)), bound
+
+
 def _onnx_figures(models: dict, features: np.ndarray, quick: bool) -> dict:
     """onnxruntime on the exported graphs (raw features in): time of one estimate of the best model,
     and the largest difference from the numpy runtime over every model, dataset rows and a 100k batch."""
@@ -215,13 +237,11 @@ def _onnx_figures(models: dict, features: np.ndarray, quick: bool) -> dict:
     rng = np.random.default_rng(1)
     batch = features[rng.integers(0, features.shape[0], 100_000)]
     diffs: dict[str, float] = {}
-    one_s = float("nan")
+    one_s = plain_s = float("nan")
     with tempfile.TemporaryDirectory() as tmp:
         for name, model in models.items():
             ex = export_onnx(model, Path(tmp) / f"{name}.onnx")
-            opts = ort.SessionOptions()
-            opts.intra_op_num_threads = 1  # one estimate per control tick: no thread-pool wake-ups
-            sess = ort.InferenceSession(str(ex.path), opts, providers=["CPUExecutionProvider"])
+            sess = ort.InferenceSession(str(ex.path), _onnx_session_options(ort), providers=["CPUExecutionProvider"])
             loc = Localiser.from_model(model)
             outs = ["position_m", "sigma_m"] if model.calibration is not None else ["position_m"]
             worst = 0.0
@@ -230,13 +250,18 @@ def _onnx_figures(models: dict, features: np.ndarray, quick: bool) -> dict:
                 est = loc.predict_full(x)
                 want = [est.position_m, est.sigma_m]
                 worst = max(worst, *(float(np.abs(g - w).max()) for g, w in zip(got, want, strict=False)))
-            diffs[name] = worst
             if name == "best":
                 one = np.ascontiguousarray(features[:1])
-                feed = {"features": one}
-                one_s = _best_of(lambda s=sess, o=outs, f=feed: s.run(o, f), 500 if quick else 5000)
+                run, bound = _bound_run(sess, one, outs)
+                run()  # the bound buffers hold what a plain run returns
+                for g, w in zip(bound, sess.run(outs, {"features": one}), strict=True):
+                    worst = max(worst, float(np.abs(g - w).max()))
+                one_s = _best_of(run, 500 if quick else 5000)
+                plain_s = _best_of(lambda s=sess, o=outs, f={"features": one}: s.run(o, f), 500 if quick else 5000)
+            diffs[name] = worst
     return {
         "onnx_runtime_us": one_s * 1e6,
+        "onnx_runtime_us_plain_run": plain_s * 1e6,
         "onnx_max_abs_diff_m": max(diffs.values()),
         "onnx_max_abs_diff_m_per_model": diffs,
     }
@@ -577,7 +602,8 @@ def _print_table(r: dict) -> None:
         print(f"online.update_ms median = {u['median']:.1f}   p95 = {u['p95']:.1f}   (goal p95 < 50; first model "
               f"{u['first']:.0f} ms; the collection loop spends {o['caller_ms_per_rp']['max']:.2f} ms per RP at most)")
     if "onnx_runtime_us" in r:
-        print(f"onnx_runtime_us = {r['onnx_runtime_us']:.1f}   (onnxruntime, best model, raw features in, goal <= 50)")
+        print(f"onnx_runtime_us = {r['onnx_runtime_us']:.1f}   (onnxruntime, best model, raw features in, buffers "
+              f"bound once; goal <= 50; a plain session.run {r.get('onnx_runtime_us_plain_run', float('nan')):.1f})")
         print(f"onnx_max_abs_diff_m = {r['onnx_max_abs_diff_m']:.3g}   (against the numpy runtime, position and "
               "sigma, paper and best models, dataset rows and a 100k batch; goal <= 1e-9)")
     elif "onnx_error" in r:
