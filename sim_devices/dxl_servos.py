@@ -457,11 +457,8 @@ class DxlServoChain(PtyDevice):
             time.sleep(0.0001)
 
     def _update(self, t: float) -> None:
-        dt = t - self._last_t
+        dt = self._advance_plant(t)
         if dt > 0:
-            self._last_t = t
-            if self._step_plant and hasattr(self._plant, "step"):
-                self._plant.step(dt)
             for s in self._servos:
                 s.physics(dt)
         while self._hw_errors and t >= self._hw_errors[0][0]:

@@ -303,11 +303,8 @@ class KatanaFirmware(PtyDevice):
             self._update(t)
 
     def _update(self, t: float) -> None:
-        dt = t - self._last_t
+        dt = self._advance_plant(t)
         if dt > 0:
-            self._last_t = t
-            if self._step_plant and hasattr(self._plant, "step"):
-                self._plant.step(dt)
             self._internal.step(dt)
         while self._crash_times and t >= self._crash_times[0]:
             self._crash_times.pop(0)

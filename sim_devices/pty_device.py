@@ -27,6 +27,7 @@ class PtyDevice(Served):
 
     thread_name = "pty-device"
     counters: dict[str, int]
+    _last_t: float  # clock time of the last update
 
     def __init__(self, plant, clock: Clock, faults, baudrate: int, step_plant: bool) -> None:
         self.faults = faults
@@ -81,6 +82,17 @@ class PtyDevice(Served):
 
     def _update(self, t: float) -> None:
         raise NotImplementedError
+
+    def _advance_plant(self, t: float) -> float:
+        """The time since the last update (0 when there is none), the plant stepped over it when this
+        device steps the plant."""
+        dt = t - self._last_t
+        if dt <= 0:
+            return 0.0
+        self._last_t = t
+        if self._step_plant and hasattr(self._plant, "step"):
+            self._plant.step(dt)
+        return dt
 
     def _answer_frames(self, buf: bytearray, first_t: float) -> float:
         """Answer every whole request at the start of ``buf`` (removing it) whose first byte came at

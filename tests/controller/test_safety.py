@@ -54,24 +54,20 @@ COVER = {
 }
 
 
+def _limits(names, position_deg, speed_deg_s, accel_deg_s2, jerk_per_s: float) -> MotionLimits:
+    """Limits from the tables, the jerk limit ``jerk_per_s`` times the acceleration limit."""
+    jerk = {n: jerk_per_s * v for n, v in accel_deg_s2.items()}
+    return MotionLimits.from_tables(names, position_deg, speed_deg_s, accel_deg_s2, jerk)
+
+
 def humanoid_limits() -> MotionLimits:
-    return MotionLimits.from_tables(
-        kin.HUMANOID_JOINT_NAMES,
-        kin.HUMANOID_JOINT_LIMITS_DEG,
-        kin.HUMANOID_MAX_SPEED_DEG_S,
-        kin.HUMANOID_MAX_ACCEL_DEG_S2,
-        {n: 10 * v for n, v in kin.HUMANOID_MAX_ACCEL_DEG_S2.items()},
-    )
+    return _limits(kin.HUMANOID_JOINT_NAMES, kin.HUMANOID_JOINT_LIMITS_DEG, kin.HUMANOID_MAX_SPEED_DEG_S,
+                   kin.HUMANOID_MAX_ACCEL_DEG_S2, 10)
 
 
 def placer_limits() -> MotionLimits:
-    return MotionLimits.from_tables(
-        kin.KATANA_MOTOR_NAMES,
-        kin.KATANA_MOTOR_LIMITS_DEG,
-        kin.KATANA_MAX_SPEED_DEG_S,
-        kin.KATANA_MAX_ACCEL_DEG_S2,
-        {n: 5 * v for n, v in kin.KATANA_MAX_ACCEL_DEG_S2.items()},
-    )
+    return _limits(kin.KATANA_MOTOR_NAMES, kin.KATANA_MOTOR_LIMITS_DEG, kin.KATANA_MAX_SPEED_DEG_S,
+                   kin.KATANA_MAX_ACCEL_DEG_S2, 5)
 
 
 def block_at(p_root) -> dict[str, float]:

@@ -144,6 +144,17 @@ def adapter_and_peer():
     ad.close()
 
 
+def _relay(sender: can.BusABC, receiver: can.BusABC, messages: list[can.Message]) -> None:
+    """Send every message one way; each arrives, in order, with its identifier, format and data."""
+    for m in messages:
+        sender.send(m)
+    for m in messages:
+        got = receiver.recv(timeout=2.0)
+        assert got is not None
+        assert (got.arbitration_id, bytes(got.data), got.is_extended_id) == (
+            m.arbitration_id, bytes(m.data), m.is_extended_id)
+
+
 def test_python_can_slcan_back_to_back(adapter_and_peer):
     ad, peer = adapter_and_peer
     host = can.Bus(interface="slcan", channel=ad.port, bitrate=1_000_000, sleep_after_open=0)
@@ -156,25 +167,13 @@ def test_python_can_slcan_back_to_back(adapter_and_peer):
             can.Message(arbitration_id=0x1ABCDEF0, data=b"\x01\x02", is_extended_id=True),
             can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False),
         ]
-        for m in sent:
-            host.send(m)
-        for m in sent:
-            got = peer.recv(timeout=2.0)
-            assert got is not None
-            assert (got.arbitration_id, bytes(got.data), got.is_extended_id) == (
-                m.arbitration_id, bytes(m.data), m.is_extended_id)
+        _relay(host, peer, sent)
         back = [
             can.Message(arbitration_id=0x111, data=bytes.fromhex("ffffffff00000100"), is_extended_id=False),
             can.Message(arbitration_id=0x010, data=bytes.fromhex("14c7110000fdff"), is_extended_id=False),
             can.Message(arbitration_id=0x12345678, data=b"\xaa", is_extended_id=True),
         ]
-        for m in back:
-            peer.send(m)
-        for m in back:
-            got = host.recv(timeout=2.0)
-            assert got is not None
-            assert (got.arbitration_id, bytes(got.data), got.is_extended_id) == (
-                m.arbitration_id, bytes(m.data), m.is_extended_id)
+        _relay(peer, host, back)
     finally:
         host.shutdown()
     clock = MonotonicClock()
