@@ -36,19 +36,18 @@ from __future__ import annotations
 import logging
 import math
 import os
-import random
 import select
 import struct
-import threading
 import time
-import tty
 from dataclasses import dataclass
+from typing import ClassVar
 
 from drivers.base import Clock, ProtocolError
 from sim_devices import dxl_wire as dw
 from sim_devices import xm430 as x
-from sim_devices.katana_fw import fault_kwargs
+from sim_devices.fault_table import FaultTable
 from sim_devices.plant import JointPlant
+from sim_devices.pty_device import PtyDevice
 
 log = logging.getLogger(__name__)
 
@@ -89,22 +88,16 @@ def servo_specs_from_config(config, return_delay_time: int = 250) -> list[DxlSer
 
 
 @dataclass(frozen=True)
-class DxlFaults:
+class DxlFaults(FaultTable):
+    """Seeded faults of the servo bus."""
+
+    RATES: ClassVar[tuple[str, ...]] = ("corrupt_byte_rate", "drop_status_rate")
+    TABLE: ClassVar[str] = "faults.dxl"
+
     seed: int = 0
     corrupt_byte_rate: float = 0.0
     drop_status_rate: float = 0.0
     hardware_error_at_s: tuple[tuple[float, int], ...] = ()  # (clock time, servo id): overload error
-
-    def __post_init__(self) -> None:
-        for name in ("corrupt_byte_rate", "drop_status_rate"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"DxlFaults.{name} must be within [0, 1], got {v}")
-
-    @classmethod
-    def from_dict(cls, table: dict, where: str = "faults.dxl") -> DxlFaults:
-        """From a profile table (``[sim.faults.dxl]``); errors name the field."""
-        return cls(**fault_kwargs(cls, table, where))
 
 
 REBOOT_TIME_S = 0.35  # a rebooting servo is deaf this long (wall clock: the servo's boot, not the world)
@@ -360,8 +353,10 @@ class _Servo:
         self.plant.set_joint_target_deg(j, far, abs(v) * x.DEG_S_PER_VELOCITY_UNIT)
 
 
-class DxlServoChain:
+class DxlServoChain(PtyDevice):
     """A chain of emulated servos on one pty. ``start()`` opens it; ``port`` is the path to open."""
+
+    thread_name = "dxl-chain"
 
     def __init__(
         self,
@@ -381,15 +376,9 @@ class DxlServoChain:
         for s in servos:
             if s.joint not in names:
                 raise ValueError(f"DxlServoChain: servo {s.id} drives '{s.joint}', which the plant does not have")
-        self.faults = faults or DxlFaults()
+        super().__init__(plant, clock, faults or DxlFaults(), baudrate, step_plant)
         self.baudrate = baudrate
         self.pace = pace
-        self._plant = plant
-        self._clock = clock
-        self._step_plant = step_plant
-        self._rng = random.Random(self.faults.seed)
-        self._lock = threading.RLock()
-        self._byte_time_s = 10.0 / baudrate
         self._servos = [_Servo(s, plant, baudrate, clock) for s in servos]
         self._hw_errors = sorted(self.faults.hardware_error_at_s)
         self._silent: set[int] = set()
@@ -398,51 +387,7 @@ class DxlServoChain:
             "packets": 0, "status_sent": 0, "crc_errors": 0, "corrupted_bytes": 0, "dropped_status": 0,
             "hardware_errors": 0,
         }
-        self._master: int | None = None
-        self._slave: int | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        self._closed = False
-        self._busy = False  # the service thread holds unhandled bytes
-        self._has_listener = hasattr(clock, "add_listener")
-        if self._has_listener:
-            clock.add_listener(self._on_tick)
-
-    # ------------------------------------------------------------ lifecycle
-
-    @property
-    def port(self) -> str:
-        if self._slave is None:
-            raise RuntimeError("DxlServoChain not started")
-        return os.ttyname(self._slave)
-
-    def start(self) -> DxlServoChain:
-        if self._thread is None:
-            self._master, self._slave = os.openpty()
-            tty.setraw(self._slave)
-            self._thread = threading.Thread(target=self._serve, name="dxl-chain", daemon=True)
-            self._thread.start()
-        return self
-
-    def close(self) -> None:
-        self._closed = True
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        self._master = self._slave = None
-
-    def __enter__(self) -> DxlServoChain:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+        self._listen()
 
     # ------------------------------------------------------------ inspection and faults
 
@@ -499,7 +444,7 @@ class DxlServoChain:
         clock: the host writes, advances the clock, and the servo would act one tick late or early.
         """
         master = self._master
-        if master is None or self._thread is None:
+        if master is None or not self._service.started:
             return
         deadline = time.monotonic() + max_wait_s
         while time.monotonic() < deadline:
@@ -512,11 +457,8 @@ class DxlServoChain:
             time.sleep(0.0001)
 
     def _update(self, t: float) -> None:
-        dt = t - self._last_t
+        dt = self._advance_plant(t)
         if dt > 0:
-            self._last_t = t
-            if self._step_plant and hasattr(self._plant, "step"):
-                self._plant.step(dt)
             for s in self._servos:
                 s.physics(dt)
         while self._hw_errors and t >= self._hw_errors[0][0]:
@@ -693,53 +635,17 @@ class DxlServoChain:
 
     # ------------------------------------------------------------ the wire
 
-    def _corrupt(self, data: bytes) -> bytes:
-        rate = self.faults.corrupt_byte_rate
-        if rate <= 0:
-            return data
-        out = bytearray(data)
-        for k in range(len(out)):
-            if self._rng.random() < rate:
-                out[k] ^= 1 << self._rng.randrange(8)
-                self.counters["corrupted_bytes"] += 1
-        return bytes(out)
-
-    def _serve(self) -> None:
-        buf = bytearray()
-        first_t = last_t = 0.0
-        master = self._master
-        while not self._stop.is_set():
-            try:
-                ready, _, _ = select.select([master], [], [], 0.01)
-            except (OSError, ValueError):
-                return
-            now = time.monotonic()
-            if ready:
-                try:
-                    data = os.read(master, 4096)
-                except OSError:
-                    time.sleep(0.01)
-                    continue
-                if not buf:
-                    first_t = now
-                self._busy = True
-                buf += self._corrupt(data)
-                last_t = now
-            elif buf and now - last_t > 0.05:
-                buf.clear()  # a partial packet that will never complete
-            if not ready and not self._has_listener:
-                with self._lock:
-                    self._update(self._clock.now())
-            while buf:
-                frame, drop = dw.next_packet(buf)
-                if frame is None:
-                    if drop:
-                        del buf[:drop]
-                    break
-                del buf[:drop]
-                self._handle_frame(frame, first_t)
-                first_t = time.monotonic()
-            self._busy = bool(buf)
+    def _answer_frames(self, buf: bytearray, first_t: float) -> float:
+        while buf:
+            frame, drop = dw.next_packet(buf)
+            if frame is None:
+                if drop:
+                    del buf[:drop]
+                break
+            del buf[:drop]
+            self._handle_frame(frame, first_t)
+            first_t = time.monotonic()
+        return first_t
 
     def _handle_frame(self, frame: bytes, first_t: float) -> None:
         self.counters["packets"] += 1

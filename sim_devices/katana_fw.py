@@ -38,16 +38,14 @@ from __future__ import annotations
 
 import logging
 import os
-import random
-import select
-import threading
 import time
-import tty
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 from drivers.base import Clock, ProtocolError
 from sim_devices import katana_wire as kw
+from sim_devices.fault_table import FaultTable
 from sim_devices.katana_motors import (
     K450_CALIBRATION_ORDER,
     K450_MOTOR_NAMES,
@@ -58,13 +56,17 @@ from sim_devices.katana_motors import (
     KatanaMotor,
 )
 from sim_devices.plant import JointPlant, ServoBank
+from sim_devices.pty_device import PtyDevice
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class SerialFaults:
+class SerialFaults(FaultTable):
     """Seeded faults of the serial link and the arm."""
+
+    RATES: ClassVar[tuple[str, ...]] = ("corrupt_byte_rate", "drop_reply_rate", "late_reply_rate")
+    TABLE: ClassVar[str] = "faults.katana"
 
     seed: int = 0
     corrupt_byte_rate: float = 0.0  # probability that a byte (either direction) gets a bit flipped
@@ -75,47 +77,10 @@ class SerialFaults:
     crash_motor: int | None = None  # 1..6 for a single crashed motor, None = all motors
 
     def __post_init__(self) -> None:
-        for name in ("corrupt_byte_rate", "drop_reply_rate", "late_reply_rate"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"SerialFaults.{name} must be within [0, 1], got {v}")
+        super().__post_init__()
         if self.crash_motor is not None and not 1 <= self.crash_motor <= kw.N_MOTORS:
             raise ValueError(f"SerialFaults.crash_motor must be 1..6 or None, got {self.crash_motor}")
 
-    @classmethod
-    def from_dict(cls, table: dict, where: str = "faults.katana") -> SerialFaults:
-        """From a profile table (``[sim.faults.katana]``); errors name the field."""
-        return cls(**fault_kwargs(cls, table, where))
-
-
-def fault_kwargs(cls, table: dict, where: str) -> dict:
-    """Checked keyword arguments for a frozen fault dataclass from a profile table."""
-    if not isinstance(table, dict):
-        raise ValueError(f"{where}: must be a table, got {type(table).__name__}")
-    types = {f.name: str(f.type) for f in fields(cls)}
-    out = {}
-    for key, value in table.items():
-        if key not in types:
-            raise ValueError(f"{where}.{key}: unknown field (known: {', '.join(types)})")
-        kind = types[key]
-        if "tuple" in kind:
-            if not isinstance(value, (list, tuple)):
-                raise ValueError(f"{where}.{key}: must be a list, got {value!r}")
-            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
-        elif value is None and "None" in kind:
-            pass
-        elif "float" in kind:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"{where}.{key}: must be a number, got {value!r}")
-            value = float(value)
-        elif "int" in kind and (isinstance(value, bool) or not isinstance(value, int)):
-            raise ValueError(f"{where}.{key}: must be an integer, got {value!r}")
-        out[key] = value
-    try:
-        cls(**out)
-    except ValueError as exc:
-        raise ValueError(f"{where}: {exc}") from None
-    return out
 
 
 @dataclass(frozen=True)
@@ -260,8 +225,10 @@ class _Motor:
                                             self.cal.deg_s_of(MAX_SPEED_ENC_PER_10MS))
 
 
-class KatanaFirmware:
+class KatanaFirmware(PtyDevice):
     """The emulated controller. ``start()`` opens the pty; ``port`` is the path a driver opens."""
+
+    thread_name = "katana-fw"
 
     def __init__(
         self,
@@ -276,14 +243,8 @@ class KatanaFirmware:
     ) -> None:
         self.config = config or KatanaFirmwareConfig()
         self._clear_collided = clear_collided
-        self.faults = faults or SerialFaults()
-        self._plant = plant
-        self._clock = clock
+        super().__init__(plant, clock, faults or SerialFaults(), self.config.baudrate, step_plant)
         self._collided = collided
-        self._step_plant = step_plant
-        self._rng = random.Random(self.faults.seed)
-        self._lock = threading.RLock()
-        self._byte_time_s = 10.0 / self.config.baudrate
         self._internal = ServoBank()  # motors the plant does not have
         names = set(plant.joint_names())
         dyn = katana_joint_dynamics(self.config.motors)
@@ -314,51 +275,7 @@ class KatanaFirmware:
             "requests": 0, "replies": 0, "bad_frames": 0, "corrupted_bytes": 0, "dropped_replies": 0,
             "refused": 0, "crashes": 0, "calibrations": 0, "late_replies": 0, "splines": 0,
         }
-        self._master: int | None = None
-        self._slave: int | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        self._closed = False
-        self._has_listener = hasattr(clock, "add_listener")
-        if self._has_listener:
-            clock.add_listener(self._on_tick)
-
-    # ------------------------------------------------------------ lifecycle
-
-    @property
-    def port(self) -> str:
-        if self._slave is None:
-            raise RuntimeError("KatanaFirmware not started")
-        return os.ttyname(self._slave)
-
-    def start(self) -> KatanaFirmware:
-        if self._thread is not None:
-            return self
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self._thread = threading.Thread(target=self._serve, name="katana-fw", daemon=True)
-        self._thread.start()
-        return self
-
-    def close(self) -> None:
-        self._closed = True
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        self._master = self._slave = None
-
-    def __enter__(self) -> KatanaFirmware:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+        self._listen()
 
     # ------------------------------------------------------------ state seen by tests and the world
 
@@ -386,11 +303,8 @@ class KatanaFirmware:
             self._update(t)
 
     def _update(self, t: float) -> None:
-        dt = t - self._last_t
+        dt = self._advance_plant(t)
         if dt > 0:
-            self._last_t = t
-            if self._step_plant and hasattr(self._plant, "step"):
-                self._plant.step(dt)
             self._internal.step(dt)
         while self._crash_times and t >= self._crash_times[0]:
             self._crash_times.pop(0)
@@ -705,49 +619,21 @@ class KatanaFirmware:
 
     # ------------------------------------------------------------ the wire
 
-    def _corrupt(self, data: bytes) -> bytes:
-        rate = self.faults.corrupt_byte_rate
-        if rate <= 0:
-            return data
-        out = bytearray(data)
-        for k in range(len(out)):
-            if self._rng.random() < rate:
-                out[k] ^= 1 << self._rng.randrange(8)
-                self.counters["corrupted_bytes"] += 1
-        return bytes(out)
+    def _partial_timeout_s(self) -> float:
+        return self.config.inter_byte_timeout_s
 
-    def _serve(self) -> None:
-        buf = bytearray()
-        first_t = last_t = 0.0
-        master = self._master
-        while not self._stop.is_set():
-            try:
-                ready, _, _ = select.select([master], [], [], 0.01)
-            except (OSError, ValueError):
-                return
-            now = time.monotonic()
-            if ready:
-                try:
-                    data = os.read(master, 4096)
-                except OSError:
-                    time.sleep(0.01)  # no slave open at the moment
-                    continue
-                if not buf:
-                    first_t = now
-                buf += self._corrupt(data)
-                last_t = now
-            elif buf and now - last_t > self.config.inter_byte_timeout_s:
-                self.counters["bad_frames"] += 1
-                buf.clear()
-            if not ready and not self._has_listener:
-                with self._lock:
-                    self._update(self._clock.now())
-            while buf:
-                frame = self._take_frame(buf)
-                if frame is None:
-                    break
-                self._answer(frame, first_t)
-                first_t = time.monotonic()
+    def _drop_partial(self, buf: bytearray) -> None:
+        self.counters["bad_frames"] += 1
+        buf.clear()
+
+    def _answer_frames(self, buf: bytearray, first_t: float) -> float:
+        while buf:
+            frame = self._take_frame(buf)
+            if frame is None:
+                break
+            self._answer(frame, first_t)
+            first_t = time.monotonic()
+        return first_t
 
     def _take_frame(self, buf: bytearray) -> bytes | None:
         """Remove and return the next valid request frame from ``buf``; ``None`` = need more bytes."""

@@ -144,6 +144,17 @@ def adapter_and_peer():
     ad.close()
 
 
+def _relay(sender: can.BusABC, receiver: can.BusABC, messages: list[can.Message]) -> None:
+    """Send every message one way; each arrives, in order, with its identifier, format and data."""
+    for m in messages:
+        sender.send(m)
+    for m in messages:
+        got = receiver.recv(timeout=2.0)
+        assert got is not None
+        assert (got.arbitration_id, bytes(got.data), got.is_extended_id) == (
+            m.arbitration_id, bytes(m.data), m.is_extended_id)
+
+
 def test_python_can_slcan_back_to_back(adapter_and_peer):
     ad, peer = adapter_and_peer
     host = can.Bus(interface="slcan", channel=ad.port, bitrate=1_000_000, sleep_after_open=0)
@@ -156,25 +167,13 @@ def test_python_can_slcan_back_to_back(adapter_and_peer):
             can.Message(arbitration_id=0x1ABCDEF0, data=b"\x01\x02", is_extended_id=True),
             can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False),
         ]
-        for m in sent:
-            host.send(m)
-        for m in sent:
-            got = peer.recv(timeout=2.0)
-            assert got is not None
-            assert (got.arbitration_id, bytes(got.data), got.is_extended_id) == (
-                m.arbitration_id, bytes(m.data), m.is_extended_id)
+        _relay(host, peer, sent)
         back = [
             can.Message(arbitration_id=0x111, data=bytes.fromhex("ffffffff00000100"), is_extended_id=False),
             can.Message(arbitration_id=0x010, data=bytes.fromhex("14c7110000fdff"), is_extended_id=False),
             can.Message(arbitration_id=0x12345678, data=b"\xaa", is_extended_id=True),
         ]
-        for m in back:
-            peer.send(m)
-        for m in back:
-            got = host.recv(timeout=2.0)
-            assert got is not None
-            assert (got.arbitration_id, bytes(got.data), got.is_extended_id) == (
-                m.arbitration_id, bytes(m.data), m.is_extended_id)
+        _relay(peer, host, back)
     finally:
         host.shutdown()
     clock = MonotonicClock()
@@ -211,13 +210,18 @@ def test_separate_process_drives_the_boards_over_slcan():
         "targets": targets,
         "speed_deg_s": 90.0,
     }
-    with CanBoardsEmulator(bank, cfg, clock, step_plant=True) as emu, SlcanAdapter(channel) as ad:
+    # python-can's slcan reads the port a byte at a time. With the boards' default 5 ms broadcasts a
+    # client process starved on a loaded machine falls behind, the pty's 4 KB buffer fills (about
+    # 180 lines, over a second of reading for that process) and every reply waits behind it: the
+    # separate process gets a 20 ms broadcast period, as a serial adapter's host would configure.
+    with CanBoardsEmulator(bank, cfg, clock, step_plant=True, broadcast_period_s=0.02) as emu, \
+            SlcanAdapter(channel) as ad:
         env = dict(os.environ, PYTHONPATH=str(ROOT))
         proc = subprocess.run(
             [sys.executable, str(Path(__file__).with_name("slcan_hil_client.py")), ad.port, json.dumps(job)],
             capture_output=True, text=True, timeout=60, env=env, cwd=str(ROOT),
         )
-        assert proc.returncode == 0, proc.stderr
+        assert proc.returncode == 0, f"{proc.stderr}\nadapter {dict(ad.counts)}, boards {dict(emu.counts)}"
         result = json.loads(proc.stdout.strip().splitlines()[-1])
         assert result["done"] and result["receive_mode"] == "thread"
         assert result["modes"] == dict.fromkeys(TEST_JOINTS, "POSITION")
