@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from calibrationless.files import check_header, read_json, write_atomic
-from drivers.kinematics import CameraIntrinsics
+from drivers.description import CameraIntrinsics
 
 CALIBRATION_KIND = "stereo_camera_calibration"
 CALIBRATION_VERSION = 1

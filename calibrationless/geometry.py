@@ -26,7 +26,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from calibrationless.features import FEATURE_NAMES, JOINT_NAMES, N_FEATURES
-from drivers.kinematics import NOMINAL_CAMERA, NOMINAL_HUMANOID, CameraIntrinsics, HumanoidGeometry, eye_pose
+from drivers.description import NOMINAL_CAMERA, NOMINAL_HUMANOID, CameraIntrinsics, HumanoidGeometry, eye_pose
 
 _LEFT_CX = FEATURE_NAMES.index("left_cx_px")
 _LEFT_CY = FEATURE_NAMES.index("left_cy_px")

@@ -15,7 +15,7 @@ centre of a symmetric blob (the layout the authors' dataset shows) up to half a 
 hue circle (red wraps around 0), a morphological opening and closing against sensor noise and
 specular holes, the largest external contour above a minimum area, and the centroid from the
 moments of that blob's pixels. ``MarkerDetector`` runs the same pipeline on another hue band: it
-finds the coloured cube on the robot's hand (``drivers.kinematics.HandMarker``), whose detections
+finds the coloured cube on the robot's hand (``drivers.description.HandMarker``), whose detections
 have the block's layout so that the same localiser places the hand.
 """
 

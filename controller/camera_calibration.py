@@ -20,7 +20,7 @@ import numpy as np
 
 from calibrationless.camera_calibration import BoardSpec, StereoView, detect_corners
 from drivers.base import DeviceError
-from drivers.kinematics import NOMINAL_HUMANOID, HumanoidGeometry, eye_pose, rot_x, rot_y, rot_z
+from drivers.description import NOMINAL_HUMANOID, HumanoidGeometry, eye_pose, rot_x, rot_y, rot_z
 
 log = logging.getLogger(__name__)
 

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from drivers import kinematics as kin
+from drivers import description as kin
 
 
 class PlacerClearance:
@@ -19,8 +19,8 @@ class PlacerClearance:
     at its ready pose, as the collision guard judges a synchronised joint move (nominal models)."""
 
     def __init__(self, root_T_placer_base: np.ndarray, humanoid_deg: dict[str, float]) -> None:
-        from controller.kinematics import CollisionModel
         from controller.safety import CollisionGuard
+        from drivers.description import CollisionModel
 
         model = CollisionModel.from_layout(root_T_placer_base=np.asarray(root_T_placer_base, dtype=float))
         self.guard = placer_move_guard(CollisionGuard, model)

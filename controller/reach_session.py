@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 
 from controller.gaze import GAZE_JOINTS, GazeConfig, look_at
-from controller.kinematics import CollisionModel, PlacerKinematics
 from controller.motion import DeviceSet, GuardedMotion
 from controller.reach import (
     ARM,
@@ -27,9 +26,10 @@ from controller.reach import (
 )
 from controller.safety import DEFAULT_SAFE_POSES, CollisionGuard
 from controller.trajectory import MotionLimits, TrajectoryError
-from drivers import kinematics as kin
+from drivers import description as kin
 from drivers.base import DeviceState
 from drivers.can_joints import ControlMode
+from drivers.description import CollisionModel, PlacerKinematics
 
 log = logging.getLogger(__name__)
 

@@ -17,7 +17,7 @@ apart:
 A collection or reach loop does: plan -> ``check_plan`` -> run with ``BrakingWatch`` -> on ``stop``:
 brake (``plan_stops``), ``retreat_plan``, run it, re-plan.
 
-Bodies are capsules (see :mod:`controller.kinematics`) and boxes (the table, the placer's foot
+Bodies are capsules (see :mod:`drivers.description`) and boxes (the table, the placer's foot
 plate); distances are computed in numpy for all pairs (and all samples of a trajectory) at once.
 Pairs: every humanoid body against every placer body and the block; every body against the table
 except the placer's column, which stands on it; the placer's forearm, wrist, gripper and block
@@ -35,7 +35,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.kinematics import CollisionModel, humanoid_vector, placer_vector
 from controller.trajectory import (
     MotionLimits,
     PlannedMove,
@@ -45,7 +44,15 @@ from controller.trajectory import (
     plan_stop,
     plan_synchronised,
 )
-from drivers.kinematics import HUMANOID_JOINT_NAMES, KATANA_GRIPPER_NAME, KATANA_MOTOR_NAMES, KATANA_PARK_DEG
+from drivers.description import (
+    HUMANOID_JOINT_NAMES,
+    KATANA_GRIPPER_NAME,
+    KATANA_MOTOR_NAMES,
+    KATANA_PARK_DEG,
+    CollisionModel,
+    humanoid_vector,
+    placer_vector,
+)
 
 log = logging.getLogger(__name__)
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
-from drivers import kinematics as kin
+from drivers import description as kin
 from sim_devices.models.board import BoardModel, checkerboard_urdf
 
 

@@ -35,8 +35,8 @@ import cv2
 import numpy as np
 import pybullet as p
 
-from drivers import kinematics as kin
-from drivers.kinematics import CameraIntrinsics
+from drivers import description as kin
+from drivers.description import CameraIntrinsics
 from sim_devices.egl import RenderError
 
 log = logging.getLogger(__name__)

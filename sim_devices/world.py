@@ -34,7 +34,7 @@ import numpy as np
 import pybullet as p
 from pybullet_utils.bullet_client import BulletClient
 
-from drivers import kinematics as kin
+from drivers import description as kin
 from drivers.base import ManualClock
 from sim_devices.instance import RobotInstance
 from sim_devices.models import build

@@ -341,7 +341,7 @@ def run(args: argparse.Namespace) -> int:
             learn = LearnWhileCollecting(args.out, args.learn_recipe, held)
         observer = None
         try:
-            from controller.kinematics import CollisionModel
+            from drivers.description import CollisionModel
             from tools.learn_online import chain
 
             truth = sim_truth(wc).block_position_root if wc.host is not None else None

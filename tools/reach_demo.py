@@ -61,7 +61,7 @@ from controller.reach import (
     grasp_point_root,
 )
 from controller.reach_session import REACH_GAZE, REACH_TORSO_DEG  # noqa: F401  (REACH_TORSO_DEG: re-exported)
-from drivers import kinematics as kin
+from drivers import description as kin
 from drivers.profile import load_profile
 from tools.cli_options import add_devices_argument, add_instance_seed_argument
 from tools.logsetup import init_logging

@@ -13,7 +13,7 @@ import numpy as np
 
 from controller.collect import Sample
 from controller.reach import ARM, ArmModel, ReachConfig, ReachError, solve_ik
-from drivers import kinematics as kin
+from drivers import description as kin
 
 
 def sim_truth(wc: Any) -> Any | None:
@@ -56,7 +56,7 @@ class TruthScore:
         registration and the nominal model; the true block position without a registration."""
         if self.reg is None:
             return np.asarray(self.gt.block_position_root(), dtype=float)
-        from drivers import kinematics as kin
+        from drivers import description as kin
 
         return (self.reg @ kin.katana_block_pose(kin.NOMINAL_KATANA, self.gt.placer_motors_deg()))[:3, 3]
 
@@ -105,7 +105,7 @@ def registration_score(ground_truth: Any, root_T_placer_base: np.ndarray) -> dic
 
 def calibration_truth_report(host: Any, cal: Any) -> dict:
     """Simulation only: a ``StereoCalibration`` against the instance's true cameras (for the report)."""
-    from drivers.kinematics import invert_transform
+    from drivers.description import invert_transform
 
     gt = host.ground_truth
     true = gt.cameras()
@@ -115,7 +115,7 @@ def calibration_truth_report(host: Any, cal: Any) -> dict:
         out[eye] = {k: round(getattr(c, k) - getattr(t, k), 4) for k in ("fx_px", "fy_px", "cx_px", "cy_px", "k1",
                                                                        "k2")}
     # the true stereo extrinsics at the calibration pose (the head has not moved since)
-    from drivers.kinematics import eye_pose
+    from drivers.description import eye_pose
 
     joints = cal.joints_deg
     geom = gt.instance.true_humanoid_geometry()

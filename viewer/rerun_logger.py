@@ -19,8 +19,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from controller.kinematics import CollisionModel
 from controller.observe import Observer
+from drivers.description import CollisionModel
 
 log = logging.getLogger(__name__)
 

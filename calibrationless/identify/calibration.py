@@ -26,7 +26,7 @@ from calibrationless.identify.model import (
     geometry_from,
     mount_rotation,
 )
-from drivers.kinematics import CameraIntrinsics, HumanoidGeometry
+from drivers.description import CameraIntrinsics, HumanoidGeometry
 
 FORMAT_NAME = "robot-calibration"
 FORMAT_VERSION = 1

@@ -33,7 +33,7 @@ from calibrationless.identify.model import (
     select_free,
     target_transform,
 )
-from drivers import kinematics as kin
+from drivers import description as kin
 
 log = logging.getLogger(__name__)
 

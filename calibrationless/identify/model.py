@@ -7,7 +7,7 @@ frame the targets are given in (the placer's, or the humanoid's root through a r
 humanoid's root frame. ``RobotModel`` projects target points into both eyes for many samples at once
 (vectorised DH chains), which is what the reprojection objective and its Jacobian evaluate.
 
-Conventions as ``drivers.kinematics``: root frame x backward, y right, z up; eye optical frames z
+Conventions as ``drivers.description``: root frame x backward, y right, z up; eye optical frames z
 forward, x image-right, y image-down; a mounting rotation post-multiplies the eye pose as
 ``Rz(roll) Ry(pan) Rx(tilt)`` in the optical frame (x tilt, y pan, z roll).
 """
@@ -22,8 +22,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from drivers import kinematics as kin
-from drivers.kinematics import CameraIntrinsics, HumanoidGeometry
+from drivers import description as kin
+from drivers.description import CameraIntrinsics, HumanoidGeometry
 
 EYES = ("left", "right")
 OFFSET_JOINTS: tuple[str, ...] = (

@@ -14,7 +14,7 @@ from typing import Any
 from controller.motion import MotionSettings
 from controller.placement import PLACEMENTS, PlacementError, PoseSpec
 from controller.safety import DEFAULT_SAFE_POSES
-from drivers import kinematics as kin
+from drivers import description as kin
 
 
 class CollectError(RuntimeError):

@@ -25,7 +25,6 @@ from controller.collect.config import CollectConfig, CollectError
 from controller.collect.devices import CollectionDevices
 from controller.collect.measure import SampleGrabber, SampleRejected, sample_row
 from controller.collect.records import CollectCounts, CollectReport, Progress, Sample, SectionTimer
-from controller.kinematics import CollisionModel, PlacerKinematics
 from controller.motion import GuardedMotion, MotionError, MoveRefused, SteppedClock
 from controller.observe import ControllerObserver
 from controller.placement import (
@@ -38,8 +37,9 @@ from controller.placement import (
 )
 from controller.safety import DEFAULT_SAFE_POSES, CollisionGuard
 from controller.trajectory import MotionLimits, TrajectoryError
-from drivers import kinematics as kin
+from drivers import description as kin
 from drivers.base import DeviceError
+from drivers.description import CollisionModel, PlacerKinematics
 
 log = logging.getLogger(__name__)
 

@@ -32,7 +32,7 @@ from controller.collect.records import (
     Progress,
 )
 from controller.placement import PlacementError, ReferencePoint, Workspace
-from drivers import kinematics as kin
+from drivers import description as kin
 
 log = logging.getLogger(__name__)
 

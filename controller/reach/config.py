@@ -10,7 +10,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 
-from drivers.kinematics import ARM_JOINT_NAMES, HUMANOID_HOME_DEG
+from drivers.description import ARM_JOINT_NAMES, HUMANOID_HOME_DEG
 
 ARM: tuple[str, ...] = ARM_JOINT_NAMES
 

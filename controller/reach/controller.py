@@ -25,7 +25,7 @@ from controller.reach.stream import VelocityStream
 from controller.reach.target import TargetSource
 from controller.reach.vectors import UP
 from drivers.base import Clock
-from drivers.kinematics import HUMANOID_JOINT_NAMES, HumanoidGeometry
+from drivers.description import HUMANOID_JOINT_NAMES, HumanoidGeometry
 
 log = logging.getLogger(__name__)
 

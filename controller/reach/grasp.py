@@ -10,8 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.kinematics import HUMANOID_OUTLINE
-from drivers.kinematics import NOMINAL_HUMANOID, NOMINAL_KATANA, HumanoidGeometry
+from drivers.description import HUMANOID_OUTLINE, NOMINAL_HUMANOID, NOMINAL_KATANA, HumanoidGeometry
 
 
 @dataclass(frozen=True)

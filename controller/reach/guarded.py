@@ -16,7 +16,7 @@ from controller.motion.backing_out import BackingOutWatch
 from controller.motion.braked import run_braked
 from controller.reach.config import ARM, ReachError
 from drivers.base import Clock
-from drivers.kinematics import HUMANOID_JOINT_NAMES
+from drivers.description import HUMANOID_JOINT_NAMES
 
 log = logging.getLogger(__name__)
 
@@ -76,8 +76,8 @@ class ReachGuard:
     def braking_check(self, guard: Any, h_meas: Mapping[str, float], q_stop: np.ndarray,
                       placer: Mapping[str, float]) -> Any | None:
         """The guard on the measured pose and on where the arm would come to rest if it braked now."""
-        from controller.kinematics import humanoid_vector
         from controller.safety import GuardStatus
+        from drivers.description import humanoid_vector
 
         h = humanoid_vector({n: v for n, v in h_meas.items() if n in HUMANOID_JOINT_NAMES})
         both = np.stack([h, h])

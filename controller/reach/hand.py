@@ -14,7 +14,7 @@ import numpy as np
 from controller.reach.arm_model import ArmModel, arm_model
 from controller.reach.config import ARM, ReachError
 from controller.reach.target import TargetFilter
-from drivers.kinematics import NOMINAL_HAND_MARKER, TORSO_JOINT_NAMES, HandMarker, HumanoidGeometry
+from drivers.description import NOMINAL_HAND_MARKER, TORSO_JOINT_NAMES, HandMarker, HumanoidGeometry
 
 
 def offset_filter_default() -> TargetFilter:
@@ -29,7 +29,7 @@ def offset_filter_default() -> TargetFilter:
 class HandCorrection:
     """The nominal arm model's error at the hand, measured by the cameras (no arm calibration).
 
-    The hand carries a marker (:class:`drivers.kinematics.HandMarker`) that the localiser places
+    The hand carries a marker (:class:`drivers.description.HandMarker`) that the localiser places
     like the block. Each placement, less the nominal forward kinematics of the marker at the arm's
     joint angles when the image was taken, is one sample of the model's error at the hand, the
     *offset* (root frame). The samples are filtered (``offset_filter``, by default

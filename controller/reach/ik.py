@@ -17,7 +17,7 @@ from controller.reach.config import ARM, ReachConfig, ReachError
 from controller.reach.grasp import GraspGeometry, desired_axis
 from controller.reach.limits import ArmLimits
 from controller.reach.vectors import UP, angle_deg, cross3
-from drivers.kinematics import HUMANOID_JOINT_NAMES, HumanoidGeometry
+from drivers.description import HUMANOID_JOINT_NAMES, HumanoidGeometry
 
 
 def orientation_error(

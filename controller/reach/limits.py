@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from controller.reach.config import ARM, ReachError
-from drivers.kinematics import HUMANOID_JOINT_LIMITS_DEG, HUMANOID_MAX_ACCEL_DEG_S2, HUMANOID_MAX_SPEED_DEG_S
+from drivers.description import HUMANOID_JOINT_LIMITS_DEG, HUMANOID_MAX_ACCEL_DEG_S2, HUMANOID_MAX_SPEED_DEG_S
 
 
 @dataclass(frozen=True)

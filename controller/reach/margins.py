@@ -15,7 +15,7 @@ import numpy as np
 from controller.reach.config import ARM, ReachConfig, ReachError
 from controller.reach.grasp import GraspGeometry
 from controller.reach.ik import solve_ik
-from drivers.kinematics import HUMANOID_JOINT_NAMES
+from drivers.description import HUMANOID_JOINT_NAMES
 
 #: Pairs that meet at a grasp by design: the hand under the block (whose guard sphere also takes in
 #: the finger tips), the marker on the hand beside it, the gripper right behind it, the forearm below it.
@@ -51,7 +51,7 @@ def grasp_pair_margins(
     lets the hand go as close as a grasp needs, and no closer. Every other pair keeps its margin.
     """
     from controller.safety import CollisionGuard
-    from drivers.kinematics import NOMINAL_LAYOUT, UnreachableError, invert_transform, katana_ik
+    from drivers.description import NOMINAL_LAYOUT, UnreachableError, invert_transform, katana_ik
 
     cfg = config or ReachConfig()
     grasp = grasp or GraspGeometry.for_block()

@@ -33,7 +33,7 @@ from controller.collect import (
     MoveRefused,
 )
 from controller.motion import guarded as guarded_mod
-from drivers import kinematics as kin
+from drivers import description as kin
 from drivers.base import ManualClock
 from drivers.workcell import open_workcell
 from tools.collect_rp import fault_options, measured_placer_base

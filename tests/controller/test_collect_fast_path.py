@@ -8,9 +8,9 @@ import numpy as np
 
 from calibrationless.dataset import load_folder
 from controller.collect import CollectConfig, CollectionDevices, Collector
-from controller.kinematics import CollisionModel
 from controller.safety import DEFAULT_SAFE_POSES, CollisionGuard
-from drivers import kinematics as kin
+from drivers import description as kin
+from drivers.description import CollisionModel
 from drivers.workcell import open_workcell
 from tools.collect_rp import measured_placer_base
 

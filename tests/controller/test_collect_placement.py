@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.kinematics import CollisionModel
 from controller.placement import (
     GazeSolver,
     PlacementError,
@@ -17,7 +16,8 @@ from controller.placement import (
     scrambled_halton,
 )
 from controller.safety import DEFAULT_SAFE_POSES, CollisionGuard
-from drivers import kinematics as kin
+from drivers import description as kin
+from drivers.description import CollisionModel
 
 ARM = {n: DEFAULT_SAFE_POSES.humanoid_deg[n] for n in kin.ARM_JOINT_NAMES}
 BUS_JOINTS = kin.HUMANOID_JOINT_NAMES  # every joint on a bus, as in the sim profile

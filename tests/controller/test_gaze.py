@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from controller.gaze import GAZE_JOINTS, GazeConfig, GazeServo, look_at
-from drivers import kinematics as kin
+from drivers import description as kin
 
 
 def _pixels(joints: dict[str, float], p_root: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.kinematics import (
+from drivers import description as kin
+from drivers.description import (
     BoxSpec,
     CapsuleSpec,
     CollisionModel,
@@ -15,7 +16,6 @@ from controller.kinematics import (
     placer_vector,
     table_box,
 )
-from drivers import kinematics as kin
 
 H_LO = np.array([kin.HUMANOID_JOINT_LIMITS_DEG[n][0] for n in kin.HUMANOID_JOINT_NAMES])
 H_HI = np.array([kin.HUMANOID_JOINT_LIMITS_DEG[n][1] for n in kin.HUMANOID_JOINT_NAMES])

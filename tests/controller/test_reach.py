@@ -10,7 +10,6 @@ import math
 import numpy as np
 import pytest
 
-from controller.kinematics import CollisionModel, HumanoidKinematics
 from controller.reach import (
     ARM,
     ArmLimits,
@@ -34,8 +33,9 @@ from controller.reach import (
     solve_ik,
 )
 from controller.safety import CollisionGuard
-from drivers import kinematics as kin
+from drivers import description as kin
 from drivers.base import LimitError, ManualClock, Reading
+from drivers.description import CollisionModel, HumanoidKinematics
 from sim_devices.instance import RobotInstance
 from sim_devices.plant import ServoBank
 

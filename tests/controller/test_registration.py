@@ -19,7 +19,7 @@ from controller.registration import (
     registration_error,
     rigid_fit,
 )
-from drivers import kinematics as kin
+from drivers import description as kin
 
 
 def _transform(rng: np.random.Generator) -> np.ndarray:

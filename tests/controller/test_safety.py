@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 
-from controller.kinematics import CollisionModel
 from controller.safety import (
     DEFAULT_SAFE_POSES,
     BrakingWatch,
@@ -21,8 +20,9 @@ from controller.safety import (
     segment_segment_closest,
 )
 from controller.trajectory import MotionLimits, TrajectoryRunner, plan, plan_stops
-from drivers import kinematics as kin
+from drivers import description as kin
 from drivers.base import ManualClock
+from drivers.description import CollisionModel
 from sim_devices.instance import RobotInstance
 from sim_devices.world import World
 

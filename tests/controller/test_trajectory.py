@@ -341,7 +341,7 @@ def test_runner_bad_arguments():
 def test_a_brake_that_ruckig_cannot_time_synchronise_still_brakes():
     """A 16-joint state met during collection, for which ruckig's velocity interface fails to
     synchronise the joints: the stop falls back to unsynchronised braking, within the limits."""
-    from drivers import kinematics as kin
+    from drivers import description as kin
     from drivers.profile import load_profile
 
     names = [

@@ -382,7 +382,7 @@ def test_a_guard_stop_inhibits_every_motion_driver_until_the_retreat_is_done(tmp
     import numpy as np
 
     from controller.collect import CollectConfig, CollectionDevices, Collector
-    from drivers import kinematics as kin
+    from drivers import description as kin
     from drivers.workcell import open_workcell
     from tools.collect_rp import measured_placer_base
 

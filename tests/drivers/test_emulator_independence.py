@@ -43,4 +43,4 @@ def test_the_rule_catches_what_it_should():
     assert _forbidden("drivers.dynamixel")
     assert _forbidden("drivers.camera.config")
     assert not _forbidden("drivers.base.Clock")
-    assert not _forbidden("drivers.kinematics")
+    assert not _forbidden("drivers.description")

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drivers import kinematics as kin
+from drivers import description as kin
 from drivers.profile import (
     ProfileError,
     builtin_profiles,

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drivers import kinematics as kin
+from drivers import description as kin
 from drivers.base import DeviceError, DeviceState, LimitError, ManualClock
 from drivers.camera import StereoCamera
 from drivers.camera.virtual import register_node, unregister_node

@@ -21,7 +21,7 @@ from calibrationless.identify import (
 )
 from calibrationless.identify.hybrid import choose, combine
 from calibrationless.identify.model import RobotModel, parameter_specs
-from drivers import kinematics as kin
+from drivers import description as kin
 
 TRUE = {
     "offset.neck_pitch_deg": 1.5, "offset.neck_yaw_deg": -1.2, "offset.eyes_tilt_deg": 2.0,

@@ -7,7 +7,7 @@ import pytest
 
 from calibrationless.features import JOINT_NAMES, feature_vector
 from calibrationless.geometry import GeometricLocaliser, se3_inv, triangulate
-from drivers import kinematics as kin
+from drivers import description as kin
 from sim_devices.instance import RobotInstance
 from tools.sampling import PoseSampler, PoseSpec
 

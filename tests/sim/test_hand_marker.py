@@ -12,7 +12,7 @@ from calibrationless.geometry import GeometricLocaliser
 from calibrationless.vision import DetectionStatus, MarkerConfig, MarkerDetector, RedBlockDetector
 from controller.gaze import look_at
 from controller.reach import ArmModel, solve_ik
-from drivers import kinematics as kin
+from drivers import description as kin
 from sim_devices.instance import RobotInstance
 from sim_devices.models.build import HAND_MARKER_RGBA, RED_BLOCK_RGBA, humanoid_urdf
 from sim_devices.render import StereoRenderer

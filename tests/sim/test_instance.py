@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from drivers import kinematics as kin
+from drivers import description as kin
 from sim_devices.instance import InstanceFileError, RobotInstance
 
 

@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from drivers import kinematics as k
-from drivers.kinematics import (
+from drivers import description as k
+from drivers.description import (
     HUMANOID_JOINT_LIMITS_DEG,
     NOMINAL_CAMERA,
     NOMINAL_HUMANOID,

@@ -6,7 +6,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from drivers import kinematics as kin
+from drivers import description as kin
 from sim_devices.instance import RobotInstance
 from sim_devices.render import RenderError, StereoRenderer, measure_render_pair_ms, opengl_projection, plan_canvas
 from sim_devices.world import World

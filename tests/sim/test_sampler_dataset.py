@@ -9,7 +9,7 @@ import pytest
 
 from calibrationless.dataset import load_folder
 from calibrationless.features import FEATURE_NAMES, JOINT_NAMES, ScalingLimits
-from drivers import kinematics as kin
+from drivers import description as kin
 from drivers.description.gaze import eye_normalised as target_in_eyes
 from drivers.description.gaze import look_at
 from sim_devices.instance import RobotInstance

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from calibrationless.vision import DetectionStatus, RedBlockDetector
-from drivers import kinematics as kin
+from drivers import description as kin
 from drivers.description.gaze import eye_normalised, solve_joints
 from sim_devices.instance import InstanceSpec, RobotInstance
 from sim_devices.render import StereoRenderer

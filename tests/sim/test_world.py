@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from drivers import kinematics as kin
+from drivers import description as kin
 from drivers.base import ManualClock
 from sim_devices.instance import RobotInstance
 from sim_devices.models import build

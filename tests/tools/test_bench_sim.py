@@ -8,8 +8,8 @@ import pytest
 from calibrationless.dataset import load_folder
 from controller.registration import MarkerObservation, fit_hand_marker, plan_marker_poses, registration_error
 from sim_devices.instance import RobotInstance
-from sim_devices.sampler import SamplerConfig, observe_hand_marker, run_sampler
 from tools.benchmarks import sim as bench_sim
+from tools.sampling import SamplerConfig, observe_hand_marker, run_sampler
 
 INSTANCE = RobotInstance.sample(4)
 
@@ -73,7 +73,7 @@ def test_the_hand_marker_procedure_registers_the_placer_in_the_simulated_workcel
     class Exact:
         def predict(self, features):
             from calibrationless.geometry import GeometricLocaliser
-            from drivers import kinematics as kin
+            from drivers import description as kin
 
             cams = INSTANCE.true_cameras()
             p = GeometricLocaliser(INSTANCE.true_humanoid_geometry(), cams["left"], cams["right"]).predict(features)

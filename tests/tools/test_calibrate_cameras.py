@@ -17,7 +17,7 @@ from calibrationless.camera_calibration import (
     calibrate_stereo,
 )
 from calibrationless.geometry import CalibratedGeometricLocaliser, GeometricLocaliser
-from drivers import kinematics as kin
+from drivers import description as kin
 
 
 def _synthetic_views(cam_l: kin.CameraIntrinsics, cam_r: kin.CameraIntrinsics, right_T_left: np.ndarray,

@@ -12,10 +12,10 @@ from calibrationless.features import feature_vector
 from calibrationless.modelfile import save_localiser
 from calibrationless.train import RECIPES, fit
 from controller.gaze import look_at
-from drivers import kinematics as kin
+from drivers import description as kin
 from sim_devices.instance import RobotInstance
-from sim_devices.sampler import sim_scaling
 from tools import reach_demo
+from tools.sampling import sim_scaling
 from tools.train_localiser import instance_fingerprint
 
 _CUBE = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float) * 0.02

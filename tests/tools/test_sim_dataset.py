@@ -98,7 +98,7 @@ def test_registration_file(tmp_path, capsys) -> None:
 
     import numpy as np
 
-    from drivers import kinematics as kin
+    from drivers import description as kin
 
     base = kin.NOMINAL_LAYOUT.root_T_katana_base() @ kin.translation(0.01, 0.0, 0.0)
     (tmp_path / "reg.json").write_text(json.dumps({"method": "hand-marker", "root_T_placer_base": base.tolist()}))

@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("rerun")
 
 from controller.collect import CollectConfig, CollectionDevices, Collector  # noqa: E402
-from controller.kinematics import CollisionModel  # noqa: E402
+from drivers.description import CollisionModel  # noqa: E402
 from drivers.workcell import open_workcell  # noqa: E402
 from tools.collect_rp import measured_placer_base  # noqa: E402
 from viewer.rerun_logger import RerunLogger  # noqa: E402

@@ -20,7 +20,7 @@ writes ``collect.json`` with at least:
   corners, rotation angle); ``target_error_mm``: the label error's max;
 * ``accuracy``: the best recipe trained on the collected samples of the training RPs (an RP split)
   and tested on the other RPs, per-axis MAE in mm, beside the same recipe trained and tested the
-  same way on a dataset of the direct sampler (``sim_devices.sampler``, the ``bench sim`` data) of
+  same way on a dataset of the direct sampler (``tools.sampling``, the ``bench sim`` data) of
   the same size on the same robot instance (skipped with ``--quick``).
 """
 
@@ -179,7 +179,7 @@ def _accuracy(datasets: list, recipe: str, instance_seed: int, samples: int, rps
     from calibrationless.features import ScalingLimits
     from calibrationless.train import fit, mae_mm, predict
     from sim_devices.instance import RobotInstance
-    from sim_devices.sampler import SamplerConfig, run_sampler
+    from tools.sampling import SamplerConfig, run_sampler
 
     def score(features, targets, rp_id, scaling, label) -> dict:
         split = make_split("rp", rp_id, seed=0)

@@ -31,8 +31,9 @@ import can
 import numpy as np
 
 from drivers.base import ManualClock, MonotonicClock
-from drivers.can_joints import CanJointsConfig, JointBus, JointSpec, head_torso_config
+from drivers.can_joints import CanJointsConfig, JointBus, JointSpec
 from drivers.can_joints.codec import PositionBroadcast, encode_position_broadcast, frame_bit_length
+from drivers.profiles.icub_can import head_torso_config
 from sim_devices.can_boards import CanBoardsEmulator
 from sim_devices.plant import ServoBank
 

@@ -31,9 +31,9 @@ from calibrationless.identify.fit import joints_from_features, pixels_from_featu
 from calibrationless.identify.hybrid import HybridConfig, fit_hybrid
 from calibrationless.identify.model import RobotModel, eye_poses_batch, parameter_specs
 from calibrationless.identify.patterns import format_patterns, residual_patterns
-from drivers import kinematics as kin
+from drivers import description as kin
 from sim_devices.instance import RobotInstance
-from sim_devices.sampler import (
+from tools.sampling import (
     PoseSampler,
     PoseSpec,
     SamplerConfig,

@@ -84,7 +84,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _dataset(cache: Path, seed: int, samples: int, near: bool = False) -> Path:
     from sim_devices.instance import RobotInstance
-    from sim_devices.sampler import SamplerConfig, run_sampler
+    from tools.sampling import SamplerConfig, run_sampler
 
     folder = cache / f"dataset-i{seed}-n{samples}{'-near' if near else ''}"
     if (folder / "samples.csv").is_file() and (folder / "meta.json").is_file():
@@ -161,7 +161,7 @@ def _reachability(cache: Path, data: Path, seed: int, epochs: int) -> tuple[Path
         save_reachability,
         train_reachability,
     )
-    from drivers import kinematics as kin
+    from drivers import description as kin
     from sim_devices.instance import RobotInstance
     from tools.reach_demo import REACH_TORSO_DEG
     from tools.scoring import TrueReach
@@ -283,7 +283,7 @@ def _plan_trials(seed: int, n: int, n_moving: int, n_unreach: int, kinds: list[s
     """The placements (same for every localiser) and who runs what."""
     from controller.placer_clearance import PlacerClearance
     from controller.safety import DEFAULT_SAFE_POSES
-    from drivers import kinematics as kin
+    from drivers import description as kin
     from sim_devices.instance import RobotInstance
     from tools.reach_demo import REACH_TORSO_DEG
     from tools.scoring import TrueReach, moving_destination, random_placements

@@ -55,10 +55,12 @@ from controller.registration import (
     plan_marker_poses,
     registration_error,
 )
-from drivers import kinematics as kin
+from drivers import description as kin
 from sim_devices.instance import RobotInstance
 from sim_devices.render import RenderError, StereoRenderer, measure_render_pair_ms
-from sim_devices.sampler import (
+from sim_devices.world import World
+from tools.cli_options import add_instance_seed_argument
+from tools.sampling import (
     PLACER_MOTOR_COLUMNS,
     TRUTH_FILE,
     SamplerConfig,
@@ -66,8 +68,6 @@ from sim_devices.sampler import (
     observe_hand_marker,
     run_sampler,
 )
-from sim_devices.world import World
-from tools.cli_options import add_instance_seed_argument
 
 NAME = "sim"
 HELP = "simulated robots: learned localiser vs triangulation over many instances, label error, sessions"
