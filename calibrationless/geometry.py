@@ -1,22 +1,6 @@
 """The classical baseline: stereo triangulation of the object through a kinematic and camera model.
 
-This is what a calibrated robot does instead of learning, and what the iCub's gaze controller does
-(iKinGazeCtrl ``localizer.cpp``, ``triangulatePoint``): with ``H = inv(root_T_eye)`` and the
-pinhole projection ``Prj = [[fx, 0, cx, 0], [0, fy, cy, 0], [0, 0, 1, 0]]`` of each eye,
-
-    A_eye = (Prj - [[0, 0, u, 0], [0, 0, v, 0], [0, 0, 1, 0]]) @ H
-
-and the first two rows of ``A_left`` and ``A_right`` stacked give four linear equations in the
-point's root coordinates (the DLT form of "the point projects to (u, v) in both eyes"), solved in
-the least-squares sense with the pseudo-inverse. Unlike the gaze controller, which expects images
-already rectified, the detected pixels are first undistorted with the model's own lens
-coefficients.
-
-``GeometricLocaliser`` wraps this behind the same ``predict(features (N, 21)) -> (N, 3)`` interface
-as the learned runtime: the eye poses come from the feature vector's joint angles through the
-model's forward kinematics. Run with the nominal description (``NOMINAL_HUMANOID``,
-``NOMINAL_CAMERA``) it is the robot calibrated from CAD; run with a robot's true description it is
-an oracle, the floor the sensors themselves allow.
+More in ``docs/modules.md`` (section ``calibrationless.geometry``).
 """
 
 from __future__ import annotations

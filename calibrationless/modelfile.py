@@ -1,22 +1,6 @@
 """The model file: one JSON document holding a model's arrays, its header and an integrity fingerprint.
 
-Layout (format ``calibrationless-model``, version 1)::
-
-    {
-      "format": "calibrationless-model",
-      "version": 1,
-      "kind": "localiser" | "reachability",
-      "header": {...},                      # everything but the numbers: feature names, scaling limits,
-                                            # input transform, recipe, data fingerprint, layer layout, meta
-      "arrays": {"<name>": {"dtype": "<f8", "shape": [21, 10], "data": "<base64 of the raw bytes>"}},
-      "sha256": "<hex>"
-    }
-
-``sha256`` is taken over the canonical serialisation (sorted keys, no whitespace) of the document
-without the ``sha256`` field, so any change to a weight, a limit or a name is detected on load.
-Loading parses JSON and decodes base64 into numeric arrays only (little-endian float64 or int64):
-nothing in the file is ever executed, unlike pickle. Every problem is raised as
-``ModelFileError`` with one line naming the file and what is wrong.
+More in ``docs/modules.md`` (section ``calibrationless.modelfile``).
 """
 
 from __future__ import annotations

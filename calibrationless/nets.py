@@ -1,19 +1,6 @@
 """Torch models for the localiser: many small MLPs trained at once as one batched model.
 
-``BatchedMLP`` holds ``n_nets`` independent fully connected networks with identical layer sizes;
-layer k keeps its weights as one tensor of shape ``(n_nets, n_in, n_out)`` and runs all networks
-with one ``torch.baddbmm``. The paper's per-axis 21-H-1 nets (sigmoid hidden, linear output, or the
-sigmoid output the paper's text describes), wider/deeper multi-output nets and whole ensembles are
-all instances of it. ``to_heads`` turns a trained model into the numpy ``MLPHead`` list that
-``calibrationless.model`` and the numpy runtime use, and ``from_heads`` goes back (for checking the
-runtime against torch).
-
-Initialisation schemes (``init``):
-- ``pybrain``: every weight and bias drawn from N(0, 1), as PyBrain's ``ParameterContainer.randomize``
-  (``randn(paramdim) * stdParams`` with ``stdParams = 1``) did for the authors' networks.
-- ``xavier``: weights U(-a, a), a = sqrt(6 / (n_in + n_out)); biases 0.
-- ``kaiming``: weights N(0, 2 / n_in) (for relu/silu); biases 0.
-- ``lecun``: weights N(0, 1 / n_in); biases 0.
+More in ``docs/modules.md`` (section ``calibrationless.nets``).
 """
 
 from __future__ import annotations

@@ -1,17 +1,6 @@
 """Export a localiser to ONNX: the whole path from the raw features to position and sigma.
 
-Built node by node from the numpy weights with ``onnx.helper``. The graph reads ``features``
-(N, 21) float64, the raw features named and ordered as in the model file (also in the ONNX
-metadata, with units and frames), and runs what the numpy runtime runs: the recipe's input
-transform with its scaling (one ``MatMul`` + ``Add`` when affine in the raw features; the
-border-cut correction of ``stereo_edge`` written out in ``Where`` nodes), the networks of every
-member, the output unscaling, and the calibrated uncertainty.
-
-Outputs: ``position_m`` (N, 3) (the ensemble mean), ``extrapolated`` (N,) bool (a feature outside
-the scaling limits, or NaN), for ensembles ``members_m`` (N, members, 3) and ``std_m`` (N, 3) (the
-raw spread, sample standard deviation over members), and for a calibrated model ``sigma_m``
-(N, 3) and ``radius_m`` (N,) as ``calibrationless.model.SigmaCalibration`` defines them.
-Everything stays float64, so onnxruntime agrees with the numpy runtime to rounding (about 1e-15 m).
+More in ``docs/modules.md`` (section ``calibrationless.onnx_export``).
 """
 
 from __future__ import annotations

@@ -1,20 +1,6 @@
 """Reachability: is the object within the arm's reach, from the same 21 features?
 
-The paper's classifier (section V.C): the same model as each per-axis localiser network (21 inputs,
-10 sigmoid hidden units, one output unit, biases), here with a sigmoid output read as the
-probability of "reachable", trained with the same online back-propagation (learning rate 0.35,
-momentum 0.1) on 0/1 labels.
-
-Labels come from a pluggable ``Labeller``:
-
-- ``DistanceLabeller(centre_m, radius_m=0.60)``: the paper's rule, reachable when the target is
-  closer than 0.60 m to a centre (a point in the target frame, e.g. the shoulder);
-- ``ColumnLabeller()``: the dataset's own ``reachable`` column (e.g. whether the simulated arm
-  really reached the point).
-
-``train_reachability`` trains, ``classification_metrics`` scores (accuracy, precision, recall),
-``Reachability`` is the numpy runtime (``predict_proba``), saved and loaded with the model-file
-machinery of ``calibrationless.modelfile`` (kind ``reachability``; no pickle).
+More in ``docs/modules.md`` (section ``calibrationless.reachability``).
 """
 
 from __future__ import annotations

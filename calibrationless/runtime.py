@@ -1,25 +1,8 @@
 """The numpy-only localiser runtime: 21 raw features in, the object's position in metres out.
-
 ``Localiser.load(path)`` reads a model file (``calibrationless.modelfile``; no pickle, nothing in the
 file is executed) and ``predict`` answers in microseconds. This module never imports torch.
 
-At load the model is compiled into a few fused weight stacks, so that a prediction is a handful of
-matrix products whatever the number of heads and ensemble members:
-
-- the input scaling (and any input transform that is affine in the raw features, checked
-  numerically) is folded into the first layer, so the network reads raw features directly;
-- every sigmoid hidden layer becomes a tanh layer (``sigmoid(u) = 0.5 + 0.5 tanh(u / 2)``, the
-  factors folded into the weights), one transcendental call instead of three operations;
-- the output un-scaling to metres is folded into the last layer (or applied once after it);
-- the heads of all members are stacked: the first layers side by side into one matrix, later
-  layers block-diagonally when that is cheap, or as a stack of matrices for a batched product.
-
-Features outside the model's scaling limits are never clipped: the row is answered and flagged as
-extrapolated (``predict_full``), and so is any row holding a NaN or an infinite value.
-
-Batches are split over the runtime's own threads (``threads``), never over BLAS threads: a control
-process may start with ``OPENBLAS_NUM_THREADS=1``, which also takes the BLAS thread-pool start-up
-(about 50 ms on 2 cores) out of the import.
+More in ``docs/modules.md`` (section ``calibrationless.runtime``).
 """
 
 from __future__ import annotations

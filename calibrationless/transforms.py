@@ -1,32 +1,6 @@
 """Input transforms: from the 21 raw features to what a localiser network sees.
 
-A transform is ``fn(features_raw (N, 21), scaling: ScalingLimits) -> (N, d) float64`` and is named
-in the model file (``LocaliserModel.input_transform``), so the numpy runtime applies the same one.
-This module is numpy-only on purpose (the runtime imports it and must not pull in torch).
-
-Every derived value is computed from the 21 numbers alone: no camera intrinsics, no kinematic
-model. The derived transforms only regroup what the network would otherwise have to discover
-itself from few reference points:
-
-- ``scaled21``: the paper's input, the 21 values scaled to [-1, 1] with the fixed limits.
-- ``stereo``: ``scaled21`` plus the stereo disparity of the object's centre, horizontal and vertical
-  (left minus right, in quarter half-images: 80 px and 60 px per unit). Depth lives in that small
-  difference of two large numbers; handing it over saves the network from cancelling them itself.
-- ``stereo_edge``: ``stereo`` computed from centres corrected for boxes cut by the image border,
-  plus how much each box was cut. About a sixth of the authors' samples have a box touching a
-  border; its centre then sits up to half a box inwards of the object's, which through the
-  disparity costs centimetres of depth. The edge away from the border is still the object's edge,
-  and the other eye's box (the larger of the two) gives the object's size: the corrected centre is
-  that edge plus or minus half the larger width (height). Boxes cut on both sides stay as they are.
-- ``gaze``: per eye, the horizontal and vertical image offsets of the object from the image centre
-  (x and y, [-1, 1] over the half image) next to the angles that turn the eyes (version, tilt, neck
-  pitch, torso yaw/roll/pitch, scaled by their limits); the stereo disparity (left minus right centre
-  x and y) and the apparent size (mean box width and height). Constant features (for the authors'
-  data: neck roll/yaw, vergence) are kept, they cost nothing.
-- ``gaze_sum``: ``gaze`` plus direction proxies that add a pixel offset to the angle that turns the
-  same axis (horizontal offset + version + torso yaw; vertical offset + tilt + neck pitch + torso
-  pitch), each with a fixed gain of one half-image per 30 degrees. A network could form these sums
-  itself; handing them over lets a small, strongly regularised model extrapolate to unseen places.
+More in ``docs/modules.md`` (section ``calibrationless.transforms``).
 """
 
 from __future__ import annotations

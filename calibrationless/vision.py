@@ -1,22 +1,6 @@
 """Object detection in camera images: what one camera sees of the object, as the features need it.
 
-A ``Detector`` turns a BGR image into a ``Detection``: a status (``found``, ``not_found``, or
-``truncated`` when the object's blob touches the image border, so its centre and box would be
-biased) and, when found, the object's centre (sub-pixel, from image moments) and bounding box in
-pixels. ``Detection.box`` is the ``(cx, cy, x, y, w, h)`` tuple that
-``calibrationless.features.feature_vector`` takes.
-
-Pixel convention (OpenCV's): pixel ``(col, row)`` has its centre at coordinates ``(col, row)``, so
-the centre of a blob covering columns 10..19 is 14.5. The bounding box is in pixel-edge
-coordinates: ``x`` is the first column, ``w`` the number of columns, so ``x + w/2`` equals the
-centre of a symmetric blob (the layout the authors' dataset shows) up to half a pixel.
-
-``RedBlockDetector`` is the red-block detector: HSV colour segmentation covering both ends of the
-hue circle (red wraps around 0), a morphological opening and closing against sensor noise and
-specular holes, the largest external contour above a minimum area, and the centroid from the
-moments of that blob's pixels. ``MarkerDetector`` runs the same pipeline on another hue band: it
-finds the coloured cube on the robot's hand (``drivers.description.HandMarker``), whose detections
-have the block's layout so that the same localiser places the hand.
+More in ``docs/modules.md`` (section ``calibrationless.vision``).
 """
 
 from __future__ import annotations

@@ -1,28 +1,6 @@
 """Gaze: keep an object in view by moving the eyes and the neck toward its detection.
 
-A simple image-based servo, in the way the iCub's gaze controller splits the work: the eyes are fast
-and centre the object in both images, the neck is slow and turns the head so that the eyes come
-back toward straight ahead (the eyes compensate the neck's motion, as a vestibulo-ocular reflex
-would, so the object stays centred while the head turns).
-
-* The image error of each eye is turned into angles with the nominal focal length:
-  ``alpha = atan((u - cx) / fx)`` (horizontal), ``beta = atan((v - cy) / fy)`` (vertical).
-* Version follows the mean horizontal angle, vergence the difference between the eyes (the object
-  lies nearer than the fixation point when the left eye sees it right of centre and the right eye
-  left of centre), tilt the mean vertical angle: each joint's rate is a gain times its angle error,
-  limited to a maximum speed, with a dead band of a few pixels so that a centred object leaves the
-  head still (a still head keeps the localiser's input steady).
-* The neck yaw and pitch take over the eyes' version and tilt at a slower rate.
-
-Which way each joint turns the view is not assumed: the signs are read off the nominal kinematics
-at construction (on the iCub, for example, a positive version turns the eyes to the robot's right
-but a positive neck yaw turns the head to its left).
-
-:class:`GazeServo` keeps a velocity per joint, refreshed by :meth:`GazeServo.update` on each new
-detection and integrated into position set points by :meth:`GazeServo.step` at the control rate
-(a joint bus in position-direct mode streams them). With no fresh detection for ``hold_s`` the
-velocities decay to zero. :func:`look_at` gives the head angles that fixate a 3-D point with the
-nominal kinematics (an open-loop first glance before the servo takes over).
+More in ``docs/modules.md`` (section ``controller.gaze``).
 """
 
 from __future__ import annotations

@@ -1,24 +1,6 @@
 """Where the block and the humanoid's gaze go during a reference-point collection.
 
-Two jobs, both on the NOMINAL kinematics and the configured placer base (all a real robot has):
-
-* **Reference points** (:class:`ReferencePointPlanner`): block positions in the root frame that the
-  placer can reach (Katana IK within its limits), that the collision guard accepts with the block
-  held there, and that the humanoid can see (a gaze within its joint limits puts the block well
-  inside both nominal images). Two placements: ``random`` (uniform draws, the paper's way; its data
-  ended up unevenly spread) and ``coverage`` (the default): a scrambled Halton sequence, a
-  low-discrepancy sequence, so that any prefix of the points fills the workspace evenly; candidates
-  the checks refuse are skipped, which keeps the low discrepancy over the usable part. The points are
-  then ordered by a greedy nearest-neighbour tour in placer time, so the slow placer moves little.
-
-* **Humanoid poses** (:class:`PoseSampler`): random poses that look at a reference point: the torso
-  is drawn within ranges; a fixation point is drawn around the point; the neck takes a random share
-  of the gaze shift toward it and the eyes (tilt, version, vergence) do the rest
-  (:class:`GazeSolver`). A pose is only proposed when the nominal projection of the block lies
-  inside both images by a margin (the true cameras differ from the nominal ones).
-
-Randomness is counter-based: the pose for reference point ``r``, attempt ``k`` depends only on
-``(seed, r, k)``, so a resumed collection proposes exactly what an uninterrupted one would.
+More in ``docs/modules.md`` (section ``controller.placement``).
 """
 
 from __future__ import annotations

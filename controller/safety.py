@@ -1,29 +1,6 @@
 """The collision guard: minimum distances between both robots and the table, with a margin.
 
-In the spirit of MoBeE (the geometric collision avoidance the original iCub + Katana setup used),
-the guard works on a geometric model built from the NOMINAL kinematics and the MEASURED (or
-planned) joint positions — all a real robot has — and keeps every pair of bodies at least a margin
-apart:
-
-* :meth:`CollisionGuard.check_plan` checks a planned move of both robots along its whole trajectory
-  before it starts (sampled, with an allowance for the motion between samples);
-* :meth:`CollisionGuard.watch` checks measured positions at run time; ``stop`` means brake both
-  robots. :class:`BrakingWatch` wraps it for a ``TrajectoryRunner`` and also checks, ahead of time,
-  that both robots can still brake clear of the margin (a fast robot needs more than the margin to
-  stop);
-* :meth:`CollisionGuard.retreat_plan` plans both robots to their safe poses, checks that plan (it may
-  start inside the margin, but must not get closer) and returns it.
-
-A collection or reach loop does: plan -> ``check_plan`` -> run with ``BrakingWatch`` -> on ``stop``:
-brake (``plan_stops``), ``retreat_plan``, run it, re-plan.
-
-Bodies are capsules (see :mod:`drivers.description`) and boxes (the table, the placer's foot
-plate); distances are computed in numpy for all pairs (and all samples of a trajectory) at once.
-Pairs: every humanoid body against every placer body and the block; every body against the table
-except the placer's column, which stands on it; the placer's forearm, wrist, gripper and block
-against its own column and plate; the humanoid's forearm and hand against its own torso and head.
-A pair may be given its own margin, or be exempted (margin ``None``) — e.g. the hand and the block
-while reaching.
+More in ``docs/modules.md`` (section ``controller.safety``).
 """
 
 from __future__ import annotations

@@ -1,17 +1,6 @@
 """Jerk-limited joint trajectories (ruckig): planning, synchronised moves, braking, and stepping.
 
-All quantities are in the toolkit's joint units: positions in degrees, velocities in deg/s,
-accelerations in deg/s^2 and jerks in deg/s^3 (ruckig is unit-agnostic, so degrees go straight
-through). A move is planned offline with ``Ruckig.calculate`` into a :class:`PlannedMove` that can
-be evaluated at any time, sampled on a grid (for the collision guard) and stepped at the control
-rate by a :class:`TrajectoryRunner` that waits only through a ``Clock``.
-
-Moves of several robots are made to finish together by planning each alone, then replanning all of
-them with ``minimum_duration`` set to the longest duration (:func:`plan_synchronised`). A stop
-brakes from the current state to zero velocity within the same limits, using ruckig's velocity
-interface (:func:`plan_stop`). Bad input (non-finite numbers, negative limits, mismatched lengths,
-targets outside the joint limits, errors raised by ruckig) becomes a :class:`TrajectoryError` whose
-message names the joint and the field.
+More in ``docs/modules.md`` (section ``controller.trajectory``).
 """
 
 from __future__ import annotations

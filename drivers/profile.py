@@ -1,17 +1,6 @@
 """Device profiles: one TOML file says which devices a workcell has, on which wires, with which limits.
 
-Porting the toolkit to a real robot means writing a profile, not code. A profile names, for the
-humanoid, its joint buses (``[joints.<part>]``), its cameras (``[cameras.<name>]``) and their
-stereo pairing (``[stereo]``); the placer arm (``[placer]``); the joint limits shared by drivers and
-trajectories (``[limits.<joint>]``); the nominal placer base pose (``[placer_base]``); and, for a
-simulated workcell only, a ``[sim]`` table naming the entry point that starts the simulated host
-(the drivers never import it; they resolve the name at run time).
-
-Each device table has a ``type``; a registry maps the type to its config dataclass and device class
-(``register_device_type``, called by each device's ``config_<device>`` module beside its driver; the
-device classes are imported lazily, so a profile for CAN only never imports the Dynamixel SDK).
-Every error is one line naming the file, the section and the field (:mod:`drivers.validation`), e.g.
-``profile sim.toml: [joints.head] bitrate: expected an integer, got "fast"``.
+More in ``docs/modules.md`` (section ``drivers.profile``).
 """
 
 from __future__ import annotations

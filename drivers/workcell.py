@@ -1,18 +1,6 @@
 """The workcell: the humanoid (stereo camera + joint buses) and the placer arm, opened from a profile.
 
-``open_workcell("sim")`` or ``open_workcell("my-robot.toml")`` builds every device the profile
-names, connects them and starts the cameras. A profile may ask for a simulated host with
-``[sim] host = "module:function"``: that entry point is resolved by name at run time (this module
-imports nothing of the simulation), called with the profile and the ``[sim]`` options, and must
-return an object with
-
-* ``endpoints``: a mapping from the names used as ``"${sim.<name>}"`` in the device tables to the
-  real values (a python-can channel, a pty path, a video node name),
-* ``clock``: the ``Clock`` every driver must use (the simulated world's, for lockstep), and
-* ``close()``.
-
-The host object is kept as ``Workcell.host`` so that tools and tests can reach sim-only ground
-truth for scoring; the controllers never use it.
+More in ``docs/modules.md`` (section ``drivers.workcell``).
 """
 
 from __future__ import annotations

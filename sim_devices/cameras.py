@@ -1,28 +1,6 @@
 """Simulated V4L2 capture devices: frames rendered from the world on the clock's frame grid.
 
-A ``SimCamera`` behaves like a free-running sensor behind a V4L2 driver: frame ``k`` ends its
-exposure at ``phase_s + k / fps`` on the ``Clock`` (end-of-frame, monotonic timestamps), fills
-the oldest queued empty buffer, and is dropped when none is queued, still consuming a sequence
-number. Nothing runs in the background: whenever the driver looks (``dequeue``) the camera works
-out which frames have happened since, so a lockstep simulation that moves for minutes without
-looking costs nothing.
-
-Time: frame ``k`` is exposed at its grid time and reaches the driver ``latency_s`` later (the
-transport: USB, a frame grabber, a network); it fills a buffer only then. Its timestamp is what
-the device stamps (``timestamp="exposure"``: the end of exposure, as V4L2 drivers with monotonic
-start/end-of-frame stamps give; ``"receipt"``: its arrival, as a driver that stamps on receipt).
-With a ``scene`` (``sim_devices.render.SceneHistory``) each frame shows the world as it was at its
-exposure, whenever it is drawn; without one, as it is when the image is read.
-
-Rendering is lazy: a filled buffer carries a loader, and the image is rendered from the
-``FrameSource`` only when the caller reads ``frame.image``. Frames that are drained unread (the
-stale ones after a long move) are never rendered, so "grab a stereo pair at a settled pose" costs
-one render per eye, at the scene state of its exposure. ``render="eager"`` renders each filled
-buffer as soon as it arrives (on every clock tick of a ``ManualClock``).
-
-Faults (seeded, reproducible per frame index whatever the polling pattern): frames lost on the
-way, stale frames (a repeat of the last rendered image with its old timestamp), late frames
-(captured ``skew_s`` late, which breaks stereo pairing) and frames flagged ``ERROR``.
+More in ``docs/modules.md`` (section ``sim_devices.cameras``).
 """
 
 from __future__ import annotations

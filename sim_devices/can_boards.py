@@ -1,29 +1,6 @@
 """Emulated MC4-style motor-control boards on the far side of a python-can bus.
 
-Each board address drives two joints of a :class:`~sim_devices.plant.JointPlant` (axis 0 and 1). Like
-the DSP firmware, a board
-
-* broadcasts a POSITION frame (two little-endian int32 ticks) every 5 ms once SET_BCAST_POLICY has
-  enabled it, converting the plant's joint angle with the joint's encoder factor and zero; STATUS
-  (faults and control mode of both axes) on change or every 5 s, and VELOCITY every 5 ms, when enabled;
-* answers the polling commands (decoded by :mod:`sim_devices.icub_can_wire`, written from the facts):
-  position move (only in POSITION mode), position-direct set points (only in DIRECT mode), encoder /
-  desired position / control mode / motion-done queries, stop, min/max position and max velocity
-  limits (moves are clamped to them), PID error, calibration / error status, encoder velocity, PID
-  gains, interaction mode, motor parameters, desired velocity and board id;
-* faults an axis on :meth:`CanBoardsEmulator.inject_fault` (hwFault mode, fault bits in STATUS);
-* starts in IDLE control mode, so nothing moves until the host selects position control.
-
-Time comes from the :class:`~drivers.base.Clock`: on a clock with ``add_listener`` (``ManualClock``,
-the simulation's ``SimClock``) the emulator runs one firmware cycle on every advance, in the
-advancing thread, which keeps a lockstep run deterministic; on other clocks :meth:`start` runs a
-1 ms cycle in a thread. The emulator does not step the plant unless ``step_plant`` is set (the world
-steps itself; a bare ``ServoBank`` in a test needs it).
-
-Faults (:class:`CanFaultConfig`, seeded): frame loss in both directions, extra latency of the
-boards' frames, bus-off periods (nothing gets through; an error frame marks the start and the
-restart, as a SocketCAN interface reports them), and boards that stop broadcasting for a while.
-``fault_counts`` tells what was injected.
+More in ``docs/modules.md`` (section ``sim_devices.can_boards``).
 """
 
 from __future__ import annotations

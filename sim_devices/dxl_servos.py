@@ -1,34 +1,6 @@
 """Emulated chain of XM430-like Dynamixel servos on a pseudo-terminal, speaking Protocol 2.0 exactly.
 
-Each servo owns an XM430-W350 control table (:mod:`sim_devices.xm430`, all of 0..661 with the 56
-indirect address/data pairs) and drives one joint of a ``JointPlant``. The chain answers what
-dynamixel-sdk (or any Protocol 2.0 host) sends on the pty:
-
-* PING (always answered; broadcast ping answered by every servo in id order), READ, WRITE, REG_WRITE /
-  ACTION, FACTORY_RESET, REBOOT, CLEAR, SYNC_READ and BULK_READ (one status packet per listed servo, in
-  the listed order), FAST_SYNC_READ (one packet for all), SYNC_WRITE and BULK_WRITE (no status).
-  FAST_BULK_READ is not implemented (no answer); an unknown instruction to one servo gets an
-  instruction error. A rebooting servo is deaf for ``REBOOT_TIME_S`` (wall clock).
-* Status packets carry the error number (data range, data length, data limit = Goal Position outside
-  the Min/Max Position Limit, access = read-only or undefined address or EEPROM written while torque
-  is on, CRC = a packet to this servo with a bad checksum, instruction) and the alert bit while the
-  Hardware Error Status is non-zero (cleared by REBOOT; torque cannot be enabled meanwhile).
-* Status Return Level (68) and Return Delay Time (9, units of 2 us) are honoured. Byte stuffing and
-  CRC-16/BUYPASS are the emulator's own (:mod:`sim_devices.dxl_wire`, from the facts).
-* Present Current, PWM, Input Voltage and Temperature are live: the position loop's effort (and an
-  external load, :meth:`DxlServoChain.apply_load`) draws current, the supply sags, the winding heats
-  with a first-order thermal model, and at the Temperature Limit the servo sets its overheating
-  error and (per its Shutdown mask) drops torque. Velocity mode (1) turns the joint at Goal Velocity.
-* Writing Torque Enable = 1 sets Goal Position to the present position; with torque on, a Goal Position
-  write moves the joint at the Profile Velocity (0 = the plant's maximum, capped by Velocity Limit).
-  Baud Rate writes are stored; the pty keeps the chain's pacing rate.
-
-Timing: replies are paced on the wall clock at the chain's baud rate when ``pace`` is set (the request
-counts as received one wire time after its first byte; each status packet is written whole when its
-last byte is due, after the servo's return delay). Motion happens only when the ``Clock`` advances, as
-for the Katana emulator (``step_plant=True`` steps a ``ServoBank`` from the clock; otherwise the plant's
-owner steps it). Seeded faults: corrupted bytes (both directions), dropped status packets, scheduled
-hardware errors.
+More in ``docs/modules.md`` (section ``sim_devices.dxl_servos``).
 """
 
 from __future__ import annotations

@@ -1,25 +1,6 @@
 """The simulated host: one world and the emulators that sit behind a simulated profile's wires.
 
-A profile with ``[sim] host = "sim_devices.host:start"`` makes ``drivers.workcell.open_workcell``
-call ``start(profile, options)``. It builds the world (a robot instance from ``[sim] instance`` or
-sampled from ``[sim] seed``), then, for every device table of the profile, the emulator on the far
-side of its transport:
-
-* ``can_joints`` -> iCub-style motor boards (``CanBoardsEmulator``) on a python-can ``virtual`` bus
-  with a channel name of its own,
-* ``dynamixel`` -> a chain of emulated servos (``DxlServoChain``) on a pseudo-terminal,
-* ``katana`` -> the Katana controller firmware (``KatanaFirmware``) on a pseudo-terminal,
-* ``network`` cameras -> the same ``SimCamera`` served as MJPEG over HTTP on the loopback
-  (:mod:`sim_devices.camera_stream`), the profile's ``url`` placeholder standing for the stream;
-* ``virtual`` cameras -> ``SimCamera`` devices rendered from the world, published as video nodes,
-
-and returns the endpoints (channel names, pty paths, node names) under the keys the profile's
-``"${sim.<key>}"`` strings use. The devices' own tables give both sides the same wiring (encoder
-factors, addresses and servo ids), as a workcell's configuration does; each side encodes and decodes
-the protocol itself, so a byte-level mistake on one side shows.
-
-``SimHost.ground_truth`` is the sim-only view of the truth (block position, true eye poses,
-contacts) used to score demos and tests; it is never used to control anything.
+More in ``docs/modules.md`` (section ``sim_devices.host``).
 """
 
 from __future__ import annotations

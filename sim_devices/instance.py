@@ -1,23 +1,6 @@
 """A particular simulated robot: how its true geometry and cameras differ from the nominal model.
 
-Drivers, controllers and learners only ever see the nominal description (``drivers.description``).
-The world moves, measures and renders with a ``RobotInstance``: joint zero offsets (the encoder
-reads q while the joint is at q + offset), DH link length errors, per-eye camera intrinsics with
-lens distortion, and the placer's true base pose. The defaults are modelled on a real iCub: zeros
-off by 1-2 deg on the head and eyes, links off by about 2 mm, focal lengths off by about 1.5 %,
-principal points tens of pixels from the image centre, k1 about -0.32 and k2 about 0.08, and the
-placer's base known to about 5 mm and 1 deg. How far off a robot is varies: a ``severity`` drawn
-per instance spans nearly calibrated robots and, at the far end, the authors' real iCub (vergence
-zero off 4-8 deg, neck pitch + eye tilt about 7 deg, focal lengths 372-419 px against 445).
-
-The placer is precise, not perfect: its links are off by about 0.3 mm, its encoder zeros by about
-0.05 deg after each calibration (``placer_calibration``), and the block sits in the gripper a few
-mm and degrees from where the nominal model holds it, fixed while held and new at each re-grasp
-(``grasp``). The humanoid's incremental encoders drift by 0.1-0.3 deg on the eyes and neck at each
-power-up (``session``). Those draws derive from ``variation_seed``, so a file holds them exactly.
-
-An instance is drawn from a seed (``RobotInstance.sample``) and saved as JSON; a saved file loads
-back to exactly the same values (version 1 files load as robots without the version 2 errors).
+More in ``docs/modules.md`` (section ``sim_devices.instance``).
 """
 
 from __future__ import annotations

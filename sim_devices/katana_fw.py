@@ -1,37 +1,6 @@
 """Emulated Katana motor controller on a pseudo-terminal, moving its motors through a ``JointPlant``.
 
-The driver opens the pty's slave path exactly like ``/dev/ttyUSB0`` and speaks the real byte-level
-protocol (``drivers.katana.codec``). The emulated controller:
-
-* parses requests ``01 18 N payload CRC`` from a byte stream (resynchronising after garbage, dropping a
-  partial frame after an inter-byte gap), ignores frames with a bad CRC or another address (the host
-  then times out and retries) and answers repeated commands idempotently;
-* answers from the plant's state at ``clock.now()``; replies are paced at the baud rate on the wall
-  clock when ``config.pace`` is set (a pty has no baud rate of its own): the request is treated as
-  received one wire time after its first byte, and each reply byte is written at its due time;
-* starts with incremental encoders reading 0 and motors off (status 0), and refuses target moves
-  (``'C' sid,24`` -> reply byte 1 = 0) until the K4xx self calibration (``'C' 0,4,32000``) has run:
-  motors 2, 3, 4, 5, 6, 1 in turn drive to their stop (where the encoder is set to ``encoderOffset``)
-  and then to their post-calibration position; motors waiting or moving in the sequence report 4;
-* reports 24 while a motor moves, 8 once it holds its target, 40 after a crash: a rising edge of the
-  world's ``collided()`` (with crash limits enabled, ``'A'``), a scheduled crash of the fault plan or
-  :meth:`KatanaFirmware.inject_crash`. Crashed motors brake, refuse moves, and are cleared with
-  ``'C' sid,8,pos``; when the last crashed motor is cleared, ``clear_collided()`` (if given) resets a
-  sticky collision flag of the world, so the next contact is a new rising edge;
-* sets speed limits (``'S' sid,3,+,-``, at most 180 encoder counts / 10 ms) used as the cruise speed of
-  every move, and acceleration limits (``'S' sid,4,a``, 1..2 counts / (10 ms)^2) handed to the plant when
-  it offers ``set_joint_max_accel_deg_s2`` (the plant's own limit applies otherwise).
-
-Time: motion happens only when the ``Clock`` advances. The plant is stepped by its owner (the world),
-or by the emulator itself with ``step_plant=True`` (a ``ServoBank`` alone, in tests). On clocks with
-``add_listener`` (``ManualClock``, lockstep) the firmware cycle runs on every advance; otherwise it runs
-every 10 ms in the service thread and before each reply. A serial exchange takes no simulated time.
-
-Seeded faults (``SerialFaults``): bit flips in bytes of either direction, dropped replies, late replies
-(a slow controller), scheduled crashes of one or all motors.
-
-Unsupported commands ('G', 'G'+128, 'H', 'E', 'I', 'M', 'T', 'X', 'S' parameter reads, 'C' sid+128) get a
-reply of the right size with byte 1 = 0 (not OK); unknown 'N' subcommands get no reply.
+More in ``docs/modules.md`` (section ``sim_devices.katana_fw``).
 """
 
 from __future__ import annotations

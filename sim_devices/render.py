@@ -1,25 +1,6 @@
 """Stereo images of the true workcell, as the robot's two cameras would take them.
 
-Each eye is rendered by pybullet from the TRUE eye pose with the TRUE intrinsics: first an ideal
-pinhole image on a canvas wide enough to hold everything the distorted lens sees (the barrel
-distortion of the iCub lenses pulls the periphery in, so the undistorted view of the image corners
-lies outside a 640x480 pinhole image), then ``cv2.remap`` bends it through the lens model
-(``CameraIntrinsics``: OpenCV's k1, k2, p1, p2, k3) into the 640x480 output, and light sensor
-noise is added. The remap tables are computed once per camera.
-
-Canvas: the canvas pinhole has the camera's focal lengths times ``scale`` (1 = full resolution at
-the image centre) and covers the undistorted extent of every output pixel; ``scale`` is the largest
-value <= 1 that keeps the canvas within ``max_canvas_px``. Without distortion the canvas is the
-camera itself and no remap happens.
-
-Renderer: pybullet's TinyRenderer (CPU) by default, or the EGL plugin (OpenGL through Mesa or a
-GPU) where it loads; the renderer is fixed when the ``World`` is built (the plugin must see the
-bodies being loaded) and recorded in ``World.renderer`` / ``StereoRenderer.renderer``. Colours
-differ slightly between the two, so pin one per experiment. Neither draws shadows (the EGL plugin
-is driven in its single-pass projective-texture mode, see ``_camera_image``).
-
-``parallel=True`` draws the right eye in a worker process while this one draws the left; the image
-comes back through shared memory.
+More in ``docs/modules.md`` (section ``sim_devices.render``).
 """
 
 from __future__ import annotations

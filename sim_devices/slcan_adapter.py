@@ -1,40 +1,6 @@
 """An emulated SLCAN (Lawicel serial-line CAN) adapter on a pty, bridged to a python-can bus.
 
-A USB CAN adapter such as a CANable or a Lawicel CANUSB shows up as a serial port that speaks an
-ASCII protocol, one command per line ending in ``\\r``. This emulator opens a pseudo-terminal
-(``os.openpty``), speaks that protocol on it and forwards frames to and from a python-can bus (by
-default the ``virtual`` channel the emulated boards sit on). Another process can then open
-``can.Bus(interface="slcan", channel=adapter.port, bitrate=1000000)`` and talk to the simulated
-boards exactly as to a real adapter.
-
-Commands (what python-can's ``slcan`` interface sends, and the rest of the classic set):
-
-==============  ===========================================  ====================
-line            meaning                                      answer
-==============  ===========================================  ====================
-``Sn``          bit rate code 0..8 (10k..1M; 9 = 83.3k)      ``\\r`` (closed only)
-``sxxyy``       BTR0/BTR1 registers                          ``\\r`` (closed only)
-``O`` / ``L``   open the channel / open listen-only          ``\\r`` (closed only)
-``C``           close the channel                            ``\\r`` (open only)
-``tiiiL<d>``    send a standard frame, L = 0..8 data bytes   ``z\\r`` (open only)
-``TiiiiiiiiL``  send an extended frame                       ``Z\\r`` (open only)
-``riiiL``/``R`` send a remote frame                          ``z\\r`` / ``Z\\r``
-``V`` / ``v``   hardware+software / software version        ``V1013\\r``
-``N``           serial number                                ``NSIM0\\r``
-``F``           status flags (cleared by reading)            ``Fxx\\r`` (open only)
-``Zn``          timestamps off/on (4 hex digits, ms)         ``\\r`` (closed only)
-``Mxxxxxxxx``   acceptance code / ``m`` acceptance mask      ``\\r`` (closed only)
-(empty)         no operation                                 ``\\r``
-==============  ===========================================  ====================
-
-Anything else, or a command in the wrong state, is answered with BEL (``\\a``). Received frames go
-to the host as ``tiiiLdd..`` / ``Tiiiiiiiil..`` / ``riiiL`` lines while the channel is open. Error
-frames on the bus are not forwarded (the protocol has none); a bus-off sets the bus-error and
-error-passive status flags, and frames the host does not read in time are dropped with the
-data-overrun flag, as a real adapter's buffer overflows.
-
-Line noise (``noise_rate``, seeded, or :meth:`SlcanAdapter.inject_noise`): a damaged line before a
-frame, either with a non-ASCII byte or cut short, as USB-serial links deliver now and then.
+More in ``docs/modules.md`` (section ``sim_devices.slcan_adapter``).
 """
 
 from __future__ import annotations

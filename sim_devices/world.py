@@ -1,23 +1,6 @@
 """The simulated workcell: one pybullet world that owns the TRUE state of both robots.
 
-``World`` holds the humanoid and the placer (Katana) as ``JointPlant``s (kinematic servos that
-follow position targets under velocity and acceleration limits; the positions are ENCODER
-angles), a ``SimClock`` that steps those servos in fixed substeps whenever simulated time
-advances (lockstep), and the true robot of a ``RobotInstance``: the humanoid URDF is generated
-from the instance's true geometry (so pybullet's link poses are the true ones), and the placer
-stands at the instance's true base pose.
-
-Ground truth (``true_block_position_root``, ``true_eye_pose_root``, ``true_palm_position_root``)
-comes from the true forward kinematics; contacts and distances come from pybullet's
-``getClosestPoints`` on the true geometry. While the robots move, the world checks for contacts
-on every servo substep at which one could have happened (see ``World._check_contacts``): a pair
-of bodies is measured again as soon as the distance its links may have travelled since it was
-last measured reaches the clearance measured then, so no contact at any substep is missed; a
-placer that touches the humanoid or the table is frozen where it is and ``placer_collided`` is
-raised (what the Katana firmware reports as a crash).
-
-Everything is expressed in the humanoid's root frame (x backward, y right, z up). The pybullet
-world frame has the floor at z = 0 and the root ``layout.root_height_m`` above it, same axes.
+More in ``docs/modules.md`` (section ``sim_devices.world``).
 """
 
 from __future__ import annotations

@@ -1,19 +1,6 @@
 """``collect-rp``: collect a reference-point dataset through the device drivers.
 
-Example: ``collect-rp --devices sim --samples 1000 --out data/rp1`` (the built-in simulated
-workcell), ``collect-rp --devices my-lab.toml --samples 1000 --out data/lab1`` (a device profile file),
-``collect-rp --devices sim --resume --out data/rp1`` (continue a killed run).
-
-The loop (``controller.collect``) talks only to the drivers. This program opens the workcell,
-activates it (the placer calibrates) and registers the placer to the humanoid: ``--registration
-profile`` (default) uses the profile's measured ``[placer_base]``, on hardware and in simulation
-alike (the simulated robot's true base differs from it as a tape-measured one does); the stored
-targets come from the placer's encoders through the nominal Katana kinematics, in the root frame
-through that registration and in the placer's own frame (``meta.json`` records ``label_frame`` and
-``registration``). On a simulated profile only it turns the fault set on with ``--faults`` and
-scores the stored targets and the registration against the world's truth for the summary (never
-fed back). The robot instance of a simulated run is written beside the dataset
-(``robot_instance.json``) for oracle baselines.
+More in ``docs/modules.md`` (section ``tools.collect_rp``).
 """
 
 from __future__ import annotations

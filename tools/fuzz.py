@@ -1,16 +1,6 @@
 """``fuzz``: bad input tried in bulk on every parser, with the count of inputs and a table of outcomes.
 
-    fuzz --n 100000                 # every target, 100,000 inputs each
-    fuzz --n 2000 --targets slcan,katana --seed 3
-    fuzz --list
-
-Targets cover the wire protocols (CAN frames, SLCAN lines on both sides, Katana replies and requests,
-Dynamixel status and instruction packets, and the drivers' receive paths over in-memory serial
-lines), the dataset loaders, the model file loader, the profile loader and the command lines of the
-tools. Each input ends as ``accepted`` (checks passed), ``refused`` (the documented error),
-``inherent`` (defeats the protocol itself, e.g. a CRC collision), ``known`` (a reported defect, see
-``tools/fuzzing/known.py``) or a failure (``VIOLATION``, ``CRASH``, ``HANG``). Exit status 1 when a
-failure occurred (``--strict``: also on known defects), 2 on bad arguments.
+More in ``docs/modules.md`` (section ``tools.fuzz``).
 """
 
 from __future__ import annotations

@@ -1,32 +1,6 @@
 """``reach-demo``: the humanoid reaches for the block with its left arm, guided by a localiser.
 
-    reach-demo --devices NAME|FILE --model M --trials N --instance-seed N --out DIR [--seed S]
-               [--localiser learned|geometric-nominal|geometric-calibrated|geometric-oracle|geometric-identified]
-               [--calibration FILE] [--moving] [--no-video]
-
-The simulated workcell (``--devices``: a profile name or file) is opened on the robot instance of
-``--instance-seed``; ``--seed`` draws the placements (default: the instance seed). For every trial the
-placer puts the block at a random placement that the TRUE arm can
-reach (``--placements any`` also draws ones it cannot: they must be refused), the humanoid glances
-at where the placer says the block is, and the reach controller (``controller.reach``) takes over:
-stereo detections + encoders -> localiser -> filtered target -> damped least squares -> ruckig ->
-the arm's CAN bus, with the gaze servo keeping the block (and the hand) in view and the collision
-guard watching. The marker on the hand is found and placed by the same localiser, and the offset
-between where it is seen and where the nominal arm model puts it corrects the model's error
-(``--no-hand-correction`` reaches on the nominal model alone).
-With ``--moving`` the placer carries the block slowly to a nearby point while the arm reaches.
-
-Scored on the simulator's ground truth (never used to control): the final distance between the
-hand's grasp point and the block's centre (``controller.reach``: "palm-to-block distance"), split
-into what the localiser got wrong, what the (hand-corrected) arm model gets wrong, and what the
-controller left (the uncorrected nominal model's error is recorded too); contacts between the arm
-and the placer (the palm touching the block is the goal, every other contact counts); with
-``--moving``, the error during the last second of each trial.
-
-Writes ``DIR/metrics.json``, ``DIR/report.md`` (a table per localiser), ``DIR/final_error_hist.png``,
-``DIR/error_over_time.png`` and ``DIR/reach.mp4`` (one trial: a side view of both robots beside
-the left eye's image with the detection drawn). A model trained on another feature layout or on
-another robot is refused with one line.
+More in ``docs/modules.md`` (section ``tools.reach_demo``).
 """
 
 from __future__ import annotations

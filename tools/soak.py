@@ -1,24 +1,6 @@
 """``soak``: a long simulated collection with every emulator fault on, killed with SIGKILL and resumed.
 
-    soak --samples 2000 --out out/soak                       # the long run (>= 30 simulated minutes)
-    soak --samples 60 --kill-after-samples 25 --out DIR      # a short one
-
-It writes a device profile (``DIR/soak.toml``): the built-in ``sim`` profile with every fault of
-every emulator switched on (CAN frame loss, delay, random bus-off periods and silent boards; serial
-byte corruption, dropped and late replies, placer crashes; camera drops, stale, skewed and broken
-frames), then runs ``collect-rp --profile DIR/soak.toml --samples N --out DIR/data`` in a
-subprocess, kills it with SIGKILL every ``--kill-every-s`` seconds of wall time (or after
-``--kill-after-samples`` new samples) and starts it again with ``--resume``, until the collection is
-complete. The collection runs unchanged; the subprocess only adds, for scoring, what a simulated run
-knows and the dataset does not: each stored sample's true block position (``DIR/runs/truth.csv``,
-appended as samples are stored) and, every second and at the end, the emulators' injected fault
-counts, the drivers' own fault and retry counters, the true contacts and the simulated clock
-(``DIR/runs/run-K.json``).
-
-At the end it prints: samples stored, simulated minutes, faults injected by kind, faults detected
-by the drivers, retries, samples rejected by reason, resumes, and the two numbers that must be
-zero: stored samples whose target is more than 2 mm from the world's truth, and contacts between
-the robots (true geometry). Exit status 0 when both are zero, the dataset is valid and complete.
+More in ``docs/modules.md`` (section ``tools.soak``).
 """
 
 from __future__ import annotations

@@ -1,24 +1,7 @@
 """The paper's engine: exact online back-propagation with momentum, many small networks side by side.
-
 numpy and BLAS only (no torch); every network on its own is trained exactly by the paper's rule.
 
-Weight initialisation of the paper recipes (``init='pybrain'``): the authors built their nets with
-PyBrain's ``buildNetwork(21, 10, 1, bias=True, hiddenclass=SigmoidLayer)``, whose connections call
-``ParameterContainer.randomize()``: every weight *and bias* is drawn from N(0, 1)
-(``randn(paramdim) * stdParams``, ``stdParams = 1``). ``BackpropTrainer`` then, per sample in a
-shuffled epoch, back-propagates ``target - output`` and lets ``GradientDescent`` do
-``v = momentum * v + learningrate * dE/dw``; ``w += v`` (the gradient of 0.5 * err^2, no weight
-decay, no learning-rate decay). We do the same.
-
-The exact engine (``train_online_backprop``) is written in numpy, not torch: an online step of 30
-tiny networks is a dozen operations on a few thousand numbers, where a torch eager op costs several
-microseconds of dispatch and its batched small matmuls are slower still (measured: ~10 us for one
-``bmm`` of 30 (1x22)@(22x10) against ~1.5 us for the equivalent numpy ``dot``). All networks of one
-call are laid side by side as one wide network: their hidden units share the input, so the forward
-pass is one ``x @ W1`` for all of them and the first-layer update is one BLAS rank-1 update
-(``dger``) on a preallocated momentum buffer. That requires the networks trained together to see
-the training samples in the same per-epoch order (drawn from the seed); each network on its own is
-still trained exactly by the rule above. The torch ``BatchedMLP`` runs the better recipes.
+More in ``docs/modules.md`` (section ``calibrationless.train.online``).
 """
 
 from __future__ import annotations

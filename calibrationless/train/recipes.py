@@ -1,38 +1,6 @@
 """Training recipes: the paper's recipe exactly, and better ones, each a frozen ``Recipe``.
 
-Recipes (``RECIPES``; ``resolve_recipe('best')`` names the best one, see ``BEST``):
-
-- ``paper``: the authors' networks. One 21-10-1 network per axis, sigmoid hidden layer, **linear**
-  output (as the networks the authors saved), biases on hidden and output units, inputs and
-  targets scaled to [-1, 1] with fixed limits, trained by plain online (per-sample) error
-  back-propagation with learning rate 0.35 and momentum 0.1 for 2,000 epochs; every epoch visits
-  the training samples in a fresh random order.
-- ``paper-sigmoid-out``: the same with the sigmoid output unit that the paper's text describes. A
-  sigmoid cannot reach the negative half of [-1, 1], so targets are mapped to [0, 1] for training
-  and the head gets a final fixed linear layer (y -> 2y - 1) back to [-1, 1].
-- ``mlp-adam``: one 21-64-64-3 tanh network for all three axes, trained full-batch with Adam.
-- ``stereo-ensemble``: 5 such networks on the ``stereo`` inputs (the 21 values plus the disparity),
-  Huber loss, joints that never moved pinned to zero weight.
-- ``edge-ensemble`` (``BEST``): 12 networks on ``stereo_edge`` inputs (disparity computed from
-  centres corrected for boxes cut by the image border, plus how much was cut), Huber loss with
-  delta 0.05 of the half target range (12-21 mm), L2 1e-5, 6000 Adam steps.
-
-Offline choices and the data they were made on: the recipes' shapes, steps, Huber deltas and the
-default ``BEST`` were set by hand on the authors' dataset (random and rp splits, seeds 0-2), the
-same data ``bench learning`` reports; they are recorded here (``OFFLINE_CHOICES``) for that reason.
-``bench learning`` no longer reports ``BEST`` as given: per split seed it picks among candidate
-recipes by cross-validation inside that split's training reference points
-(``calibrationless.selection``); the candidates' own hyper-parameters remain the offline ones.
-
-Why ``edge-ensemble`` is best (authors' data, 3 seeds per split): about 7 % of the samples have a
-box of a few pixels in one eye, two thirds of them cut by the image border; these dominate the
-error of every model (MAE ~100 mm on them against ~12 mm on the rest). Correcting the cut centre
-from the box edge away from the border and the other eye's box size removed much of that; the
-disparity input gives depth directly; the Huber loss keeps the remaining bad samples from bending
-the fit; averaging many members removes the variance that held-out reference points expose.
-The Huber delta trades the two splits against each other: a smaller delta (more outlier-tolerant)
-helps held-out reference points, a larger one helps the random split, where a test sample often
-has a near-duplicate (the same reference point, almost the same pose) in the training set.
+More in ``docs/modules.md`` (section ``calibrationless.train.recipes``).
 """
 
 from __future__ import annotations

@@ -1,16 +1,6 @@
 """The V4L2-style camera interface: capability, format negotiation, a buffer queue and timestamped frames.
 
-The model is the kernel's streaming I/O (``VIDIOC_S_FMT`` / ``REQBUFS`` / ``QBUF`` / ``DQBUF`` /
-``STREAMON``): the caller negotiates a format (the device may adjust it and says what it granted),
-asks for buffers (the device may grant a different number), queues empty buffers, starts the
-stream, and dequeues filled ones. A frame that arrives while no empty buffer is queued is dropped,
-but it still consumes a sequence number, so gaps in ``Frame.sequence`` reveal drops. Every frame
-carries its capture timestamp on the driver's ``Clock`` (end of frame, monotonic).
-
-``Camera`` implements that state machine once; a backend supplies the device side through a few
-hooks (what it can do, what it grants, how frames arrive). The OpenCV backend (``opencv.py``) sits
-on a real ``/dev/video*``; any other producer of frames (a virtual device registered in
-``virtual.py``) implements the same hooks.
+More in ``docs/modules.md`` (section ``drivers.camera.base``).
 """
 
 from __future__ import annotations

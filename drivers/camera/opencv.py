@@ -1,18 +1,6 @@
 """The real camera backend: a ``/dev/video*`` device through OpenCV's ``VideoCapture`` with ``CAP_V4L2``.
 
-OpenCV owns the kernel buffers (``CAP_PROP_BUFFERSIZE``, default 4) and exposes only ``grab()``
-(DQBUF), ``retrieve()`` (convert to BGR and QBUF) and ``CAP_PROP_POS_MSEC`` (the dequeued buffer's
-``CLOCK_MONOTONIC`` timestamp); it hides ``sequence``. This backend runs ``grab`` in a capture thread
-and keeps the V4L2 semantics of ``Camera`` on top: a grabbed frame goes into the oldest queued
-buffer of the caller, or is dropped (not retrieved) when the caller holds them all; the sequence
-number counts frames from the timestamps (a gap of ``k`` frame periods counts ``k - 1`` frames
-lost inside the device or kernel), so drops show as sequence gaps as on V4L2.
-
-Timestamps: ``timestamps="driver"`` uses ``POS_MSEC`` (monotonic, taken by the kernel driver), put
-on the driver's ``Clock`` through the clock's offset from ``time.monotonic``; ``"clock"`` stamps
-each frame with ``clock.now()`` after ``grab`` (for captures that have no kernel timestamp, such as
-a video file). The capture thread blocks in ``grab``; waiting for a frame uses a condition
-variable, so this backend needs a real-time clock (``MonotonicClock``).
+More in ``docs/modules.md`` (section ``drivers.camera.opencv``).
 """
 
 from __future__ import annotations

@@ -1,17 +1,6 @@
 """A stereo camera: two free-running cameras whose frames are paired by timestamp within a maximum skew.
 
-The two eyes of a humanoid are usually two separate cameras without a shared trigger, so a left
-and a right frame belong together only when their timestamps are close. ``StereoCamera`` pairs
-them: oldest-first, a frame pairs with the other side's frame when the two timestamps differ by at
-most ``max_skew_s``; a frame that cannot pair with anything (the other side's next frame is
-already too far ahead) is counted as too skewed and queued back, never returned. Stale frames (a
-timestamp that does not advance) and frames flagged ``ERROR`` are counted and skipped. By default
-``grab_pair`` returns the newest pair available (the older ones are superseded), which is what a
-controller wants after a move; ``not_before_s`` discards frames taken before a given time (before
-the robot settled).
-
-Frames are queued back unread wherever possible, so with a lazily rendering backend pairing costs
-no rendering at all.
+More in ``docs/modules.md`` (section ``drivers.camera.stereo``).
 """
 
 from __future__ import annotations

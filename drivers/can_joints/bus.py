@@ -1,36 +1,8 @@
 """``JointBus``: the humanoid's joints on a CAN bus (iCub MC4-style boards) through python-can.
-
 The bus is opened from configuration (``can.Bus(interface=..., channel=..., bitrate=...)``), so the
 same driver runs on ``virtual`` (simulation), ``socketcan``, ``slcan``, ``pcan`` and the others.
 
-Receive path. Boards broadcast each address's two joint positions every 5 ms. The driver keeps the
-latest position of every joint as a :class:`~drivers.base.Reading` stamped with ``clock.now()`` at
-receipt, and a per-joint sequence number. Two receive modes, chosen by ``CanJointsConfig.receive``:
-
-* ``"thread"``: a python-can ``Notifier`` thread decodes frames as they arrive (hardware, or any
-  real-time run on ``MonotonicClock``). The reading's timestamp is ``clock.now()`` minus the age of
-  the interface's own receive timestamp, so a backlog in the queue does not make old data look new
-  (interfaces that stamp on parsing, such as ``slcan``, give no such correction).
-* ``"poll"``: no thread; the driver drains the bus with ``bus.recv(0)`` at the start of every public
-  call, while it waits for a reply, and on every tick of the clock (it registers a listener on the
-  clock, so it needs one with ``add_listener``, such as ``ManualClock``: on a free-running clock
-  frames waiting between calls would be stamped when drained, old data looking new, so
-  ``JointBus`` refuses ``"poll"`` there with a ``ValueError``). In a lockstep simulation, where
-  time only moves through ``Clock.sleep``, everything then happens in the caller's thread in a
-  fixed order, so a seeded run is reproducible.
-
-``"auto"`` (the default) picks ``"poll"`` for clocks with ``add_listener`` and ``"thread"`` otherwise.
-
-Staleness. A joint whose latest position is older than ``stale_after_s`` (or that has none) is
-stale: :meth:`JointBus.position` raises :class:`StaleReadingError` instead of handing back an old
-value, and moves of stale joints are refused.
-
-Commands. :meth:`JointBus.move_to` checks every target and speed against the profile's limits before
-any frame is sent, and refuses (``LimitError``) or clamps, per ``limit_policy``. Moves are
-non-blocking POSITION_MOVE commands; with ``verify_commands`` the driver reads each target back
-(GET_DESIRED_POSITION) and resends it when a frame was lost. Polling requests wait for their reply
-with a timeout and retries, through ``Clock.sleep``. A bus-off error frame or a failed send puts the
-device in ``FAULT``; :meth:`~drivers.base.Device.recover` waits for fresh data from every joint.
+More in ``docs/modules.md`` (section ``drivers.can_joints.bus``).
 """
 
 from __future__ import annotations

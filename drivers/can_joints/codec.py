@@ -1,19 +1,6 @@
 """The iCub-style motor-control protocol on CAN (MC4/BLL generation): identifiers and frame payloads.
 
-Identifiers are standard 11-bit, laid out ``0000 0CCC SSSS DDDD``: a 3-bit class, the 4-bit sender
-address and, for polling messages, the 4-bit recipient address or, for periodic messages, the 4-bit
-message type. The PC is address 0; each board address carries two joints (axis 0 and 1).
-
-* Class 0 (polling): ``data[0]`` is the command number, with bit 7 set for the odd joint (axis 1) of
-  the address; little-endian arguments follow. A reply comes from the board to the host and echoes
-  ``data[0]``.
-* Class 1 (periodic): type 1 POSITION carries two little-endian int32 positions in ticks, axis 0 in
-  bytes 0-3 and axis 1 in bytes 4-7, broadcast every 5 ms per address when enabled with
-  ``SET_BCAST_POLICY`` (bit ``type - 1`` of an int32 mask).
-
-This module is pure: it turns ``(arbitration_id, data)`` into dataclasses and back, with no bus
-and no clock. Anything malformed (wrong class, unknown command, wrong length, out-of-range
-field) raises :class:`drivers.base.ProtocolError` and nothing else.
+More in ``docs/modules.md`` (section ``drivers.can_joints.codec``).
 """
 
 from __future__ import annotations

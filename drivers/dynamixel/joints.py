@@ -1,27 +1,6 @@
 """``DynamixelJoints``: a chain of XM430-like servos through dynamixel-sdk, behind the joints interface.
 
-The chain presents the same face as the CAN ``JointBus`` (``position``, ``positions``, ``latest``,
-``is_stale``, ``move_to``, ``motion_done``, ``wait_until_done``, ``stop``, ``read_encoder``,
-``set_control_mode``, ``inhibit_motion`` ...), so it can drive the humanoid's head instead of CAN.
-
-Transport: dynamixel-sdk's ``PortHandler`` (pyserial) and ``PacketHandler(2.0)``; moves and torque go
-out as ``GroupSyncWrite``; reads are sync reads issued with the SDK's ``syncReadTx`` / ``readRx`` (the
-calls ``GroupSyncRead`` makes) so that every servo's status error byte is seen (alert bit = hardware
-error). The SDK times its packets on the wall clock, which is the transport's business; everything
-the driver itself waits for goes through the ``Clock``.
-
-Readings. Servos do not broadcast: positions are read on demand with one sync read of Present
-Position when the cached readings are older than ``poll_period_s`` (Clock time), and stamped with
-``clock.now()`` when the reply arrives. A servo whose status is lost or corrupted keeps its previous
-reading, which turns stale after ``stale_after_s``; ``position`` then raises
-:class:`~drivers.can_joints.StaleReadingError` rather than hand back an old value as fresh.
-
-Commands. Every target and speed is checked against the profile's limits before anything is sent
-(refused with ``LimitError`` or clamped, per ``limit_policy``); the servos' own Min/Max Position Limit
-are also set from the same limits at connect. Profile Velocity and Goal Position go out in one sync
-write; with ``verify_commands`` they are read back and resent when a packet was lost (a sync write
-has no status packet). A servo reporting a hardware error puts the device in ``FAULT``;
-``recover()`` reboots the servos in error and waits for fresh data.
+More in ``docs/modules.md`` (section ``drivers.dynamixel.joints``).
 """
 
 from __future__ import annotations

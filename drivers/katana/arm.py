@@ -1,17 +1,6 @@
 """The Katana placer arm over a serial line (pyserial), with KNI's retries, timeouts and checks.
 
-``KatanaArm`` speaks the controller protocol of :mod:`drivers.katana.codec` on a port opened with
-``serial.serial_for_url`` (a device path such as ``/dev/ttyUSB0``, a pty, or a pyserial URL such as
-``socket://192.168.1.1:5566`` for a K4xx over TCP). Like KNI it flushes pending input before every
-request, needs the full reply within the read timeout (300 ms), and resends the whole request up to
-``retries`` more times on a short read or a bad reply (CRC, size, letter). A value is handed back only
-from a reply that passed all checks; its timestamp is the ``Clock`` time at which it arrived.
-
-Waiting (calibration, arrival) goes through the ``Clock`` only. Limits are enforced here, whatever
-the controller would accept: a target outside the configured motor limits or a speed above the
-maximum raises :class:`drivers.base.LimitError` before anything is sent. A crash (status 40) puts the
-device in ``FAULT`` and raises :class:`drivers.base.DeviceFault`; :meth:`KatanaArm.clear_crash`
-unblocks the crashed motors (``'C' sid,8,pos``).
+More in ``docs/modules.md`` (section ``drivers.katana.arm``).
 """
 
 from __future__ import annotations

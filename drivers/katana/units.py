@@ -1,18 +1,6 @@
 """Katana encoder <-> motor angle conversion, and the per-motor calibration data of the 450 (6M90A_F).
 
-Angle convention: a motor angle in degrees is the **joint angle of the katana_description URDF**
-(the ROS ``KNIConverter`` convention)::
-
-    deg = angleOffset - (enc - encoderOffset) * 360 / (encodersPerCycle * rotDir) - shift
-
-with ``shift`` = 180 deg for motors 1, 3, 4 and 5 and 0 for motor 2 and the gripper. Unlike the ROS
-driver the result is not wrapped: inside the encoder range the mapping is linear and invertible.
-The URDF joint limits of the facts are reproduced exactly (e.g. motor 1: encoder 31000 -> -173.35 deg,
-encoder -17213 -> 165.65 deg).
-
-KNI's own kinematics uses "K4D" angles; :func:`urdf_deg_to_kni_deg` / :func:`kni_deg_to_urdf_deg`
-convert (K4D = KNI ``angleOffset - (enc - encoderOffset) * 360 / (epc * rotDir)``, i.e. the URDF angle
-plus the shift).
+More in ``docs/modules.md`` (section ``drivers.katana.units``).
 """
 
 from __future__ import annotations

@@ -1,20 +1,6 @@
 """Generate the workcell URDFs from the kinematic description, so models and maths cannot drift apart.
 
-The humanoid's joints are placed exactly where ``drivers.description`` puts the DH frames: for a
-link ``Rz(q + offset) Tz(d) Tx(a) Rx(alpha)`` the URDF joint origin is the previous link's fixed
-part ``Tz(d) Tx(a) Rx(alpha)`` followed by ``Rz(offset + zero offset)``, and the joint turns
-about its z axis by the ENCODER angle. A robot instance's true geometry (perturbed links, joint
-zero offsets) therefore becomes a URDF whose joint values are what the encoders read. The Katana
-follows its URDF chain (see ``drivers.description.KatanaGeometry``) and holds a 4 cm red block; its
-static base column is a separate body (``katana_mount``). The humanoid's hand carries a green cube
-of the block's size on its palm (``drivers.description.HandMarker``, fixed in the palm frame), for
-the cameras to find the hand.
-
-Shapes (boxes, capsules, spheres) are laid out in the root frame at the zero pose, then expressed
-in the frame of the link they belong to, so they follow the true link lengths.
-
-Run ``python -m sim_devices.models.build`` to rewrite the nominal ``*.urdf`` files beside this
-module; the world generates true-geometry URDFs at runtime with the same functions.
+More in ``docs/modules.md`` (section ``sim_devices.models.build``).
 """
 
 from __future__ import annotations

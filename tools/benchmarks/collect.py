@@ -1,27 +1,6 @@
 """``bench collect``: the reference-point collection through the drivers, timed and scored on the truth.
 
-Runs ``controller.collect`` on the built-in simulated workcell (lockstep clock, EGL where it loads,
-the right eye rendered in a worker process) for every ``--seeds`` entry (a collection seed: its RP
-plan and poses; one robot instance, ``--instance-seed``), ``--samples`` split between them, and
-writes ``collect.json`` with at least:
-
-* ``accepted_samples_per_s``: stored samples per second of wall time of the loop (set-up excluded;
-  also per second of CPU time of this process and its render worker: the work per sample,
-  whatever else loads the machine);
-* ``moves``: trajectory runs (either robot); ``true_contacts``: contacts between the robots, or a
-  robot and the table, seen on the TRUE geometry while the world stepped; ``guard_rejected_share``:
-  planned moves the collision guard refused; ``collisions_avoided``: moves it stopped;
-* ``time_split`` {moving, rendering, bus, detection, other} in seconds of wall time (and shares);
-* ``label_error_mm`` {median, p95, max}: stored targets (the placer's encoders through its nominal
-  kinematics and the registration) against the world's block position at the sample, and
-  ``faults_added_p95_mm``: what the faults (``--faults``) add to its p95 over the label the same
-  placements would have had fault-free; ``registration`` {method, error_mm, error_deg}: the
-  profile's measured ``[placer_base]`` against the true base (mean displacement over the workspace
-  corners, rotation angle); ``target_error_mm``: the label error's max;
-* ``accuracy``: the best recipe trained on the collected samples of the training RPs (an RP split)
-  and tested on the other RPs, per-axis MAE in mm, beside the same recipe trained and tested the
-  same way on a dataset of the direct sampler (``tools.sampling``, the ``bench sim`` data) of
-  the same size on the same robot instance (skipped with ``--quick``).
+More in ``docs/modules.md`` (section ``tools.benchmarks.collect``).
 """
 
 from __future__ import annotations

@@ -1,20 +1,6 @@
 """``bench drivers``: bus throughput, serial round trips and stereo pairing cost of the device drivers.
 
-One table and ``drivers.json`` with, at least:
-
-* ``can_frames_per_s``, ``can_frames_lost``: the CAN joint driver consuming a saturated 1 Mbit/s
-  virtual bus (``drivers_can.bench_can``);
-* ``katana_read_rtt_ratio``: a Katana position read round trip over the pty, relative to its wire
-  time at 57600 baud, and ``dxl_sync_read_6_ms``: a sync read of 6 Dynamixel servos at 1 Mbaud
-  (``drivers_serial.bench_katana`` / ``bench_dxl``);
-* ``dxl_sync_read_6_ms_delay_500us`` / ``_delay_0`` (with wire time and ratio) and
-  ``katana_spline_start_ratio``: the servos' return delay, and a spline upload + start over its wire
-  time (``drivers_serial``); ``camera_stream_latency_ms``, ``camera_stream_fps``: a simulated camera
-  served as MJPEG over HTTP, read by the OpenCV backend (``drivers_stream``);
-* ``stereo_pairing_ms``: what ``StereoCamera.grab_pair`` adds per pair on top of rendering: two
-  simulated 30 fps cameras on a lockstep clock, dequeue + pairing + queueing back, images never
-  read, so no rendering is included. Also the same with camera faults on, and the cost of the
-  "settled pose" grab after a long move (stale buffers drained unread) with its render count.
+More in ``docs/modules.md`` (section ``tools.benchmarks.drivers``).
 """
 
 from __future__ import annotations

@@ -1,20 +1,6 @@
 """CAN driver benchmark: a saturated 1 Mbit/s bus consumed by ``JointBus``, and the lockstep cost.
 
-``bench_can()`` measures three things and returns one dict (printed as a table by ``print_table``):
-
-* **Saturated bus** (``can_frames_per_s``, ``can_frames_lost``): a traffic generator thread sends
-  POSITION broadcasts for 15 board addresses round-robin on a python-can ``virtual`` bus, paced at
-  exactly the rate a 1 Mbit/s wire carries them (each frame's length with bit stuffing, CRC and
-  interframe space, so about 8,500 frames/s). Each frame carries a per-address counter (axis 0) and
-  its bitwise complement pattern (axis 1). The production ``JointBus`` (Notifier thread, the
-  hardware receive path) consumes them; a listener checks every counter, so a lost, duplicated,
-  reordered or corrupted frame is counted. Also: per-frame latency (send -> decoded) percentiles and
-  the largest backlog.
-* **Poll-mode drain** (``can_poll_frames_per_s``): frames decoded per second by ``JointBus.poll()``,
-  the lockstep receive path.
-* **Lockstep cost** (``can_lockstep_realtime_factor``): simulated seconds per wall second of the
-  head+torso bus (9 joints, 5 boards at 200 Hz, driver + emulated boards, 1 ms clock ticks, a
-  position read every 10 ms and a move every 0.5 s).
+More in ``docs/modules.md`` (section ``tools.benchmarks.drivers_can``).
 """
 
 from __future__ import annotations

@@ -1,19 +1,6 @@
 """Serial-driver figures for ``bench drivers``: Katana position-read round trip, Dynamixel sync read.
 
-Both drivers run against their emulators over real pseudo-terminals. A pty has no baud rate, so the
-emulators pace their bytes on the wall clock at the configured rate (57600 baud for the Katana, 1
-Mbaud for the servos): what is measured on top of the wire time is the driver's own overhead (and
-the emulator's reaction time).
-
-* ``katana_read_rtt_ratio``: median round trip of one ``'N' 3`` exchange (``KatanaArm.read_positions_enc``:
-  request 8 bytes, reply 15 bytes) divided by its wire time, 23 x 10 bits / 57600 baud = 3.99 ms.
-* ``dxl_sync_read_6_ms``: median time of one sync read of Present Position from 6 servos through
-  ``DynamixelJoints.poll`` (request 20 bytes, 6 status packets of 15 bytes: 1.1 ms on the wire).
-  The same read through the SDK's own ``GroupSyncRead`` and stock ``PortHandler`` is the baseline.
-* ``dxl_sync_read_6_ms_delay_500us`` / ``_delay_0``: the same read with the servos' Return Delay Time
-  at its 500 us default and at 0, each with its wire time (bytes plus six return delays) and ratio.
-* ``katana_spline_start_ratio``: ``KatanaArm.move_spline`` of five motors (one 'N' 3 read, the 'G'
-  segments, the 0xC7 start) over the wire time of those exchanges at 57600 baud.
+More in ``docs/modules.md`` (section ``tools.benchmarks.drivers_serial``).
 """
 
 from __future__ import annotations

@@ -1,29 +1,6 @@
 """``bench learning``: the paper's experiment on its own data, the best recipe, training and runtime speed.
 
-Writes ``learning.json`` with:
-
-* ``results[recipe][split]``: ``mae_mm`` {x, y, z} (mean over runs/seeds), ``mae_mm_min``,
-  ``mae_mm_max``, ``euclidean_mm``. ``paper``: 10 runs on one random 80/20 split (as the paper) and
-  on one ``rp`` split (whole reference points held out); ``best``: 3 seeds per split, each seed its
-  own split, the recipe chosen per seed by nested cross-validation over that split's training
-  reference points (``selection_protocol``; ``calibrationless.selection``), never on its test set.
-* ``coverage_1sigma[split]``, ``coverage_2sigma[split]`` {x, y, z}: share of the best model's test
-  errors inside 1 and 2 calibrated sigma (``uncertainty_protocol``: fitted on the same inner
-  reference-point folds); ``results.best[split].coverage`` adds the raw ensemble spread's coverage.
-* ``onnx_runtime_us`` (one estimate through onnxruntime, raw features in, best model) and
-  ``onnx_max_abs_diff_m`` (position and sigma against the numpy runtime).
-* ``online``: the rp split's training reference points replayed one by one through the online
-  learner, ``final_mae_mm`` against ``batch_mae_mm`` (worst axis, held-out RPs), ``update_ms``.
-* ``paper_protocol_train_s``: wall time of the whole paper protocol (3 axes x 10 runs x 2000 epochs
-  of online updates on the ~830 training samples of the random split).
-* ``sklearn_ratio``: scikit-learn's ``MLPRegressor(solver="sgd", batch_size=1, ...)`` on the same
-  data, timed on a short run and scaled to the same number of updates, divided by ours.
-* ``runtime_us_per_estimate``, ``runtime_batch_100k_ms``: the numpy runtime
-  (``calibrationless.runtime.Localiser``) on the paper's model (one 3-axis estimate = its three
-  21-10-1 networks); ``runtime_best_us_per_estimate``/``..._batch_100k_ms_positions`` the same on the
-  best model (positions only, the earlier path), ``runtime_best_us``/``runtime_best_batch_100k_ms``
-  with its calibrated sigma (``Localiser.estimate_one``, ``predict_full``);
-  ``runtime_import_ms``: ``python -c "import calibrationless.runtime"`` in a fresh interpreter.
+More in ``docs/modules.md`` (section ``tools.benchmarks.learning``).
 """
 
 from __future__ import annotations

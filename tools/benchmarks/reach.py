@@ -1,26 +1,6 @@
 """``bench reach``: reaching for the block with the learned localiser, the triangulation and the oracle.
 
-One table and ``reach.json`` with, per localiser (``learned``, ``geometric_nominal``,
-``geometric_oracle``): ``trials``, ``success_rate_10mm``, ``median_final_mm``, ``p95_final_mm``,
-``true_contacts`` (and the split of the final error into localiser, arm model and controller
-parts); ``tick_ms`` (one control tick: localise + controller + trajectory step, median and p95
-over every tick of every trial, on the ticks with a new stereo pair; CPU time of the control
-thread, ``time.thread_time``, so that trials run side by side on a busy machine do not count each
-other's time slices); the reachability classifier
-trained on the paper's labels ("closer than 60 cm") and on the true arm's reach, each scored
-against both labellings; with ``--moving-trials``, the tracking error during the last second of
-reaches for a block that the placer moves; and how unreachable placements are handled.
-
-The robot instance is drawn from ``--seed``; the learned localiser is trained (best recipe) on a
-dataset rendered by the direct sampler on that same instance over the whole block workspace, plus
-``--near-samples`` more rendered in the part of it where reaches end (:data:`NEAR_BOX_M`: the
-placements the arm reaches and the hand's marker beside them), so that the localiser is densest
-where the reach needs it; both are cached under ``OUT/reach_cache`` with the reachability
-classifiers, which learn from the whole-workspace dataset only (delete the folder to rebuild).
-Placements are random block positions the placer can reach and the TRUE arm can reach
-(simulation only), the same for every localiser. Between trials the arm retreats to its ready pose
-on its own guarded trajectory, and contacts during the retreats count with the trial's
-(``retreat_contacts``); ``teleports`` counts resets through the simulator (there are none).
+More in ``docs/modules.md`` (section ``tools.benchmarks.reach``).
 """
 
 from __future__ import annotations

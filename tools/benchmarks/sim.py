@@ -1,30 +1,6 @@
 """``bench sim``: the learned localiser against triangulation, over many simulated robots, on honest labels.
 
-Every robot instance of ``--instances`` (default ten seeds, none chosen for any figure) gets a training
-set and a test set of the direct sampler at other reference points (another seed), and with
-``--sessions`` a second test set rendered after the humanoid's next power-up (session 2: its
-incremental encoders' zeros drift). The training labels are what a real collection stores: the
-placer's encoders through its nominal kinematics, put in the root frame by the profile's measured
-``[placer_base]`` (``--registration profile``) or by the hand-marker registration estimated from
-data (``hand-marker``: the placer-frame localiser places the hand's marker at a few poses, the
-nominal arm places it in the root frame, a rigid fit relates the two). The test block is placed
-after a re-grasp (a new seating). Every localiser is scored against the world's TRUE block centre
-(``truth.csv``, read only here): MAE per axis on held-out reference points.
-
-Localisers (``LOCALISERS``, data-driven: a factory returns ``None`` with a reason when it cannot
-run): ``learned`` (the best recipe trained on the largest ``--sizes``), ``geometric_nominal`` (CAD
-kinematics, nominal cameras), ``geometric_calibrated`` (calibrated cameras; needs a camera
-calibration that this bench does not make yet), ``geometric_oracle`` (the instance's true
-kinematics and cameras: the floor the sensors allow). Also the label error against truth (median,
-p95, max over the training samples) beside every figure, the registration errors, and per instance
-and the median and worst over instances. Where a goal is missed, the learned localiser is trained
-again with each label error source switched off in turn (the labels of the same placements with
-that part of the chain taken exact) and the table printed.
-
-Goals: learned at most 5 mm per axis (median over instances); at most half of
-``geometric_calibrated`` on every axis; session 2 at most 1.5x session 1. Also the time to render a
-stereo pair with each renderer that loads. Datasets are cached under ``OUT/sim-cache`` (reused when
-the seed, instance, registration and sampler settings match).
+More in ``docs/modules.md`` (section ``tools.benchmarks.sim``).
 """
 
 from __future__ import annotations

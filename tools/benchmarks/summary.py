@@ -1,16 +1,6 @@
 """``bench all``: every benchmark subcommand, then ONE table and ``bench.json``.
 
-For each benchmark module (learning, sim, drivers, collect, reach: whichever are installed) the
-subcommand runs with its default arguments (``--quick`` passed on, and a lighter setting for the
-slowest parts, see ``QUICK``), its own ``<name>.json`` is written, and its ``summary_rows(result)``
-give the lines of the table: figure, our value, the side-by-side baseline, the ratio, the goal and
-whether it is met. One figure is measured here: the geometric (triangulation) localiser's cost per
-estimate, the baseline of the learned runtime's latency.
-
-Goals are read from their text: each comma-separated clause ``<= 15``, ``>= 10``, ``== 0`` (or a bare
-``0``) compares our value; a number followed by ``x`` (``<= 2.5x oracle``, ``>= 4x best``) compares the ratio to the
-baseline. A goal with no such clause (``Table III``) is shown for reference, without pass/fail. A
-benchmark that fails is reported in the table (and the exit status is 1); the others still run.
+More in ``docs/modules.md`` (section ``tools.benchmarks.summary``).
 """
 
 from __future__ import annotations

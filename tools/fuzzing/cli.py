@@ -1,16 +1,6 @@
 """Fuzz targets on the command lines: mutated argv for every tool.
 
-Each tool's argv is built from a small valid command (tiny inputs in a scratch folder) and mutated
-token by token: values replaced by odd ones (``nan``, ``-1``, huge numbers, empty strings, missing or
-garbage files, a folder where a file is expected), options dropped, repeated, swapped, abbreviated
-or unknown. Two levels:
-
-* every input goes through the tool's own argument parser in this process (``argparse`` is
-  intercepted right after a successful parse): a usage error (exit status 2) or a parse;
-* a share of the inputs that parse (``deep_runs`` per target, chosen at random) run the whole tool
-  in a subprocess with a time limit: it must exit 0, or exit non-zero with one line on stderr that
-  names the program. A traceback is a failure; running past the limit counts as "valid input, real
-  work started".
+More in ``docs/modules.md`` (section ``tools.fuzzing.cli``).
 """
 
 from __future__ import annotations

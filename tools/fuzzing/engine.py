@@ -1,20 +1,6 @@
 """The fuzz engine: run a target over N seeded inputs, classify every outcome, keep failing examples.
 
-Outcome classes (the first word of every outcome label):
-
-* ``accepted`` -- the parser returned a value and the target's checks passed (the label says what);
-* ``refused`` -- the parser raised one of the target's documented errors;
-* ``inherent`` -- the input defeats the protocol itself, not the code (a CRC-16 collision, a wire
-  format without a checksum): counted, never a failure;
-* ``known`` -- a failure matched by an entry of :mod:`tools.fuzzing.known` (a reported defect whose
-  fix is written down there); counted apart, a failure only with ``strict``;
-* ``VIOLATION`` -- a contract broken without an exception (a value that re-encodes differently, a
-  corrupted frame taken as good, an answer the protocol does not allow);
-* ``CRASH`` -- an undocumented exception escaped;
-* ``HANG`` -- one input took longer than the per-input timeout.
-
-Timeouts use ``SIGALRM`` (``setitimer``) in the main thread; a timer set by someone else (pytest-timeout)
-is put back when the run ends.
+More in ``docs/modules.md`` (section ``tools.fuzzing.engine``).
 """
 
 from __future__ import annotations

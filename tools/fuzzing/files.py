@@ -1,18 +1,6 @@
 """Fuzz targets on files: dataset folders, the authors' CSV layout, model files and device profiles.
 
-* ``dataset.folder`` -- ``load_folder`` on a small valid dataset whose ``samples.csv`` / ``meta.json`` were
-  mutated (cells replaced by odd tokens, lines moved, bytes flipped): ``DatasetError`` or a dataset
-  whose every value is finite, shapes consistent and ids unique.
-* ``dataset.original`` -- ``load_original_csv`` on a mutated CSV in the original 24-column layout.
-* ``model.bytes`` -- ``Localiser.load`` on a model file with bytes flipped, replaced, cut or inserted:
-  ``ModelFileError`` unless the edit left the parsed document identical (then the same model loads).
-  A single flipped bit must always be refused or harmless.
-* ``model.structure`` -- ``Localiser.load`` on a model document edited structurally (fields removed or
-  of the wrong type, shapes and arrays altered, limits changed) and re-signed with a correct SHA-256:
-  ``ModelFileError`` or a localiser that predicts finite positions.
-* ``profile.toml`` -- ``load_profile`` on mutated built-in profiles (values of the wrong type, odd
-  numbers, unknown keys, lines dropped, bytes flipped): ``ProfileError`` or a profile whose limits,
-  base transform and device settings are all finite.
+More in ``docs/modules.md`` (section ``tools.fuzzing.files``).
 """
 
 from __future__ import annotations

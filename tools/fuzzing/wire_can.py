@@ -1,19 +1,6 @@
 """Fuzz targets on the CAN side: the iCub-style frame codec, the emulated boards, SLCAN both ways.
 
-* ``can.decode`` -- ``codec.decode_frame`` on random and mutated frames: ``ProtocolError`` or a message
-  that re-encodes to exactly the same identifier and bytes;
-* ``can.encode`` -- ``codec.encode`` on messages with random (often invalid) fields: ``ProtocolError``
-  or a frame that decodes back to the same message;
-* ``can.boards`` -- the emulated boards fed mutated requests on their virtual bus: no exception, and
-  every frame they send is a valid broadcast or a reply to a request that has one;
-* ``slcan.parse`` -- the adapter's line grammar (``parse_line``) on mutated lines: ``ProtocolError`` or a
-  command whose frame formats back to the same line;
-* ``slcan.adapter`` -- the emulated adapter's ``handle_line``: only the answers the protocol allows,
-  and an accepted frame reaches the bus exactly as written;
-* ``slcan.host`` -- python-can's own ``slcan`` receive path (as ``JointBus`` uses it) on mutated adapter
-  lines, through a ``fuzz://`` serial line: a message equal to what the line says, or one of
-  python-can's errors, which ``JointBus`` turns into a receive fault. SLCAN lines carry no checksum,
-  so a mutation that stays well formed is accepted as another frame (``inherent``).
+More in ``docs/modules.md`` (section ``tools.fuzzing.wire_can``).
 """
 
 from __future__ import annotations

@@ -1,30 +1,6 @@
 """Fuzz targets on the serial side: the Katana protocol and Dynamixel Protocol 2.0, codecs and drivers.
 
-Katana (``drivers.katana.codec``, ``sim_devices.katana_fw``, ``drivers.katana.KatanaArm``):
-
-* ``katana.reply`` -- ``decode_reply`` and the typed reply decoders on valid, corrupted and re-checksummed
-  replies. A corruption inside one 16-bit window (which CRC-16/ARC always detects) that is accepted is a
-  violation; a wider corruption that happens to keep the CRC is ``inherent`` (1 in 65,536). A decoded
-  reply must re-encode to the same bytes, apart from padding and the normalised OK byte.
-* ``katana.request`` -- the controller side: ``decode_request`` on mutated requests (a request that
-  decodes must re-encode exactly) and the emulated firmware's ``handle`` on every valid request (an
-  answer of the command's reply size, never an exception).
-* ``katana.driver`` -- the real ``KatanaArm`` over a ``fuzz://`` serial line to the emulated firmware,
-  with every reply dropped, cut, corrupted, split, late or padded according to a per-input plan: the
-  arm returns the controller's true value or raises ``DeviceTimeout`` / ``ProtocolError``.
-
-Dynamixel (``drivers.dynamixel.protocol``, ``sim_devices.dxl_servos``, ``drivers.dynamixel.DynamixelJoints``):
-
-* ``dxl.status`` -- ``decode_status`` (CRC-16/BUYPASS, byte stuffing) on valid and mutated status
-  packets: the same rules as ``katana.reply``; a decoded packet re-encodes byte for byte.
-* ``dxl.instruction`` -- ``decode_instruction`` and the emulated servo chain's ``process`` on mutated
-  instructions of every kind: every status packet the chain sends is encodable and names a servo.
-* ``dxl.stream`` -- ``find_packet`` (the receive-buffer scanner) on byte streams of packets and
-  garbage: it always makes progress, and a stream of valid packets comes out packet by packet.
-* ``dxl.driver`` -- the real ``DynamixelJoints`` (dynamixel-sdk's ``PacketHandler``) over an in-memory
-  port to the emulated chain, status packets dropped, corrupted, cut, reordered or duplicated: every
-  fresh reading is the servo's true position; failures are ``DeviceTimeout`` / ``ProtocolError`` /
-  ``DeviceError``.
+More in ``docs/modules.md`` (section ``tools.fuzzing.wire_serial``).
 """
 
 from __future__ import annotations

@@ -1,25 +1,6 @@
 """The direct sampler's run: stereo detections, encoder readings and ground truth straight from the world.
 
-For fast learning experiments and benchmarks. It bypasses the device buses (the collection through
-the drivers is ``controller.collect``): for every sample it teleports the true robot into a pose,
-places the block at a reference point with the placer, renders both eyes with the true cameras,
-runs the detector and reads the joints the way encoders do (quantised to 2^16/360 ticks per
-degree, with a little noise). The target is what a real collection stores: the placer's encoder
-angles through the NOMINAL Katana kinematics, in the placer's own frame (``placer_x_m`` ...) and in
-the humanoid's root frame through a registration (``root_T_placer_base`` and its method, recorded in
-``meta.json``; default the nominal layout's base, i.e. the profile's measured ``[placer_base]``).
-The placer is commanded the same way (nominal inverse kinematics through the registration), so the
-block sits where the true robot puts it, not where the label says. The world's true block centre is
-written to ``truth.csv`` beside the dataset for scoring only (nothing here reads it back).
-
-Poses are random but look at the workspace, like a robot that fixates what it is shown: the torso
-is drawn within a range; a fixation point is drawn around the block; the neck takes a random share
-of the gaze shift towards it and the eyes (tilt, version, vergence) do the rest. The gaze is solved
-with the NOMINAL kinematics (that is what a gaze controller has), so on a true robot the block
-lands near, not at, the image centre. Samples whose block is not found or touches the image border
-in either eye are rejected and counted by reason; the pose is redrawn.
-
-Everything is drawn from one seed, so the same seed, instance and renderer give the same dataset.
+More in ``docs/modules.md`` (section ``tools.sampling.direct``).
 """
 
 from __future__ import annotations
