@@ -489,10 +489,10 @@ def _build(raw: dict, path: Path | None, label: str) -> Profile:
 
     stereo = None
     if "stereo" in raw or cameras:
-        from drivers.camera.config import StereoConfig
-
+        # by name, as the registry loads every device's config: the profile depends on no device package
+        stereo_config = resolve_dotted("drivers.camera.config:StereoConfig")
         try:
-            stereo = from_table(StereoConfig, _table(raw, "stereo", label), f"{label}: [stereo]")
+            stereo = from_table(stereo_config, _table(raw, "stereo", label), f"{label}: [stereo]")
         except ValueError as exc:
             raise ProfileError(str(exc)) from None
         for side in ("left", "right"):

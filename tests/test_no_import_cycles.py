@@ -1,7 +1,8 @@
 """No import cycles between the project's own modules.
 
-Builds the module import graph from the source with ``ast`` (every import, also those inside functions,
-since a lazy import is still a dependency) and fails on any strongly connected component of two or more modules.
+Builds the module import graph from the source with ``ast`` (every import that runs, also those inside
+functions, since a lazy import is still a dependency; not those under ``if TYPE_CHECKING:``, which never run)
+and fails on any strongly connected component of two or more modules.
 """
 
 from __future__ import annotations
@@ -52,12 +53,20 @@ def _imported(node: ast.AST, module: str, is_package: bool, mods: dict[str, Path
     return found
 
 
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
 def import_graph(root: Path = ROOT) -> dict[str, set[str]]:
     """Module -> the project modules it imports (anywhere in its body)."""
     mods = project_modules(root)
     graph: dict[str, set[str]] = {}
     for name, path in mods.items():
         tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for node in ast.walk(tree):  # drop type-checking-only blocks: they are never imported at run time
+            if isinstance(node, ast.If) and _is_type_checking(node.test):
+                node.body = []
         deps: set[str] = set()
         for node in ast.walk(tree):
             deps |= _imported(node, name, path.name == "__init__.py", mods)
@@ -125,6 +134,16 @@ def test_graph_resolves_lazy_and_relative_imports(tmp_path: Path):
     graph = import_graph(tmp_path)
     assert graph["tools.a"] == {"tools.b"} and graph["tools.b"] == {"tools.a"}
     assert cycles(graph) == [["tools.a", "tools.b"]]
+
+
+def test_graph_ignores_type_checking_imports(tmp_path: Path):
+    pkg = tmp_path / "tools"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from tools.b import g\n")
+    (pkg / "b.py").write_text("from tools.a import TYPE_CHECKING\n")
+    graph = import_graph(tmp_path)
+    assert graph["tools.a"] == set() and cycles(graph) == []
 
 
 def test_no_import_cycles_between_project_modules():
