@@ -221,7 +221,8 @@ def _calibrated(ctx: InstanceContext) -> GeometricLocaliser:
     from tools.calibrate_cameras import calibrate_sim_instance
 
     cal = calibrate_sim_instance(ctx.instance.seed, renderer=ctx.renderer)
-    log.info("instance %d: camera calibration from %d views, rms %.2f px", ctx.instance.seed, cal.views, cal.rms_px)
+    log.info("instance %d: camera calibration from %d views, rms %s px", ctx.instance.seed, cal.views,
+             ", ".join(f"{k} {v:.2f}" for k, v in cal.rms_px.items()))
     return CalibratedGeometricLocaliser(cal)
 
 
