@@ -139,7 +139,7 @@ class ReachSession:
         if not self.controller.move_arm(self.ready_deg, guard=self.guard, allow_start_violation=True):
             raise ReachError("the guard refused the move to the ready pose")
         # the torso to the reach posture, the head straight
-        self.joints.move_to({**REACH_TORSO_DEG, **dict.fromkeys(("neck_pitch", "neck_roll", "neck_yaw"), 0.0)})
+        self.joints.move_to({**REACH_TORSO_DEG, **dict.fromkeys(kin.NECK_JOINT_NAMES, 0.0)})
         self.joints.wait_until_done(timeout_s=10.0)
         self.base = {n: r.value for n, r in self.joints.positions().items()}
 

@@ -41,7 +41,7 @@ CONTACT_QUERY_BELOW_M = 1e-3
 # Which URDF joints each encoder angle drives, with the factor (the eyes' version and vergence
 # drive both eye pans): the lever arms of the URDF joints become the encoder joints' travel weights.
 HUMANOID_URDF_SOURCES: dict[str, tuple[tuple[str, float], ...]] = {
-    **{n: ((n, 1.0),) for n in ("torso_pitch", "torso_roll", "torso_yaw", "neck_pitch", "neck_roll", "neck_yaw")},
+    **{n: ((n, 1.0),) for n in (*kin.TORSO_JOINT_NAMES, *kin.NECK_JOINT_NAMES)},
     "left_eye_tilt": (("eyes_tilt", 1.0),),
     "left_eye_pan": (("eyes_version", 1.0), ("eyes_vergence", 0.5)),
     "right_eye_tilt": (("eyes_tilt", 1.0),),

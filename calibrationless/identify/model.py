@@ -26,11 +26,7 @@ from drivers import description as kin
 from drivers.description import CameraIntrinsics, HumanoidGeometry
 
 EYES = ("left", "right")
-OFFSET_JOINTS: tuple[str, ...] = (
-    "torso_pitch", "torso_roll", "torso_yaw",
-    "neck_pitch", "neck_roll", "neck_yaw",
-    "eyes_tilt", "eyes_version", "eyes_vergence",
-)
+OFFSET_JOINTS: tuple[str, ...] = (*kin.TORSO_JOINT_NAMES, *kin.NECK_JOINT_NAMES, *kin.EYE_JOINT_NAMES)
 CAMERA_FIELDS: tuple[str, ...] = ("fx_px", "fy_px", "cx_px", "cy_px", "k1", "k2")
 MOUNT_FIELDS: tuple[str, ...] = ("tilt_deg", "pan_deg", "roll_deg")
 TARGET_FIELDS: tuple[str, ...] = ("tx_m", "ty_m", "tz_m", "rx_deg", "ry_deg", "rz_deg")
@@ -153,7 +149,7 @@ def eye_poses_batch(
     sign = 1.0 if eye == "left" else -1.0
     pan = j["eyes_version"] + sign * 0.5 * j["eyes_vergence"]
     q = [j[nm] + o(nm) for nm in kin.TORSO_JOINT_NAMES]
-    q += [j[nm] + o(nm) for nm in ("neck_pitch", "neck_roll", "neck_yaw")]
+    q += [j[nm] + o(nm) for nm in kin.NECK_JOINT_NAMES]
     q.append(j["eyes_tilt"] + o("eyes_tilt") + o(f"{eye}_eye_tilt"))
     q.append(pan + o("eyes_version") + sign * 0.5 * o("eyes_vergence") + o(f"{eye}_eye_pan"))
     eye_links = geom.left_eye_links if eye == "left" else geom.right_eye_links

@@ -19,6 +19,7 @@ import numpy as np
 from drivers.base import ManualClock, MonotonicClock
 from drivers.can_joints import CanJointsConfig, JointBus, JointSpec
 from drivers.can_joints.codec import PositionBroadcast, encode_position_broadcast, frame_bit_length
+from drivers.description import FEATURE_JOINT_NAMES
 from drivers.profiles.icub_can import head_torso_config
 from sim_devices.can_boards import CanBoardsEmulator
 from sim_devices.plant import ServoBank
@@ -224,8 +225,7 @@ def _poll_drain(n_frames: int) -> dict:
 
 
 def _lockstep(sim_s: float) -> dict:
-    names = ["neck_pitch", "neck_roll", "neck_yaw", "eyes_tilt", "eyes_version", "eyes_vergence",
-             "torso_yaw", "torso_roll", "torso_pitch"]
+    names = list(FEATURE_JOINT_NAMES)  # head then torso, in the boards' order
     limits = dict.fromkeys(names, (-30.0, 30.0))
     cfg = head_torso_config(limits, dict.fromkeys(names, 100.0), channel=f"bench-can-{uuid.uuid4().hex}")
     clock = ManualClock()

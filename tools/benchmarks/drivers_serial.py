@@ -10,6 +10,7 @@ import statistics
 import time
 
 from drivers.base import ManualClock
+from drivers.description import HEAD_JOINT_NAMES
 from drivers.dynamixel import DxlJointSpec, DynamixelConfig, DynamixelJoints
 from drivers.katana import KatanaArm, KatanaConfig
 from sim_devices.dxl_servos import DxlServoChain, servo_specs_from_config
@@ -20,7 +21,7 @@ KATANA_BAUD = 57600
 KATANA_READ_BYTES = 8 + 15  # 'N' 3 request + reply (with CRC)
 DXL_BAUD = 1_000_000
 DXL_SYNC_READ_WIRE_MS = (14 + 6 + 6 * 15) * 10 / DXL_BAUD * 1e3  # request + 6 status packets
-HEAD = ("neck_pitch", "neck_roll", "neck_yaw", "eyes_tilt", "eyes_version", "eyes_vergence")
+HEAD = HEAD_JOINT_NAMES
 
 
 def _stats_ms(samples_s: list[float]) -> tuple[float, float]:
