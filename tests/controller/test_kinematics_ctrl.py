@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pytest
 
@@ -23,6 +25,16 @@ P_LO = np.array([kin.KATANA_MOTOR_LIMITS_DEG[n][0] for n in kin.KATANA_MOTOR_NAM
 P_HI = np.array([kin.KATANA_MOTOR_LIMITS_DEG[n][1] for n in kin.KATANA_MOTOR_NAMES])
 
 
+@dataclass(frozen=True)
+class _Grasp:
+    grasp_point_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
+
+
+_PALM_ORIGIN = _Grasp()
+
+
 def perturbed_humanoid() -> kin.HumanoidGeometry:
     rng = np.random.default_rng(11)
     offsets = {n: float(rng.normal(0, 2.0)) for n in kin.HUMANOID_JOINT_NAMES}
@@ -42,7 +54,10 @@ def test_humanoid_frames_match_reference_fk(geom):
         np.testing.assert_allclose(frames[i, hk.HEAD_FRAMES], eye[:7], atol=1e-12)
         np.testing.assert_allclose(hk.palm_pose(q[i]), kin.palm_pose(geom, joints), atol=1e-12)
         np.testing.assert_allclose(hk.head_pose(joints), kin.head_center_pose(geom, joints), atol=1e-12)
-        np.testing.assert_allclose(hk.arm_jacobian(joints), kin.arm_jacobian(geom, joints), atol=1e-12)
+        # the control loop's one-configuration FK (another DH path) gives the same palm Jacobian
+        fast = kin.ArmModel(geom).task([joints[n] for n in kin.TORSO_JOINT_NAMES],
+                                       [joints[n] for n in kin.ARM_JOINT_NAMES], _PALM_ORIGIN)[3]
+        np.testing.assert_allclose(hk.arm_jacobian(joints), fast, atol=1e-12)
     np.testing.assert_allclose(hk.palm_pose(q), frames[:, hk.FRAME_PALM])
 
 
