@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import importlib
+import inspect
 import time
 from collections.abc import Iterable
 
@@ -50,18 +51,23 @@ class CpuSplit:
             *path, attr = qual.split(".")
             for name in path:
                 owner = getattr(owner, name)
-            original = owner.__dict__[attr] if isinstance(owner, type) else getattr(owner, attr)
+            # a method a class inherits is wrapped on that class only (its bases and siblings keep theirs)
+            inherited = isinstance(owner, type) and attr not in owner.__dict__
+            original = inspect.getattr_static(owner, attr) if isinstance(owner, type) else getattr(owner, attr)
             fn = original.__func__ if isinstance(original, staticmethod) else original
             wrapped = self._wrap(part, fn)
             setattr(owner, attr, staticmethod(wrapped) if isinstance(original, staticmethod) else wrapped)
-            self._undo.append((owner, attr, original))
+            self._undo.append((owner, attr, None if inherited else original))
         self._t0 = time.process_time()
         return self
 
     def __exit__(self, *exc) -> None:
         self.total_s += time.process_time() - self._t0
         for owner, attr, original in reversed(self._undo):
-            setattr(owner, attr, original)
+            if original is None:
+                delattr(owner, attr)  # it was inherited: the base's shows through again
+            else:
+                setattr(owner, attr, original)
         self._undo.clear()
 
     def split(self) -> dict[str, float]:
