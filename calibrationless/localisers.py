@@ -28,9 +28,10 @@ def load_learned(path: Path, instance: Any, profile_name: str | None = None):
     return loc
 
 
-def make_localiser(kind: str, world: Any, model: Any | None, calibration: Any | None = None):
-    """The localiser ``kind``; ``calibration`` (a ``StereoCalibration``) for geometric-calibrated; ``world`` (its
-    robot instance) only for the oracle."""
+def make_localiser(kind: str, model: Any | None, calibration: Any | None = None, *,
+                   oracle_instance: Any | None = None):
+    """The localiser ``kind``; ``calibration`` (a ``StereoCalibration``) for geometric-calibrated;
+    ``oracle_instance`` (a simulated robot's true instance, passed only by scoring tools) for the oracle."""
     from calibrationless.geometry import CalibratedGeometricLocaliser, GeometricLocaliser, oracle_localiser
 
     if kind == "learned":
@@ -47,5 +48,7 @@ def make_localiser(kind: str, world: Any, model: Any | None, calibration: Any | 
                 "--localiser geometric-calibrated needs --calibration FILE (from calibrate-cameras)")
         return CalibratedGeometricLocaliser(calibration)
     if kind == "geometric-oracle":
-        return oracle_localiser(world.instance)
+        if oracle_instance is None:
+            raise LocaliserChoiceError("--localiser geometric-oracle needs a simulated robot (its true instance)")
+        return oracle_localiser(oracle_instance)
     raise LocaliserChoiceError(f"unknown localiser {kind!r} (one of {', '.join(LOCALISERS)})")

@@ -34,7 +34,7 @@ from controller.reach import (
     VisualTarget,
     grasp_point_root,
 )
-from controller.reach_session import REACH_GAZE, REACH_TORSO_DEG  # noqa: F401  (REACH_TORSO_DEG: re-exported)
+from controller.reach_session import REACH_GAZE
 from drivers import description as kin
 from drivers.profile import load_profile
 from tools.cli_options import add_devices_argument, add_instance_seed_argument
@@ -537,7 +537,7 @@ def run(args: argparse.Namespace) -> dict:
         if session.instance.to_dict() != instance.to_dict():
             raise UsageError(f"{PROG}: the workcell's robot instance is not the one of --instance-seed "
                              f"{args.instance_seed}")
-        loc = make_localiser(args.localiser, session.world, model, calibration)
+        loc = make_localiser(args.localiser, model, calibration, oracle_instance=session.world.instance)
         true_reach = TrueReach(session.instance, session.base, session.config)
         rng = np.random.default_rng(args.seed + 1000)  # the placements
         want = True if args.placements == "reachable" else None

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from calibrationless.dataset import DatasetError, load_dataset
-from calibrationless.dataset.identity import instance_fingerprint, robot_identity  # noqa: F401 (old path)
+from calibrationless.dataset.identity import robot_identity
 from calibrationless.dataset.scaling import choose_scaling, scaling_candidates
 from calibrationless.extrapolation import extrapolation_report
 from calibrationless.features import PRESETS, ScalingLimits

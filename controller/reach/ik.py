@@ -16,8 +16,9 @@ from controller.reach.arm_model import ArmModel, arm_model
 from controller.reach.config import ARM, ReachConfig, ReachError
 from controller.reach.grasp import GraspGeometry, desired_axis
 from controller.reach.limits import ArmLimits
-from controller.reach.vectors import UP, angle_deg, cross3
+from controller.reach.vectors import UP, angle_deg
 from drivers.description import HUMANOID_JOINT_NAMES, HumanoidGeometry
+from drivers.description.spatial import cross3
 
 
 def orientation_error(

@@ -9,8 +9,6 @@ import math
 
 import numpy as np
 
-from drivers.description.spatial import cross3  # noqa: F401  (the reach's solver uses it from here)
-
 UP = np.array([0.0, 0.0, 1.0])  # +z of the root frame
 
 

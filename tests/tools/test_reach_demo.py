@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from calibrationless.dataset.identity import instance_fingerprint
 from calibrationless.features import feature_vector
 from calibrationless.modelfile import save_localiser
 from calibrationless.train import RECIPES, fit
@@ -16,7 +17,6 @@ from drivers import description as kin
 from sim_devices.instance import RobotInstance
 from tools import reach_demo
 from tools.sampling import sim_scaling
-from tools.train_localiser import instance_fingerprint
 
 _CUBE = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float) * 0.02
 

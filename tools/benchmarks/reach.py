@@ -141,9 +141,9 @@ def _reachability(cache: Path, data: Path, seed: int, epochs: int) -> tuple[Path
         save_reachability,
         train_reachability,
     )
+    from controller.reach_session import REACH_TORSO_DEG
     from drivers import description as kin
     from sim_devices.instance import RobotInstance
-    from tools.reach_demo import REACH_TORSO_DEG
     from tools.scoring import TrueReach
 
     path = cache / f"{data.name}-reach-true.json"
@@ -229,7 +229,8 @@ def _work(job: dict) -> dict:
             from calibrationless.camera_calibration import StereoCalibration
 
             calibration = StereoCalibration.load(Path(job["calibration"]))
-        locs = {k: make_localiser(k, session.world, model, calibration) for k in set(t["kind"] for t in job["trials"])}
+        locs = {k: make_localiser(k, model, calibration, oracle_instance=session.world.instance)
+                for k in set(t["kind"] for t in job["trials"])}
         skip_placement = None
         for t in job["trials"]:
             p = np.asarray(t["p"])
@@ -262,10 +263,10 @@ def _work(job: dict) -> dict:
 def _plan_trials(seed: int, n: int, n_moving: int, n_unreach: int, kinds: list[str]) -> list[dict]:
     """The placements (same for every localiser) and who runs what."""
     from controller.placer_clearance import PlacerClearance
+    from controller.reach_session import REACH_TORSO_DEG
     from controller.safety import DEFAULT_SAFE_POSES
     from drivers import description as kin
     from sim_devices.instance import RobotInstance
-    from tools.reach_demo import REACH_TORSO_DEG
     from tools.scoring import TrueReach, moving_destination, random_placements
 
     instance = RobotInstance.sample(seed)
