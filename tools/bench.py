@@ -17,7 +17,7 @@ from pathlib import Path
 from tools.benchmarks.results import write_json
 from tools.logsetup import init_logging
 
-BENCHMARKS = ("learning", "sim", "drivers", "collect", "reach", "peers")
+BENCHMARKS = ("learning", "sim", "drivers", "collect", "reach", "peers", "data")
 
 
 def _load(name: str):
