@@ -255,11 +255,10 @@ def run_experiment(
         if calibration_folds > 0 and n_folds < 3:
             log.warning("split seed %s: %d training reference points, too few to calibrate sigma", seed, n_folds)
         elif calibration_folds > 0:
-            from calibrationless.uncertainty import calibrate_cv
+            from calibrationless.uncertainty import TrainingFolds, calibrate_cv
 
-            cal = calibrate_cv(
-                models[0], rec, tr.features, tr.targets_m, tr.rp_id, scaling, int(seed), n_folds, epochs
-            )
+            folds = TrainingFolds(tr.features, tr.targets_m, tr.rp_id, scaling, int(seed), n_folds)
+            cal = calibrate_cv(models[0], rec, folds, epochs)
             for m in models[1:]:
                 m.calibration = cal
         train_s += time.perf_counter() - t0

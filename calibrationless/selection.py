@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calibrationless.features import AXES, ScalingLimits
-from calibrationless.uncertainty import DEFAULT_FOLDS, heldout_errors
+from calibrationless.features import AXES
+from calibrationless.uncertainty import TrainingFolds, heldout_errors
 
 log = logging.getLogger(__name__)
 
@@ -39,12 +39,7 @@ class Selection:
 
 def select_recipe(
     candidates: Sequence[str],
-    features_raw: np.ndarray,
-    targets_m: np.ndarray,
-    rp_id: np.ndarray,
-    scaling: ScalingLimits,
-    seed: int,
-    folds: int = DEFAULT_FOLDS,
+    data: TrainingFolds,
     epochs_for: Callable[[str], int | None] | None = None,
 ) -> Selection:
     """The candidate with the lowest worst-axis inner-CV MAE (ties: the earlier candidate);
@@ -56,7 +51,7 @@ def select_recipe(
     held: dict[str, tuple[np.ndarray, np.ndarray | None]] = {}
     for name in candidates:
         epochs = epochs_for(name) if epochs_for is not None else None
-        err, spread = heldout_errors(name, features_raw, targets_m, rp_id, scaling, seed, folds, epochs)
+        err, spread = heldout_errors(name, data, epochs)
         held[name] = (err, spread)
         mae = np.abs(err).mean(axis=0) * 1000.0
         scores[name] = {a: float(mae[i]) for i, a in enumerate(AXES)}
@@ -64,12 +59,12 @@ def select_recipe(
     winner = min(candidates, key=lambda n: max(scores[n].values()))
     err, spread = held[winner]
     protocol = {
-        "protocol": f"{folds}-fold cross-validation over the training reference points (nested in the split)",
+        "protocol": f"{data.folds}-fold cross-validation over the training reference points (nested in the split)",
         "criterion": "lowest worst-axis MAE on the held-out folds",
         "candidates": list(candidates),
-        "folds": int(folds),
-        "n_train": int(len(targets_m)),
-        "n_reference_points": int(np.unique(rp_id).size),
+        "folds": int(data.folds),
+        "n_train": int(len(data.targets_m)),
+        "n_reference_points": int(np.unique(data.rp_id).size),
         "seconds": time.perf_counter() - t0,
     }
     return Selection(recipe=winner, scores_mm=scores, err_m=err, spread_m=spread, protocol=protocol)

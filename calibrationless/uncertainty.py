@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -108,28 +109,34 @@ def rp_folds(rp_id: np.ndarray, folds: int, seed: int) -> list[np.ndarray]:
     return [np.flatnonzero(np.isin(rp, part)) for part in np.array_split(order, folds)]
 
 
+@dataclass(frozen=True)
+class TrainingFolds:
+    """A training set and how to fold it: groups of whole reference points, shuffled by ``seed``."""
+
+    features_raw: np.ndarray
+    targets_m: np.ndarray
+    rp_id: np.ndarray
+    scaling: ScalingLimits
+    seed: int
+    folds: int = DEFAULT_FOLDS
+
+
 def heldout_errors(
-    recipe,
-    features_raw: np.ndarray,
-    targets_m: np.ndarray,
-    rp_id: np.ndarray,
-    scaling: ScalingLimits,
-    seed: int,
-    folds: int = DEFAULT_FOLDS,
-    epochs: int | None = None,
+    recipe, data: TrainingFolds, epochs: int | None = None
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Errors (N, 3) and spreads (N, 3; None for single networks) of every training sample, each
     predicted by a model trained without that sample's reference point."""
     from calibrationless.runtime import Localiser
     from calibrationless.train.fitting import fit
 
-    f = np.asarray(features_raw, dtype=np.float64)
-    t = np.asarray(targets_m, dtype=np.float64)
+    f = np.asarray(data.features_raw, dtype=np.float64)
+    t = np.asarray(data.targets_m, dtype=np.float64)
+    seed = int(data.seed)
     err = np.empty_like(t)
     spread: np.ndarray | None = None
-    for k, held in enumerate(rp_folds(rp_id, folds, seed)):
+    for k, held in enumerate(rp_folds(data.rp_id, data.folds, seed)):
         train = np.setdiff1d(np.arange(len(t)), held)
-        (m,) = fit(recipe, f[train], t[train], scaling, seed=int(seed) * 1000 + 17 + k, epochs=epochs)
+        (m,) = fit(recipe, f[train], t[train], data.scaling, seed=seed * 1000 + 17 + k, epochs=epochs)
         est = Localiser.from_model(m).predict_full(f[held])
         err[held] = est.position_m - t[held]
         if est.std_m is not None:
@@ -139,27 +146,17 @@ def heldout_errors(
     return err, spread
 
 
-def calibrate_cv(
-    model: LocaliserModel,
-    recipe,
-    features_raw: np.ndarray,
-    targets_m: np.ndarray,
-    rp_id: np.ndarray,
-    scaling: ScalingLimits,
-    seed: int,
-    folds: int = DEFAULT_FOLDS,
-    epochs: int | None = None,
-) -> SigmaCalibration:
-    """Fit ``model``'s calibration by ``folds``-fold cross-validation over its training reference
+def calibrate_cv(model: LocaliserModel, recipe, data: TrainingFolds, epochs: int | None = None) -> SigmaCalibration:
+    """Fit ``model``'s calibration by cross-validation over the folds of its training reference
     points (the same recipe and epochs), store it in ``model.calibration`` and return it."""
     t0 = time.perf_counter()
-    err, spread = heldout_errors(recipe, features_raw, targets_m, rp_id, scaling, seed, folds, epochs)
+    err, spread = heldout_errors(recipe, data, epochs)
     info = {
-        "protocol": f"{folds}-fold cross-validation over the training reference points",
-        "folds": int(folds),
-        "n_reference_points": int(np.unique(rp_id).size),
+        "protocol": f"{data.folds}-fold cross-validation over the training reference points",
+        "folds": int(data.folds),
+        "n_reference_points": int(np.unique(data.rp_id).size),
         "data_fingerprint": model.data_fingerprint,
-        "seed": int(seed),
+        "seed": int(data.seed),
     }
     cal = fit_calibration(err, spread, info)
     model.calibration = cal

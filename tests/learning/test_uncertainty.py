@@ -10,7 +10,7 @@ from runtime_fixtures import SCALING, paper_like_model, synthetic_dataset
 from calibrationless.model import SigmaCalibration
 from calibrationless.modelfile import ModelFileError, load_localiser, save_localiser
 from calibrationless.runtime import Localiser
-from calibrationless.uncertainty import calibrate_cv, coverage_at, fit_calibration, rp_folds
+from calibrationless.uncertainty import TrainingFolds, calibrate_cv, coverage_at, fit_calibration, rp_folds
 
 
 def test_fit_recovers_a_known_scale_and_covers_fresh_errors():
@@ -102,7 +102,7 @@ def test_calibrate_cv_records_its_protocol():
 
     ds = synthetic_dataset(n=120, n_rp=12)
     (model,) = fit("stereo-ensemble", ds.features, ds.targets_m, SCALING, seed=0, epochs=5)
-    cal = calibrate_cv(model, "stereo-ensemble", ds.features, ds.targets_m, ds.rp_id, SCALING, seed=0, folds=3,
+    cal = calibrate_cv(model, "stereo-ensemble", TrainingFolds(ds.features, ds.targets_m, ds.rp_id, SCALING, 0, 3),
                        epochs=5)
     assert model.calibration is cal
     assert cal.fitted_on["folds"] == 3 and cal.fitted_on["n_heldout"] == 120
@@ -114,8 +114,8 @@ def test_nested_selection_scores_every_candidate():
     from calibrationless.selection import select_recipe
 
     ds = synthetic_dataset(n=120, n_rp=12)
-    sel = select_recipe(["mlp-adam", "stereo-ensemble"], ds.features, ds.targets_m, ds.rp_id, SCALING, seed=0,
-                        folds=3, epochs_for=lambda name: 5)
+    folds = TrainingFolds(ds.features, ds.targets_m, ds.rp_id, SCALING, 0, 3)
+    sel = select_recipe(["mlp-adam", "stereo-ensemble"], folds, epochs_for=lambda name: 5)
     assert set(sel.scores_mm) == {"mlp-adam", "stereo-ensemble"}
     assert sel.recipe == min(sel.scores_mm, key=lambda n: max(sel.scores_mm[n].values()))
     assert sel.err_m.shape == (120, 3)

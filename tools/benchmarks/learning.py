@@ -355,7 +355,7 @@ def run(args: argparse.Namespace) -> dict:
     from calibrationless.features import preset
     from calibrationless.selection import select_recipe
     from calibrationless.train import BEST, OFFLINE_CHOICES, PAPER, fit, resolve_recipe
-    from calibrationless.uncertainty import DEFAULT_FOLDS, fit_calibration
+    from calibrationless.uncertainty import DEFAULT_FOLDS, TrainingFolds, fit_calibration
 
     data = Path(args.data)
     if not data.exists():
@@ -461,8 +461,8 @@ def run(args: argparse.Namespace) -> dict:
             split = make_split(kind, ds.rp_id if kind == "rp" else len(ds), s)
             tr = split.train
             t0 = time.perf_counter()
-            sel = select_recipe(candidates, ds.features[tr], ds.targets_m[tr], ds.rp_id[tr], scaling, seed=s,
-                                folds=cal_folds, epochs_for=epochs_of)
+            folds = TrainingFolds(ds.features[tr], ds.targets_m[tr], ds.rp_id[tr], scaling, s, cal_folds)
+            sel = select_recipe(candidates, folds, epochs_for=epochs_of)
             sel_times.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             (m,) = fit(sel.recipe, ds.features[tr], ds.targets_m[tr], scaling, seed=s, epochs=epochs_of(sel.recipe))
