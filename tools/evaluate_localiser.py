@@ -19,7 +19,7 @@ from pathlib import Path
 
 from calibrationless.dataset import DatasetError, load_dataset, make_split
 from calibrationless.modelfile import ModelFileError
-from tools.logsetup import init_logging
+from tools.command import parse_and_run
 from tools.train_localiser import report_extrapolation
 
 log = logging.getLogger("evaluate-localiser")
@@ -115,12 +115,8 @@ def evaluate(args: argparse.Namespace) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    init_logging()
-    args = build_parser().parse_args(argv)
-    try:
-        m = evaluate(args)
-    except (DatasetError, ModelFileError, ValueError, OSError) as exc:
-        print(f"evaluate-localiser: {exc}", file=sys.stderr)
+    m = parse_and_run("evaluate-localiser", build_parser(), evaluate, argv)
+    if m is None:
         return 2
     mae = m["mae_mm"]
     print(f"{m['recipe']} on {m['n']} samples ({m['subset']}): MAE X {mae['x']:.1f}  Y {mae['y']:.1f}  "
@@ -129,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         c1, c2 = m["coverage_1sigma"], m["coverage_2sigma"]
         print(f"  coverage ({m['coverage_of']}) 1σ " + " ".join(f"{c1[a]:.2f}" for a in "xyz")
               + "   2σ " + " ".join(f"{c2[a]:.2f}" for a in "xyz"))
-    print(f"  metrics: {args.out / 'metrics.json'}")
+    print(f"  metrics: {Path(m['predictions_file']).with_name('metrics.json')}")
     if "report" in m:
         print(f"  report: {m['report']}")
     return 0

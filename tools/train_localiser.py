@@ -19,13 +19,13 @@ import sys
 import time
 from pathlib import Path
 
-from calibrationless.dataset import DatasetError, load_dataset
+from calibrationless.dataset import load_dataset
 from calibrationless.dataset.identity import robot_identity
 from calibrationless.dataset.scaling import choose_scaling, scaling_candidates
 from calibrationless.extrapolation import extrapolation_report
 from calibrationless.features import PRESETS, ScalingLimits
 from calibrationless.modelfile import ModelFileError
-from tools.logsetup import init_logging
+from tools.command import parse_and_run
 
 log = logging.getLogger("train-localiser")
 
@@ -215,12 +215,8 @@ def print_summary(m: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    init_logging()
-    args = build_parser().parse_args(argv)
-    try:
-        metrics = train(args)
-    except (DatasetError, ModelFileError, ValueError, OSError) as exc:
-        print(f"train-localiser: {exc}", file=sys.stderr)
+    metrics = parse_and_run("train-localiser", build_parser(), train, argv)
+    if metrics is None:
         return 2
     print_summary(metrics)
     return 0
