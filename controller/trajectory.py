@@ -561,7 +561,7 @@ class TrajectoryRunner:
         """Run ``moves[i]`` into ``sinks[i]``; ``monitor(t_s, setpoints)`` returning not-None stops it.
 
         The monitor is called after the setpoints of a tick are sent (it typically reads the
-        measured positions and asks the collision guard, e.g. ``controller.safety.BrakingWatch``).
+        measured positions and asks the collision guard, e.g. ``controller.braking.BrakingWatch``).
         On a stop the run returns at once with the last setpoints sent, from which
         :func:`plan_stops` brakes.
         """

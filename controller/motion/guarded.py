@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 
 from controller import trajectory as traj
+from controller.braking import BrakingWatch
+from controller.guard_verdicts import GuardError, GuardStatus, PlanCheck
 from controller.motion.braked import run_braked
 from controller.motion.devices import MotionDevices
 from controller.motion.errors import MotionError, MoveRefused
@@ -23,7 +25,7 @@ from controller.motion.recovery import DeviceRecovery
 from controller.motion.sections import Sections, untimed
 from controller.motion.settings import MotionCounts, MotionSettings, MotionTally
 from controller.motion.streaming import HumanoidSender, moves, no_op, setpoint_sink
-from controller.safety import BrakingWatch, CollisionGuard, GuardError, GuardStatus, PlanCheck
+from controller.safety import CollisionGuard
 from controller.trajectory import plan, plan_stops, plan_synchronised
 from drivers.base import Clock, DeviceError, StaleReadingError
 

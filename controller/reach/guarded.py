@@ -76,7 +76,7 @@ class ReachGuard:
     def braking_check(self, guard: Any, h_meas: Mapping[str, float], q_stop: np.ndarray,
                       placer: Mapping[str, float]) -> Any | None:
         """The guard on the measured pose and on where the arm would come to rest if it braked now."""
-        from controller.safety import GuardStatus
+        from controller.guard_verdicts import GuardStatus
         from drivers.description import humanoid_vector
 
         h = humanoid_vector({n: v for n, v in h_meas.items() if n in HUMANOID_JOINT_NAMES})

@@ -301,7 +301,7 @@ def test_a_placer_driving_at_the_head_stops_the_move_which_retreats_and_replans(
 
 def test_a_look_ahead_brake_ruckig_cannot_plan_does_not_end_the_move(guard_rig, monkeypatch):
     wc, c, rp = guard_rig
-    import controller.safety as safety
+    import controller.braking as safety
 
     def refuse(*args, **kwargs):
         raise collect_mod.TrajectoryError("brake check: ruckig refused the input")

@@ -8,17 +8,15 @@ import math
 import numpy as np
 import pytest
 
-from controller.safety import (
-    DEFAULT_SAFE_POSES,
-    BrakingWatch,
-    CollisionGuard,
-    GuardError,
-    SafePoses,
+from controller.braking import BrakingWatch
+from controller.distances import (
     capsule_box_distance,
     point_segment_distance,
     segment_aabb_distance,
     segment_segment_closest,
 )
+from controller.guard_verdicts import GuardError
+from controller.safety import DEFAULT_SAFE_POSES, CollisionGuard, SafePoses
 from controller.trajectory import MotionLimits, TrajectoryRunner, plan, plan_stops
 from drivers import description as kin
 from drivers.base import ManualClock

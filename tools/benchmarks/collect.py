@@ -67,7 +67,7 @@ CPU_PARTS: tuple[tuple[str, str], ...] = (
     ("placer_serial", "drivers.katana.arm:KatanaArm._transact"),
     ("placer_serial", "sim_devices.katana_fw:KatanaFirmware._on_tick"),
     ("guard_watch", "controller.safety:CollisionGuard.watch"),
-    ("guard_lookahead", "controller.safety:BrakingWatch.__call__"),
+    ("guard_lookahead", "controller.braking:BrakingWatch.__call__"),
     ("guard_plan_check", "controller.safety:CollisionGuard.check_plan"),
     ("trajectory_planning", "controller.motion.guarded:plan_synchronised"),
     ("trajectory_streaming", "controller.trajectory:TrajectoryRunner.run"),
