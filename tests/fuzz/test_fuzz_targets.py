@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 from fuzz_helpers import explain, run_ci
 
-from tools.fuzzing import cli, files, known, wire_can, wire_serial
+from tools.fuzzing import cli, files, known, wire_can, wire_dynamixel, wire_katana
 
 # (target, inputs at CI size)
 WIRE = [
@@ -21,13 +21,13 @@ WIRE = [
     (wire_can.SlcanParse, 3000),
     (wire_can.SlcanAdapterLines, 2000),
     (wire_can.SlcanHost, 1500),
-    (wire_serial.KatanaReply, 3000),
-    (wire_serial.KatanaRequest, 2000),
-    (wire_serial.KatanaDriver, 1200),
-    (wire_serial.DxlStatus, 3000),
-    (wire_serial.DxlInstruction, 2000),
-    (wire_serial.DxlStream, 1500),
-    (wire_serial.DxlDriver, 800),
+    (wire_katana.KatanaReply, 3000),
+    (wire_katana.KatanaRequest, 2000),
+    (wire_katana.KatanaDriver, 1200),
+    (wire_dynamixel.DxlStatus, 3000),
+    (wire_dynamixel.DxlInstruction, 2000),
+    (wire_dynamixel.DxlStream, 1500),
+    (wire_dynamixel.DxlDriver, 800),
 ]
 FILES = [
     (files.DatasetFolder, 300),

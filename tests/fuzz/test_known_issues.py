@@ -103,7 +103,7 @@ def test_jointbus_over_slcan_recovers_after_a_corrupted_byte():
 
 @fixed("KT-1")
 def test_katana_reply_after_its_timeout_is_not_taken_for_the_next_answer():
-    from tools.fuzzing.wire_serial import KatanaDriver, KatanaDriverCase
+    from tools.fuzzing.wire_katana import KatanaDriver, KatanaDriverCase
 
     target = KatanaDriver()
     try:

@@ -12,7 +12,7 @@ from drivers.can_joints import codec as cc
 from drivers.dynamixel import protocol as p2
 from drivers.katana import codec as kc
 from sim_devices.slcan_adapter import SlcanFrame, format_frame, parse_line
-from tools.fuzzing.wire_serial import check_katana_canonical, random_katana_reply
+from tools.fuzzing.wire_katana import check_katana_canonical, random_katana_reply
 
 FAST = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

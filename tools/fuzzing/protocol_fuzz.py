@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import urllib.parse
+from dataclasses import dataclass, field
 
 import serial
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
@@ -44,6 +45,16 @@ class Wire:
         out = bytes(self.rx[:size])
         del self.rx[:size]
         return out
+
+
+@dataclass
+class ReplyPlan:
+    """What happens to each of the next replies: 'ok', 'drop', 'cut', 'corrupt', 'wide', 'split', 'pad'."""
+
+    steps: list[str] = field(default_factory=list)
+
+    def next(self) -> str:
+        return self.steps.pop(0) if self.steps else "ok"
 
 
 def register(wire: Wire) -> str:

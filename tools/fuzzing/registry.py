@@ -9,7 +9,8 @@ from tools.fuzzing.engine import Target
 # module -> the TARGETS tuple it defines
 MODULES = (
     "tools.fuzzing.wire_can",
-    "tools.fuzzing.wire_serial",
+    "tools.fuzzing.wire_katana",
+    "tools.fuzzing.wire_dynamixel",
     "tools.fuzzing.files",
     "tools.fuzzing.cli",
 )
