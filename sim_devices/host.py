@@ -257,7 +257,8 @@ def _start_emulators(host: SimHost, profile: Profile, opts: HostOptions) -> None
         s = profile.placer
         if s.type != "katana":
             raise ProfileError(f"{s.where} type: the simulated host has no emulator for {s.type!r}")
-        from sim_devices.katana_fw import KatanaFirmware, KatanaFirmwareConfig, SerialFaults
+        from sim_devices.katana_config import KatanaFirmwareConfig, SerialFaults
+        from sim_devices.katana_fw import KatanaFirmware
 
         cfg = s.config(_provisional(s, "pending"))
         fw_cfg = KatanaFirmwareConfig(address=cfg.address, baudrate=cfg.baudrate, pace=opts.pace_serial,

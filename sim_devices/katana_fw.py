@@ -9,189 +9,16 @@ import logging
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import ClassVar
 
-from drivers.base import Clock, ProtocolError
+from drivers.base import Clock
 from sim_devices import katana_wire as kw
-from sim_devices.fault_table import FaultTable
-from sim_devices.katana_motors import (
-    K450_CALIBRATION_ORDER,
-    K450_MOTOR_NAMES,
-    K450_MOTORS,
-    KATANA_TICK_S,
-    MAX_ACCEL_ENC_PER_10MS2,
-    MAX_SPEED_ENC_PER_10MS,
-    KatanaMotor,
-)
+from sim_devices.katana_axis import SPLINE_BUFFER_SEGMENTS, MotorAxis, SplineSegment
+from sim_devices.katana_config import KatanaFirmwareConfig, SerialFaults, katana_joint_dynamics
+from sim_devices.katana_motors import K450_CALIBRATION_ORDER, MAX_ACCEL_ENC_PER_10MS2, MAX_SPEED_ENC_PER_10MS
 from sim_devices.plant import JointPlant, ServoBank
 from sim_devices.pty_device import PtyDevice
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class SerialFaults(FaultTable):
-    """Seeded faults of the serial link and the arm."""
-
-    RATES: ClassVar[tuple[str, ...]] = ("corrupt_byte_rate", "drop_reply_rate", "late_reply_rate")
-    TABLE: ClassVar[str] = "faults.katana"
-
-    seed: int = 0
-    corrupt_byte_rate: float = 0.0  # probability that a byte (either direction) gets a bit flipped
-    drop_reply_rate: float = 0.0  # probability that a reply is not sent at all
-    late_reply_rate: float = 0.0  # probability that a reply is sent late (after late_reply_s of wall time)
-    late_reply_s: float = 0.35
-    crash_at_s: tuple[float, ...] = ()  # clock times at which the arm crashes
-    crash_motor: int | None = None  # 1..6 for a single crashed motor, None = all motors
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.crash_motor is not None and not 1 <= self.crash_motor <= kw.N_MOTORS:
-            raise ValueError(f"SerialFaults.crash_motor must be 1..6 or None, got {self.crash_motor}")
-
-
-
-@dataclass(frozen=True)
-class KatanaFirmwareConfig:
-    address: int = kw.JUMPER_ADDRESS
-    baudrate: int = 57600
-    pace: bool = True  # pace bytes at the baud rate on the wall clock
-    firmware_version: int = 3
-    revision: int = 29
-    identification: str = "Katana 6M90A_F (K-450) controller"
-    motors: tuple[KatanaMotor, ...] = K450_MOTORS
-    # plant joint of each motor; None (or a name the plant lacks) = the motor is modelled internally
-    motor_joints: tuple[str | None, ...] = K450_MOTOR_NAMES
-    calibrated: bool = False  # start already calibrated (encoders absolute, motors holding)
-    crash_limits_enabled: bool = True
-    inter_byte_timeout_s: float = 0.01  # a partial request followed by this much silence is dropped
-
-    def __post_init__(self) -> None:
-        # the EEPROM data may come from any record with the fields (a profile); the emulator computes with its own
-        object.__setattr__(self, "motors", tuple(m if isinstance(m, KatanaMotor) else KatanaMotor.like(m)
-                                                 for m in self.motors))
-        if len(self.motors) != kw.N_MOTORS or len(self.motor_joints) != kw.N_MOTORS:
-            raise ValueError("KatanaFirmwareConfig needs 6 motors and 6 motor_joints entries")
-        if self.baudrate <= 0:
-            raise ValueError(f"KatanaFirmwareConfig.baudrate must be positive, got {self.baudrate}")
-
-
-def katana_joint_dynamics(
-    motors: tuple[KatanaMotor, ...] = K450_MOTORS,
-) -> dict[str, dict[str, float]]:
-    """Per-motor plant limits from the facts: max speed, acceleration (deg/s, deg/s^2) and range (deg)."""
-    out = {}
-    for m in motors:
-        lo, hi = m.range_deg
-        out[m.name] = {
-            "max_speed_deg_s": m.deg_s_of(MAX_SPEED_ENC_PER_10MS),
-            "max_accel_deg_s2": m.deg_s2_of(MAX_ACCEL_ENC_PER_10MS2),
-            "lower_deg": lo,
-            "upper_deg": hi,
-        }
-    return out
-
-
-def katana_servo_bank(
-    initial_deg: dict[str, float] | None = None, motors: tuple[KatanaMotor, ...] = K450_MOTORS
-) -> ServoBank:
-    """A ``ServoBank`` with the six Katana motors; they start at the post-calibration (parking) pose."""
-    bank = ServoBank()
-    for m, (name, d) in zip(motors, katana_joint_dynamics(motors).items(), strict=True):
-        start = m.deg_of_enc(m.enc_after_calibration)
-        if initial_deg and name in initial_deg:
-            start = initial_deg[name]
-        bank.add_joint(name, start, d["max_speed_deg_s"], d["max_accel_deg_s2"], d["lower_deg"], d["upper_deg"])
-    return bank
-
-
-def _wrap_i16(v: int) -> int:
-    return (v + 32768) % 65536 - 32768
-
-
-SPLINE_BUFFER_SEGMENTS = 16  # move-buffer depth per motor (the facts do not give it; KNI sends at most 0.4 s ahead)
-SPLINE_UNITS = (1.0, 64.0, 1024.0, 32768.0)  # p1..p4 scaling used by KNI / katana_driver (vendor source)
-
-
-@dataclass(frozen=True)
-class _Segment:
-    """One 'G' spline segment: counter target, duration [10 ms], p1..p4 of
-    ``pos(tau) = p1 + p2/64 tau + p3/1024 tau^2 + p4/32768 tau^3`` with tau in 10 ms units."""
-
-    target: int
-    duration: int
-    coeffs: tuple[int, ...]
-
-    def position(self, tau: float) -> float:
-        return sum(c / u * tau**k for k, (c, u) in enumerate(zip(self.coeffs, SPLINE_UNITS, strict=True)))
-
-
-@dataclass
-class _Motor:
-    cal: KatanaMotor
-    plant: JointPlant
-    joint: str
-    offset_enc: float = 0.0  # true encoder (calibrated frame) minus the counter value
-    calibrated: bool = False
-    on: bool = False
-    crashed: bool = False
-    target_enc: float = 0.0  # calibrated frame
-    speed_pos: int = MAX_SPEED_ENC_PER_10MS
-    speed_neg: int = MAX_SPEED_ENC_PER_10MS
-    accel: int = MAX_ACCEL_ENC_PER_10MS2
-    params: dict[int, tuple[int, int, int]] = field(default_factory=dict)
-    loaded: list[_Segment] = field(default_factory=list)  # 'G' segments not yet started
-    running: list[_Segment] = field(default_factory=list)  # started segments, the first one in progress
-    spline_t0: float = 0.0
-    spline_exact: bool = False
-    spline_done: bool = False  # the last spline move finished without the exact flag (status 88)
-
-    def true_enc(self) -> float:
-        return self.cal.enc_of_deg(self.plant.joint_position_deg(self.joint))
-
-    def counter(self) -> int:
-        return _wrap_i16(round(self.true_enc() - self.offset_enc))
-
-    def velocity_enc_per_10ms(self) -> int:
-        v = self.cal.enc_per_10ms_of(self.plant.joint_velocity_deg_s(self.joint))
-        return max(-32768, min(32767, round(v)))
-
-    def moving(self) -> bool:
-        return self.plant.joint_moving(self.joint)
-
-    def command(self, target_true_enc: float) -> None:
-        self.target_enc = target_true_enc
-        speed = self.speed_pos if target_true_enc >= self.true_enc() else self.speed_neg
-        self.plant.set_joint_target_deg(self.joint, self.cal.deg_of_enc(target_true_enc), self.cal.deg_s_of(speed))
-
-    def brake(self) -> None:
-        self.plant.stop_joint(self.joint)
-
-    def end_spline(self) -> None:
-        self.running.clear()
-        self.spline_done = False
-
-    def follow_spline(self, t: float) -> None:
-        """Drive the plant along the running segments (the firmware's 10 ms interpolation)."""
-        tau = (t - self.spline_t0) / KATANA_TICK_S
-        while self.running and tau >= self.running[0].duration:
-            seg = self.running.pop(0)
-            tau -= seg.duration
-            self.spline_t0 += seg.duration * KATANA_TICK_S
-            if not self.running:
-                self.target_enc = seg.target + self.offset_enc
-                speed = max(self.speed_pos, self.speed_neg)
-                self.plant.set_joint_target_deg(self.joint, self.cal.deg_of_enc(self.target_enc),
-                                                self.cal.deg_s_of(speed))
-                self.spline_done = not self.spline_exact
-                return
-        if self.running:
-            seg = self.running[0]
-            enc = seg.position(max(0.0, tau)) + self.offset_enc
-            self.target_enc = enc
-            self.plant.set_joint_target_deg(self.joint, self.cal.deg_of_enc(enc),
-                                            self.cal.deg_s_of(MAX_SPEED_ENC_PER_10MS))
 
 
 class KatanaFirmware(PtyDevice):
@@ -217,7 +44,7 @@ class KatanaFirmware(PtyDevice):
         self._internal = ServoBank()  # motors the plant does not have
         names = set(plant.joint_names())
         dyn = katana_joint_dynamics(self.config.motors)
-        self._motors: list[_Motor] = []
+        self._motors: list[MotorAxis] = []
         for cal, joint in zip(self.config.motors, self.config.motor_joints, strict=True):
             if joint is None or joint not in names:
                 d = dyn[cal.name]
@@ -225,9 +52,9 @@ class KatanaFirmware(PtyDevice):
                     cal.name, cal.deg_of_enc(cal.enc_after_calibration), d["max_speed_deg_s"], d["max_accel_deg_s2"],
                     d["lower_deg"], d["upper_deg"],
                 )
-                self._motors.append(_Motor(cal, self._internal, cal.name))
+                self._motors.append(MotorAxis(cal, self._internal, cal.name))
             else:
-                self._motors.append(_Motor(cal, plant, joint))
+                self._motors.append(MotorAxis(cal, plant, joint))
         for m in self._motors:
             if self.config.calibrated:
                 m.calibrated = m.on = True
@@ -461,7 +288,7 @@ class KatanaFirmware(PtyDevice):
             return self._ack(sid)
         return self._refuse(sid)
 
-    def _switch_off(self, m: _Motor) -> None:
+    def _switch_off(self, m: MotorAxis) -> None:
         # switching a crashed motor off leaves collision mode: it reports 0 (off), not 40
         was_crashed = m.crashed
         m.crashed = m.on = False
@@ -470,7 +297,7 @@ class KatanaFirmware(PtyDevice):
         if was_crashed:
             self._crash_consumed()
 
-    def _freeze(self, m: _Motor, true_target: float) -> None:
+    def _freeze(self, m: MotorAxis, true_target: float) -> None:
         if m.crashed:
             m.crashed = False
             self._crash_consumed()
@@ -525,7 +352,7 @@ class KatanaFirmware(PtyDevice):
             return self._refuse_code(code)
         if not m.cal.enc_min <= target <= m.cal.enc_max:
             return self._refuse_code(code)
-        m.loaded.append(_Segment(target, duration, tuple(coeffs)))
+        m.loaded.append(SplineSegment(target, duration, tuple(coeffs)))
         return kw.ok_reply(code, True)
 
     def _cmd_start_spline(self, moreflag: int, exactflag: int) -> bytes:
@@ -605,54 +432,9 @@ class KatanaFirmware(PtyDevice):
         return first_t
 
     def _take_frame(self, buf: bytearray) -> bytes | None:
-        """Remove and return the next valid request frame from ``buf``; ``None`` = need more bytes."""
-        while buf:
-            if buf[0] != kw.START:
-                del buf[0]
-                continue
-            if len(buf) < 3:
-                return None
-            n = buf[2]
-            if n == 0 or n > 75:
-                self.counters["bad_frames"] += 1
-                del buf[0]
-                continue
-            if len(buf) < n + 5:
-                # a corrupted length byte must not swallow the host's next (retried) request
-                k = self._later_frame(buf)
-                if k is None:
-                    return None
-                self.counters["bad_frames"] += 1
-                del buf[:k]
-                continue
-            frame = bytes(buf[: n + 5])
-            try:
-                address, _ = kw.parse_request(frame)
-            except ProtocolError:
-                self.counters["bad_frames"] += 1
-                del buf[0]
-                continue
-            del buf[: n + 5]
-            if address != self.config.address:
-                continue
-            return frame
-        return None
-
-    @staticmethod
-    def _later_frame(buf: bytearray) -> int | None:
-        """Offset of a complete valid request after position 0, if the buffer holds one."""
-        k = buf.find(kw.START, 1)
-        while k != -1:
-            if k + 3 <= len(buf):
-                n = buf[k + 2]
-                if 0 < n <= 75 and k + n + 5 <= len(buf):
-                    try:
-                        kw.parse_request(bytes(buf[k : k + n + 5]))
-                        return k
-                    except ProtocolError:
-                        pass
-            k = buf.find(kw.START, k + 1)
-        return None
+        frame, bad = kw.take_request(buf, self.config.address)
+        self.counters["bad_frames"] += bad
+        return frame
 
     def _answer(self, frame: bytes, first_byte_t: float) -> None:
         self.counters["requests"] += 1

@@ -104,3 +104,56 @@ def command_table() -> bytes:
     (command, send size, read size) as KNI's ``load_tbl`` lists them, unused entries zero."""
     entries = b"".join(bytes((c, s, r)) for c, (s, r) in sorted(SIZES.items()))
     return reply(ord("X"), entries)
+
+
+def take_request(buf: bytearray, address: int) -> tuple[bytes | None, int]:
+    """Remove and return the next valid request frame for ``address`` from ``buf`` (``None``: more bytes
+    are needed), and how many bad frames were dropped on the way."""
+    bad = 0
+    while buf:
+        if buf[0] != START:
+            del buf[0]
+            continue
+        if len(buf) < 3:
+            return None, bad
+        n = buf[2]
+        if n == 0 or n > 75:
+            bad += 1
+            del buf[0]
+            continue
+        if len(buf) < n + 5:
+            # a corrupted length byte must not swallow the host's next (retried) request
+            k = _later_request(buf)
+            if k is None:
+                return None, bad
+            bad += 1
+            del buf[:k]
+            continue
+        frame = bytes(buf[: n + 5])
+        try:
+            address_of, _ = parse_request(frame)
+        except ProtocolError:
+            bad += 1
+            del buf[0]
+            continue
+        del buf[: n + 5]
+        if address_of != address:
+            continue
+        return frame, bad
+    return None, bad
+
+
+def _later_request(buf: bytearray) -> int | None:
+    """Offset of a complete valid request after position 0, if the buffer holds one."""
+    k = buf.find(START, 1)
+    while k != -1:
+        if k + 3 <= len(buf):
+            n = buf[k + 2]
+            if 0 < n <= 75 and k + n + 5 <= len(buf):
+                try:
+                    parse_request(bytes(buf[k : k + n + 5]))
+                    return k
+                except ProtocolError:
+                    pass
+        k = buf.find(START, k + 1)
+    return None

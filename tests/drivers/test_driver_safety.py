@@ -57,6 +57,18 @@ class Rig:
         return {n: self.truth(n) for n in self.names}
 
 
+def _started(kind: str, bus, close_device, clock, bank, limits, count) -> Rig:
+    """A rig around ``bus`` connected and active; closing it closes the bus and then the emulated device."""
+    bus.connect()
+    bus.activate()
+
+    def close():
+        bus.close()
+        close_device()
+
+    return Rig(kind, bus, clock, bank.joint_position_deg, limits, list(bus.config.joints), count, close)
+
+
 def _can_rig(policy: str = "refuse") -> Rig:
     from drivers.can_joints import JointBus
     from sim_devices.can_boards import CanBoardsEmulator
@@ -72,16 +84,7 @@ def _can_rig(policy: str = "refuse") -> Rig:
         lim = profile.limits[n]
         bank.add_joint(n, 0.5 * (lim.min_deg + lim.max_deg), lim.max_speed_deg_s, lim.max_accel_deg_s2, -90.0, 90.0)
     emu = CanBoardsEmulator(bank, cfg, clock, step_plant=True).start()
-    bus = JointBus(cfg, clock)
-    bus.connect()
-    bus.activate()
-
-    def close():
-        bus.close()
-        emu.close()
-
-    return Rig("can", bus, clock, bank.joint_position_deg, profile.limits, list(cfg.joints),
-               lambda: emu.counts["requests"], close)
+    return _started("can", JointBus(cfg, clock), emu.close, clock, bank, profile.limits, lambda: emu.counts["requests"])
 
 
 def _dxl_rig(policy: str = "refuse") -> Rig:
@@ -99,21 +102,14 @@ def _dxl_rig(policy: str = "refuse") -> Rig:
     chain = DxlServoChain(bank, clock, servo_specs_from_config(probe), pace=False, step_plant=True).start()
     cfg = profile.device_config("joints.head", endpoints={"dxl_port": chain.port})
     cfg.limit_policy = policy
-    bus = DynamixelJoints(cfg, clock)
-    bus.connect()
-    bus.activate()
-
-    def close():
-        bus.close()
-        chain.close()
-
-    return Rig("dxl", bus, clock, bank.joint_position_deg, profile.limits, list(cfg.joints),
-               lambda: chain.counters["packets"], close)
+    return _started("dxl", DynamixelJoints(cfg, clock), chain.close, clock, bank, profile.limits,
+                    lambda: chain.counters["packets"])
 
 
 def _katana_rig() -> Rig:
     from drivers.katana import ARM_MOTOR_NAMES, KatanaArm
-    from sim_devices.katana_fw import KatanaFirmware, KatanaFirmwareConfig, katana_servo_bank
+    from sim_devices.katana_config import KatanaFirmwareConfig, katana_servo_bank
+    from sim_devices.katana_fw import KatanaFirmware
 
     profile = load_profile("sim")
     clock = ManualClock()

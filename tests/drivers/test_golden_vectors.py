@@ -20,7 +20,8 @@ from drivers.dynamixel import protocol as dxl_codec
 from drivers.katana import codec as kat_codec
 from sim_devices import dxl_wire, icub_can_wire, katana_wire
 from sim_devices.dxl_servos import DxlServoChain, DxlServoSpec
-from sim_devices.katana_fw import KatanaFirmware, KatanaFirmwareConfig, katana_servo_bank
+from sim_devices.katana_config import KatanaFirmwareConfig, katana_servo_bank
+from sim_devices.katana_fw import KatanaFirmware
 from sim_devices.plant import ServoBank
 from sim_devices.slcan_adapter import SlcanFrame, format_frame, parse_line
 

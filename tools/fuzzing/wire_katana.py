@@ -178,7 +178,8 @@ class KatanaRequest(Target):
     allowed = (ProtocolError,)
 
     def __init__(self) -> None:
-        from sim_devices.katana_fw import KatanaFirmware, KatanaFirmwareConfig, katana_servo_bank
+        from sim_devices.katana_config import KatanaFirmwareConfig, katana_servo_bank
+        from sim_devices.katana_fw import KatanaFirmware
 
         self.clock = ManualClock()
         self.fw = KatanaFirmware(katana_servo_bank(), self.clock, config=KatanaFirmwareConfig(pace=False),
@@ -299,7 +300,8 @@ class KatanaDriver(Target):
 
     def __init__(self) -> None:
         from drivers.katana import KatanaArm, KatanaConfig
-        from sim_devices.katana_fw import KatanaFirmware, KatanaFirmwareConfig, katana_servo_bank
+        from sim_devices.katana_config import KatanaFirmwareConfig, katana_servo_bank
+        from sim_devices.katana_fw import KatanaFirmware
         from tools.fuzzing import protocol_fuzz
 
         self.clock = ManualClock()

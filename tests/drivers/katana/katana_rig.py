@@ -8,7 +8,8 @@ from dataclasses import dataclass, field
 from drivers.base import ManualClock, MonotonicClock
 from drivers.katana import KatanaArm, KatanaConfig
 from drivers.katana.units import KATANA_450_MOTORS
-from sim_devices.katana_fw import KatanaFirmware, KatanaFirmwareConfig, SerialFaults, katana_servo_bank
+from sim_devices.katana_config import KatanaFirmwareConfig, SerialFaults, katana_servo_bank
+from sim_devices.katana_fw import KatanaFirmware
 from sim_devices.plant import ServoBank
 
 PARK_DEG = {m.name: m.enc_to_deg(m.enc_after_calibration) for m in KATANA_450_MOTORS}

@@ -13,7 +13,8 @@ from katana_rig import PARK_DEG, make_rig
 from drivers.base import ManualClock
 from drivers.katana import codec
 from drivers.katana.units import KATANA_450_MOTORS
-from sim_devices.katana_fw import KatanaFirmware, KatanaFirmwareConfig, katana_servo_bank
+from sim_devices.katana_config import KatanaFirmwareConfig, katana_servo_bank
+from sim_devices.katana_fw import KatanaFirmware
 
 
 def _fw():

@@ -7,7 +7,8 @@ import pytest
 from drivers.base import ManualClock
 from drivers.katana import codec
 from drivers.katana.units import KATANA_450_MOTORS, MAX_SPEED_ENC_PER_10MS
-from sim_devices.katana_fw import KatanaFirmware, KatanaFirmwareConfig, SerialFaults, katana_servo_bank
+from sim_devices.katana_config import KatanaFirmwareConfig, SerialFaults, katana_servo_bank
+from sim_devices.katana_fw import KatanaFirmware
 
 
 def _fw(calibrated: bool = False, collided=None, faults=None, clear_collided=None):

@@ -16,7 +16,7 @@ from katana_rig import make_rig  # noqa: E402
 
 from drivers.base import DeviceError, DeviceTimeout, LimitError, ManualClock, NotConnectedError  # noqa: E402
 from drivers.katana import KatanaArm, KatanaConfig, codec  # noqa: E402
-from sim_devices.katana_fw import SerialFaults  # noqa: E402
+from sim_devices.katana_config import SerialFaults  # noqa: E402
 
 
 def test_byte_exact_exchange_on_the_wire() -> None:
