@@ -11,7 +11,6 @@ import random
 import threading
 from collections import Counter, deque
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import can
@@ -19,7 +18,9 @@ import can
 from drivers.base import Clock, ProtocolError
 from drivers.can_transport import CanFrame, nothing_waiting
 from sim_devices import icub_can_wire as w
+from sim_devices.can_faults import CanFaultConfig
 from sim_devices.icub_can_wire import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED
+from sim_devices.mc4_axis import HANDLERS, Axis, AxisCommands, AxisScale, Board
 from sim_devices.plant import JointPlant
 from sim_devices.service_thread import Served, ServiceThread
 
@@ -27,159 +28,6 @@ log = logging.getLogger(__name__)
 
 BROADCAST_PERIOD_S = 0.005
 FIRMWARE_VERSION = (1, 3, 0)  # board type (MC4), major, minor
-INT16_MAX, INT32_MIN, INT32_MAX = 2**15 - 1, -(2**31), 2**31 - 1
-WIRE_SPEED_TICKS_PER_S = 10.0  # unit of the POSITION_MOVE / MAX_VELOCITY speed field (the host divides by 10)
-DEFAULT_VEL_SHIFT = 4  # VELOCITY broadcasts carry ticks/ms scaled by 2**shift (SET_VEL_SHIFT)
-
-
-@dataclass(frozen=True, slots=True)
-class _Scale:
-    """YARP ControlBoardHelper's conversion (robot-facts 2.4): ticks = (deg + zero) * encoder."""
-
-    encoder: float
-    zero_deg: float
-
-    def ticks(self, deg: float) -> int:
-        if not math.isfinite(deg):
-            return INT32_MAX
-        return max(INT32_MIN, min(INT32_MAX, round((deg + self.zero_deg) * self.encoder)))
-
-    def deg(self, ticks: int) -> float:
-        return ticks / self.encoder - self.zero_deg
-
-    def deg_s(self, wire_speed: int) -> float:
-        return abs(wire_speed) * WIRE_SPEED_TICKS_PER_S / abs(self.encoder)
-
-    def ticks_per_ms(self, deg_s: float) -> float:
-        return deg_s * self.encoder / 1000.0
-
-
-class FaultConfigError(ValueError):
-    """A fault-injection field is invalid; the message names it."""
-
-
-@dataclass(frozen=True)
-class CanFaultConfig:
-    """What goes wrong on the emulated bus, reproducibly for a seed.
-
-    ``bus_off`` and ``silent`` are explicit schedules (clock seconds); the ``*_mean_interval_s``
-    fields add random events at exponentially distributed intervals (None = none).
-    """
-
-    seed: int = 0
-    frame_loss: float = 0.0
-    delay_s: float = 0.0
-    delay_jitter_s: float = 0.0
-    bus_off: tuple[tuple[float, float], ...] = ()
-    bus_off_mean_interval_s: float | None = None
-    bus_off_duration_s: float = 0.2
-    silent: tuple[tuple[int, float, float], ...] = ()
-    silent_mean_interval_s: float | None = None
-    silent_duration_s: float = 0.2
-
-    def __post_init__(self) -> None:
-        _check_faults(self, "can_faults")
-
-    @property
-    def any(self) -> bool:
-        return bool(
-            self.frame_loss
-            or self.delay_s
-            or self.delay_jitter_s
-            or self.bus_off
-            or self.silent
-            or self.bus_off_mean_interval_s
-            or self.silent_mean_interval_s
-        )
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any], where: str = "can_faults") -> CanFaultConfig:
-        if not isinstance(data, Mapping):
-            raise FaultConfigError(f"{where}: must be a table")
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise FaultConfigError(f"{where}.{unknown[0]}: unknown field (known: {', '.join(sorted(known))})")
-        kw = dict(data)
-        try:
-            if "bus_off" in kw:
-                kw["bus_off"] = tuple((float(a), float(b)) for a, b in kw["bus_off"])
-            if "silent" in kw:
-                kw["silent"] = tuple((int(a), float(b), float(c)) for a, b, c in kw["silent"])
-        except (TypeError, ValueError) as exc:
-            raise FaultConfigError(f"{where}: bad schedule ({exc})") from None
-        try:
-            return cls(**kw)
-        except FaultConfigError as exc:
-            msg = str(exc)
-            if msg.startswith("can_faults."):
-                msg = where + msg[len("can_faults") :]
-            raise FaultConfigError(msg) from None
-
-
-def _check_faults(f: CanFaultConfig, where: str) -> None:
-    def num(name: str, lo: float, hi: float = math.inf, optional: bool = False) -> None:
-        v = getattr(f, name)
-        if optional and v is None:
-            return
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi) or not math.isfinite(v):
-            raise FaultConfigError(f"{where}.{name}: must be a number in [{lo}, {hi}], got {v!r}")
-
-    if isinstance(f.seed, bool) or not isinstance(f.seed, int):
-        raise FaultConfigError(f"{where}.seed: must be an integer, got {f.seed!r}")
-    num("frame_loss", 0.0, 1.0)
-    num("delay_s", 0.0, 10.0)
-    num("delay_jitter_s", 0.0, 10.0)
-    num("bus_off_duration_s", 0.0, 3600.0)
-    num("silent_duration_s", 0.0, 3600.0)
-    num("bus_off_mean_interval_s", 1e-3, optional=True)
-    num("silent_mean_interval_s", 1e-3, optional=True)
-    for i, item in enumerate(f.bus_off):
-        if len(item) != 2 or item[1] < 0:
-            raise FaultConfigError(f"{where}.bus_off[{i}]: must be (start_s, duration_s >= 0), got {item!r}")
-    for i, item in enumerate(f.silent):
-        if len(item) != 3 or not 1 <= item[0] <= 15 or item[2] < 0:
-            raise FaultConfigError(f"{where}.silent[{i}]: must be (address 1..15, start_s, duration_s), got {item!r}")
-
-
-@dataclass
-class _Axis:
-    name: str
-    plant_name: str
-    scale: _Scale
-    mode: int = w.IDLE
-    desired_ticks: int | None = None
-    min_ticks: int = INT32_MIN
-    max_ticks: int = INT32_MAX
-    max_speed_wire: int = INT16_MAX
-    faults: int = 0  # STATUS fault bits; non-zero puts the axis in hwFault mode
-    interaction: int = 0  # 0 stiff, 1 compliant
-    desired_speed_wire: int = 0
-    motor_params: dict[int, int] = field(default_factory=dict)
-    pids: dict[int, tuple[int, int, int]] = field(default_factory=dict)
-    last_speed: float = 0.0
-
-
-@dataclass
-class _Board:
-    address: int
-    axes: dict[int, _Axis] = field(default_factory=dict)
-    bcast_mask: int = 0
-    next_bcast_t: float = 0.0
-    silenced: bool = False
-    silent_until: float = -math.inf
-    position_id: int = 0
-    # the last POSITION frame and the ticks it carries: a board whose joints stand still sends the
-    # same frame again (the bus copies it for every receiver)
-    last_ticks: tuple[int, int] | None = None
-    last_frame: can.Message | None = None
-    last_status: bytes | None = None
-    next_status_t: float = 0.0
-    vel_shift: int = DEFAULT_VEL_SHIFT
-    rx_errors: int = 0
-
-    def __post_init__(self) -> None:
-        self.position_id = w.periodic_id(self.address, w.POSITION)
 
 
 class CanBoardsEmulator(Served):
@@ -215,14 +63,14 @@ class CanBoardsEmulator(Served):
         self._host = config.host_address
         names_in_plant = set(plant.joint_names())
         mapping = dict(plant_joint_names or {})
-        self._boards: dict[int, _Board] = {}
+        self._boards: dict[int, Board] = {}
         for name, spec in config.joints.items():
             pname = mapping.get(name, name)
             if pname not in names_in_plant:
                 raise KeyError(f"CAN joint '{name}' has no plant joint '{pname}'")
-            board = self._boards.setdefault(spec.address, _Board(spec.address))
-            scale = _Scale(float(spec.scale.encoder_ticks_per_deg), float(spec.scale.zero_deg))
-            board.axes[spec.axis] = _Axis(name, pname, scale)
+            board = self._boards.setdefault(spec.address, Board(spec.address))
+            scale = AxisScale(float(spec.scale.encoder_ticks_per_deg), float(spec.scale.zero_deg))
+            board.axes[spec.axis] = Axis(name, pname, scale)
         self._own_bus = bus is None
         self._bus = bus if bus is not None else can.Bus(interface="virtual", channel=channel or config.channel)
         self._rng = random.Random(self.faults.seed)
@@ -241,6 +89,7 @@ class CanBoardsEmulator(Served):
         self._service = ServiceThread(self._run, "can-boards")
         self.fault_counts: Counter[str] = Counter()
         self.counts: Counter[str] = Counter()
+        self._axes = AxisCommands(plant, self.counts)
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -387,7 +236,7 @@ class CanBoardsEmulator(Served):
             if board.bcast_mask & w.bcast_bit(w.VELOCITY):
                 self._send_velocity(board, t)
 
-    def _send_position(self, board: _Board, t: float) -> None:
+    def _send_position(self, board: Board, t: float) -> None:
         ticks = (self._ticks(board.axes.get(0)), self._ticks(board.axes.get(1)))
         if ticks != board.last_ticks or board.last_frame is None:
             board.last_ticks = ticks
@@ -396,13 +245,13 @@ class CanBoardsEmulator(Served):
         self._queue_frame(board.last_frame, t)
         self.counts["broadcasts_sent"] += 1
 
-    def _status_payload(self, board: _Board) -> bytes:
+    def _status_payload(self, board: Board) -> bytes:
         axes = (board.axes.get(0), board.axes.get(1))
         faults = tuple(ax.faults if ax else 0 for ax in axes)
         modes = tuple((w.HW_FAULT if ax.faults else ax.mode) if ax else w.IDLE for ax in axes)
         return w.status_payload(faults, modes, rx_errors=board.rx_errors)  # type: ignore[arg-type]
 
-    def _send_status(self, board: _Board, t: float) -> None:
+    def _send_status(self, board: Board, t: float) -> None:
         """STATUS on change or every BOARDSTATUSTIME (5 s), like the DSP firmware."""
         data = self._status_payload(board)
         if data == board.last_status and t < board.next_status_t:
@@ -412,7 +261,7 @@ class CanBoardsEmulator(Served):
         self._queue(w.periodic_id(board.address, w.STATUS), data, t)
         self.counts["status_sent"] += 1
 
-    def _send_velocity(self, board: _Board, t: float) -> None:
+    def _send_velocity(self, board: Board, t: float) -> None:
         speeds, accels = [0, 0], [0, 0]
         for k in (0, 1):
             ax = board.axes.get(k)
@@ -425,10 +274,8 @@ class CanBoardsEmulator(Served):
         self._queue(w.periodic_id(board.address, w.VELOCITY), w.velocity_payload(tuple(speeds), tuple(accels)), t)
         self.counts["velocity_sent"] += 1
 
-    def _ticks(self, ax: _Axis | None) -> int:
-        if ax is None:
-            return 0
-        return ax.scale.ticks(self.plant.joint_position_deg(ax.plant_name))
+    def _ticks(self, ax: Axis | None) -> int:
+        return self._axes.ticks(ax)
 
     def _queue(self, arbitration_id: int, data: bytes, t: float) -> None:
         self._queue_frame(CanFrame(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=False), t)
@@ -516,168 +363,14 @@ class CanBoardsEmulator(Served):
         if ax is None:
             self.counts["requests_unknown_axis"] += 1
             return
-        handler = _HANDLERS.get(cmd)
+        handler = HANDLERS.get(cmd)
         if handler is None:
             self.counts["requests_unsupported"] += 1
             return
-        reply = handler(self, ax, m.args)
+        reply = handler(self._axes, ax, m.args)
         if reply is not None:
             self._reply(board, msg.data[0], reply, t)
 
-    def _reply(self, board: _Board, first_byte: int, args: tuple[int, ...], t: float) -> None:
+    def _reply(self, board: Board, first_byte: int, args: tuple[int, ...], t: float) -> None:
         self._queue(w.polling_id(board.address, self._host), w.reply_payload(first_byte, tuple(args)), t)
         self.counts["replies_sent"] += 1
-
-    def _current_ticks(self, ax: _Axis) -> int:
-        return self._ticks(ax)
-
-    def _h_set_mode(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        mode = args[0]
-        if mode not in w.KNOWN_MODES:
-            self.counts["bad_control_mode"] += 1
-            return None
-        if ax.faults:
-            self.counts["moves_ignored_fault"] += 1
-            return None
-        if mode != ax.mode:
-            if mode in (w.IDLE, w.FORCE_IDLE):
-                self.plant.stop_joint(ax.plant_name)
-            ax.desired_ticks = self._current_ticks(ax)
-        ax.mode = mode
-        return None
-
-    def _h_get_mode(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (w.HW_FAULT if ax.faults else ax.mode,)
-
-    def _clamp(self, ax: _Axis, ticks: int) -> int:
-        return min(max(ticks, ax.min_ticks), ax.max_ticks)
-
-    def _h_position_move(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        if ax.mode != w.POSITION_MODE:
-            self.counts["moves_ignored_mode"] += 1
-            return None
-        ticks, speed = self._clamp(ax, args[0]), min(abs(args[1]), ax.max_speed_wire)
-        if speed == 0:
-            self.counts["moves_ignored_speed"] += 1
-            return None
-        ax.desired_ticks = ticks
-        self.plant.set_joint_target_deg(ax.plant_name, ax.scale.deg(ticks), ax.scale.deg_s(speed))
-        return None
-
-    def _h_command_position(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        if ax.mode != w.DIRECT_MODE:
-            self.counts["moves_ignored_mode"] += 1
-            return None
-        ticks = self._clamp(ax, args[0])
-        ax.desired_ticks = ticks
-        speed = None if ax.max_speed_wire >= INT16_MAX else ax.scale.deg_s(ax.max_speed_wire)
-        self.plant.set_joint_target_deg(ax.plant_name, ax.scale.deg(ticks), speed)
-        return None
-
-    def _h_stop(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        self.plant.stop_joint(ax.plant_name)
-        ax.desired_ticks = self._current_ticks(ax)
-        return None
-
-    def _speed_ticks_per_ms(self, ax: _Axis) -> int:
-        v = round(ax.scale.ticks_per_ms(self.plant.joint_velocity_deg_s(ax.plant_name)))
-        return max(-INT16_MAX - 1, min(INT16_MAX, v))
-
-    def _h_get_encoder(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (self._current_ticks(ax), self._speed_ticks_per_ms(ax))
-
-    def _h_get_desired(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (self._current_ticks(ax) if ax.desired_ticks is None else ax.desired_ticks,)
-
-    def _h_motion_done(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (0 if self.plant.joint_moving(ax.plant_name) else 1,)
-
-    def _h_set_min(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        ax.min_ticks = args[0]
-
-    def _h_set_max(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        ax.max_ticks = args[0]
-
-    def _h_set_max_vel(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        ax.max_speed_wire = max(1, min(abs(args[0]), INT16_MAX))
-
-    def _h_get_min(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (ax.min_ticks,)
-
-    def _h_get_max(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (ax.max_ticks,)
-
-    def _h_get_max_vel(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (ax.max_speed_wire,)
-
-    def _h_get_pid_error(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        if ax.desired_ticks is None or ax.mode in (w.IDLE, w.FORCE_IDLE, w.HW_FAULT):
-            return (0,)
-        err = ax.desired_ticks - self._current_ticks(ax)
-        return (max(-INT16_MAX - 1, min(INT16_MAX, err)),)
-
-    def _h_get_calibration_status(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (1,)  # absolute encoders: calibrated from power-up
-
-    def _h_get_error_status(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (ax.faults,)
-
-    def _h_get_encoder_velocity(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        v = ax.scale.ticks_per_ms(self.plant.joint_velocity_deg_s(ax.plant_name))
-        return (self._speed_ticks_per_ms(ax), max(-INT16_MAX - 1, min(INT16_MAX, round(v - ax.last_speed))))
-
-    def _h_set_desired_velocity(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        ax.desired_speed_wire = args[0]
-
-    def _h_get_desired_velocity(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (ax.desired_speed_wire,)
-
-    def _h_set_interaction(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        if args[0] in (0, 1):
-            ax.interaction = args[0]
-
-    def _h_get_interaction(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (ax.interaction,)
-
-    def _h_set_motor_param(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        ax.motor_params[args[0]] = args[1]
-
-    def _h_get_motor_param(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        return (args[0], ax.motor_params.get(args[0], 0))
-
-    def _h_set_pid(self, ax: _Axis, args: tuple[int, ...]) -> None:
-        ax.pids[args[0]] = (args[1], args[2], args[3])
-
-    def _h_get_pid(self, ax: _Axis, args: tuple[int, ...]) -> tuple[int, ...]:
-        # MC4 position-loop defaults (kp, kd, ki) until the host sets them
-        return (args[0], *ax.pids.get(args[0], (32, 50, 0)))
-
-
-_HANDLERS = {
-    w.SET_CONTROL_MODE: CanBoardsEmulator._h_set_mode,
-    w.GET_CONTROL_MODE: CanBoardsEmulator._h_get_mode,
-    w.POSITION_MOVE: CanBoardsEmulator._h_position_move,
-    w.SET_COMMAND_POSITION: CanBoardsEmulator._h_command_position,
-    w.STOP_TRAJECTORY: CanBoardsEmulator._h_stop,
-    w.GET_ENCODER_POSITION: CanBoardsEmulator._h_get_encoder,
-    w.GET_DESIRED_POSITION: CanBoardsEmulator._h_get_desired,
-    w.MOTION_DONE: CanBoardsEmulator._h_motion_done,
-    w.SET_MIN_POSITION: CanBoardsEmulator._h_set_min,
-    w.SET_MAX_POSITION: CanBoardsEmulator._h_set_max,
-    w.SET_MAX_VELOCITY: CanBoardsEmulator._h_set_max_vel,
-    w.GET_MIN_POSITION: CanBoardsEmulator._h_get_min,
-    w.GET_MAX_POSITION: CanBoardsEmulator._h_get_max,
-    w.GET_MAX_VELOCITY: CanBoardsEmulator._h_get_max_vel,
-    w.GET_PID_ERROR: CanBoardsEmulator._h_get_pid_error,
-    w.GET_CALIBRATION_STATUS: CanBoardsEmulator._h_get_calibration_status,
-    w.GET_ERROR_STATUS: CanBoardsEmulator._h_get_error_status,
-    w.GET_ENCODER_VELOCITY: CanBoardsEmulator._h_get_encoder_velocity,
-    w.SET_DESIRED_VELOCITY: CanBoardsEmulator._h_set_desired_velocity,
-    w.GET_DESIRED_VELOCITY: CanBoardsEmulator._h_get_desired_velocity,
-    w.SET_INTERACTION_MODE: CanBoardsEmulator._h_set_interaction,
-    w.GET_INTERACTION_MODE: CanBoardsEmulator._h_get_interaction,
-    w.SET_MOTOR_PARAM: CanBoardsEmulator._h_set_motor_param,
-    w.GET_MOTOR_PARAM: CanBoardsEmulator._h_get_motor_param,
-    w.SET_PID: CanBoardsEmulator._h_set_pid,
-    w.GET_PID: CanBoardsEmulator._h_get_pid,
-}

@@ -231,7 +231,8 @@ def _start_emulators(host: SimHost, profile: Profile, opts: HostOptions) -> None
     for part, s in profile.joints.items():
         what = f"joints.{part}"
         if s.type == "can_joints":
-            from sim_devices.can_boards import CanBoardsEmulator, CanFaultConfig
+            from sim_devices.can_boards import CanBoardsEmulator
+            from sim_devices.can_faults import CanFaultConfig
 
             channel = f"{prefix}-can-{part}"
             cfg = s.config(_provisional(s, channel))

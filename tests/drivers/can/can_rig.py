@@ -8,7 +8,8 @@ from dataclasses import dataclass, field
 
 from drivers.base import Clock, ManualClock, MonotonicClock
 from drivers.can_joints import CanJointsConfig, JointBus, JointSpec
-from sim_devices.can_boards import CanBoardsEmulator, CanFaultConfig
+from sim_devices.can_boards import CanBoardsEmulator
+from sim_devices.can_faults import CanFaultConfig
 from sim_devices.plant import ServoBank
 from sim_devices.slcan_adapter import SlcanAdapter
 

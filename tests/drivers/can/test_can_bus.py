@@ -27,7 +27,7 @@ from drivers.can_joints import (
 )
 from drivers.can_joints.codec import Command, PollingRequest, encode
 from drivers.profiles.icub_can import head_torso_config
-from sim_devices.can_boards import CanFaultConfig, FaultConfigError
+from sim_devices.can_faults import CanFaultConfig, FaultConfigError
 
 
 @pytest.fixture
