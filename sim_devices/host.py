@@ -242,7 +242,8 @@ def _start_emulators(host: SimHost, profile: Profile, opts: HostOptions) -> None
             host.emulators[what] = emu
             host.endpoints.update(_provisional(s, channel))
         elif s.type == "dynamixel":
-            from sim_devices.dxl_servos import DxlFaults, DxlServoChain, servo_specs_from_config
+            from sim_devices.dxl_servo import servo_specs_from_config
+            from sim_devices.dxl_servos import DxlFaults, DxlServoChain
 
             cfg = s.config(_provisional(s, "pending"))
             servos = servo_specs_from_config(cfg)

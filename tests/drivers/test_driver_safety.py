@@ -89,7 +89,8 @@ def _can_rig(policy: str = "refuse") -> Rig:
 
 def _dxl_rig(policy: str = "refuse") -> Rig:
     from drivers.dynamixel import DynamixelJoints
-    from sim_devices.dxl_servos import DxlServoChain, servo_specs_from_config
+    from sim_devices.dxl_servo import servo_specs_from_config
+    from sim_devices.dxl_servos import DxlServoChain
     from sim_devices.plant import ServoBank
 
     profile = load_profile("sim-dxl")

@@ -19,7 +19,8 @@ from drivers.can_joints import codec as can_codec
 from drivers.dynamixel import protocol as dxl_codec
 from drivers.katana import codec as kat_codec
 from sim_devices import dxl_wire, icub_can_wire, katana_wire
-from sim_devices.dxl_servos import DxlServoChain, DxlServoSpec
+from sim_devices.dxl_servo import DxlServoSpec
+from sim_devices.dxl_servos import DxlServoChain
 from sim_devices.katana_config import KatanaFirmwareConfig, katana_servo_bank
 from sim_devices.katana_fw import KatanaFirmware
 from sim_devices.plant import ServoBank

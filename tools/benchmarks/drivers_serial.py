@@ -13,7 +13,8 @@ from drivers.base import ManualClock
 from drivers.description import HEAD_JOINT_NAMES
 from drivers.dynamixel import DxlJointSpec, DynamixelConfig, DynamixelJoints
 from drivers.katana import KatanaArm, KatanaConfig
-from sim_devices.dxl_servos import DxlServoChain, servo_specs_from_config
+from sim_devices.dxl_servo import servo_specs_from_config
+from sim_devices.dxl_servos import DxlServoChain
 from sim_devices.katana_config import KatanaFirmwareConfig, katana_servo_bank
 from sim_devices.katana_fw import KatanaFirmware
 from sim_devices.plant import ServoBank

@@ -126,7 +126,8 @@ def random_instruction(rng: random.Random, ids: tuple[int, ...]) -> p2.Instructi
 
 def _dxl_chain(ids: tuple[int, ...]):
     """A chain of emulated servos (not on a pty: ``process`` is called directly), one flipped, one offset."""
-    from sim_devices.dxl_servos import DxlServoChain, DxlServoSpec
+    from sim_devices.dxl_servo import DxlServoSpec
+    from sim_devices.dxl_servos import DxlServoChain
     from sim_devices.plant import ServoBank
 
     clock = ManualClock()

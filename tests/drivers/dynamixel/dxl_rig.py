@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 from drivers.base import ManualClock, MonotonicClock
 from drivers.dynamixel import DxlJointSpec, DynamixelConfig, DynamixelJoints
-from sim_devices.dxl_servos import DxlFaults, DxlServoChain, servo_specs_from_config
+from sim_devices.dxl_servo import servo_specs_from_config
+from sim_devices.dxl_servos import DxlFaults, DxlServoChain
 from sim_devices.plant import ServoBank
 
 # the humanoid's head: (min_deg, max_deg, max_speed_deg_s), the profile's limits

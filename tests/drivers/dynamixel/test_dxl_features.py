@@ -16,7 +16,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from dxl_rig import head_bank, make_rig  # noqa: E402
 
 from drivers.base import DeviceFault, DeviceState, ManualClock  # noqa: E402
-from sim_devices.dxl_servos import REBOOT_TIME_S, DxlServoChain, DxlServoSpec  # noqa: E402
+from sim_devices.dxl_servo import REBOOT_TIME_S, DxlServoSpec  # noqa: E402
+from sim_devices.dxl_servos import DxlServoChain  # noqa: E402
 
 NAMES = ("neck_pitch", "neck_roll", "neck_yaw")
 # addresses from the XM430-W350 e-manual (written out here, not taken from either implementation)

@@ -25,7 +25,8 @@ from dxl_rig import head_bank  # noqa: E402
 from drivers.base import ManualClock  # noqa: E402
 from drivers.dynamixel import control_table as ct  # noqa: E402
 from drivers.dynamixel import protocol as p2  # noqa: E402
-from sim_devices.dxl_servos import DxlFaults, DxlServoChain, DxlServoSpec  # noqa: E402
+from sim_devices.dxl_servo import DxlServoSpec  # noqa: E402
+from sim_devices.dxl_servos import DxlFaults, DxlServoChain  # noqa: E402
 
 
 @pytest.fixture(autouse=True)

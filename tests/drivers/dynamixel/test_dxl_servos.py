@@ -16,7 +16,8 @@ from drivers.base import ManualClock  # noqa: E402
 from drivers.dynamixel import control_table as ct  # noqa: E402
 from drivers.dynamixel import protocol as p2  # noqa: E402
 from sim_devices import dxl_wire as dw  # noqa: E402
-from sim_devices.dxl_servos import DxlFaults, DxlServoChain, DxlServoSpec  # noqa: E402
+from sim_devices.dxl_servo import DxlServoSpec  # noqa: E402
+from sim_devices.dxl_servos import DxlFaults, DxlServoChain  # noqa: E402
 
 NAMES = ("neck_pitch", "neck_roll", "neck_yaw")
 
