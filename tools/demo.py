@@ -44,10 +44,11 @@ def run_original_experiment(data: Path, out: Path, *, quick: bool = False, reach
     """Everything the paper reports, on the given dataset; returns the report's path."""
     from calibrationless.dataset import make_split
     from calibrationless.dataset.scaling import choose_scaling
-    from calibrationless.evaluate import original_data_notes, run_experiment, write_metrics, write_report
+    from calibrationless.evaluate import run_experiment
     from calibrationless.modelfile import save_localiser
     from calibrationless.onnx_export import export_onnx
     from calibrationless.reachability import DistanceLabeller, run_reachability, save_reachability
+    from calibrationless.report import original_data_notes, write_metrics, write_report
     from calibrationless.train import BEST, hidden_sweep
 
     ds = load_dataset(data)

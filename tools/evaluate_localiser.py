@@ -69,7 +69,8 @@ def write_predictions(path: Path, ds, est) -> Path:
 
 
 def evaluate(args: argparse.Namespace) -> dict:
-    from calibrationless.evaluate import ExperimentResult, evaluate_model, write_metrics, write_report
+    from calibrationless.evaluate import ExperimentResult, evaluate_model
+    from calibrationless.report import write_metrics, write_report
     from calibrationless.runtime import Localiser
 
     loc = Localiser.load(args.model)

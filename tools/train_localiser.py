@@ -97,8 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def train(args: argparse.Namespace) -> dict:
-    from calibrationless.evaluate import original_data_notes, run_experiment, write_metrics, write_report
+    from calibrationless.evaluate import run_experiment
     from calibrationless.modelfile import save_localiser
+    from calibrationless.report import original_data_notes, write_metrics, write_report
     from calibrationless.train import RECIPES, resolve_recipe
 
     if args.runs < 1:

@@ -13,12 +13,11 @@ from calibrationless.evaluate import (
     ExperimentResult,
     coverage,
     euclidean_mm,
-    location_order,
     mae_mm,
     rp_overlap,
-    write_metrics,
-    write_report,
 )
+from calibrationless.figures import location_order
+from calibrationless.report import write_metrics, write_report
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -87,9 +86,9 @@ def test_report_metrics_json_is_strict(tmp_path):
 
 
 def test_report_without_matplotlib_still_writes_the_tables(tmp_path, monkeypatch):
-    import calibrationless.evaluate as ev
+    import calibrationless.report as report
 
-    monkeypatch.setattr(ev, "_have_matplotlib", lambda: False)
+    monkeypatch.setattr(report, "have_matplotlib", lambda: False)
     path = write_report(tmp_path, [_result("paper", "random", np.random.default_rng(1))])
     text = path.read_text()
     assert "Table III" in text and "'plots' extra" in text
