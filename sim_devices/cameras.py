@@ -16,16 +16,9 @@ import cv2
 import numpy as np
 
 from drivers.base import Clock, DeviceError
-from drivers.camera.base import (
-    STREAM_FLAGS,
-    BufferFlag,
-    Camera,
-    Capability,
-    CapabilityFlag,
-    Format,
-    FormatDescription,
-    Frame,
-)
+from drivers.camera.base import Camera
+from drivers.camera.buffers import Frame
+from drivers.camera.formats import STREAM_FLAGS, BufferFlag, Capability, CapabilityFlag, Format, FormatDescription
 
 log = logging.getLogger(__name__)
 

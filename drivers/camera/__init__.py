@@ -5,25 +5,20 @@
 cameras' frames by timestamp (``stereo.py``).
 """
 
-from drivers.camera.base import (
+from drivers.camera.base import DEFAULT_DEQUEUE_TIMEOUT_S, Camera, StreamSettings, start_camera
+from drivers.camera.buffers import BufferQueue, CameraStats, Frame
+from drivers.camera.config import CameraConfig, StereoConfig, V4L2CameraConfig, VirtualCameraConfig
+from drivers.camera.formats import (
     BYTES_PER_PIXEL,
-    DEFAULT_DEQUEUE_TIMEOUT_S,
     STREAM_FLAGS,
     BufferFlag,
-    BufferQueue,
-    Camera,
-    CameraStats,
     Capability,
     CapabilityFlag,
     Format,
     FormatDescription,
-    Frame,
-    StreamSettings,
     fourcc,
     fourcc_str,
-    start_camera,
 )
-from drivers.camera.config import CameraConfig, StereoConfig, V4L2CameraConfig, VirtualCameraConfig
 from drivers.camera.stereo import StereoCamera, StereoPair, StereoStats
 
 __all__ = [

@@ -6,260 +6,18 @@ More in ``docs/modules.md`` (section ``drivers.camera.base``).
 from __future__ import annotations
 
 import abc
-import collections
-import enum
 import logging
 import threading
-from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
 from drivers.base import Clock, Device, DeviceError, DeviceTimeout, MonotonicClock
+from drivers.camera.buffers import BufferQueue, CameraStats, Frame
+from drivers.camera.formats import Capability, Format
 
 log = logging.getLogger(__name__)
 
 #: ``DQBUF`` without a timeout waits this long, like OpenCV's ``select()`` in ``grab()``.
 DEFAULT_DEQUEUE_TIMEOUT_S = 10.0
-
-
-class BufferFlag(enum.IntFlag):
-    """``v4l2_buffer.flags`` bits (kernel values)."""
-
-    MAPPED = 0x1
-    QUEUED = 0x2
-    DONE = 0x4
-    ERROR = 0x40
-    TIMESTAMP_MONOTONIC = 0x2000
-    TIMESTAMP_COPY = 0x4000
-    TSTAMP_SRC_SOE = 0x10000  # start of exposure; absent = end of frame (TSTAMP_SRC_EOF = 0)
-
-
-#: The flags every frame of a monotonic, end-of-frame stamped stream carries.
-STREAM_FLAGS = BufferFlag.MAPPED | BufferFlag.DONE | BufferFlag.TIMESTAMP_MONOTONIC
-
-
-class CapabilityFlag(enum.IntFlag):
-    """``v4l2_capability.capabilities`` bits used here."""
-
-    VIDEO_CAPTURE = 0x1
-    READWRITE = 0x01000000
-    STREAMING = 0x04000000
-    DEVICE_CAPS = 0x80000000
-
-
-def fourcc(code: str) -> int:
-    """The 32-bit FourCC of a 4-character pixel format code (``"YUYV"`` -> 0x56595559)."""
-    if len(code) != 4 or not code.isascii():
-        raise ValueError(f"pixel format must be 4 ASCII characters, got {code!r}")
-    b = code.encode("ascii")
-    return b[0] | b[1] << 8 | b[2] << 16 | b[3] << 24
-
-
-def fourcc_str(value: int) -> str:
-    """The 4-character code of a FourCC integer (0x56595559 -> ``"YUYV"``)."""
-    value = int(value) & 0xFFFFFFFF
-    return "".join(chr((value >> (8 * i)) & 0xFF) for i in range(4))
-
-
-#: Bytes per pixel of the uncompressed formats this toolkit handles (0 = compressed).
-BYTES_PER_PIXEL = {"BGR3": 3, "RGB3": 3, "YUYV": 2, "UYVY": 2, "GREY": 1, "MJPG": 0, "JPEG": 0}
-
-
-@dataclass(frozen=True, slots=True)
-class Format:
-    """A negotiated image format (``v4l2_pix_format``); ``sizeimage`` is 0 when compressed and unknown."""
-
-    width_px: int
-    height_px: int
-    pixelformat: str = "BGR3"
-    bytesperline: int = 0
-    sizeimage: int = 0
-
-    @staticmethod
-    def make(width_px: int, height_px: int, pixelformat: str = "BGR3") -> Format:
-        w, h = int(width_px), int(height_px)
-        bpp = BYTES_PER_PIXEL.get(pixelformat, 0)
-        return Format(w, h, pixelformat, bpp * w, bpp * w * h)
-
-    def __str__(self) -> str:
-        return f"{self.width_px}x{self.height_px} {self.pixelformat}"
-
-
-@dataclass(frozen=True, slots=True)
-class FormatDescription:
-    """One entry of ``VIDIOC_ENUM_FMT`` with its discrete frame sizes (``ENUM_FRAMESIZES``)."""
-
-    pixelformat: str
-    description: str
-    sizes: tuple[tuple[int, int], ...] = ()
-
-
-@dataclass(frozen=True, slots=True)
-class Capability:
-    """``VIDIOC_QUERYCAP``: who the device is and what it can do."""
-
-    driver: str
-    card: str
-    bus_info: str
-    version: int
-    capabilities: int
-    device_caps: int
-    formats: tuple[FormatDescription, ...] = ()
-
-    @property
-    def can_stream(self) -> bool:
-        return bool(self.device_caps & CapabilityFlag.STREAMING) and bool(
-            self.device_caps & CapabilityFlag.VIDEO_CAPTURE
-        )
-
-
-class Frame:
-    """A filled buffer: ``image`` (BGR ``(h, w, 3)`` or grey ``(h, w)`` uint8), ``timestamp`` (Clock s,
-    end of frame), ``sequence`` (counts every frame of the stream, dropped ones included) and ``flags``.
-
-    A backend may hand over the image lazily (``loader``): it is produced on first access of
-    ``image``. Once the buffer is queued back to the device, an image not read before is gone
-    (its memory belongs to the device again) and reading it raises ``DeviceError``.
-    """
-
-    __slots__ = ("index", "sequence", "timestamp", "flags", "bytesused", "camera", "stale", "_image", "_loader",
-                 "_released")
-
-    def __init__(
-        self,
-        image: np.ndarray | None,
-        timestamp: float,
-        sequence: int,
-        flags: int = STREAM_FLAGS,
-        *,
-        index: int = -1,
-        bytesused: int = 0,
-        camera: str = "",
-        loader: Callable[[], np.ndarray] | None = None,
-    ) -> None:
-        if image is None and loader is None:
-            raise ValueError("a frame needs an image or a loader")
-        self.index = index
-        self.sequence = int(sequence)
-        self.timestamp = float(timestamp)
-        self.flags = BufferFlag(flags)
-        self.bytesused = bytesused
-        self.camera = camera
-        #: set by ``Camera.dequeue`` when the timestamp does not advance past the previous frame's
-        self.stale = False
-        self._image = image
-        self._loader = loader
-        self._released = False
-
-    @property
-    def image(self) -> np.ndarray:
-        if self._image is None:
-            if self._released or self._loader is None:
-                raise DeviceError(
-                    f"{self.camera or 'camera'}: frame {self.sequence} was queued back before its image was read"
-                )
-            self._image = self._loader()
-            self._loader = None
-        return self._image
-
-    @property
-    def loaded(self) -> bool:
-        """Whether the image has been produced (a lazy frame that was never read costs nothing)."""
-        return self._image is not None
-
-    @property
-    def error(self) -> bool:
-        return bool(self.flags & BufferFlag.ERROR)
-
-    def detach(self) -> Frame:
-        """A copy that owns its image, independent of the device's buffer."""
-        f = Frame(self.image, self.timestamp, self.sequence, self.flags, index=-1, bytesused=self.bytesused,
-                  camera=self.camera)
-        f.stale = self.stale
-        return f
-
-    def _release(self) -> None:
-        self._released = True
-        self._loader = None
-
-    def __repr__(self) -> str:
-        return (f"Frame(camera={self.camera!r}, sequence={self.sequence}, timestamp={self.timestamp:.6f}, "
-                f"index={self.index}, flags={self.flags!r}, stale={self.stale})")
-
-
-@dataclass(slots=True)
-class CameraStats:
-    """What the caller has observed on the stream (kept by ``Camera.dequeue``)."""
-
-    frames: int = 0
-    #: frames lost between successive dequeues, from gaps in ``sequence``
-    sequence_gaps: int = 0
-    #: frames whose timestamp did not advance past the previous frame's (a repeat of an old frame)
-    stale_frames: int = 0
-    #: frames flagged ``ERROR`` by the device
-    error_frames: int = 0
-    last_sequence: int = -1
-    last_timestamp: float = float("-inf")
-
-    def as_dict(self) -> dict:
-        return {"frames": self.frames, "sequence_gaps": self.sequence_gaps, "stale_frames": self.stale_frames,
-                "error_frames": self.error_frames}
-
-
-class _BufState(enum.Enum):
-    USER = "user"  # dequeued (or never queued): the caller owns it
-    QUEUED = "queued"  # on the incoming queue, waiting to be filled
-    DONE = "done"  # filled, on the outgoing queue
-
-
-class BufferQueue:
-    """The incoming (empty, queued) and outgoing (done) buffer queues of a streaming device."""
-
-    def __init__(self, count: int = 0) -> None:
-        self._state: list[_BufState] = [_BufState.USER] * count
-        self.incoming: collections.deque[int] = collections.deque()
-        self.outgoing: collections.deque[Frame] = collections.deque()
-
-    def __len__(self) -> int:
-        return len(self._state)
-
-    def queue(self, index: int, camera: str) -> None:
-        if not 0 <= index < len(self._state):
-            raise DeviceError(f"{camera}: no buffer {index} (have {len(self._state)})")
-        if self._state[index] is not _BufState.USER:
-            raise DeviceError(f"{camera}: buffer {index} is already queued")
-        self._state[index] = _BufState.QUEUED
-        self.incoming.append(index)
-
-    def take_empty(self) -> int | None:
-        """The oldest queued empty buffer, or None when the caller holds them all."""
-        return self.incoming.popleft() if self.incoming else None
-
-    def complete(self, frame: Frame) -> None:
-        self._state[frame.index] = _BufState.DONE
-        self.outgoing.append(frame)
-
-    def pop_done(self) -> Frame | None:
-        if not self.outgoing:
-            return None
-        frame = self.outgoing.popleft()
-        self._state[frame.index] = _BufState.USER
-        return frame
-
-    def reclaim(self) -> None:
-        """STREAMOFF: every buffer goes back to the caller, filled or not."""
-        for f in self.outgoing:
-            f._release()
-        self.incoming.clear()
-        self.outgoing.clear()
-        self._state = [_BufState.USER] * len(self._state)
-
-    def queued_count(self) -> int:
-        return len(self.incoming)
-
-    def held_by_caller(self) -> int:
-        return sum(1 for s in self._state if s is _BufState.USER)
 
 
 class Camera(Device, abc.ABC):
@@ -418,9 +176,8 @@ class Camera(Device, abc.ABC):
     def queue_all(self) -> None:
         """Queue every buffer the caller holds."""
         with self._lock:
-            for i in range(len(self._buffers)):
-                if self._buffers._state[i] is _BufState.USER:
-                    self._buffers.queue(i, self.name)
+            for i in self._buffers.held_indices():
+                self._buffers.queue(i, self.name)
 
     # ---- streaming ------------------------------------------------------------------------------
     @property

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 from drivers.base import Clock
-from drivers.camera.base import BYTES_PER_PIXEL, Camera, StreamSettings
+from drivers.camera.base import Camera, StreamSettings
+from drivers.camera.formats import BYTES_PER_PIXEL
 from drivers.profile import register_device_type
 
 

@@ -15,17 +15,9 @@ import cv2
 import numpy as np
 
 from drivers.base import Clock, DeviceError, MonotonicClock
-from drivers.camera.base import (
-    STREAM_FLAGS,
-    BufferFlag,
-    Camera,
-    Capability,
-    CapabilityFlag,
-    Format,
-    Frame,
-    fourcc,
-    fourcc_str,
-)
+from drivers.camera.base import Camera
+from drivers.camera.buffers import Frame
+from drivers.camera.formats import STREAM_FLAGS, BufferFlag, Capability, CapabilityFlag, Format, fourcc, fourcc_str
 
 log = logging.getLogger(__name__)
 

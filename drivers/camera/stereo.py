@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from drivers.base import Clock, Device, DeviceError, DeviceTimeout
-from drivers.camera.base import DEFAULT_DEQUEUE_TIMEOUT_S, Camera, Frame
+from drivers.camera.base import DEFAULT_DEQUEUE_TIMEOUT_S, Camera
+from drivers.camera.buffers import Frame
 
 log = logging.getLogger(__name__)
 
