@@ -70,7 +70,7 @@ CPU_PARTS: tuple[tuple[str, str], ...] = (
     ("guard_lookahead", "controller.braking:BrakingWatch.__call__"),
     ("guard_plan_check", "controller.safety:CollisionGuard.check_plan"),
     ("trajectory_planning", "controller.motion.guarded:plan_synchronised"),
-    ("trajectory_streaming", "controller.trajectory:TrajectoryRunner.run"),
+    ("trajectory_streaming", "controller.trajectory.runner:TrajectoryRunner.run"),
     ("detection", "calibrationless.vision:RedBlockDetector.detect"),
     ("images", "calibrationless.dataset.images:ImageStoreWriter.append"),
     ("dataset_io", "calibrationless.dataset.format:DatasetWriter.append"),

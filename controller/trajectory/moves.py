@@ -1,13 +1,11 @@
-"""Jerk-limited joint trajectories (ruckig): planning, synchronised moves, braking, and stepping.
-
-More in ``docs/modules.md`` (section ``controller.trajectory``).
-"""
+"""Jerk-limited joint moves planned with ruckig: single, synchronised across robots, and braking to rest,
+each a ``PlannedMove`` sampled at any time."""
 
 from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,193 +19,12 @@ from ruckig import (
     Trajectory,
 )
 
-from drivers.base import Clock
+from controller.trajectory.limits import POSITION_TOL_DEG, MotionLimits, TrajectoryError, as_vector
 
 log = logging.getLogger(__name__)
 
-# Slack on limit checks, in the units of each field; ruckig itself meets its limits to ~1e-12.
-_POSITION_TOL_DEG = 1e-6
 # Durations of robots in one synchronised move must agree to this (s).
 _SYNC_TOL_S = 1e-6
-
-
-class TrajectoryError(ValueError):
-    """A trajectory could not be planned from the given input; the message names joint and field."""
-
-
-# --------------------------------------------------------------------------------------------------
-# Limits
-# --------------------------------------------------------------------------------------------------
-
-
-def _as_vector(values, n: int, field_name: str, names: Sequence[str]) -> np.ndarray:
-    try:
-        arr = np.asarray(values, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise TrajectoryError(f"{field_name}: not a vector of numbers ({exc})") from None
-    if arr.shape[0] != n:
-        raise TrajectoryError(f"{field_name}: {arr.shape[0]} values for {n} joints ({', '.join(names)})")
-    bad = np.flatnonzero(~np.isfinite(arr))
-    if bad.size:
-        i = int(bad[0])
-        raise TrajectoryError(f"{field_name}[{names[i]}] is {arr[i]} (must be finite)")
-    return arr
-
-
-@dataclass(frozen=True)
-class MotionLimits:
-    """Per-joint position range and velocity / acceleration / jerk limits of one robot.
-
-    Arrays are in the order of ``names``. Velocity, acceleration and jerk limits must be > 0
-    (a zero limit would make every move impossible, so it is refused at construction).
-    """
-
-    names: tuple[str, ...]
-    min_deg: np.ndarray
-    max_deg: np.ndarray
-    max_velocity_deg_s: np.ndarray
-    max_acceleration_deg_s2: np.ndarray
-    max_jerk_deg_s3: np.ndarray
-
-    def __post_init__(self) -> None:
-        names = tuple(str(n) for n in self.names)
-        if not names:
-            raise TrajectoryError("joint limits: no joints")
-        if len(set(names)) != len(names):
-            raise TrajectoryError(f"joint limits: duplicate joint names in {names}")
-        object.__setattr__(self, "names", names)
-        n = len(names)
-        for fname in ("min_deg", "max_deg", "max_velocity_deg_s", "max_acceleration_deg_s2", "max_jerk_deg_s3"):
-            arr = _as_vector(getattr(self, fname), n, fname, names)
-            arr.setflags(write=False)
-            object.__setattr__(self, fname, arr)
-        for fname in ("max_velocity_deg_s", "max_acceleration_deg_s2", "max_jerk_deg_s3"):
-            arr = getattr(self, fname)
-            bad = np.flatnonzero(arr <= 0)
-            if bad.size:
-                i = int(bad[0])
-                raise TrajectoryError(f"{fname}[{names[i]}] is {arr[i]} (must be > 0)")
-        bad = np.flatnonzero(self.min_deg > self.max_deg)
-        if bad.size:
-            i = int(bad[0])
-            raise TrajectoryError(
-                f"position range of {names[i]}: min_deg {self.min_deg[i]} > max_deg {self.max_deg[i]}"
-            )
-
-    @property
-    def n(self) -> int:
-        return len(self.names)
-
-    @classmethod
-    def from_tables(
-        cls,
-        names: Sequence[str],
-        position_deg: Mapping[str, tuple[float, float]],
-        velocity_deg_s: Mapping[str, float] | float,
-        acceleration_deg_s2: Mapping[str, float] | float,
-        jerk_deg_s3: Mapping[str, float] | float,
-    ) -> MotionLimits:
-        """Build limits for ``names`` from per-joint tables (a scalar applies to every joint)."""
-
-        def pick(table, name: str, what: str):
-            if isinstance(table, Mapping):
-                if name not in table:
-                    raise TrajectoryError(f"{what}: no entry for joint {name}")
-                return table[name]
-            return table
-
-        lo, hi = [], []
-        for name in names:
-            rng = pick(position_deg, name, "position_deg")
-            try:
-                a, b = rng
-            except (TypeError, ValueError):
-                raise TrajectoryError(f"position_deg[{name}] is {rng!r} (expected (min, max))") from None
-            lo.append(a)
-            hi.append(b)
-        return cls(
-            names=tuple(names),
-            min_deg=np.array(lo, dtype=float),
-            max_deg=np.array(hi, dtype=float),
-            max_velocity_deg_s=np.array([pick(velocity_deg_s, n, "velocity_deg_s") for n in names], float),
-            max_acceleration_deg_s2=np.array(
-                [pick(acceleration_deg_s2, n, "acceleration_deg_s2") for n in names], float
-            ),
-            max_jerk_deg_s3=np.array([pick(jerk_deg_s3, n, "jerk_deg_s3") for n in names], float),
-        )
-
-    @classmethod
-    def from_profile(cls, limits: Mapping[str, object], names: Sequence[str]) -> MotionLimits:
-        """Limits for ``names`` from a device profile's ``[limits.*]`` tables (``Profile.limits`` or
-        ``Workcell.limits``: per joint ``min_deg``, ``max_deg``, ``max_speed_deg_s``,
-        ``max_accel_deg_s2``, ``max_jerk_deg_s3``)."""
-        rows = []
-        for name in names:
-            if name not in limits:
-                raise TrajectoryError(f"profile limits: no [limits.{name}] table")
-            lim = limits[name]
-            try:
-                rows.append((lim.min_deg, lim.max_deg, lim.max_speed_deg_s, lim.max_accel_deg_s2, lim.max_jerk_deg_s3))
-            except AttributeError as exc:
-                raise TrajectoryError(f"profile limits: [limits.{name}] lacks {exc.name}") from None
-        arr = np.array(rows, dtype=float).reshape(len(rows), 5)
-        return cls(tuple(names), arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4])
-
-    def subset(self, names: Sequence[str]) -> MotionLimits:
-        """The limits of some of the joints, in the order given."""
-        idx = []
-        for name in names:
-            if name not in self.names:
-                raise TrajectoryError(f"joint {name} is not one of {', '.join(self.names)}")
-            idx.append(self.names.index(name))
-        ix = np.array(idx, dtype=int)
-        return MotionLimits(
-            tuple(names),
-            self.min_deg[ix],
-            self.max_deg[ix],
-            self.max_velocity_deg_s[ix],
-            self.max_acceleration_deg_s2[ix],
-            self.max_jerk_deg_s3[ix],
-        )
-
-    def scaled(self, speed_factor: float) -> MotionLimits:
-        """Limits for a slower (or faster) motion: velocity x f, acceleration x f^2, jerk x f^3."""
-        f = float(speed_factor)
-        if not math.isfinite(f) or f <= 0:
-            raise TrajectoryError(f"speed_factor is {speed_factor} (must be finite and > 0)")
-        return MotionLimits(
-            self.names,
-            self.min_deg,
-            self.max_deg,
-            self.max_velocity_deg_s * f,
-            self.max_acceleration_deg_s2 * f * f,
-            self.max_jerk_deg_s3 * f**3,
-        )
-
-    def vector(self, positions_deg: Mapping[str, float] | Sequence[float], field_name: str) -> np.ndarray:
-        """A position vector in the order of ``names`` from a mapping (by name) or a sequence."""
-        if isinstance(positions_deg, Mapping):
-            missing = [n for n in self.names if n not in positions_deg]
-            if missing:
-                raise TrajectoryError(f"{field_name}: no value for joint {missing[0]}")
-            positions_deg = [positions_deg[n] for n in self.names]
-        return _as_vector(positions_deg, self.n, field_name, self.names)
-
-    def check_positions(self, positions_deg: np.ndarray, field_name: str, tol_deg: float = _POSITION_TOL_DEG):
-        """Raise :class:`TrajectoryError` when a position lies outside its joint range."""
-        low = np.flatnonzero(positions_deg < self.min_deg - tol_deg)
-        high = np.flatnonzero(positions_deg > self.max_deg + tol_deg)
-        if low.size or high.size:
-            i = int(low[0]) if low.size else int(high[0])
-            raise TrajectoryError(
-                f"{field_name}[{self.names[i]}] = {positions_deg[i]:.4f} deg is outside the joint range "
-                f"[{self.min_deg[i]:.4f}, {self.max_deg[i]:.4f}]"
-            )
-
-
-# --------------------------------------------------------------------------------------------------
-# Planned moves
-# --------------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -335,7 +152,7 @@ def _run_ruckig(inp: InputParameter, n: int, what: str, names: Sequence[str]) ->
 
 
 def _state(values, n: int, field_name: str, names) -> np.ndarray:
-    return np.zeros(n) if values is None else _as_vector(values, n, field_name, names)
+    return np.zeros(n) if values is None else as_vector(values, n, field_name, names)
 
 
 def _ruckig_input(limits: MotionLimits, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> InputParameter:
@@ -362,8 +179,8 @@ def plan_move(request: MoveRequest) -> PlannedMove:
     lim = request.limits
     n = lim.n
     what = f"move{' ' + request.label if request.label else ''}"
-    start = _as_vector(request.start_deg, n, "start_deg", lim.names)
-    target = _as_vector(request.target_deg, n, "target_deg", lim.names)
+    start = as_vector(request.start_deg, n, "start_deg", lim.names)
+    target = as_vector(request.target_deg, n, "target_deg", lim.names)
     v0 = _state(request.start_velocity_deg_s, n, "start_velocity_deg_s", lim.names)
     a0 = _state(request.start_acceleration_deg_s2, n, "start_acceleration_deg_s2", lim.names)
     lim.check_positions(target, "target_deg")
@@ -383,8 +200,8 @@ def plan_move(request: MoveRequest) -> PlannedMove:
     move = PlannedMove(lim, start, target.copy(), float(traj.duration), "position", request.label, traj, request)
 
     lo, hi = move.position_extrema_deg()
-    allowed_lo = np.minimum(lim.min_deg, start) - _POSITION_TOL_DEG
-    allowed_hi = np.maximum(lim.max_deg, start) + _POSITION_TOL_DEG
+    allowed_lo = np.minimum(lim.min_deg, start) - POSITION_TOL_DEG
+    allowed_hi = np.maximum(lim.max_deg, start) + POSITION_TOL_DEG
     out = np.flatnonzero((lo < allowed_lo) | (hi > allowed_hi))
     if out.size:
         i = int(out[0])
@@ -477,9 +294,9 @@ def plan_stop(
     joint ranges: braking is always better than not braking, so an overshoot is only logged.
     """
     n = limits.n
-    pos = _as_vector(current_deg, n, "current_deg", limits.names)
-    vel = _as_vector(current_velocity_deg_s, n, "current_velocity_deg_s", limits.names)
-    acc = _as_vector(current_acceleration_deg_s2, n, "current_acceleration_deg_s2", limits.names)
+    pos = as_vector(current_deg, n, "current_deg", limits.names)
+    vel = as_vector(current_velocity_deg_s, n, "current_velocity_deg_s", limits.names)
+    acc = as_vector(current_acceleration_deg_s2, n, "current_acceleration_deg_s2", limits.names)
     if not np.any(vel) and not np.any(acc):
         return PlannedMove(limits, pos, pos.copy(), 0.0, "stop", label, None, None)
     inp = _ruckig_input(limits, pos, vel, acc)
@@ -514,77 +331,3 @@ def plan_stops(setpoints: Sequence[Setpoint], limits: Sequence[MotionLimits]) ->
         plan_stop(sp.position_deg, sp.velocity_deg_s, sp.acceleration_deg_s2, lim, label=f"stop {i}")
         for i, (sp, lim) in enumerate(zip(setpoints, limits, strict=True))
     ]
-
-
-# --------------------------------------------------------------------------------------------------
-# Stepping at the control rate
-# --------------------------------------------------------------------------------------------------
-
-
-Sink = Callable[[Setpoint], None]
-
-
-@dataclass(frozen=True)
-class RunResult:
-    """How a run ended: ``completed`` (all moves reached their end) or stopped by the monitor."""
-
-    completed: bool
-    ticks: int
-    t_s: float  # trajectory time of the last setpoint sent
-    last_setpoints: list[Setpoint]
-    stopped_by: object | None = None  # what the monitor returned when it stopped the run
-
-
-class TrajectoryRunner:
-    """Steps planned moves at a fixed control rate on a ``Clock``.
-
-    On each tick it evaluates every move at the tick's trajectory time, hands each setpoint to its
-    sink, asks the optional monitor whether to go on, and sleeps until the next tick. Ticks are
-    scheduled on the grid ``t0 + k / rate_hz`` so that a slow tick does not make the move drift.
-    The last tick is exactly at the longest move's end.
-    """
-
-    def __init__(self, clock: Clock, rate_hz: float) -> None:
-        rate = float(rate_hz)
-        if not math.isfinite(rate) or rate <= 0:
-            raise TrajectoryError(f"TrajectoryRunner: rate_hz is {rate_hz} (must be finite and > 0)")
-        self.clock = clock
-        self.rate_hz = rate
-        self.dt_s = 1.0 / rate
-
-    def run(
-        self,
-        moves: Sequence[PlannedMove],
-        sinks: Sequence[Sink],
-        monitor: Callable[[float, list[Setpoint]], object | None] | None = None,
-    ) -> RunResult:
-        """Run ``moves[i]`` into ``sinks[i]``; ``monitor(t_s, setpoints)`` returning not-None stops it.
-
-        The monitor is called after the setpoints of a tick are sent (it typically reads the
-        measured positions and asks the collision guard, e.g. ``controller.braking.BrakingWatch``).
-        On a stop the run returns at once with the last setpoints sent, from which
-        :func:`plan_stops` brakes.
-        """
-        if len(moves) != len(sinks):
-            raise TrajectoryError(f"TrajectoryRunner.run: {len(moves)} moves for {len(sinks)} sinks")
-        if not moves:
-            return RunResult(True, 0, 0.0, [])
-        duration = max(m.duration_s for m in moves)
-        t0 = self.clock.now()
-        k = 0
-        last: list[Setpoint] = []
-        while True:
-            t = min(k * self.dt_s, duration)
-            last = [m.setpoint(t) for m in moves]
-            for sink, sp in zip(sinks, last, strict=True):
-                sink(sp)
-            k += 1
-            if monitor is not None:
-                verdict = monitor(t, last)
-                if verdict is not None:
-                    log.info("run stopped at t=%.3f s of %.3f s: %s", t, duration, verdict)
-                    return RunResult(False, k, t, last, verdict)
-            if t >= duration:
-                return RunResult(True, k, t, last)
-            wait = t0 + k * self.dt_s - self.clock.now()
-            self.clock.sleep(max(0.0, wait))
