@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 from fuzz_helpers import explain, run_ci
 
-from tools.fuzzing import cli, files, known, wire_can, wire_dynamixel, wire_katana
+from tools.fuzzing import cli, files, known, model_files, wire_can, wire_dynamixel, wire_katana
 
 # (target, inputs at CI size)
 WIRE = [
@@ -32,8 +32,8 @@ WIRE = [
 FILES = [
     (files.DatasetFolder, 300),
     (files.DatasetOriginal, 300),
-    (files.ModelBytes, 250),
-    (files.ModelStructure, 250),
+    (model_files.ModelBytes, 250),
+    (model_files.ModelStructure, 250),
     (files.ProfileToml, 250),
 ]
 
@@ -66,7 +66,7 @@ def test_single_bit_flips_of_a_model_file_are_all_refused_or_harmless():
     """A model file with one flipped bit is refused (by its fingerprint or as broken JSON), or the flip
     left the parsed document identical; it never loads as a different model."""
 
-    class OneBit(files.ModelBytes):
+    class OneBit(model_files.ModelBytes):
         name = "model.one-bit"
 
         def generate(self, rng):

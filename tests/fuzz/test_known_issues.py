@@ -240,7 +240,7 @@ def test_meta_json_with_a_5000_digit_integer_is_a_dataset_error(tmp_path):
 def test_model_file_with_a_5000_digit_integer_is_a_model_file_error(tmp_path):
     from calibrationless.modelfile import ModelFileError
     from calibrationless.runtime import Localiser
-    from tools.fuzzing.files import _model_bytes
+    from tools.fuzzing.model_files import _model_bytes
 
     path = tmp_path / "m.json"
     path.write_bytes(_model_bytes().replace(b'"version": 1', b'"version": 1' + b"0" * 5000, 1))
@@ -255,7 +255,7 @@ def test_model_file_with_a_5000_digit_integer_is_a_model_file_error(tmp_path):
 def test_model_file_with_a_list_as_dtype_is_a_model_file_error(tmp_path):
     from calibrationless.modelfile import ModelFileError
     from calibrationless.runtime import Localiser
-    from tools.fuzzing.files import _model_bytes, _resign
+    from tools.fuzzing.model_files import _model_bytes, _resign
 
     doc = json.loads(_model_bytes())
     name = next(iter(doc["arrays"]))
@@ -267,7 +267,7 @@ def test_model_file_with_a_list_as_dtype_is_a_model_file_error(tmp_path):
 
 
 def _resigned_model(tmp_path, edit) -> Path:
-    from tools.fuzzing.files import _model_bytes, _resign
+    from tools.fuzzing.model_files import _model_bytes, _resign
 
     doc = json.loads(_model_bytes())
     edit(doc["header"]["scaling"])
@@ -293,7 +293,7 @@ def test_model_file_with_two_target_axes_is_a_model_file_error(tmp_path):
 def test_model_file_with_absurd_limits_is_refused_or_predicts_finite(tmp_path):
     from calibrationless.modelfile import ModelFileError
     from calibrationless.runtime import Localiser
-    from tools.fuzzing.files import _probe_features
+    from tools.fuzzing.model_files import _probe_features
 
     def absurd(scaling):
         scaling["target_max_m"][2] = "9" * 5000  # a string: float() reads it as infinity

@@ -85,7 +85,8 @@ def _odd_values(tmp: Path) -> tuple[str, ...]:
 
 def _prepare(tmp: Path) -> None:
     """Tiny valid inputs for the base commands, and a few odd files."""
-    from tools.fuzzing.files import _model_bytes, _small_dataset_folder
+    from tools.fuzzing.files import _small_dataset_folder
+    from tools.fuzzing.model_files import _model_bytes
 
     _small_dataset_folder(tmp / "data", n=40)
     (tmp / "model.json").write_bytes(_model_bytes())

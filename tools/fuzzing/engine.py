@@ -6,13 +6,16 @@ More in ``docs/modules.md`` (section ``tools.fuzzing.engine``).
 from __future__ import annotations
 
 import random
+import shutil
 import signal
+import tempfile
 import threading
 import time
 import traceback
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from tools.fuzzing import known as known_issues
@@ -56,6 +59,22 @@ class Target:
 
     def close(self) -> None:
         pass
+
+
+class FileTarget(Target):
+    """A target that parses files: each instance works in a temporary folder of its own."""
+
+    group = "file"
+
+    def __init__(self) -> None:
+        self.tmp = Path(tempfile.mkdtemp(prefix=f"fuzz-{self.name}-"))
+
+    def close(self) -> None:
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    path.write_bytes(data)
 
 
 @dataclass
