@@ -7,20 +7,15 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from controller.distances import _dot3, _seg_aabb_soa, _segseg_soa
 from controller.guard_verdicts import GuardError, GuardStats, GuardStatus, Pair, PlanCheck, RetreatPlan
-from controller.trajectory import (
-    MotionLimits,
-    PlannedMove,
-    TrajectoryError,
-    plan,
-    plan_synchronised,
-)
+from controller.retreat import complete_pose, retreat_candidates, retreat_ends
+from controller.trajectory import MotionLimits, PlannedMove
 from drivers.description import (
     HUMANOID_JOINT_NAMES,
     KATANA_GRIPPER_NAME,
@@ -455,40 +450,17 @@ class CollisionGuard:
         """
         h_now = {n: float(v) for n, v in humanoid_deg.items()}
         p_now = {n: float(v) for n, v in placer_deg.items() if n != KATANA_GRIPPER_NAME}
-        h_goal = _goal(humanoid_limits, h_now, safe.humanoid_deg, "humanoid")
-        p_goal = _goal(placer_limits, p_now, safe.placer_deg, "placer")
-        h_start = _goal(humanoid_limits, h_now, {}, "humanoid")
-        p_start = _goal(placer_limits, p_now, {}, "placer")
+        ends = retreat_ends(humanoid_limits, placer_limits, h_now, p_now, safe)
         self.stats.retreats_planned += 1
-
-        def move(lim, a, b, label):
-            return plan(lim, a, b, label=label)
-
-        candidates: list[tuple[str, list[tuple[PlannedMove, PlannedMove]]]] = []
-        try:
-            both = plan_synchronised([
-                move(humanoid_limits, h_start, h_goal, "humanoid retreat"),
-                move(placer_limits, p_start, p_goal, "placer retreat"),
-            ])
-            candidates.append(("together", [(both[0], both[1])]))
-            hold_h0 = move(humanoid_limits, h_start, h_start, "humanoid hold")
-            hold_p1 = move(placer_limits, p_goal, p_goal, "placer hold")
-            hold_p0 = move(placer_limits, p_start, p_start, "placer hold")
-            hold_h1 = move(humanoid_limits, h_goal, h_goal, "humanoid hold")
-            pm = move(placer_limits, p_start, p_goal, "placer retreat")
-            hm = move(humanoid_limits, h_start, h_goal, "humanoid retreat")
-            candidates.append(("placer first", [(hold_h0, pm), (hm, hold_p1)]))
-            candidates.append(("humanoid first", [(hm, hold_p0), (hold_h1, pm)]))
-        except TrajectoryError as exc:
-            raise GuardError(f"retreat: cannot plan to the safe poses: {exc}") from None
+        candidates = retreat_candidates(humanoid_limits, placer_limits, ends)
 
         failures = []
         for strategy, stages in candidates:
             checks = []
             h_pose, p_pose = dict(h_now), dict(p_now)
             for hm_, pm_ in stages:
-                chk = self.check_plan(hm_, pm_, dt_s, humanoid_pose=_complete(h_pose, HUMANOID_JOINT_NAMES),
-                                      placer_pose=_complete(p_pose, KATANA_MOTOR_NAMES), allow_start_violation=True)
+                chk = self.check_plan(hm_, pm_, dt_s, humanoid_pose=complete_pose(h_pose, HUMANOID_JOINT_NAMES),
+                                      placer_pose=complete_pose(p_pose, KATANA_MOTOR_NAMES), allow_start_violation=True)
                 checks.append(chk)
                 if not chk.ok:
                     break
@@ -500,22 +472,3 @@ class CollisionGuard:
             bad = checks[-1]
             failures.append(f"{strategy}: {bad.pair} at t={bad.first_violation_t_s:.2f} s")
         raise GuardError("retreat: no way to the safe poses passes the guard (" + "; ".join(failures) + ")")
-
-
-def _complete(pose: Mapping[str, float], names: Sequence[str]) -> dict[str, float]:
-    missing = [n for n in names if n not in pose and not n.startswith("eyes_")]
-    if missing:
-        raise GuardError(f"retreat: no current position of joint(s) {', '.join(missing)}")
-    return {n: float(pose.get(n, 0.0)) for n in names}
-
-
-def _goal(limits: MotionLimits, now: Mapping[str, float], safe: Mapping[str, float], robot: str) -> np.ndarray:
-    out = []
-    for name in limits.names:
-        if name in safe:
-            out.append(float(safe[name]))
-        elif name in now:
-            out.append(now[name])
-        else:
-            raise GuardError(f"retreat: no current position of {robot} joint '{name}'")
-    return np.array(out)
