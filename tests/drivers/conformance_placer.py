@@ -45,6 +45,14 @@ class PlacerHarness:
             self.arm.calibrate()
         self.arm.activate()
 
+    def at_first_pose(self) -> tuple[Mapping[str, float], Mapping[str, float]]:
+        """Ready, and arrived at the first pose; returns the first two poses."""
+        self.ready()
+        a, b = self.poses[0], self.poses[1]
+        self.arm.move_to(a)
+        self.arm.wait_arrived(timeout_s=self.move_timeout_s)
+        return a, b
+
     def advance(self, dt_s: float, step_s: float = 0.02) -> None:
         t_end = self.clock.now() + dt_s
         while self.clock.now() < t_end - 1e-12:
@@ -128,10 +136,7 @@ class PlacerConformance:
 
     def test_slow_move_takes_longer(self, placer_harness: PlacerHarness) -> None:
         h = placer_harness
-        h.ready()
-        a, b = h.poses[0], h.poses[1]
-        h.arm.move_to(a)
-        h.arm.wait_arrived(timeout_s=h.move_timeout_s)
+        a, b = h.at_first_pose()
         t0 = h.clock.now()
         h.arm.move_to(b)
         h.arm.wait_arrived(timeout_s=h.move_timeout_s)
@@ -178,10 +183,7 @@ class PlacerConformance:
 
     def test_stop_halts_a_move(self, placer_harness: PlacerHarness) -> None:
         h = placer_harness
-        h.ready()
-        a, b = h.poses[0], h.poses[1]
-        h.arm.move_to(a)
-        h.arm.wait_arrived(timeout_s=h.move_timeout_s)
+        a, b = h.at_first_pose()
         slow = {n: 0.3 * h.arm.max_speed_deg_s(n) for n in b}
         h.arm.move_to(b, slow)
         h.advance(0.6)
@@ -198,10 +200,7 @@ class PlacerConformance:
         h = placer_harness
         if h.trigger_crash is None:
             pytest.skip("no way to make this arm collide")
-        h.ready()
-        a, b = h.poses[0], h.poses[1]
-        h.arm.move_to(a)
-        h.arm.wait_arrived(timeout_s=h.move_timeout_s)
+        a, b = h.at_first_pose()
         h.arm.move_to(b, {n: 0.3 * h.arm.max_speed_deg_s(n) for n in b})
         h.advance(0.4)
         h.trigger_crash()

@@ -134,6 +134,15 @@ def _dataset(tmp_path: Path) -> Path:
     return tmp_path / "ds"
 
 
+def _dataset_with_first_id(tmp_path: Path, sample_id: str) -> Path:
+    """A small dataset whose first sample's id is ``sample_id``."""
+    ds = _dataset(tmp_path)
+    lines = (ds / "samples.csv").read_text().splitlines()
+    lines[1] = sample_id + lines[1][lines[1].index(","):]
+    (ds / "samples.csv").write_text("\n".join(lines) + "\n")
+    return ds
+
+
 @fixed("DS-1")
 def test_dataset_folder_not_utf8_is_a_dataset_error(tmp_path):
     from calibrationless.dataset import DatasetError, load_folder, load_original_csv
@@ -188,10 +197,7 @@ def test_a_huge_cell_is_a_dataset_error(tmp_path):
 def test_a_sample_id_beyond_int64_is_a_dataset_error(tmp_path):
     from calibrationless.dataset import DatasetError, load_folder
 
-    ds = _dataset(tmp_path)
-    lines = (ds / "samples.csv").read_text().splitlines()
-    lines[1] = "9" * 25 + lines[1][lines[1].index(","):]
-    (ds / "samples.csv").write_text("\n".join(lines) + "\n")
+    ds = _dataset_with_first_id(tmp_path, "9" * 25)
     with pytest.raises(DatasetError):
         load_folder(ds)
 
@@ -201,10 +207,7 @@ def test_a_sample_id_of_5000_digits_is_a_dataset_error(tmp_path):
     """Found by the long run: int() of more than 4,300 digits raises a plain ValueError."""
     from calibrationless.dataset import DatasetError, load_folder
 
-    ds = _dataset(tmp_path)
-    lines = (ds / "samples.csv").read_text().splitlines()
-    lines[1] = "1" * 5000 + lines[1][lines[1].index(","):]
-    (ds / "samples.csv").write_text("\n".join(lines) + "\n")
+    ds = _dataset_with_first_id(tmp_path, "1" * 5000)
     with pytest.raises(DatasetError, match=r"samples.csv:2: field 'sample_id' out of range"):
         load_folder(ds)
 

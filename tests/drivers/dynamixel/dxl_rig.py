@@ -54,6 +54,12 @@ class DxlRig:
         self.bus.close()
         self.chain.close()
 
+    def __enter__(self) -> DxlRig:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
 
 def make_rig(*, realtime: bool = False, faults: DxlFaults | None = None, pace: bool = True, connect: bool = True,
              **overrides) -> DxlRig:

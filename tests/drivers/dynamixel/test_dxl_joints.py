@@ -20,8 +20,7 @@ PULSE = ct.DEG_PER_PULSE
 
 
 def test_connect_configures_the_servos_from_the_profile() -> None:
-    rig = make_rig()
-    try:
+    with make_rig() as rig:
         for name, s in rig.config.joints.items():
             assert rig.chain.read_table(s.id, ct.ADDR_RETURN_DELAY_TIME, 1) == 0
             lo, hi = sorted((s.deg_to_pulse(s.min_deg), s.deg_to_pulse(s.max_deg)))
@@ -36,13 +35,10 @@ def test_connect_configures_the_servos_from_the_profile() -> None:
         rig.bus.activate()
         assert rig.bus.control_mode("neck_pitch") is ControlMode.POSITION
         assert all(rig.chain.read_table(i, ct.ADDR_TORQUE_ENABLE, 1) == 1 for i in range(1, 7))
-    finally:
-        rig.close()
 
 
 def test_moves_use_the_profile_velocity_and_limits_are_refused_before_sending() -> None:
-    rig = make_rig()
-    try:
+    with make_rig() as rig:
         bus = rig.bus
         bus.activate()
         writes = bus.stats["sync_writes"]
@@ -56,13 +52,10 @@ def test_moves_use_the_profile_velocity_and_limits_are_refused_before_sending() 
         assert bus.wait_until_done(timeout_s=5.0)
         assert rig.clock.now() - t0 == pytest.approx(35.0 / 35.0, abs=0.15)  # 35 deg at ~35 deg/s
         assert bus.position("neck_yaw").value == pytest.approx(40.0, abs=PULSE)
-    finally:
-        rig.close()
 
 
 def test_clamp_policy_and_motion_inhibit() -> None:
-    rig = make_rig(limit_policy="clamp")
-    try:
+    with make_rig(limit_policy="clamp") as rig:
         bus = rig.bus
         bus.activate()
         bus.move_to({"neck_pitch": 50.0})
@@ -74,13 +67,10 @@ def test_clamp_policy_and_motion_inhibit() -> None:
             bus.move_to({"neck_pitch": 0.0})
         bus.release_motion()
         bus.move_to({"neck_pitch": 0.0})
-    finally:
-        rig.close()
 
 
 def test_direct_mode_streams_set_points_within_the_speed_limit() -> None:
-    rig = make_rig()
-    try:
+    with make_rig() as rig:
         bus = rig.bus
         bus.activate()
         bus.set_control_mode(ControlMode.DIRECT, ["eyes_version"])
@@ -95,13 +85,10 @@ def test_direct_mode_streams_set_points_within_the_speed_limit() -> None:
             bus.move_direct({"eyes_version": target + 5.0})  # 500 deg/s
         rig.clock.sleep(0.1)
         assert rig.bank.joint_position_deg("eyes_version") == pytest.approx(target, abs=PULSE)
-    finally:
-        rig.close()
 
 
 def test_corrupted_and_lost_status_packets_never_give_wrong_readings() -> None:
-    rig = make_rig(faults=DxlFaults(seed=4, corrupt_byte_rate=0.003, drop_status_rate=0.02))
-    try:
+    with make_rig(faults=DxlFaults(seed=4, corrupt_byte_rate=0.003, drop_status_rate=0.02)) as rig:
         bus = rig.bus
         bus.activate()
         bus.move_to({n: 0.5 * (lo + hi) for n, (lo, hi, _) in HEAD_LIMITS.items()}, 30.0)
@@ -117,13 +104,10 @@ def test_corrupted_and_lost_status_packets_never_give_wrong_readings() -> None:
         assert fresh > 0.9 * 60 * 6
         assert rig.chain.counters["corrupted_bytes"] > 0 and rig.chain.counters["dropped_status"] > 0
         assert bus.stats["retries"] > 0
-    finally:
-        rig.close()
 
 
 def test_a_silent_servo_goes_stale_alone_and_comes_back() -> None:
-    rig = make_rig()
-    try:
+    with make_rig() as rig:
         bus = rig.bus
         bus.activate()
         rig.chain.set_silent(4)
@@ -138,13 +122,10 @@ def test_a_silent_servo_goes_stale_alone_and_comes_back() -> None:
         rig.clock.sleep(0.01)
         assert not bus.is_stale("eyes_tilt")
         bus.move_to({"eyes_tilt": 3.0})
-    finally:
-        rig.close()
 
 
 def test_hardware_error_faults_the_bus_and_recover_reboots_the_servo() -> None:
-    rig = make_rig()
-    try:
+    with make_rig() as rig:
         bus = rig.bus
         bus.activate()
         rig.chain.inject_hardware_error(3)
@@ -160,13 +141,10 @@ def test_hardware_error_faults_the_bus_and_recover_reboots_the_servo() -> None:
         bus.activate()
         bus.move_to({"neck_yaw": 10.0})
         assert bus.wait_until_done(timeout_s=2.0)
-    finally:
-        rig.close()
 
 
 def test_a_chain_that_does_not_answer() -> None:
-    rig = make_rig(connect=False, retries=0)
-    try:
+    with make_rig(connect=False, retries=0) as rig:
         rig.chain.set_silent(5)
         with pytest.raises(DeviceTimeout, match="eyes_version"):
             rig.bus.connect()
@@ -176,8 +154,6 @@ def test_a_chain_that_does_not_answer() -> None:
         with pytest.raises(DeviceError, match="model 1020, expected 1060"):
             wrong_model.bus.connect()
         wrong_model.close()
-    finally:
-        rig.close()
 
 
 def test_config_from_a_profile_table_names_the_field() -> None:
