@@ -1,5 +1,4 @@
-"""Metrics of a localiser on a test set, per training run, and the experiment that trains and scores
-a recipe over splits. The report is in ``calibrationless.report``, its figures in ``calibrationless.figures``.
+"""Metrics of a localiser on a test set, per training run, and the experiment that scores a recipe over splits.
 
 More in ``docs/modules.md`` (section ``calibrationless.evaluate``).
 """

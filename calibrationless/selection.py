@@ -1,11 +1,6 @@
 """Honest selection: choosing a recipe inside a split's training reference points, never on its test set.
 
-``select_recipe`` runs cross-validation over folds of whole training reference points for every
-candidate recipe, scores each by its worst-axis mean absolute error on the held-out folds, and
-returns the winner with the scores and the winner's held-out errors and spreads. Those are the
-errors of models that never saw the held-out reference points, so the same numbers calibrate the
-winner's sigma (``calibrationless.uncertainty.fit_calibration``) at no extra training cost. The
-outer test set is only used afterwards, to report the chosen model.
+More in ``docs/modules.md`` (section ``calibrationless.selection``).
 """
 
 from __future__ import annotations

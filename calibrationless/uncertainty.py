@@ -1,14 +1,6 @@
 """Calibrated uncertainty: fitting the factors that turn an ensemble's spread into an honest sigma.
 
-The spread of an ensemble's members measures only how much the members disagree, not how wrong
-they all are together; at a reference point the training never saw it is several times too small.
-``calibrate_cv`` measures that on the training data itself: it splits the training reference points
-into folds, trains the recipe on all but one fold, and records the errors and spreads on the
-held-out fold's samples (whole reference points the fold's model never saw, as at deployment).
-``fit_calibration`` then picks per axis a scale on the spread and a floor, ``sigma^2 = (scale *
-spread)^2 + floor^2``, so that those held-out errors fall inside +-1 sigma 68.3 % of the time and
-inside +-2 sigma 95.4 % of the time (two conditions, two free numbers per axis), and a factor on
-``|sigma|`` for a 3-D radius holding 95 % of the error vectors. A test set is never looked at.
+More in ``docs/modules.md`` (section ``calibrationless.uncertainty``).
 """
 
 from __future__ import annotations

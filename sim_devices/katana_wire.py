@@ -1,8 +1,6 @@
 """The Katana controller's side of the serial protocol: frames, CRC-16/ARC and reply layouts.
 
-Written from the reference facts (robot-facts 3.4-3.5: KNI ``CCplSerialCRC``, ``load_tbl``), not from
-the driver's codec, so that a byte-level mistake on one side of the wire shows in the tests.
-Requests are ``01 addr N payload[N] crc_hi crc_lo``; replies are ``payload[R] crc_hi crc_lo``.
+More in ``docs/modules.md`` (section ``sim_devices.katana_wire``).
 """
 
 from __future__ import annotations

@@ -1,12 +1,6 @@
 """``evaluate-localiser``: run a saved localiser on a dataset and report how well it does.
 
-    evaluate-localiser MODEL DATA --out DIR [--subset all|test]
-
-Writes ``DIR/metrics.json`` (per-axis MAE, Euclidean error, coverage for ensembles, the number of
-rows flagged as extrapolation), ``DIR/predictions.csv`` (one row per sample with the estimate, its
-spread and the extrapolation flag) and ``DIR/report.md`` with figures. ``--subset test`` evaluates
-only the held-out part of the split the model was trained with (the model file records it; the
-dataset must be the one it was trained from).
+More in ``docs/modules.md`` (section ``tools.evaluate_localiser``).
 """
 
 from __future__ import annotations

@@ -1,8 +1,6 @@
 """V4L2-style cameras: format negotiation, a buffer queue, timestamped frames, and stereo pairing.
 
-``Camera`` is the interface (``base.py``); ``OpenCVCamera`` the real backend on ``/dev/video*``
-(``opencv.py``); ``virtual`` publishes in-process cameras by name; ``StereoCamera`` pairs two
-cameras' frames by timestamp (``stereo.py``).
+``Camera`` (``base.py``), ``OpenCVCamera`` (``opencv.py``), cameras by name (``virtual.py``), ``StereoCamera``.
 """
 
 from drivers.camera.base import DEFAULT_DEQUEUE_TIMEOUT_S, Camera, StreamSettings, start_camera

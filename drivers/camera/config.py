@@ -1,9 +1,6 @@
 """Camera settings as a device profile states them, and how each camera type is opened.
 
-``[cameras.<name>]`` tables in a profile become one of these dataclasses (chosen by ``type``):
-``v4l2`` is a real ``/dev/video*`` through OpenCV, ``network`` an MJPEG-over-HTTP stream through
-OpenCV, ``virtual`` a camera registered in this process under a node name (see ``virtual.py``).
-``[stereo]`` names the two cameras and the pairing skew.
+More in ``docs/modules.md`` (section ``drivers.camera.config``).
 """
 
 from __future__ import annotations

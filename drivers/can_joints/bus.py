@@ -1,6 +1,4 @@
 """``JointBus``: the humanoid's joints on a CAN bus (iCub MC4-style boards) through python-can.
-The bus is opened from configuration (``can.Bus(interface=..., channel=..., bitrate=...)``), so the
-same driver runs on ``virtual`` (simulation), ``socketcan``, ``slcan``, ``pcan`` and the others.
 
 More in ``docs/modules.md`` (section ``drivers.can_joints.bus``).
 """

@@ -1,11 +1,6 @@
 """A pyserial URL handler, ``fuzz://<key>``: an in-memory serial line whose far side is a Python object.
 
-``serial.serial_for_url("fuzz://k")`` (what the Katana driver and python-can's ``slcan`` interface
-call) finds this module through ``serial.protocol_handler_packages`` (``tools.fuzzing`` is added by
-:func:`register`). The far side is a :class:`Wire` registered under ``k``: bytes the host writes go
-to ``Wire.on_write``; bytes the wire puts in ``Wire.rx`` are what the host reads. Reads never block:
-a read that finds fewer bytes than asked returns what there is, as a port whose timeout expired
-would, and time is not spent (the fuzz runs at CPU speed).
+More in ``docs/modules.md`` (section ``tools.fuzzing.protocol_fuzz``).
 """
 
 from __future__ import annotations
