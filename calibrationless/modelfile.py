@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calibrationless.features import FEATURE_NAMES, ScalingLimits
+from calibrationless.features import FEATURE_NAMES, FeatureSet, ScalingLimits
 from calibrationless.files import write_atomic
 from calibrationless.model import LocaliserModel, MLPHead, SigmaCalibration
 
@@ -286,21 +286,42 @@ def _scaling_from_header(source: str, header: dict) -> ScalingLimits:
     names = require(source, header, "feature_names", list)
     if list(scaling.feature_names) != names:
         raise ModelFileError(f"{source}: the scaling limits and the header name different features")
+    if "feature_set" in header:  # files before feature sets were declared hold the names only
+        with model_file_errors(source, "header field 'feature_set': "):
+            declared = FeatureSet.from_dict(header["feature_set"])
+        if list(declared.names) != names:
+            raise ModelFileError(f"{source}: the feature set and the header name different features")
+        scaling = scaling.select(declared)
     return scaling
 
 
-def check_feature_layout(source: str, names: list[str] | tuple[str, ...], expected: tuple[str, ...]) -> None:
-    """Refuse a model made for another feature vector, naming the first difference."""
+def feature_set_header(scaling: ScalingLimits) -> dict:
+    """``{'feature_set': ...}`` for a header: the declaration behind the names, where the names have one."""
+    try:
+        return {"feature_set": scaling.features.to_dict()}
+    except ValueError:  # names outside the convention: the names alone describe the features
+        return {}
+
+
+def check_feature_layout(source: str, names: list[str] | tuple[str, ...], expected: tuple[str, ...] | None) -> None:
+    """Refuse a model made for another feature vector, naming the difference (``expected`` None: any)."""
     names = tuple(names)
-    if names == tuple(expected):
+    if expected is None or names == tuple(expected):
         return
     if len(names) != len(expected):
+        lacking = [n for n in names if n not in expected]
+        extra = [n for n in expected if n not in names]
+        diff = "; ".join(part for part in (
+            f"the caller lacks {', '.join(lacking[:6])}{' ...' if len(lacking) > 6 else ''}" if lacking else "",
+            f"the model was not trained on {', '.join(extra[:6])}{' ...' if len(extra) > 6 else ''}" if extra else "",
+        ) if part)
         raise ModelFileError(
-            f"{source}: model takes {len(names)} features, this toolkit's feature vector has {len(expected)}"
+            f"{source}: model takes {len(names)} features, the caller's feature vector has {len(expected)}"
+            + (f" ({diff})" if diff else "")
         )
     i = next(i for i, (a, b) in enumerate(zip(names, expected, strict=True)) if a != b)
     raise ModelFileError(
-        f"{source}: feature layout differs from this toolkit's (feature {i} is '{names[i]}', expected '{expected[i]}')"
+        f"{source}: feature layout differs from the caller's (feature {i} is '{names[i]}', expected '{expected[i]}')"
     )
 
 
@@ -313,6 +334,7 @@ def localiser_document(model: LocaliserModel) -> tuple[dict, dict[str, np.ndarra
         arrays.update(arrs)
     header = {
         "feature_names": list(model.scaling.feature_names),
+        **feature_set_header(model.scaling),
         "scaling": model.scaling.to_dict(),
         "input_transform": model.input_transform,
         "recipe": model.recipe,
@@ -330,7 +352,8 @@ def save_localiser(path: str | os.PathLike, model: LocaliserModel) -> Path:
     return write_document(path, "localiser", header, arrays)
 
 
-def localiser_from_document(doc: ModelDocument, expected_features: tuple[str, ...] = FEATURE_NAMES) -> LocaliserModel:
+def localiser_from_document(doc: ModelDocument,
+                            expected_features: tuple[str, ...] | None = FEATURE_NAMES) -> LocaliserModel:
     src, h = doc.path, doc.header
     scaling = _scaling_from_header(src, h)
     check_feature_layout(src, scaling.feature_names, expected_features)
@@ -354,5 +377,7 @@ def localiser_from_document(doc: ModelDocument, expected_features: tuple[str, ..
         )
 
 
-def load_localiser(path: str | os.PathLike, expected_features: tuple[str, ...] = FEATURE_NAMES) -> LocaliserModel:
+def load_localiser(path: str | os.PathLike,
+                   expected_features: tuple[str, ...] | None = FEATURE_NAMES) -> LocaliserModel:
+    """A localiser model file; ``expected_features``: the caller's feature names (None: the model's own)."""
     return localiser_from_document(read_document(path, expect_kind="localiser"), expected_features)

@@ -87,18 +87,17 @@ class _Graph:
 
 
 def _stereo_edge_nodes(g: _Graph, x: str, scaling) -> tuple[str, np.ndarray, np.ndarray]:
-    """``calibrationless.transforms.stereo_edge`` as ONNX nodes on (N, 21) raw features.
+    """``calibrationless.transforms.stereo_edge`` as ONNX nodes on (N, F) raw features.
 
     The transform is affine in the raw features, the four border-corrected centres and the four
     reference box sizes (the larger of the two eyes'), so it returns ``u = [x, centres, refs]``
     (N, 29) and ``(M, c)`` with ``net_input = u @ M + c``; only the correction itself is nodes:
     the four (eye, axis) coordinates at once, one ``Gather`` and one ``Split`` to read them."""
-    from calibrationless.transforms import _EDGE_MARGIN_PX, stereo
+    from calibrationless.transforms import _EDGE_MARGIN_PX, edge_columns, stereo
 
     i64 = np.int64
-    centre_cols, lo_cols, size_cols = [0, 1, 6, 7], [2, 3, 8, 9], [4, 5, 10, 11]
-    other_size_cols = [10, 11, 4, 5]  # the other eye's box, same axis
-    limit = np.array([IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX] * 2, dtype=np.float64)
+    # the columns by the model's feature set (the 21: centres 0, 1, 6, 7; corners 2, 3, 8, 9; sizes 4, 5, 10, 11)
+    centre_cols, lo_cols, size_cols, other_size_cols, limit = edge_columns(scaling)
     picked = g.op("Gather", [x, g.const("se_cols", centre_cols + lo_cols + size_cols + other_size_cols, i64)], axis=1)
     centre, lo, size, other = (f"se_{k}" for k in ("centre", "lo", "size", "other"))
     g.nodes.append(g.helper.make_node("Split", [picked, g.const("se_split", [4] * 4, i64)],

@@ -1,4 +1,4 @@
-"""The numpy-only localiser runtime: 21 raw features in, the object's position in metres out.
+"""The numpy-only localiser runtime: raw features in (the model's feature set), the object's position in metres out.
 ``Localiser.load(path)`` reads a model file (``calibrationless.modelfile``; no pickle, nothing in the
 file is executed) and ``predict`` answers in microseconds. This module never imports torch.
 
@@ -15,7 +15,7 @@ import numpy as np
 
 from calibrationless.features import FEATURE_NAMES, ScalingLimits
 from calibrationless.model import LocaliserModel, MLPHead, activate
-from calibrationless.modelfile import ModelFileError, load_localiser, save_localiser
+from calibrationless.modelfile import ModelFileError, check_feature_layout, load_localiser, save_localiser
 
 __all__ = ["Estimate", "Localiser", "ModelFileError", "compile_heads"]
 
@@ -414,7 +414,8 @@ def feature_rows(features, n_features: int) -> np.ndarray:
 
 
 class Localiser:
-    """A loaded localiser: ``predict`` (N, 21) raw features -> (N, 3) metres."""
+    """A loaded localiser: ``predict`` (N, F) raw features (its ``feature_names``, the iCub's 21 by default)
+    -> (N, 3) metres."""
 
     def __init__(
         self, model: LocaliserModel, source: str = "", batch_dtype: str = "float64", threads: int | None = None
@@ -487,11 +488,12 @@ class Localiser:
     def load(
         cls,
         path: str | os.PathLike,
-        feature_names: tuple[str, ...] = FEATURE_NAMES,
+        feature_names: tuple[str, ...] | None = FEATURE_NAMES,
         batch_dtype: str = "float64",
         threads: int | None = None,
     ) -> Localiser:
-        """Read a model file; refuses another format version, a tampered file or another feature layout."""
+        """Read a model file; refuses another format version, a tampered file or a model trained on other
+        features than the caller's ``feature_names`` (naming the difference; None: take the model's own)."""
         model = load_localiser(path, expected_features=feature_names)
         try:
             return cls(model, source=str(path), batch_dtype=batch_dtype, threads=threads)
@@ -514,6 +516,15 @@ class Localiser:
     @property
     def feature_names(self) -> tuple[str, ...]:
         return tuple(self.model.scaling.feature_names)
+
+    @property
+    def feature_set(self):
+        """The declared features (kinds, units, frames) the model was trained on."""
+        return self.model.scaling.features
+
+    def check_features(self, feature_names) -> None:
+        """Refuse (``ModelFileError``, one line naming the difference) features other than the model's."""
+        check_feature_layout(self.source or "model", self.feature_names, tuple(feature_names))
 
     @property
     def recipe(self) -> dict:

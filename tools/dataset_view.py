@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.model is not None:
             from calibrationless.runtime import Localiser
 
-            estimates = Localiser.load(args.model).predict(ds.features)
+            estimates = Localiser.load(args.model, feature_names=ds.feature_names).predict(ds.features)
         store = ImageStore(args.dataset) if args.dataset.is_dir() and has_images(args.dataset) else None
         import rerun as rr
 

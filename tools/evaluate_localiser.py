@@ -72,8 +72,10 @@ def evaluate(args: argparse.Namespace) -> dict:
     from calibrationless.evaluate import ExperimentResult, evaluate_model, write_metrics, write_report
     from calibrationless.runtime import Localiser
 
-    loc = Localiser.load(args.model)
-    ds = select_subset(load_dataset(args.data, args.format), loc, args.subset)
+    loc = Localiser.load(args.model, feature_names=None)
+    data = load_dataset(args.data, args.format)
+    loc.check_features(data.feature_names)
+    ds = select_subset(data, loc, args.subset)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     extrapolation = report_extrapolation(ds, loc.scaling, trained=True, logger=log)

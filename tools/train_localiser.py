@@ -24,7 +24,7 @@ from calibrationless.dataset.identity import robot_identity
 from calibrationless.dataset.scaling import choose_scaling, scaling_candidates
 from calibrationless.extrapolation import extrapolation_report
 from calibrationless.features import PRESETS, ScalingLimits
-from calibrationless.modelfile import ModelFileError
+from calibrationless.modelfile import ModelFileError, check_feature_layout
 from tools.logsetup import init_logging
 
 log = logging.getLogger("train-localiser")
@@ -41,6 +41,25 @@ def report_extrapolation(dataset, scaling: ScalingLimits, *, trained: bool = Fal
     for line in rep.lines("samples", trained=trained):
         logger.warning(line)
     return rep.to_dict()
+
+
+def recipe_for_features(name: str, features):
+    """The recipe ``name``; ``best`` is the best one whose input transform reads ``features`` (a set
+    without boxes cannot use the border correction); another recipe that cannot is refused in one line."""
+    from calibrationless.train import BEST, resolve_recipe
+    from calibrationless.transforms import check_transform, missing_features
+
+    if name == "best":
+        for candidate in (BEST, "stereo-ensemble", "mlp-adam"):
+            rec = resolve_recipe(candidate)
+            lacking = missing_features(rec.input_transform, features)
+            if not lacking:
+                return rec
+            log.warning("recipe best (%s) reads %s, which the feature set '%s' lacks: trying the next",
+                        candidate, ", ".join(lacking), features.name)
+    rec = resolve_recipe(name)
+    check_transform(rec.input_transform, features)
+    return rec
 
 
 def parse_seeds(text: str | None, seed: int) -> list[int]:
@@ -99,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
 def train(args: argparse.Namespace) -> dict:
     from calibrationless.evaluate import original_data_notes, run_experiment, write_metrics, write_report
     from calibrationless.modelfile import save_localiser
-    from calibrationless.train import RECIPES, resolve_recipe
+    from calibrationless.train import RECIPES
 
     if args.runs < 1:
         raise ValueError(f"--runs must be >= 1, got {args.runs}")
@@ -111,23 +130,27 @@ def train(args: argparse.Namespace) -> dict:
     if args.resume is not None:
         from calibrationless.modelfile import load_localiser
 
-        init_model = load_localiser(args.resume)
+        init_model = load_localiser(args.resume, expected_features=None)
         name = init_model.recipe.get("name") if isinstance(init_model.recipe, dict) else None
         if name not in RECIPES:
             raise ModelFileError(f"{args.resume}: the model records no known recipe ({name!r}); cannot resume it")
         args.recipe = name
         if args.epochs is None:
             args.epochs = max(50, RECIPES[name].epochs // 5)
-    rec = resolve_recipe(args.recipe)
     seeds = parse_seeds(args.seeds, args.seed)
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     ds = load_dataset(args.data, args.format)
+    if init_model is not None:
+        check_feature_layout(str(args.resume), init_model.scaling.feature_names, ds.feature_names)
+    rec = recipe_for_features(args.recipe, ds.feature_set)
     # a resumed model keeps its scaling: its networks read features scaled by those limits
     scaling = init_model.scaling if init_model is not None else choose_scaling(ds, args.scaling)
     extrapolation = report_extrapolation(ds, scaling, trained=init_model is not None)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     label = f"best ({rec.name})" if args.recipe == "best" else rec.name
+    log.info("training on %d features (%s): %s", len(ds.feature_names), ds.feature_set.name,
+             ", ".join(ds.feature_names))
     t0 = time.perf_counter()
     result, model = run_experiment(
         ds, rec.name, args.split, seeds, args.runs, scaling, epochs=args.epochs, label=label,

@@ -1,7 +1,8 @@
 """The dataset folder: ``samples.csv`` (one sample a row) and ``meta.json``, with crash-safe appends.
 
 ``samples.csv`` has a header row. Core columns: ``sample_id``, ``rp_id``, ``t_s`` (sample time on
-the collecting clock), the 21 features by name, the target ``x_m``, ``y_m``, ``z_m`` (metres, in
+the collecting clock), the features by name (those of the ``feature_set`` ``meta.json`` declares;
+without one the iCub's 21, ``calibrationless.features.ICUB_21``), the target ``x_m``, ``y_m``, ``z_m`` (metres, in
 the frame named by ``meta.json``: the humanoid's root frame for collected data), and ``reachable``
 (1/0, empty when unknown). Any further columns are diagnostics (stereo skew, encoder age, ...)
 and are kept as floats. ``meta.json`` names the targets' frame (``label_frame``) and, for labels
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calibrationless.features import FEATURE_NAMES, TARGET_NAMES
+from calibrationless.features import DEFAULT_FEATURE_SET, FEATURE_NAMES, TARGET_NAMES, FeatureSet, feature_set_of
 from calibrationless.files import write_atomic
 
 SCHEMA_VERSION = 1
@@ -37,13 +38,18 @@ PLACER_TARGET_COLUMNS: tuple[str, ...] = ("placer_x_m", "placer_y_m", "placer_z_
 LABEL_FRAMES: tuple[str, ...] = ("root", "placer")
 
 
+def core_columns(feature_names: tuple[str, ...] = FEATURE_NAMES) -> tuple[str, ...]:
+    """The core columns of a dataset holding these features."""
+    return ("sample_id", "rp_id", "t_s", *feature_names, *TARGET_NAMES, "reachable")
+
+
 class DatasetError(ValueError):
     """A dataset file is missing, malformed or of another schema; the message names file and line."""
 
 
 @dataclass
 class Dataset:
-    features: np.ndarray  # (N, 21)
+    features: np.ndarray  # (N, len(feature_set))
     targets_m: np.ndarray  # (N, 3)
     rp_id: np.ndarray  # (N,) int
     sample_id: np.ndarray  # (N,) int
@@ -52,6 +58,11 @@ class Dataset:
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
     source: str = ""
+    feature_set: FeatureSet = DEFAULT_FEATURE_SET
+
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        return self.feature_set.names
 
     def __len__(self) -> int:
         return int(self.features.shape[0])
@@ -71,6 +82,7 @@ class Dataset:
             diagnostics={k: v[idx] for k, v in self.diagnostics.items()},
             meta=self.meta,
             source=self.source,
+            feature_set=self.feature_set,
         )
 
     @property
@@ -158,17 +170,18 @@ def _parse_float(path: Path, line: int, name: str, text: str) -> float:
     return parse_decimal(path, line, f"field '{name}'", text)
 
 
-def _read_rows(csv_path: Path, reader) -> tuple:
+def _read_rows(csv_path: Path, reader, feature_names: tuple[str, ...] = FEATURE_NAMES) -> tuple:
     """Header and checked columns of ``samples.csv`` (``reader``: a ``csv.reader`` over it)."""
     try:
         header = next(reader)
     except StopIteration:
         raise DatasetError(f"{csv_path}:1: empty file, expected a header row") from None
-    missing = [c for c in CORE_COLUMNS if c not in header]
+    core = core_columns(feature_names)
+    missing = [c for c in core if c not in header]
     if missing:
         raise DatasetError(f"{csv_path}:1: header lacks columns {missing}")
     col = {name: i for i, name in enumerate(header)}
-    extra = [c for c in header if c not in CORE_COLUMNS]
+    extra = [c for c in header if c not in core]
     feats, targets, rp, sid, ts, reach = [], [], [], [], [], []
     diag: dict[str, list[float]] = {c: [] for c in extra}
     for lineno, row in enumerate(reader, start=2):
@@ -180,7 +193,7 @@ def _read_rows(csv_path: Path, reader) -> tuple:
         rp.append(_parse_int(csv_path, lineno, "rp_id", row[col["rp_id"]]))
         t_text = row[col["t_s"]]
         ts.append(_parse_float(csv_path, lineno, "t_s", t_text) if t_text else math.nan)
-        feats.append([_parse_float(csv_path, lineno, n, row[col[n]]) for n in FEATURE_NAMES])
+        feats.append([_parse_float(csv_path, lineno, n, row[col[n]]) for n in feature_names])
         targets.append([_parse_float(csv_path, lineno, n, row[col[n]]) for n in TARGET_NAMES])
         r_text = row[col["reachable"]]
         if r_text not in ("", "0", "1"):
@@ -207,8 +220,9 @@ def load_folder(folder: str | os.PathLike) -> Dataset:
         version = meta.get("schema_version")
         if version != SCHEMA_VERSION:
             raise DatasetError(f"{meta_path}: schema_version {version!r:.40}, this toolkit reads {SCHEMA_VERSION}")
+    feature_set = _declared_feature_set(meta_path, meta)
     with csv_rows(csv_path) as reader:
-        header, feats, targets, rp, sid, ts, reach, diag = _read_rows(csv_path, reader)
+        header, feats, targets, rp, sid, ts, reach, diag = _read_rows(csv_path, reader, feature_set.names)
     if not feats:
         raise DatasetError(f"{csv_path}: no samples")
     sample_id = np.asarray(sid, dtype=np.int64)
@@ -224,16 +238,24 @@ def load_folder(folder: str | os.PathLike) -> Dataset:
         diagnostics={k: np.asarray(v, dtype=np.float64) for k, v in diag.items()},
         meta=meta,
         source=str(folder),
+        feature_set=feature_set,
     )
 
 
+def _declared_feature_set(meta_path: Path, meta: dict) -> FeatureSet:
+    try:
+        return feature_set_of(meta)
+    except ValueError as exc:
+        raise DatasetError(f"{meta_path}: 'feature_set' is not valid ({exc})") from None
+
+
 @contextlib.contextmanager
-def csv_rows(path: Path) -> Iterator:
+def csv_rows(path: Path, delimiter: str = ",") -> Iterator:
     """A ``csv.reader`` over ``path`` (UTF-8); a read or CSV error in the body becomes one ``DatasetError`` line
     naming the file and the line."""
     try:
         with path.open(newline="", encoding="utf-8") as fh:
-            reader = csv.reader(fh)
+            reader = csv.reader(fh, delimiter=delimiter)
             try:
                 yield reader
             except csv.Error as exc:  # e.g. a field over the csv module's size limit
@@ -266,7 +288,8 @@ class DatasetWriter:
     """Appends samples to a dataset folder, crash-safely.
 
     ``DatasetWriter.create(folder, meta, extra_columns)`` refuses a folder that already holds
-    samples; ``DatasetWriter.resume(folder)`` reopens one, cutting a torn last line.
+    samples (its features: the ``feature_set`` the meta declares, else the default);
+    ``DatasetWriter.resume(folder)`` reopens one, cutting a torn last line.
     """
 
     def __init__(self, folder: Path, header: list[str], meta: dict, next_sample_id: int, rows: int) -> None:
@@ -290,8 +313,12 @@ class DatasetWriter:
             probe.unlink()
         except OSError as exc:
             raise DatasetError(f"{folder}: output folder is not writable ({exc.strerror})") from None
-        header = list(CORE_COLUMNS) + [c for c in extra_columns if c not in CORE_COLUMNS]
+        feature_set = _declared_feature_set(folder / "meta.json", meta)
+        core = core_columns(feature_set.names)
+        header = list(core) + [c for c in extra_columns if c not in core]
         meta = {**meta, "schema_version": SCHEMA_VERSION, "columns": header}
+        if feature_set != DEFAULT_FEATURE_SET:
+            meta["feature_set"] = feature_set.to_dict()
         _atomic_write_text(folder / "meta.json", json.dumps(meta, indent=2, sort_keys=True))
         with csv_path.open("w", newline="") as fh:
             fh.write(",".join(header) + "\n")
@@ -376,6 +403,8 @@ class DatasetWriter:
 def write_dataset(folder: str | os.PathLike, ds: Dataset, meta: dict) -> None:
     """Write a whole in-memory dataset as a folder (used by converters and the direct sampler)."""
     extra = tuple(ds.diagnostics)
+    if ds.feature_set != DEFAULT_FEATURE_SET:
+        meta = {**meta, "feature_set": ds.feature_set.to_dict()}
     with DatasetWriter.create(folder, meta, extra) as w:
         for i in range(len(ds)):
             row = {
@@ -383,7 +412,7 @@ def write_dataset(folder: str | os.PathLike, ds: Dataset, meta: dict) -> None:
                 "t_s": float(ds.t_s[i]),
                 "reachable": None if math.isnan(ds.reachable[i]) else int(ds.reachable[i]),
             }
-            row.update(zip(FEATURE_NAMES, ds.features[i].tolist(), strict=True))
+            row.update(zip(ds.feature_names, ds.features[i].tolist(), strict=True))
             row.update(zip(TARGET_NAMES, ds.targets_m[i].tolist(), strict=True))
             row.update({k: float(v[i]) for k, v in ds.diagnostics.items()})
             w.append(row)

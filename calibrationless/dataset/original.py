@@ -15,6 +15,7 @@ import numpy as np
 
 from calibrationless.dataset.format import Dataset, DatasetError, csv_rows, parse_decimal
 from calibrationless.dataset.splits import rp_ids_from_targets
+from calibrationless.features import JOINT_NAMES
 
 N_COLUMNS = 24
 # original column of each of the paper's 21 features
@@ -50,6 +51,8 @@ JOINT_MARGIN_DEG = 10.0
 # columns 12-20: neck pitch, roll, yaw, eyes tilt, version, vergence, torso yaw, roll, pitch
 JOINT_RANGES_DEG = ((-30.0, 22.0), (-20.0, 20.0), (-45.0, 45.0), (-30.0, 30.0), (-30.0, 30.0), (0.0, 45.0),
                     (-50.0, 50.0), (-30.0, 30.0), (-20.0, 70.0))
+# the same ranges by joint name (other layouts holding these joints are checked against them)
+JOINT_RANGES_BY_NAME: dict[str, tuple[float, float]] = dict(zip(JOINT_NAMES, JOINT_RANGES_DEG, strict=True))
 MIN_TARGET_SPAN_MM = 10.0
 _IMAGES = (("left", 0), ("right", 6))
 COLUMN_NAMES = (

@@ -31,11 +31,12 @@ def data_fingerprint(features_raw: np.ndarray, targets_m: np.ndarray) -> str:
     return h.hexdigest()
 
 
-def _check_xy(features_raw: np.ndarray, targets_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _check_xy(features_raw: np.ndarray, targets_m: np.ndarray, n_features: int = 21) -> tuple[np.ndarray, np.ndarray]:
+    """The training arrays, checked: ``n_features`` columns (the scaling's feature set), 3 target axes."""
     f = np.asarray(features_raw, dtype=np.float64)
     t = np.asarray(targets_m, dtype=np.float64)
-    if f.ndim != 2 or f.shape[1] != 21:
-        raise ValueError(f"fit: features must have shape (N, 21), got {f.shape}")
+    if f.ndim != 2 or f.shape[1] != n_features:
+        raise ValueError(f"fit: features must have shape (N, {n_features}), got {f.shape}")
     if t.shape != (f.shape[0], 3):
         raise ValueError(f"fit: targets must have shape ({f.shape[0]}, 3), got {t.shape}")
     if not (np.all(np.isfinite(f)) and np.all(np.isfinite(t))):
@@ -66,7 +67,7 @@ def fit(
         rec = dataclasses.replace(rec, lr=float(lr), lr_final=min(rec.lr_final, float(lr)))
     if init_model is not None and (rec.engine != "torch" or runs != 1):
         raise ValueError(f"recipe {rec.name}: continuing from a model needs the torch engine and one run")
-    f, t = _check_xy(features_raw, targets_m)
+    f, t = _check_xy(features_raw, targets_m, len(scaling.feature_names))
     if runs < 1:
         raise ValueError("fit: runs must be >= 1")
     n_epochs = rec.epochs if epochs is None else int(epochs)

@@ -37,7 +37,7 @@ def hidden_sweep(
     rule, lr 0.35, momentum 0.1, PyBrain init), every one seeing the same sample orders.
     ``split`` is a ``calibrationless.dataset.Split``.
     """
-    f, t = _check_xy(features_raw, targets_m)
+    f, t = _check_xy(features_raw, targets_m, len(scaling.feature_names))
     sizes = [int(s) for s in sizes]
     if not sizes or min(sizes) < 1:
         raise ValueError("hidden_sweep: sizes must be positive integers")
