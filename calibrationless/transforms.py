@@ -161,7 +161,14 @@ def stereo(features_raw: np.ndarray, scaling: ScalingLimits) -> np.ndarray:
 def edge_columns(scaling: ScalingLimits) -> tuple[list[int], list[int], list[int], list[int], np.ndarray]:
     """For ``stereo_edge``: the centre, box corner, box size and other camera's box size columns, in
     (camera 0 x, camera 0 y, camera 1 x, camera 1 y) order, and each one's image limit in px."""
-    c = _columns(scaling, "stereo_edge")
+    cached = scaling.__dict__.get("_edge_columns")
+    if cached is None:
+        cached = _edge_columns(_columns(scaling, "stereo_edge"))
+        object.__setattr__(scaling, "_edge_columns", cached)
+    return cached
+
+
+def _edge_columns(c: _Columns) -> tuple[list[int], list[int], list[int], list[int], np.ndarray]:
     k = c.kind
     centre = [k["centre_x"][0], k["centre_y"][0], k["centre_x"][1], k["centre_y"][1]]
     lo = [k["box_x"][0], k["box_y"][0], k["box_x"][1], k["box_y"][1]]
@@ -186,22 +193,22 @@ def _stereo_edge_row(f: np.ndarray, scaling: ScalingLimits, c: _Columns) -> np.n
     v = f.tolist()
     fixed = list(v)
     tail = []
-    k = c.kind
-    for e, o in ((0, 1), (1, 0)):
-        w, h = v[k["box_w"][e]], v[k["box_h"][e]]
-        w_ref = max(w, v[k["box_w"][o]])
-        h_ref = max(h, v[k["box_h"][o]])
-        ix, iy = k["centre_x"][e], k["centre_y"][e]
-        fixed[ix] = _edge_fix_1d(v[ix], v[k["box_x"][e]], w, w_ref, c.width_px)
-        fixed[iy] = _edge_fix_1d(v[iy], v[k["box_y"][e]], h, h_ref, c.height_px)
+    centre, corner, size, other, _ = edge_columns(scaling)
+    for e in (0, 2):  # camera 0, then camera 1: its (x, y) entries in the column lists
+        w, h = v[size[e]], v[size[e + 1]]
+        w_ref = max(w, v[other[e]])
+        h_ref = max(h, v[other[e + 1]])
+        ix, iy = centre[e], centre[e + 1]
+        fixed[ix] = _edge_fix_1d(v[ix], v[corner[e]], w, w_ref, c.width_px)
+        fixed[iy] = _edge_fix_1d(v[iy], v[corner[e + 1]], h, h_ref, c.height_px)
         tail.append((w_ref - w) / (c.width_px / 8.0))
         tail.append((h_ref - h) / (c.height_px / 8.0))
     row = [
         2.0 * (val - lo) / (hi - lo) - 1.0
         for val, lo, hi in zip(fixed, scaling.feature_min, scaling.feature_max, strict=True)
     ]
-    row.append((fixed[k["centre_x"][0]] - fixed[k["centre_x"][1]]) / (c.width_px / 2.0) * 4.0)
-    row.append((fixed[k["centre_y"][0]] - fixed[k["centre_y"][1]]) / (c.height_px / 2.0) * 4.0)
+    row.append((fixed[centre[0]] - fixed[centre[2]]) / (c.width_px / 2.0) * 4.0)
+    row.append((fixed[centre[1]] - fixed[centre[3]]) / (c.height_px / 2.0) * 4.0)
     row.extend(tail)
     return np.array(row)
 
