@@ -194,3 +194,22 @@ def test_the_authors_first_file_as_the_red_dot_layout(original_csv, tmp_path, ca
         read_csv(original_csv, load_layout("icub-red-dot"))
     full = read_csv(original_csv, load_layout("icub-katana-2012"))
     assert full.features.shape == (1037, 21) and full.n_reference_points == 45
+
+
+def test_resuming_a_model_on_data_of_other_features_is_refused(tmp_path, capsys):
+    from calibrationless.dataset.format import write_dataset
+    from calibrationless.dataset.scaling import choose_scaling
+    from calibrationless.modelfile import save_localiser
+    from calibrationless.train import fit
+
+    src, _ = _red_dot_file(tmp_path, n=60)
+    out = tmp_path / "ds"
+    assert import_dataset.main([str(src), "--layout", "icub-red-dot", "--out", str(out)]) == 0
+    ds = load_folder(out)
+    (model,) = fit("mlp-adam", ds.features, ds.targets_m, choose_scaling(ds, None), seed=0, epochs=5)
+    path = save_localiser(tmp_path / "m.json", model)
+    d21 = tmp_path / "d21"
+    write_dataset(d21, synthetic_dataset(30), meta={})
+    capsys.readouterr()
+    assert train_localiser.main(["--resume", str(path), str(d21), "--out", str(tmp_path / "r")]) == 2
+    assert "m.json: model takes 13 features, the caller's feature vector has 21" in _one_line_error(capsys)
