@@ -293,6 +293,10 @@ def onnx_metadata(model: LocaliserModel) -> dict[str, str]:
     names = list(scaling.feature_names)
     recipe = model.recipe.get("name", "") if isinstance(model.recipe, dict) else ""
     frame = str(model.meta.get("frame", "")) if isinstance(model.meta, dict) else ""
+    try:  # the image size the model's feature set declares
+        image_size = f"{scaling.features.image_width_px:g}x{scaling.features.image_height_px:g}"
+    except ValueError:  # feature names outside the convention: the default cameras
+        image_size = f"{IMAGE_WIDTH_PX}x{IMAGE_HEIGHT_PX}"
     meta = {
         "recipe": str(recipe),
         "input_transform": model.input_transform,
@@ -301,8 +305,7 @@ def onnx_metadata(model: LocaliserModel) -> dict[str, str]:
         "feature_names": json.dumps(names),
         "feature_units": json.dumps([feature_unit(n) for n in names]),
         "feature_frames": json.dumps(
-            {"*_px": "image pixels of that eye's camera, origin top left, x right, y down, "
-                     f"{IMAGE_WIDTH_PX}x{IMAGE_HEIGHT_PX}",
+            {"*_px": f"image pixels of that eye's camera, origin top left, x right, y down, {image_size}",
              "*_deg": "joint encoder angles of the head and torso, degrees"}
         ),
         "feature_min": json.dumps([float(v) for v in scaling.feature_min]),

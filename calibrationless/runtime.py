@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calibrationless.features import FEATURE_NAMES, ScalingLimits
+from calibrationless.features import FEATURE_NAMES, FeatureSet, ScalingLimits
 from calibrationless.model import LocaliserModel, MLPHead, activate
 from calibrationless.modelfile import ModelFileError, check_feature_layout, load_localiser, save_localiser
 
@@ -518,7 +518,7 @@ class Localiser:
         return tuple(self.model.scaling.feature_names)
 
     @property
-    def feature_set(self):
+    def feature_set(self) -> FeatureSet:
         """The declared features (kinds, units, frames) the model was trained on."""
         return self.model.scaling.features
 
