@@ -198,3 +198,22 @@ def test_onnx_export_of_a_13_feature_model(tmp_path):
     sess = ort.InferenceSession(str(ex.path), providers=["CPUExecutionProvider"])
     got = dict(zip([o.name for o in sess.get_outputs()], sess.run(None, {ex.input_name: x}), strict=True))
     np.testing.assert_allclose(got["position_m"], Localiser.from_model(model).predict(x), rtol=0, atol=1e-12)
+
+
+def test_onnx_export_of_the_border_correction_on_a_reordered_set(tmp_path):
+    ort = pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnx")
+    from runtime_fixtures import paper_like_model
+
+    from calibrationless.onnx_export import export_onnx
+
+    order = [*range(12, 21), *range(6, 12), *range(0, 6)]
+    scaling = PAPER_TABLE_I.select(FeatureSet.from_names([FEATURE_NAMES[i] for i in order], name="shuffled"))
+    x = synthetic_dataset(60).features[:, order]
+    x[:5, FeatureSet.from_names(scaling.feature_names).index("left_x_px")] = 0.5  # boxes cut by the border
+    n_in = apply_transform("stereo_edge", x[:2], scaling).shape[1]
+    model = paper_like_model(4, members=2, scaling=scaling, transform="stereo_edge", n_in=n_in)
+    ex = export_onnx(model, tmp_path / "m.onnx")
+    sess = ort.InferenceSession(str(ex.path), providers=["CPUExecutionProvider"])
+    got = dict(zip([o.name for o in sess.get_outputs()], sess.run(None, {ex.input_name: x}), strict=True))
+    np.testing.assert_allclose(got["position_m"], Localiser.from_model(model).predict(x), rtol=0, atol=1e-9)
