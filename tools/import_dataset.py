@@ -6,7 +6,8 @@
 
 ``--layout`` is a layout file (TOML or JSON) or a built-in layout's name (``icub-red-dot``: the
 authors' 16-column red-dot data; ``icub-katana-2012``: their 24-column original); the options
-override its keys, or declare a layout without a file. Every row is checked against the layout
+override its keys (``--joint-range`` and ``--limits`` add to its tables), or declare a layout
+without a file. Every row is checked against the layout
 (image values inside the image, centres consistent with boxes, joints in range, 3-D targets); a
 file that does not fit is refused in one line naming the row and column. The folder's
 ``meta.json`` declares the feature set, the targets' frame and the scaling limits.
@@ -38,6 +39,21 @@ def parse_image_size(text: str | None) -> tuple[float, float] | None:
     return w, h
 
 
+def parse_ranges(items: list[str] | None, option: str) -> dict[str, list[float]] | None:
+    """``NAME=LOW,HIGH`` items as a table (None when none were given)."""
+    if not items:
+        return None
+    out = {}
+    for item in items:
+        name, _, pair = item.partition("=")
+        try:
+            low, high = (float(v) for v in pair.split(","))
+        except ValueError:
+            raise ValueError(f"{option} must be NAME=LOW,HIGH (e.g. head_pan=-90,90), got {item!r}") from None
+        out[name.strip()] = [low, high]
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     built_in = ", ".join(sorted(f.stem for f in LAYOUTS_DIR.glob("*.toml")))
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
@@ -53,6 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target-frame", default=None, help="the frame the targets are in (root, placer, katana, ...)")
     p.add_argument("--image-size", default=None, help="WIDTHxHEIGHT of the images in pixels (default 640x480)")
     p.add_argument("--scaling", default=None, help="the preset whose limits apply by feature name (paper, authors)")
+    p.add_argument("--joint-range", action="append", default=None, metavar="JOINT=LOW,HIGH",
+                   help="a joint's plausible range in degrees for the content check (repeatable)")
+    p.add_argument("--limits", action="append", default=None, metavar="FEATURE=LOW,HIGH",
+                   help="a feature's scaling limits where the preset has none (repeatable)")
     return p
 
 
@@ -70,6 +90,15 @@ def run(args: argparse.Namespace) -> dict:
         "image_height_px": size[1] if size else None,
         "scaling": args.scaling,
     }
+    layout_file = {} if args.layout is None else None
+    for key, table in (("joint_ranges_deg", parse_ranges(args.joint_range, "--joint-range")),
+                       ("feature_limits", parse_ranges(args.limits, "--limits"))):
+        if table is not None:  # merged into the layout file's table
+            if layout_file is None:
+                from calibrationless.dataset.imported import read_layout_file
+
+                layout_file = read_layout_file(args.layout)
+            overrides[key] = {**layout_file.get(key, {}), **table}
     layout = load_layout(args.layout, **overrides)
     ds = read_csv(args.file, layout)
     write_dataset(args.out, ds, ds.meta)

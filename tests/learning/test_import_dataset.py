@@ -213,3 +213,28 @@ def test_resuming_a_model_on_data_of_other_features_is_refused(tmp_path, capsys)
     capsys.readouterr()
     assert train_localiser.main(["--resume", str(path), str(d21), "--out", str(tmp_path / "r")]) == 2
     assert "m.json: model takes 13 features, the caller's feature vector has 21" in _one_line_error(capsys)
+
+
+def test_a_layout_from_options_alone(tmp_path, capsys):
+    """No layout file: columns, header, separator, frame, a joint's range and its limits as options;
+    reference points from an rp_id column, times from t_s, radians stored as degrees."""
+    rng = np.random.default_rng(1)
+    lines = ["rp;t;lcx;lcy;rcx;rcy;pan;X;Y;Z"]
+    pans = rng.uniform(-0.5, 0.5, 40)
+    for i in range(40):
+        rp = i // 4
+        cells = (rp, i * 0.1, 300 + rp, 200 + rp, 280 + rp, 201 + rp, pans[i], 0.3 + 0.02 * rp, -0.1 + 0.015 * rp,
+                 0.05 * (rp % 3))
+        lines.append(";".join(repr(float(v)) if isinstance(v, float) else str(v) for v in cells))
+    (tmp_path / "semi.csv").write_text("\n".join(lines) + "\n")
+    argv = [str(tmp_path / "semi.csv"), "--columns",
+            "rp_id,t_s,left_cx_px,left_cy_px,right_cx_px,right_cy_px,head_pan_rad,x_m,y_m,z_m",
+            "--header", "--delimiter", ";", "--target-frame", "root", "--out", str(tmp_path / "ds")]
+    assert import_dataset.main(argv) == 2  # the pan joint has no known range
+    assert "joints head_pan have no known range" in _one_line_error(capsys)
+    assert import_dataset.main([*argv, "--joint-range", "head_pan=-90,90", "--limits", "head_pan_deg=-90,90"]) == 0
+    ds = load_folder(tmp_path / "ds")
+    assert ds.feature_names[-1] == "head_pan_deg" and ds.n_reference_points == 10
+    np.testing.assert_allclose(ds.features[:, -1], np.degrees(pans), rtol=1e-14)
+    np.testing.assert_allclose(ds.t_s, np.arange(40) * 0.1, rtol=1e-14)
+    assert ds.rp_id.tolist() == [i // 4 for i in range(40)]
