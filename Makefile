@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found; Python 3.11 is required (pybullet wheels stop at 3.11)"; exit 2; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev,plots,viewer]'
+	$(BIN)/pip install --quiet -e '.[dev,plots,viewer,ray]'
 	@touch $(STAMP)
 
 venv: $(STAMP)

@@ -6,6 +6,10 @@ the same seed, instance and renderer give the same samples. The labels come from
 encoders through its nominal kinematics, put in the root frame by the profile's measured base, or by
 ``--registration FILE`` (a JSON object with ``method`` and ``root_T_placer_base``, e.g. the
 ``registration`` of another dataset's ``meta.json``).
+
+Many robots into one dataset: ``--instance-seeds 0-99`` (or ``--instances N``, seeds drawn from ``--seed``) renders
+``--samples`` samples on each, in shards (``--shards-per-instance``), serially or on Ray (``--workers N`` for a
+local instance, ``--ray-address ADDR`` for a cluster); each sample's robot is in the ``instance_seed`` column.
 """
 
 from __future__ import annotations
@@ -13,7 +17,9 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import logging
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -23,8 +29,12 @@ from sim_devices.instance import InstanceFileError, RobotInstance
 from sim_devices.world import WorldError
 from tools.logsetup import init_logging
 from tools.sampling import PoseSpec, SamplerConfig, SamplerError, run_sampler
+from tools.sharding import draw_instance_seeds, make_executor, parse_seed_spec, run_sharded
 
 PROG = "sim-dataset"
+KILL_ENV = "SIM_DATASET_KILL_SHARDS"  # fault injection: shard indices whose first attempt kills its worker
+
+log = logging.getLogger(PROG)
 
 
 class UsageError(ValueError):
@@ -87,6 +97,20 @@ def build_parser() -> argparse.ArgumentParser:
     inst = ap.add_mutually_exclusive_group()
     inst.add_argument("--instance-seed", type=int, default=None, help="draw the robot instance from this seed")
     inst.add_argument("--instance", type=Path, default=None, help="robot instance JSON file")
+    inst.add_argument("--instance-seeds", default=None, metavar="SPEC",
+                      help="many robots into one dataset: instance seeds like 0-99 or 1,5,7-9 "
+                      "(--samples and --rps are per instance)")
+    inst.add_argument("--instances", type=int, default=None, metavar="N",
+                      help="many robots into one dataset: N instance seeds drawn from --seed")
+    ap.add_argument("--shards-per-instance", type=int, default=1,
+                    help="split each instance's samples and reference points into this many shards (default 1)")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="run the shards on a local Ray instance of this many CPUs (needs the 'ray' extra; "
+                    "default 1: serially in this process)")
+    ap.add_argument("--ray-address", default=None, metavar="ADDR",
+                    help="run the shards on the Ray cluster at ADDR (e.g. auto, or host:6379)")
+    ap.add_argument("--shard-retries", type=int, default=3,
+                    help="times a shard whose worker died is rerun (default 3)")
     ap.add_argument("--renderer", choices=("tiny", "egl", "auto"), default="tiny", help="default tiny")
     ap.add_argument("--placement", choices=("coverage", "random"), default="coverage")
     ap.add_argument("--rp-file", type=Path, help="CSV of reference points (x_m, y_m, z_m, root frame)")
@@ -110,10 +134,50 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _kill_shards() -> tuple[int, ...]:
+    text = os.environ.get(KILL_ENV, "").strip()
+    if not text:
+        return ()
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{KILL_ENV}={text!r}: expected shard indices like 0,3") from None
+
+
+def _many_robots(args: argparse.Namespace) -> bool:
+    return args.instance_seeds is not None or args.instances is not None
+
+
+def _run_many(args: argparse.Namespace, config: SamplerConfig) -> int:
+    if args.registration is not None:
+        raise UsageError("--registration names one robot's registration; with many instances each robot's "
+                         "profile registration is used")
+    seeds = parse_seed_spec(args.instance_seeds) if args.instance_seeds is not None else \
+        draw_instance_seeds(args.instances, args.seed)
+    executor = make_executor(args.workers, args.ray_address, args.shard_retries)
+    try:
+        report = run_sharded(config, seeds, args.out, executor, args.shards_per_instance,
+                             kill_first_attempt=_kill_shards(), progress=not args.quiet)
+    finally:
+        executor.close()
+    print(f"{'dataset':24s} {report.folder}")
+    print(f"{'samples':24s} {report.samples}")
+    print(f"{'robot instances':24s} {report.instances}")
+    print(f"{'shards':24s} {report.shards} ({report.shards_reused} kept from an earlier run)")
+    print(f"{'shards_rerun':24s} {report.shards_rerun}")
+    print(f"{'executor':24s} {report.executor}")
+    print(f"{'renderer':24s} {config.renderer}, {report.render_ms_mean:.1f} ms per stereo pair")
+    print(f"{'elapsed':24s} {report.elapsed_s:.1f} s")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     init_logging()
     args = build_parser().parse_args(argv)
     try:
+        if not _many_robots(args) and (args.workers != 1 or args.ray_address or args.shards_per_instance != 1):
+            raise UsageError("--workers, --ray-address and --shards-per-instance need --instance-seeds or "
+                             "--instances")
         if args.instance is not None:
             instance = RobotInstance.load(args.instance)
         else:
@@ -143,6 +207,8 @@ def main(argv: list[str] | None = None) -> int:
             image_noise_std=args.image_noise,
             parallel=args.parallel,
         )
+        if _many_robots(args):
+            return _run_many(args, config)
         registration = read_registration(args.registration) if args.registration else None
         report = run_sampler(config, instance, args.out, progress=not args.quiet, registration=registration)
     except (UsageError, SamplerError, InstanceFileError, WorldError, DatasetError, RegistrationError) as exc:

@@ -8,7 +8,7 @@ from __future__ import annotations
 import importlib.metadata
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -80,11 +80,13 @@ def run_sampler(
     detector: Detector | None = None,
     progress: bool = True,
     registration: Mapping | None = None,
+    on_sample: Callable[[int], None] | None = None,
 ) -> SamplerReport:
     """Render ``config.samples`` samples on ``instance`` and write them as a dataset folder.
 
     ``registration`` (``method``, ``root_T_placer_base`` and its details) places the labels in the
-    root frame; default :func:`default_registration`.
+    root frame; default :func:`default_registration`. ``on_sample(n)`` is called after the n-th
+    sample is written (progress reports, fault injection).
     """
     layout = instance.layout
     reg = dict(default_registration(instance) if registration is None else registration)
@@ -232,6 +234,8 @@ def run_sampler(
                     truth_fh.write(",".join(f"{v:.6f}" for v in block_true) + "\n")
                     got += 1
                     bar.update(1)
+                    if on_sample is not None:
+                        on_sample(writer.rows)
                 if abandoned:
                     if config.reference_points_m is not None:
                         raise SamplerError(
