@@ -217,3 +217,21 @@ def test_bad_many_robot_options_are_one_line(monkeypatch, tmp_path, capsys) -> N
     assert "needs Ray workers" in _error(capsys, [*TINY, "--instances", "1", *out])
     monkeypatch.setenv(sim_dataset.KILL_ENV, "zero")
     assert sim_dataset.KILL_ENV in _error(capsys, [*TINY, "--instances", "1", *out])
+
+
+def test_bench_section_without_ray_says_skipped(monkeypatch, tmp_path, capsys) -> None:
+    import argparse
+
+    from tools.benchmarks import data_ray
+
+    parser = argparse.ArgumentParser()
+    data_ray.add_arguments(parser)
+    args = parser.parse_args(["--ray-instances", "2", "--ray-samples", "2"])
+    args.out, args.quick = tmp_path, True
+    monkeypatch.setattr(data_ray, "ray_installed", lambda: False)
+    result = data_ray.run(args)
+    assert "not installed" in result["skipped"] and "skipped" in capsys.readouterr().out
+    assert data_ray.summary_rows(result)[0][1] == "skipped"
+    rows = data_ray.summary_rows({"speedup_2_workers": 1.9, "identical": True, "shards_rerun": 1,
+                                  "kill_test": {"identical_to_serial_rows": True}})
+    assert [r[1] for r in rows] == [1.9, 1, 1, 1]
