@@ -21,8 +21,8 @@ log = logging.getLogger(__name__)
 GOAL_SPEEDUP = 1.8
 FILES = ("samples.csv", TRUTH_FILE, "meta.json")
 # (instances, samples per instance): sized so that Ray's start (several seconds) is small beside the job
-FULL_JOB = (16, 100)
-QUICK_JOB = (8, 80)
+FULL_JOB = (16, 150)
+QUICK_JOB = (8, 120)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
