@@ -12,12 +12,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from calibrationless.features import JOINT_NAMES
 from drivers import description as desc
 from drivers.description.gaze import GazeSolver
 
 log = logging.getLogger(__name__)
 
-PLACEMENTS = ("coverage", "random")
+PLACEMENTS = ("coverage", "random")  # what the planner lays out in advance
+ACTIVE = "active"  # chosen while collecting (``controller.collect.active``), seeded with a coverage plan
+COLLECT_PLACEMENTS = (ACTIVE, *PLACEMENTS)
 _SHARED_TORSO_DRAWS = 5  # gaze draws tried with an attempt's shared torso before drawing another
 
 
@@ -293,6 +296,31 @@ class PoseSampler:
         return order + bad
 
 
+def nominal_features(gaze: GazeSolver, pose_deg: Mapping[str, float],
+                     p_root: Sequence[float] | np.ndarray) -> np.ndarray | None:
+    """The 21 feature values the humanoid is expected to observe of the block at ``p_root`` from
+    ``pose_deg`` (every joint the features name): the block's centre and the box around its 8
+    corners projected through the NOMINAL kinematics and cameras, the pose's angles as the
+    encoders. ``None`` when the block leaves either image."""
+    c = np.asarray(p_root, dtype=float).reshape(3)
+    pts = np.vstack([c, c + desc.BLOCK_HALF_M * _CORNERS])
+    w, h = gaze.camera.width_px, gaze.camera.height_px
+    boxes = []
+    for eye in ("left", "right"):
+        uv = gaze.project(pose_deg, pts)[eye]
+        if not np.all(np.isfinite(uv)):
+            return None
+        x0, y0 = uv[1:].min(axis=0)
+        x1, y1 = uv[1:].max(axis=0)
+        if x0 < 0 or y0 < 0 or x1 > w - 1 or y1 > h - 1:
+            return None
+        boxes.extend([uv[0, 0], uv[0, 1], x0, y0, x1 - x0, y1 - y0])
+    return np.array([*boxes, *(float(pose_deg[j]) for j in JOINT_NAMES)], dtype=float)
+
+
+_CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+
+
 # --------------------------------------------------------------------------------------------------
 # reference points
 
@@ -417,7 +445,7 @@ class ReferencePointPlanner:
                 chosen.append((p, motors))
                 if len(chosen) == k:
                     break
-        order = _tour([m for _, m in chosen], start_motors_deg, speeds_deg_s)
+        order = tour_order([m for _, m in chosen], start_motors_deg, speeds_deg_s)
         rps = [
             ReferencePoint(i, tuple(float(v) for v in chosen[j][0]), dict(chosen[j][1]))  # type: ignore[arg-type]
             for i, j in enumerate(order)
@@ -427,7 +455,7 @@ class ReferencePointPlanner:
         return rps, report
 
 
-def _tour(motors: list[dict[str, float]], start: Mapping[str, float] | None,
+def tour_order(motors: list[dict[str, float]], start: Mapping[str, float] | None,
           speeds: Mapping[str, float] | None) -> list[int]:
     """Greedy nearest-neighbour order by the slowest motor's travel time."""
     names = desc.KATANA_MOTOR_NAMES

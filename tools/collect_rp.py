@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from calibrationless.active import ActiveError, ActiveSettings
 from calibrationless.dataset.format import SCHEMA_VERSION, DatasetError
 from calibrationless.dataset.images import CODECS, DEFAULT_CODEC, DEFAULT_QUALITY, ImageCodec
 from controller.collect import (
@@ -26,6 +27,7 @@ from controller.collect import (
     Collector,
     CollectReport,
 )
+from controller.placement import COLLECT_PLACEMENTS
 from controller.registration import from_profile
 from drivers.base import DeviceError, MonotonicClock
 from drivers.profile import ProfileError, load_profile
@@ -79,8 +81,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rps", type=int, default=None, help="reference points (default: samples / poses-per-rp)")
     ap.add_argument("--poses-per-rp", type=int, default=10, help="humanoid poses per reference point (default 10)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the RP plan and the poses (default 0)")
-    ap.add_argument("--placement", choices=("coverage", "random"), default="coverage",
-                    help="coverage: low-discrepancy spread (default); random: uniform, as the paper")
+    ap.add_argument("--placement", choices=COLLECT_PLACEMENTS, default="coverage",
+                    help="coverage: low-discrepancy spread (default); random: uniform, as the paper; active: a "
+                         "coverage seed set, then batches where the localiser (retrained as samples arrive) is "
+                         "least sure, weighted by the reach demand")
+    ap.add_argument("--active-seed-rps", type=int, default=None,
+                    help=f"with --placement active: coverage RPs before the first model (default "
+                         f"{ActiveSettings.seed_rps})")
+    ap.add_argument("--active-batch", type=int, default=None,
+                    help=f"with --placement active: RPs chosen per retrain (default {ActiveSettings.batch_rps})")
     ap.add_argument("--instance-seed", type=int, default=None,
                     help="simulated robot instance (and fault streams) drawn from this seed (default: the profile's)")
     ap.add_argument("--faults", action="store_true",
@@ -112,6 +121,19 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("-v", "--verbose", action="store_true")
     return ap
+
+
+def active_settings(args: argparse.Namespace) -> ActiveSettings:
+    """The active choice's settings from the options (refused with any placement but active)."""
+    given = {k: v for k, v in (("seed_rps", args.active_seed_rps), ("batch_rps", args.active_batch))
+             if v is not None}
+    if given and args.placement != "active":
+        raise UsageError("--active-seed-rps and --active-batch apply to --placement active only")
+    try:
+        return ActiveSettings.from_dict(given)
+    except ActiveError as exc:
+        raise UsageError(str(exc).replace("seed_rps", "--active-seed-rps").replace("batch_rps", "--active-batch")) \
+            from None
 
 
 def _check_out(out: Path, resume: bool) -> dict | None:
@@ -254,6 +276,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"--poses-per-rp must be >= 1 (got {args.poses_per_rp})")
         profile_arg = str(args.devices or "sim")
         instance_seed, faults, renderer = args.instance_seed, args.faults, args.renderer
+        active = active_settings(args)
     profile = load_profile(profile_arg, overrides=profile_overrides(args))
     sim: dict | None = None
     if profile.simulated:
@@ -312,7 +335,7 @@ def run(args: argparse.Namespace) -> int:
         config = None
         if not args.resume:
             kw: dict[str, Any] = {"samples": args.samples, "rps": args.rps, "poses_per_rp": args.poses_per_rp,
-                                  "seed": args.seed, "placement": args.placement}
+                                  "seed": args.seed, "placement": args.placement, "active": active}
             if args.control_rate is not None:
                 kw["control_rate_hz"] = args.control_rate
             config = CollectConfig(**kw)
@@ -347,6 +370,11 @@ def run(args: argparse.Namespace) -> int:
                 inst = true_instance(wc)
                 (args.out / INSTANCE_FILE).write_text(inst.to_json())
         extra: dict[str, Any] = {}
+        if collector.active is not None:
+            a = collector.active
+            chosen = len(collector.plan) - min(collector.cfg.resolved_rps(), a.settings.seed_rps)
+            extra["active choice"] = (f"{a.chooser.model.rounds} rounds over {len(a.pool)} candidates, "
+                                      f"{a.cpu_s:.1f} s CPU ({a.cpu_s / max(chosen, 1):.2f} s per chosen RP)")
         if collector.images is not None:
             mb = collector.images.bytes_written / 1e6
             per = mb / rep.new_samples * 1000 if rep.new_samples else 0.0

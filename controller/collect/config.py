@@ -11,8 +11,9 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from calibrationless.active import ActiveError, ActiveSettings
 from controller.motion import MotionSettings
-from controller.placement import PLACEMENTS, PlacementError, PoseSpec
+from controller.placement import COLLECT_PLACEMENTS, PlacementError, PoseSpec
 from controller.safety import DEFAULT_SAFE_POSES
 from drivers import description as kin
 
@@ -63,6 +64,7 @@ class CollectConfig:
     fresh_reading_retries: int = 3  # waits for joint readings newer than the stereo frame
     fresh_reading_wait_s: float = 0.005
     scaling_margin_m: float = 0.05  # the stored target scaling: the RP workspace plus this on every side
+    active: ActiveSettings = field(default_factory=ActiveSettings)  # placement "active": how it chooses
 
     def resolved_rps(self) -> int:
         return int(self.rps) if self.rps is not None else max(1, math.ceil(self.samples / self.poses_per_rp))
@@ -96,8 +98,12 @@ class CollectConfig:
             raise bad(f"rps ({self.resolved_rps()}) must not exceed samples ({self.samples})")
         if self.poses_per_rp < 1:
             raise bad("poses_per_rp must be >= 1")
-        if self.placement not in PLACEMENTS:
-            raise bad(f"placement must be one of {', '.join(PLACEMENTS)} (got {self.placement!r})")
+        if self.placement not in COLLECT_PLACEMENTS:
+            raise bad(f"placement must be one of {', '.join(COLLECT_PLACEMENTS)} (got {self.placement!r})")
+        try:
+            self.active.validate()
+        except ActiveError as exc:
+            raise bad(str(exc)) from None
         for name in ("control_rate_hz", "speed_factor", "max_encoder_age_s", "still_tolerance_deg",
                      "settle_tolerance_deg", "placer_tolerance_deg", "settle_timeout_s", "placer_timeout_s",
                      "camera_timeout_s", "recover_timeout_s", "attempts_per_sample", "max_sleep_step_s"):
@@ -133,10 +139,11 @@ class CollectConfig:
         kw = dict(d)
         try:
             kw["pose"] = PoseSpec.from_dict(kw.get("pose", {}))
+            kw["active"] = ActiveSettings.from_dict(kw.get("active"))
             for k in ("workspace_min_m", "workspace_max_m"):
                 kw[k] = _tuple3(kw.get(k))
             cfg = cls(**kw)
-        except (TypeError, PlacementError) as exc:
+        except (TypeError, PlacementError, ActiveError) as exc:
             raise CollectError(f"collect config: {exc}") from None
         cfg.validate()
         return cfg

@@ -28,6 +28,7 @@ from controller.collect.records import CollectCounts, CollectReport, Progress, S
 from controller.motion import GuardedMotion, MotionError, MoveRefused, SteppedClock
 from controller.observe import ControllerObserver
 from controller.placement import (
+    ACTIVE,
     GazeSolver,
     PlacementError,
     PoseSampler,
@@ -158,6 +159,7 @@ class Collector:
         self._retreated = False
         self._tour_key: tuple[int, int] | None = None
         self._tour: list[int] = []
+        self.active = None  # placement "active": the chooser (made when the seed set is done)
         self.grabber = SampleGrabber(cfg, dev, self.motion, self.clock, self.detector, self.max_skew_s,
                                      section=lambda key: self._timer(key), observer=self.observer)
 
@@ -217,30 +219,78 @@ class Collector:
         self.session = resumed.session
         return resumed.writer, resumed.plan, resumed.quotas, resumed.progress
 
-    def _plan(self) -> tuple[list[ReferencePoint], list[int]]:
-        cfg = self.cfg
-        k = cfg.resolved_rps()
-        spares = cfg.resolved_spares()
-        planner = ReferencePointPlanner(
+    def _planner(self) -> ReferencePointPlanner:
+        return ReferencePointPlanner(
             self.dev.root_T_placer_base, self.guard, self.workspace, self.gaze,
             neutral_pose_deg={**self.arm_pose, **self.safe_head},
             motor_limits_deg={n: (float(self.dev.limits[n].min_deg), float(self.dev.limits[n].max_deg))
                               for n in self.p_names},
-            image_margin_px=cfg.pose.image_margin_px,
+            image_margin_px=self.cfg.pose.image_margin_px,
         )
+
+    def _placer_start(self) -> dict[str, float] | None:
         try:
-            start: dict[str, float] | None = self._placer_now()
+            return self._placer_now()
         except DeviceError:
-            start = None
+            return None
+
+    def _placer_speeds(self) -> dict[str, float]:
+        return dict(zip(self.p_names, self.motion.p_vmax, strict=True))
+
+    def _quota(self, index: int) -> int:
+        """Samples planned at the plan's ``index``-th RP: spread over the first k, none at spares."""
+        k = self.cfg.resolved_rps()
+        base, extra = divmod(self.cfg.samples, k)
+        return base + (1 if index < extra else 0) if index < k else 0
+
+    def _plan(self) -> tuple[list[ReferencePoint], list[int]]:
+        cfg = self.cfg
+        k = cfg.resolved_rps()
+        spares = cfg.resolved_spares()
+        # active: only the coverage seed set is planned now; the rest is chosen as samples arrive
+        n, placement = (min(cfg.active.seed_rps, k), "coverage") if cfg.placement == ACTIVE else (
+            k + spares, cfg.placement)
         try:
-            rps, _ = planner.plan(k + spares, cfg.placement, cfg.seed, start_motors_deg=start,
-                                  speeds_deg_s=dict(zip(self.p_names, self.motion.p_vmax, strict=True)))
+            rps, _ = self._planner().plan(n, placement, cfg.seed, start_motors_deg=self._placer_start(),
+                                          speeds_deg_s=self._placer_speeds())
         except PlacementError as exc:
             raise CollectError(str(exc)) from None
         # the spares are the ones farthest down the tour; quotas spread the samples over the first k
-        base, extra = divmod(cfg.samples, k)
-        quotas = [base + (1 if i < extra else 0) for i in range(k)] + [0] * spares
-        return rps, quotas
+        return rps, [self._quota(i) for i in range(n)]
+
+    def _extend_plan(self) -> bool:
+        """Placement ``active``: append the next batch of reference points, chosen on the samples so
+        far (at most k + spares RPs in all, as a planned collection); False when none is left."""
+        cfg = self.cfg
+        room = cfg.resolved_rps() + cfg.resolved_spares() - len(self.plan)
+        if cfg.placement != ACTIVE or room <= 0 or self.writer.rows < 2:
+            return False
+        from calibrationless.features import FEATURE_NAMES, TARGET_NAMES, ScalingLimits
+        from controller.collect.active import ActivePlacement
+
+        with self._timer("planning"):
+            if self.active is None:
+                scaling = ScalingLimits.from_dict(self.writer.meta["scaling"])
+                try:
+                    self.active = ActivePlacement(cfg.active, self._planner(), self.poses, scaling, cfg.seed)
+                except PlacementError as exc:
+                    raise CollectError(str(exc)) from None
+                self.active.mark_planned(self.plan)
+            rows = store.read_rows(self.folder, self.writer.header)
+            f = np.array([[float(r[n]) for n in FEATURE_NAMES] for r in rows])
+            t = np.array([[float(r[n]) for n in TARGET_NAMES] for r in rows])
+            first = max(rp.rp_id for rp in self.plan) + 1
+            new = self.active.next_reference_points(f, t, first, min(cfg.active.batch_rps, room),
+                                                    self._placer_start(), self._placer_speeds())
+        if not new:
+            return False
+        quotas = [self._quota(len(self.plan) + i) for i in range(len(new))]
+        self.plan.extend(new)
+        self.quotas.extend(quotas)
+        with self._timer("io"):
+            store.write_plan(self.writer, self.plan, self.quotas,
+                             {"rounds": self.active.chooser.model.rounds, "cpu_s": round(self.active.cpu_s, 3)})
+        return True
 
     def _write_meta(self, prog: Progress, report: CollectReport | None = None) -> None:
         status = None if report is None else ("complete" if report.complete else "stopped")
@@ -272,7 +322,9 @@ class Collector:
 
     def _collect(self, prog: Progress) -> None:
         cfg = self.cfg
-        while prog.rp_index < len(self.plan) and self.writer.rows < cfg.samples:
+        while self.writer.rows < cfg.samples:
+            if prog.rp_index >= len(self.plan) and not self._extend_plan():
+                break
             rp = self.plan[prog.rp_index]
             quota = self.quotas[prog.rp_index] + prog.carry
             quota = min(quota, cfg.samples - self.writer.rows + prog.accepted_at_rp)

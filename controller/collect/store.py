@@ -212,6 +212,17 @@ def write_progress(writer: DatasetWriter, prog: Progress, session: int, rejectio
     )
 
 
+def write_plan(writer: DatasetWriter, plan_rps: Sequence[ReferencePoint], quotas: Sequence[int],
+               active: Mapping[str, Any] | None = None) -> None:
+    """A grown plan (placement ``active``) into ``meta.json``, with the chooser's figures."""
+    coll = dict(writer.meta["collection"])
+    coll["plan"] = [rp.to_dict() for rp in plan_rps]
+    coll["quotas"] = [int(q) for q in quotas]
+    if active is not None:
+        coll["active"] = dict(active)
+    writer.update_meta(collection=coll)
+
+
 def software_version() -> str:
     try:
         return importlib.metadata.version("calibrationless")
