@@ -112,15 +112,19 @@ class ReachDemand:
 
 
 def choose_batch(points_m: np.ndarray, uncertainty: np.ndarray, demand: np.ndarray, n: int,
-                 diversity_m: float, allowed: np.ndarray | None = None) -> list[int]:
+                 diversity_m: float, allowed: np.ndarray | None = None,
+                 taken_m: np.ndarray | None = None) -> list[int]:
     """Indices of ``n`` candidates where the demand-weighted uncertainty should drop most.
 
     A reference point at candidate i is taken to remove the share ``k_ij = exp(-d_ij^2 / (2 l^2))``
     (``l = diversity_m``) of the variance ``u_j^2`` at every candidate j, so its expected improvement is
     ``sum_j demand_j u_j^2 k_ij``: high where the localiser is unsure AND reaches are asked, over a
     neighbourhood, not at one isolated edge point. Picks are greedy; after each the variances near it
-    are reduced by that share, which is what keeps a batch from clustering. Only ``allowed``
-    candidates (default all) are picked; non-finite uncertainties count as no information there.
+    are reduced by that share, which is what keeps a batch from clustering. The reference points
+    already taken (``taken_m``, (M, 3)) have removed their share before the first pick: an ensemble
+    trained on few samples is only weakly less sure far from them, so without it a round would go
+    back to the same demanded spot. Only ``allowed`` candidates (default all) are picked;
+    non-finite uncertainties count as no information there.
     """
     p = np.asarray(points_m, dtype=float).reshape(-1, 3)
     u = np.asarray(uncertainty, dtype=float).reshape(-1)
@@ -132,6 +136,10 @@ def choose_batch(points_m: np.ndarray, uncertainty: np.ndarray, demand: np.ndarr
     var = np.where(np.isfinite(u), u, 0.0) ** 2
     d2 = np.sum((p[:, None, :] - p[None, :, :]) ** 2, axis=2)
     k = np.exp(-0.5 * d2 / diversity_m**2)
+    if taken_m is not None and len(taken_m):
+        q = np.asarray(taken_m, dtype=float).reshape(-1, 3)
+        dq = np.sum((q[:, None, :] - p[None, :, :]) ** 2, axis=2)
+        var = var * np.prod(1.0 - np.exp(-0.5 * dq / diversity_m**2), axis=0)
     chosen: list[int] = []
     for _ in range(min(n, int(ok.sum()))):
         gain = k @ (w * var)
@@ -226,14 +234,19 @@ class ActiveChooser:
         self.model = ActiveModel(settings, scaling, seed)
         self.used = np.zeros(len(self.points), dtype=bool)
 
-    def next_batch(self, features: np.ndarray, targets_m: np.ndarray, n: int | None = None) -> list[int]:
-        """Candidate indices of the next batch given every sample so far (retrains first)."""
+    def next_batch(self, features: np.ndarray, targets_m: np.ndarray, n: int | None = None,
+                   taken_m: np.ndarray | None = None) -> list[int]:
+        """Candidate indices of the next batch given every sample so far (retrains first) and the
+        reference points already taken (``taken_m``; default: the chosen candidates)."""
         n = self.settings.batch_rps if n is None else int(n)
         self.model.update(features, targets_m)
         u = self.model.uncertainty(self.views)
-        picked = choose_batch(self.points, u, self.demand, n, self.settings.diversity_m, allowed=~self.used)
+        if taken_m is None:
+            taken_m = self.points[self.used]
+        picked = choose_batch(self.points, u, self.demand, n, self.settings.diversity_m, allowed=~self.used,
+                              taken_m=taken_m)
         self.used[picked] = True
-        log.info("active round %d: %d samples, picked %s (uncertainty %s mm)", self.model.rounds, len(targets_m),
+        log.debug("active round %d: %d samples, picked %s (uncertainty %s mm)", self.model.rounds, len(targets_m),
                  picked, np.round(u[picked] * 1000, 1).tolist())
         return picked
 

@@ -75,10 +75,12 @@ class ActivePlacement:
 
     def next_reference_points(self, features: np.ndarray, targets_m: np.ndarray, first_id: int, n: int,
                               start_motors_deg: Mapping[str, float] | None = None,
-                              speeds_deg_s: Mapping[str, float] | None = None) -> list[ReferencePoint]:
-        """The next ``n`` reference points given every sample so far, numbered from ``first_id`` and
-        ordered for short placer moves from ``start_motors_deg``."""
-        picked = self.chooser.next_batch(features, targets_m, n)
+                              speeds_deg_s: Mapping[str, float] | None = None,
+                              taken: list[ReferencePoint] | None = None) -> list[ReferencePoint]:
+        """The next ``n`` reference points given every sample so far and the plan so far (``taken``),
+        numbered from ``first_id`` and ordered for short placer moves from ``start_motors_deg``."""
+        taken_m = None if not taken else np.array([rp.position_root_m for rp in taken])
+        picked = self.chooser.next_batch(features, targets_m, n, taken_m=taken_m)
         rps = [self.pool[i] for i in picked]
         order = tour_order([rp.motors_deg for rp in rps], start_motors_deg, speeds_deg_s) if rps else []
         return [ReferencePoint(first_id + k, rps[j].position_root_m, dict(rps[j].motors_deg))

@@ -281,7 +281,7 @@ class Collector:
             t = np.array([[float(r[n]) for n in TARGET_NAMES] for r in rows])
             first = max(rp.rp_id for rp in self.plan) + 1
             new = self.active.next_reference_points(f, t, first, min(cfg.active.batch_rps, room),
-                                                    self._placer_start(), self._placer_speeds())
+                                                    self._placer_start(), self._placer_speeds(), taken=self.plan)
         if not new:
             return False
         quotas = [self._quota(len(self.plan) + i) for i in range(len(new))]

@@ -31,6 +31,8 @@ def test_the_batch_goes_where_uncertainty_meets_demand_and_does_not_cluster():
     assert choose_batch(pts, u, demand, 1, diversity_m=0.05) == [0]
     # the second pick is not the first one's neighbour (its variance was taken by the first)
     assert choose_batch(pts, u, demand, 2, diversity_m=0.05) == [0, 2]
+    # a reference point already taken has removed the variance around it
+    assert choose_batch(pts, u, demand, 1, diversity_m=0.05, taken_m=pts[[0]]) == [2]
     # candidates not allowed (used) or without an uncertainty are never picked
     assert choose_batch(pts, np.array([np.nan, 0.019, 0.015, 0.05]), demand, 1, 0.05,
                         allowed=np.array([True, False, True, True])) == [2]

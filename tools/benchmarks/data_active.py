@@ -42,7 +42,7 @@ SOURCE = ("projected: true kinematics + true cameras projection of the block (se
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--active-instances", type=int, default=None, help="robot instances (default 3)")
     parser.add_argument("--active-max-samples", type=int, default=None,
-                        help="sample budget of each run (default 1200; quick 600)")
+                        help="sample budget of each run (default 800; quick 500)")
     parser.add_argument("--active-poses-per-rp", type=int, default=10, help="samples per reference point (10)")
     parser.add_argument("--active-heldout-rps", type=int, default=None, help="held-out reference points (40)")
     parser.add_argument("--active-eval-members", type=int, default=4, help="ensemble members of the scoring model")
@@ -195,8 +195,8 @@ def run_active(cell: ProjectedCell, settings: ActiveSettings, checkpoints_rps: l
     for k in checkpoints_rps:
         while len(plan) < k:
             c0 = time.process_time()
-            new = act.next_reference_points(np.vstack(f), np.vstack(t), len(plan), min(settings.batch_rps,
-                                                                                       k - len(plan)))
+            new = act.next_reference_points(np.vstack(f), np.vstack(t), len(plan),
+                                            min(settings.batch_rps, k - len(plan)), taken=plan)
             choose_cpu += time.process_time() - c0
             chosen += len(new)
             if not new:
@@ -236,7 +236,7 @@ def _median_or_none(vals: list[float | None]) -> float | None:
 def run(args: argparse.Namespace) -> dict:
     quick = bool(getattr(args, "quick", False))
     n_inst = args.active_instances or 3
-    budget = args.active_max_samples or (600 if quick else 1200)
+    budget = args.active_max_samples or (500 if quick else 800)
     per_rp = int(args.active_poses_per_rp)
     held_rps = args.active_heldout_rps or (25 if quick else 40)
     ev = {"members": int(args.active_eval_members), "steps": int(args.active_eval_steps or (800 if quick else 1500))}
