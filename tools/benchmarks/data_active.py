@@ -248,7 +248,7 @@ def run(args: argparse.Namespace) -> dict:
     settings = ActiveSettings(**kw)
     settings.validate()
     max_rps = max(settings.seed_rps + 1, budget // per_rp)
-    checkpoints = sorted({k for k in np.unique(np.geomspace(settings.seed_rps, max_rps, 7 if quick else 10)
+    checkpoints = sorted({k for k in np.unique(np.geomspace(settings.seed_rps, max_rps, 6 if quick else 8)
                                                  .round().astype(int)) if k >= settings.seed_rps})
     t_start = time.perf_counter()
     scoring = {**ev, "recipe": "best (members, steps as given), from scratch at each checkpoint",
@@ -327,7 +327,7 @@ def plot(r: dict, out: Path) -> str | None:
             ax.plot([x["samples"] for x in c], [x["median_mm"] for x in c], marker="o",
                     label=f"instance {p['instance_seed']}")
         ax.axhline(GOAL_MM, ls="--", color="grey", lw=1)
-        ax.set(xscale="log", yscale="log", xlabel="samples collected", title=f"{name} placement")
+        ax.set(yscale="log", xlabel="samples collected", title=f"{name} placement")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("median held-out error (mm)")
     axes[1].legend(fontsize=8)
