@@ -162,3 +162,42 @@ def test_a_tiny_collect_rp_run_with_active_placement(capsys, tmp_path):
     # 2 seed RPs planned, then chosen one at a time until the 8 samples are in
     assert len(coll["plan"]) >= 4 and coll["active"]["rounds"] == len(coll["plan"]) - 2
     assert meta["samples"] == 8 and "active choice" in text
+
+
+class Stop(Exception):
+    pass
+
+
+def test_a_stopped_active_collection_resumes_its_grown_plan_without_duplicates(tmp_path):
+    from calibrationless.dataset import load_folder
+    from controller.collect import CollectionDevices, Collector
+    from drivers.workcell import open_workcell
+    from tools.collect_rp import measured_placer_base
+
+    out = tmp_path / "ds"
+    cfg = CollectConfig(samples=8, rps=4, poses_per_rp=2, seed=4, placement="active", active=SMALL)
+    wc = open_workcell("sim", sim_options={"seed": 5, "renderer": "auto"})
+    try:
+        wc.activate()
+        wc.root_T_placer_base = measured_placer_base(wc)[0]
+        devices = CollectionDevices.from_workcell(wc)
+        seen = []
+
+        def stop_at_6(sample) -> None:
+            seen.append(sample)
+            if len(seen) == 6:  # after the first chosen RP
+                raise Stop
+
+        with pytest.raises(Stop):
+            Collector(devices, cfg, out, on_sample=stop_at_6).run()
+        plan_before = json.loads((out / "meta.json").read_text())["collection"]["plan"]
+        assert len(plan_before) >= 3
+        rep = Collector(devices, None, out, resume=True).run()
+    finally:
+        wc.close()
+    assert rep.complete and rep.samples == 8
+    coll = json.loads((out / "meta.json").read_text())["collection"]
+    assert coll["plan"][: len(plan_before)] == plan_before  # what was chosen stays chosen
+    ds = load_folder(out)
+    assert len(ds) == 8 and len(set(ds.sample_id.tolist())) == 8
+    assert set(ds.rp_id.tolist()) <= {rp["rp_id"] for rp in coll["plan"]}
