@@ -12,7 +12,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ from controller.gaze import GAZE_JOINTS, GazeServo
 from controller.placer_clearance import PlacerClearance
 from controller.reach import (
     ARM,
+    LOOK_AGAIN_MODES,
     ArmModel,
     HandCorrection,
     Phase,
@@ -126,6 +127,14 @@ class TrialRecord:
     # the guarded retreat to the ready pose after the trial: its contacts count in ``true_contacts``
     retreat_contacts: int = 0
     retreat_ok: bool | None = None  # None: no retreat (a teleport)
+    # looking again while the target is too uncertain: the mode, the looks made, each look's 95 % radius
+    # and worst-axis sigma, and those of the fusion the reach committed to (None: not committed / no sigma)
+    look_again: str = "sigma"
+    looks: int = 0
+    look_radius_mm: list[float] = field(default_factory=list)
+    look_sigma_mm: list[float] = field(default_factory=list)
+    fused_radius_mm: float | None = None
+    fused_sigma_mm: float | None = None
     series_t_s: list[float] = field(default_factory=list)
     series_true_mm: list[float] = field(default_factory=list)
     series_est_mm: list[float] = field(default_factory=list)
@@ -241,8 +250,14 @@ class ReachSession(reach_session.ReachSession):
         video: list | None = None,
         place: bool = True,
         reset: str = "retreat",
+        look_again: str | None = None,
     ) -> TrialRecord:
+        """One reach at ``placement``; ``look_again`` ("sigma" / "off", default the session's config) for this
+        trial only."""
         from calibrationless.vision import MarkerDetector, RedBlockDetector
+
+        if look_again is not None:
+            self.controller.config = replace(self.controller.config, look_again=look_again).validate()
 
         t_phase = time.perf_counter()
         if place:
@@ -363,6 +378,11 @@ class ReachSession(reach_session.ReachSession):
             tick_ms_p95=float(np.percentile(res.tick_ms, 95)) if res.tick_ms.size else float("nan"),
             vision_tick_ms_median=float(np.median(res.vision_tick_ms)) if res.vision_tick_ms.size else float("nan"),
             guard_ms_median=float(np.median(res.guard_ms)) if res.guard_ms.size else float("nan"),
+            look_again=self.controller.config.look_again, looks=len(res.looks),
+            look_radius_mm=[lk["radius_mm"] for lk in res.looks],
+            look_sigma_mm=[max(lk["sigma_mm"]) for lk in res.looks],
+            fused_radius_mm=None if res.fused is None else res.fused["radius_mm"],
+            fused_sigma_mm=None if res.fused is None else max(res.fused["sigma_mm"]),
             series_t_s=[t - series_t[0] for t in series_t] if series_t else [],
             series_true_mm=series_true, series_est_mm=series_est,
         )
@@ -455,6 +475,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--renderer", choices=("auto", "tiny", "egl"), default="auto")
     ap.add_argument("--hand-correction", action=argparse.BooleanOptionalAction, default=True,
                     help="find the marker on the hand and correct the arm model's error with it (default on)")
+    ap.add_argument("--look-again", choices=LOOK_AGAIN_MODES, default="sigma",
+                    help="sigma: look again from another head pose while the target's calibrated 95 %% radius "
+                         "exceeds the grasp tolerance (10 mm), then commit or give up (default); off: commit on a "
+                         "steady estimate")
     ap.add_argument("--video", action=argparse.BooleanOptionalAction, default=True, help="write reach.mp4")
     ap.add_argument("--plots", action=argparse.BooleanOptionalAction, default=True, help="write the PNG figures")
     add_viewer_arguments(ap)
@@ -547,7 +571,7 @@ def run(args: argparse.Namespace) -> dict:
         for i, (p, ok) in enumerate(placements):
             dest = moving_destination(p, rng, true_reach, placer_ok=clearance) if args.moving else None
             rec = session.trial(i, p, args.localiser, loc, reachability, moving_to=dest,
-                                video=frames if (args.video and i == 0) else None)
+                                video=frames if (args.video and i == 0) else None, look_again=args.look_again)
             rec.message += "" if ok else " [placement out of the true arm's reach]"
             records.append(rec)
             print(f"trial {i}: {_fmt(p)} {'reachable' if ok else 'UNREACHABLE'}: {rec.outcome}, final "

@@ -7,17 +7,19 @@ Where each part lives: ``config`` (every tuned threshold, with units), ``limits`
 (forward kinematics and the grasp-point Jacobian), ``ik`` (damped least squares, offline IK), ``target``
 (estimates and their filter), ``hand`` (the hand correction), ``vision`` (the visual target), ``stream`` (the
 online ruckig smoothing), ``guarded`` (every guard check of a motion), ``phases`` (the phase machine),
-``controller`` (the controller and its guarded moves), ``margins`` (the grasp pairs' guard margins).
+``controller`` (the controller and its guarded moves), ``margins`` (the grasp pairs' guard margins), ``looks``
+(looking again while the target is too uncertain, and fusing the looks).
 """
 
 from controller.reach.arm_model import ArmModel, arm_model
-from controller.reach.config import ARM, IKConfig, ReachConfig, ReachError, VisionConfig
+from controller.reach.config import ARM, LOOK_AGAIN_MODES, IKConfig, ReachConfig, ReachError, VisionConfig
 from controller.reach.controller import ArmBus, JointReader, ReachController
 from controller.reach.grasp import GraspGeometry, desired_axis, grasp_point_root, hand_axes_root
 from controller.reach.guarded import ReachGuard
 from controller.reach.hand import HandCorrection
 from controller.reach.ik import IKResult, adaptive_damping, dls_solve, orientation_error, solve_ik
 from controller.reach.limits import ArmLimits
+from controller.reach.looks import FusedLooks, Look, fuse_looks
 from controller.reach.margins import GRASP_PAIRS, grasp_pair_margins
 from controller.reach.phases import ReachRun, ReachState
 from controller.reach.result import Phase, ReachOutcome, ReachResult
@@ -26,7 +28,8 @@ from controller.reach.target import FixedTarget, TargetEstimate, TargetFilter, T
 from controller.reach.vision import Classifier, JointHistory, PointLocaliser, VisionFrame, VisionStats, VisualTarget
 
 __all__ = [
-    "ARM", "GRASP_PAIRS", "ArmBus", "ArmLimits", "ArmModel", "Classifier", "FixedTarget",
+    "ARM", "GRASP_PAIRS", "LOOK_AGAIN_MODES", "ArmBus", "ArmLimits", "ArmModel", "Classifier", "FixedTarget",
+    "FusedLooks", "Look", "fuse_looks",
     "GraspGeometry", "HandCorrection", "IKConfig", "IKResult", "JointHistory", "JointReader", "Phase",
     "PointLocaliser", "ReachConfig", "ReachController", "ReachError", "ReachGuard", "ReachOutcome", "ReachResult",
     "ReachRun", "ReachState", "TargetEstimate", "TargetFilter", "TargetSource", "VelocityStream", "VisionConfig",

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, fields
 from drivers.description import ARM_JOINT_NAMES, HUMANOID_HOME_DEG
 
 ARM: tuple[str, ...] = ARM_JOINT_NAMES
+LOOK_AGAIN_MODES = ("sigma", "off")
 
 
 class ReachError(ValueError):
@@ -115,6 +116,13 @@ class ReachConfig:
     retrace_max_offset_deg: float = 2.0  # ... and refuses if it is farther than this from it
     retreat_tolerance_m: float = 0.02  # the straight move back to the pre-grasp point when no retrace
     hand_waypoint_tolerance_factor: float = 2.0  # move_hand passes intermediate waypoints this much looser
+    # Looking again: with look_again "sigma", a target whose calibrated uncertainty (the radius holding
+    # 95 % of the localiser's errors, fused over the looks so far) exceeds grasp_tolerance_m (the reach
+    # criterion, 10 mm) is looked at again from another head pose before the reach commits, at most
+    # max_looks looks in all; "off": the reach commits on a steady estimate, whatever its uncertainty.
+    look_again: str = "sigma"
+    grasp_tolerance_m: float = 0.010
+    max_looks: int = 3
     ik: IKConfig = field(default_factory=IKConfig)
 
     def validate(self) -> ReachConfig:
@@ -125,7 +133,7 @@ class ReachConfig:
             "tolerance_m", "orientation_tolerance_deg", "placer_period_s",
             "pregrasp_check_tolerance_m", "pregrasp_check_orientation_deg", "target_check_min_tolerance_m",
             "waypoint_stall_s", "retrace_max_offset_deg", "retrace_settled_deg", "retreat_tolerance_m",
-            "hand_waypoint_tolerance_factor",
+            "hand_waypoint_tolerance_factor", "grasp_tolerance_m",
         )
         non_negative = (
             "rotation_weight_m", "null_gain_per_s", "joint_margin_deg", "pregrasp_back_m",
@@ -141,6 +149,11 @@ class ReachConfig:
             raise ReachError(f"ReachConfig.side_y_m: must be finite or None (got {self.side_y_m!r})")
         if self.steady_frames < 1 or self.guard_every < 1:
             raise ReachError("ReachConfig: steady_frames and guard_every must be >= 1")
+        if self.look_again not in LOOK_AGAIN_MODES:
+            raise ReachError(f"ReachConfig.look_again: must be one of {', '.join(LOOK_AGAIN_MODES)} "
+                             f"(got {self.look_again!r})")
+        if not isinstance(self.max_looks, int) or self.max_looks < 1:
+            raise ReachError(f"ReachConfig.max_looks: must be an integer >= 1 (got {self.max_looks!r})")
         unknown = set(self.preferred_deg) - set(ARM)
         if unknown:
             raise ReachError(f"ReachConfig.preferred_deg: not left-arm joints: {sorted(unknown)}")
@@ -171,6 +184,13 @@ class VisionConfig:
     hidden_speed_m_s: float = 0.005
     hidden_gate_m: float = 0.015
     hidden_area_ratio: float = 0.9  # ... and its blob has not shrunk below this share of the recent median
+    # Looking again from another head pose: the k-th look turns the neck by the k-th of these shares of
+    # the head turn toward the estimate (from a straight neck; the localiser's training poses use 0.4-1.0,
+    # the glance 0.7), the eyes centre and verge on it, all within the joint limits; the head goes there
+    # at relook_speed_deg_s and is still for relook_settle_s before the new look's pairs count.
+    relook_neck_shares: tuple[float, ...] = (1.0, 0.4, 0.85)
+    relook_speed_deg_s: float = 20.0
+    relook_settle_s: float = 0.2
 
     def validate(self) -> VisionConfig:
         if not (math.isfinite(self.vision_period_s) and self.vision_period_s > 0):
@@ -185,4 +205,8 @@ class VisionConfig:
                 "hidden_gate_m", "hidden_area_ratio"))
         if self.area_window < 1 or self.area_min_count < 1:
             raise ReachError("VisionConfig: area_window and area_min_count must be >= 1")
+        _check("VisionConfig", self, ("relook_speed_deg_s",), ("relook_settle_s",))
+        for share in self.relook_neck_shares:
+            if not (isinstance(share, int | float) and 0.0 <= share <= 1.0):
+                raise ReachError(f"VisionConfig.relook_neck_shares: each must lie in [0, 1] (got {share!r})")
         return self

@@ -16,9 +16,11 @@ import numpy as np
 
 from controller.reach.config import ARM, ReachError
 from controller.reach.grasp import desired_axis
+from controller.reach.looks import FusedLooks, Look, fuse_looks
 from controller.reach.result import Phase, ReachOutcome, ReachResult
 from controller.reach.target import FixedTarget, TargetEstimate, TargetSource
 from controller.reach.vectors import UP, angle_deg
+from drivers.description.names import GAZE_JOINTS
 
 if TYPE_CHECKING:
     from controller.reach.controller import ReachController
@@ -50,6 +52,14 @@ class ReachState:
     outcome: ReachOutcome | None = None
     message: str = ""
     guard_status: Any = None
+    # looking again while the uncertainty is too large: the looks so far, their fusion once committed, the
+    # shift from the source's estimate to the fused one (added to every later estimate), when this look began
+    looks: list[Look] = field(default_factory=list)
+    looked: list[int] = field(default_factory=list)  # the source's look index of each entry of ``looks``
+    fused: FusedLooks | None = None
+    shift_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    raw_target: np.ndarray | None = None  # the source's own last usable estimate (no shift)
+    look_started_s: float | None = None
 
     def end(self, outcome: ReachOutcome, message: str) -> None:
         self.outcome, self.message = outcome, message
@@ -192,7 +202,8 @@ class ReachRun:
         st.seen_any = st.seen_any or est.status != "not_seen"
         st.extrapolated_any = st.extrapolated_any or est.status == "extrapolation"
         if est.ok:
-            st.target = np.asarray(est.position_m, dtype=float)
+            st.raw_target = np.asarray(est.position_m, dtype=float)
+            st.target = st.raw_target + st.shift_m
             st.last_ok_s = now_s
         if est.hand_offset_m is not None:
             st.offset_m = np.asarray(est.hand_offset_m, dtype=float)
@@ -216,6 +227,11 @@ class ReachRun:
             reach_started_s=None if st.reach_started_s is None else st.reach_started_s - t0,
             hand_offset_m=st.offset_m.copy() if st.offset_known else None,
             hand_samples=int(getattr(getattr(self.source, "hand", None), "samples", 0)),
+            looks=[lk.brief() for lk in st.looks],
+            fused=None if st.fused is None else {
+                "position_m": [float(v) for v in st.fused.position_m],
+                "sigma_mm": [1000.0 * float(v) for v in st.fused.sigma_m], "radius_mm": 1000.0 * st.fused.radius_m,
+                "shift_mm": [1000.0 * float(v) for v in st.shift_m], "looks": st.fused.looks},
         )
 
     # looking ------------------------------------------------------------------------------------
@@ -230,6 +246,10 @@ class ReachRun:
         if est.fresh:
             st.steady = st.steady + 1 if est.ok and est.reachable is not False else 0
         target = st.target
+        if st.steady >= cfg.steady_frames and target is not None and self.uncertain(tick):
+            target = None  # looking again, or given up
+        elif target is not None:
+            target = st.target  # the looks' fusion, once committed to
         if st.steady >= cfg.steady_frames and target is not None:
             p0 = time.thread_time()
             ok, why = True, ""
@@ -253,7 +273,7 @@ class ReachRun:
                 st.steady = 0
                 if self.fixed_source:
                     st.end(ReachOutcome.UNREACHABLE, why)
-        if st.outcome is None and now - t0 >= cfg.look_timeout_s:
+        if st.outcome is None and now - (t0 if st.look_started_s is None else st.look_started_s) >= cfg.look_timeout_s:
             if st.unreachable_any:
                 st.end(ReachOutcome.UNREACHABLE,
                        st.refusals[-1] if st.refusals else "the classifier says the object is out of reach")
@@ -264,6 +284,52 @@ class ReachRun:
             else:
                 st.end(ReachOutcome.TIMEOUT, "no steady estimate")
         return plan_s
+
+    def uncertain(self, tick: _Tick) -> bool:
+        """With ``look_again`` "sigma": whether the steady estimate is still too uncertain to commit to.
+
+        The look's estimate and its calibrated sigma join the looks so far; their fusion commits
+        when its 95 % radius is within ``grasp_tolerance_m`` (the target becomes the fused estimate,
+        and later estimates are shifted by the same amount). Otherwise the source looks again from
+        another head pose (``relook``), until ``max_looks`` looks or the source has no other pose: then
+        the reach ends ``uncertain``, the reason in its message. A localiser without a calibrated sigma,
+        or a source that cannot move the head, commits at once as before."""
+        st, cfg, est = self.state, self.cfg, tick.est
+        if cfg.look_again != "sigma" or st.fused is not None:
+            return False
+        sigma = None if est.sigma_m is None else np.asarray(est.sigma_m, dtype=float)
+        if sigma is None or est.radius_m is None or st.raw_target is None or not np.all(np.isfinite(sigma)):
+            return False
+        look = Look(st.raw_target.copy(), sigma.copy(), float(est.radius_m), tick.now_s,
+                    {n: float(tick.joints[n]) for n in GAZE_JOINTS if n in tick.joints})
+        if st.looked and st.looked[-1] == est.look:
+            st.looks[-1] = look  # the same look, steadier
+        else:
+            st.looks.append(look)
+            st.looked.append(est.look)
+        fused = fuse_looks(st.looks)
+        tol = cfg.grasp_tolerance_m
+        if fused.radius_m <= tol:
+            st.fused = fused
+            st.shift_m = fused.position_m - st.raw_target
+            st.target = fused.position_m.copy()
+            if len(st.looks) > 1:
+                log.info("reach: %d looks fused, 95 %% radius %.1f mm (first look %.1f mm)", len(st.looks),
+                         1000 * fused.radius_m, 1000 * st.looks[0].radius_m)
+            return False
+        why = (f"after {len(st.looks)} look{'s' if len(st.looks) > 1 else ''} the target's 95 % radius is "
+               f"{1000 * fused.radius_m:.1f} mm, more than the grasp tolerates ({1000 * tol:.1f} mm)")
+        relook = getattr(self.source, "relook", None)
+        if len(st.looks) >= cfg.max_looks:
+            st.end(ReachOutcome.UNCERTAIN, why)
+            return True
+        if relook is None or not relook(tick.now_s, tick.joints):
+            st.end(ReachOutcome.UNCERTAIN, f"{why}; no other head pose to look from")
+            return True
+        log.info("reach: %s: looking again", why)
+        st.steady = 0
+        st.look_started_s = tick.now_s
+        return True
 
     def look_again(self, est: TargetEstimate) -> None:
         """On the way, the classifier now says out of reach: back to looking.

@@ -21,6 +21,7 @@ class ReachOutcome(enum.StrEnum):
     NOT_SEEN = "not_seen"
     EXTRAPOLATION = "extrapolation"
     LOST = "lost"
+    UNCERTAIN = "uncertain"  # the target stayed more uncertain than the grasp tolerates after every look
 
 
 class Phase(enum.IntEnum):
@@ -58,6 +59,8 @@ class ReachResult:
     reach_started_s: float | None = None
     hand_offset_m: np.ndarray | None = None  # the hand correction applied at the end (None: none)
     hand_samples: int = 0  # marker placements that went into it
+    looks: list[dict] = field(default_factory=list)  # each look's estimate, sigma and radius (Look.brief)
+    fused: dict | None = None  # the looks' fusion the reach committed to (None: no sigma, or looking off)
 
     @property
     def reached(self) -> bool:

@@ -25,7 +25,10 @@ class TargetEstimate:
     classifier's verdict (None: no classifier); ``probability``: its output; ``fresh``: a new
     measurement came in this tick; ``out_of_reach``: the classifier is below its abort threshold;
     ``hand_offset_m``: where the cameras see the hand less where the nominal arm model puts it
-    (root frame, m; None until the hand has been seen steadily).
+    (root frame, m; None until the hand has been seen steadily). ``sigma_m`` (3,) and ``radius_m``:
+    the localiser's calibrated per-axis standard error and the radius holding 95 % of its errors
+    for this estimate (None from a localiser without a calibration); ``look``: which look of the
+    object (from which head pose) the estimate comes from, 0 the first.
     """
 
     status: str
@@ -36,6 +39,9 @@ class TargetEstimate:
     t_s: float = float("nan")
     out_of_reach: bool = False  # the classifier is sure enough that it is out of reach to stop a reach
     hand_offset_m: np.ndarray | None = None  # seen minus nominal hand position (HandCorrection), if known
+    sigma_m: np.ndarray | None = None
+    radius_m: float | None = None
+    look: int = 0
 
     @property
     def ok(self) -> bool:

@@ -26,6 +26,9 @@ from controller.reach.config import ReachError, VisionConfig
 from controller.reach.hand import HandCorrection
 from controller.reach.target import TargetEstimate, TargetFilter
 from drivers.base import DeviceError
+from drivers.description import NOMINAL_HUMANOID
+from drivers.description.gaze import look_at as fixate
+from drivers.description.names import GAZE_JOINTS
 
 log = logging.getLogger(__name__)
 
@@ -211,6 +214,12 @@ class VisualTarget:
         self._joints = JointHistory(cfg.joint_history_s)
         self._t_hidden: float | None = None
         self._last_boxes: tuple[Any, Any] = (None, None)  # the block's last detections used
+        # a calibrated localiser's sigma and 95 % radius of the block's recent measurements (this look's)
+        self._full = getattr(localiser, "predict_full", None) if getattr(localiser, "is_calibrated", False) else None
+        self._sigmas: deque[np.ndarray] = deque(maxlen=self.filter.window)
+        self._radii: deque[float] = deque(maxlen=self.filter.window)
+        self.look = 0  # which look of the object the estimates come from (see relook)
+        self._ramp: _HeadRamp | None = None
 
     def reset(self) -> None:
         self.filter.reset()
@@ -219,6 +228,10 @@ class VisualTarget:
         self._joints.clear()
         self._t_hidden = None
         self._last_boxes = (None, None)
+        self._sigmas.clear()
+        self._radii.clear()
+        self.look = 0
+        self._ramp = None
         if self.hand is not None:
             self.hand.reset()
         self._t_last = None
@@ -241,6 +254,64 @@ class VisualTarget:
             p = np.asarray(self.localiser.predict(features[None, :]), dtype=float).reshape(3)
         extra = bool(self._extrapolated(features[None, :])[0]) if self._extrapolated is not None else False
         return p, extra or not bool(np.all(np.isfinite(p)))
+
+    def locate_with_sigma(self, features: np.ndarray) -> tuple[np.ndarray, bool, np.ndarray | None, float | None]:
+        """(position (3,), extrapolated, calibrated sigma (3,) or None, 95 % radius or None) for one vector."""
+        if self._full is None:
+            p, extra = self.locate(features)
+            return p, extra, None, None
+        est = self._full(features[None, :])
+        p = np.asarray(est.position_m, dtype=float).reshape(-1, 3)[0]
+        extra = bool(np.asarray(est.extrapolated)[0]) or not bool(np.all(np.isfinite(p)))
+        sigma = None if est.sigma_m is None else np.asarray(est.sigma_m, dtype=float).reshape(-1, 3)[0]
+        radius = None if est.radius_m is None else float(np.asarray(est.radius_m).reshape(-1)[0])
+        return p, extra, sigma, radius
+
+    def relook(self, now_s: float, joints_deg: Mapping[str, float]) -> bool:
+        """Look at the object again from the next head pose (``VisionConfig.relook_neck_shares``): the neck
+        takes that share of the head turn toward the current estimate, the eyes centre and verge on it
+        (nominal model, within the joint limits). The head ramps there; the new look's estimates start
+        afresh once it has been still ``relook_settle_s``. False when there is no head, no estimate or no
+        pose left."""
+        shares = self.config.relook_neck_shares
+        p = self.filter.estimate(now_s)
+        if self.head is None or p is None or self.look >= len(shares):
+            return False
+        base = {n: float(v) for n, v in joints_deg.items()}
+        base["neck_pitch"] = base["neck_yaw"] = 0.0
+        limits = self.gaze.limits_deg if self.gaze is not None else None
+        pose = fixate(NOMINAL_HUMANOID, base, p, neck_share=float(shares[self.look]), limits_deg=limits)
+        start = {n: float(joints_deg[n]) for n in GAZE_JOINTS}
+        goal = {n: float(pose[n]) for n in GAZE_JOINTS}
+        log.info("vision: looking again from neck pitch %.1f yaw %.1f deg (was %.1f, %.1f)", goal["neck_pitch"],
+                 goal["neck_yaw"], start["neck_pitch"], start["neck_yaw"])
+        self._ramp = _HeadRamp(start, goal, self.config.relook_speed_deg_s)
+        self.look += 1
+        self.filter.reset()
+        self._sigmas.clear()
+        self._radii.clear()
+        self._status = "unsteady"
+        self._t_seen = None
+        return True
+
+    def _relooking(self, now_s: float, joints_deg: Mapping[str, float]) -> TargetEstimate:
+        """A tick of the head's move to the next look's pose: no pairs are used until it has settled."""
+        assert self._ramp is not None and self.head is not None
+        dt = self._dt_last if self._t_prev_poll is None else max(now_s - self._t_prev_poll, 1e-6)
+        self._t_prev_poll, self._dt_last = now_s, dt
+        ramp = self._ramp
+        cmd = ramp.step(dt)
+        if cmd is not None:
+            self.head.move_direct(cmd)
+        elif ramp.done_s is None:
+            ramp.done_s = now_s
+        elif now_s - ramp.done_s >= self.config.relook_settle_s:
+            self._ramp = None
+            if self.gaze is not None:
+                self.gaze.reset({**joints_deg, **ramp.goal})
+            self._t_last = ramp.done_s  # the next pair exposed once the head was still
+        offset = self.hand.offset_m if self.hand is not None else None
+        return TargetEstimate("unsteady", None, None, self._prob, False, now_s, False, offset, look=self.look)
 
     def _process(self, now_s: float, joints_deg: Mapping[str, float]) -> bool:
         pair = self.stereo.grab_pair(timeout_s=self.config.grab_timeout_s, not_before_s=self._t_last, latest=True)
@@ -326,7 +397,7 @@ class VisualTarget:
                 self._areas.append(area)
                 t1 = time.thread_time()
                 f = feature_vector(dl.box, dr.box, {n: joints_deg[n] for n in JOINT_NAMES})
-                p, extra = self.locate(f)
+                p, extra, sigma, radius = self.locate_with_sigma(f)
                 if extra:
                     self.stats.extrapolated += 1
                     self._status = "extrapolation"
@@ -335,6 +406,9 @@ class VisualTarget:
                     self._last_boxes = (dl, dr)
                     if not self.filter.update(p, t_image):
                         self.stats.gated += 1
+                    elif sigma is not None and radius is not None:
+                        self._sigmas.append(sigma)
+                        self._radii.append(radius)
                     self.stats.used += 1
                     self._t_seen = now_s
                     self._status = "ok" if self.filter.steady else "unsteady"
@@ -376,6 +450,8 @@ class VisualTarget:
         self._joints.record(now_s, joints_deg)
         if self.hand is not None:
             self.hand.record(now_s, joints_deg)
+        if self._ramp is not None:
+            return self._relooking(now_s, joints_deg)
         far = self.phase is not None and getattr(self.phase, "name", "") in ("SIDE", "VIA", "APPROACH")
         period = self.far_vision_period_s if far else self.vision_period_s
         if self._t_last is None or now_s - self._t_last >= period - 1e-9:
@@ -407,5 +483,30 @@ class VisualTarget:
             if now_s - self._t_seen <= self.config.dropout_periods * self.vision_period_s:
                 status = "ok"
         offset = self.hand.offset_m if self.hand is not None else None
-        return TargetEstimate(status, est, reachable, self._prob, fresh, now_s, out_of_reach, offset)
+        sigma = radius = None
+        if self._sigmas:
+            # the recent measurements' median: the calibrated sigma is mostly the model's own error at
+            # this place and pose, which averaging the measurements of one look does not take out
+            sigma = np.median(np.array(self._sigmas), axis=0)
+            radius = float(np.median(np.array(self._radii)))
+        return TargetEstimate(status, est, reachable, self._prob, fresh, now_s, out_of_reach, offset, sigma, radius,
+                              self.look)
+
+
+class _HeadRamp:
+    """The gaze joints' set points from ``start`` to ``goal`` at ``speed_deg_s`` each (deg)."""
+
+    def __init__(self, start: Mapping[str, float], goal: Mapping[str, float], speed_deg_s: float) -> None:
+        self.setpoint = dict(start)
+        self.goal = dict(goal)
+        self.speed_deg_s = float(speed_deg_s)
+        self.done_s: float | None = None
+
+    def step(self, dt_s: float) -> dict[str, float] | None:
+        """The next set points, or None once at the goal."""
+        if all(abs(self.goal[n] - v) < 1e-9 for n, v in self.setpoint.items()):
+            return None
+        d = self.speed_deg_s * dt_s
+        self.setpoint = {n: v + float(np.clip(self.goal[n] - v, -d, d)) for n, v in self.setpoint.items()}
+        return dict(self.setpoint)
 

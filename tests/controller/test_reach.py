@@ -568,3 +568,98 @@ def test_visual_target_feeds_the_hand_correction_and_holds_the_block_when_the_ha
         clock.advance(0.1)
     assert src.stats.used > used
     assert est.ok and np.linalg.norm(est.position_m - (block_m + np.array([0.03, 0.0, 0.0]))) < 0.005
+
+
+# ------------------------------------------------------------------- looking again while uncertain
+
+_NECK_YAW = 12 + kin.FEATURE_JOINT_NAMES.index("neck_yaw")  # its feature column, after the 12 image values
+
+
+class _PoseSigma:
+    """A calibrated localiser stand-in: the block where it is, with a calibrated sigma that depends on
+    the head pose in the features (``sigma_of(neck_yaw_deg)``, m per axis); radius 2.8 |sigma|."""
+
+    is_calibrated = True
+
+    def __init__(self, block_m, sigma_of) -> None:
+        self.block_m, self.sigma_of = np.asarray(block_m, dtype=float), sigma_of
+
+    def predict(self, features):
+        return np.tile(self.block_m, (len(np.atleast_2d(features)), 1))
+
+    def predict_full(self, features):
+        from calibrationless.runtime import Estimate
+
+        x = np.atleast_2d(features)
+        sigma = np.array([[self.sigma_of(float(f[_NECK_YAW]))] * 3 for f in x])
+        return Estimate(self.predict(x), None, np.zeros(len(x), dtype=bool), sigma,
+                        2.8 * np.linalg.norm(sigma, axis=1))
+
+
+def _looking_reach(sigma_of, config: ReachConfig | None = None):
+    from calibrationless.vision import Detection, DetectionStatus
+
+    clock = ManualClock()
+    arm = FakeArm(clock, _start())  # the head's joints are on the same fake bus
+    ctl = ReachController(arm, arm, clock, config=config)
+    block = np.array(REACHABLE[1])
+    det = _Scripted(Detection(DetectionStatus.FOUND, 320.0, 240.0, 310.0, 230.0, 20.0, 20.0, 400.0))
+    src = VisualTarget(_Stereo(clock), det, _PoseSigma(block, sigma_of), head=arm, vision_period_s=0.1)
+    res = ctl.reach(src)
+    head_cmds = [c for c in arm.sent if "neck_yaw" in c]
+    return res, head_cmds, block
+
+
+def test_reach_looks_again_from_another_head_pose_and_commits_on_the_good_look():
+    # the glance's straight neck sees the block badly (sigma 10 mm a side), a turned neck well (2 mm)
+    res, head_cmds, block = _looking_reach(lambda yaw: 0.010 if abs(yaw) < 1.0 else 0.002)
+    assert res.outcome is ReachOutcome.REACHED, res.message
+    assert len(res.looks) == 2 and head_cmds
+    assert res.looks[0]["radius_mm"] > 10.0 > res.looks[1]["radius_mm"]
+    assert abs(res.looks[1]["head_deg"]["neck_yaw"]) > 1.0  # the second look from a turned neck
+    fused = res.fused
+    assert fused is not None and fused["looks"] == 2 and fused["radius_mm"] <= 10.0
+    # inverse-variance weights: 25 : 1 for the good look
+    assert_s = 1.0 / np.sqrt(1 / 0.010 ** 2 + 1 / 0.002 ** 2)
+    assert np.allclose(fused["sigma_mm"], 1000.0 * assert_s, rtol=1e-9)
+    assert np.linalg.norm(res.target_m - block) < 1e-9
+
+
+def test_reach_gives_up_with_the_reason_when_every_look_stays_uncertain():
+    res, head_cmds, _ = _looking_reach(lambda yaw: 0.010, ReachConfig(max_looks=3))
+    assert res.outcome is ReachOutcome.UNCERTAIN
+    assert "after 3 looks" in res.message and "more than the grasp tolerates (10.0 mm)" in res.message
+    assert len(res.looks) == 3 and res.fused is None and res.reach_started_s is None
+    yaws = {round(lk["head_deg"]["neck_yaw"], 1) for lk in res.looks}
+    assert len(yaws) == 3 and head_cmds  # three different head poses
+
+
+def test_reach_does_not_look_again_when_the_target_is_certain_or_looking_is_off():
+    res, head_cmds, _ = _looking_reach(lambda yaw: 0.002)
+    assert res.outcome is ReachOutcome.REACHED, res.message
+    assert len(res.looks) == 1 and not head_cmds and res.fused["looks"] == 1
+    res, head_cmds, _ = _looking_reach(lambda yaw: 0.010, ReachConfig(look_again="off"))
+    assert res.outcome is ReachOutcome.REACHED, res.message
+    assert res.looks == [] and not head_cmds and res.fused is None
+
+
+def test_looks_fuse_by_inverse_variance_and_bad_look_settings_are_refused():
+    from controller.reach.looks import Look, fuse_looks
+
+    a = Look(np.array([0.0, 0.0, 0.0]), np.array([0.01, 0.002, 0.004]), 2.8 * np.linalg.norm([0.01, 0.002, 0.004]),
+             0.0)
+    b = Look(np.array([0.01, 0.01, 0.01]), np.array([0.01, 0.004, 0.004]), 2.8 * np.linalg.norm([0.01, 0.004, 0.004]),
+             1.0)
+    f = fuse_looks([a, b])
+    np.testing.assert_allclose(f.position_m, [0.005, 0.002, 0.005], rtol=1e-12)
+    np.testing.assert_allclose(f.sigma_m, [0.01 / np.sqrt(2), 1 / np.sqrt(1 / 4e-6 + 1 / 1.6e-5), 0.004 / np.sqrt(2)],
+                               rtol=1e-12)
+    assert f.radius_m == pytest.approx(2.8 * np.linalg.norm(f.sigma_m), rel=1e-12)
+    with pytest.raises(ReachError, match="look_again"):
+        ReachConfig(look_again="maybe").validate()
+    with pytest.raises(ReachError, match="max_looks"):
+        ReachConfig(max_looks=0).validate()
+    with pytest.raises(ReachError, match="grasp_tolerance_m"):
+        ReachConfig(grasp_tolerance_m=0.0).validate()
+    with pytest.raises(ReachError, match="relook_neck_shares"):
+        VisionConfig(relook_neck_shares=(1.5,)).validate()
