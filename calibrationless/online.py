@@ -3,11 +3,15 @@
 ``OnlineLearner`` takes samples as they are stored (``add_sample``, a list append under a lock) and,
 when a reference point is finished (``reference_point_done``), hands the update to its own worker
 thread, so the caller (the collection's control loop) never waits for training. Each update
-continues the current model for a few optimiser steps on every sample so far (``fit`` with
-``init_model``), writes the model file atomically (a reader never sees half a file) and scores
-the model on a fixed held-out set when one is given. Requests that arrive while an update runs are
-merged into the next one. ``history`` holds one ``OnlineUpdate`` per update for the curve of
-held-out error against samples collected (``plot_history``).
+continues the current model (``fit`` with ``init_model``) for a bounded budget: ``steps`` optimiser
+steps on at most ``batch_rows`` samples, the newest reference point's and a fresh uniform draw of the
+earlier ones (rehearsal: the model keeps what it learnt, and an update costs the same at sample 100
+and at sample 10,000). When the collection ends (``close``) a consolidation continues the model on
+every sample for ``final_steps`` steps of the recipe's own learning-rate schedule, what a batch fit
+does from scratch at a fraction of its steps. Every update writes the model file atomically (a
+reader never sees half a file) and scores the model on a fixed held-out set when one is given.
+Requests that arrive while an update runs are merged into the next one. ``history`` holds one
+``OnlineUpdate`` per update for the curve of held-out error against samples collected (``plot_history``).
 """
 
 from __future__ import annotations
@@ -28,13 +32,18 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class OnlineUpdate:
-    """One finished update: samples and reference points it saw, held-out MAE (mm, or None), cost."""
+    """One finished update: samples and reference points it saw, held-out MAE (mm, or None), cost; ``kind``:
+    "first" (from scratch), "update" (continued, bounded), "consolidation" (when the collection ended);
+    ``rows``: the samples its steps trained on."""
 
     n_samples: int
     n_reference_points: int
     heldout_mae_mm: dict[str, float] | None
     update_ms: float
     steps: int
+    kind: str = "update"
+    rows: int = 0
+    cpu_ms: float = float("nan")  # the worker thread's CPU time (torch trains on one thread): the load-free cost
 
 
 class OnlineLearner:
@@ -42,7 +51,9 @@ class OnlineLearner:
 
     ``first_steps``: optimiser steps of the first model (from scratch, once ``min_rps`` reference
     points are in); ``steps``: steps of every later update, continued from the current model at
-    learning rate ``lr``. ``heldout``: (features, targets) scored after every update.
+    learning rate ``lr``, each on at most ``batch_rows`` samples (None: every sample);
+    ``final_steps``: the consolidation's steps when the collection ends (default a quarter of the
+    recipe's), from the recipe's learning rate. ``heldout``: (features, targets) scored after every update.
     """
 
     def __init__(
@@ -53,11 +64,13 @@ class OnlineLearner:
         *,
         heldout: tuple[np.ndarray, np.ndarray] | None = None,
         first_steps: int = 300,
-        steps: int = 10,
+        steps: int = 5,
         lr: float = 3e-3,
         min_rps: int = 3,
         seed: int = 0,
         initial_model: LocaliserModel | None = None,
+        batch_rows: int | None = 128,
+        final_steps: int | None = None,
     ) -> None:
         from calibrationless.train.recipes import resolve_recipe
 
@@ -68,6 +81,10 @@ class OnlineLearner:
         self.model_path = Path(model_path) if model_path is not None else None
         self.heldout = heldout
         self.first_steps, self.steps, self.lr = int(first_steps), int(steps), float(lr)
+        self.batch_rows = None if batch_rows is None else int(batch_rows)
+        self.final_steps = max(1, self.recipe.epochs // 4) if final_steps is None else int(final_steps)
+        if self.batch_rows is not None and self.batch_rows < 1 or self.final_steps < 0 or self.steps < 1:
+            raise ValueError("OnlineLearner: batch_rows >= 1 (or None), steps >= 1 and final_steps >= 0 required")
         self.min_rps = int(min_rps)
         self.seed = int(seed)
         self.model: LocaliserModel | None = initial_model
@@ -80,7 +97,9 @@ class OnlineLearner:
         self._wake = threading.Condition(self._lock)
         self._pending = False
         self._closing = False
+        self._consolidate = False
         self._busy = False
+        self._n_trained = 0  # samples there were at the last update (the later ones are new to the model)
         self._worker = threading.Thread(target=self._run, name="online-learner", daemon=True)
         self._worker.start()
 
@@ -101,10 +120,11 @@ class OnlineLearner:
             self._wake.notify()
 
     def close(self, final_update: bool = True, timeout_s: float | None = None) -> None:
-        """Run a last update on every sample (if asked), then stop the worker."""
+        """Consolidate the model on every sample (if asked: ``final_steps`` steps), then stop the worker."""
         with self._wake:
             if final_update:
                 self._pending = True
+                self._consolidate = self.final_steps > 0
             self._closing = True
             self._wake.notify()
         self._worker.join(timeout_s)
@@ -136,12 +156,13 @@ class OnlineLearner:
                     return
                 self._pending = False
                 self._busy = True
+                final = self._consolidate and self._closing
                 f = np.array(self._features)
                 t = np.array(self._targets)
                 n_rps = len(self._rps)
             try:
                 if n_rps >= self.min_rps and len(t) >= 2:
-                    self._update(f, t, n_rps)
+                    self._update(f, t, n_rps, final)
             except Exception as exc:  # noqa: BLE001 - a failed update must not end the collection
                 log.exception("online update failed")
                 self.errors.append(f"{type(exc).__name__}: {exc}")
@@ -150,19 +171,37 @@ class OnlineLearner:
                     self._busy = False
                     self._wake.notify_all()
 
-    def _update(self, f: np.ndarray, t: np.ndarray, n_rps: int) -> None:
+    def rehearsal_rows(self, n_samples: int, n_new: int, update: int) -> np.ndarray:
+        """The samples an update trains on: the ``n_new`` newest, and the earlier ones drawn uniformly
+        (without replacement, seeded by the update's number) up to ``batch_rows`` in all."""
+        if self.batch_rows is None or n_samples <= self.batch_rows:
+            return np.arange(n_samples)
+        new = np.arange(max(0, n_samples - n_new), n_samples)[-self.batch_rows:]
+        rng = np.random.default_rng([self.seed, int(update), 0x4E4])
+        old = rng.choice(n_samples - new.size, size=self.batch_rows - new.size, replace=False)
+        return np.sort(np.concatenate([old, new]))
+
+    def _update(self, f: np.ndarray, t: np.ndarray, n_rps: int, final: bool = False) -> None:
         from calibrationless.modelfile import save_localiser
         from calibrationless.train.fitting import fit
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
+        rows = len(t)
         if self.model is None:
-            steps = self.first_steps
+            kind, steps = "first", self.first_steps
             (model,) = fit(self.recipe, f, t, self.scaling, seed=self.seed, epochs=steps)
+        elif final:
+            # the recipe's schedule (its learning rate, cosine-decayed) over every sample, from the current model
+            kind, steps = "consolidation", self.final_steps
+            (model,) = fit(self.recipe, f, t, self.scaling, seed=self.seed, epochs=steps, init_model=self.model)
         else:
-            steps = self.steps
-            (model,) = fit(self.recipe, f, t, self.scaling, seed=self.seed, epochs=steps, init_model=self.model,
-                           lr=self.lr)
-        update_ms = (time.perf_counter() - t0) * 1e3
+            kind, steps = "update", self.steps
+            idx = self.rehearsal_rows(len(t), len(t) - self._n_trained, len(self.history))
+            rows = int(idx.size)
+            (model,) = fit(self.recipe, f[idx], t[idx], self.scaling, seed=self.seed + len(self.history),
+                           epochs=steps, init_model=self.model, lr=self.lr)
+        update_ms, cpu_ms = (time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3
+        self._n_trained = len(t)
         model.meta = {**model.meta, "online": {"n_samples": int(len(t)), "n_reference_points": int(n_rps),
                                                "updates": len(self.history) + 1}}
         self.model = model
@@ -175,16 +214,24 @@ class OnlineLearner:
             pred = Localiser.from_model(model).predict(self.heldout[0])
             err = np.abs(pred - self.heldout[1]).mean(axis=0) * 1000.0
             mae = {a: float(err[i]) for i, a in enumerate(AXES)}
-        self.history.append(OnlineUpdate(int(len(t)), int(n_rps), mae, update_ms, steps))
+        self.history.append(OnlineUpdate(int(len(t)), int(n_rps), mae, update_ms, steps, kind, rows, cpu_ms))
 
 
 def update_times_ms(history: list[OnlineUpdate]) -> dict[str, float]:
-    """Median and 95th percentile of the continued updates' wall time (the first, from scratch, apart)."""
-    later = [u.update_ms for u in history[1:]] or [u.update_ms for u in history]
-    if not later:
+    """Median and 95th percentile of the continued updates' wall time (the first, from scratch, and the
+    consolidation after the collection apart)."""
+    kept = [u for u in history if u.kind == "update"] or list(history)
+    if not kept:
         return {"median": float("nan"), "p95": float("nan"), "first": float("nan")}
-    return {"median": float(np.median(later)), "p95": float(np.percentile(later, 95)),
-            "first": float(history[0].update_ms)}
+    later = [u.update_ms for u in kept]
+    cpu = [u.cpu_ms for u in kept]
+    out = {"median": float(np.median(later)), "p95": float(np.percentile(later, 95)),
+           "first": float(history[0].update_ms), "cpu_median": float(np.median(cpu)),
+           "cpu_p95": float(np.percentile(cpu, 95))}
+    final = [u.update_ms for u in history if u.kind == "consolidation"]
+    if final:
+        out["consolidation"] = float(final[-1])
+    return out
 
 
 def plot_history(history: list[OnlineUpdate], path: str | Path, batch_mae_mm: dict[str, float] | None = None) -> Path:

@@ -31,7 +31,7 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
 
     ``init_heads`` (one per net, in training order): continue from these weights instead of a fresh
     initialisation (no standardisation then: the heads already read the transform's output; inputs
-    whose first-layer weights are all zero stay pinned)."""
+    whose first-layer weights are all zero stay pinned unless they vary in these samples)."""
     import torch
 
     from calibrationless.nets import BatchedMLP
@@ -53,6 +53,8 @@ def _train_torch(recipe: Recipe, X: np.ndarray, T: np.ndarray, n_models: int, se
     keep = X.std(axis=0) > 1e-3 if recipe.drop_constant_inputs else np.ones(d, dtype=bool)
     if init_heads is not None:
         keep = np.any(np.stack([h.weights[0] for h in init_heads]) != 0.0, axis=(0, 2))
+        if recipe.drop_constant_inputs:  # an input still in the first samples that varies now is learnt from
+            keep |= X.std(axis=0) > 1e-3
     x_mu, x_sd = np.zeros(d), np.ones(d)
     t_mu, t_sd = np.zeros(k), np.ones(k)
     if recipe.standardize and init_heads is None:

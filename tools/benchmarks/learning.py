@@ -261,8 +261,11 @@ def _online_figures(ds, scaling, seed: int, quick: bool, recipe_name: str, out_d
     order = np.random.default_rng([seed, 0x0A1]).permutation(rps)
     if quick:
         order = order[: max(8, len(order) // 3)]
-    steps = 10
-    learner = OnlineLearner(rec.name, scaling, None, heldout=heldout, first_steps=300, steps=steps, seed=seed)
+    steps, rows = 5, 128  # a bounded update: about 30 ms of one core's time
+    batch_epochs = max(50, rec.epochs // 10) if quick else rec.epochs
+    # the consolidation when the collection ends: a quarter of the batch fit's steps, from the current model
+    learner = OnlineLearner(rec.name, scaling, None, heldout=heldout, first_steps=300, steps=steps, seed=seed,
+                            batch_rows=rows, final_steps=batch_epochs // 4)
     t_loop = []
     used = []
     try:
@@ -277,11 +280,10 @@ def _online_figures(ds, scaling, seed: int, quick: bool, recipe_name: str, out_d
             # a robot takes seconds per reference point, longer than an update: the replay waits for it
             learner.wait_idle()
     finally:
-        learner.close(final_update=False)
+        learner.close(final_update=True)
     if learner.errors:
         raise RuntimeError(f"online learning failed: {learner.errors[0]}")
     seen = np.concatenate(used)
-    batch_epochs = max(50, rec.epochs // 10) if quick else rec.epochs
     (batch,) = fit(rec, ds.features[seen], ds.targets_m[seen], scaling, seed=seed, epochs=batch_epochs)
     err = np.abs(Localiser.from_model(batch).predict(heldout[0]) - heldout[1]).mean(axis=0) * 1000.0
     batch_mae = {a: float(err[i]) for i, a in enumerate("xyz")}
@@ -290,16 +292,21 @@ def _online_figures(ds, scaling, seed: int, quick: bool, recipe_name: str, out_d
         "recipe": rec.name,
         "protocol": f"rp split seed {seed}: training RPs replayed one by one in random order ({len(order)} RPs, "
         f"{seen.size} samples); first model {learner.first_steps} steps once {learner.min_rps} RPs are in, "
-        f"then {steps} steps per RP continued from the current model; batch: {batch_epochs} steps on the same "
-        "samples; both scored on the split's held-out RPs",
+        f"then {steps} steps per RP continued from the current model on at most {rows} samples (the new RP's "
+        f"and a uniform draw of the earlier ones); when the collection ends a consolidation of "
+        f"{learner.final_steps} steps (the recipe's schedule) on every sample, from the current model; batch: "
+        f"{batch_epochs} steps from scratch on the same samples; both scored on the split's held-out RPs",
         "final_mae_mm": max(final.values()),
         "final_mae_mm_axes": final,
+        "before_consolidation_mae_mm": max(learner.history[-2].heldout_mae_mm.values())
+        if len(learner.history) > 1 else float("nan"),
+        "consolidation_steps": learner.final_steps,
         "batch_mae_mm": max(batch_mae.values()),
         "batch_mae_mm_axes": batch_mae,
         "update_ms": update_times_ms(learner.history),
         "caller_ms_per_rp": {"median": float(np.median(t_loop) * 1e3), "max": float(np.max(t_loop) * 1e3)},
         "updates": len(learner.history),
-        "curve": [{"n_samples": u.n_samples, "mae_mm": u.heldout_mae_mm} for u in learner.history],
+        "curve": [{"n_samples": u.n_samples, "mae_mm": u.heldout_mae_mm, "kind": u.kind} for u in learner.history],
     }
     if out_dir is not None:
         try:
@@ -574,10 +581,14 @@ def _print_table(r: dict) -> None:
         print()
         print(f"online learning ({o['recipe']}): {o['protocol']}")
         print(f"online.final_mae_mm = {o['final_mae_mm']:.1f}   online.batch_mae_mm = {o['batch_mae_mm']:.1f}   "
-              f"(worst axis; goal: online within 10 % of batch)")
+              f"(worst axis; goal: online within 10 % of batch; before the consolidation "
+              f"{o.get('before_consolidation_mae_mm', float('nan')):.1f})")
         u = o["update_ms"]
-        print(f"online.update_ms median = {u['median']:.1f}   p95 = {u['p95']:.1f}   (goal p95 < 50; first model "
-              f"{u['first']:.0f} ms; the collection loop spends {o['caller_ms_per_rp']['max']:.2f} ms per RP at most)")
+        print(f"online.update_ms median = {u['median']:.1f}   p95 = {u['p95']:.1f}   (goal p95 < 50, wall clock; "
+              f"the worker's own CPU time median {u.get('cpu_median', float('nan')):.1f} p95 "
+              f"{u.get('cpu_p95', float('nan')):.1f}; first model "
+              f"{u['first']:.0f} ms, consolidation {u.get('consolidation', float('nan')):.0f} ms; the collection loop "
+              f"spends {o['caller_ms_per_rp']['max']:.2f} ms per RP at most)")
     if "onnx_runtime_us" in r:
         print(f"onnx_runtime_us = {r['onnx_runtime_us']:.1f}   (onnxruntime, best model, raw features in, buffers "
               f"bound once; goal <= 50; a plain session.run {r.get('onnx_runtime_us_plain_run', float('nan')):.1f})")

@@ -23,6 +23,9 @@ HELP = "reach success (10 mm), final error, contacts, tick time; learned vs tria
 log = logging.getLogger("bench.reach")
 
 KINDS = ("learned", "geometric-nominal", "geometric-oracle")
+LOOK_MODES = ("sigma", "off")
+#: the learned localiser's trials without looking again are reported under this name
+LOOK_OFF_KIND = "learned-look-off"
 #: also available with --localisers (calibrated once per instance by calibrate-cameras' procedure, cached)
 EXTRA_KINDS = ("geometric-calibrated",)
 
@@ -56,6 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="correct the arm model's error with the marker on the hand (default on)")
     parser.add_argument("--localisers", default=",".join(KINDS),
                         help="comma-separated subset of " + ", ".join(KINDS + EXTRA_KINDS))
+    parser.add_argument("--look-again", default=",".join(LOOK_MODES),
+                        help="comma-separated modes the learned localiser's reaches run in, each on the same "
+                             "placements: sigma (look again from another head pose while the calibrated 95 %% radius "
+                             "exceeds the grasp tolerance), off (commit on a steady estimate); default sigma,off")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -84,34 +91,42 @@ def _dataset(cache: Path, seed: int, samples: int, near: bool = False) -> Path:
 
 
 def _model(
-    cache: Path, data: Path, seed: int, epochs: int | None = None, near: Path | None = None
+    cache: Path, data: Path, seed: int, epochs: int | None = None, near: Path | None = None, folds: int = 5
 ) -> tuple[Path, dict]:
-    """The best recipe on ``data`` (and the ``near`` samples, if any), its scaling from ``data``."""
+    """The best recipe on ``data`` (and the ``near`` samples, if any), its scaling from ``data``; its sigma
+    calibrated by ``folds``-fold cross-validation over the training reference points (as train-localiser does)."""
     from calibrationless.dataset import load_dataset
     from calibrationless.dataset.identity import robot_identity
     from calibrationless.dataset.scaling import choose_scaling
     from calibrationless.modelfile import save_localiser
     from calibrationless.train import BEST, fit
+    from calibrationless.uncertainty import calibrate_cv
 
     extra = "" if near is None else f"+{near.name.rsplit('-', 1)[0].rsplit('-', 1)[-1]}near"
-    path = cache / f"{data.name}{extra}-{BEST}{'' if epochs is None else f'-e{epochs}'}.model.json"
+    path = cache / f"{data.name}{extra}-{BEST}{'' if epochs is None else f'-e{epochs}'}-cal{folds}.model.json"
     info_path = path.with_suffix(".info.json")
     if path.is_file() and info_path.is_file():
         return path, json.loads(info_path.read_text())
     ds = load_dataset(data, "folder")
     scaling = choose_scaling(ds, None)
-    x, y = ds.features, ds.targets_m
+    x, y, rp = ds.features, ds.targets_m, np.asarray(ds.rp_id)
     n_near = 0
     if near is not None:
         dn = load_dataset(near, "folder")
         x, y = np.concatenate([x, dn.features]), np.concatenate([y, dn.targets_m])
+        rp = np.concatenate([rp, np.asarray(dn.rp_id) + int(rp.max()) + 1])  # the near RPs are others
         n_near = len(dn)
     t0 = time.perf_counter()
     (model,) = fit("best", x, y, scaling, seed=seed, epochs=epochs)
+    train_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cal = calibrate_cv(model, "best", x, y, rp, scaling, seed=seed, folds=folds, epochs=epochs)
+    cal_s = time.perf_counter() - t0
     model.meta = {**model.meta, "scaling_name": scaling.name, "frame": ds.meta.get("frame", ""),
                   "robot": robot_identity(ds)}
     save_localiser(path, model)
-    info = {"recipe": BEST, "n_train": len(ds) + n_near, "n_near": n_near, "train_s": time.perf_counter() - t0,
+    info = {"recipe": BEST, "n_train": len(ds) + n_near, "n_near": n_near, "train_s": train_s,
+            "calibration_s": cal_s, "calibration_folds": folds, "calibration": cal.fitted_on,
             "dataset": str(data), "near_dataset": None if near is None else str(near),
             "epochs": model.recipe.get("epochs")}
     info_path.write_text(json.dumps(info, indent=2))
@@ -240,7 +255,9 @@ def _work(job: dict) -> dict:
                 continue
             try:
                 rec = session.trial(t["index"], p, t["kind"], locs[t["kind"]], reach, moving_to=dest,
-                                    place=t.get("place", True), reset="retreat")
+                                    place=t.get("place", True), reset="retreat", look_again=t.get("look_again"))
+                if t["kind"] == "learned" and t.get("look_again") == "off":
+                    rec.localiser = LOOK_OFF_KIND
             except ReachError as exc:  # the placer could not bring the block there safely
                 log.warning("trial %s %d %s skipped: %s", t["group"], t["index"], t["kind"], exc)
                 skipped.append({**t, "why": str(exc)})
@@ -260,8 +277,10 @@ def _work(job: dict) -> dict:
             "timing": session.timing, "skipped": skipped, "teleports": session.teleports}
 
 
-def _plan_trials(seed: int, n: int, n_moving: int, n_unreach: int, kinds: list[str]) -> list[dict]:
-    """The placements (same for every localiser) and who runs what."""
+def _plan_trials(seed: int, n: int, n_moving: int, n_unreach: int, kinds: list[str],
+                 modes: tuple[str, ...] = LOOK_MODES) -> list[dict]:
+    """The placements (same for every localiser, and for every look-again mode of the learned one) and who runs
+    what; the geometric localisers have no calibrated sigma and always commit on a steady estimate."""
     from controller.placer_clearance import PlacerClearance
     from controller.reach_session import REACH_TORSO_DEG
     from controller.safety import DEFAULT_SAFE_POSES
@@ -285,14 +304,17 @@ def _plan_trials(seed: int, n: int, n_moving: int, n_unreach: int, kinds: list[s
     finally:
         oracle.close()
     trials = []
+    runs = [(k, m) for k in kinds for m in (modes if k == "learned" else ("off",))]
     for i, (p, ok) in enumerate(reach):
-        for j, k in enumerate(kinds):
-            trials.append({"index": i, "p": p.tolist(), "kind": k, "reachable": ok, "place": j == 0, "group": "main"})
+        for j, (k, m) in enumerate(runs):
+            trials.append({"index": i, "p": p.tolist(), "kind": k, "reachable": ok, "place": j == 0, "group": "main",
+                           "look_again": m})
     for i, ((p, ok), d) in enumerate(zip(moving, dests, strict=True)):
         trials.append({"index": i, "p": p.tolist(), "dest": d.tolist(), "kind": "learned", "reachable": ok,
-                       "group": "moving"})
+                       "group": "moving", "look_again": modes[0]})
     for i, (p, ok) in enumerate(unreach):
-        trials.append({"index": i, "p": p.tolist(), "kind": "learned", "reachable": ok, "group": "unreachable"})
+        trials.append({"index": i, "p": p.tolist(), "kind": "learned", "reachable": ok, "group": "unreachable",
+                       "look_again": modes[0]})
     return trials
 
 
@@ -327,6 +349,10 @@ def run(args: argparse.Namespace) -> dict:
     if bad or not kinds:
         raise SystemExit(f"bench reach: --localisers: unknown {bad or kinds} (choose from "
                          f"{', '.join(KINDS + EXTRA_KINDS)})")
+    modes = tuple(dict.fromkeys(m.strip() for m in args.look_again.split(",") if m.strip()))
+    if not modes or any(m not in LOOK_MODES for m in modes):
+        raise SystemExit(f"bench reach: --look-again: expected a comma-separated subset of {', '.join(LOOK_MODES)} "
+                         f"(got {args.look_again!r})")
     if "learned" not in kinds:
         n_moving = n_unreach = 0
     t_start = time.perf_counter()
@@ -335,7 +361,8 @@ def run(args: argparse.Namespace) -> dict:
     t0 = time.perf_counter()
     data = _dataset(cache, args.instance_seed, samples)
     near = _dataset(cache, args.instance_seed, n_near, near=True) if n_near > 0 else None
-    model_path, model_info = _model(cache, data, args.instance_seed, epochs=300 if quick else None, near=near)
+    model_path, model_info = _model(cache, data, args.instance_seed, epochs=300 if quick else None, near=near,
+                                    folds=3 if quick else 5)
     reach_path, reach_info = _reachability(cache, data, args.instance_seed, epochs=300 if quick else 600)
     prep_s = time.perf_counter() - t0
     calibration = None
@@ -346,7 +373,7 @@ def run(args: argparse.Namespace) -> dict:
         if not path.is_file():
             calibrate_sim_instance(args.instance_seed).save(path)
         calibration = str(path)
-    trials = _plan_trials(args.instance_seed, n, n_moving, n_unreach, kinds)
+    trials = _plan_trials(args.instance_seed, n, n_moving, n_unreach, kinds, modes)
     chunks = _split(trials, args.jobs)
     jobs = [{"seed": args.instance_seed, "model": str(model_path), "reachability": str(reach_path), "trials": c,
              "vision_period_s": args.vision_period, "hand_correction": args.hand_correction,
@@ -371,6 +398,10 @@ def run(args: argparse.Namespace) -> dict:
     ct = np.concatenate([r["ticks"] for r in results])
     gt = np.concatenate([r["guard"] for r in results])
     result: dict = {k.replace("-", "_"): main.get(k.replace("-", "_"), {}) for k in kinds}
+    if "learned" in kinds and "off" in modes:
+        result[LOOK_OFF_KIND.replace("-", "_")] = main.get(LOOK_OFF_KIND.replace("-", "_"), {})
+    if "learned" in kinds:
+        result["look_again"] = look_again_figures(grouped["main"], modes)
     result["tick_ms"] = float(np.median(vt)) if vt.size else float("nan")
     result["tick_ms_p95"] = float(np.percentile(vt, 95)) if vt.size else float("nan")
     result["tick_ms_all_ticks_median"] = float(np.median(ct)) if ct.size else float("nan")
@@ -406,6 +437,9 @@ def run(args: argparse.Namespace) -> dict:
           f"hand correction {'on' if args.hand_correction else 'off'}")
     for line in table_rows(main):
         print(line)
+    if "look_again" in result:
+        for line in look_again_lines(result["look_again"]):
+            print(line)
     print(f"tick (localise + controller + trajectory step, control-thread CPU time): median "
           f"{result['tick_ms']:.3f} ms, p95 "
           f"{result['tick_ms_p95']:.3f} ms; guard check {result['guard_ms_median']:.3f} ms")
@@ -432,6 +466,82 @@ def run(args: argparse.Namespace) -> dict:
     return result
 
 
+def _median(values: list[float]) -> float:
+    v = [x for x in values if x is not None and np.isfinite(x)]
+    return float(np.median(v)) if v else float("nan")
+
+
+def look_again_figures(records: list, modes: tuple[str, ...]) -> dict:
+    """How often the learned reaches looked again, the uncertainty before (first look) and after (the fusion
+    committed to), and the reach error with and without looking again on the same placements."""
+    from tools.report import SUCCESS_MM
+
+    sig = [r for r in records if r.localiser == "learned" and r.look_again == "sigma"]
+    off = {r.index: r for r in records if r.localiser == LOOK_OFF_KIND}
+    again = [r for r in sig if r.looks > 1]
+    out: dict = {"modes": list(modes), "grasp_tolerance_mm": 1000.0 * _grasp_tolerance_m()}
+    if sig:
+        out.update({
+            "trials": len(sig),
+            "looked_again": len(again),
+            "look_again_rate": len(again) / len(sig),
+            "gave_up": int(sum(r.outcome == "uncertain" for r in sig)),
+            "looks_mean": float(np.mean([r.looks for r in sig])),
+            "radius_first_mm_median": _median([r.look_radius_mm[0] for r in sig if r.look_radius_mm]),
+            "radius_committed_mm_median": _median([r.fused_radius_mm for r in sig]),
+            "sigma_first_mm_median": _median([r.look_sigma_mm[0] for r in sig if r.look_sigma_mm]),
+            "sigma_committed_mm_median": _median([r.fused_sigma_mm for r in sig]),
+            "looked_again_radius_first_mm_median": _median([r.look_radius_mm[0] for r in again]),
+            "looked_again_radius_committed_mm_median": _median([r.fused_radius_mm for r in again]),
+            "reasons_given_up": [r.message for r in sig if r.outcome == "uncertain"],
+        })
+    for name, rs in (("sigma", sig), ("off", list(off.values()))):
+        if rs:
+            final = np.array([r.final_mm for r in rs])
+            out[name] = {"trials": len(rs), "median_final_mm": float(np.median(final)),
+                         "success_rate_10mm": float(np.mean(final <= SUCCESS_MM)),
+                         "median_localiser_mm": _median([r.localiser_mm for r in rs])}
+    pairs = [(r, off[r.index]) for r in again if r.index in off]
+    if pairs:
+        out["paired_looked_again"] = {
+            "placements": len(pairs),
+            "median_final_mm_sigma": _median([a.final_mm for a, _ in pairs]),
+            "median_final_mm_off": _median([b.final_mm for _, b in pairs]),
+            "median_localiser_mm_sigma": _median([a.localiser_mm for a, _ in pairs]),
+            "median_localiser_mm_off": _median([b.localiser_mm for _, b in pairs]),
+        }
+    return out
+
+
+def _grasp_tolerance_m() -> float:
+    from controller.reach import ReachConfig
+
+    return ReachConfig().grasp_tolerance_m
+
+
+def look_again_lines(la: dict) -> list[str]:
+    lines = []
+    if "trials" in la:
+        lines.append(f"look again (sigma, grasp tolerance {la['grasp_tolerance_mm']:.0f} mm on the 95 % radius): "
+                     f"{la['looked_again']} of {la['trials']} learned reaches looked again (rate "
+                     f"{la['look_again_rate']:.2f}, {la['looks_mean']:.2f} looks on average), {la['gave_up']} gave up")
+        lines.append(f"  95 % radius median: first look {la['radius_first_mm_median']:.1f} mm, committed "
+                     f"{la['radius_committed_mm_median']:.1f} mm; worst-axis sigma median: first look "
+                     f"{la['sigma_first_mm_median']:.1f} mm, committed {la['sigma_committed_mm_median']:.1f} mm")
+    if "sigma" in la and "off" in la:
+        a, b = la["sigma"], la["off"]
+        lines.append(f"  reach error, same placements: look again sigma median {a['median_final_mm']:.1f} mm "
+                     f"(within 10 mm {a['success_rate_10mm']:.2f}, localiser {a['median_localiser_mm']:.1f} mm) vs off "
+                     f"{b['median_final_mm']:.1f} mm (within 10 mm {b['success_rate_10mm']:.2f}, localiser "
+                     f"{b['median_localiser_mm']:.1f} mm)")
+    if "paired_looked_again" in la:
+        p = la["paired_looked_again"]
+        lines.append(f"  where it looked again ({p['placements']} placements): final median "
+                     f"{p['median_final_mm_sigma']:.1f} mm vs {p['median_final_mm_off']:.1f} mm off; localiser "
+                     f"{p['median_localiser_mm_sigma']:.1f} mm vs {p['median_localiser_mm_off']:.1f} mm")
+    return lines
+
+
 def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
     rows = []
     learned = result.get("learned", {})
@@ -441,6 +551,12 @@ def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
                      nominal.get("success_rate_10mm"), GOALS["success_rate_10mm"]))
         rows.append(("reach median final distance, mm", learned.get("median_final_mm"), nominal.get("median_final_mm"),
                      "-"))
+    la = result.get("look_again", {})
+    if "sigma" in la and "off" in la:
+        rows.append(("reach median final mm, look again sigma vs off", la["sigma"]["median_final_mm"],
+                     la["off"]["median_final_mm"], "-"))
+    if "trials" in la:
+        rows.append(("reach look-again rate (learned)", la["look_again_rate"], None, "-"))
     if "tick_ms" in result:
         rows.append(("reach control tick, ms", result["tick_ms"], None, GOALS["tick_ms"]))
     if "true_contacts" in result:
