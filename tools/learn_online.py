@@ -28,7 +28,7 @@ class LearnWhileCollecting:
     ``folder/meta.json`` (the same limits a batch model of this dataset gets).
     """
 
-    def __init__(self, folder: Path, recipe: str, heldout: Any = None, steps: int = 10, first_steps: int = 300) -> None:
+    def __init__(self, folder: Path, recipe: str, heldout: Any = None, steps: int = 5, first_steps: int = 300) -> None:
         self.folder = Path(folder)
         self.recipe = recipe
         self.heldout = heldout  # a calibrationless.dataset.Dataset or None
