@@ -216,6 +216,10 @@ class VisualTarget:
         self._last_boxes: tuple[Any, Any] = (None, None)  # the block's last detections used
         # a calibrated localiser's sigma and 95 % radius of the block's recent measurements (this look's)
         self._full = getattr(localiser, "predict_full", None) if getattr(localiser, "is_calibrated", False) else None
+        # the numpy runtime's single-vector path with its sigma (about half predict_full's time)
+        cal = getattr(getattr(localiser, "model", None), "calibration", None)
+        self._sigma_one = getattr(localiser, "estimate_one", None) if cal is not None else None
+        self._radius_of = getattr(cal, "radius_m", None)
         self._sigmas: deque[np.ndarray] = deque(maxlen=self.filter.window)
         self._radii: deque[float] = deque(maxlen=self.filter.window)
         self.look = 0  # which look of the object the estimates come from (see relook)
@@ -257,6 +261,15 @@ class VisualTarget:
 
     def locate_with_sigma(self, features: np.ndarray) -> tuple[np.ndarray, bool, np.ndarray | None, float | None]:
         """(position (3,), extrapolated, calibrated sigma (3,) or None, 95 % radius or None) for one vector."""
+        if self._sigma_one is not None and self._radius_of is not None:
+            p, sigma = self._sigma_one(features)
+            p = np.asarray(p, dtype=float).reshape(3)
+            extra = self._extrapolated is not None and bool(self._extrapolated(features[None, :])[0])
+            extra = extra or not bool(np.all(np.isfinite(p)))
+            if sigma is None:
+                return p, extra, None, None
+            sigma = np.asarray(sigma, dtype=float).reshape(3)
+            return p, extra, sigma, float(self._radius_of(sigma))
         if self._full is None:
             p, extra = self.locate(features)
             return p, extra, None, None

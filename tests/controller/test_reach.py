@@ -663,3 +663,29 @@ def test_looks_fuse_by_inverse_variance_and_bad_look_settings_are_refused():
         ReachConfig(grasp_tolerance_m=0.0).validate()
     with pytest.raises(ReachError, match="relook_neck_shares"):
         VisionConfig(relook_neck_shares=(1.5,)).validate()
+
+
+def test_visual_target_takes_the_runtimes_fast_sigma_path_with_the_same_numbers():
+    import sys
+    from pathlib import Path
+
+    learning = str(Path(__file__).resolve().parents[1] / "learning")  # the runtime's model fixtures
+    if learning not in sys.path:
+        sys.path.insert(0, learning)
+    from runtime_fixtures import inside_features, paper_like_model
+
+    from calibrationless.model import SigmaCalibration
+    from calibrationless.runtime import Localiser
+
+    model = paper_like_model(seed=2, members=4)
+    model.calibration = SigmaCalibration(scale=np.array([2.0, 3.0, 2.5]), floor_m=np.array([0.002, 0.001, 0.003]),
+                                         radius_factor=1.9)
+    loc = Localiser.from_model(model)
+    src = VisualTarget(None, None, loc)
+    assert src._sigma_one is not None
+    for f in inside_features(4):
+        p, extra, sigma, radius = src.locate_with_sigma(f)
+        full = loc.predict_full(f[None, :])
+        np.testing.assert_allclose(p, full.position_m[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sigma, full.sigma_m[0], rtol=1e-9)
+        assert radius == pytest.approx(float(full.radius_m[0]), rel=1e-9) and extra == bool(full.extrapolated[0])
