@@ -128,13 +128,15 @@ class TrialRecord:
     retreat_contacts: int = 0
     retreat_ok: bool | None = None  # None: no retreat (a teleport)
     # looking again while the target is too uncertain: the mode, the looks made, each look's 95 % radius
-    # and worst-axis sigma, and those of the fusion the reach committed to (None: not committed / no sigma)
+    # and worst-axis sigma, and those of the looks' last fusion (None: no sigma), committed to or not
     look_again: str = "sigma"
     looks: int = 0
     look_radius_mm: list[float] = field(default_factory=list)
     look_sigma_mm: list[float] = field(default_factory=list)
     fused_radius_mm: float | None = None
     fused_sigma_mm: float | None = None
+    fused_committed: bool = False
+    fused_localiser_mm: float | None = None  # the looks' fused estimate to the true block centre
     series_t_s: list[float] = field(default_factory=list)
     series_true_mm: list[float] = field(default_factory=list)
     series_est_mm: list[float] = field(default_factory=list)
@@ -383,6 +385,9 @@ class ReachSession(reach_session.ReachSession):
             look_sigma_mm=[max(lk["sigma_mm"]) for lk in res.looks],
             fused_radius_mm=None if res.fused is None else res.fused["radius_mm"],
             fused_sigma_mm=None if res.fused is None else max(res.fused["sigma_mm"]),
+            fused_committed=res.fused is not None and bool(res.fused["committed"]),
+            fused_localiser_mm=None if res.fused is None else 1000.0 * float(
+                np.linalg.norm(np.asarray(res.fused["position_m"]) - block)),
             series_t_s=[t - series_t[0] for t in series_t] if series_t else [],
             series_true_mm=series_true, series_est_mm=series_est,
         )

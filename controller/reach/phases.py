@@ -56,7 +56,8 @@ class ReachState:
     # shift from the source's estimate to the fused one (added to every later estimate), when this look began
     looks: list[Look] = field(default_factory=list)
     looked: list[int] = field(default_factory=list)  # the source's look index of each entry of ``looks``
-    fused: FusedLooks | None = None
+    fused: FusedLooks | None = None  # the fusion committed to
+    fusion: FusedLooks | None = None  # the last fusion, committed to or not (a reach that gave up)
     shift_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     raw_target: np.ndarray | None = None  # the source's own last usable estimate (no shift)
     look_started_s: float | None = None
@@ -228,10 +229,11 @@ class ReachRun:
             hand_offset_m=st.offset_m.copy() if st.offset_known else None,
             hand_samples=int(getattr(getattr(self.source, "hand", None), "samples", 0)),
             looks=[lk.brief() for lk in st.looks],
-            fused=None if st.fused is None else {
-                "position_m": [float(v) for v in st.fused.position_m],
-                "sigma_mm": [1000.0 * float(v) for v in st.fused.sigma_m], "radius_mm": 1000.0 * st.fused.radius_m,
-                "shift_mm": [1000.0 * float(v) for v in st.shift_m], "looks": st.fused.looks},
+            fused=None if st.fusion is None else {
+                "position_m": [float(v) for v in st.fusion.position_m],
+                "sigma_mm": [1000.0 * float(v) for v in st.fusion.sigma_m], "radius_mm": 1000.0 * st.fusion.radius_m,
+                "shift_mm": [1000.0 * float(v) for v in st.shift_m], "looks": st.fusion.looks,
+                "committed": st.fused is not None},
         )
 
     # looking ------------------------------------------------------------------------------------
@@ -307,7 +309,7 @@ class ReachRun:
         else:
             st.looks.append(look)
             st.looked.append(est.look)
-        fused = fuse_looks(st.looks)
+        fused = st.fusion = fuse_looks(st.looks)
         tol = cfg.grasp_tolerance_m
         if fused.radius_m <= tol:
             st.fused = fused

@@ -60,7 +60,8 @@ class ReachResult:
     hand_offset_m: np.ndarray | None = None  # the hand correction applied at the end (None: none)
     hand_samples: int = 0  # marker placements that went into it
     looks: list[dict] = field(default_factory=list)  # each look's estimate, sigma and radius (Look.brief)
-    fused: dict | None = None  # the looks' fusion the reach committed to (None: no sigma, or looking off)
+    # the looks' last fusion ("committed": whether the reach committed to it; None: no sigma, or looking off)
+    fused: dict | None = None
 
     @property
     def reached(self) -> bool:

@@ -618,7 +618,7 @@ def test_reach_looks_again_from_another_head_pose_and_commits_on_the_good_look()
     assert res.looks[0]["radius_mm"] > 10.0 > res.looks[1]["radius_mm"]
     assert abs(res.looks[1]["head_deg"]["neck_yaw"]) > 1.0  # the second look from a turned neck
     fused = res.fused
-    assert fused is not None and fused["looks"] == 2 and fused["radius_mm"] <= 10.0
+    assert fused is not None and fused["looks"] == 2 and fused["radius_mm"] <= 10.0 and fused["committed"]
     # inverse-variance weights: 25 : 1 for the good look
     assert_s = 1.0 / np.sqrt(1 / 0.010 ** 2 + 1 / 0.002 ** 2)
     assert np.allclose(fused["sigma_mm"], 1000.0 * assert_s, rtol=1e-9)
@@ -629,7 +629,8 @@ def test_reach_gives_up_with_the_reason_when_every_look_stays_uncertain():
     res, head_cmds, _ = _looking_reach(lambda yaw: 0.010, ReachConfig(max_looks=3))
     assert res.outcome is ReachOutcome.UNCERTAIN
     assert "after 3 looks" in res.message and "more than the grasp tolerates (10.0 mm)" in res.message
-    assert len(res.looks) == 3 and res.fused is None and res.reach_started_s is None
+    assert len(res.looks) == 3 and not res.fused["committed"] and res.reach_started_s is None
+    assert res.fused["looks"] == 3 and res.fused["radius_mm"] > 10.0
     yaws = {round(lk["head_deg"]["neck_yaw"], 1) for lk in res.looks}
     assert len(yaws) == 3 and head_cmds  # three different head poses
 

@@ -488,11 +488,13 @@ def look_again_figures(records: list, modes: tuple[str, ...]) -> dict:
             "gave_up": int(sum(r.outcome == "uncertain" for r in sig)),
             "looks_mean": float(np.mean([r.looks for r in sig])),
             "radius_first_mm_median": _median([r.look_radius_mm[0] for r in sig if r.look_radius_mm]),
-            "radius_committed_mm_median": _median([r.fused_radius_mm for r in sig]),
+            "radius_committed_mm_median": _median([r.fused_radius_mm for r in sig if r.fused_committed]),
+            "radius_last_fusion_mm_median": _median([r.fused_radius_mm for r in again]),
             "sigma_first_mm_median": _median([r.look_sigma_mm[0] for r in sig if r.look_sigma_mm]),
-            "sigma_committed_mm_median": _median([r.fused_sigma_mm for r in sig]),
+            "sigma_committed_mm_median": _median([r.fused_sigma_mm for r in sig if r.fused_committed]),
             "looked_again_radius_first_mm_median": _median([r.look_radius_mm[0] for r in again]),
-            "looked_again_radius_committed_mm_median": _median([r.fused_radius_mm for r in again]),
+            "looked_again_radius_committed_mm_median": _median([r.fused_radius_mm for r in again
+                                                                if r.fused_committed]),
             "reasons_given_up": [r.message for r in sig if r.outcome == "uncertain"],
         })
     for name, rs in (("sigma", sig), ("off", list(off.values()))):
@@ -508,6 +510,7 @@ def look_again_figures(records: list, modes: tuple[str, ...]) -> dict:
             "median_final_mm_sigma": _median([a.final_mm for a, _ in pairs]),
             "median_final_mm_off": _median([b.final_mm for _, b in pairs]),
             "median_localiser_mm_sigma": _median([a.localiser_mm for a, _ in pairs]),
+            "median_fused_localiser_mm_sigma": _median([a.fused_localiser_mm for a, _ in pairs]),
             "median_localiser_mm_off": _median([b.localiser_mm for _, b in pairs]),
         }
     return out
@@ -526,7 +529,8 @@ def look_again_lines(la: dict) -> list[str]:
                      f"{la['looked_again']} of {la['trials']} learned reaches looked again (rate "
                      f"{la['look_again_rate']:.2f}, {la['looks_mean']:.2f} looks on average), {la['gave_up']} gave up")
         lines.append(f"  95 % radius median: first look {la['radius_first_mm_median']:.1f} mm, committed "
-                     f"{la['radius_committed_mm_median']:.1f} mm; worst-axis sigma median: first look "
+                     f"{la['radius_committed_mm_median']:.1f} mm (last fusion where it looked again "
+                     f"{la['radius_last_fusion_mm_median']:.1f} mm); worst-axis sigma median: first look "
                      f"{la['sigma_first_mm_median']:.1f} mm, committed {la['sigma_committed_mm_median']:.1f} mm")
     if "sigma" in la and "off" in la:
         a, b = la["sigma"], la["off"]
@@ -538,7 +542,8 @@ def look_again_lines(la: dict) -> list[str]:
         p = la["paired_looked_again"]
         lines.append(f"  where it looked again ({p['placements']} placements): final median "
                      f"{p['median_final_mm_sigma']:.1f} mm vs {p['median_final_mm_off']:.1f} mm off; localiser "
-                     f"{p['median_localiser_mm_sigma']:.1f} mm vs {p['median_localiser_mm_off']:.1f} mm")
+                     f"{p['median_localiser_mm_sigma']:.1f} mm (the looks' fusion "
+                     f"{p['median_fused_localiser_mm_sigma']:.1f} mm) vs {p['median_localiser_mm_off']:.1f} mm")
     return lines
 
 
