@@ -59,6 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="correct the arm model's error with the marker on the hand (default on)")
     parser.add_argument("--localisers", default=",".join(KINDS),
                         help="comma-separated subset of " + ", ".join(KINDS + EXTRA_KINDS))
+    parser.add_argument("--grasp-tolerance-mm", type=float, default=None,
+                        help="the 95 %% radius a target may have for the reach to commit (default: the reach "
+                             "configuration's, 10 mm)")
     parser.add_argument("--look-again", default=",".join(LOOK_MODES),
                         help="comma-separated modes the learned localiser's reaches run in, each on the same "
                              "placements: sigma (look again from another head pose while the calibrated 95 %% radius "
@@ -232,6 +235,8 @@ def _work(job: dict) -> dict:
     model = load_learned(Path(job["model"]), instance)
     reach = Reachability.load(job["reachability"])
     cfg = replace(ReachConfig(), look_timeout_s=3.0)
+    if job.get("grasp_tolerance_m") is not None:
+        cfg = replace(cfg, grasp_tolerance_m=float(job["grasp_tolerance_m"])).validate()
     session = ReachSession(resolve_profile("sim"), seed, config=cfg, vision_period_s=job["vision_period_s"],
                            hand_correction=job["hand_correction"])
     records = []
@@ -377,7 +382,9 @@ def run(args: argparse.Namespace) -> dict:
     chunks = _split(trials, args.jobs)
     jobs = [{"seed": args.instance_seed, "model": str(model_path), "reachability": str(reach_path), "trials": c,
              "vision_period_s": args.vision_period, "hand_correction": args.hand_correction,
-             "calibration": calibration} for c in chunks]
+             "calibration": calibration,
+             "grasp_tolerance_m": None if args.grasp_tolerance_mm is None else args.grasp_tolerance_mm / 1000.0}
+            for c in chunks]
     t0 = time.perf_counter()
     if len(jobs) == 1:
         results = [_work(jobs[0])]
@@ -401,7 +408,8 @@ def run(args: argparse.Namespace) -> dict:
     if "learned" in kinds and "off" in modes:
         result[LOOK_OFF_KIND.replace("-", "_")] = main.get(LOOK_OFF_KIND.replace("-", "_"), {})
     if "learned" in kinds:
-        result["look_again"] = look_again_figures(grouped["main"], modes)
+        tol_m = None if args.grasp_tolerance_mm is None else args.grasp_tolerance_mm / 1000.0
+        result["look_again"] = look_again_figures(grouped["main"], modes, tol_m)
     result["tick_ms"] = float(np.median(vt)) if vt.size else float("nan")
     result["tick_ms_p95"] = float(np.percentile(vt, 95)) if vt.size else float("nan")
     result["tick_ms_all_ticks_median"] = float(np.median(ct)) if ct.size else float("nan")
@@ -471,7 +479,7 @@ def _median(values: list[float]) -> float:
     return float(np.median(v)) if v else float("nan")
 
 
-def look_again_figures(records: list, modes: tuple[str, ...]) -> dict:
+def look_again_figures(records: list, modes: tuple[str, ...], grasp_tolerance_m: float | None = None) -> dict:
     """How often the learned reaches looked again, the uncertainty before (first look) and after (the fusion
     committed to), and the reach error with and without looking again on the same placements."""
     from tools.report import SUCCESS_MM
@@ -479,7 +487,8 @@ def look_again_figures(records: list, modes: tuple[str, ...]) -> dict:
     sig = [r for r in records if r.localiser == "learned" and r.look_again == "sigma"]
     off = {r.index: r for r in records if r.localiser == LOOK_OFF_KIND}
     again = [r for r in sig if r.looks > 1]
-    out: dict = {"modes": list(modes), "grasp_tolerance_mm": 1000.0 * _grasp_tolerance_m()}
+    tol_m = _grasp_tolerance_m() if grasp_tolerance_m is None else grasp_tolerance_m
+    out: dict = {"modes": list(modes), "grasp_tolerance_mm": 1000.0 * tol_m}
     if sig:
         out.update({
             "trials": len(sig),
