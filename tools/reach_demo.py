@@ -484,6 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="sigma: look again from another head pose while the target's calibrated 95 %% radius "
                          "exceeds the grasp tolerance (10 mm), then commit or give up (default); off: commit on a "
                          "steady estimate")
+    ap.add_argument("--grasp-tolerance-mm", type=float, default=None,
+                    help="with --look-again sigma: the 95 %% radius a target may have for the reach to commit "
+                         "(default 10)")
     ap.add_argument("--video", action=argparse.BooleanOptionalAction, default=True, help="write reach.mp4")
     ap.add_argument("--plots", action=argparse.BooleanOptionalAction, default=True, help="write the PNG figures")
     add_viewer_arguments(ap)
@@ -500,6 +503,9 @@ def check_args(args: argparse.Namespace) -> None:
         args.seed = args.instance_seed
     if args.trials < 1:
         raise UsageError(f"--trials must be >= 1 (got {args.trials})")
+    tol = getattr(args, "grasp_tolerance_mm", None)
+    if tol is not None and not (math.isfinite(tol) and tol > 0):
+        raise UsageError(f"--grasp-tolerance-mm must be a number > 0 (got {tol})")
     if not (math.isfinite(args.vision_period) and 0.02 <= args.vision_period <= 1.0):
         raise UsageError(f"--vision-period must lie in [0.02, 1] s (got {args.vision_period})")
     try:
@@ -555,8 +561,10 @@ def run(args: argparse.Namespace) -> dict:
             raise UsageError(str(exc)) from None
     if reachability is None:
         log.info("no reachability classifier: the nominal arm's own feasibility check gates the reach")
+    tol_mm = args.grasp_tolerance_mm
+    config = None if tol_mm is None else ReachConfig(grasp_tolerance_m=tol_mm / 1000.0)
     session = ReachSession(profile, args.instance_seed, renderer=args.renderer, vision_period_s=args.vision_period,
-                           hand_correction=args.hand_correction)
+                           hand_correction=args.hand_correction, config=config)
     true_reach = None
     records: list[TrialRecord] = []
     frames: list[np.ndarray] = []

@@ -45,3 +45,11 @@ def test_look_again_figures_count_the_looks_and_pair_the_modes_by_placement():
     assert pair["median_fused_localiser_mm_sigma"] == (7.0 + 300.0) / 8
     lines = look_again_lines(la)
     assert "2 of 3 learned reaches looked again" in lines[0] and "1 gave up" in lines[0]
+
+
+def test_reach_demo_refuses_a_bad_grasp_tolerance_in_one_line(tmp_path, capsys):
+    from tools import reach_demo
+
+    rc = reach_demo.main(["--localiser", "geometric-oracle", "--grasp-tolerance-mm", "0", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "--grasp-tolerance-mm" in err and err.count("\n") == 0
