@@ -25,6 +25,7 @@ from controller.placer_clearance import PlacerClearance
 from controller.reach import (
     ARM,
     LOOK_AGAIN_MODES,
+    STILL_UNCERTAIN_POLICIES,
     ArmModel,
     HandCorrection,
     Phase,
@@ -482,8 +483,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="find the marker on the hand and correct the arm model's error with it (default on)")
     ap.add_argument("--look-again", choices=LOOK_AGAIN_MODES, default="sigma",
                     help="sigma: look again from another head pose while the target's calibrated 95 %% radius "
-                         "exceeds the grasp tolerance (10 mm), then commit or give up (default); off: commit on a "
+                         "exceeds the grasp tolerance (10 mm), then commit (default); off: commit on a "
                          "steady estimate")
+    ap.add_argument("--when-uncertain", choices=STILL_UNCERTAIN_POLICIES, default="reach",
+                    help="with --look-again sigma, a target still over the tolerance after the last look: reach for "
+                         "the looks' fusion all the same, the trial saying so (default), or give up ('uncertain')")
     ap.add_argument("--grasp-tolerance-mm", type=float, default=None,
                     help="with --look-again sigma: the 95 %% radius a target may have for the reach to commit "
                          "(default 10)")
@@ -562,7 +566,9 @@ def run(args: argparse.Namespace) -> dict:
     if reachability is None:
         log.info("no reachability classifier: the nominal arm's own feasibility check gates the reach")
     tol_mm = args.grasp_tolerance_mm
-    config = None if tol_mm is None else ReachConfig(grasp_tolerance_m=tol_mm / 1000.0)
+    config = ReachConfig(when_still_uncertain=args.when_uncertain)
+    if tol_mm is not None:
+        config = replace(config, grasp_tolerance_m=tol_mm / 1000.0)
     session = ReachSession(profile, args.instance_seed, renderer=args.renderer, vision_period_s=args.vision_period,
                            hand_correction=args.hand_correction, config=config)
     true_reach = None

@@ -12,7 +12,15 @@ online ruckig smoothing), ``guarded`` (every guard check of a motion), ``phases`
 """
 
 from controller.reach.arm_model import ArmModel, arm_model
-from controller.reach.config import ARM, LOOK_AGAIN_MODES, IKConfig, ReachConfig, ReachError, VisionConfig
+from controller.reach.config import (
+    ARM,
+    LOOK_AGAIN_MODES,
+    STILL_UNCERTAIN_POLICIES,
+    IKConfig,
+    ReachConfig,
+    ReachError,
+    VisionConfig,
+)
 from controller.reach.controller import ArmBus, JointReader, ReachController
 from controller.reach.grasp import GraspGeometry, desired_axis, grasp_point_root, hand_axes_root
 from controller.reach.guarded import ReachGuard
@@ -28,7 +36,8 @@ from controller.reach.target import FixedTarget, TargetEstimate, TargetFilter, T
 from controller.reach.vision import Classifier, JointHistory, PointLocaliser, VisionFrame, VisionStats, VisualTarget
 
 __all__ = [
-    "ARM", "GRASP_PAIRS", "LOOK_AGAIN_MODES", "ArmBus", "ArmLimits", "ArmModel", "Classifier", "FixedTarget",
+    "ARM", "GRASP_PAIRS", "LOOK_AGAIN_MODES", "STILL_UNCERTAIN_POLICIES",
+    "ArmBus", "ArmLimits", "ArmModel", "Classifier", "FixedTarget",
     "FusedLooks", "Look", "fuse_looks",
     "GraspGeometry", "HandCorrection", "IKConfig", "IKResult", "JointHistory", "JointReader", "Phase",
     "PointLocaliser", "ReachConfig", "ReachController", "ReachError", "ReachGuard", "ReachOutcome", "ReachResult",

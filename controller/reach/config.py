@@ -14,6 +14,7 @@ from drivers.description import ARM_JOINT_NAMES, HUMANOID_HOME_DEG
 
 ARM: tuple[str, ...] = ARM_JOINT_NAMES
 LOOK_AGAIN_MODES = ("sigma", "off")
+STILL_UNCERTAIN_POLICIES = ("reach", "give-up")
 
 
 class ReachError(ValueError):
@@ -123,6 +124,9 @@ class ReachConfig:
     look_again: str = "sigma"
     grasp_tolerance_m: float = 0.010
     max_looks: int = 3
+    # still too uncertain after the last look: "reach" commits to the looks' fusion all the same (the best
+    # estimate there is; the result says it was over the tolerance), "give-up" ends the reach "uncertain"
+    when_still_uncertain: str = "reach"
     ik: IKConfig = field(default_factory=IKConfig)
 
     def validate(self) -> ReachConfig:
@@ -152,6 +156,9 @@ class ReachConfig:
         if self.look_again not in LOOK_AGAIN_MODES:
             raise ReachError(f"ReachConfig.look_again: must be one of {', '.join(LOOK_AGAIN_MODES)} "
                              f"(got {self.look_again!r})")
+        if self.when_still_uncertain not in STILL_UNCERTAIN_POLICIES:
+            raise ReachError(f"ReachConfig.when_still_uncertain: must be one of {', '.join(STILL_UNCERTAIN_POLICIES)} "
+                             f"(got {self.when_still_uncertain!r})")
         if not isinstance(self.max_looks, int) or self.max_looks < 1:
             raise ReachError(f"ReachConfig.max_looks: must be an integer >= 1 (got {self.max_looks!r})")
         unknown = set(self.preferred_deg) - set(ARM)

@@ -58,6 +58,7 @@ class ReachState:
     looked: list[int] = field(default_factory=list)  # the source's look index of each entry of ``looks``
     fused: FusedLooks | None = None  # the fusion committed to
     fusion: FusedLooks | None = None  # the last fusion, committed to or not (a reach that gave up)
+    over_tolerance: str | None = None  # why the fusion committed to was still over the grasp tolerance
     shift_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     raw_target: np.ndarray | None = None  # the source's own last usable estimate (no shift)
     look_started_s: float | None = None
@@ -233,7 +234,7 @@ class ReachRun:
                 "position_m": [float(v) for v in st.fusion.position_m],
                 "sigma_mm": [1000.0 * float(v) for v in st.fusion.sigma_m], "radius_mm": 1000.0 * st.fusion.radius_m,
                 "shift_mm": [1000.0 * float(v) for v in st.shift_m], "looks": st.fusion.looks,
-                "committed": st.fused is not None},
+                "committed": st.fused is not None, "over_tolerance": st.over_tolerance},
         )
 
     # looking ------------------------------------------------------------------------------------
@@ -312,26 +313,36 @@ class ReachRun:
         fused = st.fusion = fuse_looks(st.looks)
         tol = cfg.grasp_tolerance_m
         if fused.radius_m <= tol:
-            st.fused = fused
-            st.shift_m = fused.position_m - st.raw_target
-            st.target = fused.position_m.copy()
-            if len(st.looks) > 1:
-                log.info("reach: %d looks fused, 95 %% radius %.1f mm (first look %.1f mm)", len(st.looks),
-                         1000 * fused.radius_m, 1000 * st.looks[0].radius_m)
+            self._commit(fused)
             return False
         why = (f"after {len(st.looks)} look{'s' if len(st.looks) > 1 else ''} the target's 95 % radius is "
                f"{1000 * fused.radius_m:.1f} mm, more than the grasp tolerates ({1000 * tol:.1f} mm)")
         relook = getattr(self.source, "relook", None)
-        if len(st.looks) >= cfg.max_looks:
-            st.end(ReachOutcome.UNCERTAIN, why)
+        out_of_looks = len(st.looks) >= cfg.max_looks
+        if not out_of_looks and relook is not None and relook(tick.now_s, tick.joints):
+            log.info("reach: %s: looking again", why)
+            st.steady = 0
+            st.look_started_s = tick.now_s
             return True
-        if relook is None or not relook(tick.now_s, tick.joints):
-            st.end(ReachOutcome.UNCERTAIN, f"{why}; no other head pose to look from")
-            return True
-        log.info("reach: %s: looking again", why)
-        st.steady = 0
-        st.look_started_s = tick.now_s
+        if not out_of_looks:
+            why = f"{why}; no other head pose to look from"
+        if cfg.when_still_uncertain == "reach":
+            log.warning("reach: %s; reaching for the looks' fusion all the same", why)
+            st.over_tolerance = why
+            self._commit(fused)
+            return False
+        st.end(ReachOutcome.UNCERTAIN, why)
         return True
+
+    def _commit(self, fused: FusedLooks) -> None:
+        """The reach commits to the looks' fusion: it becomes the target, later estimates shifted alike."""
+        st = self.state
+        st.fused = fused
+        st.shift_m = fused.position_m - st.raw_target
+        st.target = fused.position_m.copy()
+        if len(st.looks) > 1:
+            log.info("reach: %d looks fused, 95 %% radius %.1f mm (first look %.1f mm)", len(st.looks),
+                     1000 * fused.radius_m, 1000 * st.looks[0].radius_m)
 
     def look_again(self, est: TargetEstimate) -> None:
         """On the way, the classifier now says out of reach: back to looking.

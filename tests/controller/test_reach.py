@@ -626,13 +626,22 @@ def test_reach_looks_again_from_another_head_pose_and_commits_on_the_good_look()
 
 
 def test_reach_gives_up_with_the_reason_when_every_look_stays_uncertain():
-    res, head_cmds, _ = _looking_reach(lambda yaw: 0.010, ReachConfig(max_looks=3))
+    res, head_cmds, _ = _looking_reach(lambda yaw: 0.010, ReachConfig(max_looks=3, when_still_uncertain="give-up"))
     assert res.outcome is ReachOutcome.UNCERTAIN
     assert "after 3 looks" in res.message and "more than the grasp tolerates (10.0 mm)" in res.message
     assert len(res.looks) == 3 and not res.fused["committed"] and res.reach_started_s is None
     assert res.fused["looks"] == 3 and res.fused["radius_mm"] > 10.0
     yaws = {round(lk["head_deg"]["neck_yaw"], 1) for lk in res.looks}
     assert len(yaws) == 3 and head_cmds  # three different head poses
+
+
+def test_reach_still_uncertain_after_every_look_reaches_for_the_fusion_and_says_so():
+    res, head_cmds, _ = _looking_reach(lambda yaw: 0.010, ReachConfig(max_looks=3))
+    assert res.outcome is ReachOutcome.REACHED, res.message
+    assert len(res.looks) == 3 and head_cmds and res.fused["committed"] and res.fused["looks"] == 3
+    assert "after 3 looks" in res.fused["over_tolerance"] and res.fused["radius_mm"] > 10.0
+    with pytest.raises(ReachError, match="when_still_uncertain"):
+        ReachConfig(when_still_uncertain="pray").validate()
 
 
 def test_reach_does_not_look_again_when_the_target_is_certain_or_looking_is_off():
