@@ -18,6 +18,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from drivers.description.urdf import DescriptionFiles, UrdfError, resolve_description_file
 from drivers.profile_overrides import OverrideError, apply_overrides
 from drivers.validation import check_table, check_value, construct, show
 
@@ -333,6 +334,7 @@ class Profile:
     limits: dict[str, JointLimits]
     root_T_placer_base: np.ndarray
     joint_names: dict[str, list[str]] = field(default_factory=dict)  # section -> joints it drives
+    description_files: DescriptionFiles = field(default_factory=DescriptionFiles)  # [description]: the URDFs
     raw: dict = field(default_factory=dict)
     raw_as_read: dict = field(default_factory=dict)  # the tables before the limits were copied in
 
@@ -357,7 +359,7 @@ class Profile:
         return self.sim is not None
 
 
-_TOP_LEVEL = ("profile", "sim", "joints", "placer", "cameras", "stereo", "limits", "placer_base")
+_TOP_LEVEL = ("profile", "sim", "description", "joints", "placer", "cameras", "stereo", "limits", "placer_base")
 
 
 def builtin_profiles() -> dict[str, Path]:
@@ -502,10 +504,12 @@ def _build(raw: dict, path: Path | None, label: str) -> Profile:
                                    f"(have: {', '.join(cameras) or 'none'})")
 
     root_T_placer_base = _placer_base(_table(raw, "placer_base", label), label)
+    description_files = _description(_table(raw, "description", label), label, path)
     return Profile(
         name=meta["name"], path=path, label=label, model=meta["model"], placer_model=meta["placer_model"],
         description=meta["description"], sim=sim, joints=joints, placer=placer, cameras=cameras, stereo=stereo,
-        limits=limits, root_T_placer_base=root_T_placer_base, joint_names=joint_names, raw=raw, raw_as_read=as_read,
+        limits=limits, root_T_placer_base=root_T_placer_base, joint_names=joint_names,
+        description_files=description_files, raw=raw, raw_as_read=as_read,
     )
 
 
@@ -560,6 +564,31 @@ def _section(section: str, name: str, table: Any, label: str) -> DeviceSection:
         known = ", ".join(sorted(_registry()))
         raise ProfileError(f"{where} type: unknown device type {_show(dtype)} (known: {known})")
     return DeviceSection(section, name, str(dtype), t, label)
+
+
+_DESCRIPTION_KEYS = ("humanoid_urdf", "placer_urdf")
+
+
+def _description(table: dict, label: str, path: Path | None) -> DescriptionFiles:
+    """The ``[description]`` URDF files (beside the profile, else among the shipped models), read and checked."""
+    where = f"{label}: [description]"
+    files = {}
+    for key, value in table.items():
+        if key not in _DESCRIPTION_KEYS:
+            raise ProfileError(f"{where} {key}: unknown field (expected one of: {', '.join(_DESCRIPTION_KEYS)})")
+        if not isinstance(value, str) or not value:
+            raise ProfileError(f"{where} {key}: expected a file name, got {_show(value)}")
+        try:
+            files[key] = resolve_description_file(value, None if path is None else path.parent)
+        except UrdfError as exc:
+            raise ProfileError(f"{where} {key}: {exc}") from None
+    out = DescriptionFiles(**files)
+    for key, read in (("humanoid_urdf", out.humanoid), ("placer_urdf", out.placer)):
+        try:
+            read()
+        except UrdfError as exc:
+            raise ProfileError(f"{where} {key}: {exc}") from None
+    return out
 
 
 def _placer_base(table: dict, label: str) -> np.ndarray:

@@ -14,6 +14,7 @@ import numpy as np
 
 from drivers import description as desc
 from drivers.description import HumanoidGeometry, KatanaGeometry, WorkcellLayout
+from drivers.description.urdf import format_number as _f
 
 MODELS_DIR = Path(__file__).resolve().parent
 
@@ -36,18 +37,6 @@ HUMANOID_SHAPES = {
     "head_size": (0.11, 0.13, 0.13),
     "eye_radius": 0.012,
 }
-
-
-# Written numbers are rounded to 1e-10 (m, rad, or unitless): far below anything physical, and coarse
-# enough that the last-ulp differences of trig results between CPUs and libm builds do not reach the
-# text, so the same source gives the same bytes on every machine. -0.0 and residues such as 1e-17
-# become 0.0.
-URDF_DECIMALS = 10
-
-
-def _f(v: float) -> str:
-    r = round(float(v), URDF_DECIMALS)
-    return repr(r + 0.0)  # + 0.0 turns -0.0 into 0.0
 
 
 def _xyz_rpy(t: np.ndarray) -> str:
