@@ -15,6 +15,8 @@ import numpy as np
 
 from drivers import description as desc
 from drivers.description import CameraIntrinsics, HumanoidGeometry, KatanaGeometry
+from drivers.description.urdf import NOMINAL_FILES, DescriptionFiles, UrdfDocument
+from drivers.description.urdf_geometry import humanoid_edits, placer_edits
 
 FORMAT_NAME = "robot-instance"
 FORMAT_VERSION = 2
@@ -239,6 +241,23 @@ class RobotInstance:
 
     def nominal_placer_base(self) -> np.ndarray:
         return self.layout.root_T_katana_base()
+
+    # the true robot's URDF files ------------------------------------------------------------------
+
+    def humanoid_urdf(self, files: DescriptionFiles = NOMINAL_FILES) -> UrdfDocument:
+        """The true humanoid's URDF: the nominal file with its joint origins edited by this robot's zero
+        offsets (this session's drift included; the per-eye ones are its cameras' mounting) and link errors."""
+        doc = files.humanoid()
+        edits = humanoid_edits(self.true_humanoid_geometry())
+        return doc.edited(edits, f"{doc.source} (robot {self.seed})") if edits else doc
+
+    def placer_urdf(self, files: DescriptionFiles = NOMINAL_FILES) -> UrdfDocument:
+        """The true placer's URDF: the nominal file edited by its link errors, this calibration's encoder
+        zeros and this grasp's seat of the block in the fingers."""
+        doc = files.placer()
+        seat = self.block_seat()
+        edits = placer_edits(self.true_katana_geometry(), None if np.allclose(seat, np.eye(4), atol=0.0) else seat)
+        return doc.edited(edits, f"{doc.source} (robot {self.seed})") if edits else doc
 
     # files ----------------------------------------------------------------------------------------
 

@@ -19,6 +19,13 @@ from pybullet_utils.bullet_client import BulletClient
 
 from drivers import description as kin
 from drivers.base import ManualClock
+from drivers.description.urdf import (
+    HUMANOID_URDF_COUPLING,
+    HUMANOID_URDF_JOINTS,
+    NOMINAL_FILES,
+    PLACER_URDF_JOINTS,
+    DescriptionFiles,
+)
 from sim_devices.instance import RobotInstance
 from sim_devices.models import build
 from sim_devices.plant import ServoBank
@@ -38,18 +45,6 @@ CLEARANCE_QUERY_M = 0.1
 # A measured clearance below this (m) is asked again with pybullet's own contact query (distance
 # 0), so that what counts as a contact is exactly pybullet's verdict.
 CONTACT_QUERY_BELOW_M = 1e-3
-# Which URDF joints each encoder angle drives, with the factor (the eyes' version and vergence
-# drive both eye pans): the lever arms of the URDF joints become the encoder joints' travel weights.
-HUMANOID_URDF_SOURCES: dict[str, tuple[tuple[str, float], ...]] = {
-    **{n: ((n, 1.0),) for n in (*kin.TORSO_JOINT_NAMES, *kin.NECK_JOINT_NAMES)},
-    "left_eye_tilt": (("eyes_tilt", 1.0),),
-    "left_eye_pan": (("eyes_version", 1.0), ("eyes_vergence", 0.5)),
-    "right_eye_tilt": (("eyes_tilt", 1.0),),
-    "right_eye_pan": (("eyes_version", 1.0), ("eyes_vergence", -0.5)),
-    **{n: ((n, 1.0),) for n in kin.ARM_JOINT_NAMES},
-}
-
-
 def _servo_bank(names, start_deg: Mapping[str, float], speed_deg_s: Mapping[str, float],
                 accel_deg_s2: Mapping[str, float], limits_deg: Mapping[str, tuple[float, float]]) -> ServoBank:
     """A bank of the named joints, each at its start angle with its speed, acceleration and limits."""
@@ -122,8 +117,10 @@ class World:
         humanoid_pose_deg: Mapping[str, float] | None = None,
         placer_motors_deg: Mapping[str, float] | None = None,
         renderer: str = "tiny",
+        description_files: DescriptionFiles = NOMINAL_FILES,
     ) -> None:
         self.instance = RobotInstance.nominal() if instance is None else instance
+        self.description_files = description_files
         self.layout = self.instance.layout
         self.true_humanoid = self.instance.true_humanoid_geometry()
         self.true_katana = self.instance.true_katana_geometry()
@@ -213,8 +210,10 @@ class World:
                 return c.loadURDF(str(path), pos, orn, useFixedBase=True)
 
             world_T_base = self.world_T_root @ self.root_T_placer_base
-            self.body_humanoid = load("humanoid", build.humanoid_urdf(self.true_humanoid), self.world_T_root)
-            self.body_placer = load("katana", build.katana_urdf(self.true_katana, self.block_seat), world_T_base)
+            # the same description files the drivers load, edited by this robot's differences
+            self.body_humanoid = load("humanoid", self.instance.humanoid_urdf(self.description_files).text,
+                                      self.world_T_root)
+            self.body_placer = load("katana", self.instance.placer_urdf(self.description_files).text, world_T_base)
             self.body_mount = load("katana_mount", build.katana_mount_urdf(self.true_katana), world_T_base)
             self.body_table = load("table", build.table_urdf(self.layout), self.world_T_root)
         self._bodies_loaded = True
@@ -241,9 +240,9 @@ class World:
             self._link_index[body] = links
             self._link_name[body] = names
         hj = self._joint_index[self.body_humanoid]
-        self._humanoid_urdf_joints = [hj[n] for n in build.HUMANOID_URDF_JOINTS]
+        self._humanoid_urdf_joints = [hj[n] for n in HUMANOID_URDF_JOINTS]
         pj = self._joint_index[self.body_placer]
-        self._placer_urdf_joints = [pj[n] for n in build.KATANA_URDF_JOINTS]
+        self._placer_urdf_joints = [pj[n] for n in PLACER_URDF_JOINTS]
         self._set_travel_weights()
         # per pair of bodies: the clearance at its last check (m, capped at CLEARANCE_QUERY_M; < 0
         # when touching) and how far its links may have travelled since (m; inf: not checked yet)
@@ -295,14 +294,14 @@ class World:
         lever = self._lever_arms_m(self.body_humanoid)
         hj = self._joint_index[self.body_humanoid]
         weights: dict[str, float] = dict.fromkeys(kin.HUMANOID_JOINT_NAMES, 0.0)
-        for urdf_name, sources in HUMANOID_URDF_SOURCES.items():
+        for urdf_name, sources in HUMANOID_URDF_COUPLING.items():
             for name, factor in sources:
                 weights[name] += abs(factor) * lever[hj[urdf_name]] * per_deg
         for name, w in weights.items():
             self.humanoid.set_travel_weight(name, w)
         lever = self._lever_arms_m(self.body_placer)
         pj = self._joint_index[self.body_placer]
-        for name in build.KATANA_URDF_JOINTS:  # the gripper is not part of the pybullet body
+        for name in PLACER_URDF_JOINTS:  # the gripper is not part of the pybullet body
             self.placer.set_travel_weight(name, lever[pj[name]] * per_deg)
 
     # pose setting ---------------------------------------------------------------------------------

@@ -29,7 +29,6 @@ from drivers.description.names import (
     TORSO_JOINT_NAMES,
     joint_vector,
 )
-from drivers.description.spatial import point_jacobian
 
 _H_INDEX = {n: i for i, n in enumerate(HUMANOID_JOINT_NAMES)}
 
@@ -148,14 +147,28 @@ def link_frames_eye(geom: HumanoidGeometry, joints_deg: Mapping[str, float], eye
     return chain_frames(geom.h0_matrix(), links, np.radians(q_deg))
 
 
+def _urdf(geom: HumanoidGeometry):
+    from drivers.description.urdf_geometry import humanoid_model  # the URDF model is built on this module
+
+    return humanoid_model(geom)
+
+
 def eye_pose(geom: HumanoidGeometry, joints_deg: Mapping[str, float], eye: str) -> np.ndarray:
-    """``root_T_eye`` (4,4): the optical frame of one eye (z forward, x image-right, y image-down)."""
-    return link_frames_eye(geom, joints_deg, eye)[-1]
+    """``root_T_eye`` (4,4): the optical frame of one eye (z forward, x image-right, y image-down), the
+    URDF's ``left_camera`` / ``right_camera``."""
+    if eye not in ("left", "right"):
+        raise KinematicsError(f"eye must be 'left' or 'right', not {eye!r}")
+    m = _urdf(geom)
+    m.update(joints_deg)
+    return m.pose(f"{eye}_camera")
 
 
 def head_center_pose(geom: HumanoidGeometry, joints_deg: Mapping[str, float]) -> np.ndarray:
-    """``root_T_head``: the frame after the neck yaw link (the cyclopean base of both eyes)."""
-    return link_frames_eye(geom, joints_deg, "left")[6]
+    """``root_T_head``: the frame after the neck yaw link (the cyclopean base of both eyes), the URDF's
+    ``head_center``."""
+    m = _urdf(geom)
+    m.update(joints_deg)
+    return m.pose("head_center")
 
 
 def link_frames_arm(geom: HumanoidGeometry, joints_deg: Mapping[str, float]) -> list[np.ndarray]:
@@ -168,8 +181,10 @@ def link_frames_arm(geom: HumanoidGeometry, joints_deg: Mapping[str, float]) -> 
 
 
 def palm_pose(geom: HumanoidGeometry, joints_deg: Mapping[str, float]) -> np.ndarray:
-    """``root_T_palm`` (4,4) of the left hand."""
-    return link_frames_arm(geom, joints_deg)[-1]
+    """``root_T_palm`` (4,4) of the left hand (the URDF's ``l_palm``)."""
+    m = _urdf(geom)
+    m.update(joints_deg)
+    return m.pose("l_palm")
 
 
 def arm_jacobian(geom: HumanoidGeometry, joints_deg: Mapping[str, float]) -> np.ndarray:
@@ -177,7 +192,9 @@ def arm_jacobian(geom: HumanoidGeometry, joints_deg: Mapping[str, float]) -> np.
 
     Rows 0..2: linear velocity of the palm origin in root; rows 3..5: angular velocity in root.
     """
-    return HumanoidKinematics(geom).arm_jacobian(_joints(joints_deg))
+    m = _urdf(geom)
+    m.update(joints_deg, jacobians=True)
+    return m.jacobian("l_palm", ARM_JOINT_NAMES)
 
 
 def humanoid_vector(joints_deg: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
@@ -298,12 +315,10 @@ class HumanoidKinematics:
         columns per rad of the arm joints (``ARM_JOINT_NAMES``), preceded by the torso joints
         (``TORSO_JOINT_NAMES``: pitch, roll, yaw) when ``include_torso``.
         """
-        frames = self.arm_frames(joints_deg)[0]
-        p_e = frames[-1, :3, 3]
-        first = 0 if include_torso else 3
-        z = frames[first:10, :3, 2]  # joint of link k rotates about z of the frame before it
-        o = frames[first:10, :3, 3]
-        return frames[-1], point_jacobian(z, o, p_e)
+        m = _urdf(self.geom)
+        m.update(joints_deg, jacobians=True)
+        names = (*TORSO_JOINT_NAMES, *ARM_JOINT_NAMES) if include_torso else ARM_JOINT_NAMES
+        return m.pose("l_palm").copy(), m.jacobian("l_palm", names)
 
     def arm_jacobian(self, joints_deg, include_torso: bool = False) -> np.ndarray:
         return self.palm_pose_and_jacobian(joints_deg, include_torso)[1]

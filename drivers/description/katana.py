@@ -13,14 +13,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from drivers.description.errors import KinematicsError, UnreachableError
 from drivers.description.limits import KATANA_MOTOR_LIMITS_DEG
 from drivers.description.names import KATANA_GRIPPER_NAME, KATANA_MOTOR_NAMES, joint_vector
-from drivers.description.spatial import rot_x, rot_y, rot_z, rpy_matrix, translation
+from drivers.description.urdf import PLACER_CHAIN_JOINTS, PLACER_CHAIN_LINKS
 
 
 @dataclass(frozen=True)
@@ -51,27 +51,13 @@ def placer_vector(motors_deg: Mapping[str, float] | Sequence[float] | np.ndarray
     return joint_vector(motors_deg, KATANA_MOTOR_NAMES, "Katana motor", ignore=(KATANA_GRIPPER_NAME,))
 
 
-def _motors(motors_deg: Mapping[str, float] | Sequence[float], geom: KatanaGeometry) -> list[float]:
-    """True motor angles (rad) of one configuration: the commanded ones plus the joint offsets."""
-    m = placer_vector(motors_deg)
-    if m.ndim != 1:
-        raise KinematicsError(f"expected 5 Katana motor angles, got shape {m.shape}")
-    offsets = [float(geom.joint_offsets_deg.get(n, 0.0)) for n in KATANA_MOTOR_NAMES]
-    return [math.radians(float(v) + o) for v, o in zip(m, offsets, strict=True)]
-
-
 def katana_joint_origins(geom: KatanaGeometry) -> list[np.ndarray]:
     """Fixed transforms of the chain: parent frame -> joint k frame (before its rotation), k = 1..5,
-    then wrist -> tool and tool -> block (7 transforms)."""
-    return [
-        translation(0.0, 0.0, geom.base_height_m),
-        rot_x(math.pi / 2),
-        translation(geom.link2_m, 0.0, 0.0),
-        translation(geom.link3_m, 0.0, 0.0) @ rot_x(math.pi),
-        translation(geom.link4_m, 0.0, 0.0) @ rpy_matrix(math.pi / 2, 0.0, -math.pi / 2),
-        translation(geom.link5_m, 0.0, 0.0) @ rot_y(math.pi / 2),
-        translation(0.0, 0.0, geom.block_offset_m),
-    ]
+    then wrist -> tool and tool -> block (7 transforms): the joint origins of the placer's URDF."""
+    from drivers.description.urdf_geometry import placer_document  # built on this module
+
+    doc = placer_document(replace(geom, joint_offsets_deg={}))
+    return [doc.joints[j].origin.copy() for j in PLACER_CHAIN_JOINTS]
 
 
 def katana_link_frames(
@@ -79,19 +65,13 @@ def katana_link_frames(
 ) -> list[np.ndarray]:
     """Base frames ``[base, m1 (pan), m2, m3, m4, m5 (wrist roll), tool, block]`` (8 frames).
 
-    Frames 1..5 are the joint frames after their rotations (the URDF link frames).
+    Frames 1..5 are the joint frames after their rotations (the URDF link frames), from pinocchio.
     """
-    q = _motors(motors_deg, geom)
-    origins = katana_joint_origins(geom)
-    frames = [np.eye(4)]
-    t = frames[0]
-    for k in range(5):
-        t = t @ origins[k] @ rot_z(q[k])
-        frames.append(t)
-    t = t @ origins[5]
-    frames.append(t)
-    frames.append(t @ origins[6])
-    return frames
+    from drivers.description.urdf_geometry import placer_model  # built on this module
+
+    m = placer_model(geom)
+    m.update(motors_deg)
+    return [np.eye(4), *(m.pose(link) for link in PLACER_CHAIN_LINKS)]
 
 
 def katana_tool_pose(geom: KatanaGeometry, motors_deg: Mapping[str, float] | Sequence[float]) -> np.ndarray:

@@ -78,13 +78,3 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
-
-
-def point_jacobian(axes: np.ndarray, origins: np.ndarray, point: np.ndarray) -> np.ndarray:
-    """The geometric Jacobian (6, n) of ``point`` (root, m) for n revolute joints with unit ``axes`` (n, 3)
-    through ``origins`` (n, 3), all in the root frame: rows 0..2 its linear velocity, 3..5 the angular
-    velocity, per rad of each joint."""
-    jac = np.empty((6, len(axes)))
-    jac[:3] = cross3(axes, point - origins).T
-    jac[3:] = axes.T
-    return jac

@@ -26,9 +26,9 @@ ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
 NOMINAL_HUMANOID_URDF = ROBOTS_DIR / "icub_v2.urdf"
 NOMINAL_PLACER_URDF = ROBOTS_DIR / "katana_450.urdf"
 
-# Rounded to 1e-10 (m, rad): far below anything physical, and coarse enough that last-ulp differences of
-# trig results between CPUs do not reach the text. -0.0 and residues such as 1e-17 become 0.0.
-URDF_DECIMALS = 10
+# Rounded to 1e-15 (m, rad): far below anything physical, and a fixed width, so that the files compare line by
+# line; what a description computes from them agrees with the DH tables to ~1e-15. -0.0 becomes 0.0.
+URDF_DECIMALS = 15
 
 # The URDF joints of the humanoid; the eye pans are driven from version and vergence (HUMANOID_URDF_COUPLING).
 HUMANOID_URDF_JOINTS: tuple[str, ...] = (
@@ -58,6 +58,12 @@ HUMANOID_FRAME_LINKS: dict[str, str] = {
 }
 PLACER_URDF_JOINTS: tuple[str, ...] = KATANA_MOTOR_NAMES
 PLACER_FRAME_LINKS: dict[str, str] = {"tool": "katana_tool", "block": "red_block"}
+# The placer's chain: the link each motor turns, then the fixed tool and block frames (with their joints).
+PLACER_CHAIN_LINKS: tuple[str, ...] = (
+    "katana_pan_link", "katana_upper_arm", "katana_forearm", "katana_wrist_link", "katana_gripper", "katana_tool",
+    "red_block",
+)
+PLACER_CHAIN_JOINTS: tuple[str, ...] = (*KATANA_MOTOR_NAMES, "katana_tool_joint", "red_block_joint")
 
 
 class UrdfError(KinematicsError):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from drivers.description.urdf import (
     NOMINAL_FILES,
     NOMINAL_HUMANOID_URDF,
     NOMINAL_PLACER_URDF,
+    URDF_DECIMALS,
     OriginEdit,
     UrdfDocument,
     UrdfError,
@@ -91,10 +93,12 @@ def test_camera_frames_are_fixed_links():
 
 def test_shipped_files_use_fixed_precision():
     for path in (NOMINAL_HUMANOID_URDF, NOMINAL_PLACER_URDF):
-        doc = UrdfDocument.read(path)
-        for j in doc.joints.values():
-            for v in j.origin[:3, 3]:
-                assert round(float(v), 10) == pytest.approx(float(v), abs=1e-15)
+        text = path.read_text(encoding="utf-8")
+        numbers = re.findall(r'(?:xyz|rpy)="([^"]*)"', text)
+        assert numbers
+        for group in numbers:
+            for v in group.split():
+                assert len(v.partition(".")[2]) <= URDF_DECIMALS and "e" not in v, (path.name, v)
 
 
 def test_origin_edit_composes_and_rounds():

@@ -13,8 +13,9 @@ from calibrationless.vision import DetectionStatus, MarkerConfig, MarkerDetector
 from controller.gaze import look_at
 from controller.reach import ArmModel, solve_ik
 from drivers import description as kin
+from drivers.description.urdf import NOMINAL_HUMANOID_URDF
 from sim_devices.instance import RobotInstance
-from sim_devices.models.build import HAND_MARKER_RGBA, RED_BLOCK_RGBA, humanoid_urdf
+from sim_devices.models.build import HAND_MARKER_RGBA, RED_BLOCK_RGBA
 from sim_devices.render import StereoRenderer
 from sim_devices.world import World
 
@@ -63,7 +64,8 @@ def test_the_marker_is_part_of_the_nominal_hand_and_of_the_urdf():
     assert np.allclose(t[:3, :3].T @ t[:3, :3], np.eye(3))
     # on the palm side of the hand (the palm faces -y of the palm frame), resting on its surface
     assert m.centre_palm_m[1] == pytest.approx(-(0.015 + 0.5 * m.size_m))
-    assert f'rgba="{" ".join(repr(float(c)) for c in HAND_MARKER_RGBA)}"' in humanoid_urdf()
+    colour = f'rgba="{" ".join(repr(float(c)) for c in HAND_MARKER_RGBA)}"'
+    assert colour in NOMINAL_HUMANOID_URDF.read_text(encoding="utf-8")
     with pytest.raises(kin.KinematicsError):
         kin.HandMarker.on_palm(along_m=-0.03)  # would stick out behind the hand
 

@@ -114,11 +114,11 @@ def test_link_frames_end_at_palm_and_eye():
     q = {"torso_yaw": 10.0, "l_elbow": 50.0, "neck_pitch": -10.0}
     frames = k.link_frames_arm(NOMINAL_HUMANOID, q)
     assert len(frames) == 11
-    np.testing.assert_allclose(frames[-1], palm_pose(NOMINAL_HUMANOID, q))
+    np.testing.assert_allclose(frames[-1], palm_pose(NOMINAL_HUMANOID, q), atol=1e-12)
     np.testing.assert_allclose(frames[0], NOMINAL_HUMANOID.h0_matrix())
     eye_frames = k.link_frames_eye(NOMINAL_HUMANOID, q, "left")
     assert len(eye_frames) == 9
-    np.testing.assert_allclose(eye_frames[-1], eye_pose(NOMINAL_HUMANOID, q, "left"))
+    np.testing.assert_allclose(eye_frames[-1], eye_pose(NOMINAL_HUMANOID, q, "left"), atol=1e-12)
 
 
 def test_katana_geometry():

@@ -31,8 +31,6 @@ def random_motors(rng: np.random.Generator) -> dict[str, float]:
 
 def test_committed_urdfs_are_the_generated_ones():
     for name, text in (
-        ("humanoid.urdf", build.humanoid_urdf()),
-        ("katana.urdf", build.katana_urdf()),
         ("katana_mount.urdf", build.katana_mount_urdf()),
         ("table.urdf", build.table_urdf()),
     ):
