@@ -188,7 +188,7 @@ def _make_world(profile: Profile, opts: HostOptions) -> Any:
     else:
         instance = RobotInstance.sample(opts.seed)
     return World(instance, renderer=opts.renderer, humanoid_pose_deg=opts.humanoid_pose_deg or None,
-                 placer_motors_deg=opts.placer_motors_deg or None)
+                 placer_motors_deg=opts.placer_motors_deg or None, description_files=profile.description_files)
 
 
 def _frame_source(renderer: Any, eye: str, native: tuple[int, int]):

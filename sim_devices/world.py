@@ -19,13 +19,17 @@ from pybullet_utils.bullet_client import BulletClient
 
 from drivers import description as kin
 from drivers.base import ManualClock
+from drivers.description.pinocchio_model import UrdfModel
 from drivers.description.urdf import (
+    HUMANOID_FRAME_LINKS,
     HUMANOID_URDF_COUPLING,
     HUMANOID_URDF_JOINTS,
     NOMINAL_FILES,
+    PLACER_FRAME_LINKS,
     PLACER_URDF_JOINTS,
     DescriptionFiles,
 )
+from drivers.description.urdf_geometry import HumanoidUrdf, PlacerUrdf
 from sim_devices.instance import RobotInstance
 from sim_devices.models import build
 from sim_devices.plant import ServoBank
@@ -210,10 +214,14 @@ class World:
                 return c.loadURDF(str(path), pos, orn, useFixedBase=True)
 
             world_T_base = self.world_T_root @ self.root_T_placer_base
-            # the same description files the drivers load, edited by this robot's differences
-            self.body_humanoid = load("humanoid", self.instance.humanoid_urdf(self.description_files).text,
-                                      self.world_T_root)
-            self.body_placer = load("katana", self.instance.placer_urdf(self.description_files).text, world_T_base)
+            # the same description files the drivers load, edited by this robot's differences; the truth
+            # readers compute on the very files pybullet loads
+            humanoid_doc = self.instance.humanoid_urdf(self.description_files)
+            placer_doc = self.instance.placer_urdf(self.description_files)
+            self._true_humanoid_urdf = HumanoidUrdf(UrdfModel(humanoid_doc))
+            self._true_placer_urdf = PlacerUrdf(UrdfModel(placer_doc))
+            self.body_humanoid = load("humanoid", humanoid_doc.text, self.world_T_root)
+            self.body_placer = load("katana", placer_doc.text, world_T_base)
             self.body_mount = load("katana_mount", build.katana_mount_urdf(self.true_katana), world_T_base)
             self.body_table = load("table", build.table_urdf(self.layout), self.world_T_root)
         self._bodies_loaded = True
@@ -398,8 +406,9 @@ class World:
 
     def true_block_pose_root(self) -> np.ndarray:
         motors = {n: self.placer.joint_position_deg(n) for n in kin.KATANA_MOTOR_NAMES}
-        block = kin.katana_block_pose(self.true_katana, motors)
-        return self.root_T_placer_base @ (block if self.block_seat is None else block @ self.block_seat)
+        with self.lock:
+            self._true_placer_urdf.update(motors)
+            return self.root_T_placer_base @ self._true_placer_urdf.pose(PLACER_FRAME_LINKS["block"])
 
     def true_block_position_root(self) -> np.ndarray:
         return self.true_block_pose_root()[:3, 3].copy()
@@ -407,10 +416,16 @@ class World:
     def true_eye_pose_root(self, eye: str, joints_deg: Mapping[str, float] | None = None) -> np.ndarray:
         """``root_T_eye`` of the true robot (optical frame: z forward, x image-right, y image-down), now
         or at the given true joint angles."""
-        return kin.eye_pose(self.true_humanoid, self.humanoid_joints_deg() if joints_deg is None else joints_deg, eye)
+        if eye not in ("left", "right"):
+            raise WorldError(f"eye must be 'left' or 'right', not {eye!r}")
+        with self.lock:
+            self._true_humanoid_urdf.update(self.humanoid_joints_deg() if joints_deg is None else joints_deg)
+            return self._true_humanoid_urdf.pose(HUMANOID_FRAME_LINKS[f"{eye}_camera"])
 
     def true_palm_pose_root(self) -> np.ndarray:
-        return kin.palm_pose(self.true_humanoid, self.humanoid_joints_deg())
+        with self.lock:
+            self._true_humanoid_urdf.update(self.humanoid_joints_deg())
+            return self._true_humanoid_urdf.pose(HUMANOID_FRAME_LINKS["palm"])
 
     def true_palm_position_root(self) -> np.ndarray:
         return self.true_palm_pose_root()[:3, 3].copy()

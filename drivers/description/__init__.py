@@ -1,11 +1,13 @@
-"""The nominal robot description of the workcell: joint names and limits, the kinematic chains of the
-humanoid (iCub v2) and the placer (Katana 450), the camera model, the workcell layout, collision
-geometry and the gaze solution, in one place for the drivers, the learning, the controller and the simulator.
+"""The nominal robot description of the workcell: the robots' URDF files (kinematic chains, joint limits,
+camera frames, shapes) with pinocchio for their kinematics, joint names, the camera model, the workcell
+layout, collision geometry and the gaze solution, for the drivers, the learning, the controller and the simulator.
 
-One module per idea: ``names`` (every joint name), ``limits``, ``spatial`` (rigid transforms, the Kabsch
-fit), ``chains`` (DH maths), ``humanoid`` (incl. the hand marker), ``katana`` (geometry and IK),
+One module per idea: ``urdf`` (the description files: read, checked, edited), ``pinocchio_model`` (forward
+kinematics and frame Jacobians of a URDF), ``urdf_geometry`` (a particular robot as edits of the nominal
+file), ``names`` (every joint name), ``limits``, ``spatial`` (rigid transforms, the Kabsch fit), ``chains``
+(DH maths, batched), ``humanoid`` (its DH parameters, poses, the hand marker), ``katana`` (geometry and IK),
 ``camera``, ``layout``, ``collision``, ``gaze``. Lengths in metres, angles in degrees at the interfaces
-(radians inside the maths). Another robot would be described here, e.g. loaded from its URDF files.
+(radians inside the maths). Another robot brings its URDF files (a profile's ``[description]``).
 """
 
 from __future__ import annotations
@@ -121,6 +123,11 @@ from drivers.description.spatial import (
     rpy_matrix,
     translation,
 )
+from drivers.description.urdf import (
+    NOMINAL_FILES,
+    DescriptionFiles,
+    UrdfError,
+)
 
 __all__ = [
     "ARM_JOINT_NAMES",
@@ -131,6 +138,7 @@ __all__ = [
     "CapsuleSpec",
     "CollisionModel",
     "DHChain",
+    "DescriptionFiles",
     "DHLink",
     "EYE_JOINT_NAMES",
     "EYE_OFFSET_NAMES",
@@ -168,6 +176,7 @@ __all__ = [
     "LIMIT_MARGIN_DEG",
     "NECK_JOINT_NAMES",
     "NOMINAL_CAMERA",
+    "NOMINAL_FILES",
     "NOMINAL_HAND_MARKER",
     "NOMINAL_HUMANOID",
     "NOMINAL_KATANA",
@@ -179,6 +188,7 @@ __all__ = [
     "TORSO_PART_ORDER",
     "UnknownJointError",
     "UnreachableError",
+    "UrdfError",
     "WorkcellLayout",
     "arm_jacobian",
     "chain_frames",

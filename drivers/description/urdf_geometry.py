@@ -154,16 +154,23 @@ def humanoid_document(geom: HumanoidGeometry = NOMINAL_HUMANOID, files: Descript
                       ) -> UrdfDocument:
     """The humanoid URDF of ``geom``: the nominal file, its origins edited (the nominal file itself when
     ``geom`` is nominal)."""
-    base = nominal_document("humanoid", files)
-    edits = humanoid_edits(geom)
-    return base.edited(edits, f"{base.source} (edited)") if edits else base
+    def make() -> UrdfDocument:
+        base = nominal_document("humanoid", files)
+        edits = humanoid_edits(geom)
+        return base.edited(edits, f"{base.source} (edited)") if edits else base
+
+    return _cached(_DOCS, ("humanoid-edited", files, _key(geom)), make)
 
 
 def placer_document(geom: KatanaGeometry = NOMINAL_KATANA, block_seat: np.ndarray | None = None,
                     files: DescriptionFiles = NOMINAL_FILES) -> UrdfDocument:
-    base = nominal_document("placer", files)
-    edits = placer_edits(geom, block_seat)
-    return base.edited(edits, f"{base.source} (edited)") if edits else base
+    def make() -> UrdfDocument:
+        base = nominal_document("placer", files)
+        edits = placer_edits(geom, block_seat)
+        return base.edited(edits, f"{base.source} (edited)") if edits else base
+
+    seat = None if block_seat is None else np.asarray(block_seat, dtype=float).tobytes()
+    return _cached(_DOCS, ("placer-edited", files, _key(geom), seat), make)
 
 
 class HumanoidUrdf:
@@ -224,11 +231,24 @@ class PlacerUrdf:
 
 def humanoid_model(geom: HumanoidGeometry = NOMINAL_HUMANOID) -> HumanoidUrdf:
     """The pinocchio model of ``geom`` (cached per geometry and thread)."""
-    return _cached(_models(), ("humanoid", _key(geom)), lambda: HumanoidUrdf(UrdfModel(humanoid_document(geom))))
+    return _model_of(geom, "humanoid", lambda: HumanoidUrdf(UrdfModel(humanoid_document(geom))))
 
 
 def placer_model(geom: KatanaGeometry = NOMINAL_KATANA) -> PlacerUrdf:
-    return _cached(_models(), ("placer", _key(geom)), lambda: PlacerUrdf(UrdfModel(placer_document(geom))))
+    return _model_of(geom, "placer", lambda: PlacerUrdf(UrdfModel(placer_document(geom))))
+
+
+def _model_of(geom, which: str, make):
+    # the same geometry object again (the common case in loops) is found by identity, without its key
+    last = getattr(_THREAD, "last", None)
+    if last is None:
+        last = _THREAD.last = {}
+    hit = last.get(which)
+    if hit is not None and hit[0] is geom:
+        return hit[1]
+    model = _cached(_models(), (which, _key(geom)), make)
+    last[which] = (geom, model)
+    return model
 
 
 def _models() -> dict[tuple, object]:

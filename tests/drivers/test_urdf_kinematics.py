@@ -11,6 +11,7 @@ import pytest
 
 from drivers import description as desc
 from drivers.description.errors import KinematicsError
+from drivers.description.urdf import NOMINAL_FILES
 from drivers.description.urdf_geometry import humanoid_edits, placer_document
 from sim_devices.instance import RobotInstance
 
@@ -144,3 +145,43 @@ def test_unknown_joints_are_named():
         desc.palm_pose(desc.NOMINAL_HUMANOID, {"elbow": 1.0})
     with pytest.raises(KinematicsError, match="eye must be"):
         desc.eye_pose(desc.NOMINAL_HUMANOID, {}, "middle")
+
+
+@pytest.mark.parametrize("seed", (3, 11))
+def test_instance_urdfs_are_the_true_robot(seed):
+    """The simulator's per-robot files (nominal URDF, origins edited) against the DH tables of the true
+    geometry, and the block seat of the grasp."""
+    from drivers.description.pinocchio_model import UrdfModel
+    from drivers.description.urdf_geometry import HumanoidUrdf, PlacerUrdf
+
+    inst = RobotInstance.sample(seed).regrasped(4).in_session(2)
+    geom, katana, seat = inst.true_humanoid_geometry(), inst.true_katana_geometry(), inst.block_seat()
+    humanoid, placer = HumanoidUrdf(UrdfModel(inst.humanoid_urdf())), PlacerUrdf(UrdfModel(inst.placer_urdf()))
+    rng = np.random.default_rng(seed)
+    for _ in range(10):
+        j = _random_humanoid(rng)
+        humanoid.update(j)
+        for eye in ("left", "right"):
+            np.testing.assert_allclose(humanoid.pose(f"{eye}_camera"), desc.link_frames_eye(geom, j, eye)[-1], atol=TOL)
+        np.testing.assert_allclose(humanoid.pose("l_palm"), desc.link_frames_arm(geom, j)[-1], atol=TOL)
+        m = {n: float(rng.uniform(*desc.KATANA_MOTOR_LIMITS_DEG[n])) for n in desc.KATANA_MOTOR_NAMES}
+        placer.update(m)
+        np.testing.assert_allclose(placer.pose("red_block"), _katana_reference(katana, m)[7] @ seat, atol=TOL)
+    assert "(robot" in inst.humanoid_urdf().source
+    assert RobotInstance.nominal().humanoid_urdf().text == NOMINAL_FILES.humanoid().text
+
+
+def test_world_loads_the_profiles_files(tmp_path):
+    """A profile's own URDF (here a copy with a longer forearm) is what the simulator builds and scores."""
+    from drivers.description.urdf import NOMINAL_HUMANOID_URDF, DescriptionFiles, OriginEdit, UrdfDocument
+    from sim_devices.world import World
+
+    longer = UrdfDocument.read(NOMINAL_HUMANOID_URDF).edited({"l_wrist_prosup": OriginEdit.shift((0.0, 0.0, 0.02))})
+    own = tmp_path / "long_forearm.urdf"
+    own.write_text(longer.text, encoding="utf-8")
+    pose = {"l_shoulder_pitch": -30.0, "l_shoulder_roll": 30.0, "l_elbow": 45.0}
+    with World(humanoid_pose_deg=pose) as nominal, World(humanoid_pose_deg=pose,
+                                                         description_files=DescriptionFiles(humanoid_urdf=own)) as w:
+        moved = np.linalg.norm(w.true_palm_position_root() - nominal.true_palm_position_root())
+        assert moved == pytest.approx(0.02, abs=1e-6)
+        np.testing.assert_allclose(w.link_pose_root("humanoid", "l_palm"), w.true_palm_pose_root(), atol=1e-5)
