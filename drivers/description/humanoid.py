@@ -1,5 +1,6 @@
 """The humanoid: an iCub v2 upper body as iKin's DH tables describe it (torso, neck, eyes, left arm),
-its eye, head and palm poses, the palm Jacobian, and the marker cube on its hand.
+its eye, head and palm poses and the palm Jacobian (pinocchio on its URDF, ``robots/icub_v2.urdf``),
+the DH frames of many configurations at once, and the marker cube on its hand.
 
 Root frame (the paper's CSWorld): x backward, y to the robot's right, z up. The true angle of a
 joint is the commanded (encoder) angle plus ``joint_offsets_deg[name]``; besides the canonical

@@ -1,5 +1,6 @@
-"""The placer: the Katana 450's URDF chain holding the red block, its forward kinematics (one
-configuration or many at once) and the inverse kinematics that puts the block at a point.
+"""The placer: the Katana 450's URDF chain holding the red block (``robots/katana_450.urdf``), its
+forward kinematics (one configuration by pinocchio, many at once in numpy over the file's joint origins)
+and the closed-form inverse kinematics that puts the block at a point.
 
 Motor angles (``katana_m1`` .. ``katana_m5``) are the joint angles of the Katana 450 URDF
 (``katana_motor1_pan_joint`` .. ``katana_motor5_wrist_roll_joint``) in degrees, i.e. the ROS
