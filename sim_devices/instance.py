@@ -248,7 +248,7 @@ class RobotInstance:
         """The true humanoid's URDF: the nominal file with its joint origins edited by this robot's zero
         offsets (this session's drift included; the per-eye ones are its cameras' mounting) and link errors."""
         doc = files.humanoid()
-        edits = humanoid_edits(self.true_humanoid_geometry())
+        edits = humanoid_edits(self.true_humanoid_geometry(), desc.NOMINAL_HUMANOID)
         return doc.edited(edits, f"{doc.source} (robot {self.seed})") if edits else doc
 
     def placer_urdf(self, files: DescriptionFiles = NOMINAL_FILES) -> UrdfDocument:
@@ -256,7 +256,8 @@ class RobotInstance:
         zeros and this grasp's seat of the block in the fingers."""
         doc = files.placer()
         seat = self.block_seat()
-        edits = placer_edits(self.true_katana_geometry(), None if np.allclose(seat, np.eye(4), atol=0.0) else seat)
+        seat_or_none = None if np.allclose(seat, np.eye(4), atol=0.0) else seat
+        edits = placer_edits(self.true_katana_geometry(), desc.NOMINAL_KATANA, seat_or_none)
         return doc.edited(edits, f"{doc.source} (robot {self.seed})") if edits else doc
 
     # files ----------------------------------------------------------------------------------------

@@ -38,7 +38,7 @@ class ArmModel:
 
     def __init__(self, geom: HumanoidGeometry = NOMINAL_HUMANOID) -> None:
         self.geom = geom
-        self._model = humanoid_model(geom)
+        self._model = humanoid_model(geom, NOMINAL_HUMANOID)
         self._urdf = self._model.urdf
         self._qi = np.array([self._urdf.q_index[n] for n in _TASK_JOINTS])
         self._palm = self._urdf.frame_id("l_palm")

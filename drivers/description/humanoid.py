@@ -30,6 +30,7 @@ from drivers.description.names import (
     TORSO_JOINT_NAMES,
     joint_vector,
 )
+from drivers.description.urdf_geometry import HumanoidUrdf, humanoid_model
 
 _H_INDEX = {n: i for i, n in enumerate(HUMANOID_JOINT_NAMES)}
 
@@ -148,10 +149,8 @@ def link_frames_eye(geom: HumanoidGeometry, joints_deg: Mapping[str, float], eye
     return chain_frames(geom.h0_matrix(), links, np.radians(q_deg))
 
 
-def _urdf(geom: HumanoidGeometry):
-    from drivers.description.urdf_geometry import humanoid_model  # the URDF model is built on this module
-
-    return humanoid_model(geom)
+def _urdf(geom: HumanoidGeometry) -> HumanoidUrdf:
+    return humanoid_model(geom, NOMINAL_HUMANOID)
 
 
 def eye_pose(geom: HumanoidGeometry, joints_deg: Mapping[str, float], eye: str) -> np.ndarray:

@@ -22,6 +22,7 @@ from drivers.description.errors import KinematicsError, UnreachableError
 from drivers.description.limits import KATANA_MOTOR_LIMITS_DEG
 from drivers.description.names import KATANA_GRIPPER_NAME, KATANA_MOTOR_NAMES, joint_vector
 from drivers.description.urdf import PLACER_CHAIN_JOINTS, PLACER_CHAIN_LINKS
+from drivers.description.urdf_geometry import placer_document, placer_model
 
 
 @dataclass(frozen=True)
@@ -55,9 +56,7 @@ def placer_vector(motors_deg: Mapping[str, float] | Sequence[float] | np.ndarray
 def katana_joint_origins(geom: KatanaGeometry) -> list[np.ndarray]:
     """Fixed transforms of the chain: parent frame -> joint k frame (before its rotation), k = 1..5,
     then wrist -> tool and tool -> block (7 transforms): the joint origins of the placer's URDF."""
-    from drivers.description.urdf_geometry import placer_document  # built on this module
-
-    doc = placer_document(replace(geom, joint_offsets_deg={}))
+    doc = placer_document(replace(geom, joint_offsets_deg={}), NOMINAL_KATANA)
     return [doc.joints[j].origin.copy() for j in PLACER_CHAIN_JOINTS]
 
 
@@ -68,9 +67,7 @@ def katana_link_frames(
 
     Frames 1..5 are the joint frames after their rotations (the URDF link frames), from pinocchio.
     """
-    from drivers.description.urdf_geometry import placer_model  # built on this module
-
-    m = placer_model(geom)
+    m = placer_model(geom, NOMINAL_KATANA)
     m.update(motors_deg)
     return [np.eye(4), *(m.pose(link) for link in PLACER_CHAIN_LINKS)]
 

@@ -11,13 +11,12 @@ import math
 import threading
 from collections.abc import Mapping
 from dataclasses import fields
+from typing import Any
 
 import numpy as np
 
 from drivers.description.chains import DHLink
 from drivers.description.errors import KinematicsError
-from drivers.description.humanoid import NOMINAL_HUMANOID, HumanoidGeometry
-from drivers.description.katana import NOMINAL_KATANA, KatanaGeometry
 from drivers.description.names import (
     EYE_OFFSET_NAMES,
     HUMANOID_JOINT_NAMES,
@@ -38,15 +37,14 @@ from drivers.description.urdf import (
 )
 
 _X, _Z = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
-# The arm chain leaves the torso yaw link turned by the difference of its two DH offsets.
-_ARM_BRANCH = rot_z(NOMINAL_HUMANOID.arm_torso_yaw_link.offset_rad - NOMINAL_HUMANOID.eye_torso_yaw_link.offset_rad)
+_ARM_BRANCH = None  # the arm chain leaves the torso yaw link turned by the difference of its two DH offsets
 
 # HumanoidGeometry link fields -> per link: the URDF joints whose origin holds its a and d, and the
 # rotation (3, 3) of the parent frame those lengths are along.
-HUMANOID_LINK_ORIGINS: dict[str, tuple[tuple[tuple[str, ...], np.ndarray], ...]] = {
+HUMANOID_LINK_ORIGINS: dict[str, tuple[tuple[tuple[str, ...], np.ndarray | None], ...]] = {
     "torso_links": ((("torso_roll",), np.eye(3)), (("torso_yaw",), np.eye(3))),
     "eye_torso_yaw_link": ((("neck_pitch",), np.eye(3)),),
-    "arm_torso_yaw_link": ((("l_shoulder_pitch",), _ARM_BRANCH[:3, :3]),),
+    "arm_torso_yaw_link": ((("l_shoulder_pitch",), _ARM_BRANCH),),
     "neck_links": ((("neck_roll",), np.eye(3)), (("neck_yaw",), np.eye(3)),
                    (("head_center_joint", "left_eye_tilt", "right_eye_tilt"), np.eye(3))),
     "left_eye_links": ((("left_eye_pan",), np.eye(3)), (("left_camera_joint",), np.eye(3))),
@@ -79,8 +77,9 @@ def humanoid_urdf_offsets_deg(offsets_deg: Mapping[str, float]) -> dict[str, flo
     return out
 
 
-def humanoid_edits(geom: HumanoidGeometry, nominal: HumanoidGeometry = NOMINAL_HUMANOID) -> dict[str, OriginEdit]:
-    """The origin edits that turn the nominal humanoid URDF into ``geom``'s (its a/d changes and offsets)."""
+def humanoid_edits(geom: Any, nominal: Any) -> dict[str, OriginEdit]:
+    """The origin edits that turn the nominal humanoid URDF (of ``HumanoidGeometry`` ``nominal``) into
+    ``geom``'s: its a/d changes and zero offsets."""
     if geom.h0 != nominal.h0:
         raise KinematicsError("a humanoid geometry with another base frame (h0) is not an edit of the URDF")
     shifts: dict[str, np.ndarray] = {}
@@ -89,6 +88,8 @@ def humanoid_edits(geom: HumanoidGeometry, nominal: HumanoidGeometry = NOMINAL_H
         for (joints, rot), link, nom in zip(origins, links, ref, strict=True):
             if (link.alpha_rad, link.offset_rad) != (nom.alpha_rad, nom.offset_rad):
                 raise KinematicsError(f"{fname}: only the a and d of a link are edits of the URDF")
+            if rot is None:
+                rot = rot_z(nominal.arm_torso_yaw_link.offset_rad - nominal.eye_torso_yaw_link.offset_rad)[:3, :3]
             delta = rot @ ((link.a_m - nom.a_m) * _X + (link.d_m - nom.d_m) * _Z)
             if np.any(delta != 0.0):
                 for j in joints:
@@ -102,10 +103,9 @@ def humanoid_edits(geom: HumanoidGeometry, nominal: HumanoidGeometry = NOMINAL_H
     return merge_edits({j: OriginEdit.shift(d) for j, d in shifts.items()}, turns)
 
 
-def placer_edits(geom: KatanaGeometry, block_seat: np.ndarray | None = None,
-                 nominal: KatanaGeometry = NOMINAL_KATANA) -> dict[str, OriginEdit]:
-    """The origin edits that turn the nominal placer URDF into ``geom``'s, the block sitting at
-    ``block_seat`` (``nominal_block_T_true_block``) in the fingers."""
+def placer_edits(geom: Any, nominal: Any, block_seat: np.ndarray | None = None) -> dict[str, OriginEdit]:
+    """The origin edits that turn the nominal placer URDF (of ``KatanaGeometry`` ``nominal``) into
+    ``geom``'s, the block sitting at ``block_seat`` (``nominal_block_T_true_block``) in the fingers."""
     shifts = {}
     for name, (joint, direction) in KATANA_LENGTH_ORIGINS.items():
         d = getattr(geom, name) - getattr(nominal, name)
@@ -121,7 +121,7 @@ def placer_edits(geom: KatanaGeometry, block_seat: np.ndarray | None = None,
     return merge_edits(shifts, turns, seat)
 
 
-def _links(geom: HumanoidGeometry, fname: str) -> tuple[DHLink, ...]:
+def _links(geom: Any, fname: str) -> tuple[DHLink, ...]:
     value = getattr(geom, fname)
     return (value,) if isinstance(value, DHLink) else tuple(value)
 
@@ -150,23 +150,22 @@ def nominal_document(which: str, files: DescriptionFiles = NOMINAL_FILES) -> Urd
     return _cached(_DOCS, (which, files), files.humanoid if which == "humanoid" else files.placer)
 
 
-def humanoid_document(geom: HumanoidGeometry = NOMINAL_HUMANOID, files: DescriptionFiles = NOMINAL_FILES
-                      ) -> UrdfDocument:
+def humanoid_document(geom: Any, nominal: Any, files: DescriptionFiles = NOMINAL_FILES) -> UrdfDocument:
     """The humanoid URDF of ``geom``: the nominal file, its origins edited (the nominal file itself when
-    ``geom`` is nominal)."""
+    ``geom`` is ``nominal``)."""
     def make() -> UrdfDocument:
         base = nominal_document("humanoid", files)
-        edits = humanoid_edits(geom)
+        edits = humanoid_edits(geom, nominal)
         return base.edited(edits, f"{base.source} (edited)") if edits else base
 
     return _cached(_DOCS, ("humanoid-edited", files, _key(geom)), make)
 
 
-def placer_document(geom: KatanaGeometry = NOMINAL_KATANA, block_seat: np.ndarray | None = None,
+def placer_document(geom: Any, nominal: Any, block_seat: np.ndarray | None = None,
                     files: DescriptionFiles = NOMINAL_FILES) -> UrdfDocument:
     def make() -> UrdfDocument:
         base = nominal_document("placer", files)
-        edits = placer_edits(geom, block_seat)
+        edits = placer_edits(geom, nominal, block_seat)
         return base.edited(edits, f"{base.source} (edited)") if edits else base
 
     seat = None if block_seat is None else np.asarray(block_seat, dtype=float).tobytes()
@@ -229,13 +228,13 @@ class PlacerUrdf:
         return self.urdf.frame_pose(link)
 
 
-def humanoid_model(geom: HumanoidGeometry = NOMINAL_HUMANOID) -> HumanoidUrdf:
-    """The pinocchio model of ``geom`` (cached per geometry and thread)."""
-    return _model_of(geom, "humanoid", lambda: HumanoidUrdf(UrdfModel(humanoid_document(geom))))
+def humanoid_model(geom: Any, nominal: Any) -> HumanoidUrdf:
+    """The pinocchio model of humanoid geometry ``geom`` (cached per geometry and thread)."""
+    return _model_of(geom, "humanoid", lambda: HumanoidUrdf(UrdfModel(humanoid_document(geom, nominal))))
 
 
-def placer_model(geom: KatanaGeometry = NOMINAL_KATANA) -> PlacerUrdf:
-    return _model_of(geom, "placer", lambda: PlacerUrdf(UrdfModel(placer_document(geom))))
+def placer_model(geom: Any, nominal: Any) -> PlacerUrdf:
+    return _model_of(geom, "placer", lambda: PlacerUrdf(UrdfModel(placer_document(geom, nominal))))
 
 
 def _model_of(geom, which: str, make):

@@ -126,8 +126,8 @@ def test_katana_ik_lands_on_the_urdf_block():
 
 def test_block_seat_is_an_edit_of_the_block_joint():
     seat = desc.translation(0.001, -0.002, 0.0005) @ desc.rot_x(0.03)
-    doc = placer_document(desc.NOMINAL_KATANA, seat)
-    nominal = placer_document(desc.NOMINAL_KATANA)
+    doc = placer_document(desc.NOMINAL_KATANA, desc.NOMINAL_KATANA, seat)
+    nominal = placer_document(desc.NOMINAL_KATANA, desc.NOMINAL_KATANA)
     np.testing.assert_allclose(doc.joints["red_block_joint"].origin, nominal.joints["red_block_joint"].origin @ seat,
                                atol=1e-12)
 
@@ -136,8 +136,8 @@ def test_geometries_beyond_origin_edits_are_refused():
     g = desc.NOMINAL_HUMANOID
     bad = replace(g, left_arm_links=(replace(g.left_arm_links[0], alpha_rad=0.1), *g.left_arm_links[1:]))
     with pytest.raises(KinematicsError, match="left_arm_links: only the a and d"):
-        humanoid_edits(bad)
-    assert humanoid_edits(g) == {}
+        humanoid_edits(bad, g)
+    assert humanoid_edits(g, g) == {}
 
 
 def test_unknown_joints_are_named():
