@@ -84,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--onnx", action="store_true", help="also export DIR/model.onnx")
     p.add_argument("--resume", type=Path, default=None, metavar="MODEL",
                    help="continue training this model file (its recipe) on DATA instead of starting afresh")
+    p.add_argument("--init", type=Path, default=None, metavar="PRETRAINED",
+                   help="adapt this pretrained model (pretrain-localiser) to DATA: the adaptation chosen by "
+                        "reference-point-fold CV inside the training split")
     p.add_argument("--resume-lr", type=float, default=1e-3, help="learning rate when resuming (default 1e-3)")
     p.add_argument("--calibration-folds", type=int, default=5,
                    help="calibrate sigma by this many folds of cross-validation over the training reference "
@@ -217,6 +220,15 @@ def print_summary(m: dict) -> None:
 def main(argv: list[str] | None = None) -> int:
     init_logging()
     args = build_parser().parse_args(argv)
+    if args.init is not None:
+        from tools.pretrain_localiser import adapt_command, print_adapt_summary
+
+        try:
+            print_adapt_summary(adapt_command(args))
+        except (DatasetError, ModelFileError, ValueError, OSError) as exc:
+            print(f"train-localiser: {exc}", file=sys.stderr)
+            return 2
+        return 0
     try:
         metrics = train(args)
     except (DatasetError, ModelFileError, ValueError, OSError) as exc:
