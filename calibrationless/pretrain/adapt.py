@@ -1,9 +1,9 @@
 """Adapting a pretrained localiser to a new robot with K samples, the way chosen inside those samples.
 
 Candidates: the pretrained model as it is, its last layer refitted by ridge regression towards the
-pretrained weights (a linear correction on the pretrained features, folded into the model), and
-fine-tuning every weight from the pretrained ones at a low learning rate. The candidate with the
-lowest error over folds of whole reference points of the K samples wins; the test data take no part.
+pretrained weights (a linear correction on the pretrained features, folded into the model), an offset
+and gain per input and output (``correction``), and fine-tuning every weight from the pretrained ones.
+The lowest error over folds of whole reference points of the K samples wins; the test data take no part.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import numpy as np
 from calibrationless import train
 from calibrationless.features import AXES
 from calibrationless.model import LocaliserModel, MLPHead, activate
+from calibrationless.pretrain.correction import correct_inputs
 from calibrationless.pretrain.pretrain import recipe_of
 from calibrationless.transforms import apply_transform
 
@@ -26,8 +27,9 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class AdaptCandidate:
-    """One way to adapt: ``pretrained`` (as is), ``last-layer`` (ridge ``ridge``), ``finetune``
-    (``epochs`` Adam steps from ``lr``) or ``scratch`` (the pretrained recipe trained afresh)."""
+    """One way to adapt: ``pretrained`` (as is), ``last-layer`` (ridge ``ridge``), ``inputs`` (input and
+    output offsets and gains, L2 ``ridge``, ``epochs`` Adam steps from ``lr``), ``finetune`` (``epochs``
+    Adam steps from ``lr``) or ``scratch`` (the pretrained recipe trained afresh)."""
 
     name: str
     kind: str
@@ -41,10 +43,13 @@ CANDIDATES: tuple[AdaptCandidate, ...] = (
     AdaptCandidate("last-layer-0.1", "last-layer", ridge=0.1),
     AdaptCandidate("last-layer-1", "last-layer", ridge=1.0),
     AdaptCandidate("last-layer-10", "last-layer", ridge=10.0),
+    AdaptCandidate("inputs-0.01", "inputs", ridge=0.01, lr=1e-2, epochs=300),
+    AdaptCandidate("inputs-0.1", "inputs", ridge=0.1, lr=1e-2, epochs=300),
+    AdaptCandidate("inputs-1", "inputs", ridge=1.0, lr=1e-2, epochs=300),
     AdaptCandidate("finetune-3e-4", "finetune", lr=3e-4, epochs=300),
     AdaptCandidate("finetune-1e-3", "finetune", lr=1e-3, epochs=300),
 )
-KINDS = ("pretrained", "last-layer", "finetune", "scratch")
+KINDS = ("pretrained", "last-layer", "inputs", "finetune", "scratch")
 
 
 @dataclass(frozen=True)
@@ -106,6 +111,8 @@ def _apply(cand: AdaptCandidate, model: LocaliserModel, f: np.ndarray, t: np.nda
         return model
     if cand.kind == "last-layer":
         return adapt_last_layer(model, f, t, cand.ridge)
+    if cand.kind == "inputs":
+        return correct_inputs(model, f, t, penalty=cand.ridge, steps=cand.epochs, lr=cand.lr, seed=cfg.seed)
     if cand.kind == "finetune":
         return fine_tune(model, f, t, cand.lr, cand.epochs, seed=cfg.seed)
     if cand.kind == "scratch":

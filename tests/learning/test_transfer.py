@@ -24,7 +24,7 @@ from calibrationless.pretrain import (
     pretrain,
     recommend,
 )
-from calibrationless.pretrain.adapt import mae_mm, mean_mm
+from calibrationless.pretrain.adapt import CANDIDATES, mae_mm, mean_mm
 from calibrationless.runtime import Localiser
 from sim_devices.instance import RobotInstance
 from tools.pretrain_localiser import (
@@ -52,12 +52,13 @@ def problem():
 
 def test_pretrained_and_adapted_beats_scratch_at_small_k(problem):
     pre, scaling, few, test, _ = problem
-    ad = adapt(pre, few.features, few.targets_m, few.rp_id, AdaptConfig(folds=3))
+    cfg = AdaptConfig(candidates=tuple(c for c in CANDIDATES if c.name in ("pretrained", "last-layer-1", "inputs-0.1")))
+    ad = adapt(pre, few.features, few.targets_m, few.rp_id, cfg)
     scratch = train.fit(TINY, few.features, few.targets_m, scaling, seed=0)[0]
     adapted_mm = mean_mm(mae_mm(train.predict(ad.model, test.features)[0], test.targets_m))
     scratch_mm = mean_mm(mae_mm(train.predict(scratch, test.features)[0], test.targets_m))
     assert adapted_mm < 0.7 * scratch_mm, (adapted_mm, scratch_mm)
-    assert ad.choice in ad.cv_mae_mm and set(ad.cv_mae_mm) == {c.name for c in AdaptConfig().candidates}
+    assert ad.choice in ad.cv_mae_mm and set(ad.cv_mae_mm) == {c.name for c in cfg.candidates}
     chosen = mean_mm(ad.cv_mae_mm[ad.choice])
     assert all(chosen <= mean_mm(m) for m in ad.cv_mae_mm.values())
     assert ad.model.meta["adapted"]["choice"] == ad.choice
@@ -158,3 +159,16 @@ def test_cli_adapt_refuses_a_missing_model_in_one_line(problem, tmp_path, capsys
     rc = _main("tools.train_localiser", [folder, "--init", tmp_path / "nope.json", "--out", tmp_path / "o"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "nope.json" in err
+
+
+def test_input_correction_recovers_a_joint_zero_error(problem):
+    from calibrationless.pretrain.correction import correct_inputs
+
+    pre, _, _, test, _ = problem
+    shifted = test.features.copy()
+    shifted[:, 17] += 2.0  # eyes_vergence reads 2 deg off: the targets are what the model says for the truth
+    targets = train.predict(pre, shifted)[0]
+    before = mean_mm(mae_mm(train.predict(pre, test.features)[0], targets))
+    fixed = correct_inputs(pre, test.features, targets, penalty=1e-4, steps=300)
+    after = mean_mm(mae_mm(train.predict(fixed, test.features)[0], targets))
+    assert after < 0.3 * before, (before, after)

@@ -32,14 +32,15 @@ SIZES = (25, 50, 100, 250)
 SCRATCH_SAMPLES = 2000
 SAMPLES_PER_RP = 5
 GOAL_K = 50
+QUICK_CANDIDATES = ("pretrained", "last-layer-1", "inputs-0.1", "finetune-1e-3")
 GOAL_RATIO = 1.5
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--transfer-instances", type=int, default=None,
-                        help="pretraining robots (default 30; quick 8)")
+                        help="pretraining robots (default 20; quick 6)")
     parser.add_argument("--transfer-samples", type=int, default=None,
-                        help="samples per pretraining robot (default 600; quick 300)")
+                        help="samples per pretraining robot (default 500; quick 250)")
     parser.add_argument("--transfer-test-robots", type=int, default=None, help="test robots (default 5; quick 3)")
     parser.add_argument("--transfer-test-samples", type=int, default=None,
                         help="held-out samples per test robot (default 500; quick 200)")
@@ -66,10 +67,11 @@ def settings(args: argparse.Namespace) -> Settings:
     cands = CANDIDATES
     if quick:
         recipe = dataclasses.replace(recipe, name="pretrain-stereo[quick]", hidden=(32, 32), ensemble=2)
-        cands = tuple(dataclasses.replace(c, epochs=150) if c.kind == "finetune" else c for c in CANDIDATES)
+        cands = tuple(dataclasses.replace(c, epochs=150) if c.kind == "finetune" else c for c in CANDIDATES
+                      if c.name in QUICK_CANDIDATES)
     sizes = tuple(int(s) for s in args.transfer_sizes.split(",")) if args.transfer_sizes else SIZES
-    return Settings(instances=args.transfer_instances or (8 if quick else 30),
-                    samples=args.transfer_samples or (300 if quick else 600),
+    return Settings(instances=args.transfer_instances or (6 if quick else 20),
+                    samples=args.transfer_samples or (250 if quick else 500),
                     test_robots=args.transfer_test_robots or (3 if quick else 5),
                     test_samples=args.transfer_test_samples or (200 if quick else 500),
                     recipe=recipe, adapt=AdaptConfig(candidates=cands, folds=3), sizes=sizes)
@@ -208,9 +210,9 @@ def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
     g = result.get("goal") or {}
     if g:
         k = str(g["k"])
-        rows.append((f"transfer K={k} adapted MAE mm vs {SCRATCH_SAMPLES}-sample scratch",
-                     mean_mm(result["mae_mm"][k]), mean_mm(result["scratch_2000"]["mae_mm"]),
-                     f"<= {GOAL_RATIO}x (worst axis)"))
+        for a in AXES:
+            rows.append((f"transfer K={k} adapted MAE {a} mm vs {SCRATCH_SAMPLES}-sample scratch",
+                         result["mae_mm"][k][a], result["scratch_2000"]["mae_mm"][a], f"<= {GOAL_RATIO}x"))
     for k in result.get("mae_mm", {}):
         rows.append((f"transfer K={k} recommended ({result['recommended'][k]['choice']}) vs identified MAE mm",
                      mean_mm(result["recommended"][k]["mae_mm"]), mean_mm(result["identification"]["mae_mm"][k]),
