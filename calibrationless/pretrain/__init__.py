@@ -1,9 +1,6 @@
-"""A localiser pretrained on many simulated robots, adapted to a new robot with a few samples.
-
-``pretrain`` (one model over the samples of many robot instances), ``adapt`` (the pretrained model
-fitted to one robot's K samples, the adaptation chosen by reference-point-fold CV inside them) and
-``recommend`` (adapted model or identified kinematics, chosen the same way).
-"""
+"""A localiser pretrained on many simulated robots, adapted to a new robot with a few samples:
+``pretrain``, ``adapt`` (the way chosen by reference-point-fold CV inside the samples) and
+``recommend`` (adapted model or identified kinematics, chosen the same way)."""
 
 from calibrationless.pretrain.adapt import (
     CANDIDATES,

@@ -1,10 +1,6 @@
-"""Adapting a pretrained localiser to a new robot with K samples, the way chosen inside those samples.
-
-Candidates: the pretrained model as it is, its last layer refitted by ridge regression towards the
-pretrained weights (a linear correction on the pretrained features, folded into the model), an offset
-and gain per input and output (``correction``), and fine-tuning every weight from the pretrained ones.
-The lowest error over folds of whole reference points of the K samples wins; the test data take no part.
-"""
+"""Adapting a pretrained localiser to a new robot with K samples: as is, last layer refitted, an input
+and output correction, or fine-tuned; the lowest error over folds of whole reference points of the K
+samples wins (the test data take no part). More in ``docs/transfer.md``."""
 
 from __future__ import annotations
 

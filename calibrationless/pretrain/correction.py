@@ -1,9 +1,6 @@
-"""A small per-robot correction of a pretrained localiser: an offset and a gain on every network input,
-an affine map of the output, the pretrained weights frozen (torch to fit, folded into the weights).
-
-An offset on an encoder input is that joint's zero error; an offset and gain on the pixel inputs are a
-principal point and focal length that differ: the errors that tell robots of one family apart.
-"""
+"""A small per-robot correction of a frozen pretrained localiser: an offset and gain on every network
+input (a joint's zero error, a camera's principal point and focal length) and an affine map of the
+output (the label frame), fitted by torch and folded into the weights."""
 
 from __future__ import annotations
 

@@ -1,12 +1,6 @@
-"""``bench data`` section ``real``: sim to real on the authors' iCub + Katana data. A localiser pretrained on
-simulated iCubs placed like the authors' workcell is fine-tuned on 10/25/50/100 % of the training reference
-points of the rp split, against the same net trained from scratch on the same samples.
-
-The workcell's placement (the Katana frame the authors' targets are in, relative to the iCub) is identified
-from the smallest fraction's training samples only, so every fraction may use it; the simulated
-workspace is the authors' declared target range (their scaling limits) through that transform; the
-simulated labels are put in that Katana frame and scaled with the authors' limits, like the real data.
-"""
+"""``bench data`` section ``real``: sim to real on the authors' iCub + Katana data: pretrained on simulated
+iCubs placed like their workcell, fine-tuned on 10-100 % of the rp split's training reference points,
+against the same net from scratch (how in ``docs/transfer.md``)."""
 
 from __future__ import annotations
 

@@ -1,12 +1,6 @@
 """``bench data`` section ``transfer``: a localiser pretrained on many simulated robots, adapted to a new
-robot with K samples, against that robot's identified kinematics and a net trained from scratch at the
-same K and on 2,000 samples; the toolkit's recommendation (CV inside the K samples) at each K.
-
-Test robots are instances of the perturbation distribution never pretrained on; their samples come
-from the projected sampler with workcell labels (placer encoders through the nominal placer and the
-registered base). Errors are on held-out reference points of the test robot, against their labels
-(what a lab measures; ``truth_mae_mm`` beside: against the simulator's true block positions).
-"""
+robot with K samples, against identification, scratch at K and scratch on 2,000 samples, and the
+recommendation at each K (held-out reference points; how in ``docs/transfer.md``)."""
 
 from __future__ import annotations
 
