@@ -208,8 +208,8 @@ def summary_rows(result: dict) -> list[tuple[str, object, object, str]]:
             rows.append((f"transfer K={k} adapted MAE {a} mm vs {SCRATCH_SAMPLES}-sample scratch",
                          result["mae_mm"][k][a], result["scratch_2000"]["mae_mm"][a], f"<= {GOAL_RATIO}x"))
     for k in result.get("mae_mm", {}):
-        rows.append((f"transfer K={k} recommended ({result['recommended'][k]['choice']}) vs identified MAE mm",
-                     mean_mm(result["recommended"][k]["mae_mm"]), mean_mm(result["identification"]["mae_mm"][k]),
-                     "informational"))
+        best = min(mean_mm(result["mae_mm"][k]), mean_mm(result["identification"]["mae_mm"][k]))
+        rows.append((f"transfer K={k} recommended ({result['recommended'][k]['choice']}) vs better of adapted, "
+                     "identified MAE mm", mean_mm(result["recommended"][k]["mae_mm"]), best, "<= 1.1x"))
     return rows
 
