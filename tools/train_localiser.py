@@ -103,6 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--onnx", action="store_true", help="also export DIR/model.onnx")
     p.add_argument("--resume", type=Path, default=None, metavar="MODEL",
                    help="continue training this model file (its recipe) on DATA instead of starting afresh")
+    p.add_argument("--init", type=Path, default=None, metavar="PRETRAINED",
+                   help="adapt this pretrained model (pretrain-localiser) to DATA: the adaptation chosen by "
+                        "reference-point-fold CV inside the training split")
     p.add_argument("--resume-lr", type=float, default=1e-3, help="learning rate when resuming (default 1e-3)")
     p.add_argument("--calibration-folds", type=int, default=5,
                    help="calibrate sigma by this many folds of cross-validation over the training reference "
@@ -238,11 +241,21 @@ def print_summary(m: dict) -> None:
         print(f"  report: {m['report']}")
 
 
+def _run(args: argparse.Namespace) -> tuple:
+    """Train (or, with ``--init``, adapt a pretrained model); the summary printer and what it prints."""
+    if args.init is not None:
+        from tools.pretrain_localiser import adapt_command, print_adapt_summary
+
+        return print_adapt_summary, adapt_command(args)
+    return print_summary, train(args)
+
+
 def main(argv: list[str] | None = None) -> int:
-    metrics = parse_and_run("train-localiser", build_parser(), train, argv)
-    if metrics is None:
+    out = parse_and_run("train-localiser", build_parser(), _run, argv)
+    if out is None:
         return 2
-    print_summary(metrics)
+    printer, result = out
+    printer(result)
     return 0
 
 
