@@ -7,7 +7,7 @@ from __future__ import annotations
 import coal
 import numpy as np
 
-from controller.safety import capsule_box_distance, capsule_capsule_distance
+from controller.distances import capsule_box_distance, capsule_capsule_distance
 from drivers import description as desc
 
 
