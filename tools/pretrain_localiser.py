@@ -165,10 +165,10 @@ def adapt_command(args: argparse.Namespace) -> dict:
     """``train-localiser DATA --init MODEL``: adapt the pretrained model on the split's training part
     (the way chosen by reference-point-fold CV inside it), evaluate on its test part, save."""
     from calibrationless.dataset import make_split
-    from calibrationless.report import write_metrics
     from calibrationless.modelfile import load_localiser, save_localiser
     from calibrationless.pretrain import AdaptConfig, adapt
     from calibrationless.pretrain.adapt import mae_mm
+    from calibrationless.report import write_metrics
     from calibrationless.train import predict
 
     if args.resume is not None:
