@@ -53,3 +53,21 @@ def test_reach_demo_refuses_a_bad_grasp_tolerance_in_one_line(tmp_path, capsys):
     rc = reach_demo.main(["--localiser", "geometric-oracle", "--grasp-tolerance-mm", "0", "--out", str(tmp_path)])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "--grasp-tolerance-mm" in err and err.count("\n") == 0
+
+
+def test_the_reach_bench_trains_and_calibrates_its_model_on_a_dataset_folder(tmp_path):
+    # the bench's own model step (the best recipe, its sigma calibrated over reference-point folds), end to end
+    import json
+
+    from calibrationless.dataset.format import write_dataset
+    from calibrationless.modelfile import load_localiser
+    from tests.learning.runtime_fixtures import synthetic_dataset
+    from tools.benchmarks.reach import _model
+
+    ds = synthetic_dataset(n=120, n_rp=12, seed=3)
+    data = tmp_path / "sim-train"
+    write_dataset(data, ds, {"frame": "root", "source": "synthetic"})
+    path, info = _model(tmp_path / "cache", data, seed=0, epochs=2, folds=3)
+    model = load_localiser(path)
+    assert model.calibration is not None and model.calibration.fitted_on["folds"] == 3
+    assert json.loads(path.with_suffix(".info.json").read_text()) == info

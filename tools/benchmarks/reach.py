@@ -103,7 +103,7 @@ def _model(
     from calibrationless.dataset.scaling import choose_scaling
     from calibrationless.modelfile import save_localiser
     from calibrationless.train import BEST, fit
-    from calibrationless.uncertainty import calibrate_cv
+    from calibrationless.uncertainty import TrainingFolds, calibrate_cv
 
     extra = "" if near is None else f"+{near.name.rsplit('-', 1)[0].rsplit('-', 1)[-1]}near"
     path = cache / f"{data.name}{extra}-{BEST}{'' if epochs is None else f'-e{epochs}'}-cal{folds}.model.json"
@@ -123,7 +123,7 @@ def _model(
     (model,) = fit("best", x, y, scaling, seed=seed, epochs=epochs)
     train_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    cal = calibrate_cv(model, "best", x, y, rp, scaling, seed=seed, folds=folds, epochs=epochs)
+    cal = calibrate_cv(model, "best", TrainingFolds(x, y, rp, scaling, seed, folds), epochs=epochs)
     cal_s = time.perf_counter() - t0
     model.meta = {**model.meta, "scaling_name": scaling.name, "frame": ds.meta.get("frame", ""),
                   "robot": robot_identity(ds)}
