@@ -5,7 +5,7 @@
     import-dataset FILE --columns left_cx_px,left_cy_px,...,x_mm,y_mm,z_mm --target-frame katana --out DIR
 
 ``--layout`` is a layout file (TOML or JSON) or a built-in layout's name (``icub-red-dot``: the
-authors' 16-column red-dot data; ``icub-katana-2012``: their 24-column original); the options
+authors' 16-column red-dot data; ``icub-katana-boxes``: their 24-column original); the options
 override its keys (``--joint-range`` and ``--limits`` add to its tables), or declare a layout
 without a file. Every row is checked against the layout
 (image values inside the image, centres consistent with boxes, joints in range, 3-D targets); a

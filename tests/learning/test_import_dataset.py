@@ -192,7 +192,7 @@ def test_the_authors_first_file_as_the_red_dot_layout(original_csv, tmp_path, ca
     assert np.abs(ds.features[:, 0] - arr[:, 4]).max() <= 0.5  # the recorded centres agree with the boxes'
     with pytest.raises(DatasetError, match=r":1: 24 columns, the layout 'icub-red-dot' declares 16"):
         read_csv(original_csv, load_layout("icub-red-dot"))
-    full = read_csv(original_csv, load_layout("icub-katana-2012"))
+    full = read_csv(original_csv, load_layout("icub-katana-boxes"))
     assert full.features.shape == (1037, 21) and full.n_reference_points == 45
 
 
