@@ -102,3 +102,13 @@ def reference_members(model: LocaliserModel, features: np.ndarray) -> np.ndarray
 def inside_features(n: int, seed: int = 1, scaling: ScalingLimits = SCALING) -> np.ndarray:
     rng = np.random.default_rng(seed)
     return rng.uniform(np.array(scaling.feature_min), np.array(scaling.feature_max), size=(n, 21))
+
+
+def replay_collection(learner, ds: Dataset, rps) -> None:
+    """Feed ``learner`` the samples of each reference point in ``rps`` in turn, as a collection would,
+    waiting for each update."""
+    for rp in rps:
+        for i in np.flatnonzero(ds.rp_id == rp):
+            learner.add_sample(ds.features[i], ds.targets_m[i], rp)
+        learner.reference_point_done()
+        assert learner.wait_idle(120.0)

@@ -5,7 +5,7 @@ end consolidates on every sample, and a joint held still in the first samples is
 from __future__ import annotations
 
 import numpy as np
-from runtime_fixtures import SCALING, synthetic_dataset
+from runtime_fixtures import SCALING, replay_collection, synthetic_dataset
 
 from calibrationless.online import OnlineLearner, OnlineUpdate, update_times_ms
 from calibrationless.runtime import Localiser
@@ -32,11 +32,7 @@ def test_updates_are_bounded_and_the_collection_ends_with_a_consolidation_on_eve
     held = np.isin(ds.rp_id, [0, 1])
     learner = OnlineLearner("mlp-adam", SCALING, None, heldout=(ds.features[held], ds.targets_m[held]),
                             first_steps=20, steps=3, min_rps=2, batch_rows=40, final_steps=30)
-    for rp in range(2, 16):
-        for i in np.flatnonzero(ds.rp_id == rp):
-            learner.add_sample(ds.features[i], ds.targets_m[i], rp)
-        learner.reference_point_done()
-        assert learner.wait_idle(120.0)
+    replay_collection(learner, ds, range(2, 16))
     learner.close(final_update=True)
     assert not learner.errors
     hist = learner.history

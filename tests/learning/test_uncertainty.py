@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from runtime_fixtures import SCALING, paper_like_model, synthetic_dataset
+from runtime_fixtures import SCALING, paper_like_model, replay_collection, synthetic_dataset
 
 from calibrationless.model import SigmaCalibration
 from calibrationless.modelfile import ModelFileError, load_localiser, save_localiser
@@ -145,11 +145,7 @@ def test_online_learner_updates_in_its_worker_and_writes_the_model(tmp_path):
     path = tmp_path / "online.json"
     learner = OnlineLearner("mlp-adam", SCALING, path, heldout=(ds.features[held], ds.targets_m[held]),
                             first_steps=20, steps=5, min_rps=2)
-    for rp in range(2, 12):
-        for i in np.flatnonzero(ds.rp_id == rp):
-            learner.add_sample(ds.features[i], ds.targets_m[i], rp)
-        learner.reference_point_done()
-        assert learner.wait_idle(120.0)
+    replay_collection(learner, ds, range(2, 12))
     learner.close(final_update=True)
     assert not learner.errors
     hist = learner.history
